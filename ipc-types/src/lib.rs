@@ -1,0 +1,227 @@
+//! Wire types of the formation tick protocol.
+//!
+//! Every message is `#[repr(C)]`, holds only fixed-size plain data and carries a [`Header`]
+//! with the run id and the tick, so a subscriber can reject anything from another run or for
+//! another tick. The iceoryx2 type names carry [`PROTOCOL_VERSION`]: a participant built
+//! against another layout cannot connect to a service of this one. `docs/ipc.md` lists every
+//! field with its offset.
+//!
+//! The participants in `services` take and return these types directly, so the in-process
+//! runner and the processes exchange exactly the same bytes.
+
+use iceoryx2::prelude::ZeroCopySend;
+
+pub mod names;
+
+/// Version of the message layouts below. Bump it with any change of a field.
+pub const PROTOCOL_VERSION: u32 = 1;
+
+/// The most obstacles one scan reports (the nearest ones first).
+pub const MAX_SCAN_HITS: usize = 8;
+
+/// Which robot a message is about.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, ZeroCopySend)]
+#[repr(C)]
+pub struct RobotId {
+    /// [`RobotId::LEADER`], [`RobotId::VIRTUAL`] or [`RobotId::FOLLOWER`].
+    pub role: u32,
+    /// 1-based index for virtual robots and followers (RV1, RF1, ...), 0 for the leader.
+    pub index: u32,
+}
+
+impl RobotId {
+    pub const LEADER: u32 = 0;
+    pub const VIRTUAL: u32 = 1;
+    pub const FOLLOWER: u32 = 2;
+
+    pub const fn leader() -> Self {
+        Self {
+            role: Self::LEADER,
+            index: 0,
+        }
+    }
+    pub const fn virtual_robot(index: u32) -> Self {
+        Self {
+            role: Self::VIRTUAL,
+            index,
+        }
+    }
+    pub const fn follower(index: u32) -> Self {
+        Self {
+            role: Self::FOLLOWER,
+            index,
+        }
+    }
+
+    /// The paper's name: `RL`, `RV1`, `RF2`, ...
+    pub fn name(&self) -> String {
+        match self.role {
+            Self::LEADER => "RL".to_string(),
+            Self::VIRTUAL => format!("RV{}", self.index),
+            Self::FOLLOWER => format!("RF{}", self.index),
+            other => format!("R?{other}.{}", self.index),
+        }
+    }
+
+    /// Parses `RL`, `RV<n>` or `RF<n>` (n ≥ 1).
+    pub fn parse(name: &str) -> Option<Self> {
+        if name == "RL" {
+            return Some(Self::leader());
+        }
+        let (role, rest) = if let Some(rest) = name.strip_prefix("RV") {
+            (Self::VIRTUAL, rest)
+        } else if let Some(rest) = name.strip_prefix("RF") {
+            (Self::FOLLOWER, rest)
+        } else {
+            return None;
+        };
+        let index: u32 = rest.parse().ok()?;
+        (index >= 1).then_some(Self { role, index })
+    }
+}
+
+/// First field of every message.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+pub struct Header {
+    /// Random id of the run; messages of another run are rejected.
+    pub run_id: u64,
+    /// Tick k; the message is about t_k = k·dt.
+    pub tick: u64,
+}
+
+impl Header {
+    pub const fn new(run_id: u64, tick: u64) -> Self {
+        Self { run_id, tick }
+    }
+}
+
+/// Published by the clock to start tick k.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.Tick")]
+pub struct Tick {
+    pub header: Header,
+    /// Simulated time t_k = k·dt in seconds.
+    pub t: f64,
+    /// 1 on the last tick of the run, 0 otherwise.
+    pub last: u32,
+    pub _pad: u32,
+}
+
+/// Pose and wheel speeds of a robot at t_k (axle midpoint, DESIGN §1).
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.RobotState")]
+pub struct RobotState {
+    pub header: Header,
+    pub robot: RobotId,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    /// Right wheel speed ω_R in rad/s.
+    pub omega_r: f64,
+    /// Left wheel speed ω_L in rad/s.
+    pub omega_l: f64,
+}
+
+/// What a controller computed at tick k, for logs, metrics and figures.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct Diagnostics {
+    /// The reference point the robot's point P tracks.
+    pub ref_x: f64,
+    pub ref_y: f64,
+    /// Kinematic error: reference point minus P.
+    pub e_x: f64,
+    pub e_y: f64,
+    /// Saturated wheel-speed reference η_r.
+    pub eta_ref_r: f64,
+    pub eta_ref_l: f64,
+    /// Avoidance offset (x_H, y_H) of eq 12 (zero for the leader and virtual robots).
+    pub offset_x: f64,
+    pub offset_y: f64,
+    /// Disturbance estimate τ_es of the observer (zero when it is off).
+    pub tau_es_r: f64,
+    pub tau_es_l: f64,
+}
+
+/// A virtual robot's own state at t_k, and what it computed for the step to t_{k+1}.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.VirtualState")]
+pub struct VirtualState {
+    pub header: Header,
+    pub robot: RobotId,
+    pub x: f64,
+    pub y: f64,
+    pub theta: f64,
+    pub omega_r: f64,
+    pub omega_l: f64,
+    /// Torque it applied to itself over [t_k, t_{k+1}].
+    pub tau_r: f64,
+    pub tau_l: f64,
+    pub diag: Diagnostics,
+}
+
+/// One obstacle seen by a follower's range sensor.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+pub struct ScanHit {
+    /// Index of the obstacle in the scenario.
+    pub obstacle: u32,
+    pub _pad: u32,
+    /// Distance from the robot's point P to the obstacle's centre (m).
+    pub range: f64,
+    /// World-frame direction from P to the obstacle's centre (rad).
+    pub bearing: f64,
+    /// The obstacle's radius (m).
+    pub radius: f64,
+}
+
+/// A follower's range-sensor reading at t_k: every obstacle whose edge is within range.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.Scan")]
+pub struct Scan {
+    pub header: Header,
+    pub robot: RobotId,
+    /// How many entries of `hits` are valid.
+    pub count: u32,
+    pub _pad: u32,
+    pub hits: [ScanHit; MAX_SCAN_HITS],
+}
+
+impl Scan {
+    pub fn hits(&self) -> &[ScanHit] {
+        let n = (self.count as usize).min(MAX_SCAN_HITS);
+        &self.hits[..n]
+    }
+}
+
+/// Wheel torques a physical robot's controller asks the world to apply over [t_k, t_{k+1}].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.Command")]
+pub struct Command {
+    pub header: Header,
+    pub robot: RobotId,
+    pub tau_r: f64,
+    pub tau_l: f64,
+    pub diag: Diagnostics,
+}
+
+/// A participant's acknowledgement that it has finished tick k.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.Ack")]
+pub struct Ack {
+    pub header: Header,
+    /// Index of the participant in the run's participant list.
+    pub participant: u32,
+    pub _pad: u32,
+    /// Nanoseconds spent in `step`.
+    pub compute_ns: u64,
+    /// Nanoseconds spent waiting for this tick's inputs.
+    pub wait_ns: u64,
+}

@@ -1,0 +1,108 @@
+//! A follower RFi: its planner's offset (eqs 13–14) on its virtual robot's point → IOL
+//! (eq 12) → the same wheel loop, with the observer when it is on (eq 3).
+
+use super::{body_of, diagnostics};
+use crate::avoid::{self, PlannerConfig, PlannerState};
+use crate::control::drive::{self, DriveConfig, DriveState};
+use crate::control::iol;
+use crate::model::{point_p_velocity, Pose};
+use ipc_types::{Command, Header, RobotId, RobotState, Scan, VirtualState};
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct FollowerState {
+    pub drive: DriveState,
+    pub planner: PlannerState,
+}
+
+#[derive(Debug, Clone)]
+pub struct Follower {
+    run_id: u64,
+    id: RobotId,
+    /// Kinematic gain k_F of eq 12.
+    k: f64,
+    drive: DriveConfig,
+    planner: PlannerConfig,
+    state: FollowerState,
+}
+
+impl Follower {
+    pub fn new(
+        run_id: u64,
+        index: u32,
+        k: f64,
+        drive: DriveConfig,
+        planner: PlannerConfig,
+    ) -> Self {
+        Self {
+            run_id,
+            id: RobotId::follower(index),
+            k,
+            drive,
+            planner,
+            state: FollowerState::default(),
+        }
+    }
+
+    pub fn id(&self) -> RobotId {
+        self.id
+    }
+
+    /// Tick k: torque from its own state, its virtual robot's state and its scan at t_k.
+    pub fn step(
+        &mut self,
+        tick: u64,
+        own: &RobotState,
+        rv: &VirtualState,
+        scan: &Scan,
+    ) -> Command {
+        let t = tick as f64 * self.drive.dt;
+        let params = &self.drive.params;
+        let d = params.d;
+        let body = body_of(own);
+        let p = body.pose.point_p(d);
+        let rv_pose = Pose {
+            x: rv.x,
+            y: rv.y,
+            theta: rv.theta,
+        };
+        let p_v = rv_pose.point_p(d);
+        let (v_v, omega_v) = params.body_velocity(nalgebra::Vector2::new(rv.omega_r, rv.omega_l));
+        let p_v_dot = point_p_velocity(rv.theta, d, v_v, omega_v);
+        let offset = avoid::step(
+            &self.planner,
+            &mut self.state.planner,
+            t,
+            p,
+            p_v,
+            p_v_dot,
+            scan.hits(),
+        );
+        let p_ref = p_v + offset.h;
+        // eq 12
+        let (v, omega) = iol::track(
+            body.pose.theta,
+            d,
+            self.k,
+            p,
+            p_ref,
+            p_v_dot + offset.h_dot,
+        );
+        let out = drive::step(&self.drive, &mut self.state.drive, v, omega, body.eta);
+        Command {
+            header: Header::new(self.run_id, tick),
+            robot: self.id,
+            tau_r: out.tau.x,
+            tau_l: out.tau.y,
+            diag: diagnostics(p_ref, p, &out, offset.h),
+        }
+    }
+
+    pub fn state(&self) -> &FollowerState {
+        &self.state
+    }
+
+    pub fn resume(&mut self, state: FollowerState) {
+        self.state = state;
+    }
+}

@@ -1,0 +1,191 @@
+//! The one place that turns a scenario into participants, used by the in-process runner and
+//! by every process alike.
+
+use super::{Clock, Follower, Leader, VirtualRobot, World};
+use crate::avoid::PlannerConfig;
+use crate::control::ctc::CtcGains;
+use crate::control::drive::DriveConfig;
+use crate::control::iol;
+use crate::control::sbc::{self, Separation};
+use crate::model::{BodyState, Plant, Pose};
+use crate::scenario::{Scenario, StartError};
+use ipc_types::RobotId;
+use nalgebra::Vector2;
+
+/// Every participant of a run, built from one scenario.
+#[derive(Debug, Clone)]
+pub struct Team {
+    pub clock: Clock,
+    pub world: World,
+    pub leader: Leader,
+    pub virtuals: Vec<VirtualRobot>,
+    pub followers: Vec<Follower>,
+}
+
+fn drive_config(s: &Scenario, gains: CtcGains, dob: bool, observer_gain: f64) -> DriveConfig {
+    DriveConfig {
+        params: s.robot,
+        gains,
+        wheel_limit: s.wheel_limit,
+        observer: dob.then_some(observer_gain),
+        dt: s.dt,
+    }
+}
+
+/// The slot of follower `i` (0-based).
+pub fn slot(s: &Scenario, i: usize) -> Separation {
+    Separation {
+        l: s.followers[i].l,
+        phi: s.followers[i].phi,
+    }
+}
+
+fn apply(p: Vector2<f64>, theta: f64, e: &StartError, d: f64) -> Pose {
+    Pose::from_point_p(p + Vector2::new(e.x, e.y), theta + e.theta, d)
+}
+
+/// Start states: the leader's P on the reference at t = 0, heading along it; each virtual
+/// robot in its slot with the leader's heading; each follower on its virtual robot; each then
+/// moved by its `initial_error`. Wheels turn at the speeds that keep the error-free start on
+/// its reference (or are at rest with `at_rest`).
+pub fn initial_states(s: &Scenario) -> (BodyState, Vec<BodyState>, Vec<BodyState>) {
+    let p = &s.robot;
+    let d = p.d;
+    let limit = s.wheel_limit;
+    let wheels = |v: f64, w: f64| {
+        if s.at_rest {
+            Vector2::zeros()
+        } else {
+            p.wheel_speeds(v, w).map(|x| x.clamp(-limit, limit))
+        }
+    };
+    let (p_ref, v_ref) = s.reference.at(0.0);
+    let heading = if v_ref.norm() > 0.0 {
+        v_ref.y.atan2(v_ref.x)
+    } else {
+        0.0
+    };
+    let (v_l, w_l) = iol::invert(heading, d, v_ref);
+    let leader = BodyState {
+        pose: apply(p_ref, heading, &s.leader.initial_error, d),
+        eta: wheels(v_l, w_l),
+    };
+    let exact_leader = Pose::from_point_p(p_ref, heading, d);
+    let mut virtuals = Vec::new();
+    let mut followers = Vec::new();
+    for (i, f) in s.followers.iter().enumerate() {
+        let slot = slot(s, i);
+        let p_slot = sbc::slot_point(&exact_leader, slot);
+        let exact = Pose::from_point_p(p_slot, heading, d);
+        let (v, w) = sbc::control(&exact_leader, v_l, w_l, &exact, d, slot, s.sbc);
+        let rv = BodyState {
+            pose: apply(p_slot, heading, &f.virtual_initial_error, d),
+            eta: wheels(v, w),
+        };
+        let rf = BodyState {
+            pose: apply(rv.pose.point_p(d), rv.pose.theta, &f.initial_error, d),
+            eta: rv.eta,
+        };
+        virtuals.push(rv);
+        followers.push(rf);
+    }
+    (leader, virtuals, followers)
+}
+
+/// Builds every participant of `s` for the run `run_id`.
+pub fn build(s: &Scenario, run_id: u64) -> Team {
+    let plant = Plant::new(s.robot, s.substeps, s.wheel_limit);
+    let (leader0, virtuals0, followers0) = initial_states(s);
+    let l = &s.leader;
+    let leader = Leader::new(
+        run_id,
+        l.k,
+        s.reference.clone(),
+        drive_config(
+            s,
+            CtcGains {
+                kr: l.kr,
+                kp: l.kp,
+                kd: l.kd,
+                ki: l.ki,
+            },
+            l.dob,
+            l.observer_gain,
+        ),
+    );
+    let vg = s.virtual_spec();
+    let virtual_gains = CtcGains {
+        kr: vg.kr,
+        kp: vg.kp,
+        kd: vg.kd,
+        ki: vg.ki,
+    };
+    let virtuals = virtuals0
+        .iter()
+        .enumerate()
+        .map(|(i, body)| {
+            VirtualRobot::new(
+                run_id,
+                i as u32 + 1,
+                slot(s, i),
+                s.sbc,
+                drive_config(s, virtual_gains, false, 1.0),
+                plant,
+                *body,
+            )
+        })
+        .collect();
+    let followers = s
+        .followers
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            let planner = PlannerConfig {
+                kind: f.planner,
+                side: s.follower_side(i),
+                blend_in: s.planner.blend_in,
+                blend_out: s.planner.blend_out,
+                min_speed: s.planner.min_speed,
+                margin: s.planner.margin,
+            };
+            Follower::new(
+                run_id,
+                i as u32 + 1,
+                f.k,
+                drive_config(
+                    s,
+                    CtcGains {
+                        kr: f.kr,
+                        kp: f.kp,
+                        kd: f.kd,
+                        ki: f.ki,
+                    },
+                    f.dob,
+                    f.observer_gain,
+                ),
+                planner,
+            )
+        })
+        .collect();
+    let mut robots = vec![RobotId::leader()];
+    robots.extend((1..=s.followers.len() as u32).map(RobotId::follower));
+    let mut bodies = vec![leader0];
+    bodies.extend(followers0);
+    let world = World::new(
+        run_id,
+        s.dt,
+        plant,
+        robots,
+        bodies,
+        s.obstacles.clone(),
+        s.sensor_range,
+        s.disturbance.clone(),
+    );
+    Team {
+        clock: Clock::new(run_id, s.dt, s.ticks()),
+        world,
+        leader,
+        virtuals,
+        followers,
+    }
+}

@@ -1,0 +1,277 @@
+//! What a run leaves behind: per-robot metrics for `summary.json` and one `trajectory.csv` row
+//! per robot per tick. The in-process runner and the distributed collector feed the same
+//! [`Recorder`] the same messages, so both write the same bytes.
+
+use crate::control::sbc::{self, Separation};
+use crate::model::Pose;
+use crate::participants::team::slot;
+use crate::scenario::Scenario;
+use ipc_types::{Command, Diagnostics, RobotState, VirtualState};
+use nalgebra::Vector2;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+
+/// The header of `trajectory.csv`.
+pub const CSV_HEADER: &str = "tick,t,robot,x,y,theta,omega_r,omega_l,ref_x,ref_y,e_x,e_y,\
+eta_ref_r,eta_ref_l,tau_r,tau_l,offset_x,offset_y,tau_es_r,tau_es_l";
+
+/// Everything the participants published at one tick.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    pub tick: u64,
+    /// Physical robots: RL, RF1 ….
+    pub states: &'a [RobotState],
+    /// RV1 ….
+    pub virtuals: &'a [VirtualState],
+    /// Commands of the physical robots, in the order of `states`.
+    pub commands: &'a [Command],
+}
+
+/// The formation slot of a robot at the end of the run, measured with eqs 5–6.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SlotSummary {
+    pub l_ref: f64,
+    pub phi_ref: f64,
+    pub l_final: f64,
+    pub phi_final: f64,
+}
+
+/// Per-robot figures of `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotSummary {
+    /// Mean over all ticks of the squared kinematic error (m²).
+    pub mse_ex: f64,
+    pub mse_ey: f64,
+    /// Mean over all ticks of the squared wheel-speed error η_r − η ((rad/s)²).
+    pub mse_ewr: f64,
+    pub mse_ewl: f64,
+    pub max_abs_ex: f64,
+    pub max_abs_ey: f64,
+    /// Largest |ω_R|, |ω_L| seen (rad/s).
+    pub max_abs_wheel_speed: f64,
+    /// Smallest distance from the axle midpoint to an obstacle's edge (m); null without obstacles.
+    pub min_obstacle_clearance: Option<f64>,
+    /// For virtual robots and followers: the slot behind the leader at the last tick.
+    pub slot: Option<SlotSummary>,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Accumulator {
+    n: u64,
+    se: [f64; 4],
+    max_e: [f64; 2],
+    max_wheel: f64,
+    min_clear: Option<f64>,
+}
+
+impl Accumulator {
+    fn add(&mut self, diag: &Diagnostics, omega_r: f64, omega_l: f64, clearance: Option<f64>) {
+        self.n += 1;
+        let e = [
+            diag.e_x,
+            diag.e_y,
+            diag.eta_ref_r - omega_r,
+            diag.eta_ref_l - omega_l,
+        ];
+        for (s, e) in self.se.iter_mut().zip(e) {
+            *s += e * e;
+        }
+        self.max_e[0] = self.max_e[0].max(diag.e_x.abs());
+        self.max_e[1] = self.max_e[1].max(diag.e_y.abs());
+        self.max_wheel = self.max_wheel.max(omega_r.abs()).max(omega_l.abs());
+        if let Some(c) = clearance {
+            self.min_clear = Some(self.min_clear.map_or(c, |m: f64| m.min(c)));
+        }
+    }
+
+    fn summary(&self, slot: Option<SlotSummary>) -> RobotSummary {
+        let n = self.n.max(1) as f64;
+        RobotSummary {
+            mse_ex: self.se[0] / n,
+            mse_ey: self.se[1] / n,
+            mse_ewr: self.se[2] / n,
+            mse_ewl: self.se[3] / n,
+            max_abs_ex: self.max_e[0],
+            max_abs_ey: self.max_e[1],
+            max_abs_wheel_speed: self.max_wheel,
+            min_obstacle_clearance: self.min_clear,
+            slot,
+        }
+    }
+}
+
+/// What the recorder measured over the whole run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    pub ticks: u64,
+    pub robots: BTreeMap<String, RobotSummary>,
+    /// Smallest distance between the axle midpoints of any two physical robots (m).
+    pub min_robot_distance: Option<f64>,
+}
+
+/// Accumulates metrics and, optionally, writes `trajectory.csv`.
+pub struct Recorder {
+    dt: f64,
+    d: f64,
+    obstacles: Vec<(Vector2<f64>, f64)>,
+    slots: Vec<Separation>,
+    /// RL, RF1 …
+    physical: Vec<Accumulator>,
+    /// RV1 …
+    virtuals: Vec<Accumulator>,
+    last_states: Vec<RobotState>,
+    last_virtuals: Vec<VirtualState>,
+    min_robot_distance: Option<f64>,
+    ticks: u64,
+    csv: Option<Box<dyn Write>>,
+    line: String,
+}
+
+impl Recorder {
+    /// A recorder for scenario `s`; with `csv`, it writes `trajectory.csv` there.
+    pub fn new(s: &Scenario, csv: Option<Box<dyn Write>>) -> std::io::Result<Self> {
+        let n = s.followers.len();
+        let mut rec = Self {
+            dt: s.dt,
+            d: s.robot.d,
+            obstacles: s
+                .obstacles
+                .iter()
+                .map(|o| (Vector2::new(o.x, o.y), o.radius))
+                .collect(),
+            slots: (0..n).map(|i| slot(s, i)).collect(),
+            physical: vec![Accumulator::default(); n + 1],
+            virtuals: vec![Accumulator::default(); n],
+            last_states: Vec::new(),
+            last_virtuals: Vec::new(),
+            min_robot_distance: None,
+            ticks: 0,
+            csv,
+            line: String::with_capacity(512),
+        };
+        if let Some(w) = rec.csv.as_mut() {
+            writeln!(w, "{CSV_HEADER}")?;
+        }
+        Ok(rec)
+    }
+
+    fn clearance(&self, x: f64, y: f64) -> Option<f64> {
+        crate::avoid::clearance(Vector2::new(x, y), &self.obstacles)
+    }
+
+    /// Adds one tick. Rows go RL, RV1 … RVn, RF1 … RFn.
+    pub fn record(&mut self, frame: &Frame<'_>) -> std::io::Result<()> {
+        self.ticks += 1;
+        let t = frame.tick as f64 * self.dt;
+        for (i, (s, c)) in frame.states.iter().zip(frame.commands).enumerate() {
+            let clear = self.clearance(s.x, s.y);
+            self.physical[i].add(&c.diag, s.omega_r, s.omega_l, clear);
+        }
+        for (i, v) in frame.virtuals.iter().enumerate() {
+            let clear = self.clearance(v.x, v.y);
+            self.virtuals[i].add(&v.diag, v.omega_r, v.omega_l, clear);
+        }
+        for (i, a) in frame.states.iter().enumerate() {
+            for b in &frame.states[i + 1..] {
+                let dist = (a.x - b.x).hypot(a.y - b.y);
+                self.min_robot_distance = Some(self.min_robot_distance.map_or(dist, |m| m.min(dist)));
+            }
+        }
+        if self.csv.is_some() {
+            if let (Some(leader), Some(lc)) = (frame.states.first(), frame.commands.first()) {
+                self.row(frame.tick, t, "RL", leader, lc.tau_r, lc.tau_l, &lc.diag)?;
+            }
+            for v in frame.virtuals {
+                let s = RobotState {
+                    header: v.header,
+                    robot: v.robot,
+                    x: v.x,
+                    y: v.y,
+                    theta: v.theta,
+                    omega_r: v.omega_r,
+                    omega_l: v.omega_l,
+                };
+                self.row(frame.tick, t, &v.robot.name(), &s, v.tau_r, v.tau_l, &v.diag)?;
+            }
+            for (s, c) in frame.states.iter().zip(frame.commands).skip(1) {
+                self.row(frame.tick, t, &s.robot.name(), s, c.tau_r, c.tau_l, &c.diag)?;
+            }
+        }
+        self.last_states.clear();
+        self.last_states.extend_from_slice(frame.states);
+        self.last_virtuals.clear();
+        self.last_virtuals.extend_from_slice(frame.virtuals);
+        Ok(())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn row(
+        &mut self,
+        tick: u64,
+        t: f64,
+        name: &str,
+        s: &RobotState,
+        tau_r: f64,
+        tau_l: f64,
+        d: &Diagnostics,
+    ) -> std::io::Result<()> {
+        use std::fmt::Write as _;
+        self.line.clear();
+        // `{:?}` prints the shortest text that reads back to the same f64
+        let _ = write!(
+            self.line,
+            "{tick},{t:?},{name},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{tau_r:?},{tau_l:?},{:?},{:?},{:?},{:?}",
+            s.x, s.y, s.theta, s.omega_r, s.omega_l, d.ref_x, d.ref_y, d.e_x, d.e_y,
+            d.eta_ref_r, d.eta_ref_l, d.offset_x, d.offset_y, d.tau_es_r, d.tau_es_l
+        );
+        if let Some(w) = self.csv.as_mut() {
+            writeln!(w, "{}", self.line)?;
+        }
+        Ok(())
+    }
+
+    /// Flushes the CSV and returns the metrics.
+    pub fn finish(mut self) -> std::io::Result<Metrics> {
+        if let Some(w) = self.csv.as_mut() {
+            w.flush()?;
+        }
+        let leader_pose = self.last_states.first().map(|s| Pose {
+            x: s.x,
+            y: s.y,
+            theta: s.theta,
+        });
+        let slot_of = |i: usize, x: f64, y: f64, theta: f64| {
+            leader_pose.map(|lp| {
+                let m = sbc::measure(&lp, &Pose { x, y, theta }, self.d);
+                SlotSummary {
+                    l_ref: self.slots[i].l,
+                    phi_ref: self.slots[i].phi,
+                    l_final: m.l,
+                    phi_final: m.phi,
+                }
+            })
+        };
+        let mut robots = BTreeMap::new();
+        robots.insert("RL".to_string(), self.physical[0].summary(None));
+        for (i, acc) in self.virtuals.iter().enumerate() {
+            let slot = self
+                .last_virtuals
+                .get(i)
+                .and_then(|v| slot_of(i, v.x, v.y, v.theta));
+            robots.insert(format!("RV{}", i + 1), acc.summary(slot));
+        }
+        for (i, acc) in self.physical.iter().enumerate().skip(1) {
+            let slot = self
+                .last_states
+                .get(i)
+                .and_then(|s| slot_of(i - 1, s.x, s.y, s.theta));
+            robots.insert(format!("RF{i}"), acc.summary(slot));
+        }
+        Ok(Metrics {
+            ticks: self.ticks,
+            robots,
+            min_robot_distance: self.min_robot_distance,
+        })
+    }
+}
