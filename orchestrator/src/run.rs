@@ -103,8 +103,11 @@ pub fn main(args: RunArgs) -> Result<()> {
         metrics,
     };
     let summary_path = out.join("summary.json");
-    std::fs::write(&summary_path, serde_json::to_string_pretty(&summary)? + "\n")
-        .with_context(|| format!("writing {}", summary_path.display()))?;
+    std::fs::write(
+        &summary_path,
+        serde_json::to_string_pretty(&summary)? + "\n",
+    )
+    .with_context(|| format!("writing {}", summary_path.display()))?;
     if !args.quiet {
         print_table(&summary);
         println!("wrote {}", out.display());

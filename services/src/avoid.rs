@@ -72,6 +72,10 @@ pub struct PlannerConfig {
     pub min_speed: f64,
     /// Extra clearance the half square keeps when it decides to cross in front (m).
     pub margin: f64,
+    /// Time constant of the low-pass filter on the virtual robot's turn rate (s).
+    pub turn_filter: f64,
+    /// Tick period (s).
+    pub dt: f64,
 }
 
 /// The path of a manoeuvre.
@@ -112,6 +116,9 @@ pub struct PlannerState {
     pub passed: Vec<u32>,
     /// How many manoeuvres this planner has started.
     pub count: u32,
+    /// The virtual robot's turn rate, low-pass filtered: a disturbed leader makes the raw rate
+    /// oscillate, and the arc's end is predicted from it.
+    pub turn_rate: Option<f64>,
 }
 
 /// What the planner feeds eq 12.
@@ -194,9 +201,49 @@ impl Path {
     }
 }
 
+/// Where a point moving at `speed` along `heading`, turning at `turn_rate`, is after `t`.
+fn predict(p: Vector2<f64>, heading: f64, speed: f64, turn_rate: f64, t: f64) -> Vector2<f64> {
+    let turn = turn_rate * t;
+    // chord of the arc: length v·t·sinc(turn/2), direction heading + turn/2
+    let half = 0.5 * turn;
+    let sinc = if half.abs() < 1e-9 {
+        1.0
+    } else {
+        half.sin() / half
+    };
+    let chord = speed * t * sinc;
+    let a = heading + half;
+    p + chord * Vector2::new(a.cos(), a.sin())
+}
+
+/// When a point starting on the circle of radius `r0` around `obstacle` and moving as
+/// [`predict`] says leaves that circle again; `None` if it never enters it (it passes clear).
+fn circle_exit_time(
+    start: Vector2<f64>,
+    heading: f64,
+    speed: f64,
+    turn_rate: f64,
+    obstacle: Vector2<f64>,
+    r0: f64,
+) -> Option<f64> {
+    let step = r0 / (speed * 200.0);
+    let mut entered = false;
+    for i in 1..=1600 {
+        let t = step * f64::from(i);
+        let dist = (predict(start, heading, speed, turn_rate, t) - obstacle).norm();
+        if dist < 0.99 * r0 {
+            entered = true;
+        } else if entered && dist >= r0 {
+            return Some(t);
+        }
+    }
+    None
+}
+
 /// Plans a manoeuvre around the obstacle at `obstacle` (radius `radius`) seen from the
 /// follower at `p_follower`, starting from the current reference point `start` moving at
 /// `start_velocity`.
+#[allow(clippy::too_many_arguments)]
 fn plan(
     config: &PlannerConfig,
     obstacle: Vector2<f64>,
@@ -204,6 +251,7 @@ fn plan(
     p_follower: Vector2<f64>,
     start: Vector2<f64>,
     start_velocity: Vector2<f64>,
+    turn_rate: f64,
 ) -> Option<(Path, f64)> {
     let speed = start_velocity.norm().max(config.min_speed);
     let heading = if start_velocity.norm() > 0.0 {
@@ -217,15 +265,18 @@ fn plan(
         PlannerKind::Semicircle => {
             // eq 13
             let theta_ob = obstacle_bearing(p_follower, obstacle);
-            // from θ_ob around the side of eq 14's sign until the point straight ahead of the
-            // obstacle along the heading
             let sign = config.side.sign();
-            let sweep = (sign * (heading - theta_ob))
+            // the arc runs from θ_ob around the side of eq 14's sign to where the virtual
+            // robot's path leaves the circle of radius r0, and takes as long as the virtual
+            // robot needs to get there, so the follower rejoins it at that point
+            let exit_time = circle_exit_time(start, heading, speed, turn_rate, obstacle, r0)?;
+            let exit = obstacle_bearing(
+                predict(start, heading, speed, turn_rate, exit_time),
+                obstacle,
+            );
+            let sweep = (sign * (exit - theta_ob))
                 .rem_euclid(TAU)
                 .clamp(FRAC_PI_4, 1.5 * PI);
-            let length = r0 * sweep;
-            // an arc of πr is covered in the time the virtual robot needs for the chord 2r
-            let duration = length / (speed * FRAC_PI_2);
             Some((
                 Path::Arc {
                     center: obstacle,
@@ -233,7 +284,7 @@ fn plan(
                     start: theta_ob,
                     sweep: sign * sweep,
                 },
-                duration.max(2.0 * config.blend_in),
+                exit_time.max(2.0 * config.blend_in),
             ))
         }
         PlannerKind::Halfsquare => {
@@ -272,7 +323,9 @@ fn plan(
 }
 
 /// One planner tick at time `t`: `p_follower` is the follower's point P, `p_virtual` and
-/// `v_virtual` its virtual robot's point and velocity, `scan` the obstacles in sensor range.
+/// `v_virtual` its virtual robot's point and velocity, `turn_rate` the virtual robot's yaw
+/// rate, `scan` the obstacles in sensor range.
+#[allow(clippy::too_many_arguments)]
 pub fn step(
     config: &PlannerConfig,
     state: &mut PlannerState,
@@ -280,6 +333,7 @@ pub fn step(
     p_follower: Vector2<f64>,
     p_virtual: Vector2<f64>,
     v_virtual: Vector2<f64>,
+    turn_rate: f64,
     scan: &[ScanHit],
 ) -> Offset {
     let zero = Offset {
@@ -289,6 +343,12 @@ pub fn step(
     if config.kind == PlannerKind::None {
         return zero;
     }
+    let alpha = (config.dt / config.turn_filter).min(1.0);
+    let turn_rate = match state.turn_rate {
+        Some(w) => w + alpha * (turn_rate - w),
+        None => turn_rate,
+    };
+    state.turn_rate = Some(turn_rate);
     state
         .passed
         .retain(|id| scan.iter().any(|hit| hit.obstacle == *id));
@@ -306,10 +366,11 @@ pub fn step(
             .filter(|hit| !state.passed.contains(&hit.obstacle))
             .min_by(|a, b| (a.range - a.radius).total_cmp(&(b.range - b.radius)));
         if let Some(hit) = nearest {
-            let obstacle = p_follower + hit.range * Vector2::new(hit.bearing.cos(), hit.bearing.sin());
-            if let Some((path, duration)) =
-                plan(config, obstacle, hit.radius, p_follower, p_virtual, v_virtual)
-            {
+            let obstacle =
+                p_follower + hit.range * Vector2::new(hit.bearing.cos(), hit.bearing.sin());
+            if let Some((path, duration)) = plan(
+                config, obstacle, hit.radius, p_follower, p_virtual, v_virtual, turn_rate,
+            ) {
                 state.maneuver = Some(Maneuver {
                     obstacle: hit.obstacle,
                     t0: t,
@@ -366,6 +427,8 @@ mod tests {
             blend_out: 2.0,
             min_speed: 0.05,
             margin: 0.1,
+            turn_filter: 1.0,
+            dt: 0.01,
         }
     }
 
@@ -388,7 +451,14 @@ mod tests {
 
     #[test]
     fn eq14_waypoints_first_quarter() {
-        let w = semicircle_waypoints(Vector2::zeros(), 1.0, PI, Side::Right, FRAC_PI_2, 10f64.to_radians());
+        let w = semicircle_waypoints(
+            Vector2::zeros(),
+            1.0,
+            PI,
+            Side::Right,
+            FRAC_PI_2,
+            10f64.to_radians(),
+        );
         assert_eq!(w.len(), 9);
         // θ_stl = 90° on the + side from θ_ob = 180° is 270°: straight down, the right of a
         // robot approaching along +x
@@ -417,7 +487,7 @@ mod tests {
             } else {
                 vec![]
             };
-            let off = step(&cfg, &mut st, t, r_prev, pv, v, &scan);
+            let off = step(&cfg, &mut st, t, r_prev, pv, v, 0.0, &scan);
             let r = pv + off.h;
             min_clear = min_clear.min((r - o).norm() - radius);
             if r.y.abs() > lateral.abs() {
@@ -441,12 +511,18 @@ mod tests {
     fn semicircle_goes_around_on_its_side_and_returns() {
         for side in [Side::Right, Side::Left] {
             let (clear, jump, lateral, h_end) = drive_through(PlannerKind::Semicircle, side);
-            assert!(-side.sign() * lateral > 0.8, "{side:?} passes on its side: {lateral}");
+            assert!(
+                -side.sign() * lateral > 0.8,
+                "{side:?} passes on its side: {lateral}"
+            );
             assert!(clear > 0.5, "clearance {clear}");
             // a step in velocity would jump by the virtual robot's speed (0.2 m/s) in one tick;
             // 0.01 per tick is a smooth 1 m/s² acceleration
             assert!(jump < 0.01, "Ḣ jumped by {jump}");
-            assert!(h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3, "back in slot: {h_end:?}");
+            assert!(
+                h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3,
+                "back in slot: {h_end:?}"
+            );
         }
     }
 
@@ -454,9 +530,23 @@ mod tests {
     fn semicircle_side_decides_the_sense() {
         let cfg = config(PlannerKind::Semicircle, Side::Right);
         let p = Vector2::new(4.05, 0.0);
-        let (path, _) = plan(&cfg, Vector2::new(5.0, 0.0), 0.15, p, p, Vector2::new(0.2, 0.0)).unwrap();
-        let Path::Arc { sweep, .. } = path else { panic!() };
-        assert!((sweep - PI).abs() < 1e-12, "counter-clockwise half turn, got {sweep}");
+        let (path, _) = plan(
+            &cfg,
+            Vector2::new(5.0, 0.0),
+            0.15,
+            p,
+            p,
+            Vector2::new(0.2, 0.0),
+            0.0,
+        )
+        .unwrap();
+        let Path::Arc { sweep, .. } = path else {
+            panic!()
+        };
+        assert!(
+            (sweep - PI).abs() < 1e-12,
+            "counter-clockwise half turn, got {sweep}"
+        );
         // halfway along the arc the follower is to the right (−y) of the obstacle
         let (w, _) = path.at(0.5, 1.0);
         assert!(w.y < -0.9);
@@ -466,10 +556,16 @@ mod tests {
     fn half_square_goes_around_and_returns() {
         for side in [Side::Right, Side::Left] {
             let (clear, jump, lateral, h_end) = drive_through(PlannerKind::Halfsquare, side);
-            assert!(-side.sign() * lateral > 0.8, "{side:?} passes on its side: {lateral}");
+            assert!(
+                -side.sign() * lateral > 0.8,
+                "{side:?} passes on its side: {lateral}"
+            );
             assert!(clear > 0.5, "clearance {clear}");
             assert!(jump < 0.03, "Ḣ jumped by {jump}");
-            assert!(h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3, "back in slot: {h_end:?}");
+            assert!(
+                h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3,
+                "back in slot: {h_end:?}"
+            );
         }
     }
 
@@ -478,8 +574,19 @@ mod tests {
         let cfg = config(PlannerKind::Halfsquare, Side::Right);
         // obstacle 0.9 m to the right of the follower, level with it
         let p = Vector2::new(5.0, 0.9);
-        let (path, _) = plan(&cfg, Vector2::new(5.0, 0.0), 0.15, p, p, Vector2::new(0.2, 0.0)).unwrap();
-        let Path::Sides { corners, .. } = path else { panic!() };
+        let (path, _) = plan(
+            &cfg,
+            Vector2::new(5.0, 0.0),
+            0.15,
+            p,
+            p,
+            Vector2::new(0.2, 0.0),
+            0.0,
+        )
+        .unwrap();
+        let Path::Sides { corners, .. } = path else {
+            panic!()
+        };
         assert!(
             corners.iter().all(|c| c.y >= 0.9 - 1e-12) && corners[2].x > 5.8,
             "stays left of the obstacle and passes it: {corners:?}"

@@ -12,7 +12,7 @@ use ipc_types::{Command, VirtualState};
 pub fn run(
     s: &Scenario,
     run_id: u64,
-    recorder: &mut Recorder,
+    recorder: &mut Recorder<'_>,
     progress_every: u64,
     progress: &mut dyn FnMut(u64, u64),
 ) -> std::io::Result<()> {

@@ -80,10 +80,7 @@ impl RobotParams {
 
     /// Wheel speeds from body velocities: η = ((v + bω)/r, (v − bω)/r).
     pub fn wheel_speeds(&self, v: f64, omega: f64) -> Vector2<f64> {
-        Vector2::new(
-            (v + self.b * omega) / self.r,
-            (v - self.b * omega) / self.r,
-        )
+        Vector2::new((v + self.b * omega) / self.r, (v - self.b * omega) / self.r)
     }
 
     /// Kinetic energy ½ ηᵀ M̄ η (the Lagrangian the model is derived from).
@@ -113,10 +110,7 @@ impl Pose {
 
     /// The controlled point P = (x + d cos θ, y + d sin θ).
     pub fn point_p(&self, d: f64) -> Vector2<f64> {
-        Vector2::new(
-            self.x + d * self.theta.cos(),
-            self.y + d * self.theta.sin(),
-        )
+        Vector2::new(self.x + d * self.theta.cos(), self.y + d * self.theta.sin())
     }
 
     /// The pose whose point P is `p` with heading `theta`.
@@ -249,7 +243,9 @@ mod tests {
         assert_eq!(m[(0, 1)], m[(1, 0)]);
         assert!((p.coriolis_coefficient() - 4.6875e-4).abs() < 1e-15);
         // worked by hand: I = 1.5625 + 3·0.0025 + 2·0.01·0.01 + 2·0.00025 = 1.5707
-        assert!((p.inertia() - 1.5707).abs() < 1e-12);
+        #[allow(clippy::approx_constant)] // the sum happens to be close to π/2
+        let expected = 1.5707;
+        assert!((p.inertia() - expected).abs() < 1e-12);
     }
 
     #[test]
@@ -290,9 +286,13 @@ mod tests {
         let plant = Plant::new(RobotParams::PAPER, 4, 35.0);
         let mut s = BodyState::default();
         for k in 0..200 {
-            plant.advance(&mut s, Vector2::new(1.0, -1.0), k as f64 * 0.01, 0.01, |_| {
-                Vector2::zeros()
-            });
+            plant.advance(
+                &mut s,
+                Vector2::new(1.0, -1.0),
+                k as f64 * 0.01,
+                0.01,
+                |_| Vector2::zeros(),
+            );
             assert!(s.eta.x.abs() <= 35.0 && s.eta.y.abs() <= 35.0);
         }
         assert_eq!(s.eta.x, 35.0);

@@ -111,7 +111,7 @@ pub struct Metrics {
 }
 
 /// Accumulates metrics and, optionally, writes `trajectory.csv`.
-pub struct Recorder {
+pub struct Recorder<'w> {
     dt: f64,
     d: f64,
     obstacles: Vec<(Vector2<f64>, f64)>,
@@ -124,13 +124,13 @@ pub struct Recorder {
     last_virtuals: Vec<VirtualState>,
     min_robot_distance: Option<f64>,
     ticks: u64,
-    csv: Option<Box<dyn Write>>,
+    csv: Option<Box<dyn Write + 'w>>,
     line: String,
 }
 
-impl Recorder {
+impl<'w> Recorder<'w> {
     /// A recorder for scenario `s`; with `csv`, it writes `trajectory.csv` there.
-    pub fn new(s: &Scenario, csv: Option<Box<dyn Write>>) -> std::io::Result<Self> {
+    pub fn new(s: &Scenario, csv: Option<Box<dyn Write + 'w>>) -> std::io::Result<Self> {
         let n = s.followers.len();
         let mut rec = Self {
             dt: s.dt,
@@ -175,7 +175,8 @@ impl Recorder {
         for (i, a) in frame.states.iter().enumerate() {
             for b in &frame.states[i + 1..] {
                 let dist = (a.x - b.x).hypot(a.y - b.y);
-                self.min_robot_distance = Some(self.min_robot_distance.map_or(dist, |m| m.min(dist)));
+                self.min_robot_distance =
+                    Some(self.min_robot_distance.map_or(dist, |m| m.min(dist)));
             }
         }
         if self.csv.is_some() {
@@ -192,7 +193,15 @@ impl Recorder {
                     omega_r: v.omega_r,
                     omega_l: v.omega_l,
                 };
-                self.row(frame.tick, t, &v.robot.name(), &s, v.tau_r, v.tau_l, &v.diag)?;
+                self.row(
+                    frame.tick,
+                    t,
+                    &v.robot.name(),
+                    &s,
+                    v.tau_r,
+                    v.tau_l,
+                    &v.diag,
+                )?;
             }
             for (s, c) in frame.states.iter().zip(frame.commands).skip(1) {
                 self.row(frame.tick, t, &s.robot.name(), s, c.tau_r, c.tau_l, &c.diag)?;

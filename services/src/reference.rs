@@ -51,7 +51,10 @@ impl Reference {
                 wy,
                 center,
             } => (
-                Vector2::new(center[0] + ax * (wx * t).sin(), center[1] + ay * (wy * t).sin()),
+                Vector2::new(
+                    center[0] + ax * (wx * t).sin(),
+                    center[1] + ay * (wy * t).sin(),
+                ),
                 Vector2::new(ax * wx * (wx * t).cos(), ay * wy * (wy * t).cos()),
             ),
             Reference::Waypoints { points, speed } => waypoint_at(points, *speed, t),

@@ -163,6 +163,7 @@ pub struct PlannerTiming {
     pub blend_out: f64,
     pub min_speed: f64,
     pub margin: f64,
+    pub turn_filter: f64,
 }
 
 impl Default for PlannerTiming {
@@ -172,6 +173,7 @@ impl Default for PlannerTiming {
             blend_out: 2.0,
             min_speed: 0.05,
             margin: 0.1,
+            turn_filter: 1.0,
         }
     }
 }
@@ -202,6 +204,9 @@ pub struct Scenario {
     pub at_rest: bool,
     #[serde(default)]
     pub robot: RobotParams,
+    /// Discretisation of eq 2's K_d ė: "resolved" (default) or "backward-difference".
+    #[serde(default)]
+    pub ctc_derivative: crate::control::ctc::DerivativeForm,
     #[serde(default = "default_sbc")]
     pub sbc: SbcGains,
     pub reference: Reference,
@@ -253,9 +258,15 @@ struct Checker {
 impl Checker {
     fn check(&mut self, path: &[Seg], value: f64, ok: bool, expect: &str) {
         let message = if !value.is_finite() {
-            format!("`{}` must be a finite number, got {value}", path_string(path))
+            format!(
+                "`{}` must be a finite number, got {value}",
+                path_string(path)
+            )
         } else if !ok {
-            format!("`{}` = {value} is out of range: {expect}", path_string(path))
+            format!(
+                "`{}` = {value} is out of range: {expect}",
+                path_string(path)
+            )
         } else {
             return;
         };
@@ -440,6 +451,7 @@ impl Scenario {
         c.positive(&[k("planner"), k("blend_out")], t.blend_out);
         c.positive(&[k("planner"), k("min_speed")], t.min_speed);
         c.non_negative(&[k("planner"), k("margin")], t.margin);
+        c.positive(&[k("planner"), k("turn_filter")], t.turn_filter);
         c.problems
     }
 
@@ -525,7 +537,7 @@ impl Scenario {
 
     /// The side follower `i` (0-based) passes obstacles on.
     pub fn follower_side(&self, i: usize) -> Side {
-        self.followers[i].side.unwrap_or(if i % 2 == 0 {
+        self.followers[i].side.unwrap_or(if i.is_multiple_of(2) {
             Side::Right
         } else {
             Side::Left
@@ -769,10 +781,16 @@ kr = 0.4
     fn out_of_range_number_names_key_and_line() {
         let text = MINIMAL.replace("dt = 0.01", "dt = -0.01");
         let e = err(&text);
-        assert!(e.starts_with("configs/x.toml:2:") && e.contains("`dt`"), "{e}");
+        assert!(
+            e.starts_with("configs/x.toml:2:") && e.contains("`dt`"),
+            "{e}"
+        );
         let text = MINIMAL.replace("kr = 0.4", "kr = 0.4\ndob = true\nobserver_gain = 500.0");
         let e = err(&text);
-        assert!(e.contains("followers[0].observer_gain") && e.contains(":26:"), "{e}");
+        assert!(
+            e.contains("followers[0].observer_gain") && e.contains(":26:"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -12,6 +12,18 @@ pub struct CtcGains {
     pub ki: f64,
 }
 
+/// How the derivative term K_d ė of eq 2 is discretised.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DerivativeForm {
+    /// ė = η̇_r − η̇ with η̇ the commanded acceleration, solved for in closed form (DESIGN §1).
+    #[default]
+    Resolved,
+    /// ė as a backward difference of e over one tick: the literal discretisation of eq 2, kept
+    /// to show that it is unstable under a 10 ms zero-order hold once K_d > 1 − K_p·dt/2.
+    BackwardDifference,
+}
+
 /// What the wheel loop carries from one tick to the next.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct CtcState {
@@ -19,7 +31,9 @@ pub struct CtcState {
     pub eta_ref_prev: Vector2<f64>,
     /// ∫e dt as a running sum e_k·dt (including the current tick).
     pub integral: Vector2<f64>,
-    /// False until the first tick: then η̇_r = 0.
+    /// e of the previous tick, for [`DerivativeForm::BackwardDifference`].
+    pub e_prev: Vector2<f64>,
+    /// False until the first tick: then η̇_r = 0 (and ė = 0).
     pub started: bool,
 }
 
@@ -31,6 +45,7 @@ pub struct CtcState {
 pub fn torque(
     state: &mut CtcState,
     gains: &CtcGains,
+    form: DerivativeForm,
     mass_matrix: &Matrix2<f64>,
     coriolis: &Matrix2<f64>,
     eta_ref: Vector2<f64>,
@@ -45,10 +60,23 @@ pub fn torque(
     };
     let e = eta_ref - eta;
     state.integral += e * dt;
+    let accel = match form {
+        DerivativeForm::Resolved => {
+            ((gains.kr + gains.kd) * eta_ref_dot + gains.kp * e + gains.ki * state.integral)
+                / (1.0 + gains.kd)
+        }
+        DerivativeForm::BackwardDifference => {
+            let e_dot = if state.started {
+                (e - state.e_prev) / dt
+            } else {
+                Vector2::zeros()
+            };
+            gains.kr * eta_ref_dot + gains.kp * e + gains.ki * state.integral + gains.kd * e_dot
+        }
+    };
     state.eta_ref_prev = eta_ref;
+    state.e_prev = e;
     state.started = true;
-    let accel = ((gains.kr + gains.kd) * eta_ref_dot + gains.kp * e + gains.ki * state.integral)
-        / (1.0 + gains.kd);
     mass_matrix * accel + coriolis * eta - tau_es
 }
 
@@ -70,6 +98,7 @@ mod tests {
         let tau = torque(
             &mut s,
             &gains,
+            DerivativeForm::Resolved,
             &Matrix2::identity(),
             &Matrix2::zeros(),
             Vector2::new(1.0, -2.0),
@@ -82,6 +111,7 @@ mod tests {
         let tau = torque(
             &mut s,
             &gains,
+            DerivativeForm::Resolved,
             &Matrix2::identity(),
             &Matrix2::zeros(),
             Vector2::new(1.01, -2.0),
@@ -91,5 +121,39 @@ mod tests {
         );
         // accel_R = (1.5·1 + 10·1 + 100·0.02)/2 = 6.75, minus τ_es 0.5
         assert!((tau.x - 6.25).abs() < 1e-9, "{}", tau.x);
+    }
+
+    /// The wheel loop alone (M̄ = I, V̄ = 0, ZOH over dt, plant η̇ = τ) with the follower's
+    /// circle gains: the resolved form settles, the backward difference diverges.
+    #[test]
+    fn backward_difference_is_unstable_with_kd_above_one() {
+        let gains = CtcGains {
+            kr: 0.4,
+            kp: 80.0,
+            kd: 1.1,
+            ki: 100.0,
+        };
+        let run = |form| {
+            let mut s = CtcState::default();
+            let mut eta = Vector2::zeros();
+            for _ in 0..1000 {
+                let tau = torque(
+                    &mut s,
+                    &gains,
+                    form,
+                    &Matrix2::identity(),
+                    &Matrix2::zeros(),
+                    Vector2::new(1.0, 1.0),
+                    eta,
+                    Vector2::zeros(),
+                    0.01,
+                );
+                eta += 0.01 * tau;
+            }
+            (Vector2::new(1.0, 1.0) - eta).norm()
+        };
+        assert!(run(DerivativeForm::Resolved) < 1e-3);
+        // roots of z² − (1 − K_p·dt − K_d) z − K_d multiply to −K_d, so one has |z| ≥ √1.1
+        assert!(run(DerivativeForm::BackwardDifference) > 1e6);
     }
 }

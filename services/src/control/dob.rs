@@ -52,8 +52,10 @@ mod tests {
         let plant = Plant::new(params, 4, 1e9);
         let m = params.mass_matrix();
         let tau_d = Vector2::new(0.05, -0.02);
-        let mut body = BodyState::default();
-        body.eta = Vector2::new(3.0, 1.0);
+        let mut body = BodyState {
+            eta: Vector2::new(3.0, 1.0),
+            ..Default::default()
+        };
         let mut dob = DobState::default();
         let (gain, dt) = (50.0, 0.01);
         let mut est = Vector2::zeros();

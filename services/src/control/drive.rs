@@ -3,7 +3,7 @@
 //! (eqs 3–4) → wheel torques τ. The leader, each virtual robot and each follower call this
 //! one function; only the kinematic law above it differs.
 
-use super::ctc::{self, CtcGains, CtcState};
+use super::ctc::{self, CtcGains, CtcState, DerivativeForm};
 use super::dob::{self, DobState};
 use crate::model::RobotParams;
 use nalgebra::Vector2;
@@ -14,6 +14,7 @@ use serde::{Deserialize, Serialize};
 pub struct DriveConfig {
     pub params: RobotParams,
     pub gains: CtcGains,
+    pub derivative: DerivativeForm,
     /// Saturation of η_r (rad/s).
     pub wheel_limit: f64,
     /// Observer gain c_o when the observer is on.
@@ -59,6 +60,7 @@ pub fn step(
     let tau = ctc::torque(
         &mut state.ctc,
         &config.gains,
+        config.derivative,
         &m,
         &coriolis,
         eta_ref,

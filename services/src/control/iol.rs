@@ -53,7 +53,14 @@ mod tests {
         let (v, w) = track(0.0, 0.05, 120.0, p, p, Vector2::new(0.2, 0.0));
         assert_eq!((v, w), (0.2, 0.0));
         // 1 cm to the left of P at θ = 0 with k = 10: u = (0, 0.1) → ω = 0.1/0.05 = 2
-        let (v, w) = track(0.0, 0.05, 10.0, p, p + Vector2::new(0.0, 0.01), Vector2::zeros());
+        let (v, w) = track(
+            0.0,
+            0.05,
+            10.0,
+            p,
+            p + Vector2::new(0.0, 0.01),
+            Vector2::zeros(),
+        );
         assert!(v.abs() < 1e-15 && (w - 2.0).abs() < 1e-12);
     }
 }

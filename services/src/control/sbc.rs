@@ -83,7 +83,12 @@ mod tests {
         let robot = Pose::from_point_p(slot_point(&leader, slot), -1.0, 0.05);
         let m = measure(&leader, &robot, 0.05);
         assert!((m.l - slot.l).abs() < 1e-12);
-        assert!((m.phi - slot.phi).abs() < 1e-12, "{} vs {}", m.phi, slot.phi);
+        assert!(
+            (m.phi - slot.phi).abs() < 1e-12,
+            "{} vs {}",
+            m.phi,
+            slot.phi
+        );
     }
 
     #[test]
@@ -104,7 +109,10 @@ mod tests {
     fn closed_form_matches_eq10_numeric_inverse() {
         let d = 0.05;
         let gains = SbcGains { k1: 5.0, k2: 5.0 };
-        let target = Separation { l: 0.7745, phi: 2.356 };
+        let target = Separation {
+            l: 0.7745,
+            phi: 2.356,
+        };
         let leader = Pose {
             x: 0.3,
             y: -0.2,

@@ -49,13 +49,7 @@ impl Follower {
     }
 
     /// Tick k: torque from its own state, its virtual robot's state and its scan at t_k.
-    pub fn step(
-        &mut self,
-        tick: u64,
-        own: &RobotState,
-        rv: &VirtualState,
-        scan: &Scan,
-    ) -> Command {
+    pub fn step(&mut self, tick: u64, own: &RobotState, rv: &VirtualState, scan: &Scan) -> Command {
         let t = tick as f64 * self.drive.dt;
         let params = &self.drive.params;
         let d = params.d;
@@ -76,18 +70,12 @@ impl Follower {
             p,
             p_v,
             p_v_dot,
+            omega_v,
             scan.hits(),
         );
         let p_ref = p_v + offset.h;
         // eq 12
-        let (v, omega) = iol::track(
-            body.pose.theta,
-            d,
-            self.k,
-            p,
-            p_ref,
-            p_v_dot + offset.h_dot,
-        );
+        let (v, omega) = iol::track(body.pose.theta, d, self.k, p, p_ref, p_v_dot + offset.h_dot);
         let out = drive::step(&self.drive, &mut self.state.drive, v, omega, body.eta);
         Command {
             header: Header::new(self.run_id, tick),

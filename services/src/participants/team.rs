@@ -26,6 +26,7 @@ fn drive_config(s: &Scenario, gains: CtcGains, dob: bool, observer_gain: f64) ->
     DriveConfig {
         params: s.robot,
         gains,
+        derivative: s.ctc_derivative,
         wheel_limit: s.wheel_limit,
         observer: dob.then_some(observer_gain),
         dt: s.dt,
@@ -147,6 +148,8 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
                 blend_out: s.planner.blend_out,
                 min_speed: s.planner.min_speed,
                 margin: s.planner.margin,
+                turn_filter: s.planner.turn_filter,
+                dt: s.dt,
             };
             Follower::new(
                 run_id,

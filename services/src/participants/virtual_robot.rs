@@ -77,13 +77,10 @@ impl VirtualRobot {
         let p_ref = sbc::slot_point(&leader_body.pose, self.slot);
         let header = Header::new(self.run_id, tick);
         let own = robot_state(header, self.id, &body);
-        self.plant.advance(
-            &mut self.state.body,
-            out.tau,
-            tick as f64 * dt,
-            dt,
-            |_| Vector2::zeros(),
-        );
+        self.plant
+            .advance(&mut self.state.body, out.tau, tick as f64 * dt, dt, |_| {
+                Vector2::zeros()
+            });
         VirtualState {
             header,
             robot: self.id,

@@ -94,7 +94,9 @@ impl World {
                     .unwrap_or_else(Vector2::zeros);
                 match (&self.disturbance, self.disturbed[i]) {
                     (Some(d), true) => self.plant.advance(body, tau, t0, self.dt, |t| d.at(t)),
-                    _ => self.plant.advance(body, tau, t0, self.dt, |_| Vector2::zeros()),
+                    _ => self
+                        .plant
+                        .advance(body, tau, t0, self.dt, |_| Vector2::zeros()),
                 }
             }
         }
