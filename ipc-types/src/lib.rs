@@ -211,17 +211,37 @@ pub struct Command {
     pub diag: Diagnostics,
 }
 
-/// A participant's acknowledgement that it has finished tick k.
+/// The tick of an [`Ack`] that says "my ports are open, start the run".
+pub const READY: u64 = u64::MAX;
+
+/// A participant's acknowledgement that it has finished tick k (or is [`READY`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("formation.v1.Ack")]
 pub struct Ack {
     pub header: Header,
-    /// Index of the participant in the run's participant list.
+    /// Index of the participant in the run's list of those that ack (`docs/ipc.md`).
     pub participant: u32,
-    pub _pad: u32,
+    /// Messages this participant rejected so far (another run, or a tick already past).
+    pub rejected: u32,
     /// Nanoseconds spent in `step`.
     pub compute_ns: u64,
     /// Nanoseconds spent waiting for this tick's inputs.
     pub wait_ns: u64,
 }
+
+/// Every message starts with a [`Header`].
+pub trait Stamped: Copy {
+    fn header(&self) -> &Header;
+}
+
+macro_rules! stamped {
+    ($($t:ty),*) => {$(
+        impl Stamped for $t {
+            fn header(&self) -> &Header {
+                &self.header
+            }
+        }
+    )*};
+}
+stamped!(Tick, RobotState, VirtualState, Scan, Command, Ack);

@@ -30,3 +30,9 @@ pub fn command(run: &str, robot: &str) -> String {
 pub fn ack(run: &str) -> String {
     format!("formation/{run}/ack")
 }
+
+/// The wake-up event of one participant (`world`, `RL`, `RV1`, `RF1`, `recorder`, `clock`):
+/// whoever publishes something that participant waits for notifies this event after sending.
+pub fn wake(run: &str, participant: &str) -> String {
+    format!("formation/{run}/wake/{participant}")
+}

@@ -1,21 +1,36 @@
 //! `formation`: run the paper's scenarios in one process or as one process per robot, and
 //! report them against the paper.
 
+mod clean;
+mod distributed;
+mod ps;
 mod results;
 mod run;
+mod supervisor;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// Leader-follower formation simulator (CTC + virtual structure + obstacle avoidance).
 ///
 /// Scenarios are TOML files; a bare name like `circle` is looked up in ./configs.
+/// Every robot runs as its own process (clock, world, leader, virtual, follower) over
+/// iceoryx2, unless `--mode inproc`.
 /// Examples:
-///   formation run eight --mode inproc --out runs/eight
-///   formation results
+///   formation run                          the eight, distributed, into runs/eight
+///   formation run obstacles --realtime     paced to 10 ms per tick
+///   formation run circle --mode inproc --followers 8
+///   formation ps                           live runs and their participants
+///   formation results                      writes docs/results.md
 #[derive(Parser)]
 #[command(name = "formation", version, verbatim_doc_comment)]
 struct Cli {
+    /// Folder for the runs' live files (iceoryx2 resources, pids, status)
+    /// [default: $FORMATION_RUNTIME_DIR or /tmp/formation]
+    #[arg(long, global = true)]
+    runtime_dir: Option<std::path::PathBuf>,
     #[command(subcommand)]
     command: Command,
 }
@@ -26,14 +41,36 @@ enum Command {
     Run(run::RunArgs),
     /// Run every paper scenario in process and write docs/results.md (ours beside the paper's).
     Results(results::ResultsArgs),
+    /// List the live runs and their participants.
+    Ps(ps::PsArgs),
+    /// Remove what dead runs left behind (iceoryx2 files, run folders).
+    Clean(clean::CleanArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let runtime_dir = cli
+        .runtime_dir
+        .unwrap_or_else(services::runtime::run_dir::runtime_dir);
+    // Ctrl-C and SIGTERM set this flag; the run loop sees it, stops the participants
+    // SIGINT → SIGTERM → SIGKILL and removes the run's files
+    let stop = Arc::new(AtomicBool::new(false));
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
+            eprintln!("formation: error: cannot catch signal {signal}: {e}");
+            return ExitCode::FAILURE;
+        }
+    }
     let result = match cli.command {
-        Command::Run(args) => run::main(args),
+        Command::Run(args) => run::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Results(args) => results::main(args),
+        Command::Ps(args) => ps::main(args, &runtime_dir),
+        Command::Clean(args) => clean::main(args, &runtime_dir),
     };
+    if stop.load(Ordering::Relaxed) {
+        eprintln!("formation: interrupted; every participant stopped and the run's files removed");
+        return ExitCode::from(130);
+    }
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

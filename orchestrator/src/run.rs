@@ -1,6 +1,6 @@
 //! `formation run`: one scenario, one run folder.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use services::record::{Metrics, Recorder};
@@ -8,11 +8,15 @@ use services::scenario::{self, Scenario};
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::time::Instant;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Mode {
+    /// Every participant its own process, exchanging state over iceoryx2 in lockstep ticks.
+    Distributed,
     /// Every participant in this process, no IPC.
     Inproc,
 }
@@ -24,8 +28,15 @@ pub struct RunArgs {
     #[arg(default_value = "eight")]
     pub scenario: String,
     /// How to run the participants.
-    #[arg(long, value_enum, default_value_t = Mode::Inproc)]
+    #[arg(long, value_enum, default_value_t = Mode::Distributed)]
     pub mode: Mode,
+    /// Pace ticks to the wall clock (10 ms per tick); `--realtime 10` runs ten times faster
+    /// than real time. Without it ticks run as fast as the chain allows. Distributed only.
+    #[arg(long, num_args = 0..=1, default_missing_value = "1", value_name = "SPEEDUP")]
+    pub realtime: Option<f64>,
+    /// Seconds a participant waits for a silent peer before the run fails.
+    #[arg(long, default_value_t = 30)]
+    pub give_up: u64,
     /// Run folder for summary.json and trajectory.csv [default: runs/<scenario>]
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -51,6 +62,9 @@ pub struct Summary {
     pub wall_time_s: f64,
     #[serde(flatten)]
     pub metrics: Metrics,
+    /// Distributed runs: the run id, tick timing and rejected messages.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub runtime: Option<crate::distributed::Outcome>,
 }
 
 /// Loads a scenario by name or path and applies the command-line overrides.
@@ -80,15 +94,36 @@ pub fn run_inproc(s: &Scenario, out: Option<&Path>) -> Result<(Metrics, f64)> {
     Ok((metrics, start.elapsed().as_secs_f64()))
 }
 
-pub fn main(args: RunArgs) -> Result<()> {
+pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
     let (s, path) = load(&args.scenario, args.followers)?;
+    if let Some(speedup) = args.realtime {
+        if !(speedup.is_finite() && speedup > 0.0) {
+            bail!("--realtime {speedup}: the speed-up must be a positive number");
+        }
+        if args.mode == Mode::Inproc {
+            bail!("--realtime paces the distributed clock; it does not apply to --mode inproc");
+        }
+    }
     let out = args
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let (metrics, wall) = match args.mode {
-        Mode::Inproc => run_inproc(&s, Some(&out))?,
+    let (metrics, wall, runtime) = match args.mode {
+        Mode::Inproc => {
+            let (m, wall) = run_inproc(&s, Some(&out))?;
+            (m, wall, None)
+        }
+        Mode::Distributed => {
+            let options = crate::distributed::Options {
+                runtime_dir: runtime_dir.to_path_buf(),
+                realtime: args.realtime,
+                give_up_s: args.give_up,
+            };
+            let start = Instant::now();
+            let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;
+            (m, start.elapsed().as_secs_f64(), Some(outcome))
+        }
     };
     let summary = Summary {
         scenario: s.name.clone(),
@@ -101,6 +136,7 @@ pub fn main(args: RunArgs) -> Result<()> {
         followers: s.followers.len(),
         wall_time_s: wall,
         metrics,
+        runtime,
     };
     let summary_path = out.join("summary.json");
     std::fs::write(
@@ -120,6 +156,23 @@ fn print_table(s: &Summary) {
         "{} ({:?}, {} ticks of {} s, {:.3} s wall)",
         s.scenario, s.mode, s.ticks, s.dt, s.wall_time_s
     );
+    if let Some(r) = &s.runtime {
+        let c = &r.clock;
+        println!(
+            "run {}: tick latency p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs{}",
+            r.run,
+            c.tick_latency.p50_ns as f64 / 1e3,
+            c.tick_latency.p99_ns as f64 / 1e3,
+            c.tick_latency.max_ns as f64 / 1e3,
+            c.lateness.map_or(String::new(), |l| format!(
+                "; lateness p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs; {} deadline misses",
+                l.p50_ns as f64 / 1e3,
+                l.p99_ns as f64 / 1e3,
+                l.max_ns as f64 / 1e3,
+                c.deadline_misses
+            ))
+        );
+    }
     println!(
         "{:<6} {:>11} {:>11} {:>11} {:>11} {:>9} {:>9}",
         "robot", "mse_ex", "mse_ey", "mse_ewr", "mse_ewl", "max|ω|", "clear"

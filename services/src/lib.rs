@@ -19,4 +19,5 @@ pub mod model;
 pub mod participants;
 pub mod record;
 pub mod reference;
+pub mod runtime;
 pub mod scenario;

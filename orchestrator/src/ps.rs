@@ -1,0 +1,130 @@
+//! `formation ps`: the live runs, each participant's role, robot, pid and last acked tick.
+
+use crate::distributed::RunInfo;
+use anyhow::Result;
+use clap::Args;
+use serde::Serialize;
+use services::runtime::run_dir::{list_runs, RunDir};
+use std::path::Path;
+
+#[derive(Args, Debug)]
+pub struct PsArgs {
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also list dead runs that `formation clean` would remove.
+    #[arg(long, short)]
+    pub all: bool,
+}
+
+#[derive(Debug, Serialize)]
+pub struct RunRow {
+    pub run: String,
+    pub scenario: Option<String>,
+    pub pid: Option<u32>,
+    pub alive: bool,
+    pub tick: Option<u64>,
+    pub ticks: Option<u64>,
+    pub participants: Vec<ParticipantRow>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ParticipantRow {
+    pub name: String,
+    pub role: String,
+    pub robot: Option<String>,
+    pub pid: u32,
+    pub alive: bool,
+    pub tick: Option<u64>,
+}
+
+/// Whether `pid` is a live process whose program is `program`.
+pub fn alive(pid: u32, program: &str) -> bool {
+    std::fs::read_to_string(format!("/proc/{pid}/comm"))
+        .map(|comm| comm.trim() == program)
+        .unwrap_or(false)
+}
+
+/// What is known of one run folder.
+pub fn inspect(dir: &RunDir) -> RunRow {
+    let info: Option<RunInfo> = std::fs::read_to_string(dir.run_file())
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let status: Option<serde_json::Value> = std::fs::read_to_string(dir.status_file())
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let tick_of = |name: &str| {
+        status
+            .as_ref()
+            .and_then(|s| s["participants"][name].as_u64())
+    };
+    let participants = info
+        .as_ref()
+        .map(|i| {
+            i.participants
+                .iter()
+                .map(|p| ParticipantRow {
+                    name: p.name.clone(),
+                    role: p.program.clone(),
+                    robot: p.robot.clone(),
+                    pid: p.pid,
+                    alive: alive(p.pid, &p.program),
+                    tick: tick_of(&p.name),
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    RunRow {
+        run: dir.run.clone(),
+        scenario: info.as_ref().map(|i| i.scenario.clone()),
+        pid: info.as_ref().map(|i| i.pid),
+        alive: info.as_ref().is_some_and(|i| alive(i.pid, "formation")),
+        tick: status.as_ref().and_then(|s| s["tick"].as_u64()),
+        ticks: status.as_ref().and_then(|s| s["ticks"].as_u64()),
+        participants,
+    }
+}
+
+pub fn main(args: PsArgs, runtime_dir: &Path) -> Result<()> {
+    let rows: Vec<RunRow> = list_runs(runtime_dir)
+        .iter()
+        .map(inspect)
+        .filter(|r| args.all || r.alive)
+        .collect();
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&rows)?);
+        return Ok(());
+    }
+    if rows.is_empty() {
+        println!("no live runs in {}", runtime_dir.display());
+        return Ok(());
+    }
+    let opt = |t: Option<u64>| t.map_or("-".to_string(), |t| t.to_string());
+    for r in &rows {
+        println!(
+            "run {}  {}  pid {}  {}  tick {}/{}",
+            r.run,
+            r.scenario.as_deref().unwrap_or("?"),
+            opt(r.pid.map(u64::from)),
+            if r.alive { "live" } else { "dead" },
+            opt(r.tick),
+            opt(r.ticks)
+        );
+        println!(
+            "  {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
+            "name", "role", "robot", "pid", "alive", "tick"
+        );
+        for p in &r.participants {
+            println!(
+                "  {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
+                p.name,
+                p.role,
+                p.robot.as_deref().unwrap_or("-"),
+                p.pid,
+                if p.alive { "yes" } else { "no" },
+                opt(p.tick)
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,162 @@
+//! Starts participant processes and makes sure none outlives the run: each child gets its own
+//! process group and a parent-death signal (SIGKILL), and [`Supervisor::shutdown`] stops them
+//! SIGINT → SIGTERM → SIGKILL with grace periods.
+
+use anyhow::{bail, Context, Result};
+use nix::sys::signal::{killpg, Signal};
+use nix::unistd::Pid;
+use services::runtime::Role;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+/// Grace period after SIGINT, then after SIGTERM, before SIGKILL.
+pub const GRACE: Duration = Duration::from_millis(1500);
+
+/// Where the participant programs are: `$FORMATION_BIN_DIR`, or beside this executable.
+pub fn bin_dir() -> Result<PathBuf> {
+    if let Some(d) = std::env::var_os("FORMATION_BIN_DIR") {
+        return Ok(PathBuf::from(d));
+    }
+    let exe = std::env::current_exe().context("locating the formation executable")?;
+    Ok(exe
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from(".")))
+}
+
+/// A running participant.
+pub struct Participant {
+    pub role: Role,
+    pub child: Child,
+    pub exited: Option<ExitStatus>,
+}
+
+impl Participant {
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+}
+
+#[derive(Default)]
+pub struct Supervisor {
+    pub children: Vec<Participant>,
+}
+
+impl Supervisor {
+    /// Starts `program args…` for `role`, in its own process group, killed if we die.
+    pub fn spawn(
+        &mut self,
+        role: Role,
+        program: &Path,
+        args: &[String],
+        stdout: Stdio,
+    ) -> Result<&mut Participant> {
+        if !program.is_file() {
+            bail!(
+                "cannot find the `{}` program at {}: build the whole workspace (`cargo build`) \
+                 or point FORMATION_BIN_DIR at the folder that holds it",
+                program
+                    .file_name()
+                    .map(|f| f.to_string_lossy())
+                    .unwrap_or_default(),
+                program.display()
+            );
+        }
+        let parent = nix::unistd::getpid();
+        let mut cmd = Command::new(program);
+        cmd.args(args)
+            .stdin(Stdio::null())
+            .stdout(stdout)
+            .process_group(0);
+        // SAFETY: only async-signal-safe calls between fork and exec
+        unsafe {
+            cmd.pre_exec(move || {
+                nix::sys::prctl::set_pdeathsig(Signal::SIGKILL).map_err(std::io::Error::from)?;
+                if nix::unistd::getppid() != parent {
+                    // the orchestrator died before prctl took effect
+                    nix::libc::_exit(1);
+                }
+                Ok(())
+            });
+        }
+        let child = cmd
+            .spawn()
+            .with_context(|| format!("starting {} ({})", role.name(), program.display()))?;
+        self.children.push(Participant {
+            role,
+            child,
+            exited: None,
+        });
+        let last = self.children.len() - 1;
+        Ok(&mut self.children[last])
+    }
+
+    /// Reaps children that have exited; an error names one that failed.
+    pub fn check(&mut self) -> Result<()> {
+        for p in &mut self.children {
+            if p.exited.is_none() {
+                if let Some(status) = p.child.try_wait()? {
+                    p.exited = Some(status);
+                    if !status.success() {
+                        bail!("{} (pid {}) exited with {status}", p.role.name(), p.pid());
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn all_exited(&mut self) -> bool {
+        for p in &mut self.children {
+            if p.exited.is_none() {
+                if let Ok(Some(status)) = p.child.try_wait() {
+                    p.exited = Some(status);
+                }
+            }
+        }
+        self.children.iter().all(|p| p.exited.is_some())
+    }
+
+    /// Waits up to `timeout` for every child to exit by itself.
+    pub fn wait_all(&mut self, timeout: Duration) -> bool {
+        let end = Instant::now() + timeout;
+        while Instant::now() < end {
+            if self.all_exited() {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        self.all_exited()
+    }
+
+    fn signal_all(&mut self, signal: Signal) {
+        for p in &self.children {
+            if p.exited.is_none() {
+                let _ = killpg(Pid::from_raw(p.pid() as i32), signal);
+            }
+        }
+    }
+
+    /// Stops every child still running: SIGINT, then SIGTERM, then SIGKILL.
+    pub fn shutdown(&mut self) {
+        for signal in [Signal::SIGINT, Signal::SIGTERM] {
+            if self.all_exited() {
+                return;
+            }
+            self.signal_all(signal);
+            if self.wait_all(GRACE) {
+                return;
+            }
+        }
+        self.signal_all(Signal::SIGKILL);
+        self.wait_all(GRACE);
+    }
+}
+
+impl Drop for Supervisor {
+    fn drop(&mut self) {
+        self.shutdown();
+    }
+}

@@ -1,0 +1,179 @@
+//! The clock process: publishes Tick{k}, waits for every participant's Ack{k}, and in real-time
+//! mode paces ticks to the wall clock. Writes clock.json (tick timing) at the end.
+
+use clap::Parser;
+use hdrhistogram::Histogram;
+use ipc_types::{names, Ack, Header, Tick, READY};
+use services::participants::Clock;
+use services::runtime::report::{ClockReport, ParticipantReport, Percentiles};
+use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
+use std::cell::Cell;
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+#[derive(Parser)]
+#[command(about = "formation clock: the lockstep tick of a run (started by `formation run`)")]
+struct Args {
+    #[command(flatten)]
+    common: ParticipantArgs,
+    /// Pace ticks to the wall clock, this many times faster than real time (1 = real time).
+    #[arg(long)]
+    realtime: Option<f64>,
+    /// In real-time mode, spin (yielding) for the last this many microseconds before each slot
+    /// instead of sleeping, so ticks start on time.
+    #[arg(long, default_value_t = 1000)]
+    spin_us: u64,
+}
+
+/// Sleeps to shortly before `slot`, then yields until it.
+fn pace_to(slot: Instant, spin: Duration) {
+    let now = Instant::now();
+    if slot > now + spin {
+        std::thread::sleep(slot - now - spin);
+    }
+    while Instant::now() < slot {
+        std::thread::yield_now();
+    }
+}
+
+fn histogram() -> Result<Histogram<u64>, RuntimeError> {
+    Histogram::new(3).map_err(|e| RuntimeError::Other(format!("histogram: {e}")))
+}
+
+fn run(args: Args) -> Result<(), RuntimeError> {
+    let session = Session::start(Role::Clock, &args.common)?;
+    let run = &session.dir.run;
+    let ackers = session.roster.ackers();
+    let names_of: Vec<String> = ackers.iter().map(Role::name).collect();
+    let mut acks = session.input::<Ack>(&names::ack(run))?;
+    let tick_out = session.output::<Tick>(&names::tick(run), &[Role::World])?;
+    let mut clock = Clock::new(
+        session.dir.run_id,
+        session.scenario.dt,
+        session.scenario.ticks(),
+    );
+    // the orchestrator starts the others once this line is out: our subscriber now exists
+    println!("ready");
+    let _ = std::io::stdout().flush();
+
+    let period = args
+        .realtime
+        .map(|speedup| Duration::from_secs_f64(session.scenario.dt / speedup.max(1e-6)));
+    let spin = Duration::from_micros(args.spin_us);
+    let mut latency = histogram()?;
+    let mut lateness = histogram()?;
+    let mut report = ClockReport {
+        ticks: clock.ticks(),
+        pacing: if period.is_some() { "realtime" } else { "fast" }.into(),
+        speedup: args.realtime,
+        ..Default::default()
+    };
+    let mut per: Vec<ParticipantReport> = vec![ParticipantReport::default(); ackers.len()];
+    let mut last_tick: Vec<Option<u64>> = vec![None; ackers.len()];
+    let mut last_status = Instant::now();
+    session.with_waiter(|waiter| {
+        let mut ready = vec![false; ackers.len()];
+        waiter.until(
+            &|| format!("READY from every participant ({})", names_of.join(", ")),
+            || {
+                acks.drain(|a: Ack| {
+                    if a.header.tick == READY {
+                        if let Some(r) = ready.get_mut(a.participant as usize) {
+                            *r = true;
+                        }
+                    }
+                })?;
+                Ok(ready.iter().all(|r| *r))
+            },
+        )?;
+        let t0 = Instant::now();
+        while let Some(tick) = clock.step() {
+            let k = tick.header.tick;
+            let slot = period.map(|p| t0 + p.mul_f64(k as f64));
+            if let Some(slot) = slot {
+                pace_to(slot, spin);
+                let _ = lateness
+                    .record(Instant::now().saturating_duration_since(slot).as_nanos() as u64);
+            }
+            let sent = Instant::now();
+            tick_out.send(Tick {
+                header: Header::new(session.dir.run_id, k),
+                ..tick
+            })?;
+            let acked: Vec<Cell<bool>> = vec![Cell::new(false); ackers.len()];
+            let mut last = 0usize;
+            waiter.until(
+                &|| {
+                    let missing: Vec<&str> = acked
+                        .iter()
+                        .zip(&names_of)
+                        .filter(|(a, _)| !a.get())
+                        .map(|(_, n)| n.as_str())
+                        .collect();
+                    format!("the acks of tick {k} from {}", missing.join(", "))
+                },
+                || {
+                    acks.drain(|a: Ack| {
+                        let i = a.participant as usize;
+                        if a.header.tick == k && i < acked.len() && !acked[i].get() {
+                            acked[i].set(true);
+                            last = i;
+                            let p = &mut per[i];
+                            p.compute_ns_mean += a.compute_ns as f64;
+                            p.wait_ns_mean += a.wait_ns as f64;
+                            p.rejected = u64::from(a.rejected);
+                            last_tick[i] = Some(k);
+                        }
+                    })?;
+                    Ok(acked.iter().all(Cell::get))
+                },
+            )?;
+            let done = Instant::now();
+            let _ = latency.record((done - sent).as_nanos() as u64);
+            per[last].last_to_ack += 1;
+            if let (Some(p), Some(slot)) = (period, slot) {
+                if done > slot + p {
+                    report.deadline_misses += 1;
+                    per[last].late_ticks += 1;
+                }
+            }
+            if last_status.elapsed() > Duration::from_millis(250) || tick.last == 1 {
+                last_status = Instant::now();
+                write_status(&session, &names_of, &last_tick, k);
+            }
+        }
+        report.wall_time_s = t0.elapsed().as_secs_f64();
+        Ok(())
+    })?;
+    let ticks = report.ticks.max(1) as f64;
+    for (name, mut p) in names_of.iter().zip(per) {
+        p.compute_ns_mean /= ticks;
+        p.wait_ns_mean /= ticks;
+        report.participants.insert(name.clone(), p);
+    }
+    report.tick_latency = Percentiles::of(&latency);
+    report.lateness = period.map(|_| Percentiles::of(&lateness));
+    let json =
+        serde_json::to_string_pretty(&report).map_err(|e| RuntimeError::Other(e.to_string()))?;
+    std::fs::write(session.dir.clock_file(), json)?;
+    Ok(())
+}
+
+/// status.json: each participant's last acked tick, for `formation ps`.
+fn write_status(session: &Session, names: &[String], last: &[Option<u64>], tick: u64) {
+    let participants: serde_json::Map<String, serde_json::Value> = names
+        .iter()
+        .zip(last)
+        .map(|(n, t)| (n.clone(), serde_json::json!(t)))
+        .collect();
+    let status = serde_json::json!({ "tick": tick, "ticks": session.scenario.ticks(), "participants": participants });
+    let path = session.dir.status_file();
+    let tmp = path.with_extension("json.tmp");
+    if std::fs::write(&tmp, status.to_string()).is_ok() {
+        let _ = std::fs::rename(&tmp, &path);
+    }
+}
+
+fn main() -> std::process::ExitCode {
+    exit_code("clock", run(Args::parse()))
+}

@@ -1,0 +1,70 @@
+//! A follower process RFi: its state, its virtual robot's state and its scan in, torques out.
+
+use clap::Parser;
+use ipc_types::{names, Command, RobotState, Scan, VirtualState};
+use services::participants::build;
+use services::runtime::session::TickReport;
+use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    about = "formation follower: follower RFi's planner, IOL and CTC (started by `formation run`)"
+)]
+struct Args {
+    #[command(flatten)]
+    common: ParticipantArgs,
+    /// Which follower, 1-based (RF1, RF2, ...).
+    #[arg(long)]
+    index: u32,
+}
+
+fn run(args: Args) -> Result<(), RuntimeError> {
+    let role = Role::Follower(args.index);
+    let session = Session::start(role, &args.common)?;
+    let run = &session.dir.run;
+    let mut follower = build(&session.scenario, session.dir.run_id)
+        .followers
+        .into_iter()
+        .nth(args.index.wrapping_sub(1) as usize)
+        .ok_or_else(|| {
+            RuntimeError::Other(format!(
+                "--index {}: the scenario has {} followers",
+                args.index, session.roster.followers
+            ))
+        })?;
+    let name = role.name();
+    let mut state = session.input::<RobotState>(&names::state(run, &name))?;
+    let mut rv = session.input::<VirtualState>(&names::virtual_state(
+        run,
+        &Role::Virtual(args.index).name(),
+    ))?;
+    let mut scan = session.input::<Scan>(&names::scan(run, &name))?;
+    let command =
+        session.output::<Command>(&names::command(run, &name), &[Role::World, Role::Recorder])?;
+    session.run_ticks(|k, waiter| {
+        let (mut s, mut v, mut sc) = (None, None, None);
+        let wait = waiter.until(
+            &|| {
+                format!(
+                    "{name}'s state, RV{}'s state and the scan of tick {k}",
+                    args.index
+                )
+            },
+            || Ok(state.fill(&mut s, k)? & rv.fill(&mut v, k)? & scan.fill(&mut sc, k)?),
+        )?;
+        let start = Instant::now();
+        if let (Some(s), Some(v), Some(sc)) = (s, v, sc) {
+            command.send(follower.step(k, &s, &v, &sc))?;
+        }
+        Ok(TickReport {
+            wait,
+            compute: start.elapsed(),
+            rejected: state.rejected + rv.rejected + scan.rejected,
+        })
+    })
+}
+
+fn main() -> std::process::ExitCode {
+    exit_code("follower", run(Args::parse()))
+}

@@ -1,0 +1,60 @@
+//! A virtual robot process RVi: the leader's state in, its own state out.
+
+use clap::Parser;
+use ipc_types::{names, RobotState, VirtualState};
+use services::participants::build;
+use services::runtime::session::TickReport;
+use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    about = "formation virtual: virtual robot RVi's SBC + CTC and its own dynamics (started by `formation run`)"
+)]
+struct Args {
+    #[command(flatten)]
+    common: ParticipantArgs,
+    /// Which virtual robot, 1-based (RV1, RV2, ...).
+    #[arg(long)]
+    index: u32,
+}
+
+fn run(args: Args) -> Result<(), RuntimeError> {
+    let role = Role::Virtual(args.index);
+    let session = Session::start(role, &args.common)?;
+    let run = &session.dir.run;
+    let mut rv = build(&session.scenario, session.dir.run_id)
+        .virtuals
+        .into_iter()
+        .nth(args.index.wrapping_sub(1) as usize)
+        .ok_or_else(|| {
+            RuntimeError::Other(format!(
+                "--index {}: the scenario has {} virtual robots",
+                args.index, session.roster.followers
+            ))
+        })?;
+    let mut leader = session.input::<RobotState>(&names::state(run, &Role::Leader.name()))?;
+    let output = session.output::<VirtualState>(
+        &names::virtual_state(run, &role.name()),
+        &[Role::Follower(args.index), Role::Recorder],
+    )?;
+    session.run_ticks(|k, waiter| {
+        let mut l = None;
+        let wait = waiter.until(&|| format!("RL's state of tick {k}"), || {
+            leader.fill(&mut l, k)
+        })?;
+        let start = Instant::now();
+        if let Some(l) = l {
+            output.send(rv.step(k, &l))?;
+        }
+        Ok(TickReport {
+            wait,
+            compute: start.elapsed(),
+            rejected: leader.rejected,
+        })
+    })
+}
+
+fn main() -> std::process::ExitCode {
+    exit_code("virtual", run(Args::parse()))
+}

@@ -1,0 +1,80 @@
+//! The world process: integrates every physical robot, publishes states and scans each tick.
+
+use clap::Parser;
+use ipc_types::{names, Command, RobotState, Scan, Tick};
+use services::participants::{build, world::WorldOutput};
+use services::runtime::session::TickReport;
+use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
+use std::time::Instant;
+
+#[derive(Parser)]
+#[command(
+    about = "formation world: the plant of every physical robot (started by `formation run`)"
+)]
+struct Args {
+    #[command(flatten)]
+    common: ParticipantArgs,
+}
+
+fn run(args: Args) -> Result<(), RuntimeError> {
+    let session = Session::start(Role::World, &args.common)?;
+    let run = &session.dir.run;
+    let mut world = build(&session.scenario, session.dir.run_id).world;
+    let robots = world.robots().to_vec();
+    let mut ticks = session.input::<Tick>(&names::tick(run))?;
+    let mut commands = robots
+        .iter()
+        .map(|id| session.input::<Command>(&names::command(run, &id.name())))
+        .collect::<Result<Vec<_>, _>>()?;
+    let states = robots
+        .iter()
+        .map(|id| {
+            let consumers = session.roster.state_consumers(*id);
+            session.output::<RobotState>(&names::state(run, &id.name()), &consumers)
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let scans = (1..=session.roster.followers)
+        .map(|i| {
+            session.output::<Scan>(
+                &names::scan(run, &Role::Follower(i).name()),
+                &[Role::Follower(i)],
+            )
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut out = WorldOutput::default();
+    let mut received: Vec<Option<Command>> = vec![None; robots.len()];
+    session.run_ticks(|k, waiter| {
+        let mut tick = None;
+        received.iter_mut().for_each(|c| *c = None);
+        let wait = waiter.until(
+            &|| format!("tick {k} and the commands of tick {}", k.saturating_sub(1)),
+            || {
+                let mut all = ticks.fill(&mut tick, k)?;
+                if k > 0 {
+                    for (slot, input) in received.iter_mut().zip(commands.iter_mut()) {
+                        all &= input.fill(slot, k - 1)?;
+                    }
+                }
+                Ok(all)
+            },
+        )?;
+        let start = Instant::now();
+        let cmds: Vec<Command> = received.iter().flatten().copied().collect();
+        world.step(k, &cmds, &mut out);
+        for (o, s) in states.iter().zip(&out.states) {
+            o.send(*s)?;
+        }
+        for (o, s) in scans.iter().zip(&out.scans) {
+            o.send(*s)?;
+        }
+        Ok(TickReport {
+            wait,
+            compute: start.elapsed(),
+            rejected: ticks.rejected + commands.iter().map(|c| c.rejected).sum::<u64>(),
+        })
+    })
+}
+
+fn main() -> std::process::ExitCode {
+    exit_code("world", run(Args::parse()))
+}

@@ -1,0 +1,63 @@
+//! What the clock measured over a run (`clock.json` in the run folder), read back by the
+//! orchestrator for `summary.json`.
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// Percentiles of a latency distribution, in nanoseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Percentiles {
+    pub p50_ns: u64,
+    pub p90_ns: u64,
+    pub p99_ns: u64,
+    pub p999_ns: u64,
+    pub max_ns: u64,
+}
+
+impl Percentiles {
+    pub fn of(h: &hdrhistogram::Histogram<u64>) -> Self {
+        if h.is_empty() {
+            return Self::default();
+        }
+        Self {
+            p50_ns: h.value_at_quantile(0.5),
+            p90_ns: h.value_at_quantile(0.9),
+            p99_ns: h.value_at_quantile(0.99),
+            p999_ns: h.value_at_quantile(0.999),
+            max_ns: h.max(),
+        }
+    }
+}
+
+/// One participant's share of the run.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ParticipantReport {
+    /// Mean time in `step` per tick (ns).
+    pub compute_ns_mean: f64,
+    /// Mean time waiting for inputs per tick (ns).
+    pub wait_ns_mean: f64,
+    /// Messages it rejected (another run, or a tick already past).
+    pub rejected: u64,
+    /// Ticks on which its ack came last.
+    pub last_to_ack: u64,
+    /// Real-time ticks that missed their deadline with this participant the last to ack.
+    pub late_ticks: u64,
+}
+
+/// `clock.json`.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+pub struct ClockReport {
+    pub ticks: u64,
+    /// `fast` or `realtime`.
+    pub pacing: String,
+    /// Simulated seconds per wall second in real-time mode.
+    pub speedup: Option<f64>,
+    pub wall_time_s: f64,
+    /// From Tick{k} published to the last Ack{k} received.
+    pub tick_latency: Percentiles,
+    /// Real time only: how late each Tick{k} was published against t0 + k·period.
+    pub lateness: Option<Percentiles>,
+    /// Real time only: ticks whose last ack came after the next tick's slot.
+    pub deadline_misses: u64,
+    pub participants: BTreeMap<String, ParticipantReport>,
+}

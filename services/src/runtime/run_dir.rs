@@ -1,0 +1,143 @@
+//! A run's folder under the runtime directory, and its iceoryx2 configuration: every run has
+//! its own root path and file prefix, so two runs (and parallel tests) never share a resource.
+
+use super::RuntimeError;
+use iceoryx2::prelude::{Config, FileName, Path as IoxPath, SemanticString};
+use std::path::{Path, PathBuf};
+
+/// Where runs keep their files unless `FORMATION_RUNTIME_DIR` says otherwise.
+pub const DEFAULT_RUNTIME_DIR: &str = "/tmp/formation";
+
+/// The runtime directory: `$FORMATION_RUNTIME_DIR` or [`DEFAULT_RUNTIME_DIR`].
+pub fn runtime_dir() -> PathBuf {
+    std::env::var_os("FORMATION_RUNTIME_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(DEFAULT_RUNTIME_DIR))
+}
+
+/// One run's folder and names.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RunDir {
+    pub run_id: u64,
+    /// The run id as 16 hex digits: the `<run>` of every service name.
+    pub run: String,
+    /// `<runtime dir>/<run>`
+    pub path: PathBuf,
+}
+
+impl RunDir {
+    pub fn new(runtime_dir: &Path, run_id: u64) -> Self {
+        let run = format!("{run_id:016x}");
+        Self {
+            run_id,
+            path: runtime_dir.join(&run),
+            run,
+        }
+    }
+
+    /// Parses a 16-hex-digit run id.
+    pub fn parse_run(run: &str) -> Option<u64> {
+        (run.len() == 16)
+            .then(|| u64::from_str_radix(run, 16).ok())
+            .flatten()
+    }
+
+    /// The resolved scenario, as bincode (`Scenario::to_bytes`).
+    pub fn scenario_file(&self) -> PathBuf {
+        self.path.join("scenario.bin")
+    }
+    /// Who runs, with pids (written by the orchestrator).
+    pub fn run_file(&self) -> PathBuf {
+        self.path.join("run.json")
+    }
+    /// Each participant's last acked tick (written by the clock while the run goes).
+    pub fn status_file(&self) -> PathBuf {
+        self.path.join("status.json")
+    }
+    /// Tick timing of the whole run (written by the clock at the end).
+    pub fn clock_file(&self) -> PathBuf {
+        self.path.join("clock.json")
+    }
+    /// iceoryx2's root path for this run.
+    pub fn iceoryx_root(&self) -> PathBuf {
+        self.path.join("iox2")
+    }
+    /// The prefix of this run's shared-memory files in /dev/shm.
+    pub fn shm_prefix(&self) -> String {
+        format!("fm{}_", &self.run)
+    }
+
+    /// iceoryx2 configuration of this run.
+    pub fn iceoryx_config(&self) -> Result<Config, RuntimeError> {
+        let mut config = Config::default();
+        let prefix = self.shm_prefix();
+        config.global.prefix = FileName::new(prefix.as_bytes())
+            .map_err(|e| RuntimeError::ipc(format!("prefix {prefix}"), e))?;
+        let mut root = self.iceoryx_root().display().to_string();
+        root.push('/');
+        let root_path = IoxPath::new(root.as_bytes())
+            .map_err(|e| RuntimeError::ipc(format!("root path {root}"), e))?;
+        config.global.set_root_path(&root_path);
+        Ok(config)
+    }
+
+    /// Removes everything of this run: its folder and its shared-memory files.
+    pub fn remove(&self) -> std::io::Result<()> {
+        remove_shm(&self.shm_prefix())?;
+        match std::fs::remove_dir_all(&self.path) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(e),
+            _ => Ok(()),
+        }
+    }
+
+    /// Shared-memory files of this run still in /dev/shm.
+    pub fn shm_files(&self) -> Vec<PathBuf> {
+        shm_files(&self.shm_prefix())
+    }
+}
+
+fn shm_files(prefix: &str) -> Vec<PathBuf> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+fn remove_shm(prefix: &str) -> std::io::Result<()> {
+    for f in shm_files(prefix) {
+        match std::fs::remove_file(&f) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+            _ => {}
+        }
+    }
+    Ok(())
+}
+
+/// Every run folder under `runtime_dir`.
+pub fn list_runs(runtime_dir: &Path) -> Vec<RunDir> {
+    let mut runs: Vec<RunDir> = std::fs::read_dir(runtime_dir)
+        .map(|d| {
+            d.filter_map(|e| e.ok())
+                .filter_map(|e| RunDir::parse_run(&e.file_name().to_string_lossy()))
+                .map(|id| RunDir::new(runtime_dir, id))
+                .collect()
+        })
+        .unwrap_or_default();
+    runs.sort_by(|a, b| a.run.cmp(&b.run));
+    runs
+}
+
+/// A fresh random run id.
+pub fn new_run_id() -> u64 {
+    use std::hash::{BuildHasher, Hasher};
+    let mut h = std::collections::hash_map::RandomState::new().build_hasher();
+    h.write_u32(std::process::id());
+    if let Ok(t) = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH) {
+        h.write_u128(t.as_nanos());
+    }
+    h.finish()
+}

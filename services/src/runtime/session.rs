@@ -1,0 +1,204 @@
+//! The start-up and tick loop every participant process shares: read the run's scenario and
+//! check its hash, open an iceoryx2 node in the run's configuration, catch SIGINT and SIGTERM,
+//! say READY, then ack each tick.
+
+use super::ports::{open_pubsub, Input, Output, ServiceLimits, WaitLimits, Waiter, Wake};
+use super::roster::{Role, Roster};
+use super::run_dir::{runtime_dir, RunDir};
+use super::RuntimeError;
+use crate::scenario::Scenario;
+use iceoryx2::prelude::*;
+use ipc_types::{names, Ack, Header, Stamped, READY};
+use std::fmt::Debug;
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::Duration;
+
+/// Command-line arguments every participant process takes.
+#[derive(clap::Args, Debug, Clone)]
+pub struct ParticipantArgs {
+    /// The run to join: its id, 16 hex digits, as `formation ps` shows it.
+    #[arg(long)]
+    pub run: String,
+    /// Folder that holds the run's folder [default: $FORMATION_RUNTIME_DIR or /tmp/formation].
+    #[arg(long)]
+    pub runtime_dir: Option<PathBuf>,
+    /// SHA-256 of the run's scenario; the process refuses to join if the run's scenario.bin
+    /// hashes to anything else.
+    #[arg(long)]
+    pub scenario_hash: String,
+    /// Report on stderr any wait longer than this many milliseconds.
+    #[arg(long, default_value_t = 2000)]
+    pub warn_ms: u64,
+    /// Give up (exit with an error) after waiting this many seconds for a peer.
+    #[arg(long, default_value_t = 30)]
+    pub give_up_s: u64,
+}
+
+/// What one tick of a participant reports in its ack.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TickReport {
+    pub wait: Duration,
+    pub compute: Duration,
+    /// Messages rejected so far by this participant's inputs.
+    pub rejected: u64,
+}
+
+/// A participant process joined to a run.
+pub struct Session {
+    pub role: Role,
+    pub dir: RunDir,
+    pub scenario: Scenario,
+    pub roster: Roster,
+    pub limits: ServiceLimits,
+    pub node: Node<ipc::Service>,
+    pub stop: Arc<AtomicBool>,
+    wait_limits: WaitLimits,
+    wake: Wake,
+    ack: Output<Ack>,
+    ack_index: u32,
+}
+
+impl Session {
+    /// Joins the run named in `args` as `role`.
+    pub fn start(role: Role, args: &ParticipantArgs) -> Result<Self, RuntimeError> {
+        let run_id = RunDir::parse_run(&args.run).ok_or_else(|| {
+            RuntimeError::Other(format!(
+                "--run {}: a run id is 16 hex digits (see `formation ps`)",
+                args.run
+            ))
+        })?;
+        let dir = RunDir::new(
+            &args.runtime_dir.clone().unwrap_or_else(runtime_dir),
+            run_id,
+        );
+        let file = dir.scenario_file();
+        let bytes = std::fs::read(&file).map_err(|e| {
+            RuntimeError::Other(format!(
+                "{}: cannot read the run's scenario: {e}",
+                file.display()
+            ))
+        })?;
+        let scenario = Scenario::from_bytes(&bytes)?;
+        let found = scenario.hash();
+        if found != args.scenario_hash {
+            return Err(RuntimeError::ScenarioMismatch {
+                expected: args.scenario_hash.clone(),
+                found,
+                file: file.display().to_string(),
+            });
+        }
+        let stop = Arc::new(AtomicBool::new(false));
+        for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register(signal, Arc::clone(&stop))?;
+        }
+        Self::join(role, dir, scenario, stop, args)
+    }
+
+    /// Joins with an already loaded scenario (the orchestrator's recorder).
+    pub fn join(
+        role: Role,
+        dir: RunDir,
+        scenario: Scenario,
+        stop: Arc<AtomicBool>,
+        args: &ParticipantArgs,
+    ) -> Result<Self, RuntimeError> {
+        // iceoryx2 warns that it runs on its default configuration: that is intended
+        set_log_level(LogLevel::Error);
+        let roster = Roster::new(scenario.followers.len());
+        let limits = ServiceLimits::for_followers(scenario.followers.len());
+        let config = dir.iceoryx_config()?;
+        let node_name = NodeName::new(&role.name())
+            .map_err(|e| RuntimeError::ipc(format!("node name {}", role.name()), e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| RuntimeError::ipc("create node", e))?;
+        let wake = Wake::open(&node, &dir.run, role, limits)?;
+        let ack = Output::open(
+            &node,
+            &dir.run,
+            &names::ack(&dir.run),
+            &[Role::Clock],
+            limits,
+        )?;
+        let ack_index = roster.ack_index(role).unwrap_or(u32::MAX);
+        Ok(Self {
+            role,
+            wait_limits: WaitLimits {
+                warn_after: Duration::from_millis(args.warn_ms.max(1)),
+                give_up: Duration::from_secs(args.give_up_s.max(1)),
+            },
+            dir,
+            scenario,
+            roster,
+            limits,
+            node,
+            stop,
+            wake,
+            ack,
+            ack_index,
+        })
+    }
+
+    pub fn input<T: Debug + ZeroCopySend + Copy + Stamped + 'static>(
+        &self,
+        service: &str,
+    ) -> Result<Input<T>, RuntimeError> {
+        Input::open(&self.node, service, self.dir.run_id, self.limits)
+    }
+
+    pub fn output<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        service: &str,
+        consumers: &[Role],
+    ) -> Result<Output<T>, RuntimeError> {
+        Output::open(&self.node, &self.dir.run, service, consumers, self.limits)
+    }
+
+    /// Makes sure the service `service` exists for `T`, with this run's limits.
+    pub fn declare<T: Debug + ZeroCopySend + Copy + 'static>(
+        &self,
+        service: &str,
+    ) -> Result<(), RuntimeError> {
+        open_pubsub::<T>(&self.node, service, self.limits).map(|_| ())
+    }
+
+    /// Runs `f` with this participant's [`Waiter`].
+    pub fn with_waiter<R>(
+        &self,
+        f: impl FnOnce(&Waiter<'_>) -> Result<R, RuntimeError>,
+    ) -> Result<R, RuntimeError> {
+        let who = self.role.name();
+        self.wake.with_waiter(&who, &self.stop, self.wait_limits, f)
+    }
+
+    fn send_ack(&self, tick: u64, report: TickReport) -> Result<(), RuntimeError> {
+        self.ack.send(Ack {
+            header: Header::new(self.dir.run_id, tick),
+            participant: self.ack_index,
+            rejected: report.rejected.min(u64::from(u32::MAX)) as u32,
+            compute_ns: report.compute.as_nanos() as u64,
+            wait_ns: report.wait.as_nanos() as u64,
+        })
+    }
+
+    /// Says READY, then for every tick of the run calls `tick(k, waiter)` and acks what it
+    /// reports.
+    pub fn run_ticks(
+        &self,
+        mut tick: impl FnMut(u64, &Waiter<'_>) -> Result<TickReport, RuntimeError>,
+    ) -> Result<(), RuntimeError> {
+        self.send_ack(READY, TickReport::default())?;
+        self.with_waiter(|waiter| {
+            for k in 0..self.scenario.ticks() {
+                let report = tick(k, waiter)?;
+                self.send_ack(k, report)?;
+            }
+            Ok(())
+        })
+    }
+}
