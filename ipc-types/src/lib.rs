@@ -245,3 +245,139 @@ macro_rules! stamped {
     )*};
 }
 stamped!(Tick, RobotState, VirtualState, Scan, Command, Ack);
+
+/// One field of a wire type: name, C type, byte offset and size.
+pub struct Field {
+    pub name: &'static str,
+    pub ty: &'static str,
+    pub offset: usize,
+    pub size: usize,
+}
+
+macro_rules! fields {
+    ($t:ty { $($f:ident : $ty:literal),* $(,)? }) => {
+        vec![$(Field {
+            name: stringify!($f),
+            ty: $ty,
+            offset: std::mem::offset_of!($t, $f),
+            size: {
+                fn size_of_field<T, F>(_: fn(&T) -> &F) -> usize { std::mem::size_of::<F>() }
+                size_of_field(|x: &$t| &x.$f)
+            },
+        }),*]
+    };
+}
+
+/// One wire type: its name, iceoryx2 type name, size, alignment and fields.
+pub struct Layout {
+    pub name: &'static str,
+    pub type_name: &'static str,
+    pub size: usize,
+    pub align: usize,
+    pub fields: Vec<Field>,
+}
+
+macro_rules! layout {
+    ($t:ident, $type_name:literal, { $($body:tt)* }) => {
+        Layout {
+            name: stringify!($t),
+            type_name: $type_name,
+            size: std::mem::size_of::<$t>(),
+            align: std::mem::align_of::<$t>(),
+            fields: fields!($t { $($body)* }),
+        }
+    };
+}
+
+/// Every wire type, for `docs/ipc.md`.
+pub fn layouts() -> Vec<Layout> {
+    vec![
+        layout!(Header, "(embedded)", { run_id: "u64", tick: "u64" }),
+        layout!(RobotId, "(embedded)", { role: "u32", index: "u32" }),
+        layout!(Tick, "formation.v1.Tick", { header: "Header", t: "f64", last: "u32", _pad: "u32" }),
+        layout!(RobotState, "formation.v1.RobotState", {
+            header: "Header", robot: "RobotId", x: "f64", y: "f64", theta: "f64",
+            omega_r: "f64", omega_l: "f64",
+        }),
+        layout!(Diagnostics, "(embedded)", {
+            ref_x: "f64", ref_y: "f64", e_x: "f64", e_y: "f64", eta_ref_r: "f64",
+            eta_ref_l: "f64", offset_x: "f64", offset_y: "f64", tau_es_r: "f64", tau_es_l: "f64",
+        }),
+        layout!(VirtualState, "formation.v1.VirtualState", {
+            header: "Header", robot: "RobotId", x: "f64", y: "f64", theta: "f64",
+            omega_r: "f64", omega_l: "f64", tau_r: "f64", tau_l: "f64", diag: "Diagnostics",
+        }),
+        layout!(ScanHit, "(embedded)", {
+            obstacle: "u32", _pad: "u32", range: "f64", bearing: "f64", radius: "f64",
+        }),
+        layout!(Scan, "formation.v1.Scan", {
+            header: "Header", robot: "RobotId", count: "u32", _pad: "u32", hits: "ScanHit[8]",
+        }),
+        layout!(Command, "formation.v1.Command", {
+            header: "Header", robot: "RobotId", tau_r: "f64", tau_l: "f64", diag: "Diagnostics",
+        }),
+        layout!(Ack, "formation.v1.Ack", {
+            header: "Header", participant: "u32", rejected: "u32", compute_ns: "u64",
+            wait_ns: "u64",
+        }),
+    ]
+}
+
+/// The layout tables of `docs/ipc.md`.
+pub fn layout_markdown() -> String {
+    let mut s = String::new();
+    for l in layouts() {
+        s.push_str(&format!(
+            "### {}\n\niceoryx2 type name `{}`, {} bytes, alignment {}.\n\n| offset | size | field | type |\n|---|---|---|---|\n",
+            l.name, l.type_name, l.size, l.align
+        ));
+        for f in l.fields {
+            s.push_str(&format!(
+                "| {} | {} | `{}` | {} |\n",
+                f.offset, f.size, f.name, f.ty
+            ));
+        }
+        s.push('\n');
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn docs_ipc_md_has_the_current_layouts() {
+        let doc = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/ipc.md"))
+            .expect("docs/ipc.md");
+        let tables = layout_markdown();
+        assert!(
+            doc.contains(&tables),
+            "docs/ipc.md is out of date; its layout section must read:\n\n{tables}"
+        );
+    }
+
+    #[test]
+    fn type_names_carry_the_protocol_version() {
+        for l in layouts() {
+            assert!(
+                l.type_name == "(embedded)"
+                    || l.type_name
+                        .starts_with(&format!("formation.v{PROTOCOL_VERSION}."))
+            );
+        }
+    }
+
+    #[test]
+    fn robot_names_round_trip() {
+        for id in [
+            RobotId::leader(),
+            RobotId::virtual_robot(3),
+            RobotId::follower(12),
+        ] {
+            assert_eq!(RobotId::parse(&id.name()), Some(id));
+        }
+        assert_eq!(RobotId::parse("RF0"), None);
+        assert_eq!(RobotId::parse("RX1"), None);
+    }
+}

@@ -57,8 +57,8 @@ pub struct ProcessInfo {
 pub struct Outcome {
     pub run: String,
     pub clock: ClockReport,
-    /// Messages rejected by the recorder (the others' are in `clock.participants`).
-    pub recorder_rejected: u64,
+    /// Messages rejected by every participant: another run's, or of a tick already past.
+    pub rejected_messages: u64,
 }
 
 /// Runs `s` as one process per participant; writes trajectory.csv into `out`.
@@ -156,15 +156,20 @@ fn run_in(
         ));
     }
     supervisor.check()?;
-    let clock: ClockReport = serde_json::from_str(
+    let mut clock: ClockReport = serde_json::from_str(
         &std::fs::read_to_string(dir.clock_file()).context("reading the clock's report")?,
     )?;
+    // the recorder's last ack went out before its final count
+    if let Some(r) = clock.participants.get_mut("recorder") {
+        r.rejected = recorder_rejected;
+    }
+    let rejected_messages = clock.participants.values().map(|p| p.rejected).sum();
     Ok((
         metrics,
         Outcome {
             run: dir.run.clone(),
             clock,
-            recorder_rejected,
+            rejected_messages,
         },
     ))
 }

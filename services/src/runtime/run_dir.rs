@@ -15,6 +15,9 @@ pub fn runtime_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from(DEFAULT_RUNTIME_DIR))
 }
 
+/// The longest path a Unix socket may have (sun_path less its terminating NUL).
+pub const SOCKET_PATH_MAX: usize = 107;
+
 /// One run's folder and names.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct RunDir {
@@ -58,13 +61,14 @@ impl RunDir {
     pub fn clock_file(&self) -> PathBuf {
         self.path.join("clock.json")
     }
-    /// iceoryx2's root path for this run.
+    /// iceoryx2's root path for this run: the run folder itself. iceoryx2 puts Unix sockets
+    /// there, whose paths may not exceed 107 bytes, so the path is kept short.
     pub fn iceoryx_root(&self) -> PathBuf {
-        self.path.join("iox2")
+        self.path.clone()
     }
-    /// The prefix of this run's shared-memory files in /dev/shm.
+    /// The prefix of this run's shared-memory files in /dev/shm (and of its sockets).
     pub fn shm_prefix(&self) -> String {
-        format!("fm{}_", &self.run)
+        format!("f{}_", &self.run[..12])
     }
 
     /// iceoryx2 configuration of this run.
@@ -75,6 +79,19 @@ impl RunDir {
             .map_err(|e| RuntimeError::ipc(format!("prefix {prefix}"), e))?;
         let mut root = self.iceoryx_root().display().to_string();
         root.push('/');
+        // iceoryx2 names an event socket <root><prefix><up to 39 digits>.event
+        let longest = root.len() + prefix.len() + 39 + ".event".len();
+        if longest > SOCKET_PATH_MAX {
+            return Err(RuntimeError::Other(format!(
+                "the runtime folder {} is too long: this run's socket paths would reach {longest} \
+                 bytes, over the {SOCKET_PATH_MAX} a Unix socket allows; set \
+                 FORMATION_RUNTIME_DIR (or --runtime-dir) to a shorter folder",
+                self.path
+                    .parent()
+                    .map(|p| p.display().to_string())
+                    .unwrap_or_default()
+            )));
+        }
         let root_path = IoxPath::new(root.as_bytes())
             .map_err(|e| RuntimeError::ipc(format!("root path {root}"), e))?;
         config.global.set_root_path(&root_path);
