@@ -7,6 +7,7 @@ use anyhow::{anyhow, Context, Result};
 use ipc_types::{names, Command, RobotId, RobotState, VirtualState};
 use serde::Serialize;
 use services::record::{Frame, Metrics, Recorder};
+use services::runtime::ports::WaitStrategy;
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{new_run_id, RunDir};
 use services::runtime::session::TickReport;
@@ -32,6 +33,10 @@ pub struct Options {
     pub realtime: Option<f64>,
     /// Seconds a participant waits for a peer before it gives up.
     pub give_up_s: u64,
+    pub wait: WaitStrategy,
+    pub spin_budget_us: u64,
+    /// Write trajectory.csv (a benchmark does without).
+    pub trajectory: bool,
 }
 
 /// `run.json` in the run folder.
@@ -97,6 +102,10 @@ fn run_in(
         hash.clone(),
         "--give-up-s".to_string(),
         options.give_up_s.to_string(),
+        "--wait".to_string(),
+        options.wait.name().to_string(),
+        "--spin-budget-us".to_string(),
+        options.spin_budget_us.to_string(),
     ];
     let bins = bin_dir()?;
     let mut supervisor = Supervisor::default();
@@ -137,13 +146,18 @@ fn run_in(
         scenario_hash: hash,
         warn_ms: 2000,
         give_up_s: options.give_up_s,
+        wait: options.wait,
+        spin_budget_us: options.spin_budget_us,
     };
-    let csv = std::fs::File::create(out.join("trajectory.csv"))
-        .with_context(|| format!("creating {}", out.join("trajectory.csv").display()))?;
-    let mut recorder = Recorder::new(
-        s,
-        Some(Box::new(std::io::BufWriter::with_capacity(1 << 20, csv))),
-    )?;
+    let csv: Option<Box<dyn std::io::Write>> = if options.trajectory {
+        let path = out.join("trajectory.csv");
+        let f =
+            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+        Some(Box::new(std::io::BufWriter::with_capacity(1 << 20, f)))
+    } else {
+        None
+    };
+    let mut recorder = Recorder::new(s, csv)?;
     let recorder_rejected =
         record(s, dir, stop, &args, &mut supervisor, &mut recorder).map_err(|e| match e {
             RuntimeError::Stopped => anyhow!("interrupted"),

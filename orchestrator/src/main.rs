@@ -1,6 +1,7 @@
 //! `formation`: run the paper's scenarios in one process or as one process per robot, and
 //! report them against the paper.
 
+mod bench;
 mod clean;
 mod distributed;
 mod ps;
@@ -39,6 +40,9 @@ struct Cli {
 enum Command {
     /// Run one scenario and write summary.json and trajectory.csv.
     Run(run::RunArgs),
+    /// Measure the lockstep loop: tick latency, ticks/s and CPU per tick for each wait
+    /// strategy and follower count, against the in-process baseline.
+    Bench(bench::BenchArgs),
     /// Run every paper scenario in process and write docs/results.md (ours beside the paper's).
     Results(results::ResultsArgs),
     /// List the live runs and their participants.
@@ -64,6 +68,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Run(args) => run::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Results(args) => results::main(args),
+        Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Ps(args) => ps::main(args, &runtime_dir),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };

@@ -4,6 +4,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use services::record::{Metrics, Recorder};
+use services::runtime::ports::WaitStrategy;
 use services::scenario::{self, Scenario};
 use std::fs::File;
 use std::io::BufWriter;
@@ -37,6 +38,14 @@ pub struct RunArgs {
     /// Seconds a participant waits for a silent peer before the run fails.
     #[arg(long, default_value_t = 30)]
     pub give_up: u64,
+    /// How every participant waits for its inputs: block on events, spin (poll and yield, no
+    /// syscalls on the data path), or hybrid (poll briefly, then block). Distributed only;
+    /// results are identical whichever is chosen.
+    #[arg(long, value_enum, default_value_t = WaitStrategy::Block)]
+    pub wait: WaitStrategy,
+    /// With `--wait hybrid`: microseconds to poll before blocking.
+    #[arg(long, default_value_t = 200)]
+    pub spin_budget_us: u64,
     /// Run folder for summary.json and trajectory.csv [default: runs/<scenario>]
     #[arg(long)]
     pub out: Option<PathBuf>,
@@ -119,6 +128,9 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 runtime_dir: runtime_dir.to_path_buf(),
                 realtime: args.realtime,
                 give_up_s: args.give_up,
+                wait: args.wait,
+                spin_budget_us: args.spin_budget_us,
+                trajectory: true,
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;

@@ -22,6 +22,45 @@ pub const EXTRA_SUBSCRIBERS: usize = 16;
 /// How long one blocking wait lasts before the stop flag and the deadline are looked at again.
 pub const WAIT_SLICE: Duration = Duration::from_millis(100);
 
+/// How a participant waits for its inputs. Results are byte-identical whichever is chosen.
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    PartialEq,
+    Eq,
+    Default,
+    clap::ValueEnum,
+    serde::Serialize,
+    serde::Deserialize,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum WaitStrategy {
+    /// Block on iceoryx2 events in a WaitSet (publishers notify after each send).
+    #[default]
+    Block,
+    /// Poll the subscribers, yielding the core in between: no event, no syscall on the data
+    /// path; burns a core per waiting participant.
+    Spin,
+    /// Poll for a bounded budget, then block on events: fast inside a tick, idle between ticks.
+    Hybrid,
+}
+
+impl WaitStrategy {
+    /// Whether publishers must notify: anything but pure spinning may be blocked.
+    pub fn notifies(self) -> bool {
+        self != WaitStrategy::Spin
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            WaitStrategy::Block => "block",
+            WaitStrategy::Spin => "spin",
+            WaitStrategy::Hybrid => "hybrid",
+        }
+    }
+}
+
 /// Limits of every service of a run with `followers` followers.
 #[derive(Debug, Clone, Copy)]
 pub struct ServiceLimits {
@@ -191,17 +230,21 @@ pub struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
+    /// A publisher on `service` that wakes `consumers` after each send (none with `notify`
+    /// false, for runs whose participants all spin).
     pub fn open(
         node: &Node<ipc::Service>,
         run: &str,
         service: &str,
         consumers: &[Role],
+        notify: bool,
         limits: ServiceLimits,
     ) -> Result<Self, RuntimeError> {
         let publisher = open_pubsub::<T>(node, service, limits)?
             .publisher_builder()
             .create()
             .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
+        let consumers = if notify { consumers } else { &[] };
         let notifiers = consumers
             .iter()
             .map(|c| {
@@ -289,6 +332,9 @@ pub struct WaitLimits {
     pub warn_after: Duration,
     /// A wait this long is an error: the peer is taken to be gone.
     pub give_up: Duration,
+    pub strategy: WaitStrategy,
+    /// With [`WaitStrategy::Hybrid`]: how long to poll before blocking.
+    pub spin_budget: Duration,
 }
 
 /// Blocks until what a participant needs has arrived.
@@ -332,6 +378,15 @@ impl Waiter<'_> {
                     waited
                 );
                 next_warning += self.limits.warn_after;
+            }
+            let spin = match self.limits.strategy {
+                WaitStrategy::Spin => true,
+                WaitStrategy::Hybrid => waited < self.limits.spin_budget,
+                WaitStrategy::Block => false,
+            };
+            if spin {
+                std::thread::yield_now();
+                continue;
             }
             let slice = WAIT_SLICE.min(self.limits.give_up - waited);
             self.waitset

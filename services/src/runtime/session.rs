@@ -2,7 +2,9 @@
 //! check its hash, open an iceoryx2 node in the run's configuration, catch SIGINT and SIGTERM,
 //! say READY, then ack each tick.
 
-use super::ports::{open_pubsub, Input, Output, ServiceLimits, WaitLimits, Waiter, Wake};
+use super::ports::{
+    open_pubsub, Input, Output, ServiceLimits, WaitLimits, WaitStrategy, Waiter, Wake,
+};
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
 use super::RuntimeError;
@@ -34,6 +36,12 @@ pub struct ParticipantArgs {
     /// Give up (exit with an error) after waiting this many seconds for a peer.
     #[arg(long, default_value_t = 30)]
     pub give_up_s: u64,
+    /// How to wait for inputs; every participant of a run must use the same.
+    #[arg(long, value_enum, default_value_t = WaitStrategy::Block)]
+    pub wait: WaitStrategy,
+    /// With `--wait hybrid`: microseconds to poll before blocking.
+    #[arg(long, default_value_t = 200)]
+    pub spin_budget_us: u64,
 }
 
 /// What one tick of a participant reports in its ack.
@@ -123,6 +131,7 @@ impl Session {
             &dir.run,
             &names::ack(&dir.run),
             &[Role::Clock],
+            args.wait.notifies(),
             limits,
         )?;
         let ack_index = roster.ack_index(role).unwrap_or(u32::MAX);
@@ -131,6 +140,8 @@ impl Session {
             wait_limits: WaitLimits {
                 warn_after: Duration::from_millis(args.warn_ms.max(1)),
                 give_up: Duration::from_secs(args.give_up_s.max(1)),
+                strategy: args.wait,
+                spin_budget: Duration::from_micros(args.spin_budget_us),
             },
             dir,
             scenario,
@@ -156,7 +167,14 @@ impl Session {
         service: &str,
         consumers: &[Role],
     ) -> Result<Output<T>, RuntimeError> {
-        Output::open(&self.node, &self.dir.run, service, consumers, self.limits)
+        Output::open(
+            &self.node,
+            &self.dir.run,
+            service,
+            consumers,
+            self.wait_limits.strategy.notifies(),
+            self.limits,
+        )
     }
 
     /// Makes sure the service `service` exists for `T`, with this run's limits.
