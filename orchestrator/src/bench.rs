@@ -154,6 +154,7 @@ fn iceoryx2(
         wait,
         spin_budget_us: 200,
         trajectory: false,
+        record: None,
     };
     let cpu0 = cpu_all();
     let (_, outcome) = distributed::run(s, Path::new("."), &options, Arc::clone(stop))?;

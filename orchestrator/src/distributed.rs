@@ -4,14 +4,15 @@
 
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
-use ipc_types::{names, Command, RobotId, RobotState, VirtualState};
+use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Tick, VirtualState};
 use serde::Serialize;
 use services::record::{Frame, Metrics, Recorder};
 use services::runtime::ports::WaitStrategy;
+use services::runtime::ports::{fill_all, rejected};
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{new_run_id, RunDir};
 use services::runtime::session::TickReport;
-use services::runtime::{ParticipantArgs, Role, RuntimeError, Session};
+use services::runtime::{Input, ParticipantArgs, Role, RuntimeError, Session};
 use services::scenario::Scenario;
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -37,6 +38,8 @@ pub struct Options {
     pub spin_budget_us: u64,
     /// Write trajectory.csv (a benchmark does without).
     pub trajectory: bool,
+    /// Record every message to this MCAP file.
+    pub record: Option<PathBuf>,
 }
 
 /// `run.json` in the run folder.
@@ -157,7 +160,8 @@ fn run_in(
     } else {
         None
     };
-    let mut recorder = Recorder::new(s, csv)?;
+    let mut recorder =
+        Recorder::new(s, csv)?.with_sink(crate::run::recording(options.record.as_deref(), s)?);
     let recorder_rejected =
         record(s, dir, stop, &args, &mut supervisor, &mut recorder).map_err(|e| match e {
             RuntimeError::Stopped => anyhow!("interrupted"),
@@ -247,8 +251,97 @@ fn write_run_info(dir: &RunDir, s: &Scenario, supervisor: &Supervisor) -> Result
     Ok(())
 }
 
-/// The recorder's tick loop: every state, virtual state and command of each tick into the
-/// recorder, then an ack. Returns the messages it rejected.
+/// Every input of the recorder, and the slots for one tick's messages.
+struct Feeds {
+    states: Vec<Input<RobotState>>,
+    commands: Vec<Input<Command>>,
+    virtuals: Vec<Input<VirtualState>>,
+    scans: Vec<Input<Scan>>,
+    tick: Input<Tick>,
+    acks: Input<Ack>,
+    got: TickMessages,
+}
+
+/// One tick's messages, in [`Frame`] order.
+#[derive(Default)]
+struct TickMessages {
+    states: Vec<Option<RobotState>>,
+    commands: Vec<Option<Command>>,
+    virtuals: Vec<Option<VirtualState>>,
+    scans: Vec<Option<Scan>>,
+    tick: Option<Tick>,
+}
+
+impl Feeds {
+    fn open(session: &Session, followers: u32) -> Result<Self, RuntimeError> {
+        let run = &session.dir.run;
+        let physical: Vec<String> = std::iter::once(RobotId::leader())
+            .chain((1..=followers).map(RobotId::follower))
+            .map(|id| id.name())
+            .collect();
+        let virtuals: Vec<String> = (1..=followers)
+            .map(|i| RobotId::virtual_robot(i).name())
+            .collect();
+        let n = followers as usize;
+        Ok(Self {
+            states: physical
+                .iter()
+                .map(|r| session.input(&names::state(run, r)))
+                .collect::<Result<_, _>>()?,
+            commands: physical
+                .iter()
+                .map(|r| session.input(&names::command(run, r)))
+                .collect::<Result<_, _>>()?,
+            virtuals: virtuals
+                .iter()
+                .map(|r| session.input(&names::virtual_state(run, r)))
+                .collect::<Result<_, _>>()?,
+            scans: physical[1..]
+                .iter()
+                .map(|r| session.input(&names::scan(run, r)))
+                .collect::<Result<_, _>>()?,
+            tick: session.input(&names::tick(run))?,
+            acks: session.input(&names::ack(run))?,
+            got: TickMessages {
+                states: vec![None; n + 1],
+                commands: vec![None; n + 1],
+                virtuals: vec![None; n],
+                scans: vec![None; n],
+                tick: None,
+            },
+        })
+    }
+
+    fn clear(&mut self) {
+        let g = &mut self.got;
+        g.states.iter_mut().for_each(|x| *x = None);
+        g.commands.iter_mut().for_each(|x| *x = None);
+        g.virtuals.iter_mut().for_each(|x| *x = None);
+        g.scans.iter_mut().for_each(|x| *x = None);
+        g.tick = None;
+    }
+
+    fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
+        let g = &mut self.got;
+        Ok(fill_all(&mut g.states, &mut self.states, k)?
+            & fill_all(&mut g.commands, &mut self.commands, k)?
+            & fill_all(&mut g.virtuals, &mut self.virtuals, k)?
+            & fill_all(&mut g.scans, &mut self.scans, k)?
+            & self.tick.fill(&mut g.tick, k)?)
+    }
+
+    fn rejected(&self) -> u64 {
+        rejected(&self.states)
+            + rejected(&self.commands)
+            + rejected(&self.virtuals)
+            + rejected(&self.scans)
+            + self.tick.rejected
+            + self.acks.rejected
+    }
+}
+
+/// The recorder's tick loop: every message of each tick into the recorder, then an ack.
+/// Returns the messages it rejected.
 fn record(
     s: &Scenario,
     dir: &RunDir,
@@ -258,90 +351,50 @@ fn record(
     recorder: &mut Recorder<'_>,
 ) -> Result<u64, RuntimeError> {
     let session = Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), args)?;
-    let run = &dir.run;
-    let n = s.followers.len() as u32;
-    let physical: Vec<RobotId> = std::iter::once(RobotId::leader())
-        .chain((1..=n).map(RobotId::follower))
-        .collect();
-    let mut states = physical
-        .iter()
-        .map(|id| session.input::<RobotState>(&names::state(run, &id.name())))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut commands = physical
-        .iter()
-        .map(|id| session.input::<Command>(&names::command(run, &id.name())))
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut virtuals = (1..=n)
-        .map(|i| {
-            session.input::<VirtualState>(&names::virtual_state(
-                run,
-                &RobotId::virtual_robot(i).name(),
-            ))
-        })
-        .collect::<Result<Vec<_>, _>>()?;
-    let mut st: Vec<Option<RobotState>> = vec![None; physical.len()];
-    let mut cm: Vec<Option<Command>> = vec![None; physical.len()];
-    let mut vs: Vec<Option<VirtualState>> = vec![None; n as usize];
-    let mut frame_states = Vec::with_capacity(physical.len());
-    let mut frame_commands = Vec::with_capacity(physical.len());
-    let mut frame_virtuals = Vec::with_capacity(n as usize);
+    let mut feeds = Feeds::open(&session, s.followers.len() as u32)?;
+    let mut acks = Vec::new();
     let mut io_error = None;
-    let rejected = |a: &[services::runtime::Input<RobotState>],
-                    b: &[services::runtime::Input<Command>],
-                    c: &[services::runtime::Input<VirtualState>]| {
-        a.iter().map(|i| i.rejected).sum::<u64>()
-            + b.iter().map(|i| i.rejected).sum::<u64>()
-            + c.iter().map(|i| i.rejected).sum::<u64>()
-    };
     session
         .run_ticks(|k, waiter| {
-            st.iter_mut().for_each(|x| *x = None);
-            cm.iter_mut().for_each(|x| *x = None);
-            vs.iter_mut().for_each(|x| *x = None);
-            let wait = waiter.until(&|| format!("every state and command of tick {k}"), || {
+            feeds.clear();
+            let wait = waiter.until(&|| format!("every message of tick {k}"), || {
                 supervisor
                     .check()
                     .map_err(|e| RuntimeError::Other(e.to_string()))?;
                 if stop.load(Ordering::Relaxed) {
                     return Err(RuntimeError::Stopped);
                 }
-                let mut all = true;
-                for (slot, input) in st.iter_mut().zip(states.iter_mut()) {
-                    all &= input.fill(slot, k)?;
-                }
-                for (slot, input) in cm.iter_mut().zip(commands.iter_mut()) {
-                    all &= input.fill(slot, k)?;
-                }
-                for (slot, input) in vs.iter_mut().zip(virtuals.iter_mut()) {
-                    all &= input.fill(slot, k)?;
-                }
-                Ok(all)
+                feeds.fill(k)
             })?;
             let start = Instant::now();
-            frame_states.clear();
-            frame_states.extend(st.iter().flatten());
-            frame_commands.clear();
-            frame_commands.extend(cm.iter().flatten());
-            frame_virtuals.clear();
-            frame_virtuals.extend(vs.iter().flatten());
+            acks.clear();
+            feeds.acks.drain(|a| acks.push(a))?;
+            let g = &feeds.got;
+            let states: Vec<RobotState> = g.states.iter().flatten().copied().collect();
+            let commands: Vec<Command> = g.commands.iter().flatten().copied().collect();
+            let virtuals: Vec<VirtualState> = g.virtuals.iter().flatten().copied().collect();
+            let scans: Vec<Scan> = g.scans.iter().flatten().copied().collect();
             if let Err(e) = recorder.record(&Frame {
                 tick: k,
-                states: &frame_states,
-                virtuals: &frame_virtuals,
-                commands: &frame_commands,
+                states: &states,
+                virtuals: &virtuals,
+                commands: &commands,
+                clock: g.tick.as_ref(),
+                scans: &scans,
+                acks: &acks,
             }) {
                 io_error = Some(e);
-                return Err(RuntimeError::Other("writing trajectory.csv failed".into()));
+                return Err(RuntimeError::Other("writing the run's files failed".into()));
             }
             Ok(TickReport {
                 wait,
                 compute: start.elapsed(),
-                rejected: rejected(&states, &commands, &virtuals),
+                rejected: feeds.rejected(),
             })
         })
         .map_err(|e| match io_error.take() {
             Some(io) => RuntimeError::Io(io),
             None => e,
         })?;
-    Ok(rejected(&states, &commands, &virtuals))
+    Ok(feeds.rejected())
 }

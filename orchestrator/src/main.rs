@@ -4,7 +4,10 @@
 mod bench;
 mod clean;
 mod distributed;
+mod paper;
 mod ps;
+mod recording;
+mod report;
 mod results;
 mod run;
 mod supervisor;
@@ -45,6 +48,9 @@ enum Command {
     Bench(bench::BenchArgs),
     /// Run every paper scenario in process and write docs/results.md (ours beside the paper's).
     Results(results::ResultsArgs),
+    /// Draw the paper's figures (paths, kinematic and wheel errors, formation) as PNG from a
+    /// run folder, with report.md beside the paper's values.
+    Report(report::ReportArgs),
     /// List the live runs and their participants.
     Ps(ps::PsArgs),
     /// Remove what dead runs left behind (iceoryx2 files, run folders).
@@ -70,6 +76,7 @@ fn main() -> ExitCode {
         Command::Results(args) => results::main(args),
         Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Ps(args) => ps::main(args, &runtime_dir),
+        Command::Report(args) => report::main(args),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };
     if stop.load(Ordering::Relaxed) {

@@ -2,6 +2,7 @@
 //! our MSE beside the paper's, the disturbance comparison, the stability check of the literal
 //! eq 2, and the choices made where the paper is silent. Nothing in it is typed by hand.
 
+use crate::paper;
 use crate::run::{load, run_inproc};
 use anyhow::{Context, Result};
 use clap::Args;
@@ -16,24 +17,6 @@ pub struct ResultsArgs {
     /// Where to write the page.
     #[arg(long, default_value = "docs/results.md")]
     pub out: PathBuf,
-}
-
-/// The paper's figures for one robot: e_x, e_y, e_ωR, e_ωL (None where it gives none).
-type PaperRow = [Option<f64>; 4];
-
-fn paper(scenario: &str, robot: &str) -> PaperRow {
-    match (scenario, robot) {
-        ("eight", "RL") => [
-            Some(9.29e-10),
-            Some(4.18e-10),
-            Some(3.2793e-4),
-            Some(3.2792e-4),
-        ],
-        ("eight", "RF1") => [Some(8.8935e-9), Some(6.2992e-9), None, None],
-        ("circle", "RL") => [Some(2.9868e-8), Some(3.4276e-8), Some(2.5e-3), Some(4.8e-3)],
-        ("circle", "RF2") => [Some(4.4108e-8), Some(4.1978e-8), Some(8e-3), Some(8.1e-3)],
-        _ => [None; 4],
-    }
 }
 
 fn sci(v: f64) -> String {
@@ -80,7 +63,7 @@ fn tracking_table(out: &mut String, name: &str, s: &Scenario, m: &Metrics) {
          |---|---|---|---|---|---|---|---|\n",
     );
     for (robot, r) in physical(m) {
-        let p = paper(name, robot);
+        let p = paper::values(name, robot);
         let ok = if robot.starts_with("RV") {
             "(virtual)".to_string()
         } else if r.mse_ex < 1e-4 && r.mse_ey < 1e-4 {

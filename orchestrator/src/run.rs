@@ -52,6 +52,9 @@ pub struct RunArgs {
     /// Number of followers (overrides the scenario; extra ones extend the chevron).
     #[arg(long)]
     pub followers: Option<usize>,
+    /// Also record every message of the run to this MCAP file (Foxglove, Python `mcap`).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -86,8 +89,32 @@ pub fn load(arg: &str, followers: Option<usize>) -> Result<(Scenario, PathBuf)> 
     Ok((s, path))
 }
 
+/// The MCAP recording of a run, if one was asked for.
+pub fn recording(
+    path: Option<&Path>,
+    s: &Scenario,
+) -> Result<Option<Box<dyn services::record::FrameSink>>> {
+    Ok(match path {
+        Some(p) => Some(Box::new(crate::recording::McapSink::create(
+            p,
+            s.dt,
+            s.followers.len(),
+        )?)),
+        None => None,
+    })
+}
+
 /// Runs `s` in this process; with `out`, writes trajectory.csv there.
 pub fn run_inproc(s: &Scenario, out: Option<&Path>) -> Result<(Metrics, f64)> {
+    run_inproc_recorded(s, out, None)
+}
+
+/// [`run_inproc`], also handing every frame to `sink`.
+pub fn run_inproc_recorded(
+    s: &Scenario,
+    out: Option<&Path>,
+    sink: Option<Box<dyn services::record::FrameSink>>,
+) -> Result<(Metrics, f64)> {
     let csv = match out {
         Some(dir) => {
             let path = dir.join("trajectory.csv");
@@ -97,7 +124,7 @@ pub fn run_inproc(s: &Scenario, out: Option<&Path>) -> Result<(Metrics, f64)> {
         None => None,
     };
     let start = Instant::now();
-    let mut recorder = Recorder::new(s, csv)?;
+    let mut recorder = Recorder::new(s, csv)?.with_sink(sink);
     services::inproc::run(s, 0, &mut recorder, 0, &mut |_, _| {})?;
     let metrics = recorder.finish()?;
     Ok((metrics, start.elapsed().as_secs_f64()))
@@ -118,9 +145,13 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
+    std::fs::write(out.join("scenario.toml"), toml::to_string(&s)?)
+        .with_context(|| format!("writing {}", out.join("scenario.toml").display()))?;
     let (metrics, wall, runtime) = match args.mode {
         Mode::Inproc => {
-            let (m, wall) = run_inproc(&s, Some(&out))?;
+            let (m, wall) =
+                run_inproc_recorded(&s, Some(&out), recording(args.record.as_deref(), &s)?)?;
             (m, wall, None)
         }
         Mode::Distributed => {
@@ -131,6 +162,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 wait: args.wait,
                 spin_budget_us: args.spin_budget_us,
                 trajectory: true,
+                record: args.record.clone(),
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;

@@ -27,6 +27,9 @@ pub fn run(
             states: &lane.world.states,
             virtuals: &lane.virtuals,
             commands: &lane.commands,
+            clock: Some(&tick),
+            scans: &lane.world.scans,
+            acks: &[],
         })?;
         if progress_every > 0 && k % progress_every == 0 {
             progress(k, ticks);

@@ -6,7 +6,7 @@ use crate::control::sbc::{self, Separation};
 use crate::model::Pose;
 use crate::participants::team::slot;
 use crate::scenario::Scenario;
-use ipc_types::{Command, Diagnostics, RobotState, VirtualState};
+use ipc_types::{Ack, Command, Diagnostics, RobotState, Scan, Tick, VirtualState};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -26,6 +26,18 @@ pub struct Frame<'a> {
     pub virtuals: &'a [VirtualState],
     /// Commands of the physical robots, in the order of `states`.
     pub commands: &'a [Command],
+    /// The clock's tick message.
+    pub clock: Option<&'a Tick>,
+    /// One per follower.
+    pub scans: &'a [Scan],
+    /// Acks received since the previous frame (distributed runs only).
+    pub acks: &'a [Ack],
+}
+
+/// Something else that wants every frame: a recording.
+pub trait FrameSink {
+    fn frame(&mut self, frame: &Frame<'_>) -> std::io::Result<()>;
+    fn finish(&mut self) -> std::io::Result<()>;
 }
 
 /// The formation slot of a robot at the end of the run, measured with eqs 5–6.
@@ -125,6 +137,7 @@ pub struct Recorder<'w> {
     min_robot_distance: Option<f64>,
     ticks: u64,
     csv: Option<Box<dyn Write + 'w>>,
+    sink: Option<Box<dyn FrameSink + 'w>>,
     line: String,
 }
 
@@ -148,6 +161,7 @@ impl<'w> Recorder<'w> {
             min_robot_distance: None,
             ticks: 0,
             csv,
+            sink: None,
             line: String::with_capacity(512),
         };
         if let Some(w) = rec.csv.as_mut() {
@@ -156,12 +170,21 @@ impl<'w> Recorder<'w> {
         Ok(rec)
     }
 
+    /// Also hands every frame to `sink`.
+    pub fn with_sink(mut self, sink: Option<Box<dyn FrameSink + 'w>>) -> Self {
+        self.sink = sink;
+        self
+    }
+
     fn clearance(&self, x: f64, y: f64) -> Option<f64> {
         crate::avoid::clearance(Vector2::new(x, y), &self.obstacles)
     }
 
     /// Adds one tick. Rows go RL, RV1 … RVn, RF1 … RFn.
     pub fn record(&mut self, frame: &Frame<'_>) -> std::io::Result<()> {
+        if let Some(sink) = self.sink.as_mut() {
+            sink.frame(frame)?;
+        }
         self.ticks += 1;
         let t = frame.tick as f64 * self.dt;
         for (i, (s, c)) in frame.states.iter().zip(frame.commands).enumerate() {
@@ -244,6 +267,9 @@ impl<'w> Recorder<'w> {
     pub fn finish(mut self) -> std::io::Result<Metrics> {
         if let Some(w) = self.csv.as_mut() {
             w.flush()?;
+        }
+        if let Some(sink) = self.sink.as_mut() {
+            sink.finish()?;
         }
         let leader_pose = self.last_states.first().map(|s| Pose {
             x: s.x,

@@ -3,6 +3,7 @@
 use clap::Parser;
 use ipc_types::{names, Command, RobotState, Scan, Tick};
 use services::participants::{build, world::WorldOutput};
+use services::runtime::ports::{fill_all, rejected};
 use services::runtime::session::TickReport;
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::time::Instant;
@@ -49,13 +50,8 @@ fn run(args: Args) -> Result<(), RuntimeError> {
         let wait = waiter.until(
             &|| format!("tick {k} and the commands of tick {}", k.saturating_sub(1)),
             || {
-                let mut all = ticks.fill(&mut tick, k)?;
-                if k > 0 {
-                    for (slot, input) in received.iter_mut().zip(commands.iter_mut()) {
-                        all &= input.fill(slot, k - 1)?;
-                    }
-                }
-                Ok(all)
+                let commands_in = k == 0 || fill_all(&mut received, &mut commands, k - 1)?;
+                Ok(ticks.fill(&mut tick, k)? & commands_in)
             },
         )?;
         let start = Instant::now();
@@ -70,7 +66,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
         Ok(TickReport {
             wait,
             compute: start.elapsed(),
-            rejected: ticks.rejected + commands.iter().map(|c| c.rejected).sum::<u64>(),
+            rejected: ticks.rejected + rejected(&commands),
         })
     })
 }

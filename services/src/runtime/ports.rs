@@ -222,6 +222,24 @@ impl<T: Debug + ZeroCopySend + Copy + Stamped + 'static> Input<T> {
     }
 }
 
+/// Fills every empty slot whose message for `tick` has arrived; says whether all are filled.
+pub fn fill_all<T: Debug + ZeroCopySend + Copy + Stamped + 'static>(
+    slots: &mut [Option<T>],
+    inputs: &mut [Input<T>],
+    tick: u64,
+) -> Result<bool, RuntimeError> {
+    let mut all = true;
+    for (slot, input) in slots.iter_mut().zip(inputs) {
+        all &= input.fill(slot, tick)?;
+    }
+    Ok(all)
+}
+
+/// Messages a set of inputs rejected.
+pub fn rejected<T: Debug + ZeroCopySend + Copy + 'static>(inputs: &[Input<T>]) -> u64 {
+    inputs.iter().map(|i| i.rejected).sum()
+}
+
 /// A publisher that notifies its consumers' wake-up events after each send.
 pub struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,

@@ -1,0 +1,321 @@
+//! `--record run.mcap`: every message of a run on its own channel, JSON-encoded with a JSON
+//! schema, readable by Foxglove and by the Python `mcap` package. Log and publish times are the
+//! simulated time t_k, so a recording of the same scenario is the same in process and
+//! distributed, except that only distributed runs have acks.
+
+use anyhow::{Context, Result};
+use ipc_types::{Ack, Command, Diagnostics, RobotState, Scan, Tick, VirtualState};
+use mcap::records::MessageHeader;
+use serde_json::{json, Value};
+use services::record::{Frame, FrameSink};
+use services::runtime::Roster;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::Path;
+
+fn number() -> Value {
+    json!({ "type": "number" })
+}
+fn integer() -> Value {
+    json!({ "type": "integer" })
+}
+
+fn object(title: &str, fields: &[(&str, Value)]) -> Value {
+    let props: serde_json::Map<String, Value> = fields
+        .iter()
+        .map(|(k, v)| (k.to_string(), v.clone()))
+        .collect();
+    json!({ "title": title, "type": "object", "properties": props })
+}
+
+fn diagnostics_schema() -> Value {
+    let fields: Vec<(&str, Value)> = [
+        "ref_x",
+        "ref_y",
+        "e_x",
+        "e_y",
+        "eta_ref_r",
+        "eta_ref_l",
+        "offset_x",
+        "offset_y",
+        "tau_es_r",
+        "tau_es_l",
+    ]
+    .iter()
+    .map(|k| (*k, number()))
+    .collect();
+    object("Diagnostics", &fields)
+}
+
+fn pose_fields() -> Vec<(&'static str, Value)> {
+    vec![
+        ("tick", integer()),
+        ("t", number()),
+        ("robot", json!({ "type": "string" })),
+        ("x", number()),
+        ("y", number()),
+        ("theta", number()),
+        ("omega_r", number()),
+        ("omega_l", number()),
+    ]
+}
+
+fn diag(d: &Diagnostics) -> Value {
+    json!({
+        "ref_x": d.ref_x, "ref_y": d.ref_y, "e_x": d.e_x, "e_y": d.e_y,
+        "eta_ref_r": d.eta_ref_r, "eta_ref_l": d.eta_ref_l,
+        "offset_x": d.offset_x, "offset_y": d.offset_y,
+        "tau_es_r": d.tau_es_r, "tau_es_l": d.tau_es_l,
+    })
+}
+
+/// An MCAP file being written.
+pub struct McapSink {
+    writer: mcap::Writer<BufWriter<File>>,
+    dt: f64,
+    channels: BTreeMap<String, u16>,
+    sequence: BTreeMap<u16, u32>,
+    ack_names: Vec<String>,
+}
+
+impl McapSink {
+    pub fn create(path: &Path, dt: f64, followers: usize) -> Result<Self> {
+        let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .create(BufWriter::new(file))
+            .context("starting the MCAP file")?;
+        let schema = |w: &mut mcap::Writer<BufWriter<File>>, name: &str, s: Value| -> Result<u16> {
+            Ok(w.add_schema(name, "jsonschema", s.to_string().as_bytes())?)
+        };
+        let mut state = pose_fields();
+        let tick_s = schema(
+            &mut writer,
+            "formation.Tick",
+            object(
+                "Tick",
+                &[
+                    ("tick", integer()),
+                    ("t", number()),
+                    ("last", json!({"type": "boolean"})),
+                ],
+            ),
+        )?;
+        let state_s = schema(
+            &mut writer,
+            "formation.RobotState",
+            object("RobotState", &state),
+        )?;
+        state.extend([
+            ("tau_r", number()),
+            ("tau_l", number()),
+            ("diag", diagnostics_schema()),
+        ]);
+        let virtual_s = schema(
+            &mut writer,
+            "formation.VirtualState",
+            object("VirtualState", &state),
+        )?;
+        let hit = object(
+            "ScanHit",
+            &[
+                ("obstacle", integer()),
+                ("range", number()),
+                ("bearing", number()),
+                ("radius", number()),
+            ],
+        );
+        let scan_s = schema(
+            &mut writer,
+            "formation.Scan",
+            object(
+                "Scan",
+                &[
+                    ("tick", integer()),
+                    ("t", number()),
+                    ("robot", json!({"type": "string"})),
+                    ("hits", json!({"type": "array", "items": hit})),
+                ],
+            ),
+        )?;
+        let command_s = schema(
+            &mut writer,
+            "formation.Command",
+            object(
+                "Command",
+                &[
+                    ("tick", integer()),
+                    ("t", number()),
+                    ("robot", json!({"type": "string"})),
+                    ("tau_r", number()),
+                    ("tau_l", number()),
+                    ("diag", diagnostics_schema()),
+                ],
+            ),
+        )?;
+        let ack_s = schema(
+            &mut writer,
+            "formation.Ack",
+            object(
+                "Ack",
+                &[
+                    ("tick", integer()),
+                    ("participant", json!({"type": "string"})),
+                    ("compute_ns", integer()),
+                    ("wait_ns", integer()),
+                    ("rejected", integer()),
+                ],
+            ),
+        )?;
+        let fault_s = schema(
+            &mut writer,
+            "formation.Fault",
+            object(
+                "Fault",
+                &[
+                    ("tick", integer()),
+                    ("kind", json!({"type": "string"})),
+                    ("participant", json!({"type": "string"})),
+                ],
+            ),
+        )?;
+        let mut channels = BTreeMap::new();
+        let mut add =
+            |w: &mut mcap::Writer<BufWriter<File>>, topic: String, schema: u16| -> Result<()> {
+                let id = w.add_channel(schema, &topic, "json", &BTreeMap::new())?;
+                channels.insert(topic, id);
+                Ok(())
+            };
+        add(&mut writer, "/tick".into(), tick_s)?;
+        add(&mut writer, "/state/RL".into(), state_s)?;
+        add(&mut writer, "/command/RL".into(), command_s)?;
+        for i in 1..=followers {
+            add(&mut writer, format!("/state/RF{i}"), state_s)?;
+            add(&mut writer, format!("/virtual/RV{i}"), virtual_s)?;
+            add(&mut writer, format!("/scan/RF{i}"), scan_s)?;
+            add(&mut writer, format!("/command/RF{i}"), command_s)?;
+        }
+        add(&mut writer, "/ack".into(), ack_s)?;
+        add(&mut writer, "/faults".into(), fault_s)?;
+        Ok(Self {
+            writer,
+            dt,
+            channels,
+            sequence: BTreeMap::new(),
+            ack_names: Roster::new(followers)
+                .ackers()
+                .iter()
+                .map(|r| r.name())
+                .collect(),
+        })
+    }
+
+    fn write(&mut self, topic: &str, tick: u64, value: &Value) -> std::io::Result<()> {
+        let Some(&channel_id) = self.channels.get(topic) else {
+            return Ok(());
+        };
+        let seq = self.sequence.entry(channel_id).or_insert(0);
+        *seq += 1;
+        let time = (tick as f64 * self.dt * 1e9).round() as u64;
+        self.writer
+            .write_to_known_channel(
+                &MessageHeader {
+                    channel_id,
+                    sequence: *seq,
+                    log_time: time,
+                    publish_time: time,
+                },
+                value.to_string().as_bytes(),
+            )
+            .map_err(std::io::Error::other)
+    }
+
+    fn t(&self, tick: u64) -> f64 {
+        tick as f64 * self.dt
+    }
+}
+
+fn state_json(s: &RobotState, t: f64) -> Value {
+    json!({ "tick": s.header.tick, "t": t, "robot": s.robot.name(), "x": s.x, "y": s.y,
+            "theta": s.theta, "omega_r": s.omega_r, "omega_l": s.omega_l })
+}
+
+fn virtual_json(v: &VirtualState, t: f64) -> Value {
+    json!({ "tick": v.header.tick, "t": t, "robot": v.robot.name(), "x": v.x, "y": v.y,
+            "theta": v.theta, "omega_r": v.omega_r, "omega_l": v.omega_l,
+            "tau_r": v.tau_r, "tau_l": v.tau_l, "diag": diag(&v.diag) })
+}
+
+fn command_json(c: &Command, t: f64) -> Value {
+    json!({ "tick": c.header.tick, "t": t, "robot": c.robot.name(), "tau_r": c.tau_r,
+            "tau_l": c.tau_l, "diag": diag(&c.diag) })
+}
+
+fn scan_json(s: &Scan, t: f64) -> Value {
+    let hits: Vec<Value> = s
+        .hits()
+        .iter()
+        .map(|h| json!({ "obstacle": h.obstacle, "range": h.range, "bearing": h.bearing, "radius": h.radius }))
+        .collect();
+    json!({ "tick": s.header.tick, "t": t, "robot": s.robot.name(), "hits": hits })
+}
+
+fn tick_json(k: &Tick) -> Value {
+    json!({ "tick": k.header.tick, "t": k.t, "last": k.last == 1 })
+}
+
+impl FrameSink for McapSink {
+    fn frame(&mut self, f: &Frame<'_>) -> std::io::Result<()> {
+        let k = f.tick;
+        let t = self.t(k);
+        if let Some(tick) = f.clock {
+            self.write("/tick", k, &tick_json(tick))?;
+        }
+        for s in f.states {
+            self.write(&format!("/state/{}", s.robot.name()), k, &state_json(s, t))?;
+        }
+        for v in f.virtuals {
+            self.write(
+                &format!("/virtual/{}", v.robot.name()),
+                k,
+                &virtual_json(v, t),
+            )?;
+        }
+        for s in f.scans {
+            self.write(&format!("/scan/{}", s.robot.name()), k, &scan_json(s, t))?;
+        }
+        for c in f.commands {
+            self.write(
+                &format!("/command/{}", c.robot.name()),
+                k,
+                &command_json(c, t),
+            )?;
+        }
+        for a in f.acks {
+            let a: &Ack = a;
+            let name = self
+                .ack_names
+                .get(a.participant as usize)
+                .cloned()
+                .unwrap_or_else(|| a.participant.to_string());
+            let tick = if a.header.tick == ipc_types::READY {
+                0
+            } else {
+                a.header.tick
+            };
+            let v = json!({ "tick": a.header.tick, "participant": name, "compute_ns": a.compute_ns,
+                            "wait_ns": a.wait_ns, "rejected": a.rejected });
+            self.write("/ack", tick, &v)?;
+        }
+        Ok(())
+    }
+
+    fn finish(&mut self) -> std::io::Result<()> {
+        self.writer
+            .finish()
+            .map(|_| ())
+            .map_err(std::io::Error::other)
+    }
+}

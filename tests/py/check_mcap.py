@@ -1,0 +1,70 @@
+"""Reads a formation MCAP recording with the Python `mcap` package and checks it against the
+run's trajectory.csv: channels, one message per robot per tick, and states equal to the CSV.
+
+usage: check_mcap.py RECORDING.mcap trajectory.csv FOLLOWERS TICKS [--acks]
+"""
+import csv
+import json
+import sys
+
+from mcap.reader import make_reader
+
+
+def main() -> int:
+    path, trajectory, followers, ticks = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+    want_acks = "--acks" in sys.argv
+    robots = ["RL"] + [f"RF{i}" for i in range(1, followers + 1)]
+    virtuals = [f"RV{i}" for i in range(1, followers + 1)]
+    expected = {"/tick": ticks, "/faults": 0}
+    for r in robots:
+        expected[f"/state/{r}"] = ticks
+        expected[f"/command/{r}"] = ticks
+    for v in virtuals:
+        expected[f"/virtual/{v}"] = ticks
+    for r in robots[1:]:
+        expected[f"/scan/{r}"] = ticks
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        topics = {c.id: c for c in summary.channels.values()}
+        counts = {topics[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+        for c in topics.values():
+            schema = summary.schemas[c.schema_id]
+            assert schema.encoding == "jsonschema", (c.topic, schema.encoding)
+            assert c.message_encoding == "json", c.topic
+            json.loads(schema.data)
+        names = {c.topic for c in topics.values()}
+        for topic, n in expected.items():
+            assert topic in names, f"no channel {topic} in {sorted(names)}"
+            assert counts.get(topic, 0) == n, f"{topic}: {counts.get(topic, 0)} messages, expected {n}"
+        acks = counts.get("/ack", 0)
+        if want_acks:
+            # every participant but the clock acks each tick; the recorder writes the acks that
+            # reached it before it wrote the tick, so the last tick's come too late
+            ackers = 3 + 2 * followers
+            assert ackers * (ticks - 1) <= acks <= ackers * (ticks + 1), f"/ack: {acks} messages"
+        else:
+            assert acks == 0, f"/ack: {acks} messages in an in-process recording"
+
+        states = {}
+        for _schema, channel, message in reader.iter_messages(topics=[t for t in names if t.startswith(("/state/", "/virtual/"))]):
+            m = json.loads(message.data)
+            assert message.log_time == round(m["tick"] * 0.01 * 1e9), (channel.topic, message.log_time)
+            states[(m["tick"], m["robot"])] = (m["x"], m["y"], m["theta"], m["omega_r"], m["omega_l"])
+
+    rows = 0
+    with open(trajectory, newline="") as f:
+        for row in csv.DictReader(f):
+            key = (int(row["tick"]), row["robot"])
+            want = tuple(float(row[k]) for k in ("x", "y", "theta", "omega_r", "omega_l"))
+            got = states.get(key)
+            assert got == want, f"{key}: recording {got} != trajectory.csv {want}"
+            rows += 1
+    assert rows == len(states), f"{rows} CSV rows, {len(states)} recorded states"
+    print(f"ok: {len(names)} channels, {rows} states equal to trajectory.csv, {acks} acks")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
