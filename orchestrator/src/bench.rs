@@ -155,6 +155,7 @@ fn iceoryx2(
         spin_budget_us: 200,
         trajectory: false,
         record: None,
+        quiet: true,
     };
     let cpu0 = cpu_all();
     let (_, outcome) = distributed::run(s, Path::new("."), &options, Arc::clone(stop))?;

@@ -40,6 +40,8 @@ pub struct Options {
     pub trajectory: bool,
     /// Record every message to this MCAP file.
     pub record: Option<PathBuf>,
+    /// No progress bar.
+    pub quiet: bool,
 }
 
 /// `run.json` in the run folder.
@@ -142,6 +144,18 @@ fn run_in(
         }
     }
     write_run_info(dir, s, &supervisor)?;
+    tracing::info!(
+        "run {} of {}: {} processes started ({})",
+        dir.run,
+        s.name,
+        supervisor.children.len(),
+        supervisor
+            .children
+            .iter()
+            .map(|p| format!("{} pid {}", p.role.name(), p.pid()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
 
     let args = ParticipantArgs {
         run: dir.run.clone(),
@@ -162,11 +176,19 @@ fn run_in(
     };
     let mut recorder =
         Recorder::new(s, csv)?.with_sink(crate::run::recording(options.record.as_deref(), s)?);
-    let recorder_rejected =
-        record(s, dir, stop, &args, &mut supervisor, &mut recorder).map_err(|e| match e {
-            RuntimeError::Stopped => anyhow!("interrupted"),
-            e => anyhow!(e),
-        })?;
+    let recorder_rejected = record(
+        s,
+        dir,
+        stop,
+        &args,
+        &mut supervisor,
+        &mut recorder,
+        options.quiet,
+    )
+    .map_err(|e| match e {
+        RuntimeError::Stopped => anyhow!("interrupted"),
+        e => anyhow!(e),
+    })?;
     let metrics = recorder.finish()?;
     if !supervisor.wait_all(FINISH) {
         return Err(anyhow!(
@@ -349,9 +371,11 @@ fn record(
     args: &ParticipantArgs,
     supervisor: &mut Supervisor,
     recorder: &mut Recorder<'_>,
+    quiet: bool,
 ) -> Result<u64, RuntimeError> {
     let session = Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), args)?;
     let mut feeds = Feeds::open(&session, s.followers.len() as u32)?;
+    let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), quiet);
     let mut acks = Vec::new();
     let mut io_error = None;
     session
@@ -386,6 +410,7 @@ fn record(
                 io_error = Some(e);
                 return Err(RuntimeError::Other("writing the run's files failed".into()));
             }
+            progress.set(k + 1);
             Ok(TickReport {
                 wait,
                 compute: start.elapsed(),

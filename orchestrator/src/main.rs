@@ -5,6 +5,7 @@ mod bench;
 mod clean;
 mod distributed;
 mod paper;
+mod progress;
 mod ps;
 mod recording;
 mod report;
@@ -35,6 +36,9 @@ struct Cli {
     /// [default: $FORMATION_RUNTIME_DIR or /tmp/formation]
     #[arg(long, global = true)]
     runtime_dir: Option<std::path::PathBuf>,
+    /// More log lines on stderr (-v: info, -vv: debug).
+    #[arg(long, short, global = true, action = clap::ArgAction::Count)]
+    verbose: u8,
     #[command(subcommand)]
     command: Command,
 }
@@ -59,6 +63,17 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    let level = match cli.verbose {
+        0 => tracing::Level::WARN,
+        1 => tracing::Level::INFO,
+        _ => tracing::Level::DEBUG,
+    };
+    tracing_subscriber::fmt()
+        .with_max_level(level)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+    let interruptible = matches!(cli.command, Command::Run(_) | Command::Bench(_));
     let runtime_dir = cli
         .runtime_dir
         .unwrap_or_else(services::runtime::run_dir::runtime_dir);
@@ -75,11 +90,11 @@ fn main() -> ExitCode {
         Command::Run(args) => run::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Results(args) => results::main(args),
         Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::Ps(args) => ps::main(args, &runtime_dir),
+        Command::Ps(args) => ps::main(args, &runtime_dir, &stop),
         Command::Report(args) => report::main(args),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };
-    if stop.load(Ordering::Relaxed) {
+    if interruptible && stop.load(Ordering::Relaxed) {
         eprintln!("formation: interrupted; every participant stopped and the run's files removed");
         return ExitCode::from(130);
     }

@@ -5,7 +5,9 @@ use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
 use services::runtime::run_dir::{list_runs, RunDir};
+use std::io::Write;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Args, Debug)]
 pub struct PsArgs {
@@ -15,6 +17,9 @@ pub struct PsArgs {
     /// Also list dead runs that `formation clean` would remove.
     #[arg(long, short)]
     pub all: bool,
+    /// Refresh the table every second until Ctrl-C.
+    #[arg(long, short)]
+    pub watch: bool,
 }
 
 #[derive(Debug, Serialize)]
@@ -36,6 +41,12 @@ pub struct ParticipantRow {
     pub pid: u32,
     pub alive: bool,
     pub tick: Option<u64>,
+    /// Mean time in `step` per tick so far (µs).
+    pub compute_us: Option<f64>,
+    /// Mean time waiting for inputs per tick so far (µs).
+    pub wait_us: Option<f64>,
+    /// Real-time ticks that missed their deadline with this participant last to ack.
+    pub late_ticks: Option<u64>,
 }
 
 /// Whether `pid` is a live process whose program is `program`.
@@ -53,10 +64,10 @@ pub fn inspect(dir: &RunDir) -> RunRow {
     let status: Option<serde_json::Value> = std::fs::read_to_string(dir.status_file())
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
-    let tick_of = |name: &str| {
+    let field = |name: &str, key: &str| {
         status
             .as_ref()
-            .and_then(|s| s["participants"][name].as_u64())
+            .map(|s| s["participants"][name][key].clone())
     };
     let participants = info
         .as_ref()
@@ -69,7 +80,14 @@ pub fn inspect(dir: &RunDir) -> RunRow {
                     robot: p.robot.clone(),
                     pid: p.pid,
                     alive: alive(p.pid, &p.program),
-                    tick: tick_of(&p.name),
+                    tick: field(&p.name, "tick").and_then(|v| v.as_u64()),
+                    compute_us: field(&p.name, "compute_ns_mean")
+                        .and_then(|v| v.as_f64())
+                        .map(|x| x / 1e3),
+                    wait_us: field(&p.name, "wait_ns_mean")
+                        .and_then(|v| v.as_f64())
+                        .map(|x| x / 1e3),
+                    late_ticks: field(&p.name, "late_ticks").and_then(|v| v.as_u64()),
                 })
                 .collect()
         })
@@ -85,7 +103,24 @@ pub fn inspect(dir: &RunDir) -> RunRow {
     }
 }
 
-pub fn main(args: PsArgs, runtime_dir: &Path) -> Result<()> {
+pub fn main(args: PsArgs, runtime_dir: &Path, stop: &AtomicBool) -> Result<()> {
+    if !args.watch {
+        return show(&args, runtime_dir);
+    }
+    while !stop.load(Ordering::Relaxed) {
+        // clear the screen and go home, as `watch` does
+        print!("\x1b[2J\x1b[H");
+        show(&args, runtime_dir)?;
+        std::io::stdout().flush()?;
+        let until = std::time::Instant::now() + std::time::Duration::from_secs(1);
+        while std::time::Instant::now() < until && !stop.load(Ordering::Relaxed) {
+            std::thread::sleep(std::time::Duration::from_millis(50));
+        }
+    }
+    Ok(())
+}
+
+fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
     let rows: Vec<RunRow> = list_runs(runtime_dir)
         .iter()
         .map(inspect)

@@ -1,5 +1,6 @@
 //! `formation run`: one scenario, one run folder.
 
+use crate::progress::Progress;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
@@ -106,7 +107,7 @@ pub fn recording(
 
 /// Runs `s` in this process; with `out`, writes trajectory.csv there.
 pub fn run_inproc(s: &Scenario, out: Option<&Path>) -> Result<(Metrics, f64)> {
-    run_inproc_recorded(s, out, None)
+    run_inproc_recorded(s, out, None, true)
 }
 
 /// [`run_inproc`], also handing every frame to `sink`.
@@ -114,6 +115,7 @@ pub fn run_inproc_recorded(
     s: &Scenario,
     out: Option<&Path>,
     sink: Option<Box<dyn services::record::FrameSink>>,
+    quiet: bool,
 ) -> Result<(Metrics, f64)> {
     let csv = match out {
         Some(dir) => {
@@ -125,7 +127,9 @@ pub fn run_inproc_recorded(
     };
     let start = Instant::now();
     let mut recorder = Recorder::new(s, csv)?.with_sink(sink);
-    services::inproc::run(s, 0, &mut recorder, 0, &mut |_, _| {})?;
+    let mut progress = Progress::new(&s.name, s.ticks(), quiet);
+    services::inproc::run(s, 0, &mut recorder, 100, &mut |k, _| progress.set(k))?;
+    progress.finish();
     let metrics = recorder.finish()?;
     Ok((metrics, start.elapsed().as_secs_f64()))
 }
@@ -150,8 +154,12 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .with_context(|| format!("writing {}", out.join("scenario.toml").display()))?;
     let (metrics, wall, runtime) = match args.mode {
         Mode::Inproc => {
-            let (m, wall) =
-                run_inproc_recorded(&s, Some(&out), recording(args.record.as_deref(), &s)?)?;
+            let (m, wall) = run_inproc_recorded(
+                &s,
+                Some(&out),
+                recording(args.record.as_deref(), &s)?,
+                args.quiet,
+            )?;
             (m, wall, None)
         }
         Mode::Distributed => {
@@ -163,6 +171,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 spin_budget_us: args.spin_budget_us,
                 trajectory: true,
                 record: args.record.clone(),
+                quiet: args.quiet,
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;

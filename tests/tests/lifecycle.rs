@@ -128,3 +128,30 @@ fn sigkill_of_formation_takes_every_participant_and_clean_removes_the_rest() {
         run.shm_files()
     );
 }
+
+#[test]
+fn ps_watch_refreshes_until_ctrl_c() {
+    let sb = Sandbox::new("watch");
+    let mut child = sb
+        .formation()
+        .args(["ps", "--watch"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(1500));
+    kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
+    let status = wait_timeout(&mut child, Duration::from_secs(5)).expect("ps --watch stops");
+    assert!(status.success(), "{status}");
+    let mut out = String::new();
+    use std::io::Read;
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut out)
+        .unwrap();
+    assert!(
+        out.matches("no live runs").count() >= 2,
+        "refreshed at least twice: {out:?}"
+    );
+}

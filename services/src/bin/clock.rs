@@ -139,7 +139,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             }
             if last_status.elapsed() > Duration::from_millis(250) || tick.last == 1 {
                 last_status = Instant::now();
-                write_status(&session, &names_of, &last_tick, k);
+                write_status(&session, &names_of, &last_tick, &per, k);
             }
         }
         report.wall_time_s = t0.elapsed().as_secs_f64();
@@ -159,12 +159,30 @@ fn run(args: Args) -> Result<(), RuntimeError> {
     Ok(())
 }
 
-/// status.json: each participant's last acked tick, for `formation ps`.
-fn write_status(session: &Session, names: &[String], last: &[Option<u64>], tick: u64) {
+/// status.json: each participant's last acked tick, mean compute and wait time so far, and
+/// late ticks, for `formation ps`.
+fn write_status(
+    session: &Session,
+    names: &[String],
+    last: &[Option<u64>],
+    per: &[ParticipantReport],
+    tick: u64,
+) {
+    let n = (tick + 1) as f64;
     let participants: serde_json::Map<String, serde_json::Value> = names
         .iter()
         .zip(last)
-        .map(|(n, t)| (n.clone(), serde_json::json!(t)))
+        .zip(per)
+        .map(|((name, t), p)| {
+            let v = serde_json::json!({
+                "tick": t,
+                "compute_ns_mean": p.compute_ns_mean / n,
+                "wait_ns_mean": p.wait_ns_mean / n,
+                "late_ticks": p.late_ticks,
+                "rejected": p.rejected,
+            });
+            (name.clone(), v)
+        })
         .collect();
     let status = serde_json::json!({ "tick": tick, "ticks": session.scenario.ticks(), "participants": participants });
     let path = session.dir.status_file();
