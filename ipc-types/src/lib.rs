@@ -230,6 +230,28 @@ pub struct Ack {
     pub wait_ns: u64,
 }
 
+/// Bytes of resumable state a [`Snapshot`] can carry.
+pub const SNAPSHOT_BYTES: usize = 8192;
+
+/// A participant's whole resumable state after tick k (bincode of its serde state struct),
+/// published every tick so a restarted process can continue exactly where this one stopped.
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[repr(C)]
+#[type_name("formation.v1.Snapshot")]
+pub struct Snapshot {
+    pub header: Header,
+    /// How many bytes of `data` are used.
+    pub len: u32,
+    pub _pad: u32,
+    pub data: [u8; SNAPSHOT_BYTES],
+}
+
+impl Snapshot {
+    pub fn bytes(&self) -> &[u8] {
+        &self.data[..(self.len as usize).min(SNAPSHOT_BYTES)]
+    }
+}
+
 /// Every message starts with a [`Header`].
 pub trait Stamped: Copy {
     fn header(&self) -> &Header;
@@ -244,7 +266,7 @@ macro_rules! stamped {
         }
     )*};
 }
-stamped!(Tick, RobotState, VirtualState, Scan, Command, Ack);
+stamped!(Tick, RobotState, VirtualState, Scan, Command, Ack, Snapshot);
 
 /// One field of a wire type: name, C type, byte offset and size.
 pub struct Field {
@@ -315,6 +337,9 @@ pub fn layouts() -> Vec<Layout> {
         }),
         layout!(Command, "formation.v1.Command", {
             header: "Header", robot: "RobotId", tau_r: "f64", tau_l: "f64", diag: "Diagnostics",
+        }),
+        layout!(Snapshot, "formation.v1.Snapshot", {
+            header: "Header", len: "u32", _pad: "u32", data: "u8[8192]",
         }),
         layout!(Ack, "formation.v1.Ack", {
             header: "Header", participant: "u32", rejected: "u32", compute_ns: "u64",

@@ -36,3 +36,8 @@ pub fn ack(run: &str) -> String {
 pub fn wake(run: &str, participant: &str) -> String {
     format!("formation/{run}/wake/{participant}")
 }
+
+/// A participant's resumable state after each tick: [`crate::Snapshot`].
+pub fn snapshot(run: &str, participant: &str) -> String {
+    format!("formation/{run}/snapshot/{participant}")
+}

@@ -156,6 +156,7 @@ fn iceoryx2(
         trajectory: false,
         record: None,
         quiet: true,
+        faults: Vec::new(),
     };
     let cpu0 = cpu_all();
     let (_, outcome) = distributed::run(s, Path::new("."), &options, Arc::clone(stop))?;

@@ -1,10 +1,14 @@
 //! A distributed run: every participant its own process, exchanging state over iceoryx2 in
 //! lockstep ticks. The orchestrator writes the run's folder, starts the clock and then the
-//! others, and takes part itself as the recorder that writes trajectory.csv.
+//! others, and takes part itself as the recorder that writes trajectory.csv; while it gathers
+//! each tick it injects faults and restarts participants that die ([`crate::recovery`]).
 
-use crate::supervisor::{bin_dir, Supervisor};
+use crate::faults::{FaultRecord, FaultSpec};
+use crate::launcher::Launcher;
+use crate::recovery::{Memory, Recovery, TickMessages};
+use crate::supervisor::Supervisor;
 use anyhow::{anyhow, Context, Result};
-use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Tick, VirtualState};
+use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Snapshot, Tick, VirtualState};
 use serde::Serialize;
 use services::record::{Frame, Metrics, Recorder};
 use services::runtime::ports::WaitStrategy;
@@ -12,17 +16,13 @@ use services::runtime::ports::{fill_all, rejected};
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{new_run_id, RunDir};
 use services::runtime::session::TickReport;
-use services::runtime::{Input, ParticipantArgs, Role, RuntimeError, Session};
+use services::runtime::{Input, ParticipantArgs, Role, Roster, RuntimeError, Session};
 use services::scenario::Scenario;
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::{mpsc, Arc};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-/// How long the clock may take to open its ports.
-const CLOCK_START: Duration = Duration::from_secs(10);
 /// How long participants may take to exit after the last tick.
 const FINISH: Duration = Duration::from_secs(10);
 
@@ -42,24 +42,8 @@ pub struct Options {
     pub record: Option<PathBuf>,
     /// No progress bar.
     pub quiet: bool,
-}
-
-/// `run.json` in the run folder.
-#[derive(Debug, Serialize, serde::Deserialize)]
-pub struct RunInfo {
-    pub run: String,
-    pub scenario: String,
-    pub pid: u32,
-    pub started_unix_s: u64,
-    pub participants: Vec<ProcessInfo>,
-}
-
-#[derive(Debug, Serialize, serde::Deserialize)]
-pub struct ProcessInfo {
-    pub name: String,
-    pub program: String,
-    pub robot: Option<String>,
-    pub pid: u32,
+    /// Faults to inject.
+    pub faults: Vec<FaultSpec>,
 }
 
 /// What a distributed run adds to the summary.
@@ -69,6 +53,8 @@ pub struct Outcome {
     pub clock: ClockReport,
     /// Messages rejected by every participant: another run's, or of a tick already past.
     pub rejected_messages: u64,
+    /// Every fault injected or observed, with its detection and recovery.
+    pub faults: Vec<FaultRecord>,
 }
 
 /// Runs `s` as one process per participant; writes trajectory.csv into `out`.
@@ -112,38 +98,19 @@ fn run_in(
         "--spin-budget-us".to_string(),
         options.spin_budget_us.to_string(),
     ];
-    let bins = bin_dir()?;
+    let launcher = Launcher::new(
+        dir.clone(),
+        &s.name,
+        common,
+        options.realtime,
+        options.faults.clone(),
+        s.dt,
+    )?;
     let mut supervisor = Supervisor::default();
-    let roster = services::runtime::Roster::new(s.followers.len());
+    let roster = Roster::new(s.followers.len());
     for role in roster.processes() {
-        let Some(program) = role.binary() else {
-            continue;
-        };
-        let mut args = common.clone();
-        match role {
-            Role::Virtual(i) | Role::Follower(i) => {
-                args.extend(["--index".to_string(), i.to_string()]);
-            }
-            Role::Clock => {
-                if let Some(speedup) = options.realtime {
-                    args.extend(["--realtime".to_string(), speedup.to_string()]);
-                }
-            }
-            _ => {}
-        }
-        let is_clock = role == Role::Clock;
-        let stdout = if is_clock {
-            Stdio::piped()
-        } else {
-            Stdio::null()
-        };
-        let p = supervisor.spawn(role, &bins.join(program), &args, stdout)?;
-        if is_clock {
-            let stdout = p.child.stdout.take().context("clock stdout")?;
-            wait_for_ready(stdout, &mut supervisor)?;
-        }
+        launcher.spawn(&mut supervisor, role, None)?;
     }
-    write_run_info(dir, s, &supervisor)?;
     tracing::info!(
         "run {} of {}: {} processes started ({})",
         dir.run,
@@ -165,6 +132,10 @@ fn run_in(
         give_up_s: options.give_up_s,
         wait: options.wait,
         spin_budget_us: options.spin_budget_us,
+        delay_ms: 0,
+        delay_from_tick: 0,
+        delay_ticks: 0,
+        resume: None,
     };
     let csv: Option<Box<dyn std::io::Write>> = if options.trajectory {
         let path = out.join("trajectory.csv");
@@ -176,19 +147,20 @@ fn run_in(
     };
     let mut recorder =
         Recorder::new(s, csv)?.with_sink(crate::run::recording(options.record.as_deref(), s)?);
-    let recorder_rejected = record(
-        s,
-        dir,
+    let mut recovery = Recovery::new(roster, options.faults.clone());
+    let mut run = RecorderRun {
+        supervisor: &mut supervisor,
+        launcher: &launcher,
+        recovery: &mut recovery,
         stop,
-        &args,
-        &mut supervisor,
-        &mut recorder,
-        options.quiet,
-    )
-    .map_err(|e| match e {
-        RuntimeError::Stopped => anyhow!("interrupted"),
-        e => anyhow!(e),
-    })?;
+        quiet: options.quiet,
+    };
+    let recorder_rejected = run
+        .record(s, dir, &args, &mut recorder)
+        .map_err(|e| match e {
+            RuntimeError::Stopped => anyhow!("interrupted"),
+            e => anyhow!(e),
+        })?;
     let metrics = recorder.finish()?;
     if !supervisor.wait_all(FINISH) {
         return Err(anyhow!(
@@ -210,70 +182,12 @@ fn run_in(
             run: dir.run.clone(),
             clock,
             rejected_messages,
+            faults: recovery.records,
         },
     ))
 }
 
-/// Waits for the clock's "ready" line: from then on its subscribers exist.
-fn wait_for_ready(stdout: std::process::ChildStdout, supervisor: &mut Supervisor) -> Result<()> {
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
-    let start = Instant::now();
-    loop {
-        match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(line) if line.trim() == "ready" => return Ok(()),
-            Ok(line) => {
-                supervisor.check()?;
-                return Err(anyhow!(
-                    "the clock did not start (it said {:?})",
-                    line.trim()
-                ));
-            }
-            Err(mpsc::RecvTimeoutError::Timeout) => {
-                supervisor.check()?;
-                if start.elapsed() > CLOCK_START {
-                    return Err(anyhow!(
-                        "the clock did not open its ports within {CLOCK_START:?}"
-                    ));
-                }
-            }
-            Err(mpsc::RecvTimeoutError::Disconnected) => {
-                supervisor.check()?;
-                return Err(anyhow!("the clock closed its output before it was ready"));
-            }
-        }
-    }
-}
-
-fn write_run_info(dir: &RunDir, s: &Scenario, supervisor: &Supervisor) -> Result<()> {
-    let info = RunInfo {
-        run: dir.run.clone(),
-        scenario: s.name.clone(),
-        pid: std::process::id(),
-        started_unix_s: std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_secs())
-            .unwrap_or(0),
-        participants: supervisor
-            .children
-            .iter()
-            .map(|p| ProcessInfo {
-                name: p.role.name(),
-                program: p.role.binary().unwrap_or("formation").to_string(),
-                robot: p.role.robot().map(|r| r.name()),
-                pid: p.pid(),
-            })
-            .collect(),
-    };
-    std::fs::write(dir.run_file(), serde_json::to_string_pretty(&info)?)?;
-    Ok(())
-}
-
-/// Every input of the recorder, and the slots for one tick's messages.
+/// Every input of the recorder, and what it has gathered.
 struct Feeds {
     states: Vec<Input<RobotState>>,
     commands: Vec<Input<Command>>,
@@ -281,17 +195,11 @@ struct Feeds {
     scans: Vec<Input<Scan>>,
     tick: Input<Tick>,
     acks: Input<Ack>,
+    snapshots: Vec<(String, Input<Snapshot>)>,
     got: TickMessages,
-}
-
-/// One tick's messages, in [`Frame`] order.
-#[derive(Default)]
-struct TickMessages {
-    states: Vec<Option<RobotState>>,
-    commands: Vec<Option<Command>>,
-    virtuals: Vec<Option<VirtualState>>,
-    scans: Vec<Option<Scan>>,
-    tick: Option<Tick>,
+    /// Acks received since the last frame, for the recording.
+    new_acks: Vec<Ack>,
+    memory: Memory,
 }
 
 impl Feeds {
@@ -324,6 +232,16 @@ impl Feeds {
                 .collect::<Result<_, _>>()?,
             tick: session.input(&names::tick(run))?,
             acks: session.input(&names::ack(run))?,
+            snapshots: session
+                .roster
+                .processes()
+                .iter()
+                .map(|r| {
+                    let name = r.name();
+                    let input = session.input(&names::snapshot(run, &name))?;
+                    Ok((name, input))
+                })
+                .collect::<Result<_, RuntimeError>>()?,
             got: TickMessages {
                 states: vec![None; n + 1],
                 commands: vec![None; n + 1],
@@ -331,6 +249,8 @@ impl Feeds {
                 scans: vec![None; n],
                 tick: None,
             },
+            new_acks: Vec::new(),
+            memory: Memory::default(),
         })
     }
 
@@ -343,13 +263,29 @@ impl Feeds {
         g.tick = None;
     }
 
+    /// Takes in whatever has arrived; says whether all of tick `k` is there.
     fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
+        let memory = &mut self.memory;
+        let new_acks = &mut self.new_acks;
+        self.acks.drain(|a| {
+            memory.note_ack(a);
+            new_acks.push(a);
+        })?;
+        for (name, input) in &mut self.snapshots {
+            input.drain(|s| {
+                memory
+                    .snapshots
+                    .insert(name.clone(), (s.header.tick, s.bytes().to_vec()));
+            })?;
+        }
         let g = &mut self.got;
-        Ok(fill_all(&mut g.states, &mut self.states, k)?
+        let all = fill_all(&mut g.states, &mut self.states, k)?
             & fill_all(&mut g.commands, &mut self.commands, k)?
             & fill_all(&mut g.virtuals, &mut self.virtuals, k)?
             & fill_all(&mut g.scans, &mut self.scans, k)?
-            & self.tick.fill(&mut g.tick, k)?)
+            & self.tick.fill(&mut g.tick, k)?;
+        self.memory.keep(k, &self.got);
+        Ok(all)
     }
 
     fn rejected(&self) -> u64 {
@@ -362,64 +298,89 @@ impl Feeds {
     }
 }
 
-/// The recorder's tick loop: every message of each tick into the recorder, then an ack.
-/// Returns the messages it rejected.
-fn record(
-    s: &Scenario,
-    dir: &RunDir,
+/// The orchestrator's side of a run while it ticks.
+struct RecorderRun<'a> {
+    supervisor: &'a mut Supervisor,
+    launcher: &'a Launcher,
+    recovery: &'a mut Recovery,
     stop: Arc<AtomicBool>,
-    args: &ParticipantArgs,
-    supervisor: &mut Supervisor,
-    recorder: &mut Recorder<'_>,
     quiet: bool,
-) -> Result<u64, RuntimeError> {
-    let session = Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), args)?;
-    let mut feeds = Feeds::open(&session, s.followers.len() as u32)?;
-    let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), quiet);
-    let mut acks = Vec::new();
-    let mut io_error = None;
-    session
-        .run_ticks(|k, waiter| {
-            feeds.clear();
-            let wait = waiter.until(&|| format!("every message of tick {k}"), || {
-                supervisor
-                    .check()
-                    .map_err(|e| RuntimeError::Other(e.to_string()))?;
-                if stop.load(Ordering::Relaxed) {
-                    return Err(RuntimeError::Stopped);
+}
+
+impl RecorderRun<'_> {
+    /// The recorder's tick loop: every message of each tick into the recorder, then an ack.
+    /// Returns the messages it rejected.
+    fn record(
+        &mut self,
+        s: &Scenario,
+        dir: &RunDir,
+        args: &ParticipantArgs,
+        recorder: &mut Recorder<'_>,
+    ) -> Result<u64, RuntimeError> {
+        let session = Session::join(
+            Role::Recorder,
+            dir.clone(),
+            s.clone(),
+            self.stop.clone(),
+            args,
+        )?;
+        let mut feeds = Feeds::open(&session, s.followers.len() as u32)?;
+        let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), self.quiet);
+        let mut io_error = None;
+        session
+            .run_ticks(|k, waiter| {
+                feeds.clear();
+                let wait = waiter.until(&|| format!("every message of tick {k}"), || {
+                    if self.stop.load(Ordering::Relaxed) {
+                        return Err(RuntimeError::Stopped);
+                    }
+                    let all = feeds.fill(k)?;
+                    self.recovery
+                        .service(k, self.supervisor, self.launcher, &feeds.memory, &session)
+                        .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+                    Ok(all)
+                })?;
+                let start = Instant::now();
+                let g = &feeds.got;
+                let states: Vec<RobotState> = g.states.iter().flatten().copied().collect();
+                let commands: Vec<Command> = g.commands.iter().flatten().copied().collect();
+                let virtuals: Vec<VirtualState> = g.virtuals.iter().flatten().copied().collect();
+                let scans: Vec<Scan> = g.scans.iter().flatten().copied().collect();
+                let acks = std::mem::take(&mut feeds.new_acks);
+                if let Err(e) = recorder.record(&Frame {
+                    tick: k,
+                    states: &states,
+                    virtuals: &virtuals,
+                    commands: &commands,
+                    clock: g.tick.as_ref(),
+                    scans: &scans,
+                    acks: &acks,
+                }) {
+                    io_error = Some(e);
+                    return Err(RuntimeError::Other("writing the run's files failed".into()));
                 }
-                feeds.fill(k)
-            })?;
-            let start = Instant::now();
-            acks.clear();
-            feeds.acks.drain(|a| acks.push(a))?;
-            let g = &feeds.got;
-            let states: Vec<RobotState> = g.states.iter().flatten().copied().collect();
-            let commands: Vec<Command> = g.commands.iter().flatten().copied().collect();
-            let virtuals: Vec<VirtualState> = g.virtuals.iter().flatten().copied().collect();
-            let scans: Vec<Scan> = g.scans.iter().flatten().copied().collect();
-            if let Err(e) = recorder.record(&Frame {
-                tick: k,
-                states: &states,
-                virtuals: &virtuals,
-                commands: &commands,
-                clock: g.tick.as_ref(),
-                scans: &scans,
-                acks: &acks,
-            }) {
-                io_error = Some(e);
-                return Err(RuntimeError::Other("writing the run's files failed".into()));
-            }
-            progress.set(k + 1);
-            Ok(TickReport {
-                wait,
-                compute: start.elapsed(),
-                rejected: feeds.rejected(),
+                progress.set(k + 1);
+                Ok(TickReport {
+                    wait,
+                    compute: start.elapsed(),
+                    rejected: feeds.rejected(),
+                    state: Vec::new(),
+                })
             })
-        })
-        .map_err(|e| match io_error.take() {
-            Some(io) => RuntimeError::Io(io),
-            None => e,
-        })?;
-    Ok(feeds.rejected())
+            .map_err(|e| match io_error.take() {
+                Some(io) => RuntimeError::Io(io),
+                None => e,
+            })?;
+        // the last tick's restarts and stops still need their records completed
+        let last = s.ticks().saturating_sub(1);
+        let _ = feeds.fill(last);
+        let _ = self.recovery.service(
+            last,
+            self.supervisor,
+            self.launcher,
+            &feeds.memory,
+            &session,
+        );
+        Ok(feeds.rejected())
+    }
 }

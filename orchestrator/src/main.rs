@@ -4,10 +4,14 @@
 mod bench;
 mod clean;
 mod distributed;
+mod fault_cmd;
+mod faults;
+mod launcher;
 mod paper;
 mod progress;
 mod ps;
 mod recording;
+mod recovery;
 mod report;
 mod results;
 mod run;
@@ -55,6 +59,8 @@ enum Command {
     /// Draw the paper's figures (paths, kinematic and wheel errors, formation) as PNG from a
     /// run folder, with report.md beside the paper's values.
     Report(report::ReportArgs),
+    /// Kill, stop or continue a participant of a live run.
+    Fault(fault_cmd::FaultArgs),
     /// List the live runs and their participants.
     Ps(ps::PsArgs),
     /// Remove what dead runs left behind (iceoryx2 files, run folders).
@@ -92,6 +98,7 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Ps(args) => ps::main(args, &runtime_dir, &stop),
         Command::Report(args) => report::main(args),
+        Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };
     if interruptible && stop.load(Ordering::Relaxed) {

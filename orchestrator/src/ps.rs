@@ -1,6 +1,6 @@
 //! `formation ps`: the live runs, each participant's role, robot, pid and last acked tick.
 
-use crate::distributed::RunInfo;
+use crate::launcher::RunInfo;
 use anyhow::Result;
 use clap::Args;
 use serde::Serialize;

@@ -53,6 +53,12 @@ pub struct RunArgs {
     /// Number of followers (overrides the scenario; extra ones extend the chevron).
     #[arg(long)]
     pub followers: Option<usize>,
+    /// Inject a fault (repeatable): kill:RF1@12s, stop:RL@5s+2s (SIGSTOP, SIGCONT 2 s of wall
+    /// time later), delay:RV2@3s+1s=30ms (30 ms added to each step for 1 s); times in
+    /// simulated seconds, or a tick (kill:world@1200). A killed participant is restarted from
+    /// its last snapshot and the run stays bit-identical. Distributed only.
+    #[arg(long = "fault", value_name = "FAULT")]
+    pub faults: Vec<String>,
     /// Also record every message of the run to this MCAP file (Foxglove, Python `mcap`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -144,6 +150,14 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             bail!("--realtime paces the distributed clock; it does not apply to --mode inproc");
         }
     }
+    let faults = args
+        .faults
+        .iter()
+        .map(|f| crate::faults::FaultSpec::parse(f, s.dt))
+        .collect::<Result<Vec<_>>>()?;
+    if !faults.is_empty() && args.mode == Mode::Inproc {
+        bail!("--fault needs processes to kill; it does not apply to --mode inproc");
+    }
     let out = args
         .out
         .clone()
@@ -172,6 +186,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 trajectory: true,
                 record: args.record.clone(),
                 quiet: args.quiet,
+                faults,
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;

@@ -108,6 +108,36 @@ impl Supervisor {
         Ok(())
     }
 
+    /// Children that died (killed, or exited with an error) since the last call; they are
+    /// removed from the list, so each is reported once and can be started again.
+    pub fn take_crashed(&mut self) -> Vec<(Role, ExitStatus)> {
+        let mut crashed = Vec::new();
+        let mut i = 0;
+        while i < self.children.len() {
+            let p = &mut self.children[i];
+            if p.exited.is_none() {
+                if let Ok(Some(status)) = p.child.try_wait() {
+                    p.exited = Some(status);
+                    if !status.success() {
+                        crashed.push((p.role, status));
+                        self.children.remove(i);
+                        continue;
+                    }
+                }
+            }
+            i += 1;
+        }
+        crashed
+    }
+
+    /// Sends `signal` to the running process of `role`.
+    pub fn signal(&self, role: Role, signal: Signal) -> bool {
+        self.children
+            .iter()
+            .filter(|p| p.role == role && p.exited.is_none())
+            .any(|p| nix::sys::signal::kill(Pid::from_raw(p.pid() as i32), signal).is_ok())
+    }
+
     fn all_exited(&mut self) -> bool {
         for p in &mut self.children {
             if p.exited.is_none() {

@@ -5,7 +5,8 @@ use clap::Parser;
 use hdrhistogram::Histogram;
 use ipc_types::{names, Ack, Header, Tick, READY};
 use services::participants::Clock;
-use services::runtime::report::{ClockReport, ParticipantReport, Percentiles};
+use services::runtime::report::{ClockReport, ParticipantReport, Percentiles, Stall};
+use services::runtime::session::{decode, encode};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::cell::Cell;
 use std::io::Write;
@@ -36,6 +37,11 @@ fn pace_to(slot: Instant, spin: Duration) {
     }
 }
 
+/// A tick slower than this is a stall: the clock logs which participant held it.
+const STALL: Duration = Duration::from_millis(50);
+/// How many stalls clock.json lists one by one.
+const MAX_STALLS: usize = 1000;
+
 fn histogram() -> Result<Histogram<u64>, RuntimeError> {
     Histogram::new(3).map_err(|e| RuntimeError::Other(format!("histogram: {e}")))
 }
@@ -52,6 +58,10 @@ fn run(args: Args) -> Result<(), RuntimeError> {
         session.scenario.dt,
         session.scenario.ticks(),
     );
+    // restarted: continue with the tick after the last one completed
+    if let Some(r) = &session.resume {
+        clock.resume(decode(&r.state)?);
+    }
     // the orchestrator starts the others once this line is out: our subscriber now exists
     println!("ready");
     let _ = std::io::stdout().flush();
@@ -72,7 +82,8 @@ fn run(args: Args) -> Result<(), RuntimeError> {
     let mut last_tick: Vec<Option<u64>> = vec![None; ackers.len()];
     let mut last_status = Instant::now();
     session.with_waiter(|waiter| {
-        let mut ready = vec![false; ackers.len()];
+        // a restarted clock finds everyone long since ready
+        let mut ready = vec![session.resume.is_some(); ackers.len()];
         waiter.until(
             &|| format!("READY from every participant ({})", names_of.join(", ")),
             || {
@@ -102,6 +113,8 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             })?;
             let acked: Vec<Cell<bool>> = vec![Cell::new(false); ackers.len()];
             let mut last = 0usize;
+            // when each ack arrived, to find who held a stalled tick
+            let mut arrived: Vec<Option<(Instant, Duration)>> = vec![None; ackers.len()];
             waiter.until(
                 &|| {
                     let missing: Vec<&str> = acked
@@ -118,6 +131,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
                         if a.header.tick == k && i < acked.len() && !acked[i].get() {
                             acked[i].set(true);
                             last = i;
+                            arrived[i] = Some((Instant::now(), Duration::from_nanos(a.wait_ns)));
                             let p = &mut per[i];
                             p.compute_ns_mean += a.compute_ns as f64;
                             p.wait_ns_mean += a.wait_ns as f64;
@@ -128,9 +142,43 @@ fn run(args: Args) -> Result<(), RuntimeError> {
                     Ok(acked.iter().all(Cell::get))
                 },
             )?;
+            session.send_snapshot(k, &encode(clock.state())?)?;
             let done = Instant::now();
             let _ = latency.record((done - sent).as_nanos() as u64);
             per[last].last_to_ack += 1;
+            if done - sent > STALL {
+                // who held it: of those that acked after the stall began, the one that spent
+                // the most of the tick not waiting for its inputs (a restarted process); if none
+                // did (a process stopped while it waited), the first to ack, since everyone
+                // downstream of it acks after it
+                let late: Vec<(usize, Duration, Instant)> = arrived
+                    .iter()
+                    .enumerate()
+                    .filter_map(|(i, a)| {
+                        a.filter(|(t, _)| *t >= sent + STALL)
+                            .map(|(t, w)| (i, (t - sent).saturating_sub(w), t))
+                    })
+                    .collect();
+                let busiest = late.iter().max_by_key(|(_, busy, _)| *busy);
+                let holder = match busiest {
+                    Some((i, busy, _)) if *busy >= STALL / 2 => *i,
+                    _ => late
+                        .iter()
+                        .min_by_key(|(_, _, t)| *t)
+                        .map_or(last, |(i, _, _)| *i),
+                };
+                let ms = (done - sent).as_secs_f64() * 1e3;
+                eprintln!("clock: tick {k} held {ms:.0} ms by {}", names_of[holder]);
+                per[holder].held_ticks += 1;
+                per[holder].held_ms += ms;
+                if report.stalls.len() < MAX_STALLS {
+                    report.stalls.push(Stall {
+                        tick: k,
+                        participant: names_of[holder].clone(),
+                        ms,
+                    });
+                }
+            }
             if let (Some(p), Some(slot)) = (period, slot) {
                 if done > slot + p {
                     report.deadline_misses += 1;

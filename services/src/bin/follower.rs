@@ -3,7 +3,7 @@
 use clap::Parser;
 use ipc_types::{names, Command, RobotState, Scan, VirtualState};
 use services::participants::build;
-use services::runtime::session::TickReport;
+use services::runtime::session::{decode, encode, TickReport};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::time::Instant;
 
@@ -33,6 +33,9 @@ fn run(args: Args) -> Result<(), RuntimeError> {
                 args.index, session.roster.followers
             ))
         })?;
+    if let Some(r) = &session.resume {
+        follower.resume(decode(&r.state)?);
+    }
     let name = role.name();
     let mut state = session.input::<RobotState>(&names::state(run, &name))?;
     let mut rv = session.input::<VirtualState>(&names::virtual_state(
@@ -61,6 +64,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             wait,
             compute: start.elapsed(),
             rejected: state.rejected + rv.rejected + scan.rejected,
+            state: encode(follower.state())?,
         })
     })
 }

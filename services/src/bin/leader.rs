@@ -3,7 +3,7 @@
 use clap::Parser;
 use ipc_types::{names, Command, RobotState};
 use services::participants::build;
-use services::runtime::session::TickReport;
+use services::runtime::session::{decode, encode, TickReport};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::time::Instant;
 
@@ -18,6 +18,9 @@ fn run(args: Args) -> Result<(), RuntimeError> {
     let session = Session::start(Role::Leader, &args.common)?;
     let run = &session.dir.run;
     let mut leader = build(&session.scenario, session.dir.run_id).leader;
+    if let Some(r) = &session.resume {
+        leader.resume(decode(&r.state)?);
+    }
     let name = Role::Leader.name();
     let mut state = session.input::<RobotState>(&names::state(run, &name))?;
     let command =
@@ -35,6 +38,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             wait,
             compute: start.elapsed(),
             rejected: state.rejected,
+            state: encode(leader.state())?,
         })
     })
 }

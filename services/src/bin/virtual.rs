@@ -3,7 +3,7 @@
 use clap::Parser;
 use ipc_types::{names, RobotState, VirtualState};
 use services::participants::build;
-use services::runtime::session::TickReport;
+use services::runtime::session::{decode, encode, TickReport};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::time::Instant;
 
@@ -33,6 +33,9 @@ fn run(args: Args) -> Result<(), RuntimeError> {
                 args.index, session.roster.followers
             ))
         })?;
+    if let Some(r) = &session.resume {
+        rv.resume(decode(&r.state)?);
+    }
     let mut leader = session.input::<RobotState>(&names::state(run, &Role::Leader.name()))?;
     let output = session.output::<VirtualState>(
         &names::virtual_state(run, &role.name()),
@@ -51,6 +54,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             wait,
             compute: start.elapsed(),
             rejected: leader.rejected,
+            state: encode(rv.state())?,
         })
     })
 }

@@ -4,7 +4,7 @@ use clap::Parser;
 use ipc_types::{names, Command, RobotState, Scan, Tick};
 use services::participants::{build, world::WorldOutput};
 use services::runtime::ports::{fill_all, rejected};
-use services::runtime::session::TickReport;
+use services::runtime::session::{decode, encode, TickReport};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::time::Instant;
 
@@ -21,6 +21,9 @@ fn run(args: Args) -> Result<(), RuntimeError> {
     let session = Session::start(Role::World, &args.common)?;
     let run = &session.dir.run;
     let mut world = build(&session.scenario, session.dir.run_id).world;
+    if let Some(r) = &session.resume {
+        world.resume(decode(&r.state)?);
+    }
     let robots = world.robots().to_vec();
     let mut ticks = session.input::<Tick>(&names::tick(run))?;
     let mut commands = robots
@@ -67,6 +70,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             wait,
             compute: start.elapsed(),
             rejected: ticks.rejected + rejected(&commands),
+            state: encode(world.state())?,
         })
     })
 }

@@ -20,7 +20,7 @@ pub const SUBSCRIBER_BUFFER: usize = 8;
 /// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
 pub const EXTRA_SUBSCRIBERS: usize = 16;
 /// How long one blocking wait lasts before the stop flag and the deadline are looked at again.
-pub const WAIT_SLICE: Duration = Duration::from_millis(100);
+pub const WAIT_SLICE: Duration = Duration::from_millis(20);
 
 /// How a participant waits for its inputs. Results are byte-identical whichever is chosen.
 #[derive(

@@ -42,6 +42,18 @@ pub struct ParticipantReport {
     pub last_to_ack: u64,
     /// Real-time ticks that missed their deadline with this participant the last to ack.
     pub late_ticks: u64,
+    /// Ticks slower than 50 ms that this participant held (the others waited for it).
+    pub held_ticks: u64,
+    /// Their total length (ms).
+    pub held_ms: f64,
+}
+
+/// A tick slower than 50 ms, and who held it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Stall {
+    pub tick: u64,
+    pub participant: String,
+    pub ms: f64,
 }
 
 /// `clock.json`.
@@ -60,4 +72,6 @@ pub struct ClockReport {
     /// Real time only: ticks whose last ack came after the next tick's slot.
     pub deadline_misses: u64,
     pub participants: BTreeMap<String, ParticipantReport>,
+    /// Every stalled tick (up to 1000), with the participant that held it.
+    pub stalls: Vec<Stall>,
 }

@@ -10,7 +10,7 @@ use super::run_dir::{runtime_dir, RunDir};
 use super::RuntimeError;
 use crate::scenario::Scenario;
 use iceoryx2::prelude::*;
-use ipc_types::{names, Ack, Header, Stamped, READY};
+use ipc_types::{names, Ack, Header, Snapshot, Stamped, READY, SNAPSHOT_BYTES};
 use std::fmt::Debug;
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
@@ -42,15 +42,79 @@ pub struct ParticipantArgs {
     /// With `--wait hybrid`: microseconds to poll before blocking.
     #[arg(long, default_value_t = 200)]
     pub spin_budget_us: u64,
+    /// Fault injection: add this many milliseconds to each step of the ticks given by
+    /// `--delay-from-tick` and `--delay-ticks`.
+    #[arg(long, default_value_t = 0)]
+    pub delay_ms: u64,
+    #[arg(long, default_value_t = 0)]
+    pub delay_from_tick: u64,
+    #[arg(long, default_value_t = 0)]
+    pub delay_ticks: u64,
+    /// Resume from this snapshot file (written by the supervisor from the participant's last
+    /// published state) instead of starting at tick 0.
+    #[arg(long)]
+    pub resume: Option<PathBuf>,
+}
+
+/// Where a restarted participant continues: its state after `tick`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resume {
+    pub tick: u64,
+    pub state: Vec<u8>,
+}
+
+impl Resume {
+    /// Writes a resume file: the tick (8 bytes, little-endian), then the state.
+    pub fn write(&self, path: &std::path::Path) -> std::io::Result<()> {
+        let mut bytes = self.tick.to_le_bytes().to_vec();
+        bytes.extend_from_slice(&self.state);
+        std::fs::write(path, bytes)
+    }
+
+    pub fn read(path: &std::path::Path) -> Result<Self, RuntimeError> {
+        let bytes = std::fs::read(path).map_err(|e| {
+            RuntimeError::Other(format!(
+                "{}: cannot read the resume file: {e}",
+                path.display()
+            ))
+        })?;
+        if bytes.len() < 8 {
+            return Err(RuntimeError::Other(format!(
+                "{}: a resume file starts with an 8-byte tick",
+                path.display()
+            )));
+        }
+        let mut tick = [0u8; 8];
+        tick.copy_from_slice(&bytes[..8]);
+        Ok(Self {
+            tick: u64::from_le_bytes(tick),
+            state: bytes[8..].to_vec(),
+        })
+    }
+}
+
+/// A participant's resumable state as bytes.
+pub fn encode<T: serde::Serialize>(state: &T) -> Result<Vec<u8>, RuntimeError> {
+    bincode::serde::encode_to_vec(state, bincode::config::standard())
+        .map_err(|e| RuntimeError::Other(format!("encoding the resumable state: {e}")))
+}
+
+/// A participant's resumable state from bytes.
+pub fn decode<T: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<T, RuntimeError> {
+    bincode::serde::decode_from_slice(bytes, bincode::config::standard())
+        .map(|(s, _)| s)
+        .map_err(|e| RuntimeError::Other(format!("decoding the resumable state: {e}")))
 }
 
 /// What one tick of a participant reports in its ack.
-#[derive(Debug, Clone, Copy, Default)]
+#[derive(Debug, Clone, Default)]
 pub struct TickReport {
     pub wait: Duration,
     pub compute: Duration,
     /// Messages rejected so far by this participant's inputs.
     pub rejected: u64,
+    /// The participant's resumable state after this tick ([`encode`]).
+    pub state: Vec<u8>,
 }
 
 /// A participant process joined to a run.
@@ -65,7 +129,12 @@ pub struct Session {
     wait_limits: WaitLimits,
     wake: Wake,
     ack: Output<Ack>,
+    snapshot: Output<Snapshot>,
     ack_index: u32,
+    /// Set when this process was restarted from a snapshot.
+    pub resume: Option<Resume>,
+    /// Injected step latency and the ticks it applies to.
+    delay: (Duration, std::ops::Range<u64>),
 }
 
 impl Session {
@@ -134,6 +203,18 @@ impl Session {
             args.wait.notifies(),
             limits,
         )?;
+        let snapshot = Output::open(
+            &node,
+            &dir.run,
+            &names::snapshot(&dir.run, &role.name()),
+            &[],
+            false,
+            limits,
+        )?;
+        let resume = match &args.resume {
+            Some(path) => Some(Resume::read(path)?),
+            None => None,
+        };
         let ack_index = roster.ack_index(role).unwrap_or(u32::MAX);
         Ok(Self {
             role,
@@ -151,7 +232,13 @@ impl Session {
             stop,
             wake,
             ack,
+            snapshot,
             ack_index,
+            resume,
+            delay: (
+                Duration::from_millis(args.delay_ms),
+                args.delay_from_tick..args.delay_from_tick.saturating_add(args.delay_ticks),
+            ),
         })
     }
 
@@ -204,16 +291,45 @@ impl Session {
         })
     }
 
-    /// Says READY, then for every tick of the run calls `tick(k, waiter)` and acks what it
-    /// reports.
+    /// Publishes the resumable state after `tick`.
+    pub fn send_snapshot(&self, tick: u64, state: &[u8]) -> Result<(), RuntimeError> {
+        if state.len() > SNAPSHOT_BYTES {
+            return Err(RuntimeError::Other(format!(
+                "{}'s resumable state is {} bytes, more than a snapshot holds ({SNAPSHOT_BYTES})",
+                self.role.name(),
+                state.len()
+            )));
+        }
+        let mut data = [0u8; SNAPSHOT_BYTES];
+        data[..state.len()].copy_from_slice(state);
+        self.snapshot.send(Snapshot {
+            header: Header::new(self.dir.run_id, tick),
+            len: state.len() as u32,
+            _pad: 0,
+            data,
+        })
+    }
+
+    /// The first tick to step: 0, or the one after the resumed snapshot.
+    pub fn first_tick(&self) -> u64 {
+        self.resume.as_ref().map_or(0, |r| r.tick + 1)
+    }
+
+    /// Says READY, then for every tick of the run (from [`Session::first_tick`]) calls
+    /// `tick(k, waiter)`, publishes the state it reports and acks.
     pub fn run_ticks(
         &self,
         mut tick: impl FnMut(u64, &Waiter<'_>) -> Result<TickReport, RuntimeError>,
     ) -> Result<(), RuntimeError> {
         self.send_ack(READY, TickReport::default())?;
         self.with_waiter(|waiter| {
-            for k in 0..self.scenario.ticks() {
-                let report = tick(k, waiter)?;
+            for k in self.first_tick()..self.scenario.ticks() {
+                let mut report = tick(k, waiter)?;
+                if self.delay.0 > Duration::ZERO && self.delay.1.contains(&k) {
+                    std::thread::sleep(self.delay.0);
+                    report.compute += self.delay.0;
+                }
+                self.send_snapshot(k, &report.state)?;
                 self.send_ack(k, report)?;
             }
             Ok(())

@@ -1,0 +1,78 @@
+//! `formation fault <run> <kill|stop|cont> <participant>`: a fault against a live run. The
+//! run's orchestrator notices a killed participant and restarts it, as for `--fault`.
+
+use crate::launcher::RunInfo;
+use anyhow::{bail, Context, Result};
+use clap::{Args, ValueEnum};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use services::runtime::run_dir::{list_runs, RunDir};
+use std::path::Path;
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+pub enum Action {
+    /// SIGKILL: the supervisor restarts it from its last snapshot.
+    Kill,
+    /// SIGSTOP: the run waits for it.
+    Stop,
+    /// SIGCONT after a stop.
+    Cont,
+}
+
+#[derive(Args, Debug)]
+pub struct FaultArgs {
+    /// Run id (see `formation ps`); a unique prefix is enough.
+    pub run: String,
+    pub action: Action,
+    /// clock, world, RL, RV1, RF1, …
+    pub participant: String,
+}
+
+pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
+    let runs: Vec<RunDir> = list_runs(runtime_dir)
+        .into_iter()
+        .filter(|r| r.run.starts_with(&args.run))
+        .collect();
+    let dir = match runs.as_slice() {
+        [one] => one,
+        [] => bail!(
+            "no run {} in {} (see `formation ps`)",
+            args.run,
+            runtime_dir.display()
+        ),
+        _ => bail!(
+            "{} matches {} runs: give more of the id",
+            args.run,
+            runs.len()
+        ),
+    };
+    let info: RunInfo = serde_json::from_str(
+        &std::fs::read_to_string(dir.run_file())
+            .with_context(|| format!("reading {}", dir.run_file().display()))?,
+    )?;
+    let Some(p) = info
+        .participants
+        .iter()
+        .find(|p| p.name == args.participant)
+    else {
+        let names: Vec<&str> = info.participants.iter().map(|p| p.name.as_str()).collect();
+        bail!(
+            "run {} has no participant {} ({})",
+            dir.run,
+            args.participant,
+            names.join(", ")
+        );
+    };
+    let signal = match args.action {
+        Action::Kill => Signal::SIGKILL,
+        Action::Stop => Signal::SIGSTOP,
+        Action::Cont => Signal::SIGCONT,
+    };
+    kill(Pid::from_raw(p.pid as i32), signal)
+        .with_context(|| format!("signalling {} (pid {})", p.name, p.pid))?;
+    println!(
+        "sent {signal} to {} (pid {}) of run {}",
+        p.name, p.pid, dir.run
+    );
+    Ok(())
+}

@@ -1,0 +1,423 @@
+//! Keeps a run going through faults with the `wait` policy: injects the `--fault`s when their
+//! tick comes, notices a participant that died (whoever killed it), restarts it from its last
+//! published snapshot, and hands it again the inputs of the tick it resumes at, which its
+//! predecessor had consumed. Every participant is deterministic, so the run's bytes are those
+//! of a run without faults.
+
+use crate::faults::{FaultKind, FaultRecord, FaultSpec};
+use crate::launcher::Launcher;
+use crate::supervisor::Supervisor;
+use anyhow::{Context, Result};
+use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Tick, VirtualState};
+use nix::sys::signal::Signal;
+use services::runtime::ports::Output;
+use services::runtime::session::Resume;
+use services::runtime::{Role, RuntimeError, Session};
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::time::Instant;
+
+/// One tick's messages, as the recorder gathered them.
+#[derive(Debug, Clone, Default)]
+pub struct TickMessages {
+    /// RL, RF1 …
+    pub states: Vec<Option<RobotState>>,
+    pub commands: Vec<Option<Command>>,
+    /// RV1 …
+    pub virtuals: Vec<Option<VirtualState>>,
+    /// RF1 …
+    pub scans: Vec<Option<Scan>>,
+    pub tick: Option<Tick>,
+}
+
+/// What the recorder has seen that a restart may need.
+#[derive(Default)]
+pub struct Memory {
+    /// The last ticks gathered, oldest first; the last entry is the tick being gathered.
+    pub ticks: VecDeque<(u64, TickMessages)>,
+    /// Acks by tick (the last few ticks).
+    pub acks: BTreeMap<u64, Vec<Ack>>,
+    /// READY acks seen, by ack index.
+    pub ready: HashMap<u32, u32>,
+    /// The last tick acked, by ack index.
+    pub last_ack: HashMap<u32, u64>,
+    /// Latest snapshot (tick, state) by participant name.
+    pub snapshots: HashMap<String, (u64, Vec<u8>)>,
+}
+
+/// How many ticks of messages are kept for replay.
+const KEEP: usize = 3;
+
+impl Memory {
+    pub fn note_ack(&mut self, a: Ack) {
+        if a.header.tick == ipc_types::READY {
+            *self.ready.entry(a.participant).or_insert(0) += 1;
+            return;
+        }
+        let last = self.last_ack.entry(a.participant).or_insert(0);
+        *last = (*last).max(a.header.tick);
+        self.acks.entry(a.header.tick).or_default().push(a);
+        while self.acks.len() > KEEP + 1 {
+            self.acks.pop_first();
+        }
+    }
+
+    /// Keeps the messages of tick `k` (called as they are gathered).
+    pub fn keep(&mut self, k: u64, got: &TickMessages) {
+        match self.ticks.back_mut() {
+            Some((t, m)) if *t == k => *m = got.clone(),
+            _ => self.ticks.push_back((k, got.clone())),
+        }
+        while self.ticks.len() > KEEP {
+            self.ticks.pop_front();
+        }
+    }
+
+    fn at(&self, k: u64) -> Option<&TickMessages> {
+        self.ticks.iter().find(|(t, _)| *t == k).map(|(_, m)| m)
+    }
+}
+
+/// A restarted participant on its way back.
+struct Pending {
+    role: Role,
+    /// The first tick it steps.
+    resume_tick: u64,
+    detected: Instant,
+    ready_before: u32,
+    replayed: bool,
+    record: usize,
+}
+
+/// Publishers the recorder uses to hand messages again to a restarted participant.
+#[derive(Default)]
+struct Replayer {
+    states: HashMap<String, Output<RobotState>>,
+    virtuals: HashMap<String, Output<VirtualState>>,
+    scans: HashMap<String, Output<Scan>>,
+    commands: HashMap<String, Output<Command>>,
+    ticks: HashMap<String, Output<Tick>>,
+    acks: HashMap<String, Output<Ack>>,
+}
+
+fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+    outputs: &mut HashMap<String, Output<T>>,
+    session: &Session,
+    service: String,
+    to: Role,
+    message: T,
+) -> Result<(), RuntimeError> {
+    if !outputs.contains_key(&service) {
+        let o = session.output::<T>(&service, &[to])?;
+        outputs.insert(service.clone(), o);
+    }
+    match outputs.get(&service) {
+        Some(o) => o.send(message),
+        None => Ok(()),
+    }
+}
+
+pub struct Recovery {
+    roster: services::runtime::Roster,
+    faults: Vec<(FaultSpec, bool)>,
+    /// Stopped participants: when to continue them, and their fault record.
+    conts: Vec<(Role, Instant, usize)>,
+    kills: HashMap<Role, (Instant, usize)>,
+    pending: Vec<Pending>,
+    replayer: Replayer,
+    pub records: Vec<FaultRecord>,
+}
+
+impl Recovery {
+    pub fn new(roster: services::runtime::Roster, faults: Vec<FaultSpec>) -> Self {
+        let mut records = Vec::new();
+        for f in faults.iter().filter(|f| f.kind == FaultKind::Delay) {
+            records.push(FaultRecord {
+                kind: FaultKind::Delay,
+                participant: f.target.name(),
+                injected: true,
+                tick_injected: Some(f.tick),
+                tick_detected: None,
+                tick_recovered: None,
+                ticks_lost: 0,
+                detect_ms: None,
+                restart_ms: None,
+            });
+        }
+        Self {
+            roster,
+            faults: faults
+                .into_iter()
+                .filter(|f| f.kind != FaultKind::Delay)
+                .map(|f| (f, false))
+                .collect(),
+            conts: Vec::new(),
+            kills: HashMap::new(),
+            pending: Vec::new(),
+            replayer: Replayer::default(),
+            records,
+        }
+    }
+
+    /// Called whenever the recorder looks around while gathering tick `k`.
+    pub fn service(
+        &mut self,
+        k: u64,
+        supervisor: &mut Supervisor,
+        launcher: &Launcher,
+        memory: &Memory,
+        session: &Session,
+    ) -> Result<()> {
+        self.inject(k, supervisor);
+        let now = Instant::now();
+        let records = &mut self.records;
+        self.conts.retain(|(role, at, record)| {
+            if now >= *at {
+                supervisor.signal(*role, Signal::SIGCONT);
+                // a stopped participant is slow, not dead: the run waited and goes on at the
+                // tick it stopped in (the clock's stalls say for how long)
+                records[*record].tick_detected = Some(k);
+                records[*record].tick_recovered = Some(k);
+                false
+            } else {
+                true
+            }
+        });
+        for (role, status) in supervisor.take_crashed() {
+            self.restart(k, role, status, supervisor, launcher, memory)?;
+        }
+        self.progress(session, memory)?;
+        Ok(())
+    }
+
+    fn inject(&mut self, k: u64, supervisor: &mut Supervisor) {
+        for (f, done) in &mut self.faults {
+            if *done || f.tick > k {
+                continue;
+            }
+            *done = true;
+            let record = FaultRecord {
+                kind: f.kind,
+                participant: f.target.name(),
+                injected: true,
+                tick_injected: Some(k),
+                tick_detected: None,
+                tick_recovered: None,
+                ticks_lost: 0,
+                detect_ms: None,
+                restart_ms: None,
+            };
+            match f.kind {
+                FaultKind::Kill => {
+                    tracing::info!("injecting SIGKILL into {} at tick {k}", f.target.name());
+                    self.kills
+                        .insert(f.target, (Instant::now(), self.records.len()));
+                    supervisor.signal(f.target, Signal::SIGKILL);
+                }
+                FaultKind::Stop => {
+                    tracing::info!("injecting SIGSTOP into {} at tick {k}", f.target.name());
+                    supervisor.signal(f.target, Signal::SIGSTOP);
+                    let length = std::time::Duration::from_secs_f64(f.length_s.unwrap_or(0.0));
+                    self.conts
+                        .push((f.target, Instant::now() + length, self.records.len()));
+                }
+                FaultKind::Delay => {}
+            }
+            self.records.push(record);
+        }
+    }
+
+    fn restart(
+        &mut self,
+        k: u64,
+        role: Role,
+        status: std::process::ExitStatus,
+        supervisor: &mut Supervisor,
+        launcher: &Launcher,
+        memory: &Memory,
+    ) -> Result<()> {
+        let detected = Instant::now();
+        let record = match self.kills.remove(&role) {
+            Some((at, i)) => {
+                self.records[i].tick_detected = Some(k);
+                self.records[i].detect_ms = Some(at.elapsed().as_secs_f64() * 1e3);
+                i
+            }
+            None => {
+                self.records.push(FaultRecord {
+                    kind: FaultKind::Kill,
+                    participant: role.name(),
+                    injected: false,
+                    tick_injected: None,
+                    tick_detected: Some(k),
+                    tick_recovered: None,
+                    ticks_lost: 0,
+                    detect_ms: None,
+                    restart_ms: None,
+                });
+                self.records.len() - 1
+            }
+        };
+        tracing::warn!(
+            "{} died ({status}) at tick {k}; restarting it from its last snapshot",
+            role.name()
+        );
+        let snapshot = memory.snapshots.get(&role.name());
+        let resume_tick = snapshot.map_or(0, |(t, _)| t + 1);
+        self.records[record].ticks_lost = k.saturating_sub(resume_tick) + 1;
+        let resume_file = match snapshot {
+            Some((tick, state)) => {
+                let path = launcher
+                    .dir
+                    .path
+                    .join(format!("resume-{}.bin", role.name()));
+                Resume {
+                    tick: *tick,
+                    state: state.clone(),
+                }
+                .write(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+                Some(path)
+            }
+            None => None,
+        };
+        let index = self.roster.ack_index(role);
+        let ready_before = index
+            .and_then(|i| memory.ready.get(&i).copied())
+            .unwrap_or(0);
+        launcher.spawn(supervisor, role, resume_file.as_deref())?;
+        self.pending.push(Pending {
+            role,
+            resume_tick,
+            detected,
+            ready_before,
+            replayed: false,
+            record,
+        });
+        Ok(())
+    }
+
+    /// Replays inputs to restarted participants once they are ready, and notes when they are
+    /// back.
+    fn progress(&mut self, session: &Session, memory: &Memory) -> Result<()> {
+        let roster = self.roster;
+        let mut i = 0;
+        while i < self.pending.len() {
+            let p = &mut self.pending[i];
+            let index = roster.ack_index(p.role);
+            // the clock has no READY: it was ready when `spawn` returned
+            let ready = match index {
+                Some(ix) => memory.ready.get(&ix).copied().unwrap_or(0) > p.ready_before,
+                None => true,
+            };
+            if ready && !p.replayed {
+                p.replayed = true;
+                replay(&mut self.replayer, session, memory, p.role, p.resume_tick)?;
+            }
+            let back = match index {
+                Some(ix) => {
+                    p.replayed
+                        && memory
+                            .last_ack
+                            .get(&ix)
+                            .is_some_and(|t| *t >= p.resume_tick)
+                }
+                None => p.replayed,
+            };
+            if back {
+                let r = &mut self.records[p.record];
+                r.tick_recovered = Some(p.resume_tick);
+                r.restart_ms = Some(p.detected.elapsed().as_secs_f64() * 1e3);
+                tracing::info!("{} is back at tick {}", p.role.name(), p.resume_tick);
+                self.pending.remove(i);
+            } else {
+                i += 1;
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Publishes again the inputs `role` needs for tick `r`.
+fn replay(
+    out: &mut Replayer,
+    session: &Session,
+    memory: &Memory,
+    role: Role,
+    r: u64,
+) -> Result<(), RuntimeError> {
+    let run = &session.dir.run;
+    let at = memory.at(r);
+    let state = |m: &TickMessages, i: usize| m.states.get(i).copied().flatten();
+    match role {
+        Role::Clock => {
+            for a in memory.acks.get(&r).into_iter().flatten() {
+                send(&mut out.acks, session, names::ack(run), role, *a)?;
+            }
+        }
+        Role::World => {
+            if let Some(t) = at.and_then(|m| m.tick) {
+                send(&mut out.ticks, session, names::tick(run), role, t)?;
+            }
+            if r > 0 {
+                for c in memory
+                    .at(r - 1)
+                    .into_iter()
+                    .flat_map(|m| m.commands.iter().flatten())
+                {
+                    send(
+                        &mut out.commands,
+                        session,
+                        names::command(run, &c.robot.name()),
+                        role,
+                        *c,
+                    )?;
+                }
+            }
+        }
+        Role::Leader | Role::Virtual(_) => {
+            if let Some(s) = at.and_then(|m| state(m, 0)) {
+                send(
+                    &mut out.states,
+                    session,
+                    names::state(run, &RobotId::leader().name()),
+                    role,
+                    s,
+                )?;
+            }
+        }
+        Role::Follower(i) => {
+            let ix = i as usize;
+            if let Some(m) = at {
+                if let Some(s) = state(m, ix) {
+                    send(
+                        &mut out.states,
+                        session,
+                        names::state(run, &s.robot.name()),
+                        role,
+                        s,
+                    )?;
+                }
+                if let Some(v) = m.virtuals.get(ix - 1).copied().flatten() {
+                    send(
+                        &mut out.virtuals,
+                        session,
+                        names::virtual_state(run, &v.robot.name()),
+                        role,
+                        v,
+                    )?;
+                }
+                if let Some(s) = m.scans.get(ix - 1).copied().flatten() {
+                    send(
+                        &mut out.scans,
+                        session,
+                        names::scan(run, &s.robot.name()),
+                        role,
+                        s,
+                    )?;
+                }
+            }
+        }
+        Role::Recorder => {}
+    }
+    Ok(())
+}

@@ -1,0 +1,254 @@
+//! Faults: kill any participant mid-run (injected, or with kill -9 from outside), stop one, slow
+//! one; under the `wait` policy the run completes with the bytes of a run without faults.
+
+use formation_tests::{
+    assert_same_run, assert_success, participant_pids, scenario_variant, wait_timeout, Sandbox,
+};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use std::process::Stdio;
+use std::time::Duration;
+
+fn summary(dir: &std::path::Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn killing_every_role_mid_run_changes_no_byte() {
+    let sb = Sandbox::new("killall");
+    let faults = [
+        "kill:clock@10s",
+        "kill:world@30s",
+        "kill:RL@50s",
+        "kill:RV1@70s",
+        "kill:RF2@90s",
+    ];
+    let mut args = vec!["obstacles"];
+    for f in &faults {
+        args.extend(["--fault", f]);
+    }
+    let d = sb.run("faulty", &args);
+    let clean = sb.run("inproc", &["obstacles", "--mode", "inproc"]);
+    assert_same_run(&d, &clean);
+    let s = summary(&d);
+    let records = s["runtime"]["faults"].as_array().unwrap();
+    assert_eq!(records.len(), faults.len(), "{records:?}");
+    for (r, f) in records.iter().zip(faults) {
+        let who = f.split(':').nth(1).unwrap().split('@').next().unwrap();
+        assert_eq!(r["participant"], who);
+        assert_eq!(r["kind"], "kill");
+        assert_eq!(r["injected"], true);
+        assert!(
+            r["tick_detected"].is_u64() && r["tick_recovered"].is_u64(),
+            "{r}"
+        );
+        assert!(r["detect_ms"].as_f64().unwrap() < 1000.0, "{r}");
+        assert!(r["restart_ms"].as_f64().unwrap() < 5000.0, "{r}");
+    }
+}
+
+#[test]
+fn kill_9_from_outside_is_handled_like_an_injected_kill() {
+    let sb = Sandbox::new("kill9");
+    let mut child = sb
+        .formation()
+        .args(["run", "circle", "--realtime", "10", "--quiet", "--out"])
+        .arg(sb.out("run"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = sb.wait_for_tick(300, Duration::from_secs(30));
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.run_file()).unwrap()).unwrap();
+    let rf1 = info["participants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "RF1")
+        .unwrap()["pid"]
+        .as_u64()
+        .unwrap();
+    kill(Pid::from_raw(rf1 as i32), Signal::SIGKILL).unwrap();
+    // the supervisor writes the new pid into run.json
+    std::thread::sleep(Duration::from_secs(1));
+    let pids = participant_pids(&run);
+    assert!(
+        !pids.contains(&(rf1 as u32)),
+        "RF1 still listed with its old pid"
+    );
+    let status = wait_timeout(&mut child, Duration::from_secs(60)).expect("run finishes");
+    assert!(status.success());
+    let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let faults = &summary(&sb.out("run"))["runtime"]["faults"];
+    assert_eq!(faults.as_array().unwrap().len(), 1, "{faults}");
+    assert_eq!(faults[0]["participant"], "RF1");
+    assert_eq!(faults[0]["injected"], false);
+    assert!(faults[0]["tick_recovered"].is_u64());
+}
+
+#[test]
+fn a_stopped_leader_holds_the_run_and_is_named() {
+    let sb = Sandbox::new("stop");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 20.0");
+    let short = short.to_str().unwrap();
+    let o = sb
+        .formation()
+        .args(["run", short, "--fault", "stop:RL@5s+2s", "--out"])
+        .arg(sb.out("run"))
+        .output()
+        .unwrap();
+    assert_success(&o, "stopped run");
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        log.contains("clock: tick 500 held") && log.contains("by RL"),
+        "{log}"
+    );
+    let clean = sb.run("inproc", &[short, "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let clock = &summary(&sb.out("run"))["runtime"]["clock"];
+    let stall = &clock["stalls"][0];
+    assert_eq!(stall["participant"], "RL");
+    assert_eq!(stall["tick"], 500);
+    assert!(stall["ms"].as_f64().unwrap() >= 1900.0, "{stall}");
+    assert_eq!(clock["participants"]["RL"]["held_ticks"], 1);
+}
+
+#[test]
+fn a_delay_raises_late_ticks_in_real_time_without_changing_the_result() {
+    let sb = Sandbox::new("delay");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.0");
+    let short = short.to_str().unwrap();
+    let d = sb.run(
+        "run",
+        &[short, "--realtime", "--fault", "delay:RV2@0.5s+0.5s=30ms"],
+    );
+    let clean = sb.run("inproc", &[short, "--mode", "inproc"]);
+    assert_same_run(&d, &clean);
+    let clock = &summary(&d)["runtime"]["clock"];
+    // 50 ticks each 30 ms late in a 10 ms period
+    assert!(clock["deadline_misses"].as_u64().unwrap() >= 45, "{clock}");
+    assert!(
+        clock["participants"]["RV2"]["late_ticks"].as_u64().unwrap() >= 45,
+        "{clock}"
+    );
+    assert!(
+        clock["participants"]["RV2"]["compute_ns_mean"]
+            .as_f64()
+            .unwrap()
+            > 5e6
+    );
+}
+
+#[test]
+fn formation_fault_kills_a_participant_of_a_live_run() {
+    let sb = Sandbox::new("fcmd");
+    let mut child = sb
+        .formation()
+        .args(["run", "circle", "--realtime", "10", "--quiet", "--out"])
+        .arg(sb.out("run"))
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = sb.wait_for_tick(200, Duration::from_secs(30));
+    let o = sb
+        .formation()
+        .args(["fault", &run.run[..6], "kill", "world"])
+        .output()
+        .unwrap();
+    assert_success(&o, "formation fault");
+    let bad = sb
+        .formation()
+        .args(["fault", &run.run, "kill", "RF9"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("no participant RF9"));
+    let status = wait_timeout(&mut child, Duration::from_secs(60)).expect("run finishes");
+    assert!(status.success());
+    let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    assert_eq!(
+        summary(&sb.out("run"))["runtime"]["faults"][0]["participant"],
+        "world"
+    );
+}
+
+/// `count` kills and stops at pseudo-random ticks (a fixed seed, so a failure reproduces) over
+/// a run with 8 followers: it completes, identical, and leaves nothing behind.
+fn soak(name: &str, count: usize) -> Vec<serde_json::Value> {
+    let sb = Sandbox::new(name);
+    let mut roles: Vec<String> = vec!["clock".into(), "world".into(), "RL".into()];
+    for i in 1..=8 {
+        roles.push(format!("RV{i}"));
+        roles.push(format!("RF{i}"));
+    }
+    let mut seed: u64 = 0x5eed_f00d;
+    let mut next = |n: u64| {
+        seed = seed
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (seed >> 33) % n
+    };
+    let mut faults = Vec::new();
+    for i in 0..count {
+        // spread over the run, at least 100 ticks apart
+        let tick = 200 + i as u64 * (12000 / count as u64) + next(50);
+        let who = &roles[next(roles.len() as u64) as usize];
+        let f = if next(4) == 0 {
+            format!("stop:{who}@{tick}+0.2s")
+        } else {
+            format!("kill:{who}@{tick}")
+        };
+        faults.push(f);
+    }
+    let mut args = vec!["circle", "--followers", "8"];
+    for f in &faults {
+        args.extend(["--fault", f.as_str()]);
+    }
+    let d = sb.run("soak", &args);
+    let clean = sb.run(
+        "inproc",
+        &["circle", "--followers", "8", "--mode", "inproc"],
+    );
+    assert_same_run(&d, &clean);
+    let records = summary(&d)["runtime"]["faults"].as_array().unwrap().clone();
+    assert_eq!(records.len(), count, "{records:?}");
+    for r in &records {
+        assert!(r["tick_recovered"].is_u64(), "not recovered: {r}");
+    }
+    assert!(sb.runs().is_empty(), "the run left its folder");
+    records
+}
+
+#[test]
+fn soak_short() {
+    soak("soak10", 10);
+}
+
+/// The full soak: `cargo test -p formation-tests --test faults -- --ignored --nocapture`
+/// prints kill → detection and detection → first step of the new process, p50 and max.
+#[test]
+#[ignore]
+fn soak_50_faults_over_8_followers() {
+    let records = soak("soak50", 50);
+    let mut detect: Vec<f64> = records
+        .iter()
+        .filter_map(|r| r["detect_ms"].as_f64())
+        .collect();
+    let mut restart: Vec<f64> = records
+        .iter()
+        .filter_map(|r| r["restart_ms"].as_f64())
+        .collect();
+    detect.sort_by(f64::total_cmp);
+    restart.sort_by(f64::total_cmp);
+    let p50 = |v: &[f64]| v[v.len() / 2];
+    println!(
+        "{} kills: detection p50 {:.1} ms, max {:.1} ms; restart to first step p50 {:.1} ms, max {:.1} ms",
+        detect.len(),
+        p50(&detect),
+        detect[detect.len() - 1],
+        p50(&restart),
+        restart[restart.len() - 1]
+    );
+}
