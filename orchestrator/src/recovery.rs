@@ -8,7 +8,7 @@ use crate::faults::{FaultKind, FaultRecord, FaultSpec};
 use crate::launcher::Launcher;
 use crate::supervisor::Supervisor;
 use anyhow::{Context, Result};
-use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Tick, VirtualState};
+use ipc_types::{names, Ack, Command, Header, RobotState, Scan, Tick, VirtualState};
 use nix::sys::signal::Signal;
 use services::runtime::ports::Output;
 use services::runtime::session::Resume;
@@ -312,6 +312,24 @@ impl Recovery {
             if ready && !p.replayed {
                 p.replayed = true;
                 replay(&mut self.replayer, session, memory, p.role, p.resume_tick)?;
+                // it may have died after its snapshot of the tick before and before that tick's
+                // ack: ack it on its behalf (the clock ignores an ack for a tick it is past)
+                if let (Some(ix), Some(before)) = (index, p.resume_tick.checked_sub(1)) {
+                    let ack = Ack {
+                        header: Header::new(session.dir.run_id, before),
+                        participant: ix,
+                        rejected: 0,
+                        compute_ns: 0,
+                        wait_ns: 0,
+                    };
+                    send(
+                        &mut self.replayer.acks,
+                        session,
+                        names::ack(&session.dir.run),
+                        Role::Clock,
+                        ack,
+                    )?;
+                }
             }
             let back = match index {
                 Some(ix) => {
@@ -337,7 +355,9 @@ impl Recovery {
     }
 }
 
-/// Publishes again the inputs `role` needs for tick `r`.
+/// Publishes again the inputs `role` needs from tick `r` on: those of tick r and, where they
+/// were already published before the restarted process subscribed, of tick r + 1 (lockstep
+/// keeps everyone within one tick of the recorder, and an input keeps one early message).
 fn replay(
     out: &mut Replayer,
     session: &Session,
@@ -346,24 +366,21 @@ fn replay(
     r: u64,
 ) -> Result<(), RuntimeError> {
     let run = &session.dir.run;
-    let at = memory.at(r);
-    let state = |m: &TickMessages, i: usize| m.states.get(i).copied().flatten();
-    match role {
-        Role::Clock => {
-            for a in memory.acks.get(&r).into_iter().flatten() {
-                send(&mut out.acks, session, names::ack(run), role, *a)?;
+    for t in [r, r + 1] {
+        let at = memory.at(t);
+        match role {
+            Role::Clock => {
+                for a in memory.acks.get(&t).into_iter().flatten() {
+                    send(&mut out.acks, session, names::ack(run), role, *a)?;
+                }
             }
-        }
-        Role::World => {
-            if let Some(t) = at.and_then(|m| m.tick) {
-                send(&mut out.ticks, session, names::tick(run), role, t)?;
-            }
-            if r > 0 {
-                for c in memory
-                    .at(r - 1)
-                    .into_iter()
-                    .flat_map(|m| m.commands.iter().flatten())
-                {
+            Role::World => {
+                if let Some(tick) = at.and_then(|m| m.tick) {
+                    send(&mut out.ticks, session, names::tick(run), role, tick)?;
+                }
+                // the commands of t − 1 are the world's input at tick t
+                let before = t.checked_sub(1).and_then(|p| memory.at(p));
+                for c in before.into_iter().flat_map(|m| m.commands.iter().flatten()) {
                     send(
                         &mut out.commands,
                         session,
@@ -373,22 +390,8 @@ fn replay(
                     )?;
                 }
             }
-        }
-        Role::Leader | Role::Virtual(_) => {
-            if let Some(s) = at.and_then(|m| state(m, 0)) {
-                send(
-                    &mut out.states,
-                    session,
-                    names::state(run, &RobotId::leader().name()),
-                    role,
-                    s,
-                )?;
-            }
-        }
-        Role::Follower(i) => {
-            let ix = i as usize;
-            if let Some(m) = at {
-                if let Some(s) = state(m, ix) {
+            Role::Leader | Role::Virtual(_) => {
+                if let Some(s) = at.and_then(|m| m.states.first().copied().flatten()) {
                     send(
                         &mut out.states,
                         session,
@@ -397,27 +400,41 @@ fn replay(
                         s,
                     )?;
                 }
-                if let Some(v) = m.virtuals.get(ix - 1).copied().flatten() {
-                    send(
-                        &mut out.virtuals,
-                        session,
-                        names::virtual_state(run, &v.robot.name()),
-                        role,
-                        v,
-                    )?;
-                }
-                if let Some(s) = m.scans.get(ix - 1).copied().flatten() {
-                    send(
-                        &mut out.scans,
-                        session,
-                        names::scan(run, &s.robot.name()),
-                        role,
-                        s,
-                    )?;
+            }
+            Role::Follower(i) => {
+                let ix = i as usize;
+                if let Some(m) = at {
+                    if let Some(s) = m.states.get(ix).copied().flatten() {
+                        send(
+                            &mut out.states,
+                            session,
+                            names::state(run, &s.robot.name()),
+                            role,
+                            s,
+                        )?;
+                    }
+                    if let Some(v) = m.virtuals.get(ix - 1).copied().flatten() {
+                        send(
+                            &mut out.virtuals,
+                            session,
+                            names::virtual_state(run, &v.robot.name()),
+                            role,
+                            v,
+                        )?;
+                    }
+                    if let Some(s) = m.scans.get(ix - 1).copied().flatten() {
+                        send(
+                            &mut out.scans,
+                            session,
+                            names::scan(run, &s.robot.name()),
+                            role,
+                            s,
+                        )?;
+                    }
                 }
             }
+            Role::Recorder => {}
         }
-        Role::Recorder => {}
     }
     Ok(())
 }

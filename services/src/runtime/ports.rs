@@ -15,7 +15,8 @@ use std::fmt::Debug;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Samples a subscriber can hold per publisher before the oldest is overwritten.
+/// Samples a subscriber holds per publisher, beyond one per participant, before the oldest is
+/// overwritten (a restarted clock is handed every ack of a tick at once by one publisher).
 pub const SUBSCRIBER_BUFFER: usize = 8;
 /// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
 pub const EXTRA_SUBSCRIBERS: usize = 16;
@@ -67,6 +68,8 @@ pub struct ServiceLimits {
     pub nodes: usize,
     /// Every participant publishes acks; room too for restarted processes.
     pub publishers: usize,
+    /// Samples a subscriber holds per publisher.
+    pub buffer: usize,
     pub subscribers: usize,
     pub notifiers: usize,
 }
@@ -77,6 +80,7 @@ impl ServiceLimits {
         Self {
             nodes: participants + EXTRA_SUBSCRIBERS,
             publishers: 2 * participants,
+            buffer: participants + SUBSCRIBER_BUFFER,
             subscribers: participants + EXTRA_SUBSCRIBERS,
             notifiers: participants + EXTRA_SUBSCRIBERS,
         }
@@ -108,7 +112,7 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
         .max_publishers(limits.publishers)
         .max_subscribers(limits.subscribers)
         .max_nodes(limits.nodes)
-        .subscriber_max_buffer_size(SUBSCRIBER_BUFFER)
+        .subscriber_max_buffer_size(limits.buffer)
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
@@ -156,6 +160,7 @@ impl<T: Debug + ZeroCopySend + Copy + Stamped + 'static> Input<T> {
     ) -> Result<Self, RuntimeError> {
         let subscriber = open_pubsub::<T>(node, service, limits)?
             .subscriber_builder()
+            .buffer_size(limits.buffer)
             .create()
             .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
         Ok(Self {
