@@ -147,7 +147,7 @@ fn run_in(
     };
     let mut recorder =
         Recorder::new(s, csv)?.with_sink(crate::run::recording(options.record.as_deref(), s)?);
-    let mut recovery = Recovery::new(roster, options.faults.clone());
+    let mut recovery = Recovery::new(roster, s, options.faults.clone());
     let mut run = RecorderRun {
         supervisor: &mut supervisor,
         launcher: &launcher,

@@ -132,6 +132,8 @@ impl FaultSpec {
 pub struct FaultRecord {
     pub kind: FaultKind,
     pub participant: String,
+    /// What the run did about it.
+    pub policy: services::scenario::Policy,
     pub injected: bool,
     pub tick_injected: Option<u64>,
     pub tick_detected: Option<u64>,

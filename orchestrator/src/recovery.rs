@@ -8,11 +8,12 @@ use crate::faults::{FaultKind, FaultRecord, FaultSpec};
 use crate::launcher::Launcher;
 use crate::supervisor::Supervisor;
 use anyhow::{Context, Result};
-use ipc_types::{names, Ack, Command, Header, RobotState, Scan, Tick, VirtualState};
+use ipc_types::{names, Ack, Command, Diagnostics, Header, RobotState, Scan, Tick, VirtualState};
 use nix::sys::signal::Signal;
 use services::runtime::ports::Output;
 use services::runtime::session::Resume;
 use services::runtime::{Role, RuntimeError, Session};
+use services::scenario::{Policy, Scenario};
 use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::time::Instant;
 
@@ -106,8 +107,18 @@ fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
     to: Role,
     message: T,
 ) -> Result<(), RuntimeError> {
+    send_to(outputs, session, service, &[to], message)
+}
+
+fn send_to<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+    outputs: &mut HashMap<String, Output<T>>,
+    session: &Session,
+    service: String,
+    to: &[Role],
+    message: T,
+) -> Result<(), RuntimeError> {
     if !outputs.contains_key(&service) {
-        let o = session.output::<T>(&service, &[to])?;
+        let o = session.output::<T>(&service, to)?;
         outputs.insert(service.clone(), o);
     }
     match outputs.get(&service) {
@@ -116,8 +127,22 @@ fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
     }
 }
 
+/// A participant the run goes on without (policy hold, brake or drop): the recorder stands in
+/// for it, publishing a substitute output and its ack each tick.
+struct Gone {
+    role: Role,
+    policy: Policy,
+    record: usize,
+    last_command: Option<Command>,
+    last_virtual: Option<VirtualState>,
+    /// The last tick stood in for.
+    done: Option<u64>,
+}
+
 pub struct Recovery {
     roster: services::runtime::Roster,
+    scenario: Scenario,
+    gone: Vec<Gone>,
     faults: Vec<(FaultSpec, bool)>,
     /// Stopped participants: when to continue them, and their fault record.
     conts: Vec<(Role, Instant, usize)>,
@@ -128,12 +153,17 @@ pub struct Recovery {
 }
 
 impl Recovery {
-    pub fn new(roster: services::runtime::Roster, faults: Vec<FaultSpec>) -> Self {
+    pub fn new(
+        roster: services::runtime::Roster,
+        scenario: &Scenario,
+        faults: Vec<FaultSpec>,
+    ) -> Self {
         let mut records = Vec::new();
         for f in faults.iter().filter(|f| f.kind == FaultKind::Delay) {
             records.push(FaultRecord {
                 kind: FaultKind::Delay,
                 participant: f.target.name(),
+                policy: Policy::Wait,
                 injected: true,
                 tick_injected: Some(f.tick),
                 tick_detected: None,
@@ -145,6 +175,8 @@ impl Recovery {
         }
         Self {
             roster,
+            scenario: scenario.clone(),
+            gone: Vec::new(),
             faults: faults
                 .into_iter()
                 .filter(|f| f.kind != FaultKind::Delay)
@@ -183,9 +215,189 @@ impl Recovery {
             }
         });
         for (role, status) in supervisor.take_crashed() {
-            self.restart(k, role, status, supervisor, launcher, memory)?;
+            match Policy::of(&self.scenario.policies, &role.name()) {
+                Policy::Wait => self.restart(k, role, status, supervisor, launcher, memory)?,
+                policy => self.give_up_on(k, role, policy, memory),
+            }
         }
         self.progress(session, memory)?;
+        self.stand_in(k, session, memory)?;
+        Ok(())
+    }
+
+    /// `role` died and its policy says go on without it.
+    fn give_up_on(&mut self, k: u64, role: Role, policy: Policy, memory: &Memory) {
+        tracing::warn!(
+            "{} died at tick {k}; going on without it ({policy:?})",
+            role.name()
+        );
+        let record = match self.kills.remove(&role) {
+            Some((at, i)) => {
+                self.records[i].detect_ms = Some(at.elapsed().as_secs_f64() * 1e3);
+                i
+            }
+            None => {
+                self.records.push(FaultRecord {
+                    kind: FaultKind::Kill,
+                    participant: role.name(),
+                    policy: Policy::Wait,
+                    injected: false,
+                    tick_injected: None,
+                    tick_detected: None,
+                    tick_recovered: None,
+                    ticks_lost: 0,
+                    detect_ms: None,
+                    restart_ms: None,
+                });
+                self.records.len() - 1
+            }
+        };
+        self.records[record].tick_detected = Some(k);
+        self.records[record].policy = policy;
+        let latest = |f: &dyn Fn(&TickMessages) -> Option<Command>| {
+            memory.ticks.iter().rev().find_map(|(_, m)| f(m))
+        };
+        let (last_command, last_virtual) = match role {
+            Role::Leader => (latest(&|m| m.commands.first().copied().flatten()), None),
+            Role::Follower(i) => (
+                latest(&|m| m.commands.get(i as usize).copied().flatten()),
+                None,
+            ),
+            Role::Virtual(i) => (
+                None,
+                memory
+                    .ticks
+                    .iter()
+                    .rev()
+                    .find_map(|(_, m)| m.virtuals.get(i as usize - 1).copied().flatten()),
+            ),
+            _ => (None, None),
+        };
+        self.gone.push(Gone {
+            role,
+            policy,
+            record,
+            last_command,
+            last_virtual,
+            done: None,
+        });
+    }
+
+    /// Publishes, for each participant the run goes on without, a substitute output for tick
+    /// `k` and its ack, once what the substitute needs has arrived.
+    fn stand_in(&mut self, k: u64, session: &Session, memory: &Memory) -> Result<(), RuntimeError> {
+        let run = session.dir.run.clone();
+        let Some(now) = memory.at(k) else {
+            return Ok(());
+        };
+        let params = self.scenario.robot;
+        for g in &mut self.gone {
+            if g.done.is_some_and(|d| d >= k) {
+                continue;
+            }
+            let header = Header::new(session.dir.run_id, k);
+            match g.role {
+                Role::Leader | Role::Follower(_) => {
+                    let ix = match g.role {
+                        Role::Follower(i) => i as usize,
+                        _ => 0,
+                    };
+                    let Some(state) = now.states.get(ix).copied().flatten() else {
+                        continue;
+                    };
+                    // the point it should be at: the reference, or its virtual robot's point
+                    let p_ref = if ix == 0 {
+                        Some(self.scenario.reference.at(k as f64 * self.scenario.dt).0)
+                    } else {
+                        now.virtuals.get(ix - 1).copied().flatten().map(|v| {
+                            services::model::Pose {
+                                x: v.x,
+                                y: v.y,
+                                theta: v.theta,
+                            }
+                            .point_p(params.d)
+                        })
+                    };
+                    let Some(p_ref) = p_ref else { continue };
+                    let body = services::participants::body_of(&state);
+                    let tau = match g.policy {
+                        Policy::Hold => g.last_command.map_or(nalgebra::Vector2::zeros(), |c| {
+                            nalgebra::Vector2::new(c.tau_r, c.tau_l)
+                        }),
+                        // M̄η̇ + V̄η = τ with η̇ = −η/dt: the wheels stop within a few ticks
+                        Policy::Brake => {
+                            let (_, w) = params.body_velocity(body.eta);
+                            params.coriolis(w) * body.eta
+                                - params.mass_matrix() * body.eta / self.scenario.dt
+                        }
+                        _ => nalgebra::Vector2::zeros(),
+                    };
+                    let p = body.pose.point_p(params.d);
+                    let command = Command {
+                        header,
+                        robot: state.robot,
+                        tau_r: tau.x,
+                        tau_l: tau.y,
+                        diag: Diagnostics {
+                            ref_x: p_ref.x,
+                            ref_y: p_ref.y,
+                            e_x: p_ref.x - p.x,
+                            e_y: p_ref.y - p.y,
+                            // no controller: no wheel reference to miss
+                            eta_ref_r: state.omega_r,
+                            eta_ref_l: state.omega_l,
+                            ..Diagnostics::default()
+                        },
+                    };
+                    send_to(
+                        &mut self.replayer.commands,
+                        session,
+                        names::command(&run, &state.robot.name()),
+                        &[Role::World, Role::Recorder],
+                        command,
+                    )?;
+                }
+                Role::Virtual(i) => {
+                    let Some(last) = g.last_virtual else { continue };
+                    // a dead virtual robot stands still where it was
+                    let v = VirtualState {
+                        header,
+                        omega_r: 0.0,
+                        omega_l: 0.0,
+                        tau_r: 0.0,
+                        tau_l: 0.0,
+                        ..last
+                    };
+                    send_to(
+                        &mut self.replayer.virtuals,
+                        session,
+                        names::virtual_state(&run, &Role::Virtual(i).name()),
+                        &[Role::Follower(i), Role::Recorder],
+                        v,
+                    )?;
+                }
+                _ => continue,
+            }
+            if let Some(ix) = self.roster.ack_index(g.role) {
+                let ack = Ack {
+                    header,
+                    participant: ix,
+                    rejected: 0,
+                    compute_ns: 0,
+                    wait_ns: 0,
+                };
+                send(
+                    &mut self.replayer.acks,
+                    session,
+                    names::ack(&run),
+                    Role::Clock,
+                    ack,
+                )?;
+            }
+            g.done = Some(k);
+            self.records[g.record].ticks_lost =
+                k + 1 - self.records[g.record].tick_detected.unwrap_or(k);
+        }
         Ok(())
     }
 
@@ -198,6 +410,7 @@ impl Recovery {
             let record = FaultRecord {
                 kind: f.kind,
                 participant: f.target.name(),
+                policy: Policy::Wait,
                 injected: true,
                 tick_injected: Some(k),
                 tick_detected: None,
@@ -246,6 +459,7 @@ impl Recovery {
                 self.records.push(FaultRecord {
                     kind: FaultKind::Kill,
                     participant: role.name(),
+                    policy: Policy::Wait,
                     injected: false,
                     tick_injected: None,
                     tick_detected: Some(k),

@@ -59,6 +59,11 @@ pub struct RunArgs {
     /// its last snapshot and the run stays bit-identical. Distributed only.
     #[arg(long = "fault", value_name = "FAULT")]
     pub faults: Vec<String>,
+    /// What the run does when a participant dies (repeatable): RF1=wait (restart it and wait,
+    /// the default), RF1=hold (the world keeps its last command), RF1=brake (its wheels are
+    /// braked to zero) or RF1=drop (no torque, it coasts); overrides the scenario's [policies].
+    #[arg(long = "policy", value_name = "PARTICIPANT=POLICY")]
+    pub policies: Vec<String>,
     /// Also record every message of the run to this MCAP file (Foxglove, Python `mcap`).
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
@@ -141,7 +146,26 @@ pub fn run_inproc_recorded(
 }
 
 pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
-    let (s, path) = load(&args.scenario, args.followers)?;
+    let (mut s, path) = load(&args.scenario, args.followers)?;
+    for p in &args.policies {
+        let (who, what) = p
+            .split_once('=')
+            .with_context(|| format!("--policy {p}: write PARTICIPANT=POLICY, e.g. RF1=brake"))?;
+        let policy = services::scenario::Policy::parse(what).with_context(|| {
+            format!("--policy {p}: '{what}' is none of wait, hold, brake, drop")
+        })?;
+        let role = services::runtime::Role::parse(who)
+            .filter(|r| !matches!(r, services::runtime::Role::Recorder))
+            .with_context(|| format!("--policy {p}: '{who}' is no participant"))?;
+        if matches!(
+            role,
+            services::runtime::Role::Clock | services::runtime::Role::World
+        ) && policy != services::scenario::Policy::Wait
+        {
+            bail!("--policy {p}: the run cannot go on without the {who}; only wait applies");
+        }
+        s.policies.insert(who.to_string(), policy);
+    }
     if let Some(speedup) = args.realtime {
         if !(speedup.is_finite() && speedup > 0.0) {
             bail!("--realtime {speedup}: the speed-up must be a positive number");

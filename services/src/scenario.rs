@@ -220,6 +220,42 @@ pub struct Scenario {
     pub disturbance: Option<Disturbance>,
     #[serde(default)]
     pub planner: PlannerTiming,
+    /// What happens when a participant dies, by participant (`RF1 = "brake"`); `wait` for any
+    /// not listed.
+    #[serde(default)]
+    pub policies: std::collections::BTreeMap<String, Policy>,
+}
+
+/// What the run does when a participant dies (docs/faults.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Policy {
+    /// Restart it from its last snapshot and wait for it: the run stays bit-identical.
+    #[default]
+    Wait,
+    /// Go on without it: the world keeps applying its last command.
+    Hold,
+    /// Go on without it: its wheels are braked to zero.
+    Brake,
+    /// Go on without it: no torque, the robot coasts.
+    Drop,
+}
+
+impl Policy {
+    pub fn parse(text: &str) -> Option<Policy> {
+        match text {
+            "wait" => Some(Policy::Wait),
+            "hold" => Some(Policy::Hold),
+            "brake" => Some(Policy::Brake),
+            "drop" => Some(Policy::Drop),
+            _ => None,
+        }
+    }
+
+    /// The policy of participant `name` (clock, world, RL, RV1, RF1 …).
+    pub fn of(policies: &std::collections::BTreeMap<String, Policy>, name: &str) -> Policy {
+        policies.get(name).copied().unwrap_or_default()
+    }
 }
 
 /// Where a problem is: a key path like `followers[1].phi`.
@@ -444,6 +480,24 @@ impl Scenario {
                         ),
                     );
                 }
+            }
+        }
+        for (name, policy) in &self.policies {
+            let known = RobotId::parse(name).is_some_and(|id| match id.role {
+                RobotId::LEADER => true,
+                _ => (id.index as usize) <= self.followers.len(),
+            });
+            let fixed = name == "clock" || name == "world";
+            if fixed && *policy != Policy::Wait {
+                c.fail(
+                    &[k("policies")],
+                    format!("`policies.{name}`: the run cannot go on without the {name}; only \"wait\" applies"),
+                );
+            } else if !known && !fixed {
+                c.fail(
+                    &[k("policies")],
+                    format!("`policies` names '{name}', which is no participant of this scenario (clock, world, RL, RV1 … RF{})", self.followers.len()),
+                );
             }
         }
         let t = &self.planner;

@@ -252,3 +252,81 @@ fn soak_50_faults_over_8_followers() {
         restart[restart.len() - 1]
     );
 }
+
+fn last_row(dir: &std::path::Path, robot: &str) -> (f64, f64) {
+    let text = std::fs::read_to_string(dir.join("trajectory.csv")).unwrap();
+    let row = text
+        .lines()
+        .rev()
+        .find(|l| l.split(',').nth(2) == Some(robot))
+        .unwrap()
+        .to_string();
+    let f: Vec<f64> = row
+        .split(',')
+        .skip(6)
+        .take(2)
+        .map(|v| v.parse().unwrap())
+        .collect();
+    (f[0], f[1])
+}
+
+#[test]
+fn hold_brake_and_drop_go_on_without_the_dead_follower() {
+    let sb = Sandbox::new("policy");
+    let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
+    let clean_summary = summary(&clean);
+    for policy in ["hold", "brake", "drop"] {
+        let d = sb.run(
+            policy,
+            &[
+                "circle",
+                "--fault",
+                "kill:RF1@60s",
+                "--policy",
+                &format!("RF1={policy}"),
+            ],
+        );
+        let s = summary(&d);
+        let fault = &s["runtime"]["faults"][0];
+        assert_eq!(fault["policy"], policy);
+        assert_eq!(fault["tick_detected"], 6000, "{fault}");
+        assert_eq!(
+            fault["ticks_lost"], 6600,
+            "gone for the rest of the run: {fault}"
+        );
+        assert!(fault["tick_recovered"].is_null());
+        // the others do not notice
+        assert_eq!(
+            s["robots"]["RF2"], clean_summary["robots"]["RF2"],
+            "{policy}"
+        );
+        assert_eq!(s["robots"]["RL"], clean_summary["robots"]["RL"], "{policy}");
+        let (wr, wl) = last_row(&d, "RF1");
+        match policy {
+            "brake" => {
+                assert!(
+                    wr.abs() < 1e-6 && wl.abs() < 1e-6,
+                    "braked wheels turn: {wr} {wl}"
+                );
+                // standing still while its slot moves on: far off its reference
+                assert!(s["robots"]["RF1"]["mse_ex"].as_f64().unwrap() > 1.0);
+            }
+            "drop" => {
+                // no torque: the wheels coast at about the speed they had
+                assert!(wr > 5.0 && wl > 5.0, "{wr} {wl}");
+                assert!(s["robots"]["RF1"]["mse_ex"].as_f64().unwrap() > 1e-3);
+            }
+            _ => assert!(
+                wr > 5.0 && wl > 5.0,
+                "held torque keeps it driving: {wr} {wl}"
+            ),
+        }
+    }
+    let bad = sb
+        .formation()
+        .args(["run", "circle", "--policy", "world=hold"])
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("cannot go on without the world"));
+}
