@@ -507,23 +507,29 @@ mod tests {
         (min_clear, max_jump, lateral, prev.unwrap().h)
     }
 
-    #[test]
-    fn semicircle_goes_around_on_its_side_and_returns() {
+    /// Drives through an obstacle on both sides and checks the manoeuvre: on its side, clear,
+    /// smooth (Ḣ changes by at most `max_jump` per tick) and back in the slot at the end.
+    fn goes_around_and_returns(kind: PlannerKind, max_jump: f64) {
         for side in [Side::Right, Side::Left] {
-            let (clear, jump, lateral, h_end) = drive_through(PlannerKind::Semicircle, side);
+            let (clear, jump, lateral, h_end) = drive_through(kind, side);
             assert!(
                 -side.sign() * lateral > 0.8,
                 "{side:?} passes on its side: {lateral}"
             );
             assert!(clear > 0.5, "clearance {clear}");
-            // a step in velocity would jump by the virtual robot's speed (0.2 m/s) in one tick;
-            // 0.01 per tick is a smooth 1 m/s² acceleration
-            assert!(jump < 0.01, "Ḣ jumped by {jump}");
+            assert!(jump < max_jump, "Ḣ jumped by {jump}");
             assert!(
                 h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3,
                 "back in slot: {h_end:?}"
             );
         }
+    }
+
+    #[test]
+    fn semicircle_goes_around_on_its_side_and_returns() {
+        // a step in velocity would jump by the virtual robot's speed (0.2 m/s) in one tick;
+        // 0.01 per tick is a smooth 1 m/s² acceleration
+        goes_around_and_returns(PlannerKind::Semicircle, 0.01);
     }
 
     #[test]
@@ -554,19 +560,8 @@ mod tests {
 
     #[test]
     fn half_square_goes_around_and_returns() {
-        for side in [Side::Right, Side::Left] {
-            let (clear, jump, lateral, h_end) = drive_through(PlannerKind::Halfsquare, side);
-            assert!(
-                -side.sign() * lateral > 0.8,
-                "{side:?} passes on its side: {lateral}"
-            );
-            assert!(clear > 0.5, "clearance {clear}");
-            assert!(jump < 0.03, "Ḣ jumped by {jump}");
-            assert!(
-                h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3,
-                "back in slot: {h_end:?}"
-            );
-        }
+        // its corners turn faster than the arc: 3 m/s², still far from a 0.2 m/s step
+        goes_around_and_returns(PlannerKind::Halfsquare, 0.03);
     }
 
     #[test]

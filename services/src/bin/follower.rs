@@ -24,15 +24,8 @@ fn run(args: Args) -> Result<(), RuntimeError> {
     let session = Session::start(role, &args.common)?;
     let run = &session.dir.run;
     let mut follower = build(&session.scenario, session.dir.run_id)
-        .followers
-        .into_iter()
-        .nth(args.index.wrapping_sub(1) as usize)
-        .ok_or_else(|| {
-            RuntimeError::Other(format!(
-                "--index {}: the scenario has {} followers",
-                args.index, session.roster.followers
-            ))
-        })?;
+        .take_follower(args.index)
+        .map_err(RuntimeError::Other)?;
     if let Some(r) = &session.resume {
         follower.resume(decode(&r.state)?);
     }

@@ -24,15 +24,8 @@ fn run(args: Args) -> Result<(), RuntimeError> {
     let session = Session::start(role, &args.common)?;
     let run = &session.dir.run;
     let mut rv = build(&session.scenario, session.dir.run_id)
-        .virtuals
-        .into_iter()
-        .nth(args.index.wrapping_sub(1) as usize)
-        .ok_or_else(|| {
-            RuntimeError::Other(format!(
-                "--index {}: the scenario has {} virtual robots",
-                args.index, session.roster.followers
-            ))
-        })?;
+        .take_virtual(args.index)
+        .map_err(RuntimeError::Other)?;
     if let Some(r) = &session.resume {
         rv.resume(decode(&r.state)?);
     }

@@ -22,6 +22,28 @@ pub struct Team {
     pub followers: Vec<Follower>,
 }
 
+impl Team {
+    /// Virtual robot RV`index` (1-based), or why there is none.
+    pub fn take_virtual(self, index: u32) -> Result<VirtualRobot, String> {
+        let n = self.virtuals.len();
+        nth(self.virtuals, index).ok_or_else(|| no_such("virtual robots", index, n))
+    }
+
+    /// Follower RF`index` (1-based), or why there is none.
+    pub fn take_follower(self, index: u32) -> Result<Follower, String> {
+        let n = self.followers.len();
+        nth(self.followers, index).ok_or_else(|| no_such("followers", index, n))
+    }
+}
+
+fn nth<T>(v: Vec<T>, index: u32) -> Option<T> {
+    v.into_iter().nth((index as usize).checked_sub(1)?)
+}
+
+fn no_such(what: &str, index: u32, n: usize) -> String {
+    format!("--index {index}: the scenario has {n} {what} (1 to {n})")
+}
+
 fn drive_config(s: &Scenario, gains: CtcGains, dob: bool, observer_gain: f64) -> DriveConfig {
     DriveConfig {
         params: s.robot,
