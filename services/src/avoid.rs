@@ -9,7 +9,6 @@
 //! it, handing the follower back to its virtual robot. W itself moves with minimum-jerk timing,
 //! so H is C² and the wheel loop sees no step in η̇_r.
 
-use crate::control::wrap_angle;
 use ipc_types::ScanHit;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -408,11 +407,6 @@ pub fn clearance(p: Vector2<f64>, obstacles: &[(Vector2<f64>, f64)]) -> Option<f
         .iter()
         .map(|(c, r)| (p - c).norm() - r)
         .min_by(f64::total_cmp)
-}
-
-/// Angle difference helper used by tests and reports.
-pub fn angle_between(a: f64, b: f64) -> f64 {
-    wrap_angle(a - b).abs()
 }
 
 #[cfg(test)]

@@ -172,10 +172,6 @@ impl<T: Debug + ZeroCopySend + Copy + Stamped + 'static> Input<T> {
         })
     }
 
-    pub fn service(&self) -> &str {
-        &self.service
-    }
-
     /// Every message of this run waiting in the queue, oldest first; another run's are counted
     /// and dropped.
     pub fn drain(&mut self, mut each: impl FnMut(T)) -> Result<(), RuntimeError> {

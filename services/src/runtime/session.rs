@@ -2,9 +2,7 @@
 //! check its hash, open an iceoryx2 node in the run's configuration, catch SIGINT and SIGTERM,
 //! say READY, then ack each tick.
 
-use super::ports::{
-    open_pubsub, Input, Output, ServiceLimits, WaitLimits, WaitStrategy, Waiter, Wake,
-};
+use super::ports::{Input, Output, ServiceLimits, WaitLimits, WaitStrategy, Waiter, Wake};
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
 use super::RuntimeError;
@@ -262,14 +260,6 @@ impl Session {
             self.wait_limits.strategy.notifies(),
             self.limits,
         )
-    }
-
-    /// Makes sure the service `service` exists for `T`, with this run's limits.
-    pub fn declare<T: Debug + ZeroCopySend + Copy + 'static>(
-        &self,
-        service: &str,
-    ) -> Result<(), RuntimeError> {
-        open_pubsub::<T>(&self.node, service, self.limits).map(|_| ())
     }
 
     /// Runs `f` with this participant's [`Waiter`].
