@@ -37,6 +37,16 @@ fn pace_to(slot: Instant, spin: Duration) {
     }
 }
 
+/// How far downstream a participant is within a tick: who waits for whom.
+fn upstream(role: Role) -> u8 {
+    match role {
+        Role::World => 0,
+        Role::Leader | Role::Virtual(_) => 1,
+        Role::Follower(_) => 2,
+        _ => 3,
+    }
+}
+
 /// A tick slower than this is a stall: the clock logs which participant held it.
 const STALL: Duration = Duration::from_millis(50);
 /// How many stalls clock.json lists one by one.
@@ -114,7 +124,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             let acked: Vec<Cell<bool>> = vec![Cell::new(false); ackers.len()];
             let mut last = 0usize;
             // when each ack arrived, to find who held a stalled tick
-            let mut arrived: Vec<Option<(Instant, Duration)>> = vec![None; ackers.len()];
+            let mut arrived: Vec<Option<Instant>> = vec![None; ackers.len()];
             waiter.until(
                 &|| {
                     let missing: Vec<&str> = acked
@@ -131,7 +141,7 @@ fn run(args: Args) -> Result<(), RuntimeError> {
                         if a.header.tick == k && i < acked.len() && !acked[i].get() {
                             acked[i].set(true);
                             last = i;
-                            arrived[i] = Some((Instant::now(), Duration::from_nanos(a.wait_ns)));
+                            arrived[i] = Some(Instant::now());
                             let p = &mut per[i];
                             p.compute_ns_mean += a.compute_ns as f64;
                             p.wait_ns_mean += a.wait_ns as f64;
@@ -147,26 +157,18 @@ fn run(args: Args) -> Result<(), RuntimeError> {
             let _ = latency.record((done - sent).as_nanos() as u64);
             per[last].last_to_ack += 1;
             if done - sent > STALL {
-                // who held it: of those that acked after the stall began, the one that spent
-                // the most of the tick not waiting for its inputs (a restarted process); if none
-                // did (a process stopped while it waited), the first to ack, since everyone
-                // downstream of it acks after it
-                let late: Vec<(usize, Duration, Instant)> = arrived
+                // who held it: of those still missing when the tick stalled, the one furthest
+                // upstream in the tick's data flow (world, then RL and the virtual robots, then
+                // the followers, then the recorder), as the others were waiting for it
+                let holder = arrived
                     .iter()
                     .enumerate()
                     .filter_map(|(i, a)| {
-                        a.filter(|(t, _)| *t >= sent + STALL)
-                            .map(|(t, w)| (i, (t - sent).saturating_sub(w), t))
+                        a.filter(|t| *t >= sent + STALL)
+                            .map(|t| (upstream(ackers[i]), t, i))
                     })
-                    .collect();
-                let busiest = late.iter().max_by_key(|(_, busy, _)| *busy);
-                let holder = match busiest {
-                    Some((i, busy, _)) if *busy >= STALL / 2 => *i,
-                    _ => late
-                        .iter()
-                        .min_by_key(|(_, _, t)| *t)
-                        .map_or(last, |(i, _, _)| *i),
-                };
+                    .min()
+                    .map_or(last, |(_, _, i)| i);
                 let ms = (done - sent).as_secs_f64() * 1e3;
                 eprintln!("clock: tick {k} held {ms:.0} ms by {}", names_of[holder]);
                 per[holder].held_ticks += 1;
