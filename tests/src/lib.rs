@@ -78,6 +78,20 @@ impl Sandbox {
         out
     }
 
+    /// Starts `formation run circle --realtime <speedup>` into out/`name` and waits until it
+    /// has reached `min_tick`.
+    pub fn start_circle(&self, speedup: &str, name: &str, min_tick: u64) -> (Child, RunDir) {
+        let child = self
+            .formation()
+            .args(["run", "circle", "--realtime", speedup, "--quiet", "--out"])
+            .arg(self.out(name))
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let run = self.wait_for_tick(min_tick, Duration::from_secs(30));
+        (child, run)
+    }
+
     /// The run folders currently in the runtime folder.
     pub fn runs(&self) -> Vec<RunDir> {
         list_runs(&self.runtime)

@@ -6,7 +6,6 @@ use formation_tests::{
 };
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use std::process::Stdio;
 use std::time::Duration;
 
 fn summary(dir: &std::path::Path) -> serde_json::Value {
@@ -50,14 +49,7 @@ fn killing_every_role_mid_run_changes_no_byte() {
 #[test]
 fn kill_9_from_outside_is_handled_like_an_injected_kill() {
     let sb = Sandbox::new("kill9");
-    let mut child = sb
-        .formation()
-        .args(["run", "circle", "--realtime", "10", "--quiet", "--out"])
-        .arg(sb.out("run"))
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let run = sb.wait_for_tick(300, Duration::from_secs(30));
+    let (mut child, run) = sb.start_circle("10", "run", 300);
     let info: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.run_file()).unwrap()).unwrap();
     let rf1 = info["participants"]
@@ -143,14 +135,7 @@ fn a_delay_raises_late_ticks_in_real_time_without_changing_the_result() {
 #[test]
 fn formation_fault_kills_a_participant_of_a_live_run() {
     let sb = Sandbox::new("fcmd");
-    let mut child = sb
-        .formation()
-        .args(["run", "circle", "--realtime", "10", "--quiet", "--out"])
-        .arg(sb.out("run"))
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let run = sb.wait_for_tick(200, Duration::from_secs(30));
+    let (mut child, run) = sb.start_circle("10", "run", 200);
     let o = sb
         .formation()
         .args(["fault", &run.run[..6], "kill", "world"])

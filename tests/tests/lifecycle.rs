@@ -42,15 +42,7 @@ fn two_runs_at_once_do_not_cross() {
 
 /// Starts a real-time circle run (126 s) and waits until it ticks.
 fn start_long_run(sb: &Sandbox) -> (std::process::Child, services::runtime::RunDir, Vec<u32>) {
-    let child = sb
-        .formation()
-        .args(["run", "circle", "--realtime", "--quiet", "--out"])
-        .arg(sb.out("long"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let run = sb.wait_for_tick(20, Duration::from_secs(20));
+    let (child, run) = sb.start_circle("1", "long", 20);
     let pids = participant_pids(&run);
     assert_eq!(
         pids.len(),

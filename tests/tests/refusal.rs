@@ -83,14 +83,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
     // our node outlives the run's folder, which the orchestrator removes: that is expected
     set_log_level(LogLevel::Fatal);
     let sb = Sandbox::new("foreign");
-    let mut child = sb
-        .formation()
-        .args(["run", "circle", "--realtime", "20", "--quiet", "--out"])
-        .arg(sb.out("run"))
-        .stdout(Stdio::null())
-        .spawn()
-        .unwrap();
-    let run = sb.wait_for_tick(50, Duration::from_secs(20));
+    let (mut child, run) = sb.start_circle("20", "run", 50);
     let node = NodeBuilder::new()
         .config(&run.iceoryx_config().unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
