@@ -295,6 +295,25 @@ impl Recovery {
             if g.done.is_some_and(|d| d >= k) {
                 continue;
             }
+            let ack_index = self.roster.ack_index(g.role);
+            if let (None, Some(ix), Some(before)) = (g.done, ack_index, k.checked_sub(1)) {
+                // it may have died after its output of the tick before and before that tick's
+                // ack: ack it on its behalf (the clock ignores an ack for a tick it is past)
+                let ack = Ack {
+                    header: Header::new(session.dir.run_id, before),
+                    participant: ix,
+                    rejected: 0,
+                    compute_ns: 0,
+                    wait_ns: 0,
+                };
+                send(
+                    &mut self.replayer.acks,
+                    session,
+                    names::ack(&run),
+                    Role::Clock,
+                    ack,
+                )?;
+            }
             let header = Header::new(session.dir.run_id, k);
             match g.role {
                 Role::Leader | Role::Follower(_) => {
@@ -378,7 +397,7 @@ impl Recovery {
                 }
                 _ => continue,
             }
-            if let Some(ix) = self.roster.ack_index(g.role) {
+            if let Some(ix) = ack_index {
                 let ack = Ack {
                     header,
                     participant: ix,

@@ -274,9 +274,13 @@ fn hold_brake_and_drop_go_on_without_the_dead_follower() {
         let s = summary(&d);
         let fault = &s["runtime"]["faults"][0];
         assert_eq!(fault["policy"], policy);
-        assert_eq!(fault["tick_detected"], 6000, "{fault}");
+        // the kill goes out when the recorder reaches tick 6000; the exit is seen in that tick
+        // or, if the recorder had already moved on, in the next
+        let detected = fault["tick_detected"].as_u64().unwrap();
+        assert!((6000..=6001).contains(&detected), "{fault}");
         assert_eq!(
-            fault["ticks_lost"], 6600,
+            fault["ticks_lost"],
+            12600 - detected,
             "gone for the rest of the run: {fault}"
         );
         assert!(fault["tick_recovered"].is_null());
