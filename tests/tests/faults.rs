@@ -93,7 +93,8 @@ fn a_stopped_leader_holds_the_run_and_is_named() {
     assert_success(&o, "stopped run");
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(
-        log.contains("clock: tick 500 held") && log.contains("by RL"),
+        (log.contains("clock: tick 500 held") || log.contains("clock: tick 501 held"))
+            && log.contains("by RL"),
         "{log}"
     );
     let clean = sb.run("inproc", &[short, "--mode", "inproc"]);
@@ -101,7 +102,11 @@ fn a_stopped_leader_holds_the_run_and_is_named() {
     let clock = &summary(&sb.out("run"))["runtime"]["clock"];
     let stall = &clock["stalls"][0];
     assert_eq!(stall["participant"], "RL");
-    assert_eq!(stall["tick"], 500);
+    // stopped at the recorder's tick 500: in that tick, or the next if RL had already done it
+    assert!(
+        (500..=501).contains(&stall["tick"].as_u64().unwrap()),
+        "{stall}"
+    );
     assert!(stall["ms"].as_f64().unwrap() >= 1900.0, "{stall}");
     assert_eq!(clock["participants"]["RL"]["held_ticks"], 1);
 }
