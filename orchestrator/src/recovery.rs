@@ -87,6 +87,8 @@ struct Pending {
     ready_before: u32,
     replayed: bool,
     record: usize,
+    /// Times `progress` has looked at it.
+    looks: u32,
 }
 
 /// Publishers the recorder uses to hand messages again to a restarted participant.
@@ -137,6 +139,24 @@ struct Gone {
     last_virtual: Option<VirtualState>,
     /// The last tick stood in for.
     done: Option<u64>,
+}
+
+/// Acks `tick` on behalf of participant `ix` (one that died or is stood in for).
+fn ack_for(out: &mut Replayer, session: &Session, ix: u32, tick: u64) -> Result<(), RuntimeError> {
+    let ack = Ack {
+        header: Header::new(session.dir.run_id, tick),
+        participant: ix,
+        rejected: 0,
+        compute_ns: 0,
+        wait_ns: 0,
+    };
+    send(
+        &mut out.acks,
+        session,
+        names::ack(&session.dir.run),
+        Role::Clock,
+        ack,
+    )
 }
 
 pub struct Recovery {
@@ -299,20 +319,7 @@ impl Recovery {
             if let (None, Some(ix), Some(before)) = (g.done, ack_index, k.checked_sub(1)) {
                 // it may have died after its output of the tick before and before that tick's
                 // ack: ack it on its behalf (the clock ignores an ack for a tick it is past)
-                let ack = Ack {
-                    header: Header::new(session.dir.run_id, before),
-                    participant: ix,
-                    rejected: 0,
-                    compute_ns: 0,
-                    wait_ns: 0,
-                };
-                send(
-                    &mut self.replayer.acks,
-                    session,
-                    names::ack(&run),
-                    Role::Clock,
-                    ack,
-                )?;
+                ack_for(&mut self.replayer, session, ix, before)?;
             }
             let header = Header::new(session.dir.run_id, k);
             match g.role {
@@ -398,20 +405,7 @@ impl Recovery {
                 _ => continue,
             }
             if let Some(ix) = ack_index {
-                let ack = Ack {
-                    header,
-                    participant: ix,
-                    rejected: 0,
-                    compute_ns: 0,
-                    wait_ns: 0,
-                };
-                send(
-                    &mut self.replayer.acks,
-                    session,
-                    names::ack(&run),
-                    Role::Clock,
-                    ack,
-                )?;
+                ack_for(&mut self.replayer, session, ix, k)?;
             }
             g.done = Some(k);
             self.records[g.record].ticks_lost =
@@ -525,6 +519,7 @@ impl Recovery {
             ready_before,
             replayed: false,
             record,
+            looks: 0,
         });
         Ok(())
     }
@@ -537,31 +532,20 @@ impl Recovery {
         while i < self.pending.len() {
             let p = &mut self.pending[i];
             let index = roster.ack_index(p.role);
-            // the clock has no READY: it was ready when `spawn` returned
+            // the clock has no READY: it was ready when `spawn` returned, but the acks sent
+            // while it was down reach the recorder's memory only at the next look
             let ready = match index {
                 Some(ix) => memory.ready.get(&ix).copied().unwrap_or(0) > p.ready_before,
-                None => true,
+                None => p.looks > 0,
             };
+            p.looks += 1;
             if ready && !p.replayed {
                 p.replayed = true;
                 replay(&mut self.replayer, session, memory, p.role, p.resume_tick)?;
                 // it may have died after its snapshot of the tick before and before that tick's
                 // ack: ack it on its behalf (the clock ignores an ack for a tick it is past)
                 if let (Some(ix), Some(before)) = (index, p.resume_tick.checked_sub(1)) {
-                    let ack = Ack {
-                        header: Header::new(session.dir.run_id, before),
-                        participant: ix,
-                        rejected: 0,
-                        compute_ns: 0,
-                        wait_ns: 0,
-                    };
-                    send(
-                        &mut self.replayer.acks,
-                        session,
-                        names::ack(&session.dir.run),
-                        Role::Clock,
-                        ack,
-                    )?;
+                    ack_for(&mut self.replayer, session, ix, before)?;
                 }
             }
             let back = match index {
