@@ -268,6 +268,49 @@ macro_rules! stamped {
 }
 stamped!(Tick, RobotState, VirtualState, Scan, Command, Ack, Snapshot);
 
+/// Plain data: `#[repr(C)]`, no padding, every bit pattern a valid value. Such a message can be
+/// sent as its bytes over a byte transport (the benchmark's Unix-socket baseline) and read back.
+///
+/// # Safety
+/// Implement only for types whose layout has no gaps (checked for the wire types by
+/// `wire_types_have_no_padding`) and whose fields are integers, floats or arrays of them.
+pub unsafe trait Plain: Copy + 'static {
+    /// The message's bytes, as they lie in memory.
+    fn as_bytes(&self) -> &[u8] {
+        // SAFETY: Plain types have no padding, so every byte is initialised
+        unsafe {
+            std::slice::from_raw_parts(
+                self as *const Self as *const u8,
+                std::mem::size_of::<Self>(),
+            )
+        }
+    }
+
+    /// A message from exactly `size_of::<Self>()` bytes.
+    fn from_bytes(bytes: &[u8]) -> Option<Self> {
+        (bytes.len() == std::mem::size_of::<Self>())
+            // SAFETY: the length matches and any bit pattern is a valid Plain value
+            .then(|| unsafe { std::ptr::read_unaligned(bytes.as_ptr() as *const Self) })
+    }
+}
+
+macro_rules! plain {
+    ($($t:ty),*) => {$(
+        // SAFETY: repr(C) of integers and floats only, without gaps (see the layout test)
+        unsafe impl Plain for $t {}
+    )*};
+}
+plain!(
+    Tick,
+    RobotState,
+    VirtualState,
+    Scan,
+    Command,
+    Ack,
+    Snapshot,
+    u64
+);
+
 /// One field of a wire type: name, C type, byte offset and size.
 pub struct Field {
     pub name: &'static str,
@@ -380,6 +423,31 @@ mod tests {
             doc.contains(&tables),
             "docs/ipc.md is out of date; its layout section must read:\n\n{tables}"
         );
+    }
+
+    #[test]
+    fn wire_types_have_no_padding() {
+        for l in layouts() {
+            let mut end = 0;
+            for f in &l.fields {
+                assert_eq!(f.offset, end, "{}: a gap before {}", l.name, f.name);
+                end += f.size;
+            }
+            assert_eq!(end, l.size, "{}: padding at the end", l.name);
+        }
+    }
+
+    #[test]
+    fn plain_messages_round_trip_through_bytes() {
+        let a = Ack {
+            header: Header::new(7, 42),
+            participant: 3,
+            rejected: 1,
+            compute_ns: 99,
+            wait_ns: 5,
+        };
+        assert_eq!(Ack::from_bytes(a.as_bytes()), Some(a));
+        assert_eq!(Ack::from_bytes(&a.as_bytes()[1..]), None);
     }
 
     #[test]

@@ -16,6 +16,7 @@ use services::runtime::ports::{fill_all, rejected};
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{new_run_id, RunDir};
 use services::runtime::session::TickReport;
+use services::runtime::transport::TransportKind;
 use services::runtime::{Input, ParticipantArgs, Role, Roster, RuntimeError, Session};
 use services::scenario::Scenario;
 use std::path::{Path, PathBuf};
@@ -44,6 +45,8 @@ pub struct Options {
     pub quiet: bool,
     /// Faults to inject.
     pub faults: Vec<FaultSpec>,
+    /// The wire between participants ([`TransportKind::Uds`] only in [`run_bare`]).
+    pub transport: TransportKind,
 }
 
 /// What a distributed run adds to the summary.
@@ -64,27 +67,71 @@ pub fn run(
     options: &Options,
     stop: Arc<AtomicBool>,
 ) -> Result<(Metrics, Outcome)> {
+    if options.transport != TransportKind::Iceoryx2 {
+        return Err(anyhow!(
+            "a run with a recorder speaks iceoryx2; {} is for `formation bench` only",
+            options.transport.name()
+        ));
+    }
     let dir = RunDir::new(&options.runtime_dir, new_run_id());
-    std::fs::create_dir_all(&dir.path)
-        .with_context(|| format!("creating {}", dir.path.display()))?;
-    let result = run_in(s, out, options, stop, &dir);
-    // whatever happened, nothing of the run stays behind
-    let cleanup = dir.remove();
-    let (metrics, outcome) = result?;
-    cleanup.with_context(|| format!("removing {}", dir.path.display()))?;
-    Ok((metrics, outcome))
+    in_run_dir(&dir, || run_in(s, out, options, stop, &dir))
 }
 
-fn run_in(
+/// Runs `s` as one process per participant without the recorder: the orchestrator only starts
+/// and watches the processes. Nothing is written but the clock's report; faults are not
+/// handled (a participant that dies fails the run). What `formation bench` measures.
+pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Result<Outcome> {
+    let dir = RunDir::new(&options.runtime_dir, new_run_id());
+    in_run_dir(&dir, || {
+        let (_, mut supervisor, _) = launch(s, options, &dir, false)?;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                return Err(anyhow!("interrupted"));
+            }
+            let all_exited = supervisor.wait_all(Duration::from_millis(20));
+            if let Some((role, status)) = supervisor.failed() {
+                return Err(anyhow!("{} exited with {status}", role.name()));
+            }
+            if all_exited {
+                break;
+            }
+        }
+        let clock: ClockReport = serde_json::from_str(
+            &std::fs::read_to_string(dir.clock_file()).context("reading the clock's report")?,
+        )?;
+        let rejected_messages = clock.participants.values().map(|p| p.rejected).sum();
+        Ok(Outcome {
+            run: dir.run.clone(),
+            clock,
+            rejected_messages,
+            faults: Vec::new(),
+        })
+    })
+}
+
+/// Creates the run's folder, calls `f`, and removes the folder and the run's shared memory
+/// whatever happened.
+fn in_run_dir<R>(dir: &RunDir, f: impl FnOnce() -> Result<R>) -> Result<R> {
+    std::fs::create_dir_all(&dir.path)
+        .with_context(|| format!("creating {}", dir.path.display()))?;
+    let result = f();
+    let cleanup = dir.remove();
+    let r = result?;
+    cleanup.with_context(|| format!("removing {}", dir.path.display()))?;
+    Ok(r)
+}
+
+/// Writes the run's scenario and starts every participant process; returns how to start them
+/// again, who runs, and the arguments a participant of this run takes.
+fn launch(
     s: &Scenario,
-    out: &Path,
     options: &Options,
-    stop: Arc<AtomicBool>,
     dir: &RunDir,
-) -> Result<(Metrics, Outcome)> {
+    recorder: bool,
+) -> Result<(Launcher, Supervisor, ParticipantArgs)> {
     std::fs::write(dir.scenario_file(), s.to_bytes())?;
     let hash = s.hash();
-    let common = vec![
+    let mut common = vec![
         "--run".to_string(),
         dir.run.clone(),
         "--runtime-dir".to_string(),
@@ -97,7 +144,12 @@ fn run_in(
         options.wait.name().to_string(),
         "--spin-budget-us".to_string(),
         options.spin_budget_us.to_string(),
+        "--transport".to_string(),
+        options.transport.name().to_string(),
     ];
+    if !recorder {
+        common.push("--no-recorder".to_string());
+    }
     let launcher = Launcher::new(
         dir.clone(),
         &s.name,
@@ -107,8 +159,7 @@ fn run_in(
         s.dt,
     )?;
     let mut supervisor = Supervisor::default();
-    let roster = Roster::new(s.followers.len());
-    for role in roster.processes() {
+    for role in Roster::new(s.followers.len()).processes() {
         launcher.spawn(&mut supervisor, role, None)?;
     }
     tracing::info!(
@@ -136,7 +187,21 @@ fn run_in(
         delay_from_tick: 0,
         delay_ticks: 0,
         resume: None,
+        transport: options.transport,
+        no_recorder: !recorder,
     };
+    Ok((launcher, supervisor, args))
+}
+
+fn run_in(
+    s: &Scenario,
+    out: &Path,
+    options: &Options,
+    stop: Arc<AtomicBool>,
+    dir: &RunDir,
+) -> Result<(Metrics, Outcome)> {
+    let (launcher, mut supervisor, args) = launch(s, options, dir, true)?;
+    let roster = Roster::new(s.followers.len());
     let csv: Option<Box<dyn std::io::Write>> = if options.trajectory {
         let path = out.join("trajectory.csv");
         let f =

@@ -51,9 +51,13 @@ struct Cli {
 enum Command {
     /// Run one scenario and write summary.json and trajectory.csv.
     Run(run::RunArgs),
-    /// Measure the lockstep loop: tick latency, ticks/s and CPU per tick for each wait
-    /// strategy and follower count, against the in-process baseline.
+    /// Measure the lockstep loop: tick latency, ticks/s and CPU per tick over iceoryx2 and a
+    /// Unix-socket baseline, for each wait strategy and follower count, against the in-process
+    /// baseline; a two-process ping-pong; optionally real-time runs and docs/benchmarks.md.
     Bench(bench::BenchArgs),
+    /// The answering side of `formation bench`'s ping-pong (started by it).
+    #[command(hide = true)]
+    BenchPeer(bench::PeerArgs),
     /// Run every paper scenario in process and write docs/results.md (ours beside the paper's).
     Results(results::ResultsArgs),
     /// Draw the paper's figures (paths, kinematic and wheel errors, formation) as PNG from a
@@ -96,6 +100,7 @@ fn main() -> ExitCode {
         Command::Run(args) => run::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Results(args) => results::main(args),
         Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
+        Command::BenchPeer(args) => bench::peer_main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Ps(args) => ps::main(args, &runtime_dir, &stop),
         Command::Report(args) => report::main(args),
         Command::Fault(args) => fault_cmd::main(args, &runtime_dir),

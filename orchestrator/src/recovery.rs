@@ -12,6 +12,7 @@ use ipc_types::{names, Ack, Command, Diagnostics, Header, RobotState, Scan, Tick
 use nix::sys::signal::Signal;
 use services::runtime::ports::Output;
 use services::runtime::session::Resume;
+use services::runtime::transport::Message;
 use services::runtime::{Role, RuntimeError, Session};
 use services::scenario::{Policy, Scenario};
 use std::collections::{BTreeMap, HashMap, VecDeque};
@@ -102,7 +103,7 @@ struct Replayer {
     acks: HashMap<String, Output<Ack>>,
 }
 
-fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+fn send<T: Message>(
     outputs: &mut HashMap<String, Output<T>>,
     session: &Session,
     service: String,
@@ -112,7 +113,7 @@ fn send<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
     send_to(outputs, session, service, &[to], message)
 }
 
-fn send_to<T: std::fmt::Debug + iceoryx2::prelude::ZeroCopySend + Copy + 'static>(
+fn send_to<T: Message>(
     outputs: &mut HashMap<String, Output<T>>,
     session: &Session,
     service: String,

@@ -211,6 +211,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 record: args.record.clone(),
                 quiet: args.quiet,
                 faults,
+                transport: Default::default(),
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;

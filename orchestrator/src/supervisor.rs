@@ -130,6 +130,13 @@ impl Supervisor {
         crashed
     }
 
+    /// The first child known to have exited with an error or by a signal.
+    pub fn failed(&self) -> Option<(Role, ExitStatus)> {
+        self.children
+            .iter()
+            .find_map(|p| p.exited.filter(|s| !s.success()).map(|s| (p.role, s)))
+    }
+
     /// Sends `signal` to the running process of `role`.
     pub fn signal(&self, role: Role, signal: Signal) -> bool {
         self.children

@@ -3,11 +3,22 @@
 use formation_tests::{assert_success, Sandbox};
 
 #[test]
-fn bench_measures_every_wait_strategy_and_the_baseline() {
+fn bench_measures_every_transport_wait_and_the_baseline() {
     let sb = Sandbox::new("bench");
+    let doc = sb.out("docs").join("benchmarks.md");
     let o = sb
         .formation()
-        .args(["bench", "--ticks", "300", "--followers", "1,2", "--json"])
+        .args([
+            "bench",
+            "--ticks",
+            "300",
+            "--followers",
+            "1,2",
+            "--pingpong-rounds",
+            "200",
+        ])
+        .args(["--realtime-s", "0.3", "--json", "--doc"])
+        .arg(&doc)
         .output()
         .unwrap();
     assert_success(&o, "formation bench");
@@ -15,8 +26,9 @@ fn bench_measures_every_wait_strategy_and_the_baseline() {
     let configs = r["configs"].as_array().unwrap();
     assert_eq!(
         configs.len(),
-        2 * 4,
-        "3 waits + in-process, for 1 and 2 followers"
+        2 * (1 + 3 * 3),
+        "in-process, then iceoryx2, UDS and iceoryx2 with the recorder for each of 3 waits, \
+         for 1 and 2 followers"
     );
     for c in configs {
         for key in ["p50_ns", "p99_ns", "max_ns"] {
@@ -27,21 +39,79 @@ fn bench_measures_every_wait_strategy_and_the_baseline() {
         assert!(c["cpu_ns_per_tick"].as_f64().unwrap() > 0.0);
         assert_eq!(c["ticks"], 300);
     }
-    let waits: Vec<&str> = configs
-        .iter()
-        .map(|c| c["wait"].as_str().unwrap())
-        .collect();
-    for w in ["block", "spin", "hybrid", "none"] {
-        assert!(waits.contains(&w), "{w} missing from {waits:?}");
+    for (transport, wait) in [
+        ("iceoryx2", "block"),
+        ("iceoryx2", "spin"),
+        ("iceoryx2", "hybrid"),
+        ("uds", "block"),
+        ("uds", "spin"),
+        ("uds", "hybrid"),
+        ("inproc", "none"),
+    ] {
+        assert!(
+            configs
+                .iter()
+                .any(|c| c["transport"] == transport && c["wait"] == wait),
+            "{transport} {wait} missing"
+        );
     }
-    let ice = configs
-        .iter()
-        .find(|c| c["transport"] == "iceoryx2")
-        .unwrap();
-    // one follower: world, RL, RV1, RF1, recorder
-    assert_eq!(ice["participants"].as_object().unwrap().len(), 5);
-    assert_eq!(r["ratios"].as_array().unwrap().len(), 6);
+    let participants = |recorder: bool| {
+        configs
+            .iter()
+            .find(|c| {
+                c["transport"] == "iceoryx2" && c["followers"] == 1 && c["recorder"] == recorder
+            })
+            .unwrap()["participants"]
+            .as_object()
+            .unwrap()
+            .len()
+    };
+    // one follower: world, RL, RV1, RF1, and the recorder where it takes part
+    assert_eq!(participants(true), 5);
+    assert_eq!(participants(false), 4);
+    let ratios = r["ratios"].as_array().unwrap();
+    assert_eq!(ratios.len(), 6, "3 waits × 2 follower counts");
+    for x in ratios {
+        for key in [
+            "iceoryx2_over_uds_p50",
+            "iceoryx2_over_uds_block_p50",
+            "iceoryx2_over_inproc_p50",
+            "recorder_over_bare_p50",
+        ] {
+            assert!(x[key].as_f64().unwrap() > 0.0, "{key} in {x}");
+        }
+    }
+    let pingpong = r["pingpong"].as_array().unwrap();
+    assert_eq!(pingpong.len(), 6, "2 transports × 3 waits");
+    for p in pingpong {
+        assert!(p["p50_ns"].as_u64().unwrap() > 0, "{p}");
+        assert_eq!(p["rounds"], 200);
+    }
+    let realtime = r["realtime"].as_array().unwrap();
+    assert_eq!(realtime.len(), 3);
+    for x in realtime {
+        assert_eq!(x["ticks"], 30, "{x}");
+        assert!(x["cpu_pct_of_core"].as_f64().unwrap() > 0.0, "{x}");
+        assert!(x["seconds"].as_f64().unwrap() >= 0.29, "{x}");
+    }
+    assert!(r["growth"].as_array().unwrap().len() >= 7);
     assert!(r["machine"]["cores"].as_u64().unwrap() >= 1);
+    let md = std::fs::read_to_string(&doc).unwrap();
+    for heading in [
+        "## Targets",
+        "### Ping-pong",
+        "### Real time",
+        "bench-latency-vs-followers.png",
+    ] {
+        assert!(md.contains(heading), "{heading} missing from benchmarks.md");
+    }
+    let png = std::fs::read(
+        doc.parent()
+            .unwrap()
+            .join("figures/bench-latency-vs-followers.png"),
+    )
+    .unwrap();
+    assert_eq!(&png[1..4], b"PNG");
     assert!(sb.runs().is_empty(), "bench left a run folder behind");
 }
 

@@ -20,7 +20,12 @@ fn fake_run(sb: &Sandbox) -> (RunDir, Scenario) {
 }
 
 fn world(dir: &RunDir, hash: &str) -> std::process::Output {
+    world_with(dir, hash, &[])
+}
+
+fn world_with(dir: &RunDir, hash: &str, extra: &[&str]) -> std::process::Output {
     let mut child = Command::new(bin_dir().join("world"))
+        .args(extra)
         .args([
             "--run",
             &dir.run,
@@ -37,6 +42,16 @@ fn world(dir: &RunDir, hash: &str) -> std::process::Output {
         .unwrap();
     wait_timeout(&mut child, Duration::from_secs(10)).expect("world exits");
     child.wait_with_output().unwrap()
+}
+
+#[test]
+fn the_socket_baseline_refuses_a_run_with_a_recorder() {
+    let sb = Sandbox::new("udsrec");
+    let (dir, s) = fake_run(&sb);
+    let o = world_with(&dir, &s.hash(), &["--transport", "uds"]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("--no-recorder"), "{err}");
 }
 
 #[test]

@@ -4,6 +4,8 @@ use clap::Parser;
 use ipc_types::{names, Command, RobotState};
 use services::participants::build;
 use services::runtime::session::{decode, encode, TickReport};
+use services::runtime::session::{serve, Participant};
+use services::runtime::transport::{Sink, Transport};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::time::Instant;
 
@@ -14,35 +16,38 @@ struct Args {
     common: ParticipantArgs,
 }
 
-fn run(args: Args) -> Result<(), RuntimeError> {
-    let session = Session::start(Role::Leader, &args.common)?;
-    let run = &session.dir.run;
-    let mut leader = build(&session.scenario, session.dir.run_id).leader;
-    if let Some(r) = &session.resume {
-        leader.resume(decode(&r.state)?);
-    }
-    let name = Role::Leader.name();
-    let mut state = session.input::<RobotState>(&names::state(run, &name))?;
-    let command =
-        session.output::<Command>(&names::command(run, &name), &[Role::World, Role::Recorder])?;
-    session.run_ticks(|k, waiter| {
-        let mut own = None;
-        let wait = waiter.until(&|| format!("RL's state of tick {k}"), || {
-            state.fill(&mut own, k)
-        })?;
-        let start = Instant::now();
-        if let Some(own) = own {
-            command.send(leader.step(k, &own))?;
+impl Participant for Args {
+    fn serve<Tr: Transport>(self, session: Session<Tr>) -> Result<(), RuntimeError> {
+        let run = &session.dir.run;
+        let mut leader = build(&session.scenario, session.dir.run_id).leader;
+        if let Some(r) = &session.resume {
+            leader.resume(decode(&r.state)?);
         }
-        Ok(TickReport {
-            wait,
-            compute: start.elapsed(),
-            rejected: state.rejected,
-            state: encode(leader.state())?,
+        let name = Role::Leader.name();
+        let mut state = session.input::<RobotState>(&names::state(run, &name))?;
+        let command = session
+            .output::<Command>(&names::command(run, &name), &[Role::World, Role::Recorder])?;
+        session.run_ticks(|k, waiter| {
+            let mut own = None;
+            let wait = waiter.until(&|| format!("RL's state of tick {k}"), || {
+                state.fill(&mut own, k)
+            })?;
+            let start = Instant::now();
+            if let Some(own) = own {
+                command.send(leader.step(k, &own))?;
+            }
+            Ok(TickReport {
+                wait,
+                compute: start.elapsed(),
+                rejected: state.rejected,
+                state: encode(leader.state())?,
+            })
         })
-    })
+    }
 }
 
 fn main() -> std::process::ExitCode {
-    exit_code("leader", run(Args::parse()))
+    let args = Args::parse();
+    let common = args.common.clone();
+    exit_code("leader", serve(Role::Leader, &common, args))
 }

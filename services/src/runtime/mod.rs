@@ -1,14 +1,19 @@
 //! What turns a participant into a process: the run's folder and iceoryx2 configuration
-//! ([`run_dir`]), who takes part ([`roster`]), typed ports that can be waited on ([`ports`]),
+//! ([`run_dir`]), who takes part ([`roster`]), the wire ([`transport`]: [`iceoryx`], or the
+//! benchmark's Unix-socket baseline [`uds`]), typed ports that can be waited on ([`ports`]),
 //! and the start-up every participant process shares ([`session`]). The participants
 //! themselves know none of this: each bin wires its participant's `step` to these ports.
 
+pub mod iceoryx;
 pub mod ports;
 pub mod report;
 pub mod roster;
 pub mod run_dir;
 pub mod session;
+pub mod transport;
+pub mod uds;
 
+pub use iceoryx::Iceoryx;
 pub use ports::{Input, Output, Waiter};
 pub use roster::{Role, Roster};
 pub use run_dir::RunDir;

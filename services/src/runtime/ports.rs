@@ -1,25 +1,14 @@
-//! Typed ports of the tick protocol, in the shape of iceoryx2's own examples: an [`Output`] is a
-//! publisher plus the notifiers that wake its consumers, an [`Input`] a subscriber that checks
-//! run id and tick, and a [`Waiter`] blocks on the participant's wake-up listener in a WaitSet
-//! until what it needs has arrived, with a deadline on every wait.
+//! The tick protocol's ports over any [`super::transport::Transport`]: an [`Input`] checks run
+//! id and tick of what its source hands out, and a [`Waiter`] polls, spins or blocks (as the
+//! [`WaitStrategy`] says) until what a participant needs has arrived, with a deadline on every
+//! wait.
 
-use super::roster::Role;
+pub use super::iceoryx::{open_event, open_pubsub, Output, ServiceLimits, Subscription};
+use super::transport::{Block, Message, Source};
 use super::RuntimeError;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::prelude::*;
-use ipc_types::Stamped;
-use std::fmt::Debug;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-/// Samples a subscriber holds per publisher, beyond one per participant, before the oldest is
-/// overwritten (a restarted clock is handed every ack of a tick at once by one publisher).
-pub const SUBSCRIBER_BUFFER: usize = 8;
-/// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
-pub const EXTRA_SUBSCRIBERS: usize = 16;
 /// How long one blocking wait lasts before the stop flag and the deadline are looked at again.
 pub const WAIT_SLICE: Duration = Duration::from_millis(20);
 
@@ -62,88 +51,9 @@ impl WaitStrategy {
     }
 }
 
-/// Limits of every service of a run with `followers` followers.
-#[derive(Debug, Clone, Copy)]
-pub struct ServiceLimits {
-    pub nodes: usize,
-    /// Every participant publishes acks; room too for restarted processes.
-    pub publishers: usize,
-    /// Samples a subscriber holds per publisher.
-    pub buffer: usize,
-    pub subscribers: usize,
-    pub notifiers: usize,
-}
-
-impl ServiceLimits {
-    pub fn for_followers(followers: usize) -> Self {
-        let participants = 4 + 2 * followers;
-        Self {
-            nodes: participants + EXTRA_SUBSCRIBERS,
-            publishers: 2 * participants,
-            buffer: participants + SUBSCRIBER_BUFFER,
-            subscribers: participants + EXTRA_SUBSCRIBERS,
-            notifiers: participants + EXTRA_SUBSCRIBERS,
-        }
-    }
-}
-
-fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
-    ServiceName::new(name).map_err(|e| RuntimeError::ipc(format!("service name {name}"), e))
-}
-
-fn type_name<T: ZeroCopySend>() -> String {
-    // SAFETY: type_name only reads the name given by the derive macro
-    unsafe { <T as ZeroCopySend>::type_name() }.to_string()
-}
-
-/// Opens (or creates) the publish-subscribe service `name` for `T`.
-pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
-    node: &Node<ipc::Service>,
-    name: &str,
-    limits: ServiceLimits,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-    RuntimeError,
-> {
-    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as O;
-    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError as E;
-    node.service_builder(&service_name(name)?)
-        .publish_subscribe::<T>()
-        .max_publishers(limits.publishers)
-        .max_subscribers(limits.subscribers)
-        .max_nodes(limits.nodes)
-        .subscriber_max_buffer_size(limits.buffer)
-        .history_size(0)
-        .enable_safe_overflow(true)
-        .open_or_create()
-        .map_err(|e| match e {
-            E::PublishSubscribeOpenError(O::IncompatibleTypes) => RuntimeError::IncompatibleType {
-                service: name.to_string(),
-                expected: type_name::<T>(),
-            },
-            e => RuntimeError::ipc(format!("open service {name}"), e),
-        })
-}
-
-/// Opens (or creates) the event service `name`.
-pub fn open_event(
-    node: &Node<ipc::Service>,
-    name: &str,
-    limits: ServiceLimits,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError> {
-    node.service_builder(&service_name(name)?)
-        .event()
-        .max_notifiers(limits.notifiers)
-        .max_listeners(4)
-        .max_nodes(limits.nodes)
-        .open_or_create()
-        .map_err(|e| RuntimeError::ipc(format!("open event {name}"), e))
-}
-
-/// A subscriber that hands out only messages of this run and of the tick asked for.
-pub struct Input<T: Debug + ZeroCopySend + Copy + 'static> {
-    subscriber: Subscriber<ipc::Service, T, ()>,
-    service: String,
+/// A source that hands out only messages of this run and of the tick asked for.
+pub struct Input<T: Message, S: Source<T> = Subscription<T>> {
+    source: S,
     run_id: u64,
     /// A message of a later tick, kept for when that tick is asked for.
     early: Option<T>,
@@ -151,25 +61,14 @@ pub struct Input<T: Debug + ZeroCopySend + Copy + 'static> {
     pub rejected: u64,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + Stamped + 'static> Input<T> {
-    pub fn open(
-        node: &Node<ipc::Service>,
-        service: &str,
-        run_id: u64,
-        limits: ServiceLimits,
-    ) -> Result<Self, RuntimeError> {
-        let subscriber = open_pubsub::<T>(node, service, limits)?
-            .subscriber_builder()
-            .buffer_size(limits.buffer)
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
-        Ok(Self {
-            subscriber,
-            service: service.to_string(),
+impl<T: Message, S: Source<T>> Input<T, S> {
+    pub fn new(source: S, run_id: u64) -> Self {
+        Self {
+            source,
             run_id,
             early: None,
             rejected: 0,
-        })
+        }
     }
 
     /// Every message of this run waiting in the queue, oldest first; another run's are counted
@@ -178,21 +77,14 @@ impl<T: Debug + ZeroCopySend + Copy + Stamped + 'static> Input<T> {
         if let Some(m) = self.early.take() {
             each(m);
         }
-        loop {
-            let sample = self
-                .subscriber
-                .receive()
-                .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
-            let Some(sample) = sample else {
-                return Ok(());
-            };
-            let m = *sample.payload();
+        while let Some(m) = self.source.next()? {
             if m.header().run_id == self.run_id {
                 each(m);
             } else {
                 self.rejected += 1;
             }
         }
+        Ok(())
     }
 
     /// Fills `slot` with the message for `tick` if it is still empty and the message has
@@ -224,9 +116,9 @@ impl<T: Debug + ZeroCopySend + Copy + Stamped + 'static> Input<T> {
 }
 
 /// Fills every empty slot whose message for `tick` has arrived; says whether all are filled.
-pub fn fill_all<T: Debug + ZeroCopySend + Copy + Stamped + 'static>(
+pub fn fill_all<T: Message, S: Source<T>>(
     slots: &mut [Option<T>],
-    inputs: &mut [Input<T>],
+    inputs: &mut [Input<T, S>],
     tick: u64,
 ) -> Result<bool, RuntimeError> {
     let mut all = true;
@@ -237,111 +129,8 @@ pub fn fill_all<T: Debug + ZeroCopySend + Copy + Stamped + 'static>(
 }
 
 /// Messages a set of inputs rejected.
-pub fn rejected<T: Debug + ZeroCopySend + Copy + 'static>(inputs: &[Input<T>]) -> u64 {
+pub fn rejected<T: Message, S: Source<T>>(inputs: &[Input<T, S>]) -> u64 {
     inputs.iter().map(|i| i.rejected).sum()
-}
-
-/// A publisher that notifies its consumers' wake-up events after each send.
-pub struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
-    publisher: Publisher<ipc::Service, T, ()>,
-    notifiers: Vec<Notifier<ipc::Service>>,
-    service: String,
-}
-
-impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
-    /// A publisher on `service` that wakes `consumers` after each send (none with `notify`
-    /// false, for runs whose participants all spin).
-    pub fn open(
-        node: &Node<ipc::Service>,
-        run: &str,
-        service: &str,
-        consumers: &[Role],
-        notify: bool,
-        limits: ServiceLimits,
-    ) -> Result<Self, RuntimeError> {
-        let publisher = open_pubsub::<T>(node, service, limits)?
-            .publisher_builder()
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
-        let consumers = if notify { consumers } else { &[] };
-        let notifiers = consumers
-            .iter()
-            .map(|c| {
-                let wake = ipc_types::names::wake(run, &c.name());
-                open_event(node, &wake, limits)?
-                    .notifier_builder()
-                    .create()
-                    .map_err(|e| RuntimeError::ipc(format!("notifier for {wake}"), e))
-            })
-            .collect::<Result<_, _>>()?;
-        Ok(Self {
-            publisher,
-            notifiers,
-            service: service.to_string(),
-        })
-    }
-
-    /// Writes `message` into shared memory, sends it and wakes the consumers.
-    pub fn send(&self, message: T) -> Result<(), RuntimeError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| RuntimeError::ipc(format!("loan on {}", self.service), e))?;
-        sample
-            .write_payload(message)
-            .send()
-            .map_err(|e| RuntimeError::ipc(format!("send on {}", self.service), e))?;
-        for n in &self.notifiers {
-            n.notify()
-                .map_err(|e| RuntimeError::ipc(format!("notify after {}", self.service), e))?;
-        }
-        Ok(())
-    }
-}
-
-/// A participant's own wake-up event.
-pub struct Wake {
-    listener: Listener<ipc::Service>,
-}
-
-impl Wake {
-    pub fn open(
-        node: &Node<ipc::Service>,
-        run: &str,
-        role: Role,
-        limits: ServiceLimits,
-    ) -> Result<Self, RuntimeError> {
-        let name = ipc_types::names::wake(run, &role.name());
-        let listener = open_event(node, &name, limits)?
-            .listener_builder()
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("listen on {name}"), e))?;
-        Ok(Self { listener })
-    }
-
-    /// Runs `f` with a [`Waiter`] blocking on this event in a WaitSet.
-    pub fn with_waiter<R>(
-        &self,
-        who: &str,
-        stop: &AtomicBool,
-        limits: WaitLimits,
-        f: impl FnOnce(&Waiter<'_>) -> Result<R, RuntimeError>,
-    ) -> Result<R, RuntimeError> {
-        let waitset = WaitSetBuilder::new()
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| RuntimeError::ipc("create waitset", e))?;
-        let _guard = waitset
-            .attach_notification(&self.listener)
-            .map_err(|e| RuntimeError::ipc("attach to waitset", e))?;
-        f(&Waiter {
-            who,
-            waitset: &waitset,
-            listener: &self.listener,
-            stop,
-            limits,
-        })
-    }
 }
 
 /// How long a wait may last.
@@ -358,11 +147,10 @@ pub struct WaitLimits {
 
 /// Blocks until what a participant needs has arrived.
 pub struct Waiter<'a> {
-    who: &'a str,
-    waitset: &'a WaitSet<ipc::Service>,
-    listener: &'a Listener<ipc::Service>,
-    stop: &'a AtomicBool,
-    limits: WaitLimits,
+    pub who: &'a str,
+    pub block: &'a dyn Block,
+    pub stop: &'a AtomicBool,
+    pub limits: WaitLimits,
 }
 
 impl Waiter<'_> {
@@ -408,12 +196,7 @@ impl Waiter<'_> {
                 continue;
             }
             let slice = WAIT_SLICE.min(self.limits.give_up - waited);
-            self.waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, slice)
-                .map_err(|e| RuntimeError::ipc("wait", e))?;
-            self.listener
-                .try_wait(|_| {})
-                .map_err(|e| RuntimeError::ipc("drain wake-up", e))?;
+            self.block.block(slice)?;
         }
     }
 }

@@ -74,23 +74,37 @@ impl Role {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Roster {
     pub followers: u32,
+    /// Whether the orchestrator's recorder takes part (every run but a benchmark's).
+    pub recorder: bool,
 }
 
 impl Roster {
     pub fn new(followers: usize) -> Self {
         Self {
             followers: followers as u32,
+            recorder: true,
+        }
+    }
+
+    /// Whether `role` takes part in the run.
+    pub fn has(&self, role: Role) -> bool {
+        match role {
+            Role::Clock | Role::World | Role::Leader => true,
+            Role::Virtual(i) | Role::Follower(i) => (1..=self.followers).contains(&i),
+            Role::Recorder => self.recorder,
         }
     }
 
     /// Everyone that acks each tick, in ack-index order: world, RL, RV1 … RVn, RF1 … RFn,
-    /// recorder.
+    /// recorder (if the run has one).
     pub fn ackers(&self) -> Vec<Role> {
         let n = self.followers;
         let mut v = vec![Role::World, Role::Leader];
         v.extend((1..=n).map(Role::Virtual));
         v.extend((1..=n).map(Role::Follower));
-        v.push(Role::Recorder);
+        if self.recorder {
+            v.push(Role::Recorder);
+        }
         v
     }
 

@@ -2,14 +2,15 @@
 //! check its hash, open an iceoryx2 node in the run's configuration, catch SIGINT and SIGTERM,
 //! say READY, then ack each tick.
 
-use super::ports::{Input, Output, ServiceLimits, WaitLimits, WaitStrategy, Waiter, Wake};
+use super::iceoryx::Iceoryx;
+use super::ports::{Input, WaitLimits, WaitStrategy, Waiter};
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
+use super::transport::{Endpoint, Message, Sink, Transport, TransportKind};
+use super::uds::Uds;
 use super::RuntimeError;
 use crate::scenario::Scenario;
-use iceoryx2::prelude::*;
-use ipc_types::{names, Ack, Header, Snapshot, Stamped, READY, SNAPSHOT_BYTES};
-use std::fmt::Debug;
+use ipc_types::{names, Ack, Header, Snapshot, READY, SNAPSHOT_BYTES};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -37,6 +38,14 @@ pub struct ParticipantArgs {
     /// How to wait for inputs; every participant of a run must use the same.
     #[arg(long, value_enum, default_value_t = WaitStrategy::Block)]
     pub wait: WaitStrategy,
+    /// The wire: iceoryx2, or Unix datagram sockets (a benchmark baseline: needs
+    /// `--no-recorder`, and has no fault recovery).
+    #[arg(long, value_enum, default_value_t = TransportKind::Iceoryx2)]
+    pub transport: TransportKind,
+    /// The run has no recorder: nobody but the clock waits for acks, nobody records (a benchmark
+    /// of the participants' own loop).
+    #[arg(long)]
+    pub no_recorder: bool,
     /// With `--wait hybrid`: microseconds to poll before blocking.
     #[arg(long, default_value_t = 200)]
     pub spin_budget_us: u64,
@@ -115,19 +124,17 @@ pub struct TickReport {
     pub state: Vec<u8>,
 }
 
-/// A participant process joined to a run.
-pub struct Session {
+/// A participant process joined to a run over the transport `Tr`.
+pub struct Session<Tr: Transport = Iceoryx> {
     pub role: Role,
     pub dir: RunDir,
     pub scenario: Scenario,
     pub roster: Roster,
-    pub limits: ServiceLimits,
-    pub node: Node<ipc::Service>,
+    pub transport: Tr,
     pub stop: Arc<AtomicBool>,
     wait_limits: WaitLimits,
-    wake: Wake,
-    ack: Output<Ack>,
-    snapshot: Output<Snapshot>,
+    ack: Tr::Sink<Ack>,
+    snapshot: Tr::Sink<Snapshot>,
     ack_index: u32,
     /// Set when this process was restarted from a snapshot.
     pub resume: Option<Resume>,
@@ -135,7 +142,20 @@ pub struct Session {
     delay: (Duration, std::ops::Range<u64>),
 }
 
-impl Session {
+/// A participant's tick loop, run over whichever transport the run's arguments name.
+pub trait Participant {
+    fn serve<Tr: Transport>(self, session: Session<Tr>) -> Result<(), RuntimeError>;
+}
+
+/// Joins the run named in `args` as `role` over the transport it names, and serves `p`.
+pub fn serve(role: Role, args: &ParticipantArgs, p: impl Participant) -> Result<(), RuntimeError> {
+    match args.transport {
+        TransportKind::Iceoryx2 => p.serve(Session::<Iceoryx>::start(role, args)?),
+        TransportKind::Uds => p.serve(Session::<Uds>::start(role, args)?),
+    }
+}
+
+impl<Tr: Transport> Session<Tr> {
     /// Joins the run named in `args` as `role`.
     pub fn start(role: Role, args: &ParticipantArgs) -> Result<Self, RuntimeError> {
         let run_id = RunDir::parse_run(&args.run).ok_or_else(|| {
@@ -179,36 +199,22 @@ impl Session {
         stop: Arc<AtomicBool>,
         args: &ParticipantArgs,
     ) -> Result<Self, RuntimeError> {
-        // iceoryx2 warns that it runs on its default configuration: that is intended
-        set_log_level(LogLevel::Error);
-        let roster = Roster::new(scenario.followers.len());
-        let limits = ServiceLimits::for_followers(scenario.followers.len());
-        let config = dir.iceoryx_config()?;
-        let node_name = NodeName::new(&role.name())
-            .map_err(|e| RuntimeError::ipc(format!("node name {}", role.name()), e))?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| RuntimeError::ipc("create node", e))?;
-        let wake = Wake::open(&node, &dir.run, role, limits)?;
-        let ack = Output::open(
-            &node,
-            &dir.run,
-            &names::ack(&dir.run),
-            &[Role::Clock],
-            args.wait.notifies(),
-            limits,
-        )?;
-        let snapshot = Output::open(
-            &node,
-            &dir.run,
-            &names::snapshot(&dir.run, &role.name()),
-            &[],
-            false,
-            limits,
-        )?;
+        let mut roster = Roster::new(scenario.followers.len());
+        roster.recorder = !args.no_recorder;
+        if args.transport == TransportKind::Uds && roster.recorder {
+            return Err(RuntimeError::Other(
+                "--transport uds is a benchmark baseline without a recorder: add --no-recorder"
+                    .into(),
+            ));
+        }
+        let transport = Tr::open(&Endpoint {
+            dir: &dir,
+            me: &role.name(),
+            followers: scenario.followers.len(),
+            notify: args.wait.notifies(),
+        })?;
+        let ack = transport.sink(&names::ack(&dir.run), &[Role::Clock.name()])?;
+        let snapshot = transport.sink(&names::snapshot(&dir.run, &role.name()), &[])?;
         let resume = match &args.resume {
             Some(path) => Some(Resume::read(path)?),
             None => None,
@@ -225,10 +231,8 @@ impl Session {
             dir,
             scenario,
             roster,
-            limits,
-            node,
+            transport,
             stop,
-            wake,
             ack,
             snapshot,
             ack_index,
@@ -240,26 +244,26 @@ impl Session {
         })
     }
 
-    pub fn input<T: Debug + ZeroCopySend + Copy + Stamped + 'static>(
+    /// Messages of `service` for this run.
+    pub fn input<T: Message>(
         &self,
         service: &str,
-    ) -> Result<Input<T>, RuntimeError> {
-        Input::open(&self.node, service, self.dir.run_id, self.limits)
+    ) -> Result<Input<T, Tr::Source<T>>, RuntimeError> {
+        Ok(Input::new(self.transport.source(service)?, self.dir.run_id))
     }
 
-    pub fn output<T: Debug + ZeroCopySend + Copy + 'static>(
+    /// Publishes on `service` for `consumers` (those of them the run has).
+    pub fn output<T: Message>(
         &self,
         service: &str,
         consumers: &[Role],
-    ) -> Result<Output<T>, RuntimeError> {
-        Output::open(
-            &self.node,
-            &self.dir.run,
-            service,
-            consumers,
-            self.wait_limits.strategy.notifies(),
-            self.limits,
-        )
+    ) -> Result<Tr::Sink<T>, RuntimeError> {
+        let present: Vec<String> = consumers
+            .iter()
+            .filter(|r| self.roster.has(**r))
+            .map(Role::name)
+            .collect();
+        self.transport.sink(service, &present)
     }
 
     /// Runs `f` with this participant's [`Waiter`].
@@ -268,7 +272,14 @@ impl Session {
         f: impl FnOnce(&Waiter<'_>) -> Result<R, RuntimeError>,
     ) -> Result<R, RuntimeError> {
         let who = self.role.name();
-        self.wake.with_waiter(&who, &self.stop, self.wait_limits, f)
+        self.transport.with_block(|block| {
+            f(&Waiter {
+                who: &who,
+                block,
+                stop: &self.stop,
+                limits: self.wait_limits,
+            })
+        })
     }
 
     fn send_ack(&self, tick: u64, report: TickReport) -> Result<(), RuntimeError> {

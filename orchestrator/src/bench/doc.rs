@@ -1,0 +1,381 @@
+//! The benchmark as people read it: Markdown tables (printed, and written to `--doc` with the
+//! targets of issue #5 checked against the figures) and a PNG of tick latency against
+//! followers.
+
+use super::Report;
+use anyhow::{Context, Result};
+use plotters::prelude::*;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+fn us(ns: u64) -> String {
+    format!("{:.1}", ns as f64 / 1e3)
+}
+
+fn ratio(r: Option<f64>) -> String {
+    r.map_or("–".into(), |r| format!("{r:.2}"))
+}
+
+/// The tables of every measurement.
+pub fn tables(r: &Report) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} ticks of `{}` per fast-mode configuration; {} cores ({}), kernel {}, {}.\n",
+        r.ticks, r.scenario, r.machine.cores, r.machine.cpu, r.machine.kernel, r.machine.date
+    );
+    let _ = writeln!(
+        s,
+        "### Fast mode: Tick{{k}} published → last Ack{{k}} received\n"
+    );
+    let _ = writeln!(
+        s,
+        "| followers | processes | configuration | p50 µs | p90 µs | p99 µs | p99.9 µs | max µs | ticks/s | CPU µs/tick |"
+    );
+    let _ = writeln!(s, "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|");
+    for c in &r.configs {
+        let _ = writeln!(
+            s,
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {:.1} |",
+            c.followers,
+            c.processes,
+            c.label(),
+            us(c.p50_ns),
+            us(c.p90_ns),
+            us(c.p99_ns),
+            us(c.p999_ns),
+            us(c.max_ns),
+            c.ticks_per_s,
+            c.cpu_ns_per_tick / 1e3
+        );
+    }
+    if !r.ratios.is_empty() {
+        let _ = writeln!(s, "\n### Ratios of tick p50 (same run)\n");
+        let _ = writeln!(
+            s,
+            "| followers | wait | iceoryx2 ÷ UDS, same wait | iceoryx2 ÷ UDS block | iceoryx2 ÷ in-process | with recorder ÷ without |"
+        );
+        let _ = writeln!(s, "|---:|---|---:|---:|---:|---:|");
+        for x in &r.ratios {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} |",
+                x.followers,
+                x.wait,
+                ratio(x.iceoryx2_over_uds_p50),
+                ratio(x.iceoryx2_over_uds_block_p50),
+                ratio(x.iceoryx2_over_inproc_p50),
+                ratio(x.recorder_over_bare_p50)
+            );
+        }
+    }
+    if !r.growth.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n### Growth with followers (p50 ∝ followers^exponent, least squares)\n"
+        );
+        let _ = writeln!(s, "| configuration | exponent |");
+        let _ = writeln!(s, "|---|---:|");
+        for g in &r.growth {
+            let _ = writeln!(s, "| {} | {:.2} |", g.label, g.exponent);
+        }
+    }
+    if !r.pingpong.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n### Ping-pong: one message to a second process and back (round trip)\n"
+        );
+        let _ = writeln!(
+            s,
+            "| transport | wait | rounds | p50 µs | p99 µs | max µs |"
+        );
+        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|");
+        for p in &r.pingpong {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {} | {} | {} | {} |",
+                p.transport,
+                p.wait,
+                p.rounds,
+                us(p.p50_ns),
+                us(p.p99_ns),
+                us(p.max_ns)
+            );
+        }
+    }
+    if !r.realtime.is_empty() {
+        let _ = writeln!(
+            s,
+            "\n### Real time: 10 ms ticks, iceoryx2 with the recorder, as `formation run --realtime`\n"
+        );
+        let _ = writeln!(
+            s,
+            "| wait | followers | seconds | ticks | lateness p50 µs | p99 µs | max µs | deadline misses | tick p50 µs | tick p99 µs | CPU % of a core | of it waiting |"
+        );
+        let _ = writeln!(
+            s,
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+        );
+        for x in &r.realtime {
+            let _ = writeln!(
+                s,
+                "| {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1} |",
+                x.wait,
+                x.followers,
+                x.seconds,
+                x.ticks,
+                us(x.lateness_p50_ns),
+                us(x.lateness_p99_ns),
+                us(x.lateness_max_ns),
+                x.deadline_misses,
+                us(x.tick_p50_ns),
+                us(x.tick_p99_ns),
+                x.cpu_pct_of_core,
+                x.waiting_cpu_pct_of_core
+            );
+        }
+    }
+    s
+}
+
+/// One target of issue #5 and whether the figures meet it.
+struct Target {
+    what: String,
+    figure: String,
+    met: Option<bool>,
+}
+
+fn targets(r: &Report) -> Vec<Target> {
+    let n = 2;
+    let mut t = Vec::new();
+    let best = ["block", "spin", "hybrid"]
+        .iter()
+        .filter_map(|w| r.find("iceoryx2", w, n, false))
+        .min_by_key(|c| c.p50_ns);
+    if let Some(b) = best {
+        let same = r.find("uds", &b.wait, n, false);
+        t.push(Target {
+            what: format!(
+                "iceoryx2 tick p50 ≤ ½ of UDS with the same wait ({n} followers, best wait: {})",
+                b.wait
+            ),
+            figure: same.map_or("no UDS run".into(), |u| {
+                format!(
+                    "{} µs vs {} µs: × {:.2}",
+                    us(b.p50_ns),
+                    us(u.p50_ns),
+                    b.p50_ns as f64 / u.p50_ns.max(1) as f64
+                )
+            }),
+            met: same.map(|u| 2 * b.p50_ns <= u.p50_ns),
+        });
+        let block = r.find("uds", "block", n, false);
+        t.push(Target {
+            what: format!("iceoryx2 tick p50 ≤ ⅕ of blocking UDS ({n} followers)"),
+            figure: block.map_or("no UDS run".into(), |u| {
+                format!(
+                    "{} µs vs {} µs: × {:.2}",
+                    us(b.p50_ns),
+                    us(u.p50_ns),
+                    b.p50_ns as f64 / u.p50_ns.max(1) as f64
+                )
+            }),
+            met: block.map(|u| 5 * b.p50_ns <= u.p50_ns),
+        });
+        t.push(Target {
+            what: format!("iceoryx2 p99 ≤ 100 µs ({n} followers, {})", b.wait),
+            figure: format!("{} µs", us(b.p99_ns)),
+            met: Some(b.p99_ns <= 100_000),
+        });
+        let fastest = ["block", "spin", "hybrid"]
+            .iter()
+            .flat_map(|w| {
+                [
+                    r.find("iceoryx2", w, n, false),
+                    r.find("iceoryx2", w, n, true),
+                ]
+            })
+            .flatten()
+            .max_by(|a, b| a.ticks_per_s.total_cmp(&b.ticks_per_s));
+        if let Some(f) = fastest {
+            t.push(Target {
+                what: format!("≥ 20,000 ticks/s in fast mode ({n} followers)"),
+                figure: format!("{:.0} ticks/s ({})", f.ticks_per_s, f.label()),
+                met: Some(f.ticks_per_s >= 20_000.0),
+            });
+        }
+    }
+    for g in r.growth.iter().filter(|g| g.label.starts_with("iceoryx2")) {
+        t.push(Target {
+            what: format!(
+                "tick latency no worse than linear in followers ({})",
+                g.label
+            ),
+            figure: format!("exponent {:.2}", g.exponent),
+            met: Some(g.exponent <= 1.0),
+        });
+    }
+    if let Some(h) = r.realtime.iter().find(|x| x.wait == "hybrid") {
+        t.push(Target {
+            what: "real time, hybrid: lateness p99 ≤ 200 µs".into(),
+            figure: format!("{} µs", us(h.lateness_p99_ns)),
+            met: Some(h.lateness_p99_ns <= 200_000),
+        });
+        t.push(Target {
+            what: "real time, hybrid: under 10 % of a core while waiting".into(),
+            figure: format!(
+                "{:.1} % for the whole run ({} processes), {:.1} % per process",
+                h.waiting_cpu_pct_of_core,
+                h.processes,
+                h.waiting_cpu_pct_of_core / h.processes.max(1) as f64
+            ),
+            met: Some(h.waiting_cpu_pct_of_core < 10.0),
+        });
+    }
+    t
+}
+
+const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
+
+type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+
+fn color(i: usize) -> RGBColor {
+    const C: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    C[i % C.len()]
+}
+
+/// Tick p50 (solid) and p99 (dashed) against followers, log-log, one colour per configuration.
+fn plot(r: &Report, file: &Path) -> DrawResult {
+    let _ = plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT);
+    let mut labels: Vec<String> = r.configs.iter().map(|c| c.label()).collect();
+    labels.sort();
+    labels.dedup();
+    let xs = r.configs.iter().map(|c| c.followers.max(1) as f64);
+    let x1 = xs.fold(1.0f64, f64::max) * 1.3;
+    let ys = r
+        .configs
+        .iter()
+        .flat_map(|c| [c.p50_ns, c.p99_ns])
+        .map(|v| v.max(1) as f64 / 1e3);
+    let (y0, y1) = ys.fold((f64::MAX, 1e-3f64), |(a, b), v| (a.min(v), b.max(v)));
+    let root = BitMapBackend::new(file, (1200, 800)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!(
+                "Tick latency against followers ({} cores, {}) — p50 solid, p99 dashed",
+                r.machine.cores, r.machine.date
+            ),
+            ("sans-serif", 24),
+        )
+        .margin(16)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(
+            (0.8f64..x1).log_scale(),
+            ((y0 * 0.7).max(1e-3)..y1 * 1.5).log_scale(),
+        )?;
+    chart
+        .configure_mesh()
+        .x_desc("followers")
+        .y_desc("tick latency (µs)")
+        .label_style(("sans-serif", 16))
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .draw()?;
+    for (i, label) in labels.iter().enumerate() {
+        let c = color(i);
+        let pts: Vec<_> = r.configs.iter().filter(|x| &x.label() == label).collect();
+        let p50: Vec<(f64, f64)> = pts
+            .iter()
+            .map(|x| (x.followers.max(1) as f64, x.p50_ns.max(1) as f64 / 1e3))
+            .collect();
+        let p99: Vec<(f64, f64)> = pts
+            .iter()
+            .map(|x| (x.followers.max(1) as f64, x.p99_ns.max(1) as f64 / 1e3))
+            .collect();
+        chart
+            .draw_series(LineSeries::new(p50.clone(), c.stroke_width(2)))?
+            .label(label.as_str())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        chart.draw_series(p50.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
+        chart.draw_series(DashedLineSeries::new(p99, 6, 4, c.stroke_width(1)))?;
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .label_font(("sans-serif", 15))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Writes `path` (Markdown) and its plot; returns the files written.
+pub fn write(r: &Report, path: &Path, command: &str) -> Result<Vec<PathBuf>> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let figures = dir.join("figures");
+    std::fs::create_dir_all(&figures).with_context(|| format!("creating {}", figures.display()))?;
+    let png = figures.join("bench-latency-vs-followers.png");
+    plot(r, &png).map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))?;
+    let mut s = String::new();
+    let _ = writeln!(s, "# Benchmarks\n");
+    let _ = writeln!(
+        s,
+        "Written by `{command}` on {} ({} cores, {}, kernel {}). Run it again to replace this \
+         page; figures from another machine or another day are not comparable, ratios within \
+         one run are.\n",
+        r.machine.date, r.machine.cores, r.machine.cpu, r.machine.kernel
+    );
+    let _ = writeln!(
+        s,
+        "What is measured. *Tick latency*: the clock's time from publishing Tick{{k}} to \
+         receiving the last Ack{{k}}, every tick, in fast mode (the next tick starts as soon as \
+         the last one is acked). The participants are the real programs of `formation run`. \
+         *iceoryx2* and *uds* run the same tick protocol, the same participants and the same \
+         messages, over iceoryx2 zero-copy publish-subscribe or over Unix datagram sockets \
+         (`services/src/runtime/uds.rs`), without the recorder; *+ recorder* is iceoryx2 as \
+         `formation run` runs it, with the orchestrator's recorder acking every tick. \
+         *block* waits on events (iceoryx2) or a blocking `recv` (UDS); *spin* polls and yields; \
+         *hybrid* polls for 200 µs, then blocks. *in-process* steps the same participants in one \
+         process. CPU is user + system time of every process over the run.\n"
+    );
+    let _ = writeln!(s, "## Targets\n");
+    let _ = writeln!(s, "| target | measured | met |");
+    let _ = writeln!(s, "|---|---|---|");
+    for t in targets(r) {
+        let met = match t.met {
+            Some(true) => "yes",
+            Some(false) => "**no**",
+            None => "–",
+        };
+        let _ = writeln!(s, "| {} | {} | {} |", t.what, t.figure, met);
+    }
+    let _ = writeln!(s, "\n## Latency against followers\n");
+    let rel = png
+        .strip_prefix(dir)
+        .map(|p| p.display().to_string())
+        .unwrap_or_else(|_| png.display().to_string());
+    let _ = writeln!(s, "![tick latency against followers]({rel})\n");
+    let _ = writeln!(s, "## Figures\n");
+    s.push_str(&tables(r));
+    let _ = writeln!(
+        s,
+        "\nThe JSON of this run: `{} --json`.",
+        command.replace(" --json", "")
+    );
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))?;
+    Ok(vec![path.to_path_buf(), png])
+}

@@ -1,0 +1,373 @@
+//! `formation bench`: what one lockstep tick costs. Runs the real participant programs (the
+//! same as `formation run`) in fast mode over iceoryx2 and over the Unix-socket baseline, for
+//! each wait strategy and follower count, with the in-process runner as the no-IPC baseline;
+//! then a two-process ping-pong (the transport's floor) and paced real-time runs. Everything
+//! is measured in one invocation, so the ratios hold on a noisy machine.
+
+mod doc;
+mod measure;
+mod pingpong;
+mod realtime;
+
+pub use pingpong::{peer_main, PeerArgs};
+
+use anyhow::Result;
+use clap::Args;
+use measure::{Config, Distributed};
+use pingpong::PingPong;
+use realtime::Realtime;
+use serde::Serialize;
+use services::runtime::ports::WaitStrategy;
+use services::runtime::transport::TransportKind;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Scenario to tick (its physics do not change the IPC cost much).
+    #[arg(default_value = "eight")]
+    pub scenario: String,
+    /// Ticks per fast-mode configuration.
+    #[arg(long, default_value_t = 3000)]
+    pub ticks: u64,
+    /// Follower counts to sweep, comma-separated (a run has 2 processes per follower).
+    #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
+    pub followers: Vec<usize>,
+    /// Wait strategies to measure, comma-separated.
+    #[arg(long, value_delimiter = ',', default_value = "block,spin,hybrid")]
+    pub wait: Vec<WaitStrategy>,
+    /// Transports to measure, comma-separated; `uds` is the Unix-datagram-socket baseline.
+    #[arg(long, value_delimiter = ',', default_value = "iceoryx2,uds")]
+    pub transport: Vec<TransportKind>,
+    /// Skip the iceoryx2 runs with the recorder (as `formation run` has it); only the
+    /// participants' own loop is then measured.
+    #[arg(long)]
+    pub no_recorder: bool,
+    /// Round trips of the two-process ping-pong per transport and wait (0: skip).
+    #[arg(long, default_value_t = 10_000)]
+    pub pingpong_rounds: u64,
+    /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip).
+    #[arg(long, default_value_t = 0.0)]
+    pub realtime_s: f64,
+    /// With `--wait hybrid`: microseconds to poll before blocking.
+    #[arg(long, default_value_t = 200)]
+    pub spin_budget_us: u64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the results as Markdown to this file (e.g. docs/benchmarks.md), with the
+    /// plot of latency against followers in figures/ beside it.
+    #[arg(long)]
+    pub doc: Option<PathBuf>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Ratio {
+    pub wait: String,
+    pub followers: usize,
+    /// iceoryx2 tick p50 ÷ UDS tick p50, same wait, both without the recorder.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_over_uds_p50: Option<f64>,
+    /// iceoryx2 tick p50 ÷ blocking UDS tick p50.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_over_uds_block_p50: Option<f64>,
+    /// iceoryx2 tick p50 (without the recorder) ÷ in-process tick p50.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_over_inproc_p50: Option<f64>,
+    /// iceoryx2 tick p50 with the recorder ÷ without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_over_bare_p50: Option<f64>,
+}
+
+/// How tick latency grows with followers: p50 ∝ followers^exponent, fitted over the sweep.
+#[derive(Debug, Serialize)]
+pub struct Growth {
+    pub label: String,
+    pub exponent: f64,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Machine {
+    pub cores: usize,
+    pub cpu: String,
+    pub kernel: String,
+    /// UTC, ISO 8601.
+    pub date: String,
+}
+
+#[derive(Debug, Serialize)]
+pub struct Report {
+    pub machine: Machine,
+    pub scenario: String,
+    pub ticks: u64,
+    pub configs: Vec<Config>,
+    pub ratios: Vec<Ratio>,
+    pub growth: Vec<Growth>,
+    pub pingpong: Vec<PingPong>,
+    pub realtime: Vec<Realtime>,
+}
+
+impl Report {
+    pub fn find(
+        &self,
+        transport: &str,
+        wait: &str,
+        followers: usize,
+        recorder: bool,
+    ) -> Option<&Config> {
+        self.configs.iter().find(|c| {
+            c.transport == transport
+                && c.wait == wait
+                && c.followers == followers
+                && c.recorder == recorder
+        })
+    }
+}
+
+/// Civil date of a Unix day (Howard Hinnant's algorithm).
+fn civil(days: i64) -> (i64, u32, u32) {
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = (doy - (153 * mp + 2) / 5 + 1) as u32;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 } as u32;
+    (yoe + era * 400 + i64::from(m <= 2), m, d)
+}
+
+fn machine() -> Machine {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs() as i64)
+        .unwrap_or(0);
+    let (y, m, d) = civil(secs.div_euclid(86_400));
+    let t = secs.rem_euclid(86_400);
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .unwrap_or_default()
+        .lines()
+        .find_map(|l| l.strip_prefix("model name"))
+        .and_then(|l| l.split(':').nth(1))
+        .map(|s| s.trim().to_string())
+        .unwrap_or_else(|| "unknown".into());
+    Machine {
+        cores: std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1),
+        cpu,
+        kernel: std::fs::read_to_string("/proc/sys/kernel/osrelease")
+            .unwrap_or_default()
+            .trim()
+            .to_string(),
+        date: format!(
+            "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+            t / 3600,
+            t / 60 % 60,
+            t % 60
+        ),
+    }
+}
+
+fn ratios(r: &Report, followers: &[usize], waits: &[WaitStrategy]) -> Vec<Ratio> {
+    let p50 = |c: Option<&Config>| c.map(|c| c.p50_ns.max(1) as f64);
+    let over = |a: Option<f64>, b: Option<f64>| a.zip(b).map(|(a, b)| a / b);
+    let mut out = Vec::new();
+    for &n in followers {
+        let inproc = p50(r.find("inproc", "none", n, false));
+        let uds_block = p50(r.find("uds", "block", n, false));
+        for w in waits {
+            let ice = p50(r.find("iceoryx2", w.name(), n, false));
+            let ratio = Ratio {
+                wait: w.name().into(),
+                followers: n,
+                iceoryx2_over_uds_p50: over(ice, p50(r.find("uds", w.name(), n, false))),
+                iceoryx2_over_uds_block_p50: over(ice, uds_block),
+                iceoryx2_over_inproc_p50: over(ice, inproc),
+                recorder_over_bare_p50: over(p50(r.find("iceoryx2", w.name(), n, true)), ice),
+            };
+            if ice.is_some() {
+                out.push(ratio);
+            }
+        }
+    }
+    out
+}
+
+/// Least-squares slope of log p50 against log followers, per series.
+fn growth(configs: &[Config]) -> Vec<Growth> {
+    let mut labels: Vec<String> = configs.iter().map(Config::label).collect();
+    labels.dedup();
+    labels.sort();
+    labels.dedup();
+    labels
+        .into_iter()
+        .filter_map(|label| {
+            let pts: Vec<(f64, f64)> = configs
+                .iter()
+                .filter(|c| c.label() == label && c.followers > 0)
+                .map(|c| ((c.followers as f64).ln(), (c.p50_ns.max(1) as f64).ln()))
+                .collect();
+            if pts.len() < 2 {
+                return None;
+            }
+            let n = pts.len() as f64;
+            let mx = pts.iter().map(|p| p.0).sum::<f64>() / n;
+            let my = pts.iter().map(|p| p.1).sum::<f64>() / n;
+            let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+            let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+            (sxx > 0.0).then(|| Growth {
+                label,
+                exponent: sxy / sxx,
+            })
+        })
+        .collect()
+}
+
+pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+    let (base, _) = crate::run::load(&args.scenario, None)?;
+    let d = Distributed {
+        runtime_dir,
+        stop: &stop,
+        spin_budget_us: args.spin_budget_us,
+    };
+    let say = |what: &str| {
+        if !args.json {
+            eprintln!("{what} …");
+        }
+    };
+    let interrupted = || stop.load(Ordering::Relaxed);
+    let mut configs = Vec::new();
+    for &n in &args.followers {
+        let s = measure::shortened(&base, args.ticks, n)?;
+        say(&format!("{n} followers: in process"));
+        configs.push(measure::inproc(&s)?);
+        for &wait in &args.wait {
+            for &t in &args.transport {
+                say(&format!("{n} followers: {}, {}", t.name(), wait.name()));
+                configs.push(d.measure(&s, t, wait, false)?);
+            }
+            if !args.no_recorder && args.transport.contains(&TransportKind::Iceoryx2) {
+                say(&format!(
+                    "{n} followers: iceoryx2, {}, with the recorder",
+                    wait.name()
+                ));
+                configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, true)?);
+            }
+            if interrupted() {
+                anyhow::bail!("interrupted");
+            }
+        }
+    }
+    let mut pingpong = Vec::new();
+    if args.pingpong_rounds > 0 {
+        for &t in &args.transport {
+            for &wait in &args.wait {
+                say(&format!("ping-pong: {}, {}", t.name(), wait.name()));
+                pingpong.push(pingpong::measure(
+                    runtime_dir,
+                    t,
+                    wait,
+                    args.spin_budget_us,
+                    args.pingpong_rounds,
+                    &stop,
+                )?);
+            }
+        }
+    }
+    let mut paced = Vec::new();
+    if args.realtime_s > 0.0 {
+        let s = base.with_followers(2)?;
+        for &wait in &args.wait {
+            say(&format!(
+                "real time: {} s, 2 followers, {}",
+                args.realtime_s,
+                wait.name()
+            ));
+            paced.push(realtime::measure(&d, &s, args.realtime_s, wait)?);
+        }
+    }
+    let mut report = Report {
+        machine: machine(),
+        scenario: base.name.clone(),
+        ticks: args.ticks,
+        growth: growth(&configs),
+        configs,
+        ratios: Vec::new(),
+        pingpong,
+        realtime: paced,
+    };
+    report.ratios = ratios(&report, &args.followers, &args.wait);
+    if let Some(path) = &args.doc {
+        let written = doc::write(&report, path, &command_line())?;
+        if !args.json {
+            for p in written {
+                eprintln!("wrote {}", p.display());
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", doc::tables(&report));
+    }
+    Ok(())
+}
+
+/// How this benchmark was started, for the document to say.
+fn command_line() -> String {
+    let mut args = std::env::args();
+    let _ = args.next();
+    std::iter::once("formation".to_string())
+        .chain(args)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn civil_dates() {
+        assert_eq!(civil(0), (1970, 1, 1));
+        assert_eq!(civil(20_800), (2026, 12, 13));
+        assert_eq!(civil(11_016), (2000, 2, 29));
+    }
+
+    fn config(label_wait: &str, followers: usize, p50: u64) -> Config {
+        Config {
+            transport: "iceoryx2".into(),
+            wait: label_wait.into(),
+            followers,
+            recorder: false,
+            processes: 0,
+            ticks: 1,
+            p50_ns: p50,
+            p90_ns: p50,
+            p99_ns: p50,
+            p999_ns: p50,
+            max_ns: p50,
+            ticks_per_s: 1.0,
+            cpu_ns_per_tick: 1.0,
+            participants: Default::default(),
+        }
+    }
+
+    #[test]
+    fn growth_fits_the_exponent() {
+        let linear: Vec<Config> = [1, 2, 4, 8]
+            .iter()
+            .map(|&n| config("spin", n, 100 * n as u64))
+            .collect();
+        let g = growth(&linear);
+        assert_eq!(g.len(), 1);
+        assert!((g[0].exponent - 1.0).abs() < 1e-9, "{}", g[0].exponent);
+        let square: Vec<Config> = [1, 2, 4]
+            .iter()
+            .map(|&n| config("block", n, 10 * (n * n) as u64))
+            .collect();
+        assert!((growth(&square)[0].exponent - 2.0).abs() < 1e-9);
+    }
+}

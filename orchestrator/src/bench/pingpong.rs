@@ -1,0 +1,246 @@
+//! The transport's own floor: one message to a second process and its answer back, over
+//! iceoryx2 or Unix datagram sockets, with each wait strategy, through the same ports the
+//! participants use. `formation bench` starts the answering side as `formation bench-peer`.
+
+use anyhow::{anyhow, bail, Context, Result};
+use clap::Args;
+use hdrhistogram::Histogram;
+use ipc_types::{Ack, Header, Tick, READY};
+use serde::Serialize;
+use services::runtime::iceoryx::Iceoryx;
+use services::runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
+use services::runtime::report::Percentiles;
+use services::runtime::run_dir::{new_run_id, RunDir};
+use services::runtime::transport::{Block, Endpoint, Sink, Transport, TransportKind};
+use services::runtime::uds::Uds;
+use services::runtime::RuntimeError;
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Stdio};
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// Rounds left out of the figures while caches and page tables warm up.
+const WARM_UP: u64 = 100;
+
+/// The answering side of the ping-pong (started by `formation bench`).
+#[derive(Args, Debug, Clone)]
+pub struct PeerArgs {
+    #[arg(long)]
+    pub run: String,
+    #[arg(long, value_enum)]
+    pub transport: TransportKind,
+    #[arg(long, value_enum)]
+    pub wait: WaitStrategy,
+    #[arg(long, default_value_t = 200)]
+    pub spin_budget_us: u64,
+    #[arg(long)]
+    pub rounds: u64,
+}
+
+/// One transport and wait: the round trip of one 32-byte message and its 40-byte answer.
+#[derive(Debug, Clone, Serialize)]
+pub struct PingPong {
+    pub transport: String,
+    pub wait: String,
+    pub rounds: u64,
+    pub p50_ns: u64,
+    pub p99_ns: u64,
+    pub max_ns: u64,
+}
+
+fn ping_service(run: &str) -> String {
+    format!("formation/{run}/bench/ping")
+}
+fn pong_service(run: &str) -> String {
+    format!("formation/{run}/bench/pong")
+}
+
+fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
+    WaitLimits {
+        warn_after: Duration::from_secs(2),
+        give_up: Duration::from_secs(10),
+        strategy: wait,
+        spin_budget: Duration::from_micros(spin_budget_us),
+    }
+}
+
+fn open<Tr: Transport>(dir: &RunDir, me: &str, wait: WaitStrategy) -> Result<Tr, RuntimeError> {
+    Tr::open(&Endpoint {
+        dir,
+        me,
+        followers: 0,
+        notify: wait.notifies(),
+    })
+}
+
+/// Kills the peer if the measurement ends early.
+struct PeerProcess(Child);
+
+impl Drop for PeerProcess {
+    fn drop(&mut self) {
+        if let Ok(None) = self.0.try_wait() {
+            let _ = self.0.kill();
+        }
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_peer(runtime_dir: &Path, run: &str, args: &[String]) -> Result<PeerProcess> {
+    let exe = std::env::current_exe().context("locating the formation executable")?;
+    let parent = nix::unistd::getpid();
+    let mut cmd = std::process::Command::new(exe);
+    cmd.arg("--runtime-dir")
+        .arg(runtime_dir)
+        .args(["bench-peer", "--run", run])
+        .args(args)
+        .stdin(Stdio::null())
+        .process_group(0);
+    // SAFETY: only async-signal-safe calls between fork and exec
+    unsafe {
+        cmd.pre_exec(move || {
+            nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)
+                .map_err(std::io::Error::from)?;
+            if nix::unistd::getppid() != parent {
+                nix::libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+    Ok(PeerProcess(
+        cmd.spawn().context("starting formation bench-peer")?,
+    ))
+}
+
+fn ping<Tr: Transport>(
+    dir: &RunDir,
+    peer: impl FnOnce() -> Result<PeerProcess>,
+    wait: WaitStrategy,
+    spin_budget_us: u64,
+    rounds: u64,
+    stop: &AtomicBool,
+) -> Result<Histogram<u64>> {
+    let tr: Tr = open(dir, "ping", wait)?;
+    let mut answers = Input::new(tr.source::<Ack>(&pong_service(&dir.run))?, dir.run_id);
+    let out = tr.sink::<Tick>(&ping_service(&dir.run), &["pong".to_string()])?;
+    let mut peer = peer()?;
+    let mut h = Histogram::<u64>::new(3).context("histogram")?;
+    tr.with_block(|block: &dyn Block| {
+        let waiter = Waiter {
+            who: "ping",
+            block,
+            stop,
+            limits: limits(wait, spin_budget_us),
+        };
+        let mut ready = None;
+        waiter.until(&|| "the peer's READY".into(), || {
+            answers.fill(&mut ready, READY)
+        })?;
+        for k in 0..WARM_UP + rounds {
+            let sent = Instant::now();
+            out.send(Tick {
+                header: Header::new(dir.run_id, k),
+                t: 0.0,
+                last: u32::from(k + 1 == WARM_UP + rounds),
+                _pad: 0,
+            })?;
+            let mut answer = None;
+            waiter.until(&|| format!("the answer to ping {k}"), || {
+                answers.fill(&mut answer, k)
+            })?;
+            if k >= WARM_UP {
+                let _ = h.record(sent.elapsed().as_nanos() as u64);
+            }
+        }
+        Ok(())
+    })
+    .map_err(|e| anyhow!(e))?;
+    let status = peer.0.wait()?;
+    if !status.success() {
+        bail!("bench-peer exited with {status}");
+    }
+    Ok(h)
+}
+
+fn pong<Tr: Transport>(dir: &RunDir, args: &PeerArgs, stop: &AtomicBool) -> Result<()> {
+    let tr: Tr = open(dir, "pong", args.wait)?;
+    let mut pings = Input::new(tr.source::<Tick>(&ping_service(&dir.run))?, dir.run_id);
+    let out = tr.sink::<Ack>(&pong_service(&dir.run), &["ping".to_string()])?;
+    let answer = |tick| Ack {
+        header: Header::new(dir.run_id, tick),
+        participant: 0,
+        rejected: 0,
+        compute_ns: 0,
+        wait_ns: 0,
+    };
+    out.send(answer(READY))?;
+    tr.with_block(|block: &dyn Block| {
+        let waiter = Waiter {
+            who: "bench-peer",
+            block,
+            stop,
+            limits: limits(args.wait, args.spin_budget_us),
+        };
+        for k in 0..WARM_UP + args.rounds {
+            let mut p = None;
+            waiter.until(&|| format!("ping {k}"), || pings.fill(&mut p, k))?;
+            out.send(answer(k))?;
+        }
+        Ok(())
+    })
+    .map_err(|e| anyhow!(e))
+}
+
+/// `formation bench-peer`: answers every ping of the run.
+pub fn peer_main(args: PeerArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+    let run_id = RunDir::parse_run(&args.run)
+        .ok_or_else(|| anyhow!("--run {}: a run id is 16 hex digits", args.run))?;
+    let dir = RunDir::new(runtime_dir, run_id);
+    match args.transport {
+        TransportKind::Iceoryx2 => pong::<Iceoryx>(&dir, &args, &stop),
+        TransportKind::Uds => pong::<Uds>(&dir, &args, &stop),
+    }
+}
+
+/// Measures `rounds` round trips over `transport` with `wait`.
+pub fn measure(
+    runtime_dir: &Path,
+    transport: TransportKind,
+    wait: WaitStrategy,
+    spin_budget_us: u64,
+    rounds: u64,
+    stop: &AtomicBool,
+) -> Result<PingPong> {
+    let dir = RunDir::new(runtime_dir, new_run_id());
+    std::fs::create_dir_all(&dir.path)
+        .with_context(|| format!("creating {}", dir.path.display()))?;
+    let peer_args: Vec<String> = vec![
+        "--transport".into(),
+        transport.name().into(),
+        "--wait".into(),
+        wait.name().into(),
+        "--spin-budget-us".into(),
+        spin_budget_us.to_string(),
+        "--rounds".into(),
+        rounds.to_string(),
+    ];
+    let rd: PathBuf = runtime_dir.to_path_buf();
+    let peer = || spawn_peer(&rd, &dir.run, &peer_args);
+    let result = match transport {
+        TransportKind::Iceoryx2 => ping::<Iceoryx>(&dir, peer, wait, spin_budget_us, rounds, stop),
+        TransportKind::Uds => ping::<Uds>(&dir, peer, wait, spin_budget_us, rounds, stop),
+    };
+    let cleanup = dir.remove();
+    let h = result?;
+    cleanup.with_context(|| format!("removing {}", dir.path.display()))?;
+    let p = Percentiles::of(&h);
+    Ok(PingPong {
+        transport: transport.name().into(),
+        wait: wait.name().into(),
+        rounds,
+        p50_ns: p.p50_ns,
+        p99_ns: p.p99_ns,
+        max_ns: p.max_ns,
+    })
+}

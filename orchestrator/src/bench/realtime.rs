@@ -1,0 +1,71 @@
+//! Real-time mode: a run paced to 10 ms per tick, as `formation run --realtime` runs it, for
+//! each wait strategy: how late ticks start, how many miss their slot, and how much CPU the
+//! processes burn while they wait for the next slot.
+
+use super::measure::Distributed;
+use anyhow::Result;
+use serde::Serialize;
+use services::runtime::ports::WaitStrategy;
+use services::runtime::transport::TransportKind;
+use services::scenario::Scenario;
+
+#[derive(Debug, Clone, Serialize)]
+pub struct Realtime {
+    pub transport: String,
+    pub wait: String,
+    pub followers: usize,
+    pub processes: usize,
+    pub seconds: f64,
+    pub ticks: u64,
+    /// How late each tick was published after its slot.
+    pub lateness_p50_ns: u64,
+    pub lateness_p99_ns: u64,
+    pub lateness_max_ns: u64,
+    /// Ticks whose last ack came after the next tick's slot.
+    pub deadline_misses: u64,
+    /// The last ack of a tick after its Tick was published.
+    pub tick_p50_ns: u64,
+    pub tick_p99_ns: u64,
+    /// CPU of every process (user + system) over the wall time, in % of one core.
+    pub cpu_pct_of_core: f64,
+    /// The same less the time spent in `step`: the CPU the run burnt waiting, % of one core.
+    pub waiting_cpu_pct_of_core: f64,
+}
+
+/// One paced run of `seconds` with `wait`.
+pub fn measure(
+    d: &Distributed<'_>,
+    s: &Scenario,
+    seconds: f64,
+    wait: WaitStrategy,
+) -> Result<Realtime> {
+    let mut s = s.clone();
+    s.duration = seconds;
+    let mut options = d.options(TransportKind::Iceoryx2, wait);
+    options.realtime = Some(1.0);
+    let (c, cpu) = d.run(&s, &options, true)?;
+    let wall = c.wall_time_s.max(1e-9);
+    let compute_s: f64 = c
+        .participants
+        .values()
+        .map(|p| p.compute_ns_mean * c.ticks as f64 / 1e9)
+        .sum();
+    let lateness = c.lateness.unwrap_or_default();
+    let n = s.followers.len();
+    Ok(Realtime {
+        transport: TransportKind::Iceoryx2.name().into(),
+        wait: wait.name().into(),
+        followers: n,
+        processes: 3 + 2 * n + 1,
+        seconds: wall,
+        ticks: c.ticks,
+        lateness_p50_ns: lateness.p50_ns,
+        lateness_p99_ns: lateness.p99_ns,
+        lateness_max_ns: lateness.max_ns,
+        deadline_misses: c.deadline_misses,
+        tick_p50_ns: c.tick_latency.p50_ns,
+        tick_p99_ns: c.tick_latency.p99_ns,
+        cpu_pct_of_core: 100.0 * cpu.as_secs_f64() / wall,
+        waiting_cpu_pct_of_core: 100.0 * (cpu.as_secs_f64() - compute_s).max(0.0) / wall,
+    })
+}

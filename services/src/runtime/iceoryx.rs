@@ -1,0 +1,273 @@
+//! The iceoryx2 transport, in the shape of iceoryx2's own examples: a sink is a publisher plus
+//! the notifiers that wake its consumers, a source a subscriber, and a participant blocks on its
+//! own wake-up listener in a WaitSet.
+
+use super::transport::{Block, Endpoint, Message, Sink, Source, Transport};
+use super::RuntimeError;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+use std::time::Duration;
+
+/// Samples a subscriber holds per publisher, beyond one per participant, before the oldest is
+/// overwritten (a restarted clock is handed every ack of a tick at once by one publisher).
+pub const SUBSCRIBER_BUFFER: usize = 8;
+/// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
+pub const EXTRA_SUBSCRIBERS: usize = 16;
+
+/// Limits of every service of a run with `followers` followers.
+#[derive(Debug, Clone, Copy)]
+pub struct ServiceLimits {
+    pub nodes: usize,
+    /// Every participant publishes acks; room too for restarted processes.
+    pub publishers: usize,
+    /// Samples a subscriber holds per publisher.
+    pub buffer: usize,
+    pub subscribers: usize,
+    pub notifiers: usize,
+}
+
+impl ServiceLimits {
+    pub fn for_followers(followers: usize) -> Self {
+        let participants = 4 + 2 * followers;
+        Self {
+            nodes: participants + EXTRA_SUBSCRIBERS,
+            publishers: 2 * participants,
+            buffer: participants + SUBSCRIBER_BUFFER,
+            subscribers: participants + EXTRA_SUBSCRIBERS,
+            notifiers: participants + EXTRA_SUBSCRIBERS,
+        }
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, RuntimeError> {
+    ServiceName::new(name).map_err(|e| RuntimeError::ipc(format!("service name {name}"), e))
+}
+
+fn type_name<T: ZeroCopySend>() -> String {
+    // SAFETY: type_name only reads the name given by the derive macro
+    unsafe { <T as ZeroCopySend>::type_name() }.to_string()
+}
+
+/// Opens (or creates) the publish-subscribe service `name` for `T`.
+pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    limits: ServiceLimits,
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    RuntimeError,
+> {
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as O;
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError as E;
+    node.service_builder(&service_name(name)?)
+        .publish_subscribe::<T>()
+        .max_publishers(limits.publishers)
+        .max_subscribers(limits.subscribers)
+        .max_nodes(limits.nodes)
+        .subscriber_max_buffer_size(limits.buffer)
+        .history_size(0)
+        .enable_safe_overflow(true)
+        .open_or_create()
+        .map_err(|e| match e {
+            E::PublishSubscribeOpenError(O::IncompatibleTypes) => RuntimeError::IncompatibleType {
+                service: name.to_string(),
+                expected: type_name::<T>(),
+            },
+            e => RuntimeError::ipc(format!("open service {name}"), e),
+        })
+}
+
+/// Opens (or creates) the event service `name`.
+pub fn open_event(
+    node: &Node<ipc::Service>,
+    name: &str,
+    limits: ServiceLimits,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(limits.notifiers)
+        .max_listeners(4)
+        .max_nodes(limits.nodes)
+        .open_or_create()
+        .map_err(|e| RuntimeError::ipc(format!("open event {name}"), e))
+}
+
+/// A participant's node in its run's iceoryx2 configuration, and its wake-up listener.
+pub struct Iceoryx {
+    pub node: Node<ipc::Service>,
+    pub limits: ServiceLimits,
+    run: String,
+    notify: bool,
+    wake: Listener<ipc::Service>,
+}
+
+impl Transport for Iceoryx {
+    type Source<T: Message> = Subscription<T>;
+    type Sink<T: Message> = Output<T>;
+
+    fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
+        // iceoryx2 warns that it runs on its default configuration: that is intended
+        set_log_level(LogLevel::Error);
+        let limits = ServiceLimits::for_followers(at.followers);
+        let config = at.dir.iceoryx_config()?;
+        let node_name = NodeName::new(at.me)
+            .map_err(|e| RuntimeError::ipc(format!("node name {}", at.me), e))?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| RuntimeError::ipc("create node", e))?;
+        let name = ipc_types::names::wake(&at.dir.run, at.me);
+        let wake = open_event(&node, &name, limits)?
+            .listener_builder()
+            .create()
+            .map_err(|e| RuntimeError::ipc(format!("listen on {name}"), e))?;
+        Ok(Self {
+            node,
+            limits,
+            run: at.dir.run.clone(),
+            notify: at.notify,
+            wake,
+        })
+    }
+
+    fn source<T: Message>(&self, service: &str) -> Result<Subscription<T>, RuntimeError> {
+        let subscriber = open_pubsub::<T>(&self.node, service, self.limits)?
+            .subscriber_builder()
+            .buffer_size(self.limits.buffer)
+            .create()
+            .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
+        Ok(Subscription {
+            subscriber,
+            service: service.to_string(),
+        })
+    }
+
+    fn sink<T: Message>(
+        &self,
+        service: &str,
+        consumers: &[String],
+    ) -> Result<Output<T>, RuntimeError> {
+        let consumers = if self.notify { consumers } else { &[] };
+        Output::open(&self.node, &self.run, service, consumers, self.limits)
+    }
+
+    fn with_block<R>(
+        &self,
+        f: impl FnOnce(&dyn Block) -> Result<R, RuntimeError>,
+    ) -> Result<R, RuntimeError> {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .map_err(|e| RuntimeError::ipc("create waitset", e))?;
+        let _guard = waitset
+            .attach_notification(&self.wake)
+            .map_err(|e| RuntimeError::ipc("attach to waitset", e))?;
+        f(&WakeWait {
+            waitset: &waitset,
+            listener: &self.wake,
+        })
+    }
+}
+
+/// A subscriber of one service.
+pub struct Subscription<T: Debug + ZeroCopySend + Copy + 'static> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    service: String,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Source<T> for Subscription<T> {
+    fn next(&mut self) -> Result<Option<T>, RuntimeError> {
+        let sample = self
+            .subscriber
+            .receive()
+            .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
+        Ok(sample.map(|s| *s.payload()))
+    }
+}
+
+/// A publisher that notifies its consumers' wake-up events after each send.
+pub struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifiers: Vec<Notifier<ipc::Service>>,
+    service: String,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
+    /// A publisher on `service` that wakes `consumers` (participant names) after each send.
+    pub fn open(
+        node: &Node<ipc::Service>,
+        run: &str,
+        service: &str,
+        consumers: &[String],
+        limits: ServiceLimits,
+    ) -> Result<Self, RuntimeError> {
+        let publisher = open_pubsub::<T>(node, service, limits)?
+            .publisher_builder()
+            .create()
+            .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
+        let notifiers = consumers
+            .iter()
+            .map(|c| {
+                let wake = ipc_types::names::wake(run, c);
+                open_event(node, &wake, limits)?
+                    .notifier_builder()
+                    .create()
+                    .map_err(|e| RuntimeError::ipc(format!("notifier for {wake}"), e))
+            })
+            .collect::<Result<_, _>>()?;
+        Ok(Self {
+            publisher,
+            notifiers,
+            service: service.to_string(),
+        })
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Sink<T> for Output<T> {
+    fn send(&self, message: T) -> Result<(), RuntimeError> {
+        Output::send(self, message)
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
+    /// Writes `message` into shared memory, sends it and wakes the consumers.
+    pub fn send(&self, message: T) -> Result<(), RuntimeError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| RuntimeError::ipc(format!("loan on {}", self.service), e))?;
+        sample
+            .write_payload(message)
+            .send()
+            .map_err(|e| RuntimeError::ipc(format!("send on {}", self.service), e))?;
+        for n in &self.notifiers {
+            n.notify()
+                .map_err(|e| RuntimeError::ipc(format!("notify after {}", self.service), e))?;
+        }
+        Ok(())
+    }
+}
+
+/// Blocks on the participant's wake-up listener in a WaitSet.
+struct WakeWait<'a> {
+    waitset: &'a WaitSet<ipc::Service>,
+    listener: &'a Listener<ipc::Service>,
+}
+
+impl Block for WakeWait<'_> {
+    fn block(&self, slice: Duration) -> Result<(), RuntimeError> {
+        self.waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, slice)
+            .map_err(|e| RuntimeError::ipc("wait", e))?;
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| RuntimeError::ipc("drain wake-up", e))?;
+        Ok(())
+    }
+}

@@ -1,0 +1,384 @@
+//! The benchmark's baseline transport: the same tick protocol over Unix datagram sockets. Each
+//! participant binds one socket, `<run folder>/<name>.uds`; a sink sends every message as one
+//! datagram (an 8-byte service key, then the message's bytes) to each consumer's socket, and
+//! the participant's sources sort what arrives by key. A blocking wait is a `recv` with a
+//! timeout, a poll a `recv` with `MSG_DONTWAIT`.
+//!
+//! It has no recorder, no snapshots readers and no fault recovery: it exists so `formation
+//! bench` can compare iceoryx2 against the kernel's own socket path.
+
+use super::transport::{Block, Endpoint, Message, Sink, Source, Transport};
+use super::RuntimeError;
+use nix::sys::socket::{recv, MsgFlags};
+use std::cell::{Cell, RefCell};
+use std::collections::{HashMap, VecDeque};
+use std::marker::PhantomData;
+use std::os::fd::AsRawFd;
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::rc::Rc;
+use std::time::Duration;
+
+/// The largest datagram: the key and the largest message (a snapshot).
+const MAX_DATAGRAM: usize = 8 + std::mem::size_of::<ipc_types::Snapshot>();
+
+/// The socket a participant named `name` receives on.
+pub fn socket_path(dir: &super::RunDir, name: &str) -> PathBuf {
+    dir.path.join(format!("{name}.uds"))
+}
+
+/// A service name as the 8-byte key in front of each datagram (FNV-1a).
+fn key(service: &str) -> u64 {
+    service.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// A participant's socket and what has arrived on it, by service.
+struct Inbox {
+    socket: UnixDatagram,
+    queues: HashMap<u64, VecDeque<Vec<u8>>>,
+    buf: Vec<u8>,
+    /// The receive timeout the socket has now.
+    timeout: Cell<Option<Duration>>,
+    /// Datagrams were filed since the last wait: a source may not have looked at them yet, so
+    /// the next wait must not block (they are no longer in the socket to wake it).
+    fresh: bool,
+}
+
+impl Inbox {
+    fn file(&mut self, n: usize) {
+        if n < 8 {
+            return;
+        }
+        let mut k = [0u8; 8];
+        k.copy_from_slice(&self.buf[..8]);
+        // datagrams of a service nobody here reads are dropped
+        if let Some(q) = self.queues.get_mut(&u64::from_le_bytes(k)) {
+            q.push_back(self.buf[8..n].to_vec());
+            self.fresh = true;
+        }
+    }
+
+    /// Takes in every datagram waiting, without blocking.
+    fn pump(&mut self) -> Result<(), RuntimeError> {
+        loop {
+            match recv(
+                self.socket.as_raw_fd(),
+                &mut self.buf,
+                MsgFlags::MSG_DONTWAIT,
+            ) {
+                Ok(n) => self.file(n),
+                Err(nix::errno::Errno::EAGAIN) => return Ok(()),
+                Err(nix::errno::Errno::EINTR) => continue,
+                Err(e) => return Err(RuntimeError::Other(format!("uds: receive: {e}"))),
+            }
+        }
+    }
+
+    /// Blocks for one datagram, at most `slice`.
+    fn wait(&mut self, slice: Duration) -> Result<(), RuntimeError> {
+        if std::mem::take(&mut self.fresh) {
+            return Ok(());
+        }
+        let slice = slice.max(Duration::from_micros(100));
+        if self.timeout.get() != Some(slice) {
+            self.socket.set_read_timeout(Some(slice))?;
+            self.timeout.set(Some(slice));
+        }
+        match self.socket.recv(&mut self.buf) {
+            Ok(n) => {
+                self.file(n);
+                Ok(())
+            }
+            Err(e)
+                if matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock
+                        | std::io::ErrorKind::TimedOut
+                        | std::io::ErrorKind::Interrupted
+                ) =>
+            {
+                Ok(())
+            }
+            Err(e) => Err(RuntimeError::Other(format!("uds: receive: {e}"))),
+        }
+    }
+}
+
+/// One participant's socket.
+pub struct Uds {
+    inbox: Rc<RefCell<Inbox>>,
+    dir: super::RunDir,
+    path: PathBuf,
+}
+
+impl Drop for Uds {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+impl Transport for Uds {
+    type Source<T: Message> = UdsSource<T>;
+    type Sink<T: Message> = UdsSink<T>;
+
+    fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
+        let path = socket_path(at.dir, at.me);
+        if path.as_os_str().len() > super::run_dir::SOCKET_PATH_MAX {
+            return Err(RuntimeError::Other(format!(
+                "{}: too long for a Unix socket; set FORMATION_RUNTIME_DIR to a shorter folder",
+                path.display()
+            )));
+        }
+        // a socket left by a killed predecessor of the same name
+        let _ = std::fs::remove_file(&path);
+        let socket = UnixDatagram::bind(&path)
+            .map_err(|e| RuntimeError::Other(format!("uds: bind {}: {e}", path.display())))?;
+        Ok(Self {
+            inbox: Rc::new(RefCell::new(Inbox {
+                socket,
+                queues: HashMap::new(),
+                buf: vec![0; MAX_DATAGRAM],
+                timeout: Cell::new(None),
+                fresh: false,
+            })),
+            dir: at.dir.clone(),
+            path,
+        })
+    }
+
+    fn source<T: Message>(&self, service: &str) -> Result<UdsSource<T>, RuntimeError> {
+        let key = key(service);
+        self.inbox.borrow_mut().queues.entry(key).or_default();
+        Ok(UdsSource {
+            inbox: Rc::clone(&self.inbox),
+            key,
+            service: service.to_string(),
+            _message: PhantomData,
+        })
+    }
+
+    fn sink<T: Message>(
+        &self,
+        service: &str,
+        consumers: &[String],
+    ) -> Result<UdsSink<T>, RuntimeError> {
+        let mut head = key(service).to_le_bytes().to_vec();
+        head.reserve(std::mem::size_of::<T>());
+        Ok(UdsSink {
+            peers: consumers
+                .iter()
+                .map(|c| Peer {
+                    path: socket_path(&self.dir, c),
+                    socket: RefCell::new(None),
+                })
+                .collect(),
+            buf: RefCell::new(head),
+            service: service.to_string(),
+            _message: PhantomData,
+        })
+    }
+
+    fn with_block<R>(
+        &self,
+        f: impl FnOnce(&dyn Block) -> Result<R, RuntimeError>,
+    ) -> Result<R, RuntimeError> {
+        f(&InboxWait(&self.inbox))
+    }
+}
+
+/// Messages of one service out of the participant's inbox.
+pub struct UdsSource<T> {
+    inbox: Rc<RefCell<Inbox>>,
+    key: u64,
+    service: String,
+    _message: PhantomData<T>,
+}
+
+impl<T: Message> Source<T> for UdsSource<T> {
+    fn next(&mut self) -> Result<Option<T>, RuntimeError> {
+        let mut inbox = self.inbox.borrow_mut();
+        let empty = inbox.queues.get(&self.key).is_none_or(VecDeque::is_empty);
+        if empty {
+            inbox.pump()?;
+        }
+        let Some(bytes) = inbox
+            .queues
+            .get_mut(&self.key)
+            .and_then(VecDeque::pop_front)
+        else {
+            return Ok(None);
+        };
+        T::from_bytes(&bytes).map(Some).ok_or_else(|| {
+            RuntimeError::Other(format!(
+                "uds: a datagram of {} bytes on {}, which carries {} bytes",
+                bytes.len(),
+                self.service,
+                std::mem::size_of::<T>()
+            ))
+        })
+    }
+}
+
+/// One consumer's socket, connected on first use (it is bound by then: every participant binds
+/// before it says READY, and nothing but acks is sent before the first tick).
+struct Peer {
+    path: PathBuf,
+    socket: RefCell<Option<UnixDatagram>>,
+}
+
+impl Peer {
+    fn send(&self, bytes: &[u8]) -> Result<(), RuntimeError> {
+        let mut socket = self.socket.borrow_mut();
+        if socket.is_none() {
+            match connect(&self.path) {
+                Ok(s) => *socket = Some(s),
+                Err(e) if gone(&e) => return Ok(()),
+                Err(e) => {
+                    return Err(RuntimeError::Other(format!(
+                        "uds: connect to {}: {e}",
+                        self.path.display()
+                    )))
+                }
+            }
+        }
+        let Some(s) = socket.as_ref() else {
+            return Ok(());
+        };
+        match s.send(bytes) {
+            Ok(_) => Ok(()),
+            Err(e) if gone(&e) => {
+                *socket = None;
+                Ok(())
+            }
+            Err(e) => Err(RuntimeError::Other(format!(
+                "uds: send to {}: {e}",
+                self.path.display()
+            ))),
+        }
+    }
+}
+
+/// The consumer has finished its last tick and left, as an iceoryx2 subscriber would: what it
+/// was sent is dropped. (A peer that dies mid-run is caught by the clock's deadline instead.)
+fn gone(e: &std::io::Error) -> bool {
+    matches!(
+        e.kind(),
+        std::io::ErrorKind::NotFound | std::io::ErrorKind::ConnectionRefused
+    )
+}
+
+fn connect(path: &Path) -> std::io::Result<UnixDatagram> {
+    let s = UnixDatagram::unbound()?;
+    s.connect(path)?;
+    Ok(s)
+}
+
+/// Sends each message as one datagram to every consumer.
+pub struct UdsSink<T> {
+    peers: Vec<Peer>,
+    /// The service key, then room for one message.
+    buf: RefCell<Vec<u8>>,
+    service: String,
+    _message: PhantomData<T>,
+}
+
+impl<T: Message> Sink<T> for UdsSink<T> {
+    fn send(&self, message: T) -> Result<(), RuntimeError> {
+        let mut buf = self.buf.borrow_mut();
+        buf.truncate(8);
+        buf.extend_from_slice(message.as_bytes());
+        for p in &self.peers {
+            p.send(&buf)
+                .map_err(|e| RuntimeError::Other(format!("{}: {e}", self.service)))?;
+        }
+        Ok(())
+    }
+}
+
+struct InboxWait<'a>(&'a Rc<RefCell<Inbox>>);
+
+impl Block for InboxWait<'_> {
+    fn block(&self, slice: Duration) -> Result<(), RuntimeError> {
+        self.0.borrow_mut().wait(slice)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::RunDir;
+    use ipc_types::{Header, Tick};
+    use std::time::Instant;
+
+    fn tick(k: u64) -> Tick {
+        Tick {
+            header: Header::new(1, k),
+            t: k as f64,
+            last: 0,
+            _pad: 0,
+        }
+    }
+
+    fn endpoint<'a>(dir: &'a RunDir, me: &'a str) -> Endpoint<'a> {
+        Endpoint {
+            dir,
+            me,
+            followers: 0,
+            notify: true,
+        }
+    }
+
+    fn run_dir(name: &str) -> RunDir {
+        let base = std::env::temp_dir().join(format!("fmu{}{name}", std::process::id()));
+        let dir = RunDir::new(&base, 1);
+        std::fs::create_dir_all(&dir.path).unwrap();
+        dir
+    }
+
+    #[test]
+    fn messages_reach_their_own_source_and_a_filed_one_does_not_block_the_wait() {
+        let dir = run_dir("route");
+        let a = Uds::open(&endpoint(&dir, "a")).unwrap();
+        let b = Uds::open(&endpoint(&dir, "b")).unwrap();
+        let mut one = b.source::<Tick>("one").unwrap();
+        let mut two = b.source::<Tick>("two").unwrap();
+        let to_two = a.sink::<Tick>("two", &["b".into()]).unwrap();
+        let to_nobody = a.sink::<Tick>("three", &["b".into()]).unwrap();
+        to_nobody.send(tick(9)).unwrap();
+        to_two.send(tick(5)).unwrap();
+        // `one` takes in the socket's datagrams: `two`'s is filed, the unread service's dropped
+        assert_eq!(one.next().unwrap(), None);
+        let start = Instant::now();
+        b.with_block(|w| w.block(Duration::from_secs(5))).unwrap();
+        assert!(
+            start.elapsed() < Duration::from_secs(4),
+            "the wait blocked on a message already filed"
+        );
+        assert_eq!(two.next().unwrap(), Some(tick(5)));
+        assert_eq!(two.next().unwrap(), None);
+        // nothing new: the wait sleeps its slice
+        let start = Instant::now();
+        b.with_block(|w| w.block(Duration::from_millis(50)))
+            .unwrap();
+        assert!(start.elapsed() >= Duration::from_millis(40));
+        let _ = std::fs::remove_dir_all(dir.path.parent().unwrap());
+    }
+
+    #[test]
+    fn a_consumer_that_has_left_is_not_an_error() {
+        let dir = run_dir("gone");
+        let a = Uds::open(&endpoint(&dir, "a")).unwrap();
+        let b = Uds::open(&endpoint(&dir, "b")).unwrap();
+        let out = a.sink::<Tick>("x", &["b".into(), "never".into()]).unwrap();
+        out.send(tick(1)).unwrap();
+        drop(b);
+        assert!(
+            !socket_path(&dir, "b").exists(),
+            "a transport removes its socket"
+        );
+        out.send(tick(2)).unwrap();
+        let _ = std::fs::remove_dir_all(dir.path.parent().unwrap());
+    }
+}
