@@ -58,6 +58,10 @@ pub struct Outcome {
     pub rejected_messages: u64,
     /// Every fault injected or observed, with its detection and recovery.
     pub faults: Vec<FaultRecord>,
+    /// CPU time of every process from the end of its first tick to its last, and the ticks
+    /// that covers (start-up and shutdown left out).
+    #[serde(skip)]
+    pub tick_cpu: Option<(Duration, u64)>,
 }
 
 /// Runs `s` as one process per participant; writes trajectory.csv into `out`.
@@ -105,6 +109,7 @@ pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Resul
             clock,
             rejected_messages,
             faults: Vec::new(),
+            tick_cpu: dir.tick_cpu(),
         })
     })
 }
@@ -248,6 +253,7 @@ fn run_in(
             clock,
             rejected_messages,
             faults: recovery.records,
+            tick_cpu: dir.tick_cpu(),
         },
     ))
 }

@@ -40,6 +40,7 @@ pub fn run(
 }
 
 /// The messages of one tick, reused from tick to tick.
+#[derive(Debug, Clone)]
 pub struct Lane {
     pub world: WorldOutput,
     pub virtuals: Vec<VirtualState>,

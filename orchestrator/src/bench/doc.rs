@@ -30,13 +30,13 @@ pub fn tables(r: &Report) -> String {
     );
     let _ = writeln!(
         s,
-        "| followers | processes | configuration | p50 µs | p90 µs | p99 µs | p99.9 µs | max µs | ticks/s | CPU µs/tick |"
+        "| followers | processes | configuration | p50 µs | p90 µs | p99 µs | p99.9 µs | max µs | ticks/s | CPU µs/tick | switches/tick |"
     );
-    let _ = writeln!(s, "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|");
+    let _ = writeln!(s, "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|");
     for c in &r.configs {
         let _ = writeln!(
             s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {:.1} | {:.1} |",
             c.followers,
             c.processes,
             c.label(),
@@ -46,8 +46,48 @@ pub fn tables(r: &Report) -> String {
             us(c.p999_ns),
             us(c.max_ns),
             c.ticks_per_s,
-            c.cpu_ns_per_tick / 1e3
+            c.cpu_ns_per_tick / 1e3,
+            c.switches_per_tick
         );
+    }
+    let per: Vec<_> = r
+        .configs
+        .iter()
+        .filter(|c| c.followers == 2 && !c.participants.is_empty())
+        .collect();
+    if let Some(first) = per.first() {
+        let _ = writeln!(
+            s,
+            "\n### Per participant, 2 followers: mean µs per tick in `step` / waiting for inputs\n"
+        );
+        let _ = write!(s, "| configuration |");
+        for name in first.participants.keys() {
+            let _ = write!(s, " {name} |");
+        }
+        let _ = write!(s, "\n|---|");
+        for _ in first.participants.keys() {
+            let _ = write!(s, "---:|");
+        }
+        let _ = writeln!(s);
+        for c in &per {
+            let _ = write!(s, "| {} |", c.label());
+            for name in first.participants.keys() {
+                match c.participants.get(name) {
+                    Some(p) => {
+                        let _ = write!(
+                            s,
+                            " {:.1} / {:.1} |",
+                            p.compute_ns_mean / 1e3,
+                            p.wait_ns_mean / 1e3
+                        );
+                    }
+                    None => {
+                        let _ = write!(s, " – |");
+                    }
+                }
+            }
+            let _ = writeln!(s);
+        }
     }
     if !r.ratios.is_empty() {
         let _ = writeln!(s, "\n### Ratios of tick p50 (same run)\n");

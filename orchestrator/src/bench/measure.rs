@@ -36,8 +36,12 @@ pub struct Config {
     pub p999_ns: u64,
     pub max_ns: u64,
     pub ticks_per_s: f64,
-    /// CPU time (user + system, every process) per tick.
+    /// CPU time (user + system) of every process per tick, while ticking (start-up and
+    /// shutdown left out).
     pub cpu_ns_per_tick: f64,
+    /// Context switches (voluntary and not, every process, start-up included) per tick: each
+    /// hop of a tick that finds its consumer asleep or off-core costs at least one.
+    pub switches_per_tick: f64,
     /// Per participant: mean compute and wait time per tick.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub participants: BTreeMap<String, ParticipantReport>,
@@ -56,20 +60,48 @@ impl Config {
     }
 }
 
-fn cpu_time(who: UsageWho) -> Duration {
+/// CPU time and context switches, of this process and every child it has reaped.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Usage {
+    pub cpu: Duration,
+    pub switches: u64,
+}
+
+impl std::ops::Sub for Usage {
+    type Output = Usage;
+    fn sub(self, o: Usage) -> Usage {
+        Usage {
+            cpu: self.cpu.saturating_sub(o.cpu),
+            switches: self.switches.saturating_sub(o.switches),
+        }
+    }
+}
+
+fn usage_of(who: UsageWho) -> Usage {
     getrusage(who)
         .map(|u| {
             let t = |tv: nix::sys::time::TimeVal| {
                 Duration::new(tv.tv_sec() as u64, tv.tv_usec() as u32 * 1000)
             };
-            t(u.user_time()) + t(u.system_time())
+            Usage {
+                cpu: t(u.user_time()) + t(u.system_time()),
+                switches: (u.voluntary_context_switches() + u.involuntary_context_switches())
+                    as u64,
+            }
         })
         .unwrap_or_default()
 }
 
-/// CPU time of this process and of every child it has reaped.
-pub fn cpu_all() -> Duration {
-    cpu_time(UsageWho::RUSAGE_SELF) + cpu_time(UsageWho::RUSAGE_CHILDREN)
+/// What this process and every child it has reaped used so far.
+pub fn usage() -> Usage {
+    let (a, b) = (
+        usage_of(UsageWho::RUSAGE_SELF),
+        usage_of(UsageWho::RUSAGE_CHILDREN),
+    );
+    Usage {
+        cpu: a.cpu + b.cpu,
+        switches: a.switches + b.switches,
+    }
 }
 
 /// `s` with `followers` followers, cut to `ticks` ticks.
@@ -83,7 +115,7 @@ pub fn shortened(s: &Scenario, ticks: u64, followers: usize) -> Result<Scenario>
 pub fn inproc(s: &Scenario) -> Result<Config> {
     let mut h = Histogram::<u64>::new(3).context("histogram")?;
     let mut rec = Recorder::new(s, None)?;
-    let cpu0 = cpu_all();
+    let u0 = usage();
     let start = Instant::now();
     let mut last = start;
     services::inproc::run(s, 0, &mut rec, 1, &mut |k, ticks| {
@@ -94,7 +126,7 @@ pub fn inproc(s: &Scenario) -> Result<Config> {
         }
     })?;
     let wall = start.elapsed().as_secs_f64();
-    let cpu = cpu_all() - cpu0;
+    let u = usage() - u0;
     let p = Percentiles::of(&h);
     let ticks = s.ticks();
     Ok(Config {
@@ -110,7 +142,8 @@ pub fn inproc(s: &Scenario) -> Result<Config> {
         p999_ns: p.p999_ns,
         max_ns: p.max_ns,
         ticks_per_s: ticks as f64 / wall,
-        cpu_ns_per_tick: cpu.as_nanos() as f64 / ticks as f64,
+        cpu_ns_per_tick: u.cpu.as_nanos() as f64 / ticks as f64,
+        switches_per_tick: u.switches as f64 / ticks as f64,
         participants: BTreeMap::new(),
     })
 }
@@ -138,23 +171,26 @@ impl Distributed<'_> {
         }
     }
 
-    /// The clock's report of one run of `s` and the CPU time every process used. With
-    /// `recorder`, as `formation run` runs it; without, only the participant programs.
+    /// The clock's report of one run of `s`, what every process used over the whole run, and
+    /// the CPU per tick while ticking. With `recorder`, as `formation run` runs it; without,
+    /// only the participant programs.
     pub fn run(
         &self,
         s: &Scenario,
         options: &Options,
         recorder: bool,
-    ) -> Result<(ClockReport, Duration)> {
-        let cpu0 = cpu_all();
-        let clock = if recorder {
-            distributed::run(s, &PathBuf::from("."), options, Arc::clone(self.stop))?
-                .1
-                .clock
+    ) -> Result<(ClockReport, Usage, Duration)> {
+        let u0 = usage();
+        let outcome = if recorder {
+            distributed::run(s, &PathBuf::from("."), options, Arc::clone(self.stop))?.1
         } else {
-            distributed::run_bare(s, options, Arc::clone(self.stop))?.clock
+            distributed::run_bare(s, options, Arc::clone(self.stop))?
         };
-        Ok((clock, cpu_all() - cpu0))
+        let (cpu, ticks) = outcome
+            .tick_cpu
+            .context("no participant reported its CPU time")?;
+        let per_tick = cpu / u32::try_from(ticks.max(1)).unwrap_or(u32::MAX);
+        Ok((outcome.clock, usage() - u0, per_tick))
     }
 
     /// One fast-mode configuration.
@@ -165,7 +201,7 @@ impl Distributed<'_> {
         wait: WaitStrategy,
         recorder: bool,
     ) -> Result<Config> {
-        let (c, cpu) = self.run(s, &self.options(transport, wait), recorder)?;
+        let (c, u, cpu_per_tick) = self.run(s, &self.options(transport, wait), recorder)?;
         let n = s.followers.len();
         Ok(Config {
             transport: transport.name().into(),
@@ -181,7 +217,8 @@ impl Distributed<'_> {
             p999_ns: c.tick_latency.p999_ns,
             max_ns: c.tick_latency.max_ns,
             ticks_per_s: c.ticks as f64 / c.wall_time_s.max(1e-9),
-            cpu_ns_per_tick: cpu.as_nanos() as f64 / c.ticks.max(1) as f64,
+            cpu_ns_per_tick: cpu_per_tick.as_nanos() as f64,
+            switches_per_tick: u.switches as f64 / c.ticks.max(1) as f64,
             participants: c.participants,
         })
     }

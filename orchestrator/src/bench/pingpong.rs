@@ -127,12 +127,7 @@ fn ping<Tr: Transport>(
     let mut peer = peer()?;
     let mut h = Histogram::<u64>::new(3).context("histogram")?;
     tr.with_block(|block: &dyn Block| {
-        let waiter = Waiter {
-            who: "ping",
-            block,
-            stop,
-            limits: limits(wait, spin_budget_us),
-        };
+        let waiter = Waiter::new("ping", block, stop, limits(wait, spin_budget_us));
         let mut ready = None;
         waiter.until(&|| "the peer's READY".into(), || {
             answers.fill(&mut ready, READY)
@@ -176,12 +171,12 @@ fn pong<Tr: Transport>(dir: &RunDir, args: &PeerArgs, stop: &AtomicBool) -> Resu
     };
     out.send(answer(READY))?;
     tr.with_block(|block: &dyn Block| {
-        let waiter = Waiter {
-            who: "bench-peer",
+        let waiter = Waiter::new(
+            "bench-peer",
             block,
             stop,
-            limits: limits(args.wait, args.spin_budget_us),
-        };
+            limits(args.wait, args.spin_budget_us),
+        );
         for k in 0..WARM_UP + args.rounds {
             let mut p = None;
             waiter.until(&|| format!("ping {k}"), || pings.fill(&mut p, k))?;

@@ -26,7 +26,7 @@ pub struct Realtime {
     /// The last ack of a tick after its Tick was published.
     pub tick_p50_ns: u64,
     pub tick_p99_ns: u64,
-    /// CPU of every process (user + system) over the wall time, in % of one core.
+    /// CPU of every process (user + system) while ticking over the wall time, in % of one core.
     pub cpu_pct_of_core: f64,
     /// The same less the time spent in `step`: the CPU the run burnt waiting, % of one core.
     pub waiting_cpu_pct_of_core: f64,
@@ -43,8 +43,9 @@ pub fn measure(
     s.duration = seconds;
     let mut options = d.options(TransportKind::Iceoryx2, wait);
     options.realtime = Some(1.0);
-    let (c, cpu) = d.run(&s, &options, true)?;
+    let (c, _, cpu_per_tick) = d.run(&s, &options, true)?;
     let wall = c.wall_time_s.max(1e-9);
+    let cpu = cpu_per_tick.as_secs_f64() * c.ticks as f64;
     let compute_s: f64 = c
         .participants
         .values()
@@ -65,7 +66,7 @@ pub fn measure(
         deadline_misses: c.deadline_misses,
         tick_p50_ns: c.tick_latency.p50_ns,
         tick_p99_ns: c.tick_latency.p99_ns,
-        cpu_pct_of_core: 100.0 * cpu.as_secs_f64() / wall,
-        waiting_cpu_pct_of_core: 100.0 * (cpu.as_secs_f64() - compute_s).max(0.0) / wall,
+        cpu_pct_of_core: 100.0 * cpu / wall,
+        waiting_cpu_pct_of_core: 100.0 * (cpu - compute_s).max(0.0) / wall,
     })
 }

@@ -7,7 +7,7 @@ use ipc_types::{names, Ack, Header, Tick, READY};
 use services::participants::Clock;
 use services::runtime::report::{ClockReport, ParticipantReport, Percentiles, Stall};
 use services::runtime::session::{decode, encode};
-use services::runtime::session::{serve, Participant};
+use services::runtime::session::{serve, CpuMeter, Participant};
 use services::runtime::transport::{Sink, Transport};
 use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
 use std::cell::Cell;
@@ -23,8 +23,9 @@ struct Args {
     #[arg(long)]
     realtime: Option<f64>,
     /// In real-time mode, spin (yielding) for the last this many microseconds before each slot
-    /// instead of sleeping, so ticks start on time.
-    #[arg(long, default_value_t = 1000)]
+    /// instead of sleeping, so ticks start on time (the sleep before it has a timer slack of
+    /// 1 ns, so it wakes within this).
+    #[arg(long, default_value_t = 300)]
     spin_us: u64,
 }
 
@@ -83,6 +84,10 @@ impl Participant for Args {
             .realtime
             .map(|speedup| Duration::from_secs_f64(session.scenario.dt / speedup.max(1e-6)));
         let spin = Duration::from_micros(args.spin_us);
+        if period.is_some() {
+            // the default slack of 50 µs would make every sleep overshoot by as much
+            let _ = nix::sys::prctl::set_timerslack(1);
+        }
         let mut latency = histogram()?;
         let mut lateness = histogram()?;
         let mut report = ClockReport {
@@ -94,6 +99,8 @@ impl Participant for Args {
         let mut per: Vec<ParticipantReport> = vec![ParticipantReport::default(); ackers.len()];
         let mut last_tick: Vec<Option<u64>> = vec![None; ackers.len()];
         let mut last_status = Instant::now();
+        let mut cpu = CpuMeter::default();
+        let mut last_k = 0;
         session.with_waiter(|waiter| {
             // a restarted clock finds everyone long since ready
             let mut ready = vec![session.resume.is_some(); ackers.len()];
@@ -194,10 +201,13 @@ impl Participant for Args {
                     last_status = Instant::now();
                     write_status(&session, &names_of, &last_tick, &per, k);
                 }
+                cpu.ticked(k);
+                last_k = k;
             }
             report.wall_time_s = t0.elapsed().as_secs_f64();
             Ok(())
         })?;
+        cpu.write(&session.dir, "clock", last_k);
         let ticks = report.ticks.max(1) as f64;
         for (name, mut p) in names_of.iter().zip(per) {
             p.compute_ns_mean /= ticks;

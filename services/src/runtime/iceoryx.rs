@@ -9,7 +9,10 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use std::cell::RefCell;
+use std::collections::HashMap;
 use std::fmt::Debug;
+use std::rc::Rc;
 use std::time::Duration;
 
 /// Samples a subscriber holds per publisher, beyond one per participant, before the oldest is
@@ -103,6 +106,28 @@ pub struct Iceoryx {
     run: String,
     notify: bool,
     wake: Listener<ipc::Service>,
+    /// One notifier per consumer's wake-up event, shared by every output to it (the world
+    /// alone has two outputs per follower for the recorder).
+    notifiers: RefCell<HashMap<String, Rc<Notifier<ipc::Service>>>>,
+}
+
+impl Iceoryx {
+    fn notifier(&self, consumer: &str) -> Result<Rc<Notifier<ipc::Service>>, RuntimeError> {
+        if let Some(n) = self.notifiers.borrow().get(consumer) {
+            return Ok(Rc::clone(n));
+        }
+        let wake = ipc_types::names::wake(&self.run, consumer);
+        let n = Rc::new(
+            open_event(&self.node, &wake, self.limits)?
+                .notifier_builder()
+                .create()
+                .map_err(|e| RuntimeError::ipc(format!("notifier for {wake}"), e))?,
+        );
+        self.notifiers
+            .borrow_mut()
+            .insert(consumer.to_string(), Rc::clone(&n));
+        Ok(n)
+    }
 }
 
 impl Transport for Iceoryx {
@@ -133,6 +158,7 @@ impl Transport for Iceoryx {
             run: at.dir.run.clone(),
             notify: at.notify,
             wake,
+            notifiers: RefCell::new(HashMap::new()),
         })
     }
 
@@ -154,7 +180,11 @@ impl Transport for Iceoryx {
         consumers: &[String],
     ) -> Result<Output<T>, RuntimeError> {
         let consumers = if self.notify { consumers } else { &[] };
-        Output::open(&self.node, &self.run, service, consumers, self.limits)
+        let notifiers = consumers
+            .iter()
+            .map(|c| self.notifier(c))
+            .collect::<Result<_, _>>()?;
+        Output::open(&self.node, service, notifiers, self.limits)
     }
 
     fn with_block<R>(
@@ -194,33 +224,22 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Source<T> for Subscription<T> {
 /// A publisher that notifies its consumers' wake-up events after each send.
 pub struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
-    notifiers: Vec<Notifier<ipc::Service>>,
+    notifiers: Vec<Rc<Notifier<ipc::Service>>>,
     service: String,
 }
 
 impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
-    /// A publisher on `service` that wakes `consumers` (participant names) after each send.
-    pub fn open(
+    /// A publisher on `service` that wakes its consumers through `notifiers` after each send.
+    fn open(
         node: &Node<ipc::Service>,
-        run: &str,
         service: &str,
-        consumers: &[String],
+        notifiers: Vec<Rc<Notifier<ipc::Service>>>,
         limits: ServiceLimits,
     ) -> Result<Self, RuntimeError> {
         let publisher = open_pubsub::<T>(node, service, limits)?
             .publisher_builder()
             .create()
             .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
-        let notifiers = consumers
-            .iter()
-            .map(|c| {
-                let wake = ipc_types::names::wake(run, c);
-                open_event(node, &wake, limits)?
-                    .notifier_builder()
-                    .create()
-                    .map_err(|e| RuntimeError::ipc(format!("notifier for {wake}"), e))
-            })
-            .collect::<Result<_, _>>()?;
         Ok(Self {
             publisher,
             notifiers,

@@ -6,6 +6,7 @@
 pub use super::iceoryx::{open_event, open_pubsub, Output, ServiceLimits, Subscription};
 use super::transport::{Block, Message, Source};
 use super::RuntimeError;
+use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
@@ -32,7 +33,9 @@ pub enum WaitStrategy {
     /// Poll the subscribers, yielding the core in between: no event, no syscall on the data
     /// path; burns a core per waiting participant.
     Spin,
-    /// Poll for a bounded budget, then block on events: fast inside a tick, idle between ticks.
+    /// Poll for at most the spin budget when the inputs are due within it (inside the ticks of
+    /// a fast run), block on events when they are due later (between the ticks of a paced run):
+    /// fast inside a tick, idle between ticks.
     Hybrid,
 }
 
@@ -147,13 +150,50 @@ pub struct WaitLimits {
 
 /// Blocks until what a participant needs has arrived.
 pub struct Waiter<'a> {
-    pub who: &'a str,
-    pub block: &'a dyn Block,
-    pub stop: &'a AtomicBool,
-    pub limits: WaitLimits,
+    who: &'a str,
+    block: &'a dyn Block,
+    stop: &'a AtomicBool,
+    limits: WaitLimits,
+    /// When the last wait ended, and how long before that the one before ended: with
+    /// [`WaitStrategy::Hybrid`], inputs due later than the spin budget are waited for blocking
+    /// (between the ticks of a paced run), sooner ones spinning (inside a fast run's ticks).
+    last_ready: Cell<Option<Instant>>,
+    gap: Cell<Option<Duration>>,
 }
 
-impl Waiter<'_> {
+impl<'a> Waiter<'a> {
+    pub fn new(
+        who: &'a str,
+        block: &'a dyn Block,
+        stop: &'a AtomicBool,
+        limits: WaitLimits,
+    ) -> Self {
+        Self {
+            who,
+            block,
+            stop,
+            limits,
+            last_ready: Cell::new(None),
+            gap: Cell::new(None),
+        }
+    }
+
+    /// Whether a hybrid wait that started at `start` should spin: not when the inputs, due
+    /// one gap after the last ones, are further off than the spin budget.
+    fn due_soon(&self, start: Instant) -> bool {
+        match (self.last_ready.get(), self.gap.get()) {
+            (Some(last), Some(gap)) => last + gap <= start + self.limits.spin_budget,
+            _ => true,
+        }
+    }
+
+    fn ready_at(&self, now: Instant) {
+        if let Some(last) = self.last_ready.get() {
+            self.gap.set(Some(now - last));
+        }
+        self.last_ready.set(Some(now));
+    }
+
     /// Calls `ready` until it says yes, blocking on the wake-up event in between. Returns how
     /// long it waited. `what` names what is awaited, for the messages.
     pub fn until(
@@ -163,9 +203,16 @@ impl Waiter<'_> {
     ) -> Result<Duration, RuntimeError> {
         let start = Instant::now();
         let mut next_warning = self.limits.warn_after;
+        let may_spin = match self.limits.strategy {
+            WaitStrategy::Spin => true,
+            WaitStrategy::Hybrid => self.due_soon(start),
+            WaitStrategy::Block => false,
+        };
         loop {
             if ready()? {
-                return Ok(start.elapsed());
+                let now = Instant::now();
+                self.ready_at(now);
+                return Ok(now - start);
             }
             if self.stop.load(Ordering::Relaxed) {
                 return Err(RuntimeError::Stopped);
@@ -186,11 +233,8 @@ impl Waiter<'_> {
                 );
                 next_warning += self.limits.warn_after;
             }
-            let spin = match self.limits.strategy {
-                WaitStrategy::Spin => true,
-                WaitStrategy::Hybrid => waited < self.limits.spin_budget,
-                WaitStrategy::Block => false,
-            };
+            let spin = may_spin
+                && (self.limits.strategy == WaitStrategy::Spin || waited < self.limits.spin_budget);
             if spin {
                 std::thread::yield_now();
                 continue;

@@ -61,6 +61,32 @@ impl RunDir {
     pub fn clock_file(&self) -> PathBuf {
         self.path.join("clock.json")
     }
+    /// The CPU time `participant` used while it ticked (written by each at its end, read by
+    /// `formation bench`): "<ns> <ticks>".
+    pub fn cpu_file(&self, participant: &str) -> PathBuf {
+        self.path.join(format!("{participant}.cpu"))
+    }
+    /// Every participant's CPU time while ticking and the ticks it covers, summed over the
+    /// files [`RunDir::cpu_file`] the participants left (none before they have finished).
+    pub fn tick_cpu(&self) -> Option<(std::time::Duration, u64)> {
+        let mut total = std::time::Duration::ZERO;
+        let mut ticks = 0;
+        let mut found = false;
+        for e in std::fs::read_dir(&self.path).ok()?.flatten() {
+            let p = e.path();
+            if p.extension().is_some_and(|x| x == "cpu") {
+                let text = std::fs::read_to_string(&p).ok()?;
+                let mut it = text.split_whitespace().map(|v| v.parse::<u64>().ok());
+                let (Some(Some(ns)), Some(Some(t))) = (it.next(), it.next()) else {
+                    continue;
+                };
+                total += std::time::Duration::from_nanos(ns);
+                ticks = ticks.max(t);
+                found = true;
+            }
+        }
+        found.then_some((total, ticks))
+    }
     /// iceoryx2's root path for this run: the run folder itself. iceoryx2 puts Unix sockets
     /// there, whose paths may not exceed 107 bytes, so the path is kept short.
     pub fn iceoryx_root(&self) -> PathBuf {

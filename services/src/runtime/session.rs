@@ -124,6 +124,39 @@ pub struct TickReport {
     pub state: Vec<u8>,
 }
 
+/// CPU time of this process from the end of its first tick on, so start-up (and, when
+/// spinning, the wait for the others to start) is not counted.
+#[derive(Debug, Default)]
+pub struct CpuMeter {
+    since: Option<(Duration, u64)>,
+}
+
+fn process_cpu() -> Duration {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_PROCESS_CPUTIME_ID)
+        .map(Duration::from)
+        .unwrap_or_default()
+}
+
+impl CpuMeter {
+    /// Call after each tick `k`; the first call starts the meter.
+    pub fn ticked(&mut self, k: u64) {
+        if self.since.is_none() {
+            self.since = Some((process_cpu(), k));
+        }
+    }
+
+    /// Writes the CPU time since the first tick, and the ticks it covers, for `formation bench`.
+    pub fn write(&self, dir: &RunDir, participant: &str, last_tick: u64) {
+        if let Some((cpu0, k0)) = self.since {
+            let used = process_cpu().saturating_sub(cpu0);
+            let _ = std::fs::write(
+                dir.cpu_file(participant),
+                format!("{} {}", used.as_nanos(), last_tick.saturating_sub(k0)),
+            );
+        }
+    }
+}
+
 /// A participant process joined to a run over the transport `Tr`.
 pub struct Session<Tr: Transport = Iceoryx> {
     pub role: Role,
@@ -272,14 +305,8 @@ impl<Tr: Transport> Session<Tr> {
         f: impl FnOnce(&Waiter<'_>) -> Result<R, RuntimeError>,
     ) -> Result<R, RuntimeError> {
         let who = self.role.name();
-        self.transport.with_block(|block| {
-            f(&Waiter {
-                who: &who,
-                block,
-                stop: &self.stop,
-                limits: self.wait_limits,
-            })
-        })
+        self.transport
+            .with_block(|block| f(&Waiter::new(&who, block, &self.stop, self.wait_limits)))
     }
 
     fn send_ack(&self, tick: u64, report: TickReport) -> Result<(), RuntimeError> {
@@ -323,6 +350,8 @@ impl<Tr: Transport> Session<Tr> {
         mut tick: impl FnMut(u64, &Waiter<'_>) -> Result<TickReport, RuntimeError>,
     ) -> Result<(), RuntimeError> {
         self.send_ack(READY, TickReport::default())?;
+        let mut cpu = CpuMeter::default();
+        let mut last = 0;
         self.with_waiter(|waiter| {
             for k in self.first_tick()..self.scenario.ticks() {
                 let mut report = tick(k, waiter)?;
@@ -332,8 +361,12 @@ impl<Tr: Transport> Session<Tr> {
                 }
                 self.send_snapshot(k, &report.state)?;
                 self.send_ack(k, report)?;
+                cpu.ticked(k);
+                last = k;
             }
             Ok(())
-        })
+        })?;
+        cpu.write(&self.dir, &self.role.name(), last);
+        Ok(())
     }
 }
