@@ -8,6 +8,7 @@ mod fault_cmd;
 mod faults;
 mod launcher;
 mod paper;
+mod plot;
 mod progress;
 mod ps;
 mod recording;

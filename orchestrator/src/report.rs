@@ -6,7 +6,6 @@ use crate::paper;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use plotters::prelude::*;
-use plotters::style::{register_font, FontStyle};
 use services::control::sbc;
 use services::model::Pose;
 use services::participants::team::slot;
@@ -15,7 +14,6 @@ use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 const WIDTH: u32 = 1200;
 const PANEL_HEIGHT: u32 = 260;
 
@@ -139,7 +137,7 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+use crate::plot::{legend, line_mark, DrawResult};
 
 fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..=72)
@@ -218,15 +216,9 @@ fn paths(file: &Path, s: &Scenario, tracks: &BTreeMap<String, Track>) -> DrawRes
             } else {
                 name.clone()
             })
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            .legend(line_mark(c));
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 16))
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()?;
+    legend(&mut chart, 16, true)?;
     root.present()?;
     Ok(())
 }
@@ -283,16 +275,9 @@ fn panels<'a>(
                     c.stroke_width(1),
                 ))?
                 .label(name)
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2))
-                });
+                .legend(line_mark(c));
         }
-        chart
-            .configure_series_labels()
-            .label_font(("sans-serif", 14))
-            .background_style(WHITE.mix(0.8))
-            .border_style(BLACK)
-            .draw()?;
+        legend(&mut chart, 14, false)?;
     }
     root.present()?;
     Ok(())
@@ -334,7 +319,7 @@ fn formation_series(s: &Scenario, tracks: &BTreeMap<String, Track>) -> BTreeMap<
 
 /// Writes every figure and report.md; returns the files written.
 pub fn write(run_dir: &Path, out: &Path) -> Result<Vec<PathBuf>> {
-    let _ = register_font("sans-serif", FontStyle::Normal, FONT);
+    crate::plot::register_font();
     let scenario_file = run_dir.join("scenario.toml");
     let text = std::fs::read_to_string(&scenario_file).with_context(|| {
         format!(

@@ -16,165 +16,193 @@ fn ratio(r: Option<f64>) -> String {
     r.map_or("–".into(), |r| format!("{r:.2}"))
 }
 
+/// A Markdown table under `title`: the header's names, then a row per entry. Columns whose name
+/// starts with `<` are left-aligned, the others right-aligned (numbers).
+fn table(out: &mut String, title: &str, head: &[&str], rows: Vec<Vec<String>>) {
+    if rows.is_empty() {
+        return;
+    }
+    let names: Vec<&str> = head.iter().map(|h| h.trim_start_matches('<')).collect();
+    let rule: Vec<&str> = head
+        .iter()
+        .map(|h| if h.starts_with('<') { "---" } else { "---:" })
+        .collect();
+    let _ = writeln!(out, "\n### {title}\n");
+    let _ = writeln!(out, "| {} |", names.join(" | "));
+    let _ = writeln!(out, "|{}|", rule.join("|"));
+    for row in rows {
+        let _ = writeln!(out, "| {} |", row.join(" | "));
+    }
+}
+
 /// The tables of every measurement.
 pub fn tables(r: &Report) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{} ticks of `{}` per fast-mode configuration; {} cores ({}), kernel {}, {}.\n",
+        "{} ticks of `{}` per fast-mode configuration; {} cores ({}), kernel {}, {}.",
         r.ticks, r.scenario, r.machine.cores, r.machine.cpu, r.machine.kernel, r.machine.date
     );
-    let _ = writeln!(
-        s,
-        "### Fast mode: Tick{{k}} published → last Ack{{k}} received\n"
+    table(
+        &mut s,
+        "Fast mode: Tick{k} published → last Ack{k} received",
+        &[
+            "followers",
+            "processes",
+            "<configuration",
+            "p50 µs",
+            "p90 µs",
+            "p99 µs",
+            "p99.9 µs",
+            "max µs",
+            "ticks/s",
+            "CPU µs/tick",
+            "switches/tick",
+        ],
+        r.configs
+            .iter()
+            .map(|c| {
+                vec![
+                    c.followers.to_string(),
+                    c.processes.to_string(),
+                    c.label(),
+                    us(c.p50_ns),
+                    us(c.p90_ns),
+                    us(c.p99_ns),
+                    us(c.p999_ns),
+                    us(c.max_ns),
+                    format!("{:.0}", c.ticks_per_s),
+                    format!("{:.1}", c.cpu_ns_per_tick / 1e3),
+                    format!("{:.1}", c.switches_per_tick),
+                ]
+            })
+            .collect(),
     );
-    let _ = writeln!(
-        s,
-        "| followers | processes | configuration | p50 µs | p90 µs | p99 µs | p99.9 µs | max µs | ticks/s | CPU µs/tick | switches/tick |"
-    );
-    let _ = writeln!(s, "|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|");
-    for c in &r.configs {
-        let _ = writeln!(
-            s,
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {:.0} | {:.1} | {:.1} |",
-            c.followers,
-            c.processes,
-            c.label(),
-            us(c.p50_ns),
-            us(c.p90_ns),
-            us(c.p99_ns),
-            us(c.p999_ns),
-            us(c.max_ns),
-            c.ticks_per_s,
-            c.cpu_ns_per_tick / 1e3,
-            c.switches_per_tick
-        );
-    }
     let per: Vec<_> = r
         .configs
         .iter()
         .filter(|c| c.followers == 2 && !c.participants.is_empty())
         .collect();
     if let Some(first) = per.first() {
-        let _ = writeln!(
-            s,
-            "\n### Per participant, 2 followers: mean µs per tick in `step` / waiting for inputs\n"
-        );
-        let _ = write!(s, "| configuration |");
-        for name in first.participants.keys() {
-            let _ = write!(s, " {name} |");
-        }
-        let _ = write!(s, "\n|---|");
-        for _ in first.participants.keys() {
-            let _ = write!(s, "---:|");
-        }
-        let _ = writeln!(s);
-        for c in &per {
-            let _ = write!(s, "| {} |", c.label());
-            for name in first.participants.keys() {
-                match c.participants.get(name) {
-                    Some(p) => {
-                        let _ = write!(
-                            s,
-                            " {:.1} / {:.1} |",
+        let names: Vec<&String> = first.participants.keys().collect();
+        let mut head = vec!["<configuration"];
+        head.extend(names.iter().map(|n| n.as_str()));
+        table(
+            &mut s,
+            "Per participant, 2 followers: mean µs per tick in `step` / waiting for inputs",
+            &head,
+            per.iter()
+                .map(|c| {
+                    let mut row = vec![c.label()];
+                    row.extend(names.iter().map(|n| match c.participants.get(*n) {
+                        Some(p) => format!(
+                            "{:.1} / {:.1}",
                             p.compute_ns_mean / 1e3,
                             p.wait_ns_mean / 1e3
-                        );
-                    }
-                    None => {
-                        let _ = write!(s, " – |");
-                    }
-                }
-            }
-            let _ = writeln!(s);
-        }
+                        ),
+                        None => "–".into(),
+                    }));
+                    row
+                })
+                .collect(),
+        );
     }
-    if !r.ratios.is_empty() {
-        let _ = writeln!(s, "\n### Ratios of tick p50 (same run)\n");
-        let _ = writeln!(
-            s,
-            "| followers | wait | iceoryx2 ÷ UDS, same wait | iceoryx2 ÷ UDS block | iceoryx2 ÷ in-process | with recorder ÷ without |"
-        );
-        let _ = writeln!(s, "|---:|---|---:|---:|---:|---:|");
-        for x in &r.ratios {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} |",
-                x.followers,
-                x.wait,
-                ratio(x.iceoryx2_over_uds_p50),
-                ratio(x.iceoryx2_over_uds_block_p50),
-                ratio(x.iceoryx2_over_inproc_p50),
-                ratio(x.recorder_over_bare_p50)
-            );
-        }
-    }
-    if !r.growth.is_empty() {
-        let _ = writeln!(
-            s,
-            "\n### Growth with followers (p50 ∝ followers^exponent, least squares)\n"
-        );
-        let _ = writeln!(s, "| configuration | exponent |");
-        let _ = writeln!(s, "|---|---:|");
-        for g in &r.growth {
-            let _ = writeln!(s, "| {} | {:.2} |", g.label, g.exponent);
-        }
-    }
-    if !r.pingpong.is_empty() {
-        let _ = writeln!(
-            s,
-            "\n### Ping-pong: one message to a second process and back (round trip)\n"
-        );
-        let _ = writeln!(
-            s,
-            "| transport | wait | rounds | p50 µs | p99 µs | max µs |"
-        );
-        let _ = writeln!(s, "|---|---|---:|---:|---:|---:|");
-        for p in &r.pingpong {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {} | {} | {} | {} |",
-                p.transport,
-                p.wait,
-                p.rounds,
-                us(p.p50_ns),
-                us(p.p99_ns),
-                us(p.max_ns)
-            );
-        }
-    }
-    if !r.realtime.is_empty() {
-        let _ = writeln!(
-            s,
-            "\n### Real time: 10 ms ticks, iceoryx2 with the recorder, as `formation run --realtime`\n"
-        );
-        let _ = writeln!(
-            s,
-            "| wait | followers | seconds | ticks | lateness p50 µs | p99 µs | max µs | deadline misses | tick p50 µs | tick p99 µs | CPU % of a core | of it waiting |"
-        );
-        let _ = writeln!(
-            s,
-            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
-        );
-        for x in &r.realtime {
-            let _ = writeln!(
-                s,
-                "| {} | {} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {:.1} | {:.1} |",
-                x.wait,
-                x.followers,
-                x.seconds,
-                x.ticks,
-                us(x.lateness_p50_ns),
-                us(x.lateness_p99_ns),
-                us(x.lateness_max_ns),
-                x.deadline_misses,
-                us(x.tick_p50_ns),
-                us(x.tick_p99_ns),
-                x.cpu_pct_of_core,
-                x.waiting_cpu_pct_of_core
-            );
-        }
-    }
+    table(
+        &mut s,
+        "Ratios of tick p50 (same run)",
+        &[
+            "followers",
+            "<wait",
+            "iceoryx2 ÷ UDS, same wait",
+            "iceoryx2 ÷ UDS block",
+            "iceoryx2 ÷ in-process",
+            "with recorder ÷ without",
+        ],
+        r.ratios
+            .iter()
+            .map(|x| {
+                vec![
+                    x.followers.to_string(),
+                    x.wait.clone(),
+                    ratio(x.iceoryx2_over_uds_p50),
+                    ratio(x.iceoryx2_over_uds_block_p50),
+                    ratio(x.iceoryx2_over_inproc_p50),
+                    ratio(x.recorder_over_bare_p50),
+                ]
+            })
+            .collect(),
+    );
+    table(
+        &mut s,
+        "Growth with followers (p50 ∝ followers^exponent, least squares)",
+        &["<configuration", "exponent"],
+        r.growth
+            .iter()
+            .map(|g| vec![g.label.clone(), format!("{:.2}", g.exponent)])
+            .collect(),
+    );
+    table(
+        &mut s,
+        "Ping-pong: one message to a second process and back (round trip)",
+        &[
+            "<transport",
+            "<wait",
+            "rounds",
+            "p50 µs",
+            "p99 µs",
+            "max µs",
+        ],
+        r.pingpong
+            .iter()
+            .map(|p| {
+                vec![
+                    p.transport.clone(),
+                    p.wait.clone(),
+                    p.rounds.to_string(),
+                    us(p.p50_ns),
+                    us(p.p99_ns),
+                    us(p.max_ns),
+                ]
+            })
+            .collect(),
+    );
+    table(
+        &mut s,
+        "Real time: 10 ms ticks, iceoryx2 with the recorder, as `formation run --realtime`",
+        &[
+            "<wait",
+            "followers",
+            "seconds",
+            "ticks",
+            "lateness p50 µs",
+            "p99 µs",
+            "max µs",
+            "deadline misses",
+            "tick p50 µs",
+            "tick p99 µs",
+            "CPU % of a core",
+            "of it waiting",
+        ],
+        r.realtime
+            .iter()
+            .map(|x| {
+                vec![
+                    x.wait.clone(),
+                    x.followers.to_string(),
+                    format!("{:.1}", x.seconds),
+                    x.ticks.to_string(),
+                    us(x.lateness_p50_ns),
+                    us(x.lateness_p99_ns),
+                    us(x.lateness_max_ns),
+                    x.deadline_misses.to_string(),
+                    us(x.tick_p50_ns),
+                    us(x.tick_p99_ns),
+                    format!("{:.1}", x.cpu_pct_of_core),
+                    format!("{:.1}", x.waiting_cpu_pct_of_core),
+                ]
+            })
+            .collect(),
+    );
     s
 }
 
@@ -275,9 +303,7 @@ fn targets(r: &Report) -> Vec<Target> {
     t
 }
 
-const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
-
-type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
+use crate::plot::{legend, line_mark, DrawResult};
 
 fn color(i: usize) -> RGBColor {
     const C: [RGBColor; 10] = [
@@ -297,7 +323,7 @@ fn color(i: usize) -> RGBColor {
 
 /// Tick p50 (solid) and p99 (dashed) against followers, log-log, one colour per configuration.
 fn plot(r: &Report, file: &Path) -> DrawResult {
-    let _ = plotters::style::register_font("sans-serif", plotters::style::FontStyle::Normal, FONT);
+    crate::plot::register_font();
     let mut labels: Vec<String> = r.configs.iter().map(|c| c.label()).collect();
     labels.sort();
     labels.dedup();
@@ -348,17 +374,11 @@ fn plot(r: &Report, file: &Path) -> DrawResult {
         chart
             .draw_series(LineSeries::new(p50.clone(), c.stroke_width(2)))?
             .label(label.as_str())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+            .legend(line_mark(c));
         chart.draw_series(p50.iter().map(|&p| Circle::new(p, 4, c.filled())))?;
         chart.draw_series(DashedLineSeries::new(p99, 6, 4, c.stroke_width(1)))?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .label_font(("sans-serif", 15))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
+    legend(&mut chart, 15, true)?;
     root.present()?;
     Ok(())
 }

@@ -155,8 +155,8 @@ pub struct Waiter<'a> {
     stop: &'a AtomicBool,
     limits: WaitLimits,
     /// When the last wait ended, and how long before that the one before ended: with
-    /// [`WaitStrategy::Hybrid`], inputs due later than the spin budget are waited for blocking
-    /// (between the ticks of a paced run), sooner ones spinning (inside a fast run's ticks).
+    /// [`WaitStrategy::Hybrid`], inputs due well beyond the spin budget are waited for
+    /// blocking (between the ticks of a paced run), sooner ones spinning first (a fast run).
     last_ready: Cell<Option<Instant>>,
     gap: Cell<Option<Duration>>,
 }
@@ -178,11 +178,12 @@ impl<'a> Waiter<'a> {
         }
     }
 
-    /// Whether a hybrid wait that started at `start` should spin: not when the inputs, due
-    /// one gap after the last ones, are further off than the spin budget.
+    /// Whether a hybrid wait that started at `start` should spin first: not when the inputs,
+    /// due one gap after the last ones, are further off than the spin budget by more than half
+    /// a gap (the gap of a fast run varies by about that much; a paced run's is the period).
     fn due_soon(&self, start: Instant) -> bool {
         match (self.last_ready.get(), self.gap.get()) {
-            (Some(last), Some(gap)) => last + gap <= start + self.limits.spin_budget,
+            (Some(last), Some(gap)) => last + gap <= start + self.limits.spin_budget + gap / 2,
             _ => true,
         }
     }
