@@ -111,6 +111,18 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
             .join("figures/bench-latency-vs-followers.png"),
     )
     .unwrap();
+    // the page can be written again from the JSON beside it, to the letter
+    let again = sb.out("again").join("benchmarks.md");
+    let o = sb
+        .formation()
+        .args(["bench", "--from-json"])
+        .arg(doc.with_extension("json"))
+        .arg("--doc")
+        .arg(&again)
+        .output()
+        .unwrap();
+    assert_success(&o, "formation bench --from-json");
+    assert_eq!(std::fs::read_to_string(&again).unwrap(), md);
     assert_eq!(&png[1..4], b"PNG");
     assert!(sb.runs().is_empty(), "bench left a run folder behind");
 }

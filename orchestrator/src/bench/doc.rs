@@ -168,6 +168,21 @@ pub fn tables(r: &Report) -> String {
     );
     table(
         &mut s,
+        "Computing alone: criterion, `cargo bench -p services --bench steps` (obstacles, mid-run)",
+        &["<benchmark", "mean µs", "95 % interval µs"],
+        r.micro
+            .iter()
+            .map(|m| {
+                vec![
+                    m.id.clone(),
+                    format!("{:.3}", m.mean_ns / 1e3),
+                    format!("{:.3} – {:.3}", m.low_ns / 1e3, m.high_ns / 1e3),
+                ]
+            })
+            .collect(),
+    );
+    table(
+        &mut s,
         "Real time: 10 ms ticks, iceoryx2 with the recorder, as `formation run --realtime`",
         &[
             "<wait",
@@ -204,6 +219,62 @@ pub fn tables(r: &Report) -> String {
             .collect(),
     );
     s
+}
+
+/// Where the time of a tick goes, from the figures of 2 followers.
+fn reading(r: &Report) -> Option<String> {
+    let n = 2;
+    let best = ["block", "spin", "hybrid"]
+        .iter()
+        .filter_map(|w| r.find("iceoryx2", w, n, false))
+        .min_by_key(|c| c.p50_ns)?;
+    let floor = |t: &str| {
+        r.pingpong
+            .iter()
+            .filter(|p| p.transport == t)
+            .map(|p| p.p50_ns)
+            .min()
+    };
+    let block = r.find("iceoryx2", "block", n, false);
+    let uds_block = r.find("uds", "block", n, false);
+    let inproc = r.find("inproc", "none", n, false);
+    let mut s = format!(
+        "With {n} followers a tick passes four hops (clock → world → RL and the virtual robots \
+         → the followers; then every ack to the clock) through {} processes on {} cores. \
+         Computing is the smallest part: the whole tick in one process takes {} µs. The best \
+         iceoryx2 tick ({}) takes {} µs with {:.0} context switches, about {:.1} µs a switch",
+        best.processes - 1,
+        r.machine.cores,
+        inproc.map_or("–".into(), |c| us(c.p50_ns)),
+        best.wait,
+        us(best.p50_ns),
+        best.switches_per_tick,
+        best.p50_ns as f64 / 1e3 / best.switches_per_tick.max(1.0),
+    );
+    if let (Some(i), Some(u)) = (floor("iceoryx2"), floor("uds")) {
+        s += &format!(
+            ", while one message to another process and back costs {} µs over iceoryx2 and {} µs \
+             over a socket when both sides have a core of their own",
+            us(i),
+            us(u)
+        );
+    }
+    s += ". The tick is bound by the scheduler handing the cores from process to process, which \
+          both transports pay alike, so their ratio stays near one when both poll.";
+    if let (Some(b), Some(u)) = (block, uds_block) {
+        s += &format!(
+            " Blocking costs iceoryx2 more ({} µs against {} µs a tick): its event is itself a \
+             Unix datagram, sent after the shared-memory publish, and drained by the woken \
+             consumer with a further call.",
+            us(b.p50_ns),
+            us(u.p50_ns)
+        );
+    }
+    s += " What would bring the tick towards the transport's floor: as many cores as processes \
+          on the tick's path (or processes pinned so that each hop crosses to a core that is \
+          not busy), fewer processes per tick, and the recorder taken off the critical path \
+          (it acks every tick; see *with recorder ÷ without*).";
+    Some(s)
 }
 
 /// One target of issue #5 and whether the figures meet it.
@@ -383,8 +454,9 @@ fn plot(r: &Report, file: &Path) -> DrawResult {
     Ok(())
 }
 
-/// Writes `path` (Markdown) and its plot; returns the files written.
-pub fn write(r: &Report, path: &Path, command: &str) -> Result<Vec<PathBuf>> {
+/// Writes `path` (Markdown), the report as JSON beside it (same name, `.json`) and its plot;
+/// returns the files written.
+pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     let dir = path.parent().unwrap_or(Path::new("."));
     let figures = dir.join("figures");
     std::fs::create_dir_all(&figures).with_context(|| format!("creating {}", figures.display()))?;
@@ -392,12 +464,19 @@ pub fn write(r: &Report, path: &Path, command: &str) -> Result<Vec<PathBuf>> {
     plot(r, &png).map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))?;
     let mut s = String::new();
     let _ = writeln!(s, "# Benchmarks\n");
+    let json = path.with_extension("json");
+    let json_name = json
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
     let _ = writeln!(
         s,
-        "Written by `{command}` on {} ({} cores, {}, kernel {}). Run it again to replace this \
-         page; figures from another machine or another day are not comparable, ratios within \
-         one run are.\n",
-        r.machine.date, r.machine.cores, r.machine.cpu, r.machine.kernel
+        "Measured by `{}` on {} ({} cores, {}, kernel {}); every figure below is in \
+         [`{json_name}`]({json_name}), and `formation bench --from-json {json_name} --doc \
+         <this page>` writes this page again from it. Run the command again to measure anew; \
+         figures from another machine or another day are not comparable, ratios within one \
+         run are.\n",
+        r.command, r.machine.date, r.machine.cores, r.machine.cpu, r.machine.kernel
     );
     let _ = writeln!(
         s,
@@ -409,8 +488,12 @@ pub fn write(r: &Report, path: &Path, command: &str) -> Result<Vec<PathBuf>> {
          (`services/src/runtime/uds.rs`), without the recorder; *+ recorder* is iceoryx2 as \
          `formation run` runs it, with the orchestrator's recorder acking every tick. \
          *block* waits on events (iceoryx2) or a blocking `recv` (UDS); *spin* polls and yields; \
-         *hybrid* polls for 200 µs, then blocks. *in-process* steps the same participants in one \
-         process. CPU is user + system time of every process over the run.\n"
+         *hybrid* polls for {budget} µs, then blocks, and blocks at once when its inputs are due \
+         more than {idle} µs away (between the ticks of a paced run). *in-process* steps the \
+         same participants in one process. CPU is user + system time of every process from the \
+         end of its first tick to its last; context switches are counted over the whole run.\n",
+        budget = r.spin_budget_us,
+        idle = r.spin_budget_us * u64::from(services::runtime::ports::IDLE_BUDGETS),
     );
     let _ = writeln!(s, "## Targets\n");
     let _ = writeln!(s, "| target | measured | met |");
@@ -423,6 +506,9 @@ pub fn write(r: &Report, path: &Path, command: &str) -> Result<Vec<PathBuf>> {
         };
         let _ = writeln!(s, "| {} | {} | {} |", t.what, t.figure, met);
     }
+    if let Some(why) = reading(r) {
+        let _ = writeln!(s, "\n## Reading the figures\n\n{why}");
+    }
     let _ = writeln!(s, "\n## Latency against followers\n");
     let rel = png
         .strip_prefix(dir)
@@ -431,11 +517,8 @@ pub fn write(r: &Report, path: &Path, command: &str) -> Result<Vec<PathBuf>> {
     let _ = writeln!(s, "![tick latency against followers]({rel})\n");
     let _ = writeln!(s, "## Figures\n");
     s.push_str(&tables(r));
-    let _ = writeln!(
-        s,
-        "\nThe JSON of this run: `{} --json`.",
-        command.replace(" --json", "")
-    );
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))?;
-    Ok(vec![path.to_path_buf(), png])
+    std::fs::write(&json, serde_json::to_string_pretty(r)?)
+        .with_context(|| format!("writing {}", json.display()))?;
+    Ok(vec![path.to_path_buf(), json, png])
 }

@@ -5,7 +5,7 @@ use crate::distributed::{self, Options};
 use anyhow::{Context, Result};
 use hdrhistogram::Histogram;
 use nix::sys::resource::{getrusage, UsageWho};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use services::record::Recorder;
 use services::runtime::ports::WaitStrategy;
 use services::runtime::report::{ClockReport, ParticipantReport, Percentiles};
@@ -18,7 +18,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 /// One measured configuration.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Config {
     /// `iceoryx2`, `uds` or `inproc`.
     pub transport: String,
@@ -43,7 +43,7 @@ pub struct Config {
     /// hop of a tick that finds its consumer asleep or off-core costs at least one.
     pub switches_per_tick: f64,
     /// Per participant: mean compute and wait time per tick.
-    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub participants: BTreeMap<String, ParticipantReport>,
 }
 

@@ -4,6 +4,7 @@
 //! then a two-process ping-pong (the transport's floor) and paced real-time runs. Everything
 //! is measured in one invocation, so the ratios hold on a noisy machine.
 
+mod criterion;
 mod doc;
 mod measure;
 mod pingpong;
@@ -11,12 +12,12 @@ mod realtime;
 
 pub use pingpong::{peer_main, PeerArgs};
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::Args;
 use measure::{Config, Distributed};
 use pingpong::PingPong;
 use realtime::Realtime;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use services::runtime::ports::WaitStrategy;
 use services::runtime::transport::TransportKind;
 use std::path::{Path, PathBuf};
@@ -60,9 +61,17 @@ pub struct BenchArgs {
     /// plot of latency against followers in figures/ beside it.
     #[arg(long)]
     pub doc: Option<PathBuf>,
+    /// Measure nothing: take the figures from this JSON of an earlier `formation bench --json`
+    /// (to write `--doc` again).
+    #[arg(long)]
+    pub from_json: Option<PathBuf>,
+    /// criterion's folder, where the last `cargo bench -p services --bench steps` left its
+    /// results (shown beside the tick figures when present).
+    #[arg(long, default_value = "target/criterion")]
+    pub criterion: PathBuf,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct Ratio {
     pub wait: String,
     pub followers: usize,
@@ -81,13 +90,13 @@ pub struct Ratio {
 }
 
 /// How tick latency grows with followers: p50 ∝ followers^exponent, fitted over the sweep.
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct Growth {
     pub label: String,
     pub exponent: f64,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct Machine {
     pub cores: usize,
     pub cpu: String,
@@ -96,8 +105,14 @@ pub struct Machine {
     pub date: String,
 }
 
-#[derive(Debug, Serialize)]
+#[derive(Debug, Serialize, Deserialize)]
 pub struct Report {
+    /// The command that measured these figures.
+    #[serde(default)]
+    pub command: String,
+    /// The hybrid wait's spin budget (µs).
+    #[serde(default)]
+    pub spin_budget_us: u64,
     pub machine: Machine,
     pub scenario: String,
     pub ticks: u64,
@@ -106,6 +121,10 @@ pub struct Report {
     pub growth: Vec<Growth>,
     pub pingpong: Vec<PingPong>,
     pub realtime: Vec<Realtime>,
+    /// The last criterion results of each participant's `step`, if `cargo bench -p services
+    /// --bench steps` has been run.
+    #[serde(default)]
+    pub micro: Vec<criterion::Micro>,
 }
 
 impl Report {
@@ -226,10 +245,45 @@ fn growth(configs: &[Config]) -> Vec<Growth> {
 }
 
 pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+    let mut report = match &args.from_json {
+        Some(path) => serde_json::from_str(
+            &std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?,
+        )
+        .with_context(|| {
+            format!(
+                "{}: not the JSON of `formation bench --json`",
+                path.display()
+            )
+        })?,
+        None => measure_all(&args, runtime_dir, &stop)?,
+    };
+    let micro = criterion::steps(&args.criterion);
+    if !micro.is_empty() {
+        report.micro = micro;
+    }
+    if let Some(path) = &args.doc {
+        let written = doc::write(&report, path)?;
+        if !args.json {
+            for p in written {
+                eprintln!("wrote {}", p.display());
+            }
+        }
+    }
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    } else {
+        print!("{}", doc::tables(&report));
+    }
+    Ok(())
+}
+
+/// Every measurement `args` asks for, in one run.
+fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::run::load(&args.scenario, None)?;
     let d = Distributed {
         runtime_dir,
-        stop: &stop,
+        stop,
         spin_budget_us: args.spin_budget_us,
     };
     let say = |what: &str| {
@@ -271,7 +325,7 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
                     wait,
                     args.spin_budget_us,
                     args.pingpong_rounds,
-                    &stop,
+                    stop,
                 )?);
             }
         }
@@ -289,6 +343,8 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
         }
     }
     let mut report = Report {
+        command: command_line(),
+        spin_budget_us: args.spin_budget_us,
         machine: machine(),
         scenario: base.name.clone(),
         ticks: args.ticks,
@@ -297,22 +353,10 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
         ratios: Vec::new(),
         pingpong,
         realtime: paced,
+        micro: Vec::new(),
     };
     report.ratios = ratios(&report, &args.followers, &args.wait);
-    if let Some(path) = &args.doc {
-        let written = doc::write(&report, path, &command_line())?;
-        if !args.json {
-            for p in written {
-                eprintln!("wrote {}", p.display());
-            }
-        }
-    }
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
-    } else {
-        print!("{}", doc::tables(&report));
-    }
-    Ok(())
+    Ok(report)
 }
 
 /// How this benchmark was started, for the document to say.

@@ -6,7 +6,7 @@ use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use hdrhistogram::Histogram;
 use ipc_types::{Ack, Header, Tick, READY};
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use services::runtime::iceoryx::Iceoryx;
 use services::runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
 use services::runtime::report::Percentiles;
@@ -40,7 +40,7 @@ pub struct PeerArgs {
 }
 
 /// One transport and wait: the round trip of one 32-byte message and its 40-byte answer.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct PingPong {
     pub transport: String,
     pub wait: String,

@@ -4,12 +4,12 @@
 
 use super::measure::Distributed;
 use anyhow::Result;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use services::runtime::ports::WaitStrategy;
 use services::runtime::transport::TransportKind;
 use services::scenario::Scenario;
 
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Realtime {
     pub transport: String,
     pub wait: String,

@@ -10,6 +10,9 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// A hybrid wait whose inputs are due more than this many spin budgets away blocks at once.
+pub const IDLE_BUDGETS: u32 = 10;
+
 /// How long one blocking wait lasts before the stop flag and the deadline are looked at again.
 pub const WAIT_SLICE: Duration = Duration::from_millis(20);
 
@@ -33,9 +36,9 @@ pub enum WaitStrategy {
     /// Poll the subscribers, yielding the core in between: no event, no syscall on the data
     /// path; burns a core per waiting participant.
     Spin,
-    /// Poll for at most the spin budget when the inputs are due within it (inside the ticks of
-    /// a fast run), block on events when they are due later (between the ticks of a paced run):
-    /// fast inside a tick, idle between ticks.
+    /// Poll for at most the spin budget, then block on events; but block at once when the
+    /// inputs are due much later than the budget (between the ticks of a paced run): fast
+    /// inside a tick, idle between ticks.
     Hybrid,
 }
 
@@ -155,8 +158,8 @@ pub struct Waiter<'a> {
     stop: &'a AtomicBool,
     limits: WaitLimits,
     /// When the last wait ended, and how long before that the one before ended: with
-    /// [`WaitStrategy::Hybrid`], inputs due well beyond the spin budget are waited for
-    /// blocking (between the ticks of a paced run), sooner ones spinning first (a fast run).
+    /// [`WaitStrategy::Hybrid`], inputs due far beyond the spin budget are waited for blocking
+    /// (between the ticks of a paced run), sooner ones spinning first (a fast run).
     last_ready: Cell<Option<Instant>>,
     gap: Cell<Option<Duration>>,
 }
@@ -179,11 +182,12 @@ impl<'a> Waiter<'a> {
     }
 
     /// Whether a hybrid wait that started at `start` should spin first: not when the inputs,
-    /// due one gap after the last ones, are further off than the spin budget by more than half
-    /// a gap (the gap of a fast run varies by about that much; a paced run's is the period).
+    /// due one gap after the last ones, are further off than [`IDLE_BUDGETS`] spin budgets (a
+    /// paced run between its ticks). Nearer, the tick is under way or the run is fast: spinning
+    /// the budget may catch them.
     fn due_soon(&self, start: Instant) -> bool {
         match (self.last_ready.get(), self.gap.get()) {
-            (Some(last), Some(gap)) => last + gap <= start + self.limits.spin_budget + gap / 2,
+            (Some(last), Some(gap)) => last + gap <= start + self.limits.spin_budget * IDLE_BUDGETS,
             _ => true,
         }
     }
