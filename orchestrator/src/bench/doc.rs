@@ -138,7 +138,7 @@ pub fn tables(r: &Report) -> String {
         &["<configuration", "exponent"],
         r.growth
             .iter()
-            .map(|g| vec![g.label.clone(), format!("{:.2}", g.exponent)])
+            .map(|g| vec![g.label.clone(), format!("{:.3}", g.exponent)])
             .collect(),
     );
     table(
@@ -350,7 +350,7 @@ fn targets(r: &Report) -> Vec<Target> {
                 "tick latency no worse than linear in followers ({})",
                 g.label
             ),
-            figure: format!("exponent {:.2}", g.exponent),
+            figure: format!("exponent {:.3}", g.exponent),
             met: Some(g.exponent <= 1.0),
         });
     }
