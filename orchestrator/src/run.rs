@@ -40,9 +40,9 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 30)]
     pub give_up: u64,
     /// How every participant waits for its inputs: block on events, spin (poll and yield, no
-    /// syscalls on the data path), or hybrid (poll briefly, then block). Distributed only;
-    /// results are identical whichever is chosen.
-    #[arg(long, value_enum, default_value_t = WaitStrategy::Block)]
+    /// syscalls on the data path), or hybrid (poll briefly, then block; block at once between
+    /// the ticks of a paced run). Distributed only; results are identical whichever is chosen.
+    #[arg(long, value_enum, default_value_t = WaitStrategy::Hybrid)]
     pub wait: WaitStrategy,
     /// With `--wait hybrid`: microseconds to poll before blocking.
     #[arg(long, default_value_t = 200)]

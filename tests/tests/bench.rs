@@ -131,7 +131,7 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
 fn every_wait_strategy_gives_the_same_bits() {
     let sb = Sandbox::new("waits");
     let inproc = sb.run("inproc", &["obstacles", "--mode", "inproc"]);
-    for wait in ["spin", "hybrid"] {
+    for wait in ["block", "spin", "hybrid"] {
         let d = sb.run(wait, &["obstacles", "--wait", wait]);
         formation_tests::assert_same_run(&d, &inproc);
     }

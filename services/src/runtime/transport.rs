@@ -2,7 +2,6 @@
 //! or over Unix datagram sockets (the benchmark's baseline): sources to read messages from,
 //! sinks to send them to named consumers, and a way to sleep until something arrives.
 
-use super::roster::Role;
 use super::RuntimeError;
 use iceoryx2::prelude::ZeroCopySend;
 use ipc_types::{Plain, Stamped};
@@ -64,7 +63,7 @@ impl TransportKind {
 #[derive(Debug, Clone)]
 pub struct Endpoint<'a> {
     pub dir: &'a super::RunDir,
-    /// The participant's own name ([`Role::name`], or any name for a benchmark peer).
+    /// The participant's own name ([`super::Role::name`], or any name for a benchmark peer).
     pub me: &'a str,
     /// Followers of the run (sizes iceoryx2's services).
     pub followers: usize,
@@ -94,9 +93,4 @@ pub trait Transport: Sized {
         &self,
         f: impl FnOnce(&dyn Block) -> Result<R, RuntimeError>,
     ) -> Result<R, RuntimeError>;
-}
-
-/// Names of `roles`.
-pub fn names_of(roles: &[Role]) -> Vec<String> {
-    roles.iter().map(Role::name).collect()
 }
