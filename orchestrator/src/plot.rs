@@ -6,6 +6,20 @@ use plotters::prelude::*;
 
 const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
+/// The ten colours of matplotlib's "tab10", in its order.
+pub const TAB10: [RGBColor; 10] = [
+    RGBColor(31, 119, 180),
+    RGBColor(255, 127, 14),
+    RGBColor(44, 160, 44),
+    RGBColor(214, 39, 40),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+];
+
 pub type DrawResult = std::result::Result<(), Box<dyn std::error::Error>>;
 
 /// Makes the bundled DejaVu Sans the "sans-serif" of every figure.

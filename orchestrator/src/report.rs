@@ -99,16 +99,7 @@ fn read_tracks(path: &Path) -> Result<BTreeMap<String, Track>> {
 
 fn color(name: &str) -> RGBColor {
     let index: usize = name.get(2..).and_then(|n| n.parse().ok()).unwrap_or(0);
-    let palette = [
-        RGBColor(31, 119, 180),
-        RGBColor(214, 39, 40),
-        RGBColor(44, 160, 44),
-        RGBColor(148, 103, 189),
-        RGBColor(255, 127, 14),
-        RGBColor(23, 190, 207),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-    ];
+    let palette = [0, 3, 2, 4, 1, 9, 5, 6].map(|i| crate::plot::TAB10[i]);
     if name == "RL" {
         BLACK
     } else {

@@ -374,22 +374,10 @@ fn targets(r: &Report) -> Vec<Target> {
     t
 }
 
-use crate::plot::{legend, line_mark, DrawResult};
+use crate::plot::{legend, line_mark, DrawResult, TAB10};
 
 fn color(i: usize) -> RGBColor {
-    const C: [RGBColor; 10] = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(127, 127, 127),
-        RGBColor(188, 189, 34),
-        RGBColor(23, 190, 207),
-    ];
-    C[i % C.len()]
+    TAB10[i % TAB10.len()]
 }
 
 /// Tick p50 (solid) and p99 (dashed) against followers, log-log, one colour per configuration.
