@@ -70,7 +70,14 @@ mod tests {
 
     #[test]
     fn reads_criterion_estimates() {
+        struct Removed(std::path::PathBuf);
+        impl Drop for Removed {
+            fn drop(&mut self) {
+                let _ = std::fs::remove_dir_all(&self.0);
+            }
+        }
         let root = std::env::temp_dir().join(format!("fmc{}", std::process::id()));
+        let _removed = Removed(root.clone());
         let dir = root.join("step/leader (IOL + CTC)/new");
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(
@@ -88,6 +95,5 @@ mod tests {
         assert_eq!(m[0].id, "step/leader (IOL + CTC)");
         assert!((m[0].mean_ns - 122.4).abs() < 1e-9);
         assert!(steps(&root.join("nothing")).is_empty());
-        let _ = std::fs::remove_dir_all(&root);
     }
 }

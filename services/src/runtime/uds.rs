@@ -330,18 +330,30 @@ mod tests {
         }
     }
 
-    fn run_dir(name: &str) -> RunDir {
+    /// A run folder of its own, removed when the test ends, pass or fail.
+    struct TempRun(RunDir);
+
+    impl Drop for TempRun {
+        fn drop(&mut self) {
+            if let Some(base) = self.0.path.parent() {
+                let _ = std::fs::remove_dir_all(base);
+            }
+        }
+    }
+
+    fn run_dir(name: &str) -> TempRun {
         let base = std::env::temp_dir().join(format!("fmu{}{name}", std::process::id()));
         let dir = RunDir::new(&base, 1);
         std::fs::create_dir_all(&dir.path).unwrap();
-        dir
+        TempRun(dir)
     }
 
     #[test]
     fn messages_reach_their_own_source_and_a_filed_one_does_not_block_the_wait() {
-        let dir = run_dir("route");
-        let a = Uds::open(&endpoint(&dir, "a")).unwrap();
-        let b = Uds::open(&endpoint(&dir, "b")).unwrap();
+        let tmp = run_dir("route");
+        let dir = &tmp.0;
+        let a = Uds::open(&endpoint(dir, "a")).unwrap();
+        let b = Uds::open(&endpoint(dir, "b")).unwrap();
         let mut one = b.source::<Tick>("one").unwrap();
         let mut two = b.source::<Tick>("two").unwrap();
         let to_two = a.sink::<Tick>("two", &["b".into()]).unwrap();
@@ -363,22 +375,21 @@ mod tests {
         b.with_block(|w| w.block(Duration::from_millis(50)))
             .unwrap();
         assert!(start.elapsed() >= Duration::from_millis(40));
-        let _ = std::fs::remove_dir_all(dir.path.parent().unwrap());
     }
 
     #[test]
     fn a_consumer_that_has_left_is_not_an_error() {
-        let dir = run_dir("gone");
-        let a = Uds::open(&endpoint(&dir, "a")).unwrap();
-        let b = Uds::open(&endpoint(&dir, "b")).unwrap();
+        let tmp = run_dir("gone");
+        let dir = &tmp.0;
+        let a = Uds::open(&endpoint(dir, "a")).unwrap();
+        let b = Uds::open(&endpoint(dir, "b")).unwrap();
         let out = a.sink::<Tick>("x", &["b".into(), "never".into()]).unwrap();
         out.send(tick(1)).unwrap();
         drop(b);
         assert!(
-            !socket_path(&dir, "b").exists(),
+            !socket_path(dir, "b").exists(),
             "a transport removes its socket"
         );
         out.send(tick(2)).unwrap();
-        let _ = std::fs::remove_dir_all(dir.path.parent().unwrap());
     }
 }
