@@ -100,18 +100,33 @@ pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Resul
                 break;
             }
         }
-        let clock: ClockReport = serde_json::from_str(
+        Outcome::read(&dir, None, Vec::new())
+    })
+}
+
+impl Outcome {
+    /// The outcome of the finished run in `dir`, from the clock's report and the participants'
+    /// CPU files. `recorder_rejected` replaces the recorder's count in the clock's report (its
+    /// last ack went out before its final count).
+    fn read(
+        dir: &RunDir,
+        recorder_rejected: Option<u64>,
+        faults: Vec<FaultRecord>,
+    ) -> Result<Self> {
+        let mut clock: ClockReport = serde_json::from_str(
             &std::fs::read_to_string(dir.clock_file()).context("reading the clock's report")?,
         )?;
-        let rejected_messages = clock.participants.values().map(|p| p.rejected).sum();
-        Ok(Outcome {
+        if let (Some(r), Some(n)) = (clock.participants.get_mut("recorder"), recorder_rejected) {
+            r.rejected = n;
+        }
+        Ok(Self {
             run: dir.run.clone(),
+            rejected_messages: clock.participants.values().map(|p| p.rejected).sum(),
             clock,
-            rejected_messages,
-            faults: Vec::new(),
+            faults,
             tick_cpu: dir.tick_cpu(),
         })
-    })
+    }
 }
 
 /// Creates the run's folder, calls `f`, and removes the folder and the run's shared memory
@@ -238,24 +253,8 @@ fn run_in(
         ));
     }
     supervisor.check()?;
-    let mut clock: ClockReport = serde_json::from_str(
-        &std::fs::read_to_string(dir.clock_file()).context("reading the clock's report")?,
-    )?;
-    // the recorder's last ack went out before its final count
-    if let Some(r) = clock.participants.get_mut("recorder") {
-        r.rejected = recorder_rejected;
-    }
-    let rejected_messages = clock.participants.values().map(|p| p.rejected).sum();
-    Ok((
-        metrics,
-        Outcome {
-            run: dir.run.clone(),
-            clock,
-            rejected_messages,
-            faults: recovery.records,
-            tick_cpu: dir.tick_cpu(),
-        },
-    ))
+    let outcome = Outcome::read(dir, Some(recorder_rejected), recovery.records)?;
+    Ok((metrics, outcome))
 }
 
 /// Every input of the recorder, and what it has gathered.

@@ -39,6 +39,24 @@ impl Participant {
     }
 }
 
+/// Starts `cmd` in a process group of its own (a Ctrl-C at the terminal reaches only us, and we
+/// stop it in order) that is killed if this process dies.
+pub fn own_group_dying_with_us(cmd: &mut Command) {
+    let parent = nix::unistd::getpid();
+    cmd.process_group(0);
+    // SAFETY: only async-signal-safe calls between fork and exec
+    unsafe {
+        cmd.pre_exec(move || {
+            nix::sys::prctl::set_pdeathsig(Signal::SIGKILL).map_err(std::io::Error::from)?;
+            if nix::unistd::getppid() != parent {
+                // the orchestrator died before prctl took effect
+                nix::libc::_exit(1);
+            }
+            Ok(())
+        });
+    }
+}
+
 #[derive(Default)]
 pub struct Supervisor {
     pub children: Vec<Participant>,
@@ -64,23 +82,9 @@ impl Supervisor {
                 program.display()
             );
         }
-        let parent = nix::unistd::getpid();
         let mut cmd = Command::new(program);
-        cmd.args(args)
-            .stdin(Stdio::null())
-            .stdout(stdout)
-            .process_group(0);
-        // SAFETY: only async-signal-safe calls between fork and exec
-        unsafe {
-            cmd.pre_exec(move || {
-                nix::sys::prctl::set_pdeathsig(Signal::SIGKILL).map_err(std::io::Error::from)?;
-                if nix::unistd::getppid() != parent {
-                    // the orchestrator died before prctl took effect
-                    nix::libc::_exit(1);
-                }
-                Ok(())
-            });
-        }
+        cmd.args(args).stdin(Stdio::null()).stdout(stdout);
+        own_group_dying_with_us(&mut cmd);
         let child = cmd
             .spawn()
             .with_context(|| format!("starting {} ({})", role.name(), program.display()))?;

@@ -224,10 +224,7 @@ pub fn tables(r: &Report) -> String {
 /// Where the time of a tick goes, from the figures of 2 followers.
 fn reading(r: &Report) -> Option<String> {
     let n = 2;
-    let best = ["block", "spin", "hybrid"]
-        .iter()
-        .filter_map(|w| r.find("iceoryx2", w, n, false))
-        .min_by_key(|c| c.p50_ns)?;
+    let best = r.best_iceoryx2(n)?;
     let floor = |t: &str| {
         r.pingpong
             .iter()
@@ -287,11 +284,7 @@ struct Target {
 fn targets(r: &Report) -> Vec<Target> {
     let n = 2;
     let mut t = Vec::new();
-    let best = ["block", "spin", "hybrid"]
-        .iter()
-        .filter_map(|w| r.find("iceoryx2", w, n, false))
-        .min_by_key(|c| c.p50_ns);
-    if let Some(b) = best {
+    if let Some(b) = r.best_iceoryx2(n) {
         let same = r.find("uds", &b.wait, n, false);
         t.push(Target {
             what: format!(

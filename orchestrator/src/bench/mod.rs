@@ -128,6 +128,14 @@ pub struct Report {
 }
 
 impl Report {
+    /// The fastest iceoryx2 configuration (by tick p50) with `followers`, without the recorder.
+    pub fn best_iceoryx2(&self, followers: usize) -> Option<&Config> {
+        ["block", "spin", "hybrid"]
+            .iter()
+            .filter_map(|w| self.find("iceoryx2", w, followers, false))
+            .min_by_key(|c| c.p50_ns)
+    }
+
     pub fn find(
         &self,
         transport: &str,

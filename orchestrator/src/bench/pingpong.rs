@@ -14,7 +14,6 @@ use services::runtime::run_dir::{new_run_id, RunDir};
 use services::runtime::transport::{Block, Endpoint, Sink, Transport, TransportKind};
 use services::runtime::uds::Uds;
 use services::runtime::RuntimeError;
-use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::sync::atomic::AtomicBool;
@@ -89,25 +88,13 @@ impl Drop for PeerProcess {
 
 fn spawn_peer(runtime_dir: &Path, run: &str, args: &[String]) -> Result<PeerProcess> {
     let exe = std::env::current_exe().context("locating the formation executable")?;
-    let parent = nix::unistd::getpid();
     let mut cmd = std::process::Command::new(exe);
     cmd.arg("--runtime-dir")
         .arg(runtime_dir)
         .args(["bench-peer", "--run", run])
         .args(args)
-        .stdin(Stdio::null())
-        .process_group(0);
-    // SAFETY: only async-signal-safe calls between fork and exec
-    unsafe {
-        cmd.pre_exec(move || {
-            nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGKILL)
-                .map_err(std::io::Error::from)?;
-            if nix::unistd::getppid() != parent {
-                nix::libc::_exit(1);
-            }
-            Ok(())
-        });
-    }
+        .stdin(Stdio::null());
+    crate::supervisor::own_group_dying_with_us(&mut cmd);
     Ok(PeerProcess(
         cmd.spawn().context("starting formation bench-peer")?,
     ))
