@@ -14,7 +14,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub mod names;
 
 /// Version of the message layouts below. Bump it with any change of a field.
-pub const PROTOCOL_VERSION: u32 = 1;
+pub const PROTOCOL_VERSION: u32 = 2;
 
 /// The most obstacles one scan reports (the nearest ones first).
 pub const MAX_SCAN_HITS: usize = 8;
@@ -80,9 +80,10 @@ impl RobotId {
     }
 }
 
-/// First field of every message.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+/// First field of every message (and the user header of a [`Snapshot`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
 #[repr(C)]
+#[type_name("formation.v2.Header")]
 pub struct Header {
     /// Random id of the run; messages of another run are rejected.
     pub run_id: u64,
@@ -99,7 +100,7 @@ impl Header {
 /// Published by the clock to start tick k.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.Tick")]
+#[type_name("formation.v2.Tick")]
 pub struct Tick {
     pub header: Header,
     /// Simulated time t_k = k·dt in seconds.
@@ -112,7 +113,7 @@ pub struct Tick {
 /// Pose and wheel speeds of a robot at t_k (axle midpoint, DESIGN §1).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.RobotState")]
+#[type_name("formation.v2.RobotState")]
 pub struct RobotState {
     pub header: Header,
     pub robot: RobotId,
@@ -149,7 +150,7 @@ pub struct Diagnostics {
 /// A virtual robot's own state at t_k, and what it computed for the step to t_{k+1}.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.VirtualState")]
+#[type_name("formation.v2.VirtualState")]
 pub struct VirtualState {
     pub header: Header,
     pub robot: RobotId,
@@ -182,7 +183,7 @@ pub struct ScanHit {
 /// A follower's range-sensor reading at t_k: every obstacle whose edge is within range.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.Scan")]
+#[type_name("formation.v2.Scan")]
 pub struct Scan {
     pub header: Header,
     pub robot: RobotId,
@@ -202,7 +203,7 @@ impl Scan {
 /// Wheel torques a physical robot's controller asks the world to apply over [t_k, t_{k+1}].
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.Command")]
+#[type_name("formation.v2.Command")]
 pub struct Command {
     pub header: Header,
     pub robot: RobotId,
@@ -217,7 +218,7 @@ pub const READY: u64 = u64::MAX;
 /// A participant's acknowledgement that it has finished tick k (or is [`READY`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("formation.v1.Ack")]
+#[type_name("formation.v2.Ack")]
 pub struct Ack {
     pub header: Header,
     /// Index of the participant in the run's list of those that ack (`docs/ipc.md`).
@@ -230,30 +231,35 @@ pub struct Ack {
     pub wait_ns: u64,
 }
 
-/// Bytes of resumable state a [`Snapshot`] can carry.
-pub const SNAPSHOT_BYTES: usize = 8192;
-
 /// A participant's whole resumable state after tick k (bincode of its serde state struct),
 /// published every tick so a restarted process can continue exactly where this one stopped.
-#[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[repr(C)]
-#[type_name("formation.v1.Snapshot")]
+///
+/// Its size depends on the run (the world's grows with the followers, a follower's with the
+/// obstacles), so it is not a fixed-size type: over iceoryx2 it travels as a slice of bytes
+/// (`[u8]`, type name `u8`) whose user header is the [`Header`], with room for
+/// [`Snapshot::capacity`] bytes.
+#[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Snapshot {
     pub header: Header,
-    /// How many bytes of `data` are used.
-    pub len: u32,
-    pub _pad: u32,
-    pub data: [u8; SNAPSHOT_BYTES],
+    pub data: Vec<u8>,
 }
 
 impl Snapshot {
     pub fn bytes(&self) -> &[u8] {
-        &self.data[..(self.len as usize).min(SNAPSHOT_BYTES)]
+        &self.data
+    }
+
+    /// Bytes a snapshot of a run with `followers` followers and `obstacles` obstacles may need:
+    /// the world holds 40 bytes per physical robot; a follower's planner remembers up to one
+    /// index per obstacle; the rest (observer, integrators, one manoeuvre) is fixed. The bound
+    /// is checked against the largest states in `services` (`snapshot_capacity_holds_the_largest_states`).
+    pub const fn capacity(followers: usize, obstacles: usize) -> usize {
+        1024 + 48 * (followers + 1) + 8 * obstacles
     }
 }
 
 /// Every message starts with a [`Header`].
-pub trait Stamped: Copy {
+pub trait Stamped {
     fn header(&self) -> &Header;
 }
 
@@ -307,7 +313,7 @@ plain!(
     Scan,
     Command,
     Ack,
-    Snapshot,
+    Header,
     u64
 );
 
@@ -357,10 +363,10 @@ macro_rules! layout {
 /// Every wire type, for `docs/ipc.md`.
 pub fn layouts() -> Vec<Layout> {
     vec![
-        layout!(Header, "(embedded)", { run_id: "u64", tick: "u64" }),
+        layout!(Header, "formation.v2.Header", { run_id: "u64", tick: "u64" }),
         layout!(RobotId, "(embedded)", { role: "u32", index: "u32" }),
-        layout!(Tick, "formation.v1.Tick", { header: "Header", t: "f64", last: "u32", _pad: "u32" }),
-        layout!(RobotState, "formation.v1.RobotState", {
+        layout!(Tick, "formation.v2.Tick", { header: "Header", t: "f64", last: "u32", _pad: "u32" }),
+        layout!(RobotState, "formation.v2.RobotState", {
             header: "Header", robot: "RobotId", x: "f64", y: "f64", theta: "f64",
             omega_r: "f64", omega_l: "f64",
         }),
@@ -368,23 +374,20 @@ pub fn layouts() -> Vec<Layout> {
             ref_x: "f64", ref_y: "f64", e_x: "f64", e_y: "f64", eta_ref_r: "f64",
             eta_ref_l: "f64", offset_x: "f64", offset_y: "f64", tau_es_r: "f64", tau_es_l: "f64",
         }),
-        layout!(VirtualState, "formation.v1.VirtualState", {
+        layout!(VirtualState, "formation.v2.VirtualState", {
             header: "Header", robot: "RobotId", x: "f64", y: "f64", theta: "f64",
             omega_r: "f64", omega_l: "f64", tau_r: "f64", tau_l: "f64", diag: "Diagnostics",
         }),
         layout!(ScanHit, "(embedded)", {
             obstacle: "u32", _pad: "u32", range: "f64", bearing: "f64", radius: "f64",
         }),
-        layout!(Scan, "formation.v1.Scan", {
+        layout!(Scan, "formation.v2.Scan", {
             header: "Header", robot: "RobotId", count: "u32", _pad: "u32", hits: "ScanHit[8]",
         }),
-        layout!(Command, "formation.v1.Command", {
+        layout!(Command, "formation.v2.Command", {
             header: "Header", robot: "RobotId", tau_r: "f64", tau_l: "f64", diag: "Diagnostics",
         }),
-        layout!(Snapshot, "formation.v1.Snapshot", {
-            header: "Header", len: "u32", _pad: "u32", data: "u8[8192]",
-        }),
-        layout!(Ack, "formation.v1.Ack", {
+        layout!(Ack, "formation.v2.Ack", {
             header: "Header", participant: "u32", rejected: "u32", compute_ns: "u64",
             wait_ns: "u64",
         }),

@@ -1,13 +1,14 @@
-//! `formation clean`: removes what dead runs left behind. A run is dead when its orchestrator
-//! is gone (killed with SIGKILL, say); its participants died with it (parent-death signal), but
-//! their iceoryx2 files and the run folder stay until this removes them.
+//! `formation clean`: removes what dead runs left behind. A run is dead when no orchestrator
+//! holds its lock (it was killed with SIGKILL, say); its participants died with it
+//! (parent-death signal), but their iceoryx2 files and the run folder stay until this removes
+//! them. A live or starting run is never touched, and a process is signalled only if it is
+//! provably a participant this installation started for that run.
 
-use crate::ps::{alive, inspect};
+use crate::ps::run_info;
+use crate::supervisor::bin_dir;
 use anyhow::{Context, Result};
 use clap::Args;
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
-use services::runtime::run_dir::list_runs;
+use services::runtime::run_dir::{list_runs, stale_staging};
 use std::path::Path;
 
 #[derive(Args, Debug)]
@@ -19,29 +20,38 @@ pub struct CleanArgs {
 
 pub fn main(args: CleanArgs, runtime_dir: &Path) -> Result<()> {
     let mut removed = 0;
+    let bins = bin_dir()?;
     for dir in list_runs(runtime_dir) {
-        let row = inspect(&dir);
-        if row.alive {
+        // held while the run's files go, so no orchestrator can take the run meanwhile
+        let Some(_lock) = dir.lock_if_dead() else {
             continue;
-        }
+        };
         let shm = dir.shm_files().len();
         if args.dry_run {
-            println!("would remove run {} ({} shared-memory files)", dir.run, shm);
+            crate::say!("would remove run {} ({} shared-memory files)", dir.run, shm);
             continue;
         }
         // a participant can only outlive its orchestrator if it was started by hand
-        for p in &row.participants {
-            if alive(p.pid, &p.role) {
-                let _ = kill(Pid::from_raw(p.pid as i32), Signal::SIGKILL);
+        for p in run_info(&dir).map(|i| i.participants).unwrap_or_default() {
+            if p.identity.runs_from(&bins) && p.identity.is_alive() {
+                match p.identity.signal(nix::libc::SIGKILL) {
+                    Ok(()) => tracing::info!("killed {} (pid {})", p.name, p.identity.pid),
+                    Err(e) => tracing::info!("left {}: {e}", p.name),
+                }
             }
         }
         dir.remove()
             .with_context(|| format!("removing run {}", dir.run))?;
-        println!("removed run {} ({} shared-memory files)", dir.run, shm);
+        crate::say!("removed run {} ({} shared-memory files)", dir.run, shm);
         removed += 1;
     }
+    for staging in stale_staging(runtime_dir) {
+        if !args.dry_run && std::fs::remove_dir_all(&staging).is_ok() {
+            removed += 1;
+        }
+    }
     if removed == 0 && !args.dry_run {
-        println!("nothing to clean in {}", runtime_dir.display());
+        crate::say!("nothing to clean in {}", runtime_dir.display());
     }
     Ok(())
 }

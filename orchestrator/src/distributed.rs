@@ -11,12 +11,13 @@ use anyhow::{anyhow, Context, Result};
 use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Snapshot, Tick, VirtualState};
 use serde::Serialize;
 use services::record::{Frame, Metrics, Recorder};
+use services::runtime::iceoryx::{create_run_services, RunServices, SnapshotSubscription};
 use services::runtime::ports::WaitStrategy;
 use services::runtime::ports::{fill_all, rejected};
 use services::runtime::report::ClockReport;
-use services::runtime::run_dir::{new_run_id, RunDir};
+use services::runtime::run_dir::{RunDir, RunLock};
 use services::runtime::session::TickReport;
-use services::runtime::transport::TransportKind;
+use services::runtime::transport::{Transport, TransportKind};
 use services::runtime::{Input, ParticipantArgs, Role, Roster, RuntimeError, Session};
 use services::scenario::Scenario;
 use std::path::{Path, PathBuf};
@@ -77,22 +78,24 @@ pub fn run(
             options.transport.name()
         ));
     }
-    let dir = RunDir::new(&options.runtime_dir, new_run_id());
-    in_run_dir(&dir, || run_in(s, out, options, stop, &dir))
+    let (dir, lock) = RunDir::create(&options.runtime_dir)?;
+    in_run_dir(&dir, lock, || run_in(s, out, options, stop, &dir))
 }
 
 /// Runs `s` as one process per participant without the recorder: the orchestrator only starts
 /// and watches the processes. Nothing is written but the clock's report; faults are not
 /// handled (a participant that dies fails the run). What `formation bench` measures.
 pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Result<Outcome> {
-    let dir = RunDir::new(&options.runtime_dir, new_run_id());
-    in_run_dir(&dir, || {
-        let (_, mut supervisor, _) = launch(s, options, &dir, false)?;
+    let (dir, lock) = RunDir::create(&options.runtime_dir)?;
+    in_run_dir(&dir, lock, || {
+        let (launcher, mut supervisor, _, _services) = launch(s, options, &dir, false)?;
+        start_participants(s, &launcher, &mut supervisor)?;
         loop {
             if stop.load(Ordering::Relaxed) {
                 return Err(anyhow!("interrupted"));
             }
             let all_exited = supervisor.wait_all(Duration::from_millis(20));
+            supervisor.end_run();
             if let Some((role, status)) = supervisor.failed() {
                 return Err(anyhow!("{} exited with {status}", role.name()));
             }
@@ -129,27 +132,33 @@ impl Outcome {
     }
 }
 
-/// Creates the run's folder, calls `f`, and removes the folder and the run's shared memory
-/// whatever happened.
-fn in_run_dir<R>(dir: &RunDir, f: impl FnOnce() -> Result<R>) -> Result<R> {
-    std::fs::create_dir_all(&dir.path)
-        .with_context(|| format!("creating {}", dir.path.display()))?;
+/// Calls `f` in the run's (locked) folder, then removes the folder and the run's shared memory
+/// whatever happened, and only then lets go of the lock.
+fn in_run_dir<R>(dir: &RunDir, lock: RunLock, f: impl FnOnce() -> Result<R>) -> Result<R> {
     let result = f();
     let cleanup = dir.remove();
+    drop(lock);
     let r = result?;
     cleanup.with_context(|| format!("removing {}", dir.path.display()))?;
     Ok(r)
 }
 
-/// Writes the run's scenario and starts every participant process; returns how to start them
-/// again, who runs, and the arguments a participant of this run takes.
+/// Writes the run's scenario and starts the clock; returns how to start participants, who
+/// runs, and the arguments a participant of this run takes.
 fn launch(
     s: &Scenario,
     options: &Options,
     dir: &RunDir,
     recorder: bool,
-) -> Result<(Launcher, Supervisor, ParticipantArgs)> {
+) -> Result<(Launcher, Supervisor, ParticipantArgs, Option<RunServices>)> {
     std::fs::write(dir.scenario_file(), s.to_bytes())?;
+    let mut roster = Roster::new(s.followers.len());
+    roster.recorder = recorder;
+    // every service exists before any participant starts (see `create_run_services`)
+    let services = match options.transport {
+        TransportKind::Iceoryx2 => Some(create_run_services(dir, &roster)?),
+        TransportKind::Uds => None,
+    };
     let hash = s.hash();
     let mut common = vec![
         "--run".to_string(),
@@ -179,22 +188,8 @@ fn launch(
         s.dt,
     )?;
     let mut supervisor = Supervisor::default();
-    for role in Roster::new(s.followers.len()).processes() {
-        launcher.spawn(&mut supervisor, role, None)?;
-    }
-    tracing::info!(
-        "run {} of {}: {} processes started ({})",
-        dir.run,
-        s.name,
-        supervisor.children.len(),
-        supervisor
-            .children
-            .iter()
-            .map(|p| format!("{} pid {}", p.role.name(), p.pid()))
-            .collect::<Vec<_>>()
-            .join(", ")
-    );
-
+    // the clock first: once it is ready its ack subscriber exists, and the others may start
+    launcher.spawn(&mut supervisor, Role::Clock, None)?;
     let args = ParticipantArgs {
         run: dir.run.clone(),
         runtime_dir: Some(options.runtime_dir.clone()),
@@ -210,7 +205,33 @@ fn launch(
         transport: options.transport,
         no_recorder: !recorder,
     };
-    Ok((launcher, supervisor, args))
+    Ok((launcher, supervisor, args, services))
+}
+
+/// Starts every participant but the clock (started by [`launch`]).
+fn start_participants(
+    s: &Scenario,
+    launcher: &Launcher,
+    supervisor: &mut Supervisor,
+) -> Result<()> {
+    for role in Roster::new(s.followers.len()).processes() {
+        if role != Role::Clock {
+            launcher.spawn(supervisor, role, None)?;
+        }
+    }
+    tracing::info!(
+        "run {} of {}: {} processes started ({})",
+        launcher.dir.run,
+        s.name,
+        supervisor.children.len(),
+        supervisor
+            .children
+            .iter()
+            .map(|p| format!("{} pid {}", p.role.name(), p.pid()))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    Ok(())
 }
 
 fn run_in(
@@ -220,7 +241,7 @@ fn run_in(
     stop: Arc<AtomicBool>,
     dir: &RunDir,
 ) -> Result<(Metrics, Outcome)> {
-    let (launcher, mut supervisor, args) = launch(s, options, dir, true)?;
+    let (launcher, mut supervisor, args, _services) = launch(s, options, dir, true)?;
     let roster = Roster::new(s.followers.len());
     let csv: Option<Box<dyn std::io::Write>> = if options.trajectory {
         let path = out.join("trajectory.csv");
@@ -247,13 +268,8 @@ fn run_in(
             e => anyhow!(e),
         })?;
     let metrics = recorder.finish()?;
-    if !supervisor.wait_all(FINISH) {
-        return Err(anyhow!(
-            "participants still running {FINISH:?} after the last tick"
-        ));
-    }
     supervisor.check()?;
-    let outcome = Outcome::read(dir, Some(recorder_rejected), recovery.records)?;
+    let outcome = Outcome::read(dir, Some(recorder_rejected), recovery.finish())?;
     Ok((metrics, outcome))
 }
 
@@ -265,7 +281,7 @@ struct Feeds {
     scans: Vec<Input<Scan>>,
     tick: Input<Tick>,
     acks: Input<Ack>,
-    snapshots: Vec<(String, Input<Snapshot>)>,
+    snapshots: Vec<(String, Input<Snapshot, SnapshotSubscription>)>,
     got: TickMessages,
     /// Acks received since the last frame, for the recording.
     new_acks: Vec<Ack>,
@@ -308,8 +324,14 @@ impl Feeds {
                 .iter()
                 .map(|r| {
                     let name = r.name();
-                    let input = session.input(&names::snapshot(run, &name))?;
-                    Ok((name, input))
+                    let capacity = services::limits::snapshot_capacity(
+                        session.scenario.followers.len(),
+                        session.scenario.obstacles.len(),
+                    );
+                    let source = session
+                        .transport
+                        .snapshot_source(&names::snapshot(run, &name), capacity)?;
+                    Ok((name, Input::new(source, session.dir.run_id)))
                 })
                 .collect::<Result<_, RuntimeError>>()?,
             got: TickMessages {
@@ -345,7 +367,7 @@ impl Feeds {
             input.drain(|s| {
                 memory
                     .snapshots
-                    .insert(name.clone(), (s.header.tick, s.bytes().to_vec()));
+                    .insert(name.clone(), (s.header.tick, s.data));
             })?;
         }
         let g = &mut self.got;
@@ -394,7 +416,11 @@ impl RecorderRun<'_> {
             self.stop.clone(),
             args,
         )?;
+        // subscribed before the others start, so every READY they say is seen (and can be
+        // replayed to a clock restarted before its first snapshot)
         let mut feeds = Feeds::open(&session, s.followers.len() as u32)?;
+        start_participants(s, self.launcher, self.supervisor)
+            .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
         let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), self.quiet);
         let mut io_error = None;
         session
@@ -427,7 +453,7 @@ impl RecorderRun<'_> {
                     acks: &acks,
                 }) {
                     io_error = Some(e);
-                    return Err(RuntimeError::Other("writing the run's files failed".into()));
+                    return Err(RuntimeError::Other("recording the run failed".into()));
                 }
                 progress.set(k + 1);
                 Ok(TickReport {
@@ -438,19 +464,40 @@ impl RecorderRun<'_> {
                 })
             })
             .map_err(|e| match io_error.take() {
-                Some(io) => RuntimeError::Io(io),
+                Some(record) => RuntimeError::Other(record.to_string()),
                 None => e,
             })?;
-        // the last tick's restarts and stops still need their records completed
+        // faults at the last tick: restarts still catching up, stops still to end; then every
+        // participant exits by itself
         let last = s.ticks().saturating_sub(1);
-        let _ = feeds.fill(last);
-        let _ = self.recovery.service(
-            last,
-            self.supervisor,
-            self.launcher,
-            &feeds.memory,
-            &session,
-        );
+        let end = Instant::now() + FINISH;
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return Err(RuntimeError::Stopped);
+            }
+            let _ = feeds.fill(last)?;
+            self.recovery
+                .service(
+                    last,
+                    self.supervisor,
+                    self.launcher,
+                    &feeds.memory,
+                    &session,
+                )
+                .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+            if self.recovery.idle()
+                && self.supervisor.end_run()
+                && self.supervisor.wait_all(Duration::ZERO)
+            {
+                break;
+            }
+            if Instant::now() > end {
+                return Err(RuntimeError::Other(format!(
+                    "participants still running {FINISH:?} after the last tick"
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
         Ok(feeds.rejected())
     }
 }

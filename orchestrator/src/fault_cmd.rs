@@ -4,8 +4,7 @@
 use crate::launcher::RunInfo;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
+use nix::sys::signal::Signal;
 use services::runtime::run_dir::{list_runs, RunDir};
 use std::path::Path;
 
@@ -46,6 +45,13 @@ pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
             runs.len()
         ),
     };
+    if !dir.is_live() {
+        bail!(
+            "run {} is not live (its orchestrator is gone): nothing to inject; `formation clean` \
+             removes what it left",
+            dir.run
+        );
+    }
     let info: RunInfo = serde_json::from_str(
         &std::fs::read_to_string(dir.run_file())
             .with_context(|| format!("reading {}", dir.run_file().display()))?,
@@ -68,11 +74,14 @@ pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
         Action::Stop => Signal::SIGSTOP,
         Action::Cont => Signal::SIGCONT,
     };
-    kill(Pid::from_raw(p.pid as i32), signal)
-        .with_context(|| format!("signalling {} (pid {})", p.name, p.pid))?;
-    println!(
+    p.identity
+        .signal(signal as i32)
+        .with_context(|| format!("signalling {} of run {}", p.name, dir.run))?;
+    crate::say!(
         "sent {signal} to {} (pid {}) of run {}",
-        p.name, p.pid, dir.run
+        p.name,
+        p.identity.pid,
+        dir.run
     );
     Ok(())
 }

@@ -4,7 +4,10 @@
 
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
-use services::runtime::Role;
+use services::runtime::{Role, Roster};
+
+/// The longest stop (wall seconds): a participant stopped for longer is better killed.
+pub const MAX_STOP_S: f64 = 3600.0;
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -28,15 +31,18 @@ pub struct FaultSpec {
     pub length_s: Option<f64>,
     /// delay: milliseconds added to each step.
     pub delay_ms: Option<u64>,
+    /// The run's tick period (s), for messages.
+    pub dt: f64,
 }
 
 fn seconds(text: &str) -> Result<f64> {
     let v: f64 = text
-        .trim_end_matches('s')
+        .strip_suffix('s')
+        .unwrap_or(text)
         .parse()
         .with_context(|| format!("'{text}' is not a time in seconds (like 12s or 0.5s)"))?;
     if !(v.is_finite() && v >= 0.0) {
-        bail!("'{text}': a time must be ≥ 0");
+        bail!("'{text}': a time must be a finite number ≥ 0");
     }
     Ok(v)
 }
@@ -75,6 +81,7 @@ impl FaultSpec {
             None => (when, None),
         };
         let tick = if at.ends_with('s') {
+            // saturates for absurd times, which `check` then refuses as past the run
             (seconds(at).with_context(|| format!("--fault {text}"))? / dt).round() as u64
         } else {
             at.parse().with_context(|| {
@@ -83,8 +90,9 @@ impl FaultSpec {
         };
         let delay_ms = match delay {
             Some(d) => Some(
-                d.trim_end_matches("ms")
-                    .parse()
+                d.strip_suffix("ms")
+                    .unwrap_or(d)
+                    .parse::<u64>()
                     .with_context(|| format!("--fault {text}: '{d}' is not a delay like 30ms"))?,
             ),
             None => None,
@@ -99,6 +107,9 @@ impl FaultSpec {
             FaultKind::Kill if length.is_some() || delay_ms.is_some() => {
                 bail!("--fault {text}: a kill takes no length")
             }
+            FaultKind::Stop if length.is_some_and(|l| l > MAX_STOP_S) => {
+                bail!("--fault {text}: a stop lasts at most {MAX_STOP_S} s")
+            }
             _ => {}
         }
         Ok(Self {
@@ -107,7 +118,36 @@ impl FaultSpec {
             tick,
             length_s: length,
             delay_ms,
+            dt,
         })
+    }
+
+    /// Refuses a fault the run cannot have: for a participant it does not have, at a tick
+    /// past its last, or a delay that outlasts how long its peers wait (`give_up_s`).
+    pub fn check(&self, text: &str, roster: &Roster, ticks: u64, give_up_s: u64) -> Result<()> {
+        if !roster.has(self.target) {
+            let n = roster.followers;
+            bail!(
+                "--fault {text}: this run has no {} (it has clock, world, RL, RV1 … RV{n}, RF1 … RF{n})",
+                self.target.name()
+            );
+        }
+        if self.tick >= ticks {
+            bail!(
+                "--fault {text}: the run's ticks are 0 to {} (t = 0 to {} s of simulated time)",
+                ticks.saturating_sub(1),
+                ticks.saturating_sub(1) as f64 * self.dt
+            );
+        }
+        if let Some(ms) = self.delay_ms {
+            if ms >= give_up_s.saturating_mul(1000) {
+                bail!(
+                    "--fault {text}: a step delayed {ms} ms outlasts the {give_up_s} s its peers \
+                     wait (--give-up)"
+                );
+            }
+        }
+        Ok(())
     }
 
     /// The extra arguments a delayed participant is started with.
@@ -145,11 +185,64 @@ pub struct FaultRecord {
     pub detect_ms: Option<f64>,
     /// Wall time from detection to the restarted process's first step (ms).
     pub restart_ms: Option<f64>,
+    /// What came of it: `recovered` (restarted, caught up), `continued` (a stop ended),
+    /// `delayed`, `went on without it` (hold, brake, drop), `finished before it` (the kill or
+    /// stop came after the participant's last step), or `pending` (the run ended first).
+    pub outcome: Outcome,
+}
+
+/// What came of a fault.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    Recovered,
+    Continued,
+    Delayed,
+    WentOnWithoutIt,
+    FinishedBeforeIt,
+    Pending,
+}
+
+impl FaultRecord {
+    /// A fault as it is injected (or, with `injected` false, observed) at `tick`.
+    pub fn new(kind: FaultKind, participant: Role, injected: bool, tick: Option<u64>) -> Self {
+        Self {
+            kind,
+            participant: participant.name(),
+            policy: services::scenario::Policy::Wait,
+            injected,
+            tick_injected: if injected { tick } else { None },
+            tick_detected: None,
+            tick_recovered: None,
+            ticks_lost: 0,
+            detect_ms: None,
+            restart_ms: None,
+            outcome: Outcome::Pending,
+        }
+    }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn refuses_faults_the_run_cannot_have() {
+        let roster = Roster::new(2);
+        for (bad, says) in [
+            ("kill:RF9@1s", "no RF9"),
+            ("kill:RV3@1s", "no RV3"),
+            ("kill:RL@126s", "ticks are 0 to 12599"),
+            ("kill:RL@1e300s", "ticks are 0 to 12599"),
+            ("delay:RL@1s+1s=30000ms", "outlasts"),
+        ] {
+            let f = FaultSpec::parse(bad, 0.01).unwrap();
+            let e = format!("{:#}", f.check(bad, &roster, 12600, 30).unwrap_err());
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+        let ok = FaultSpec::parse("kill:RF2@125.99s", 0.01).unwrap();
+        ok.check("kill:RF2@125.99s", &roster, 12600, 30).unwrap();
+    }
 
     #[test]
     fn parses_every_form() {
@@ -182,6 +275,9 @@ mod tests {
             ("stop:RL@5s", "needs its length"),
             ("kill:RL@abc", "neither seconds"),
             ("kill:recorder@1s", "no participant"),
+            ("stop:RL@1s+1e20s", "at most 3600"),
+            ("stop:RL@1s+infs", "finite"),
+            ("delay:RL@1s+1s=-3ms", "not a delay"),
         ] {
             let e = format!("{:#}", FaultSpec::parse(bad, 0.01).unwrap_err());
             assert!(e.contains(says), "{bad}: {e}");

@@ -5,6 +5,7 @@ use crate::faults::FaultSpec;
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
 use serde::{Deserialize, Serialize};
+use services::runtime::identity::Identity;
 use services::runtime::{Role, RunDir};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -20,17 +21,22 @@ const CLOCK_START: Duration = Duration::from_secs(10);
 pub struct RunInfo {
     pub run: String,
     pub scenario: String,
-    pub pid: u32,
+    /// The orchestrator: pid, start time and program.
+    #[serde(flatten)]
+    pub orchestrator: Identity,
     pub started_unix_s: u64,
     pub participants: Vec<ProcessInfo>,
 }
 
+/// One participant process, as it was started: nobody signals the pid unless it is still this
+/// process ([`Identity::signal`]).
 #[derive(Debug, Serialize, Deserialize)]
 pub struct ProcessInfo {
     pub name: String,
     pub program: String,
     pub robot: Option<String>,
-    pub pid: u32,
+    #[serde(flatten)]
+    pub identity: Identity,
 }
 
 /// Everything needed to start a participant of one run.
@@ -117,7 +123,7 @@ impl Launcher {
         let info = RunInfo {
             run: self.dir.run.clone(),
             scenario: self.scenario.clone(),
-            pid: std::process::id(),
+            orchestrator: Identity::record(std::process::id()),
             started_unix_s: self.started,
             participants: supervisor
                 .children
@@ -126,7 +132,7 @@ impl Launcher {
                     name: p.role.name(),
                     program: p.role.binary().unwrap_or("formation").to_string(),
                     robot: p.role.robot().map(|r| r.name()),
-                    pid: p.pid(),
+                    identity: p.identity.clone(),
                 })
                 .collect(),
         };
@@ -134,6 +140,15 @@ impl Launcher {
         std::fs::write(&tmp, serde_json::to_string_pretty(&info)?)?;
         std::fs::rename(&tmp, self.dir.run_file())?;
         Ok(())
+    }
+}
+
+/// An error if the clock being started has exited (others may die meanwhile: that is the
+/// recovery's business, not the clock's start).
+fn clock_alive(supervisor: &mut Supervisor) -> Result<()> {
+    match supervisor.exit_status(Role::Clock) {
+        Some(status) => Err(anyhow!("the clock exited with {status} while starting")),
+        None => Ok(()),
     }
 }
 
@@ -150,14 +165,14 @@ fn wait_for_ready(stdout: std::process::ChildStdout, supervisor: &mut Supervisor
         match rx.recv_timeout(Duration::from_millis(20)) {
             Ok(line) if line.trim() == "ready" => return Ok(()),
             Ok(line) => {
-                supervisor.check()?;
+                clock_alive(supervisor)?;
                 return Err(anyhow!(
                     "the clock did not start (it said {:?})",
                     line.trim()
                 ));
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {
-                supervisor.check()?;
+                clock_alive(supervisor)?;
                 if start.elapsed() > CLOCK_START {
                     return Err(anyhow!(
                         "the clock did not open its ports within {CLOCK_START:?}"
@@ -165,7 +180,7 @@ fn wait_for_ready(stdout: std::process::ChildStdout, supervisor: &mut Supervisor
                 }
             }
             Err(mpsc::RecvTimeoutError::Disconnected) => {
-                supervisor.check()?;
+                clock_alive(supervisor)?;
                 return Err(anyhow!("the clock closed its output before it was ready"));
             }
         }

@@ -7,6 +7,7 @@ mod distributed;
 mod fault_cmd;
 mod faults;
 mod launcher;
+mod output;
 mod paper;
 mod plot;
 mod progress;
@@ -16,6 +17,7 @@ mod recovery;
 mod report;
 mod results;
 mod run;
+mod run_folder;
 mod supervisor;
 
 use clap::{Parser, Subcommand};
@@ -37,8 +39,9 @@ use std::sync::Arc;
 #[derive(Parser)]
 #[command(name = "formation", version, verbatim_doc_comment)]
 struct Cli {
-    /// Folder for the runs' live files (iceoryx2 resources, pids, status)
-    /// [default: $FORMATION_RUNTIME_DIR or /tmp/formation]
+    /// Folder for the runs' live files (iceoryx2 resources, pids, status): it must be yours,
+    /// writable by nobody else, and at most 30 bytes long [default: $FORMATION_RUNTIME_DIR,
+    /// else $XDG_RUNTIME_DIR/formation, else formation-<uid> in the temporary folder]
     #[arg(long, global = true)]
     runtime_dir: Option<std::path::PathBuf>,
     /// More log lines on stderr (-v: info, -vv: debug).
@@ -72,6 +75,28 @@ enum Command {
     Clean(clean::CleanArgs),
 }
 
+/// Refuses a runtime folder that is not the user's own before a command uses it: commands that
+/// start processes make it if it is missing; those that only look at it accept that it is.
+fn check_runtime_dir(
+    command: &Command,
+    runtime_dir: &std::path::Path,
+) -> Result<(), services::runtime::RuntimeError> {
+    use services::runtime::run_dir::checked_runtime_dir;
+    let create = match command {
+        Command::Run(a) if a.mode == run::Mode::Inproc => return Ok(()),
+        Command::Run(_) => true,
+        Command::Bench(a) if a.from_json.is_some() => return Ok(()),
+        Command::Bench(_) => true,
+        Command::BenchPeer(_) => true,
+        Command::Ps(_) | Command::Fault(_) | Command::Clean(_) => false,
+        Command::Results(_) | Command::Report(_) => return Ok(()),
+    };
+    if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
+        return Ok(());
+    }
+    checked_runtime_dir(runtime_dir, create)
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let level = match cli.verbose {
@@ -84,7 +109,9 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
-    let interruptible = matches!(cli.command, Command::Run(_) | Command::Bench(_));
+    let runs_processes = matches!(cli.command, Command::Run(_) | Command::Bench(_));
+    let interruptible =
+        runs_processes || matches!(cli.command, Command::Results(_) | Command::Report(_));
     let runtime_dir = cli
         .runtime_dir
         .unwrap_or_else(services::runtime::run_dir::runtime_dir);
@@ -97,18 +124,28 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
+    if let Err(e) = check_runtime_dir(&cli.command, &runtime_dir) {
+        eprintln!("formation: error: {e}");
+        return ExitCode::FAILURE;
+    }
     let result = match cli.command {
         Command::Run(args) => run::main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::Results(args) => results::main(args),
+        Command::Results(args) => results::main(args, &stop),
         Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::BenchPeer(args) => bench::peer_main(args, &runtime_dir, Arc::clone(&stop)),
         Command::Ps(args) => ps::main(args, &runtime_dir, &stop),
-        Command::Report(args) => report::main(args),
+        Command::Report(args) => report::main(args, &stop),
         Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };
     if interruptible && stop.load(Ordering::Relaxed) {
-        eprintln!("formation: interrupted; every participant stopped and the run's files removed");
+        if runs_processes {
+            eprintln!(
+                "formation: interrupted; every participant stopped and the run's files removed"
+            );
+        } else {
+            eprintln!("formation: interrupted");
+        }
         return ExitCode::from(130);
     }
     match result {

@@ -5,7 +5,6 @@ use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
 use services::runtime::run_dir::{list_runs, RunDir};
-use std::io::Write;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -49,18 +48,17 @@ pub struct ParticipantRow {
     pub late_ticks: Option<u64>,
 }
 
-/// Whether `pid` is a live process whose program is `program`.
-pub fn alive(pid: u32, program: &str) -> bool {
-    std::fs::read_to_string(format!("/proc/{pid}/comm"))
-        .map(|comm| comm.trim() == program)
-        .unwrap_or(false)
+/// `run.json` of a run folder, if it can be read.
+pub fn run_info(dir: &RunDir) -> Option<RunInfo> {
+    std::fs::read_to_string(dir.run_file())
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
 }
 
-/// What is known of one run folder.
+/// What is known of one run folder. A run is live while its orchestrator holds its lock; a
+/// participant while its pid is still the process started for it.
 pub fn inspect(dir: &RunDir) -> RunRow {
-    let info: Option<RunInfo> = std::fs::read_to_string(dir.run_file())
-        .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
+    let info = run_info(dir);
     let status: Option<serde_json::Value> = std::fs::read_to_string(dir.status_file())
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
@@ -78,8 +76,8 @@ pub fn inspect(dir: &RunDir) -> RunRow {
                     name: p.name.clone(),
                     role: p.program.clone(),
                     robot: p.robot.clone(),
-                    pid: p.pid,
-                    alive: alive(p.pid, &p.program),
+                    pid: p.identity.pid,
+                    alive: p.identity.is_alive(),
                     tick: field(&p.name, "tick").and_then(|v| v.as_u64()),
                     compute_us: field(&p.name, "compute_ns_mean")
                         .and_then(|v| v.as_f64())
@@ -95,8 +93,8 @@ pub fn inspect(dir: &RunDir) -> RunRow {
     RunRow {
         run: dir.run.clone(),
         scenario: info.as_ref().map(|i| i.scenario.clone()),
-        pid: info.as_ref().map(|i| i.pid),
-        alive: info.as_ref().is_some_and(|i| alive(i.pid, "formation")),
+        pid: info.as_ref().map(|i| i.orchestrator.pid),
+        alive: dir.is_live(),
         tick: status.as_ref().and_then(|s| s["tick"].as_u64()),
         ticks: status.as_ref().and_then(|s| s["ticks"].as_u64()),
         participants,
@@ -107,11 +105,10 @@ pub fn main(args: PsArgs, runtime_dir: &Path, stop: &AtomicBool) -> Result<()> {
     if !args.watch {
         return show(&args, runtime_dir);
     }
-    while !stop.load(Ordering::Relaxed) {
+    while !stop.load(Ordering::Relaxed) && !crate::output::reader_gone() {
         // clear the screen and go home, as `watch` does
-        print!("\x1b[2J\x1b[H");
+        crate::say_part!("\x1b[2J\x1b[H");
         show(&args, runtime_dir)?;
-        std::io::stdout().flush()?;
         let until = std::time::Instant::now() + std::time::Duration::from_secs(1);
         while std::time::Instant::now() < until && !stop.load(Ordering::Relaxed) {
             std::thread::sleep(std::time::Duration::from_millis(50));
@@ -127,16 +124,16 @@ fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
         .filter(|r| args.all || r.alive)
         .collect();
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&rows)?);
+        crate::say!("{}", serde_json::to_string_pretty(&rows)?);
         return Ok(());
     }
     if rows.is_empty() {
-        println!("no live runs in {}", runtime_dir.display());
+        crate::say!("no live runs in {}", runtime_dir.display());
         return Ok(());
     }
     let opt = |t: Option<u64>| t.map_or("-".to_string(), |t| t.to_string());
     for r in &rows {
-        println!(
+        crate::say!(
             "run {}  {}  pid {}  {}  tick {}/{}",
             r.run,
             r.scenario.as_deref().unwrap_or("?"),
@@ -145,12 +142,17 @@ fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
             opt(r.tick),
             opt(r.ticks)
         );
-        println!(
+        crate::say!(
             "  {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
-            "name", "role", "robot", "pid", "alive", "tick"
+            "name",
+            "role",
+            "robot",
+            "pid",
+            "alive",
+            "tick"
         );
         for p in &r.participants {
-            println!(
+            crate::say!(
                 "  {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
                 p.name,
                 p.role,

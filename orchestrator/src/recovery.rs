@@ -4,7 +4,7 @@
 //! predecessor had consumed. Every participant is deterministic, so the run's bytes are those
 //! of a run without faults.
 
-use crate::faults::{FaultKind, FaultRecord, FaultSpec};
+use crate::faults::{FaultKind, FaultRecord, FaultSpec, Outcome};
 use crate::launcher::Launcher;
 use crate::supervisor::Supervisor;
 use anyhow::{Context, Result};
@@ -38,7 +38,8 @@ pub struct Memory {
     pub ticks: VecDeque<(u64, TickMessages)>,
     /// Acks by tick (the last few ticks).
     pub acks: BTreeMap<u64, Vec<Ack>>,
-    /// READY acks seen, by ack index.
+    /// READY acks seen, by ack index (with those the recorder replayed itself, see
+    /// [`Replayer::replayed_ready`]).
     pub ready: HashMap<u32, u32>,
     /// The last tick acked, by ack index.
     pub last_ack: HashMap<u32, u64>,
@@ -85,7 +86,7 @@ struct Pending {
     /// The first tick it steps.
     resume_tick: u64,
     detected: Instant,
-    ready_before: u32,
+    ready_before: i64,
     replayed: bool,
     record: usize,
     /// Times `progress` has looked at it.
@@ -101,6 +102,17 @@ struct Replayer {
     commands: HashMap<String, Output<Command>>,
     ticks: HashMap<String, Output<Tick>>,
     acks: HashMap<String, Output<Ack>>,
+    /// READY acks replayed to a restarted clock, by ack index: the recorder reads them back
+    /// too, and they do not mean that participant has started again.
+    replayed_ready: HashMap<u32, i64>,
+}
+
+impl Replayer {
+    /// READYs of participant `ix` that came from the participant itself.
+    fn ready_count(&self, memory: &Memory, ix: u32) -> i64 {
+        i64::from(memory.ready.get(&ix).copied().unwrap_or(0))
+            - self.replayed_ready.get(&ix).copied().unwrap_or(0)
+    }
 }
 
 fn send<T: Message>(
@@ -120,6 +132,11 @@ fn send_to<T: Message>(
     to: &[Role],
     message: T,
 ) -> Result<(), RuntimeError> {
+    tracing::debug!(
+        "replaying {service} tick {} to {:?}",
+        message.header().tick,
+        to
+    );
     if !outputs.contains_key(&service) {
         let o = session.output::<T>(&service, to)?;
         outputs.insert(service.clone(), o);
@@ -181,18 +198,9 @@ impl Recovery {
     ) -> Self {
         let mut records = Vec::new();
         for f in faults.iter().filter(|f| f.kind == FaultKind::Delay) {
-            records.push(FaultRecord {
-                kind: FaultKind::Delay,
-                participant: f.target.name(),
-                policy: Policy::Wait,
-                injected: true,
-                tick_injected: Some(f.tick),
-                tick_detected: None,
-                tick_recovered: None,
-                ticks_lost: 0,
-                detect_ms: None,
-                restart_ms: None,
-            });
+            let mut r = FaultRecord::new(FaultKind::Delay, f.target, true, Some(f.tick));
+            r.outcome = Outcome::Delayed;
+            records.push(r);
         }
         Self {
             roster,
@@ -209,6 +217,16 @@ impl Recovery {
             replayer: Replayer::default(),
             records,
         }
+    }
+
+    /// Whether nothing is under way: no restart waiting to catch up, no stop to end.
+    pub fn idle(&self) -> bool {
+        self.pending.is_empty() && self.conts.is_empty()
+    }
+
+    /// Faults still under way when the run ended keep the outcome `pending`.
+    pub fn finish(&mut self) -> Vec<FaultRecord> {
+        std::mem::take(&mut self.records)
     }
 
     /// Called whenever the recorder looks around while gathering tick `k`.
@@ -230,12 +248,19 @@ impl Recovery {
                 // tick it stopped in (the clock's stalls say for how long)
                 records[*record].tick_detected = Some(k);
                 records[*record].tick_recovered = Some(k);
+                records[*record].outcome = Outcome::Continued;
                 false
             } else {
                 true
             }
         });
-        for (role, status) in supervisor.take_crashed() {
+        let crashed = supervisor.take_crashed();
+        if !crashed.is_empty() {
+            // their nodes' ports leave the services before anyone starts again
+            let cleaned = session.transport.node.try_cleanup_dead_nodes();
+            tracing::debug!("cleaned up dead nodes: {cleaned:?}");
+        }
+        for (role, status) in crashed {
             match Policy::of(&self.scenario.policies, &role.name()) {
                 Policy::Wait => self.restart(k, role, status, supervisor, launcher, memory)?,
                 policy => self.give_up_on(k, role, policy, memory),
@@ -258,23 +283,14 @@ impl Recovery {
                 i
             }
             None => {
-                self.records.push(FaultRecord {
-                    kind: FaultKind::Kill,
-                    participant: role.name(),
-                    policy: Policy::Wait,
-                    injected: false,
-                    tick_injected: None,
-                    tick_detected: None,
-                    tick_recovered: None,
-                    ticks_lost: 0,
-                    detect_ms: None,
-                    restart_ms: None,
-                });
+                self.records
+                    .push(FaultRecord::new(FaultKind::Kill, role, false, None));
                 self.records.len() - 1
             }
         };
         self.records[record].tick_detected = Some(k);
         self.records[record].policy = policy;
+        self.records[record].outcome = Outcome::WentOnWithoutIt;
         let latest = |f: &dyn Fn(&TickMessages) -> Option<Command>| {
             memory.ticks.iter().rev().find_map(|(_, m)| f(m))
         };
@@ -421,31 +437,29 @@ impl Recovery {
                 continue;
             }
             *done = true;
-            let record = FaultRecord {
-                kind: f.kind,
-                participant: f.target.name(),
-                policy: Policy::Wait,
-                injected: true,
-                tick_injected: Some(k),
-                tick_detected: None,
-                tick_recovered: None,
-                ticks_lost: 0,
-                detect_ms: None,
-                restart_ms: None,
-            };
+            let mut record = FaultRecord::new(f.kind, f.target, true, Some(k));
             match f.kind {
                 FaultKind::Kill => {
                     tracing::info!("injecting SIGKILL into {} at tick {k}", f.target.name());
-                    self.kills
-                        .insert(f.target, (Instant::now(), self.records.len()));
-                    supervisor.signal(f.target, Signal::SIGKILL);
+                    if supervisor.signal(f.target, Signal::SIGKILL) {
+                        self.kills
+                            .insert(f.target, (Instant::now(), self.records.len()));
+                    } else {
+                        record.outcome = Outcome::FinishedBeforeIt;
+                    }
                 }
                 FaultKind::Stop => {
                     tracing::info!("injecting SIGSTOP into {} at tick {k}", f.target.name());
-                    supervisor.signal(f.target, Signal::SIGSTOP);
-                    let length = std::time::Duration::from_secs_f64(f.length_s.unwrap_or(0.0));
-                    self.conts
-                        .push((f.target, Instant::now() + length, self.records.len()));
+                    if supervisor.signal(f.target, Signal::SIGSTOP) {
+                        // checked at parse time: finite and at most an hour
+                        let length =
+                            std::time::Duration::try_from_secs_f64(f.length_s.unwrap_or(0.0))
+                                .unwrap_or_default();
+                        self.conts
+                            .push((f.target, Instant::now() + length, self.records.len()));
+                    } else {
+                        record.outcome = Outcome::FinishedBeforeIt;
+                    }
                 }
                 FaultKind::Delay => {}
             }
@@ -470,18 +484,9 @@ impl Recovery {
                 i
             }
             None => {
-                self.records.push(FaultRecord {
-                    kind: FaultKind::Kill,
-                    participant: role.name(),
-                    policy: Policy::Wait,
-                    injected: false,
-                    tick_injected: None,
-                    tick_detected: Some(k),
-                    tick_recovered: None,
-                    ticks_lost: 0,
-                    detect_ms: None,
-                    restart_ms: None,
-                });
+                let mut r = FaultRecord::new(FaultKind::Kill, role, false, None);
+                r.tick_detected = Some(k);
+                self.records.push(r);
                 self.records.len() - 1
             }
         };
@@ -509,9 +514,7 @@ impl Recovery {
             None => None,
         };
         let index = self.roster.ack_index(role);
-        let ready_before = index
-            .and_then(|i| memory.ready.get(&i).copied())
-            .unwrap_or(0);
+        let ready_before = index.map_or(0, |i| self.replayer.ready_count(memory, i));
         launcher.spawn(supervisor, role, resume_file.as_deref())?;
         self.pending.push(Pending {
             role,
@@ -529,6 +532,7 @@ impl Recovery {
     /// back.
     fn progress(&mut self, session: &Session, memory: &Memory) -> Result<()> {
         let roster = self.roster;
+        let ticks = self.scenario.ticks();
         let mut i = 0;
         while i < self.pending.len() {
             let p = &mut self.pending[i];
@@ -536,12 +540,18 @@ impl Recovery {
             // the clock has no READY: it was ready when `spawn` returned, but the acks sent
             // while it was down reach the recorder's memory only at the next look
             let ready = match index {
-                Some(ix) => memory.ready.get(&ix).copied().unwrap_or(0) > p.ready_before,
+                Some(ix) => self.replayer.ready_count(memory, ix) > p.ready_before,
                 None => p.looks > 0,
             };
             p.looks += 1;
             if ready && !p.replayed {
                 p.replayed = true;
+                tracing::debug!(
+                    "{} is ready: replaying its inputs from tick {} (memory holds ticks {:?})",
+                    p.role.name(),
+                    p.resume_tick,
+                    memory.ticks.iter().map(|(t, _)| *t).collect::<Vec<_>>()
+                );
                 replay(&mut self.replayer, session, memory, p.role, p.resume_tick)?;
                 // it may have died after its snapshot of the tick before and before that tick's
                 // ack: ack it on its behalf (the clock ignores an ack for a tick it is past)
@@ -549,19 +559,22 @@ impl Recovery {
                     ack_for(&mut self.replayer, session, ix, before)?;
                 }
             }
+            // a process restarted after its last tick has nothing to step: it is back once ready
             let back = match index {
                 Some(ix) => {
                     p.replayed
-                        && memory
-                            .last_ack
-                            .get(&ix)
-                            .is_some_and(|t| *t >= p.resume_tick)
+                        && (p.resume_tick >= ticks
+                            || memory
+                                .last_ack
+                                .get(&ix)
+                                .is_some_and(|t| *t >= p.resume_tick))
                 }
                 None => p.replayed,
             };
             if back {
                 let r = &mut self.records[p.record];
-                r.tick_recovered = Some(p.resume_tick);
+                r.tick_recovered = Some(p.resume_tick.min(ticks));
+                r.outcome = Outcome::Recovered;
                 r.restart_ms = Some(p.detected.elapsed().as_secs_f64() * 1e3);
                 tracing::info!("{} is back at tick {}", p.role.name(), p.resume_tick);
                 self.pending.remove(i);
@@ -588,6 +601,21 @@ fn replay(
         let at = memory.at(t);
         match role {
             Role::Clock => {
+                // a clock restarted before its first snapshot waits for READY again: from
+                // everyone that said it (the others say it themselves when they are ready)
+                if t == r {
+                    for ix in memory.ready.keys() {
+                        *out.replayed_ready.entry(*ix).or_insert(0) += 1;
+                        let ready = Ack {
+                            header: Header::new(session.dir.run_id, ipc_types::READY),
+                            participant: *ix,
+                            rejected: 0,
+                            compute_ns: 0,
+                            wait_ns: 0,
+                        };
+                        send(&mut out.acks, session, names::ack(run), role, ready)?;
+                    }
+                }
                 for a in memory.acks.get(&t).into_iter().flatten() {
                     send(&mut out.acks, session, names::ack(run), role, *a)?;
                 }

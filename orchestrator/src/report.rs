@@ -3,6 +3,7 @@
 //! looked up on the system.
 
 use crate::paper;
+use crate::run_folder::{read_text, write_file, write_with};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use plotters::prelude::*;
@@ -13,6 +14,7 @@ use services::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 
 const WIDTH: u32 = 1200;
 const PANEL_HEIGHT: u32 = 260;
@@ -39,9 +41,8 @@ struct Track {
     e_wl: Vec<f64>,
 }
 
-fn read_tracks(path: &Path) -> Result<BTreeMap<String, Track>> {
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+fn read_tracks(path: &Path, stop: &AtomicBool) -> Result<BTreeMap<String, Track>> {
+    let text = read_text(path)?;
     let mut lines = text.lines();
     let header: Vec<&str> = lines
         .next()
@@ -70,16 +71,28 @@ fn read_tracks(path: &Path) -> Result<BTreeMap<String, Track>> {
     );
     let mut tracks: BTreeMap<String, Track> = BTreeMap::new();
     for (n, line) in lines.enumerate() {
+        if n % 4096 == 0 && stop.load(Ordering::Relaxed) {
+            bail!("interrupted");
+        }
         let f: Vec<&str> = line.split(',').collect();
         let num = |i: usize| -> Result<f64> {
-            f.get(i).and_then(|v| v.parse().ok()).with_context(|| {
+            let v: f64 = f.get(i).and_then(|v| v.parse().ok()).with_context(|| {
                 format!(
                     "{}:{}: bad number in column {}",
                     path.display(),
                     n + 2,
                     header[i]
                 )
-            })
+            })?;
+            if !v.is_finite() {
+                bail!(
+                    "{}:{}: column {} is {v}: the run diverged, there is nothing to draw",
+                    path.display(),
+                    n + 2,
+                    header[i]
+                );
+            }
+            Ok(v)
         };
         let robot = f
             .get(cr)
@@ -309,20 +322,15 @@ fn formation_series(s: &Scenario, tracks: &BTreeMap<String, Track>) -> BTreeMap<
 }
 
 /// Writes every figure and report.md; returns the files written.
-pub fn write(run_dir: &Path, out: &Path) -> Result<Vec<PathBuf>> {
+pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBuf>> {
     crate::plot::register_font();
     let scenario_file = run_dir.join("scenario.toml");
-    let text = std::fs::read_to_string(&scenario_file).with_context(|| {
-        format!(
-            "reading {} (written by `formation run`)",
-            scenario_file.display()
-        )
-    })?;
+    let text = read_text(&scenario_file)
+        .with_context(|| format!("{} is written by `formation run`", scenario_file.display()))?;
     let s = Scenario::parse(&text, &scenario_file.display().to_string(), "run")?;
-    let summary: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(run_dir.join("summary.json")).context("reading summary.json")?,
-    )?;
-    let tracks = read_tracks(&run_dir.join("trajectory.csv"))?;
+    let summary: serde_json::Value =
+        serde_json::from_str(&read_text(&run_dir.join("summary.json"))?)?;
+    let tracks = read_tracks(&run_dir.join("trajectory.csv"), stop)?;
     if !tracks.contains_key("RL") {
         bail!("{}: trajectory.csv has no RL rows", run_dir.display());
     }
@@ -336,57 +344,67 @@ pub fn write(run_dir: &Path, out: &Path) -> Result<Vec<PathBuf>> {
         out.join("formation.png"),
     ];
     let err = |e: Box<dyn std::error::Error>| anyhow::anyhow!("drawing: {e}");
-    paths(&files[0], &s, &tracks).map_err(err)?;
-    panels(
-        &files[1],
-        &format!("{}: kinematic error (reference point − P)", s.name),
-        "m",
-        &physical,
-        &|r| {
-            tracks.get(r).map(|t| {
-                (
-                    t.t.as_slice(),
-                    [("e_x", t.e_x.as_slice()), ("e_y", t.e_y.as_slice())],
-                )
-            })
-        },
-    )
-    .map_err(err)?;
-    panels(
-        &files[2],
-        &format!("{}: wheel-speed error (η_r − η)", s.name),
-        "rad/s",
-        &physical,
-        &|r| {
-            tracks.get(r).map(|t| {
-                (
-                    t.t.as_slice(),
-                    [("e_ωR", t.e_wr.as_slice()), ("e_ωL", t.e_wl.as_slice())],
-                )
-            })
-        },
-    )
-    .map_err(err)?;
+    // each figure is drawn beside its file and renamed over it, between checks of Ctrl-C
+    let draw = |file: &Path, f: &dyn Fn(&Path) -> DrawResult| -> Result<()> {
+        if stop.load(Ordering::Relaxed) {
+            bail!("interrupted");
+        }
+        write_with(file, |tmp| f(tmp).map_err(err))
+    };
+    draw(&files[0], &|p| paths(p, &s, &tracks))?;
+    draw(&files[1], &|p| {
+        panels(
+            p,
+            &format!("{}: kinematic error (reference point − P)", s.name),
+            "m",
+            &physical,
+            &|r| {
+                tracks.get(r).map(|t| {
+                    (
+                        t.t.as_slice(),
+                        [("e_x", t.e_x.as_slice()), ("e_y", t.e_y.as_slice())],
+                    )
+                })
+            },
+        )
+    })?;
+    draw(&files[2], &|p| {
+        panels(
+            p,
+            &format!("{}: wheel-speed error (η_r − η)", s.name),
+            "rad/s",
+            &physical,
+            &|r| {
+                tracks.get(r).map(|t| {
+                    (
+                        t.t.as_slice(),
+                        [("e_ωR", t.e_wr.as_slice()), ("e_ωL", t.e_wl.as_slice())],
+                    )
+                })
+            },
+        )
+    })?;
     let formation = formation_series(&s, &tracks);
     let followers: Vec<String> = formation.keys().cloned().collect();
-    panels(
-        &files[3],
-        &format!("{}: formation slot error behind RL (eqs 5–6)", s.name),
-        "m / rad",
-        &followers,
-        &|r| {
-            formation.get(r).map(|(t, dl, dphi)| {
-                (
-                    t.as_slice(),
-                    [
-                        ("l − l^r (m)", dl.as_slice()),
-                        ("φ − φ^r (rad)", dphi.as_slice()),
-                    ],
-                )
-            })
-        },
-    )
-    .map_err(err)?;
+    draw(&files[3], &|p| {
+        panels(
+            p,
+            &format!("{}: formation slot error behind RL (eqs 5–6)", s.name),
+            "m / rad",
+            &followers,
+            &|r| {
+                formation.get(r).map(|(t, dl, dphi)| {
+                    (
+                        t.as_slice(),
+                        [
+                            ("l − l^r (m)", dl.as_slice()),
+                            ("φ − φ^r (rad)", dphi.as_slice()),
+                        ],
+                    )
+                })
+            },
+        )
+    })?;
 
     let mut md = String::new();
     let _ = writeln!(md, "# Report: {}\n\n{}\n", s.name, s.description);
@@ -428,16 +446,16 @@ pub fn write(run_dir: &Path, out: &Path) -> Result<Vec<PathBuf>> {
     }
     md.push_str("\n![paths](paths.png)\n\n![kinematic errors](kinematic_errors.png)\n\n![wheel errors](wheel_errors.png)\n\n![formation](formation.png)\n");
     let report = out.join("report.md");
-    std::fs::write(&report, md)?;
+    write_file(&report, md.as_bytes())?;
     let mut written = files.to_vec();
     written.push(report);
     Ok(written)
 }
 
-pub fn main(args: ReportArgs) -> Result<()> {
+pub fn main(args: ReportArgs, stop: &AtomicBool) -> Result<()> {
     let out = args.out.clone().unwrap_or_else(|| args.run_dir.clone());
-    for f in write(&args.run_dir, &out)? {
-        println!("wrote {}", f.display());
+    for f in write(&args.run_dir, &out, stop)? {
+        crate::say!("wrote {}", f.display());
     }
     Ok(())
 }

@@ -85,7 +85,7 @@ fn tracking_table(out: &mut String, name: &str, s: &Scenario, m: &Metrics) {
     }
 }
 
-pub fn main(args: ResultsArgs) -> Result<()> {
+pub fn main(args: ResultsArgs, stop: &std::sync::atomic::AtomicBool) -> Result<()> {
     let names = [
         "eight",
         "circle",
@@ -108,7 +108,7 @@ pub fn main(args: ResultsArgs) -> Result<()> {
     for name in names {
         let (s, _) = load(name, None)?;
         eprintln!("running {name} …");
-        let (m, _) = run_inproc(&s, None)?;
+        let (m, _) = run_inproc(&s, None, stop)?;
         tracking_table(&mut out, name, &s, &m);
         runs.push((name, s, m));
     }
@@ -126,7 +126,7 @@ pub fn main(args: ResultsArgs) -> Result<()> {
         .2;
     let mut clean = dist.clone();
     clean.disturbance = None;
-    let (undisturbed, _) = run_inproc(&clean, None)?;
+    let (undisturbed, _) = run_inproc(&clean, None, stop)?;
     out.push_str(
         "\n## Disturbance observer\n\n\
          `disturbance` against the same scenario with the disturbance removed. The paper's \
@@ -158,7 +158,7 @@ pub fn main(args: ResultsArgs) -> Result<()> {
     for f in &mut start_error.followers {
         f.initial_error.x = 0.25;
     }
-    let (se, _) = run_inproc(&start_error, None)?;
+    let (se, _) = run_inproc(&start_error, None, stop)?;
     let _ = writeln!(
         out,
         "\nThe disturbance scenarios start each follower on its virtual robot (the virtual robots \
@@ -189,7 +189,7 @@ pub fn main(args: ResultsArgs) -> Result<()> {
             .context("scenario missing")?;
         let mut literal = s.clone();
         literal.ctc_derivative = DerivativeForm::BackwardDifference;
-        let (lm, _) = run_inproc(&literal, None)?;
+        let (lm, _) = run_inproc(&literal, None, stop)?;
         for (i, robot) in ["RL", "RF1", "RF2"].iter().enumerate() {
             let (kp, kd) = if i == 0 {
                 (s.leader.kp, s.leader.kd)
@@ -216,8 +216,8 @@ pub fn main(args: ResultsArgs) -> Result<()> {
     if let Some(dir) = args.out.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    std::fs::write(&args.out, out).with_context(|| format!("writing {}", args.out.display()))?;
-    println!("wrote {}", args.out.display());
+    crate::run_folder::write_file(&args.out, out.as_bytes())?;
+    crate::say!("wrote {}", args.out.display());
     Ok(())
 }
 

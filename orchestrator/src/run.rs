@@ -1,6 +1,7 @@
 //! `formation run`: one scenario, one run folder.
 
 use crate::progress::Progress;
+use crate::run_folder::{write_file, Staging};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
@@ -36,18 +37,20 @@ pub struct RunArgs {
     /// than real time. Without it ticks run as fast as the chain allows. Distributed only.
     #[arg(long, num_args = 0..=1, default_missing_value = "1", value_name = "SPEEDUP")]
     pub realtime: Option<f64>,
-    /// Seconds a participant waits for a silent peer before the run fails.
-    #[arg(long, default_value_t = 30)]
+    /// Seconds a participant waits for a silent peer before the run fails (1 to 3600).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
     pub give_up: u64,
     /// How every participant waits for its inputs: block on events, spin (poll and yield, no
     /// syscalls on the data path), or hybrid (poll briefly, then block; block at once between
     /// the ticks of a paced run). Distributed only; results are identical whichever is chosen.
     #[arg(long, value_enum, default_value_t = WaitStrategy::Hybrid)]
     pub wait: WaitStrategy,
-    /// With `--wait hybrid`: microseconds to poll before blocking.
-    #[arg(long, default_value_t = 200)]
+    /// With `--wait hybrid`: microseconds to poll before blocking (at most 1 s).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub spin_budget_us: u64,
-    /// Run folder for summary.json and trajectory.csv [default: runs/<scenario>]
+    /// Run folder for summary.json and trajectory.csv [default: runs/<scenario>]. The run
+    /// writes beside it and moves its folder into place when complete, replacing an earlier
+    /// run there; a folder that is not a run folder is refused.
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// Number of followers (overrides the scenario; extra ones extend the chevron).
@@ -64,7 +67,8 @@ pub struct RunArgs {
     /// braked to zero) or RF1=drop (no torque, it coasts); overrides the scenario's [policies].
     #[arg(long = "policy", value_name = "PARTICIPANT=POLICY")]
     pub policies: Vec<String>,
-    /// Also record every message of the run to this MCAP file (Foxglove, Python `mcap`).
+    /// Also record every message of the run to this MCAP file (Foxglove, Python `mcap`); an
+    /// existing file is replaced only if it is an MCAP recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
     /// Print nothing but errors.
@@ -80,7 +84,6 @@ pub struct Summary {
     pub scenario_hash: String,
     pub mode: Mode,
     pub dt: f64,
-    pub ticks: u64,
     pub duration: f64,
     pub followers: usize,
     pub wall_time_s: f64,
@@ -117,8 +120,8 @@ pub fn recording(
 }
 
 /// Runs `s` in this process; with `out`, writes trajectory.csv there.
-pub fn run_inproc(s: &Scenario, out: Option<&Path>) -> Result<(Metrics, f64)> {
-    run_inproc_recorded(s, out, None, true)
+pub fn run_inproc(s: &Scenario, out: Option<&Path>, stop: &AtomicBool) -> Result<(Metrics, f64)> {
+    run_inproc_recorded(s, out, None, true, stop)
 }
 
 /// [`run_inproc`], also handing every frame to `sink`.
@@ -127,11 +130,13 @@ pub fn run_inproc_recorded(
     out: Option<&Path>,
     sink: Option<Box<dyn services::record::FrameSink>>,
     quiet: bool,
+    stop: &AtomicBool,
 ) -> Result<(Metrics, f64)> {
     let csv = match out {
         Some(dir) => {
             let path = dir.join("trajectory.csv");
-            let f = File::create(&path).with_context(|| format!("creating {}", path.display()))?;
+            let f =
+                File::create_new(&path).with_context(|| format!("creating {}", path.display()))?;
             Some(Box::new(BufWriter::with_capacity(1 << 20, f)) as Box<dyn std::io::Write>)
         }
         None => None,
@@ -139,33 +144,35 @@ pub fn run_inproc_recorded(
     let start = Instant::now();
     let mut recorder = Recorder::new(s, csv)?.with_sink(sink);
     let mut progress = Progress::new(&s.name, s.ticks(), quiet);
-    services::inproc::run(s, 0, &mut recorder, 100, &mut |k, _| progress.set(k))?;
+    services::inproc::run(s, 0, &mut recorder, stop, 100, &mut |k, _| progress.set(k))?;
     progress.finish();
     let metrics = recorder.finish()?;
     Ok((metrics, start.elapsed().as_secs_f64()))
 }
 
-pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
-    let (mut s, path) = load(&args.scenario, args.followers)?;
-    for p in &args.policies {
+/// Applies the `--policy` flags to `s`, refusing one for a participant it does not have.
+fn apply_policies(s: &mut Scenario, policies: &[String]) -> Result<()> {
+    for p in policies {
         let (who, what) = p
             .split_once('=')
             .with_context(|| format!("--policy {p}: write PARTICIPANT=POLICY, e.g. RF1=brake"))?;
         let policy = services::scenario::Policy::parse(what).with_context(|| {
             format!("--policy {p}: '{what}' is none of wait, hold, brake, drop")
         })?;
-        let role = services::runtime::Role::parse(who)
-            .filter(|r| !matches!(r, services::runtime::Role::Recorder))
-            .with_context(|| format!("--policy {p}: '{who}' is no participant"))?;
-        if matches!(
-            role,
-            services::runtime::Role::Clock | services::runtime::Role::World
-        ) && policy != services::scenario::Policy::Wait
-        {
-            bail!("--policy {p}: the run cannot go on without the {who}; only wait applies");
-        }
         s.policies.insert(who.to_string(), policy);
+        if let Some(problem) = s.policy_problems().into_iter().next() {
+            bail!("--policy {p}: {problem}");
+        }
     }
+    Ok(())
+}
+
+/// The first bytes of an MCAP file.
+const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
+
+pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+    let (mut s, path) = load(&args.scenario, args.followers)?;
+    apply_policies(&mut s, &args.policies)?;
     if let Some(speedup) = args.realtime {
         if !(speedup.is_finite() && speedup > 0.0) {
             bail!("--realtime {speedup}: the speed-up must be a positive number");
@@ -174,10 +181,15 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             bail!("--realtime paces the distributed clock; it does not apply to --mode inproc");
         }
     }
+    let roster = services::runtime::Roster::new(s.followers.len());
     let faults = args
         .faults
         .iter()
-        .map(|f| crate::faults::FaultSpec::parse(f, s.dt))
+        .map(|f| {
+            let spec = crate::faults::FaultSpec::parse(f, s.dt)?;
+            spec.check(f, &roster, s.ticks(), args.give_up)?;
+            Ok(spec)
+        })
         .collect::<Result<Vec<_>>>()?;
     if !faults.is_empty() && args.mode == Mode::Inproc {
         bail!("--fault needs processes to kill; it does not apply to --mode inproc");
@@ -186,17 +198,22 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut staging = Staging::begin(&out)?;
+    let record = match &args.record {
+        Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),
+        None => None,
+    };
+    let dir = staging.path().to_path_buf();
     // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
-    std::fs::write(out.join("scenario.toml"), toml::to_string(&s)?)
-        .with_context(|| format!("writing {}", out.join("scenario.toml").display()))?;
+    write_file(&dir.join("scenario.toml"), toml::to_string(&s)?.as_bytes())?;
     let (metrics, wall, runtime) = match args.mode {
         Mode::Inproc => {
             let (m, wall) = run_inproc_recorded(
                 &s,
-                Some(&out),
-                recording(args.record.as_deref(), &s)?,
+                Some(&dir),
+                recording(record.as_deref(), &s)?,
                 args.quiet,
+                &stop,
             )?;
             (m, wall, None)
         }
@@ -208,13 +225,13 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 wait: args.wait,
                 spin_budget_us: args.spin_budget_us,
                 trajectory: true,
-                record: args.record.clone(),
+                record: record.clone(),
                 quiet: args.quiet,
                 faults,
                 transport: Default::default(),
             };
             let start = Instant::now();
-            let (m, outcome) = crate::distributed::run(&s, &out, &options, stop)?;
+            let (m, outcome) = crate::distributed::run(&s, &dir, &options, stop)?;
             (m, start.elapsed().as_secs_f64(), Some(outcome))
         }
     };
@@ -224,34 +241,36 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         scenario_hash: s.hash(),
         mode: args.mode,
         dt: s.dt,
-        ticks: metrics.ticks,
         duration: s.duration,
         followers: s.followers.len(),
         wall_time_s: wall,
         metrics,
         runtime,
     };
-    let summary_path = out.join("summary.json");
-    std::fs::write(
-        &summary_path,
-        serde_json::to_string_pretty(&summary)? + "\n",
-    )
-    .with_context(|| format!("writing {}", summary_path.display()))?;
+    write_file(
+        &dir.join("summary.json"),
+        (serde_json::to_string_pretty(&summary)? + "\n").as_bytes(),
+    )?;
+    staging.commit()?;
     if !args.quiet {
         print_table(&summary);
-        println!("wrote {}", out.display());
+        crate::say!("wrote {}", out.display());
     }
     Ok(())
 }
 
 fn print_table(s: &Summary) {
-    println!(
+    crate::say!(
         "{} ({:?}, {} ticks of {} s, {:.3} s wall)",
-        s.scenario, s.mode, s.ticks, s.dt, s.wall_time_s
+        s.scenario,
+        s.mode,
+        s.metrics.ticks,
+        s.dt,
+        s.wall_time_s
     );
     if let Some(r) = &s.runtime {
         let c = &r.clock;
-        println!(
+        crate::say!(
             "run {}: tick latency p50 {:.1} µs, p99 {:.1} µs, max {:.1} µs{}",
             r.run,
             c.tick_latency.p50_ns as f64 / 1e3,
@@ -266,12 +285,18 @@ fn print_table(s: &Summary) {
             ))
         );
     }
-    println!(
+    crate::say!(
         "{:<6} {:>11} {:>11} {:>11} {:>11} {:>9} {:>9}",
-        "robot", "mse_ex", "mse_ey", "mse_ewr", "mse_ewl", "max|ω|", "clear"
+        "robot",
+        "mse_ex",
+        "mse_ey",
+        "mse_ewr",
+        "mse_ewl",
+        "max|ω|",
+        "clear"
     );
     for (name, r) in &s.metrics.robots {
-        println!(
+        crate::say!(
             "{:<6} {:>11.4e} {:>11.4e} {:>11.4e} {:>11.4e} {:>9.3} {:>9}",
             name,
             r.mse_ex,

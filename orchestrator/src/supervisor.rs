@@ -5,6 +5,7 @@
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
+use services::runtime::identity::Identity;
 use services::runtime::Role;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -31,6 +32,8 @@ pub struct Participant {
     pub role: Role,
     pub child: Child,
     pub exited: Option<ExitStatus>,
+    /// Its pid, start time and program, read when it was started.
+    pub identity: Identity,
 }
 
 impl Participant {
@@ -88,10 +91,13 @@ impl Supervisor {
         let child = cmd
             .spawn()
             .with_context(|| format!("starting {} ({})", role.name(), program.display()))?;
+        let pid = child.id();
         self.children.push(Participant {
             role,
             child,
             exited: None,
+            // spawn returns once the program is exec'd, so /proc shows the participant's
+            identity: Identity::record(pid),
         });
         let last = self.children.len() - 1;
         Ok(&mut self.children[last])
@@ -101,12 +107,10 @@ impl Supervisor {
     pub fn check(&mut self) -> Result<()> {
         for p in &mut self.children {
             if p.exited.is_none() {
-                if let Some(status) = p.child.try_wait()? {
-                    p.exited = Some(status);
-                    if !status.success() {
-                        bail!("{} (pid {}) exited with {status}", p.role.name(), p.pid());
-                    }
-                }
+                p.exited = p.child.try_wait()?;
+            }
+            if let Some(status) = p.exited.filter(|s| !s.success()) {
+                bail!("{} (pid {}) exited with {status}", p.role.name(), p.pid());
             }
         }
         Ok(())
@@ -122,16 +126,45 @@ impl Supervisor {
             if p.exited.is_none() {
                 if let Ok(Some(status)) = p.child.try_wait() {
                     p.exited = Some(status);
-                    if !status.success() {
-                        crashed.push((p.role, status));
-                        self.children.remove(i);
-                        continue;
-                    }
                 }
             }
-            i += 1;
+            // whoever reaped it, a failed child still listed has not been reported yet
+            match p.exited {
+                Some(status) if !status.success() => {
+                    crashed.push((p.role, status));
+                    self.children.remove(i);
+                }
+                _ => i += 1,
+            }
         }
         crashed
+    }
+
+    /// Once the clock has finished the run (every ack of the last tick is in), ends the
+    /// participants waiting after their last tick (SIGTERM; they exit with success). Says
+    /// whether the clock has finished.
+    pub fn end_run(&mut self) -> bool {
+        if !self.exit_status(Role::Clock).is_some_and(|s| s.success()) {
+            return false;
+        }
+        for p in &mut self.children {
+            if p.exited.is_none() {
+                p.exited = p.child.try_wait().ok().flatten();
+            }
+            if p.exited.is_none() {
+                let _ = nix::sys::signal::kill(Pid::from_raw(p.pid() as i32), Signal::SIGTERM);
+            }
+        }
+        true
+    }
+
+    /// How the latest process of `role` exited, if it has.
+    pub fn exit_status(&mut self, role: Role) -> Option<ExitStatus> {
+        let p = self.children.iter_mut().rev().find(|p| p.role == role)?;
+        if p.exited.is_none() {
+            p.exited = p.child.try_wait().ok().flatten();
+        }
+        p.exited
     }
 
     /// The first child known to have exited with an error or by a signal.
@@ -141,12 +174,21 @@ impl Supervisor {
             .find_map(|p| p.exited.filter(|s| !s.success()).map(|s| (p.role, s)))
     }
 
-    /// Sends `signal` to the running process of `role`.
-    pub fn signal(&self, role: Role, signal: Signal) -> bool {
+    /// Sends `signal` to the running process of `role`; false if it has exited (a child is
+    /// ours until we reap it, so its pid cannot belong to anyone else).
+    pub fn signal(&mut self, role: Role, signal: Signal) -> bool {
         self.children
-            .iter()
-            .filter(|p| p.role == role && p.exited.is_none())
-            .any(|p| nix::sys::signal::kill(Pid::from_raw(p.pid() as i32), signal).is_ok())
+            .iter_mut()
+            .filter(|p| p.role == role)
+            .any(|p| {
+                if p.exited.is_none() {
+                    if let Ok(Some(status)) = p.child.try_wait() {
+                        p.exited = Some(status);
+                    }
+                }
+                p.exited.is_none()
+                    && nix::sys::signal::kill(Pid::from_raw(p.pid() as i32), signal).is_ok()
+            })
     }
 
     fn all_exited(&mut self) -> bool {

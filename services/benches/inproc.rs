@@ -16,8 +16,15 @@ fn eight(c: &mut Criterion) {
     group.bench_function("eight (robot-steps)", |b| {
         b.iter(|| {
             let mut rec = Recorder::new(&s, None).unwrap_or_else(|e| panic!("{e}"));
-            services::inproc::run(&s, 0, &mut rec, 0, &mut |_, _| {})
-                .unwrap_or_else(|e| panic!("{e}"));
+            services::inproc::run(
+                &s,
+                0,
+                &mut rec,
+                &std::sync::atomic::AtomicBool::new(false),
+                0,
+                &mut |_, _| {},
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
             rec.finish().unwrap_or_else(|e| panic!("{e}"))
         })
     });

@@ -3,23 +3,29 @@
 
 use crate::participants::world::WorldOutput;
 use crate::participants::{build, Team};
-use crate::record::{Frame, Recorder};
+use crate::record::{Frame, RecordError, Recorder};
 use crate::scenario::Scenario;
 use ipc_types::{Command, VirtualState};
+use std::sync::atomic::{AtomicBool, Ordering};
 
-/// Runs `s` to the end, feeding every tick to `recorder`; `progress(k, ticks)` is called every
-/// `progress_every` ticks.
+/// Runs `s` to the end, feeding every tick to `recorder`, unless `stop` is set (then it ends
+/// with [`RecordError::Interrupted`]); `progress(k, ticks)` is called every `progress_every`
+/// ticks.
 pub fn run(
     s: &Scenario,
     run_id: u64,
     recorder: &mut Recorder<'_>,
+    stop: &AtomicBool,
     progress_every: u64,
     progress: &mut dyn FnMut(u64, u64),
-) -> std::io::Result<()> {
+) -> Result<(), RecordError> {
     let mut team = build(s, run_id);
     let mut lane = Lane::new(&team);
     let ticks = team.clock.ticks();
     while let Some(tick) = team.clock.step() {
+        if stop.load(Ordering::Relaxed) {
+            return Err(RecordError::Interrupted);
+        }
         let k = tick.header.tick;
         lane.step(&mut team, k);
         recorder.record(&Frame {

@@ -15,6 +15,7 @@
 pub mod avoid;
 pub mod control;
 pub mod inproc;
+pub mod limits;
 pub mod model;
 pub mod participants;
 pub mod record;

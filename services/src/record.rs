@@ -34,6 +34,98 @@ pub struct Frame<'a> {
     pub acks: &'a [Ack],
 }
 
+/// Why a run could not be recorded.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    #[error("{0}")]
+    Io(#[from] std::io::Error),
+    /// A value of the run is not a finite number: the simulation has diverged.
+    #[error(
+        "{robot} diverged at tick {tick} (t = {t} s): its {quantity} is {value}; the run is \
+         stopped (are the gains or the time step unstable?)"
+    )]
+    Diverged {
+        robot: String,
+        tick: u64,
+        t: f64,
+        quantity: &'static str,
+        value: f64,
+    },
+    #[error("interrupted")]
+    Interrupted,
+}
+
+/// The first value of a robot's message that is not finite, with its name.
+fn first_non_finite(values: &[(&'static str, f64)]) -> Option<(&'static str, f64)> {
+    values.iter().copied().find(|(_, v)| !v.is_finite())
+}
+
+fn diag_values(d: &Diagnostics) -> [(&'static str, f64); 10] {
+    [
+        ("reference x", d.ref_x),
+        ("reference y", d.ref_y),
+        ("kinematic error e_x", d.e_x),
+        ("kinematic error e_y", d.e_y),
+        ("wheel reference η_r,R", d.eta_ref_r),
+        ("wheel reference η_r,L", d.eta_ref_l),
+        ("avoidance offset x_H", d.offset_x),
+        ("avoidance offset y_H", d.offset_y),
+        ("observer estimate τ_es,R", d.tau_es_r),
+        ("observer estimate τ_es,L", d.tau_es_l),
+    ]
+}
+
+fn state_values(
+    x: f64,
+    y: f64,
+    theta: f64,
+    omega_r: f64,
+    omega_l: f64,
+) -> [(&'static str, f64); 5] {
+    [
+        ("x", x),
+        ("y", y),
+        ("heading θ", theta),
+        ("wheel speed ω_R", omega_r),
+        ("wheel speed ω_L", omega_l),
+    ]
+}
+
+/// Refuses a frame holding a value that is not finite, naming the robot and the quantity.
+fn check_finite(frame: &Frame<'_>, t: f64) -> Result<(), RecordError> {
+    let diverged = |robot: String, (quantity, value): (&'static str, f64)| RecordError::Diverged {
+        robot,
+        tick: frame.tick,
+        t,
+        quantity,
+        value,
+    };
+    for s in frame.states {
+        if let Some(bad) = first_non_finite(&state_values(s.x, s.y, s.theta, s.omega_r, s.omega_l))
+        {
+            return Err(diverged(s.robot.name(), bad));
+        }
+    }
+    for v in frame.virtuals {
+        let torques = [("torque τ_R", v.tau_r), ("torque τ_L", v.tau_l)];
+        if let Some(bad) = first_non_finite(&state_values(v.x, v.y, v.theta, v.omega_r, v.omega_l))
+            .or_else(|| first_non_finite(&torques))
+            .or_else(|| first_non_finite(&diag_values(&v.diag)))
+        {
+            return Err(diverged(v.robot.name(), bad));
+        }
+    }
+    for c in frame.commands {
+        let torques = [("torque τ_R", c.tau_r), ("torque τ_L", c.tau_l)];
+        if let Some(bad) =
+            first_non_finite(&torques).or_else(|| first_non_finite(&diag_values(&c.diag)))
+        {
+            return Err(diverged(c.robot.name(), bad));
+        }
+    }
+    Ok(())
+}
+
 /// Something else that wants every frame: a recording.
 pub trait FrameSink {
     fn frame(&mut self, frame: &Frame<'_>) -> std::io::Result<()>;
@@ -180,13 +272,15 @@ impl<'w> Recorder<'w> {
         crate::avoid::clearance(Vector2::new(x, y), &self.obstacles)
     }
 
-    /// Adds one tick. Rows go RL, RV1 … RVn, RF1 … RFn.
-    pub fn record(&mut self, frame: &Frame<'_>) -> std::io::Result<()> {
+    /// Adds one tick. Rows go RL, RV1 … RVn, RF1 … RFn. A frame with a value that is not
+    /// finite is refused ([`RecordError::Diverged`]): nothing of it is written.
+    pub fn record(&mut self, frame: &Frame<'_>) -> Result<(), RecordError> {
+        let t = frame.tick as f64 * self.dt;
+        check_finite(frame, t)?;
         if let Some(sink) = self.sink.as_mut() {
             sink.frame(frame)?;
         }
         self.ticks += 1;
-        let t = frame.tick as f64 * self.dt;
         for (i, (s, c)) in frame.states.iter().zip(frame.commands).enumerate() {
             let clear = self.clearance(s.x, s.y);
             self.physical[i].add(&c.diag, s.omega_r, s.omega_l, clear);

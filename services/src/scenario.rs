@@ -6,6 +6,7 @@
 
 use crate::avoid::{PlannerKind, Side};
 use crate::control::sbc::SbcGains;
+use crate::limits::{MAX_FOLLOWERS, MAX_OBSTACLES, MAX_SCENARIO_BYTES, MAX_TICKS, MAX_WAYPOINTS};
 use crate::model::RobotParams;
 use crate::reference::Reference;
 use ipc_types::RobotId;
@@ -34,6 +35,8 @@ pub enum ScenarioError {
         tried: String,
         known: String,
     },
+    #[error("{file}: the scenario is larger than {max} bytes (limits.rs)")]
+    TooLarge { file: String, max: u64 },
     #[error("{0}")]
     Override(String),
 }
@@ -335,14 +338,33 @@ fn k(name: &'static str) -> Seg {
 impl Scenario {
     /// Loads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
+        use std::io::Read as _;
         let file = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+        let read = |source| ScenarioError::Read {
             file: file.clone(),
             source,
+        };
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .map_err(read)?
+            .take(MAX_SCENARIO_BYTES + 1)
+            .read_to_end(&mut bytes)
+            .map_err(read)?;
+        if bytes.len() as u64 > MAX_SCENARIO_BYTES {
+            return Err(ScenarioError::TooLarge {
+                file,
+                max: MAX_SCENARIO_BYTES,
+            });
+        }
+        let text = String::from_utf8(bytes).map_err(|e| ScenarioError::Invalid {
+            file: file.clone(),
+            line: line_of_bytes(e.as_bytes(), e.utf8_error().valid_up_to()),
+            key: String::new(),
+            message: "the file is not UTF-8 text".into(),
         })?;
         let stem = path
             .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
+            .map(|s| name_from_stem(&s.to_string_lossy()))
             .unwrap_or_default();
         Self::parse(&text, &file, &stem)
     }
@@ -379,18 +401,38 @@ impl Scenario {
         let mut c = Checker {
             problems: Vec::new(),
         };
-        c.positive(&[k("dt")], self.dt);
-        c.positive(&[k("duration")], self.duration);
-        if self.dt > 0.0 && self.duration.is_finite() && self.duration / self.dt > 1e8 {
+        if !valid_name(&self.name) {
             c.fail(
-                &[k("duration")],
+                &[k("name")],
                 format!(
-                    "`duration` = {} is {} ticks of dt = {}: more than 10^8",
-                    self.duration,
-                    self.duration / self.dt,
-                    self.dt
+                    "`name` = {:?}: a scenario name names its run folder, so it is 1 to 64 \
+                     letters, digits, '-', '_' or '.', not starting with '.'",
+                    self.name
                 ),
             );
+        }
+        c.positive(&[k("dt")], self.dt);
+        c.positive(&[k("duration")], self.duration);
+        if self.dt > 0.0 && self.duration > 0.0 && self.duration.is_finite() {
+            let ticks = (self.duration / self.dt).round();
+            if ticks < 1.0 {
+                c.fail(
+                    &[k("duration")],
+                    format!(
+                        "`duration` = {} is shorter than half a tick of dt = {}: the run would \
+                         have no tick",
+                        self.duration, self.dt
+                    ),
+                );
+            } else if ticks > MAX_TICKS as f64 {
+                c.fail(
+                    &[k("duration")],
+                    format!(
+                        "`duration` = {} is {ticks} ticks of dt = {}: more than {MAX_TICKS}",
+                        self.duration, self.dt
+                    ),
+                );
+            }
         }
         c.positive(&[k("wheel_limit")], self.wheel_limit);
         if !(1..=1000).contains(&self.substeps) {
@@ -433,6 +475,15 @@ impl Scenario {
                 "a scenario needs at least one [[followers]] table".into(),
             );
         }
+        if self.followers.len() > MAX_FOLLOWERS {
+            c.fail(
+                &[k("followers")],
+                format!(
+                    "{} [[followers]]: at most {MAX_FOLLOWERS} (limits.rs)",
+                    self.followers.len()
+                ),
+            );
+        }
         for (i, f) in self.followers.iter().enumerate() {
             let at = [k("followers"), Seg::Index(i)];
             c.positive(&[at[0].clone(), at[1].clone(), k("l")], f.l);
@@ -449,8 +500,14 @@ impl Scenario {
                 &f.virtual_initial_error,
             );
         }
-        if self.obstacles.len() > u32::MAX as usize {
-            c.fail(&[k("obstacles")], "too many obstacles".into());
+        if self.obstacles.len() > MAX_OBSTACLES {
+            c.fail(
+                &[k("obstacles")],
+                format!(
+                    "{} [[obstacles]]: at most {MAX_OBSTACLES} (limits.rs)",
+                    self.obstacles.len()
+                ),
+            );
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             let at = |key| [k("obstacles"), Seg::Index(i), k(key)];
@@ -482,23 +539,8 @@ impl Scenario {
                 }
             }
         }
-        for (name, policy) in &self.policies {
-            let known = RobotId::parse(name).is_some_and(|id| match id.role {
-                RobotId::LEADER => true,
-                _ => (id.index as usize) <= self.followers.len(),
-            });
-            let fixed = name == "clock" || name == "world";
-            if fixed && *policy != Policy::Wait {
-                c.fail(
-                    &[k("policies")],
-                    format!("`policies.{name}`: the run cannot go on without the {name}; only \"wait\" applies"),
-                );
-            } else if !known && !fixed {
-                c.fail(
-                    &[k("policies")],
-                    format!("`policies` names '{name}', which is no participant of this scenario (clock, world, RL, RV1 … RF{})", self.followers.len()),
-                );
-            }
+        for message in self.policy_problems() {
+            c.fail(&[k("policies")], message);
         }
         let t = &self.planner;
         c.positive(&[k("planner"), k("blend_in")], t.blend_in);
@@ -507,6 +549,31 @@ impl Scenario {
         c.non_negative(&[k("planner"), k("margin")], t.margin);
         c.positive(&[k("planner"), k("turn_filter")], t.turn_filter);
         c.problems
+    }
+
+    /// What is wrong with `policies`: a name that is no participant of this scenario, or a
+    /// policy other than `wait` for the clock or the world. Also checked after `--policy`.
+    pub fn policy_problems(&self) -> Vec<String> {
+        let mut problems = Vec::new();
+        for (name, policy) in &self.policies {
+            let known = RobotId::parse(name).is_some_and(|id| match id.role {
+                RobotId::LEADER => true,
+                _ => (id.index as usize) <= self.followers.len(),
+            });
+            let fixed = name == "clock" || name == "world";
+            if fixed && *policy != Policy::Wait {
+                problems.push(format!(
+                    "`policies.{name}`: the run cannot go on without the {name}; only \"wait\" applies"
+                ));
+            } else if !known && !fixed {
+                problems.push(format!(
+                    "`policies` names '{name}', which is no participant of this scenario \
+                     (clock, world, RL, RV1 … RV{n}, RF1 … RF{n})",
+                    n = self.followers.len()
+                ));
+            }
+        }
+        problems
     }
 
     fn check_reference(&self, c: &mut Checker) {
@@ -537,6 +604,15 @@ impl Scenario {
             }
             Reference::Waypoints { points, speed } => {
                 c.positive(&at("speed"), *speed);
+                if points.len() > MAX_WAYPOINTS {
+                    c.fail(
+                        &at("points"),
+                        format!(
+                            "`reference.points` has {} points: at most {MAX_WAYPOINTS}",
+                            points.len()
+                        ),
+                    );
+                }
                 if points.len() < 2 {
                     c.fail(
                         &at("points"),
@@ -602,10 +678,10 @@ impl Scenario {
     /// repeats the file's followers one slot distance further back each round: with the
     /// paper's two, RF3 and RF4 take RF1's and RF2's bearing, gains and side at 2l, and so on.
     pub fn with_followers(&self, n: usize) -> Result<Scenario, ScenarioError> {
-        if n == 0 {
-            return Err(ScenarioError::Override(
-                "--followers must be at least 1".into(),
-            ));
+        if n == 0 || n > MAX_FOLLOWERS {
+            return Err(ScenarioError::Override(format!(
+                "--followers {n}: a run has 1 to {MAX_FOLLOWERS} followers (limits.rs)"
+            )));
         }
         let mut s = self.clone();
         if n <= s.followers.len() {
@@ -661,6 +737,43 @@ fn check_start(c: &mut Checker, at: &[Seg], s: &StartError) {
         p.push(k(name));
         c.finite(&p, v);
     }
+}
+
+/// Whether `name` can name a run folder: 1 to 64 of `[A-Za-z0-9._-]`, not starting with `.`.
+pub fn valid_name(name: &str) -> bool {
+    (1..=64).contains(&name.len())
+        && !name.starts_with('.')
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+}
+
+/// A scenario name from a file name: characters a run folder's name may not have become `_`.
+fn name_from_stem(stem: &str) -> String {
+    let mut name: String = stem
+        .chars()
+        .take(64)
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if name.starts_with('.') {
+        name.replace_range(..1, "_");
+    }
+    name
+}
+
+/// 1-based line of a byte offset in bytes that may not be UTF-8.
+fn line_of_bytes(bytes: &[u8], offset: usize) -> usize {
+    bytes[..offset.min(bytes.len())]
+        .iter()
+        .filter(|b| **b == b'\n')
+        .count()
+        + 1
 }
 
 /// 1-based line of a byte offset.

@@ -18,7 +18,15 @@ fn load(name: &str) -> Scenario {
 
 fn metrics(s: &Scenario) -> Metrics {
     let mut rec = Recorder::new(s, None).unwrap();
-    services::inproc::run(s, 0, &mut rec, 0, &mut |_, _| {}).unwrap();
+    services::inproc::run(
+        s,
+        0,
+        &mut rec,
+        &std::sync::atomic::AtomicBool::new(false),
+        0,
+        &mut |_, _| {},
+    )
+    .unwrap();
     rec.finish().unwrap()
 }
 
@@ -181,7 +189,15 @@ fn same_scenario_same_bits() {
         let mut buf = Vec::new();
         {
             let mut rec = Recorder::new(&s, Some(Box::new(&mut buf))).unwrap();
-            services::inproc::run(&s, 0, &mut rec, 0, &mut |_, _| {}).unwrap();
+            services::inproc::run(
+                &s,
+                0,
+                &mut rec,
+                &std::sync::atomic::AtomicBool::new(false),
+                0,
+                &mut |_, _| {},
+            )
+            .unwrap();
             rec.finish().unwrap();
         }
         buf

@@ -75,7 +75,7 @@ fn a_mismatched_message_type_refuses_to_join() {
     let (dir, s) = fake_run(&sb);
     // someone holds the run's tick service with another payload type
     let node = NodeBuilder::new()
-        .config(&dir.iceoryx_config().unwrap())
+        .config(&dir.iceoryx_config(128).unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
@@ -88,7 +88,8 @@ fn a_mismatched_message_type_refuses_to_join() {
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("another message type") && err.contains("formation.v1.Tick"),
+        err.contains("another message type")
+            && err.contains(&format!("formation.v{}.Tick", ipc_types::PROTOCOL_VERSION)),
         "{err}"
     );
 }
@@ -100,7 +101,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
     let sb = Sandbox::new("foreign");
     let (mut child, run) = sb.start_circle("20", "run", 50);
     let node = NodeBuilder::new()
-        .config(&run.iceoryx_config().unwrap())
+        .config(&run.iceoryx_config(128).unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();

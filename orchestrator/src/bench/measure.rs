@@ -112,13 +112,13 @@ pub fn shortened(s: &Scenario, ticks: u64, followers: usize) -> Result<Scenario>
 }
 
 /// The in-process baseline: each tick timed from the end of the previous one.
-pub fn inproc(s: &Scenario) -> Result<Config> {
+pub fn inproc(s: &Scenario, stop: &std::sync::atomic::AtomicBool) -> Result<Config> {
     let mut h = Histogram::<u64>::new(3).context("histogram")?;
     let mut rec = Recorder::new(s, None)?;
     let u0 = usage();
     let start = Instant::now();
     let mut last = start;
-    services::inproc::run(s, 0, &mut rec, 1, &mut |k, ticks| {
+    services::inproc::run(s, 0, &mut rec, stop, 1, &mut |k, ticks| {
         if k < ticks {
             let now = Instant::now();
             let _ = h.record((now - last).as_nanos() as u64);

@@ -279,9 +279,9 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
         }
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        crate::say!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        print!("{}", doc::tables(&report));
+        crate::say_part!("{}", doc::tables(&report));
     }
     Ok(())
 }
@@ -304,7 +304,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     for &n in &args.followers {
         let s = measure::shortened(&base, args.ticks, n)?;
         say(&format!("{n} followers: in process"));
-        configs.push(measure::inproc(&s)?);
+        configs.push(measure::inproc(&s, stop)?);
         for &wait in &args.wait {
             for &t in &args.transport {
                 say(&format!("{n} followers: {}, {}", t.name(), wait.name()));

@@ -104,6 +104,9 @@ impl Participant for Args {
         session.with_waiter(|waiter| {
             // a restarted clock finds everyone long since ready
             let mut ready = vec![session.resume.is_some(); ackers.len()];
+            // acks of a tick still to come (a restarted clock is handed READY and the acks it
+            // missed at once): kept for their tick
+            let mut later: Vec<Ack> = Vec::new();
             waiter.until(
                 &|| format!("READY from every participant ({})", names_of.join(", ")),
                 || {
@@ -112,6 +115,8 @@ impl Participant for Args {
                             if let Some(r) = ready.get_mut(a.participant as usize) {
                                 *r = true;
                             }
+                        } else {
+                            later.push(a);
                         }
                     })?;
                     Ok(ready.iter().all(|r| *r))
@@ -120,6 +125,7 @@ impl Participant for Args {
             let t0 = Instant::now();
             while let Some(tick) = clock.step() {
                 let k = tick.header.tick;
+                let _ = session.injected_delay(k);
                 let slot = period.map(|p| t0 + p.mul_f64(k as f64));
                 if let Some(slot) = slot {
                     pace_to(slot, spin);
@@ -146,9 +152,12 @@ impl Participant for Args {
                         format!("the acks of tick {k} from {}", missing.join(", "))
                     },
                     || {
-                        acks.drain(|a: Ack| {
+                        let earlier = std::mem::take(&mut later);
+                        let mut take = |a: Ack| {
                             let i = a.participant as usize;
-                            if a.header.tick == k && i < acked.len() && !acked[i].get() {
+                            if a.header.tick > k && a.header.tick != READY {
+                                later.push(a);
+                            } else if a.header.tick == k && i < acked.len() && !acked[i].get() {
                                 acked[i].set(true);
                                 last = i;
                                 arrived[i] = Some(Instant::now());
@@ -158,7 +167,11 @@ impl Participant for Args {
                                 p.rejected = u64::from(a.rejected);
                                 last_tick[i] = Some(k);
                             }
-                        })?;
+                        };
+                        for a in earlier {
+                            take(a);
+                        }
+                        acks.drain(&mut take)?;
                         Ok(acked.iter().all(Cell::get))
                     },
                 )?;

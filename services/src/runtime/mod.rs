@@ -5,6 +5,7 @@
 //! themselves know none of this: each bin wires its participant's `step` to these ports.
 
 pub mod iceoryx;
+pub mod identity;
 pub mod ports;
 pub mod report;
 pub mod roster;
@@ -41,6 +42,12 @@ pub enum RuntimeError {
     },
     #[error(transparent)]
     Scenario(#[from] crate::scenario::ScenarioError),
+    #[error(
+        "runtime folder {path}: {problem}; choose another with FORMATION_RUNTIME_DIR or \
+         --runtime-dir (at most {} bytes)",
+        run_dir::MAX_RUNTIME_DIR_BYTES
+    )]
+    RuntimeDir { path: String, problem: String },
     #[error("gave up waiting for {what} after {after:?}")]
     Timeout { what: String, after: Duration },
     #[error("stopped by a signal")]

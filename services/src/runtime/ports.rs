@@ -4,8 +4,9 @@
 //! wait.
 
 pub use super::iceoryx::{open_event, open_pubsub, Output, ServiceLimits, Subscription};
-use super::transport::{Block, Message, Source};
+use super::transport::{Block, Source};
 use super::RuntimeError;
+use ipc_types::Stamped;
 use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -58,7 +59,7 @@ impl WaitStrategy {
 }
 
 /// A source that hands out only messages of this run and of the tick asked for.
-pub struct Input<T: Message, S: Source<T> = Subscription<T>> {
+pub struct Input<T: Stamped, S: Source<T> = Subscription<T>> {
     source: S,
     run_id: u64,
     /// A message of a later tick, kept for when that tick is asked for.
@@ -67,7 +68,7 @@ pub struct Input<T: Message, S: Source<T> = Subscription<T>> {
     pub rejected: u64,
 }
 
-impl<T: Message, S: Source<T>> Input<T, S> {
+impl<T: Stamped, S: Source<T>> Input<T, S> {
     pub fn new(source: S, run_id: u64) -> Self {
         Self {
             source,
@@ -122,7 +123,7 @@ impl<T: Message, S: Source<T>> Input<T, S> {
 }
 
 /// Fills every empty slot whose message for `tick` has arrived; says whether all are filled.
-pub fn fill_all<T: Message, S: Source<T>>(
+pub fn fill_all<T: Stamped, S: Source<T>>(
     slots: &mut [Option<T>],
     inputs: &mut [Input<T, S>],
     tick: u64,
@@ -135,7 +136,7 @@ pub fn fill_all<T: Message, S: Source<T>>(
 }
 
 /// Messages a set of inputs rejected.
-pub fn rejected<T: Message, S: Source<T>>(inputs: &[Input<T, S>]) -> u64 {
+pub fn rejected<T: Stamped, S: Source<T>>(inputs: &[Input<T, S>]) -> u64 {
     inputs.iter().map(|i| i.rejected).sum()
 }
 

@@ -1,22 +1,110 @@
-//! A run's folder under the runtime directory, and its iceoryx2 configuration: every run has
+//! A run's folder under the runtime folder, and its iceoryx2 configuration: every run has
 //! its own root path and file prefix, so two runs (and parallel tests) never share a resource.
+//!
+//! The runtime folder is the user's own: [`checked_runtime_dir`] refuses one that is a
+//! symbolic link, belongs to another user or can be written by anyone else, and one whose path
+//! is too long for the Unix sockets iceoryx2 puts there. Each run's folder is locked by its
+//! orchestrator from before it has its name ([`RunDir::create`]) until the run is over, so
+//! `formation clean` can tell a live or starting run from a dead one ([`RunDir::lock_if_dead`]).
 
 use super::RuntimeError;
 use iceoryx2::prelude::{Config, FileName, Path as IoxPath, SemanticString};
+use nix::fcntl::{Flock, FlockArg};
+use std::fs::{DirBuilder, File, OpenOptions};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
-/// Where runs keep their files unless `FORMATION_RUNTIME_DIR` says otherwise.
-pub const DEFAULT_RUNTIME_DIR: &str = "/tmp/formation";
-
-/// The runtime directory: `$FORMATION_RUNTIME_DIR` or [`DEFAULT_RUNTIME_DIR`].
+/// The runtime folder: `$FORMATION_RUNTIME_DIR`; else `$XDG_RUNTIME_DIR/formation` (the
+/// user's private runtime folder, where the system provides one); else `formation-<uid>` in
+/// the temporary folder.
 pub fn runtime_dir() -> PathBuf {
-    std::env::var_os("FORMATION_RUNTIME_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(DEFAULT_RUNTIME_DIR))
+    if let Some(d) = std::env::var_os("FORMATION_RUNTIME_DIR").filter(|d| !d.is_empty()) {
+        return PathBuf::from(d);
+    }
+    if let Some(x) = std::env::var_os("XDG_RUNTIME_DIR").filter(|x| Path::new(x).is_absolute()) {
+        return Path::new(&x).join("formation");
+    }
+    std::env::temp_dir().join(format!("formation-{}", nix::unistd::geteuid()))
 }
 
 /// The longest path a Unix socket may have (sun_path less its terminating NUL).
 pub const SOCKET_PATH_MAX: usize = 107;
+
+/// The prefix of a run's shared-memory files: `f`, 12 hex digits of the run id, `_`.
+const PREFIX_BYTES: usize = 14;
+
+/// The longest runtime folder path, in bytes: iceoryx2 names an event socket
+/// `<runtime dir>/<16 hex digits>/<prefix><up to 39 digits>.event`, which may not exceed
+/// [`SOCKET_PATH_MAX`].
+pub const MAX_RUNTIME_DIR_BYTES: usize =
+    SOCKET_PATH_MAX - (1 + 16 + 1) - PREFIX_BYTES - 39 - ".event".len();
+
+/// Checks that `path` is a runtime folder this user can trust, and makes it (mode 0700) if it
+/// is missing and `create` is set. Refused: a path longer than [`MAX_RUNTIME_DIR_BYTES`], a
+/// symbolic link, anything but a folder, a folder of another user, one that the group or
+/// others may write.
+pub fn checked_runtime_dir(path: &Path, create: bool) -> Result<(), RuntimeError> {
+    let refuse = |problem: String| RuntimeError::RuntimeDir {
+        path: path.display().to_string(),
+        problem,
+    };
+    let len = path.as_os_str().len();
+    if len > MAX_RUNTIME_DIR_BYTES {
+        return Err(refuse(format!(
+            "its path has {len} bytes, over the {MAX_RUNTIME_DIR_BYTES} that leave room for \
+             iceoryx2's socket paths (at most {SOCKET_PATH_MAX} bytes)"
+        )));
+    }
+    if !path.is_absolute() {
+        return Err(refuse("it must be an absolute path".into()));
+    }
+    let meta = match std::fs::symlink_metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound && create => {
+            DirBuilder::new()
+                .recursive(true)
+                .mode(0o700)
+                .create(path)
+                .map_err(|e| refuse(format!("cannot create it: {e}")))?;
+            std::fs::symlink_metadata(path).map_err(|e| refuse(e.to_string()))?
+        }
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(refuse("it does not exist".into()))
+        }
+        Err(e) => return Err(refuse(e.to_string())),
+    };
+    if meta.file_type().is_symlink() {
+        return Err(refuse(
+            "it is a symbolic link; give the folder it points to".into(),
+        ));
+    }
+    if !meta.is_dir() {
+        return Err(refuse("it is not a folder".into()));
+    }
+    let me = nix::unistd::geteuid().as_raw();
+    if meta.uid() != me {
+        return Err(refuse(format!(
+            "it belongs to user {}, not to you (user {me})",
+            meta.uid()
+        )));
+    }
+    if meta.mode() & 0o022 != 0 {
+        return Err(refuse(format!(
+            "its mode {:o} lets others write into it (chmod go-w, or remove it)",
+            meta.mode() & 0o7777
+        )));
+    }
+    Ok(())
+}
+
+/// The name of the lock file in a run's folder.
+const LOCK_FILE: &str = "lock";
+
+/// The orchestrator's hold on its run: while it lives, the run is live.
+#[derive(Debug)]
+pub struct RunLock {
+    _lock: Option<Flock<File>>,
+}
 
 /// One run's folder and names.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -36,6 +124,55 @@ impl RunDir {
             path: runtime_dir.join(&run),
             run,
         }
+    }
+
+    /// Makes the folder of a fresh run under `runtime_dir` (a checked one) and locks it. The
+    /// folder is made under a temporary name, locked, and only then renamed into place, so no
+    /// run folder is ever without its lock while its orchestrator lives.
+    pub fn create(runtime_dir: &Path) -> Result<(RunDir, RunLock), RuntimeError> {
+        let dir = RunDir::new(runtime_dir, new_run_id());
+        let staging = runtime_dir.join(format!(".{}.new", dir.run));
+        DirBuilder::new()
+            .mode(0o700)
+            .create(&staging)
+            .map_err(|e| RuntimeError::Other(format!("creating {}: {e}", staging.display())))?;
+        let file = OpenOptions::new()
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .custom_flags(nix::libc::O_NOFOLLOW)
+            .open(staging.join(LOCK_FILE))?;
+        let lock = Flock::lock(file, FlockArg::LockExclusiveNonblock)
+            .map_err(|(_, e)| RuntimeError::Other(format!("locking the run folder: {e}")))?;
+        std::fs::rename(&staging, &dir.path).map_err(|e| {
+            RuntimeError::Other(format!("naming the run folder {}: {e}", dir.path.display()))
+        })?;
+        Ok((dir, RunLock { _lock: Some(lock) }))
+    }
+
+    /// Whether the run's orchestrator is alive (it holds the run's lock).
+    pub fn is_live(&self) -> bool {
+        self.lock_if_dead().is_none()
+    }
+
+    /// The run's lock if no orchestrator holds it, to keep while its files are removed. A
+    /// folder without a lock file was not made by a live orchestrator of this version.
+    pub fn lock_if_dead(&self) -> Option<RunLock> {
+        let file = match OpenOptions::new()
+            .read(true)
+            .custom_flags(nix::libc::O_NOFOLLOW)
+            .open(self.path.join(LOCK_FILE))
+        {
+            Ok(f) => f,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+                return Some(RunLock { _lock: None })
+            }
+            // a lock file we cannot open (a symbolic link, say) proves nothing: leave the run
+            Err(_) => return None,
+        };
+        Flock::lock(file, FlockArg::LockExclusiveNonblock)
+            .ok()
+            .map(|l| RunLock { _lock: Some(l) })
     }
 
     /// Parses a 16-hex-digit run id.
@@ -97,9 +234,20 @@ impl RunDir {
         format!("f{}_", &self.run[..12])
     }
 
-    /// iceoryx2 configuration of this run.
-    pub fn iceoryx_config(&self) -> Result<Config, RuntimeError> {
+    /// iceoryx2 configuration of this run; a subscriber keeps reading from up to
+    /// `expired_connections` publishers that left with messages unread.
+    pub fn iceoryx_config(&self, expired_connections: usize) -> Result<Config, RuntimeError> {
         let mut config = Config::default();
+        config
+            .defaults
+            .publish_subscribe
+            .subscriber_expired_connection_buffer = expired_connections;
+        // dead participants are cleaned up by the orchestrator, once, before their restart
+        // (participants cleaning up the same dead node while its successor opens its ports
+        // left the successor's subscribers deaf)
+        config.global.node.cleanup_dead_nodes_on_creation = false;
+        config.global.node.cleanup_dead_nodes_on_destruction = false;
+        config.global.service.cleanup_dead_nodes_on_open = false;
         let prefix = self.shm_prefix();
         config.global.prefix = FileName::new(prefix.as_bytes())
             .map_err(|e| RuntimeError::ipc(format!("prefix {prefix}"), e))?;
@@ -160,11 +308,16 @@ fn remove_shm(prefix: &str) -> std::io::Result<()> {
     Ok(())
 }
 
-/// Every run folder under `runtime_dir`.
+/// Every run folder under `runtime_dir`: folders (not symbolic links) named by a run id and
+/// owned by this user.
 pub fn list_runs(runtime_dir: &Path) -> Vec<RunDir> {
+    let me = nix::unistd::geteuid().as_raw();
     let mut runs: Vec<RunDir> = std::fs::read_dir(runtime_dir)
         .map(|d| {
             d.filter_map(|e| e.ok())
+                .filter(|e| {
+                    std::fs::symlink_metadata(e.path()).is_ok_and(|m| m.is_dir() && m.uid() == me)
+                })
                 .filter_map(|e| RunDir::parse_run(&e.file_name().to_string_lossy()))
                 .map(|id| RunDir::new(runtime_dir, id))
                 .collect()
@@ -172,6 +325,47 @@ pub fn list_runs(runtime_dir: &Path) -> Vec<RunDir> {
         .unwrap_or_default();
     runs.sort_by(|a, b| a.run.cmp(&b.run));
     runs
+}
+
+/// Folders of runs whose orchestrator died while making them (`.<run>.new`, see
+/// [`RunDir::create`]): no orchestrator holds their lock, or they never got one and are older
+/// than a minute.
+pub fn stale_staging(runtime_dir: &Path) -> Vec<PathBuf> {
+    let me = nix::unistd::geteuid().as_raw();
+    let Ok(entries) = std::fs::read_dir(runtime_dir) else {
+        return Vec::new();
+    };
+    entries
+        .filter_map(|e| e.ok())
+        .filter(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_prefix('.')
+                .and_then(|n| n.strip_suffix(".new"))
+                .and_then(RunDir::parse_run)
+                .is_some()
+        })
+        .filter(|e| {
+            let Ok(meta) = std::fs::symlink_metadata(e.path()) else {
+                return false;
+            };
+            if !meta.is_dir() || meta.uid() != me {
+                return false;
+            }
+            match OpenOptions::new()
+                .read(true)
+                .custom_flags(nix::libc::O_NOFOLLOW)
+                .open(e.path().join(LOCK_FILE))
+            {
+                Ok(f) => Flock::lock(f, FlockArg::LockExclusiveNonblock).is_ok(),
+                Err(_) => meta
+                    .modified()
+                    .ok()
+                    .and_then(|m| m.elapsed().ok())
+                    .is_some_and(|age| age > std::time::Duration::from_secs(60)),
+            }
+        })
+        .map(|e| e.path())
+        .collect()
 }
 
 /// A fresh random run id.

@@ -10,7 +10,7 @@ use super::transport::{Endpoint, Message, Sink, Transport, TransportKind};
 use super::uds::Uds;
 use super::RuntimeError;
 use crate::scenario::Scenario;
-use ipc_types::{names, Ack, Header, Snapshot, READY, SNAPSHOT_BYTES};
+use ipc_types::{names, Ack, Header, Snapshot, READY};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -22,7 +22,8 @@ pub struct ParticipantArgs {
     /// The run to join: its id, 16 hex digits, as `formation ps` shows it.
     #[arg(long)]
     pub run: String,
-    /// Folder that holds the run's folder [default: $FORMATION_RUNTIME_DIR or /tmp/formation].
+    /// Folder that holds the run's folder [default: $FORMATION_RUNTIME_DIR, else
+    /// $XDG_RUNTIME_DIR/formation, else formation-<uid> in the temporary folder].
     #[arg(long)]
     pub runtime_dir: Option<PathBuf>,
     /// SHA-256 of the run's scenario; the process refuses to join if the run's scenario.bin
@@ -167,12 +168,14 @@ pub struct Session<Tr: Transport = Iceoryx> {
     pub stop: Arc<AtomicBool>,
     wait_limits: WaitLimits,
     ack: Tr::Sink<Ack>,
-    snapshot: Tr::Sink<Snapshot>,
+    snapshot: Tr::SnapshotSink,
     ack_index: u32,
     /// Set when this process was restarted from a snapshot.
     pub resume: Option<Resume>,
     /// Injected step latency and the ticks it applies to.
     delay: (Duration, std::ops::Range<u64>),
+    /// Readable once SIGINT or SIGTERM has come (a process of its own only).
+    signalled: Option<std::os::unix::net::UnixStream>,
 }
 
 /// A participant's tick loop, run over whichever transport the run's arguments name.
@@ -197,10 +200,9 @@ impl<Tr: Transport> Session<Tr> {
                 args.run
             ))
         })?;
-        let dir = RunDir::new(
-            &args.runtime_dir.clone().unwrap_or_else(runtime_dir),
-            run_id,
-        );
+        let runtime = args.runtime_dir.clone().unwrap_or_else(runtime_dir);
+        super::run_dir::checked_runtime_dir(&runtime, false)?;
+        let dir = RunDir::new(&runtime, run_id);
         let file = dir.scenario_file();
         let bytes = std::fs::read(&file).map_err(|e| {
             RuntimeError::Other(format!(
@@ -218,10 +220,14 @@ impl<Tr: Transport> Session<Tr> {
             });
         }
         let stop = Arc::new(AtomicBool::new(false));
+        let (wake, signalled) = std::os::unix::net::UnixStream::pair()?;
         for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
             signal_hook::flag::register(signal, Arc::clone(&stop))?;
+            signal_hook::low_level::pipe::register(signal, wake.try_clone()?)?;
         }
-        Self::join(role, dir, scenario, stop, args)
+        let mut session = Self::join(role, dir, scenario, stop, args)?;
+        session.signalled = Some(signalled);
+        Ok(session)
     }
 
     /// Joins with an already loaded scenario (the orchestrator's recorder).
@@ -247,7 +253,10 @@ impl<Tr: Transport> Session<Tr> {
             notify: args.wait.notifies(),
         })?;
         let ack = transport.sink(&names::ack(&dir.run), &[Role::Clock.name()])?;
-        let snapshot = transport.sink(&names::snapshot(&dir.run, &role.name()), &[])?;
+        let snapshot = transport.snapshot_sink(
+            &names::snapshot(&dir.run, &role.name()),
+            crate::limits::snapshot_capacity(scenario.followers.len(), scenario.obstacles.len()),
+        )?;
         let resume = match &args.resume {
             Some(path) => Some(Resume::read(path)?),
             None => None,
@@ -274,6 +283,7 @@ impl<Tr: Transport> Session<Tr> {
                 Duration::from_millis(args.delay_ms),
                 args.delay_from_tick..args.delay_from_tick.saturating_add(args.delay_ticks),
             ),
+            signalled: None,
         })
     }
 
@@ -321,20 +331,9 @@ impl<Tr: Transport> Session<Tr> {
 
     /// Publishes the resumable state after `tick`.
     pub fn send_snapshot(&self, tick: u64, state: &[u8]) -> Result<(), RuntimeError> {
-        if state.len() > SNAPSHOT_BYTES {
-            return Err(RuntimeError::Other(format!(
-                "{}'s resumable state is {} bytes, more than a snapshot holds ({SNAPSHOT_BYTES})",
-                self.role.name(),
-                state.len()
-            )));
-        }
-        let mut data = [0u8; SNAPSHOT_BYTES];
-        data[..state.len()].copy_from_slice(state);
         self.snapshot.send(Snapshot {
             header: Header::new(self.dir.run_id, tick),
-            len: state.len() as u32,
-            _pad: 0,
-            data,
+            data: state.to_vec(),
         })
     }
 
@@ -355,10 +354,7 @@ impl<Tr: Transport> Session<Tr> {
         self.with_waiter(|waiter| {
             for k in self.first_tick()..self.scenario.ticks() {
                 let mut report = tick(k, waiter)?;
-                if self.delay.0 > Duration::ZERO && self.delay.1.contains(&k) {
-                    std::thread::sleep(self.delay.0);
-                    report.compute += self.delay.0;
-                }
+                report.compute += self.injected_delay(k);
                 self.send_snapshot(k, &report.state)?;
                 self.send_ack(k, report)?;
                 cpu.ticked(k);
@@ -367,6 +363,42 @@ impl<Tr: Transport> Session<Tr> {
             Ok(())
         })?;
         cpu.write(&self.dir, &self.role.name(), last);
+        self.linger();
         Ok(())
+    }
+
+    /// Sleeps for the delay injected into tick `k` (`--delay-ms`), if any; returns it.
+    pub fn injected_delay(&self, k: u64) -> Duration {
+        if self.delay.0 > Duration::ZERO && self.delay.1.contains(&k) {
+            std::thread::sleep(self.delay.0);
+            self.delay.0
+        } else {
+            Duration::ZERO
+        }
+    }
+
+    /// After the last tick a participant stays until the supervisor ends the run (SIGTERM,
+    /// once the clock has every ack of the last tick): a publisher that left earlier would take
+    /// with it the messages its consumers have not read yet (a consumer that never read from
+    /// it, such as the recorder after a restart, could not read them at all). Without a
+    /// supervisor it leaves after the give-up time.
+    fn linger(&self) {
+        if self.stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return;
+        }
+        let Some(wake) = &self.signalled else {
+            return;
+        };
+        // blocks until SIGINT or SIGTERM writes to the pipe, or the give-up time passes
+        use std::os::fd::AsFd;
+        let mut fds = [nix::poll::PollFd::new(
+            wake.as_fd(),
+            nix::poll::PollFlags::POLLIN,
+        )];
+        let ms = self.wait_limits.give_up.as_millis().min(i32::MAX as u128) as i32;
+        let _ = nix::poll::poll(
+            &mut fds,
+            nix::poll::PollTimeout::try_from(ms).unwrap_or(nix::poll::PollTimeout::MAX),
+        );
     }
 }

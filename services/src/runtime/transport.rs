@@ -4,7 +4,7 @@
 
 use super::RuntimeError;
 use iceoryx2::prelude::ZeroCopySend;
-use ipc_types::{Plain, Stamped};
+use ipc_types::{Plain, Snapshot, Stamped};
 use std::fmt::Debug;
 use std::time::Duration;
 
@@ -75,6 +75,8 @@ pub struct Endpoint<'a> {
 pub trait Transport: Sized {
     type Source<T: Message>: Source<T>;
     type Sink<T: Message>: Sink<T>;
+    type SnapshotSource: Source<Snapshot>;
+    type SnapshotSink: Sink<Snapshot>;
 
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError>;
 
@@ -87,6 +89,20 @@ pub trait Transport: Sized {
         service: &str,
         consumers: &[String],
     ) -> Result<Self::Sink<T>, RuntimeError>;
+
+    /// Snapshots published on `service`, each of up to `capacity` bytes.
+    fn snapshot_source(
+        &self,
+        service: &str,
+        capacity: usize,
+    ) -> Result<Self::SnapshotSource, RuntimeError>;
+
+    /// Publishes snapshots of up to `capacity` bytes on `service` (nobody waits for them).
+    fn snapshot_sink(
+        &self,
+        service: &str,
+        capacity: usize,
+    ) -> Result<Self::SnapshotSink, RuntimeError>;
 
     /// Runs `f` with a [`Block`] that sleeps until this participant may have input.
     fn with_block<R>(

@@ -19,8 +19,10 @@ use std::path::{Path, PathBuf};
 use std::rc::Rc;
 use std::time::Duration;
 
-/// The largest datagram: the key and the largest message (a snapshot).
-const MAX_DATAGRAM: usize = 8 + std::mem::size_of::<ipc_types::Snapshot>();
+/// The largest datagram: the key, a header and the largest snapshot of any run.
+const MAX_DATAGRAM: usize = 8
+    + std::mem::size_of::<ipc_types::Header>()
+    + crate::limits::snapshot_capacity(crate::limits::MAX_FOLLOWERS, crate::limits::MAX_OBSTACLES);
 
 /// The socket a participant named `name` receives on.
 pub fn socket_path(dir: &super::RunDir, name: &str) -> PathBuf {
@@ -122,6 +124,8 @@ impl Drop for Uds {
 impl Transport for Uds {
     type Source<T: Message> = UdsSource<T>;
     type Sink<T: Message> = UdsSink<T>;
+    type SnapshotSource = UdsSnapshots;
+    type SnapshotSink = UdsSnapshotSink;
 
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
         let path = socket_path(at.dir, at.me);
@@ -180,11 +184,95 @@ impl Transport for Uds {
         })
     }
 
+    fn snapshot_source(
+        &self,
+        service: &str,
+        _capacity: usize,
+    ) -> Result<UdsSnapshots, RuntimeError> {
+        let key = key(service);
+        self.inbox.borrow_mut().queues.entry(key).or_default();
+        Ok(UdsSnapshots {
+            inbox: Rc::clone(&self.inbox),
+            key,
+            service: service.to_string(),
+        })
+    }
+
+    fn snapshot_sink(
+        &self,
+        service: &str,
+        capacity: usize,
+    ) -> Result<UdsSnapshotSink, RuntimeError> {
+        // nobody in a socket run reads snapshots (it has no recorder): they are only checked
+        Ok(UdsSnapshotSink {
+            capacity,
+            service: service.to_string(),
+        })
+    }
+
     fn with_block<R>(
         &self,
         f: impl FnOnce(&dyn Block) -> Result<R, RuntimeError>,
     ) -> Result<R, RuntimeError> {
         f(&InboxWait(&self.inbox))
+    }
+}
+
+/// Snapshots out of the participant's inbox: a header, then the state's bytes.
+pub struct UdsSnapshots {
+    inbox: Rc<RefCell<Inbox>>,
+    key: u64,
+    service: String,
+}
+
+impl Source<ipc_types::Snapshot> for UdsSnapshots {
+    fn next(&mut self) -> Result<Option<ipc_types::Snapshot>, RuntimeError> {
+        let mut inbox = self.inbox.borrow_mut();
+        if inbox.queues.get(&self.key).is_none_or(VecDeque::is_empty) {
+            inbox.pump()?;
+        }
+        let Some(bytes) = inbox
+            .queues
+            .get_mut(&self.key)
+            .and_then(VecDeque::pop_front)
+        else {
+            return Ok(None);
+        };
+        let h = std::mem::size_of::<ipc_types::Header>();
+        let header = bytes
+            .get(..h)
+            .and_then(<ipc_types::Header as ipc_types::Plain>::from_bytes)
+            .ok_or_else(|| {
+                RuntimeError::Other(format!(
+                    "uds: a snapshot datagram of {} bytes on {}",
+                    bytes.len(),
+                    self.service
+                ))
+            })?;
+        Ok(Some(ipc_types::Snapshot {
+            header,
+            data: bytes[h..].to_vec(),
+        }))
+    }
+}
+
+/// Checks each snapshot against the run's capacity; a socket run has nobody to send it to.
+pub struct UdsSnapshotSink {
+    capacity: usize,
+    service: String,
+}
+
+impl Sink<ipc_types::Snapshot> for UdsSnapshotSink {
+    fn send(&self, snapshot: ipc_types::Snapshot) -> Result<(), RuntimeError> {
+        if snapshot.data.len() > self.capacity {
+            return Err(RuntimeError::Other(format!(
+                "{}: a snapshot of {} bytes exceeds the run's {}",
+                self.service,
+                snapshot.data.len(),
+                self.capacity
+            )));
+        }
+        Ok(())
     }
 }
 
