@@ -225,6 +225,27 @@ impl FaultRecord {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+
+        /// Any text parses or is refused; what parses can be injected (its lengths are
+        /// durations) or is refused by the run's check.
+        #[test]
+        fn any_fault_text_parses_or_is_refused(
+            text in "(kill|stop|delay|[a-z]{0,5})(:|)(clock|world|RL|RV[0-9]{1,3}|RF[0-9]{1,3}|[A-Za-z]{0,4})(@|)([0-9.e+-]{0,12}s?)(\\+[0-9.e+-]{0,12}s?)?(=[0-9-]{0,8}(ms)?)?",
+            dt in prop_oneof![Just(0.01), 1e-9f64..10.0],
+        ) {
+            if let Ok(f) = FaultSpec::parse(&text, dt) {
+                if let Some(l) = f.length_s {
+                    prop_assert!(std::time::Duration::try_from_secs_f64(l).is_ok(), "{text}");
+                }
+                let _ = f.delay_args(dt);
+                let _ = f.check(&text, &Roster::new(2), 12600, 30);
+            }
+        }
+    }
 
     #[test]
     fn refuses_faults_the_run_cannot_have() {

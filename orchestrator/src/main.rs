@@ -156,3 +156,77 @@ fn main() -> ExitCode {
         }
     }
 }
+
+/// No command line, however odd, panics `formation`: every argument list parses or is refused
+/// by clap, and a run's arguments are then checked (scenario, overrides, faults, policies)
+/// without starting anything.
+#[cfg(test)]
+mod no_panic {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn word() -> impl Strategy<Value = String> {
+        prop_oneof![
+            prop::sample::select(vec![
+                "run",
+                "circle",
+                "eight",
+                "obstacles",
+                "nope",
+                "--mode",
+                "inproc",
+                "distributed",
+                "--followers",
+                "--fault",
+                "--policy",
+                "--realtime",
+                "--give-up",
+                "--wait",
+                "spin",
+                "--spin-budget-us",
+                "--out",
+                "--record",
+                "bench",
+                "--ticks",
+                "ps",
+                "--json",
+                "clean",
+                "fault",
+                "kill",
+                "RF1",
+                "report",
+                "results",
+                "kill:RF1@1s",
+                "stop:RL@5s+2s",
+                "delay:RV2@3s+1s=30ms",
+                "RF1=brake",
+                "world=hold",
+                "0",
+                "1",
+                "100",
+                "101",
+                "-1",
+                "1e20",
+                "nan",
+                "inf",
+                "@",
+                "=",
+            ])
+            .prop_map(String::from),
+            "[a-zA-Z0-9:@+=.,_-]{0,12}",
+            "\\PC{0,8}",
+        ]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+
+        #[test]
+        fn any_command_line_parses_or_is_refused(words in proptest::collection::vec(word(), 0..8)) {
+            let argv = std::iter::once("formation".to_string()).chain(words);
+            if let Ok(Cli { command: Command::Run(args), .. }) = Cli::try_parse_from(argv) {
+                let _ = run::prepare(&args);
+            }
+        }
+    }
+}

@@ -170,7 +170,16 @@ fn apply_policies(s: &mut Scenario, policies: &[String]) -> Result<()> {
 /// The first bytes of an MCAP file.
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
-pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+/// What `formation run` checks before it starts anything: the scenario with its overrides, and
+/// the faults it will inject.
+pub struct Prepared {
+    pub scenario: Scenario,
+    pub path: PathBuf,
+    pub faults: Vec<crate::faults::FaultSpec>,
+}
+
+/// Loads and checks everything a run needs, refusing bad input before anything starts.
+pub fn prepare(args: &RunArgs) -> Result<Prepared> {
     let (mut s, path) = load(&args.scenario, args.followers)?;
     apply_policies(&mut s, &args.policies)?;
     if let Some(speedup) = args.realtime {
@@ -194,6 +203,19 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     if !faults.is_empty() && args.mode == Mode::Inproc {
         bail!("--fault needs processes to kill; it does not apply to --mode inproc");
     }
+    Ok(Prepared {
+        scenario: s,
+        path,
+        faults,
+    })
+}
+
+pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<()> {
+    let Prepared {
+        scenario: s,
+        path,
+        faults,
+    } = prepare(&args)?;
     let out = args
         .out
         .clone()

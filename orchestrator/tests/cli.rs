@@ -1,32 +1,12 @@
 //! The `formation` CLI as a user meets it: run folder contents, and clear errors for bad input.
 
-use std::path::PathBuf;
-use std::process::Command;
-
-fn formation() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_formation"));
-    c.current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."));
-    c
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("formation-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use formation_tests::{summary, Sandbox};
 
 #[test]
 fn inproc_run_writes_summary_and_trajectory() {
-    let out = temp_dir("run");
-    let status = formation()
-        .args(["run", "circle", "--mode", "inproc", "--quiet", "--out"])
-        .arg(&out)
-        .status()
-        .unwrap();
-    assert!(status.success());
-    let summary: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let sb = Sandbox::new("clirun");
+    let out = sb.run("run", &["circle", "--mode", "inproc"]);
+    let summary = summary(&out);
     assert_eq!(summary["scenario"], "circle");
     assert_eq!(summary["mode"], "inproc");
     assert_eq!(summary["dt"], 0.01);
@@ -51,11 +31,10 @@ fn inproc_run_writes_summary_and_trajectory() {
         .unwrap()
         .starts_with("tick,t,robot,x,y,theta,omega_r,omega_l"));
     assert_eq!(lines.count(), 12600 * 5);
-    let _ = std::fs::remove_dir_all(&out);
 }
 
-fn fails_with(args: &[&str], expect: &[&str]) {
-    let out = formation().args(args).output().unwrap();
+fn fails_with(sb: &Sandbox, args: &[&str], expect: &[&str]) {
+    let out = sb.formation().args(args).output().unwrap();
     assert!(!out.status.success(), "{args:?} succeeded");
     let err = String::from_utf8_lossy(&out.stderr);
     for e in expect {
@@ -65,8 +44,10 @@ fn fails_with(args: &[&str], expect: &[&str]) {
 
 #[test]
 fn bad_input_is_a_clear_error() {
-    let dir = temp_dir("bad");
+    let sb = Sandbox::new("clibad");
+    let dir = &sb.out;
     fails_with(
+        &sb,
         &["run", "circel", "--mode", "inproc"],
         &["unknown scenario 'circel'", "circle"],
     );
@@ -83,18 +64,20 @@ fn bad_input_is_a_clear_error() {
         .unwrap()
         + 1;
     fails_with(
+        &sb,
         &["run", bad.to_str().unwrap(), "--mode", "inproc"],
         &[&format!("typo.toml:{line}:"), "kpp", "did you mean 'kp'"],
     );
     let nan = dir.join("nan.toml");
     std::fs::write(&nan, text.replacen("radius = 4.0", "radius = inf", 1)).unwrap();
     fails_with(
+        &sb,
         &["run", nan.to_str().unwrap(), "--mode", "inproc"],
         &["nan.toml:", "reference.radius", "finite"],
     );
     fails_with(
+        &sb,
         &["run", dir.join("missing.toml").to_str().unwrap()],
         &["unknown scenario"],
     );
-    let _ = std::fs::remove_dir_all(&dir);
 }

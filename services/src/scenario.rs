@@ -991,3 +991,114 @@ kr = 0.4
         assert!(e.contains("unknown scenario 'no-such-scenario'"), "{e}");
     }
 }
+
+/// No text, however malformed, panics the loader, nor a scenario it accepts the participants
+/// built from it (run briefly in CI: `PROPTEST_CASES` raises the count).
+#[cfg(test)]
+mod no_panic {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn paper_scenarios() -> Vec<String> {
+        config_dirs()
+            .iter()
+            .filter_map(|d| std::fs::read_dir(d).ok())
+            .flatten()
+            .flatten()
+            .filter(|e| e.path().extension().is_some_and(|x| x == "toml"))
+            .filter_map(|e| std::fs::read_to_string(e.path()).ok())
+            .collect()
+    }
+
+    /// A loaded scenario must build and step without panicking, whatever its numbers.
+    fn exercise(s: &Scenario) {
+        let _ = s.ticks();
+        let _ = s.hash();
+        let _ = Scenario::from_bytes(&s.to_bytes());
+        let mut short = s.clone();
+        short.duration = (3.0 * s.dt).min(s.duration);
+        let mut rec = crate::record::Recorder::new(&short, None).unwrap();
+        let stop = std::sync::atomic::AtomicBool::new(false);
+        let _ = crate::inproc::run(&short, 1, &mut rec, &stop, 0, &mut |_, _| {});
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(128))]
+
+        #[test]
+        fn any_text_is_a_scenario_or_a_clear_error(text in "\\PC{0,300}") {
+            if let Ok(s) = Scenario::parse(&text, "x.toml", "x") {
+                exercise(&s);
+            }
+        }
+
+        #[test]
+        fn a_paper_scenario_with_any_edits_loads_or_fails_cleanly(
+            which in 0usize..16,
+            edits in proptest::collection::vec((any::<proptest::sample::Index>(), "\\PC{0,6}"), 1..6),
+        ) {
+            let all = paper_scenarios();
+            prop_assume!(!all.is_empty());
+            let mut text = all[which % all.len()].clone();
+            for (at, insert) in edits {
+                let mut i = at.index(text.len() + 1);
+                while !text.is_char_boundary(i) {
+                    i -= 1;
+                }
+                // replace the next few characters by the insert
+                let end = (i + insert.len()).min(text.len());
+                let mut end = end;
+                while !text.is_char_boundary(end) {
+                    end += 1;
+                }
+                text.replace_range(i..end, &insert);
+            }
+            match Scenario::parse(&text, "x.toml", "x") {
+                Ok(s) => exercise(&s),
+                Err(e) => prop_assert!(e.to_string().starts_with("x.toml:"), "{e}"),
+            }
+        }
+
+        #[test]
+        fn any_number_in_any_field_loads_or_fails_cleanly(
+            field in 0usize..64,
+            value in prop_oneof![
+                any::<f64>().prop_map(|v| format!("{v:e}")),
+                Just("nan".to_string()),
+                Just("-inf".to_string()),
+                Just("1e308".to_string()),
+                Just("-0.0".to_string()),
+                any::<i64>().prop_map(|v| v.to_string()),
+            ],
+            followers in 1usize..200,
+        ) {
+            let all = paper_scenarios();
+            prop_assume!(!all.is_empty());
+            let text = &all[field % all.len()];
+            // the field-th `key = number` line gets the value
+            let mut n = 0;
+            let edited: String = text
+                .lines()
+                .map(|l| {
+                    let number = l.split_once(" = ").filter(|(_, v)| v.parse::<f64>().is_ok());
+                    match number {
+                        Some((k, _)) => {
+                            n += 1;
+                            if n == field / all.len().max(1) + 1 {
+                                format!("{k} = {value}\n")
+                            } else {
+                                format!("{l}\n")
+                            }
+                        }
+                        None => format!("{l}\n"),
+                    }
+                })
+                .collect();
+            if let Ok(s) = Scenario::parse(&edited, "x.toml", "x") {
+                if let Ok(s) = s.with_followers(followers) {
+                    exercise(&s);
+                }
+            }
+        }
+    }
+}

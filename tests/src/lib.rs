@@ -2,15 +2,18 @@
 //! emptied (processes killed, iceoryx2 files removed) even when the test fails, and the
 //! comparisons the tests make.
 
-use nix::sys::signal::{kill, Signal};
-use nix::unistd::Pid;
+use services::runtime::identity::Identity;
 use services::runtime::run_dir::{list_runs, RunDir};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};
 
-/// The folder of the workspace's built programs (next to this test's `deps/`).
+/// The folder of the workspace's built programs (next to this test's `deps/`), or
+/// `$FORMATION_TEST_BIN_DIR` (to run these tests against another build, such as an older one).
 pub fn bin_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("FORMATION_TEST_BIN_DIR") {
+        return PathBuf::from(d);
+    }
     let exe = std::env::current_exe().expect("test executable");
     let dir = exe
         .parent()
@@ -119,8 +122,9 @@ impl Sandbox {
 impl Drop for Sandbox {
     fn drop(&mut self) {
         for r in self.runs() {
-            for pid in participant_pids(&r) {
-                let _ = kill(Pid::from_raw(pid as i32), Signal::SIGKILL);
+            // only processes still provably the ones the run started
+            for id in identities(&r) {
+                let _ = id.signal(nix::libc::SIGKILL);
             }
             let _ = r.remove();
         }
@@ -128,25 +132,92 @@ impl Drop for Sandbox {
     }
 }
 
-/// The pids in a run's run.json (orchestrator first).
-pub fn participant_pids(r: &RunDir) -> Vec<u32> {
+/// The processes in a run's run.json as recorded at launch (orchestrator first).
+pub fn identities(r: &RunDir) -> Vec<Identity> {
     let Ok(text) = std::fs::read_to_string(r.run_file()) else {
         return vec![];
     };
     let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-    let mut pids: Vec<u32> = v["participants"]
-        .as_array()
-        .map(|a| {
-            a.iter()
-                .filter_map(|p| p["pid"].as_u64())
-                .map(|p| p as u32)
-                .collect()
-        })
-        .unwrap_or_default();
-    if let Some(p) = v["pid"].as_u64() {
-        pids.insert(0, p as u32);
+    let one = |p: &serde_json::Value| serde_json::from_value::<Identity>(p.clone()).ok();
+    let mut ids: Vec<Identity> = one(&v).into_iter().collect();
+    ids.extend(
+        v["participants"]
+            .as_array()
+            .into_iter()
+            .flatten()
+            .filter_map(one),
+    );
+    ids
+}
+
+/// The pids in a run's run.json (orchestrator first).
+pub fn participant_pids(r: &RunDir) -> Vec<u32> {
+    identities(r).iter().map(|i| i.pid).collect()
+}
+
+/// A JSON document parsed strictly: a key twice in one object is an error (serde_json keeps
+/// the last one silently).
+pub fn strict_json(text: &str) -> Result<serde_json::Value, String> {
+    use serde::de::{Deserialize, Deserializer, Error, MapAccess, SeqAccess, Visitor};
+    struct Strict(serde_json::Value);
+    struct V;
+    impl<'de> Visitor<'de> for V {
+        type Value = Strict;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("JSON")
+        }
+        fn visit_bool<E>(self, v: bool) -> Result<Strict, E> {
+            Ok(Strict(v.into()))
+        }
+        fn visit_i64<E>(self, v: i64) -> Result<Strict, E> {
+            Ok(Strict(v.into()))
+        }
+        fn visit_u64<E>(self, v: u64) -> Result<Strict, E> {
+            Ok(Strict(v.into()))
+        }
+        fn visit_f64<E>(self, v: f64) -> Result<Strict, E> {
+            Ok(Strict(v.into()))
+        }
+        fn visit_str<E>(self, v: &str) -> Result<Strict, E> {
+            Ok(Strict(v.into()))
+        }
+        fn visit_unit<E>(self) -> Result<Strict, E> {
+            Ok(Strict(serde_json::Value::Null))
+        }
+        fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Strict, A::Error> {
+            let mut v = Vec::new();
+            while let Some(Strict(x)) = seq.next_element()? {
+                v.push(x);
+            }
+            Ok(Strict(v.into()))
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Strict, A::Error> {
+            let mut m = serde_json::Map::new();
+            while let Some(k) = map.next_key::<String>()? {
+                let Strict(v) = map.next_value()?;
+                if m.insert(k.clone(), v).is_some() {
+                    return Err(A::Error::custom(format!("the key `{k}` appears twice")));
+                }
+            }
+            Ok(Strict(m.into()))
+        }
     }
-    pids
+    impl<'de> Deserialize<'de> for Strict {
+        fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Strict, D::Error> {
+            d.deserialize_any(V)
+        }
+    }
+    serde_json::from_str::<Strict>(text)
+        .map(|s| s.0)
+        .map_err(|e| e.to_string())
+}
+
+/// A run folder's summary.json, parsed strictly ([`strict_json`]).
+pub fn summary(dir: &Path) -> serde_json::Value {
+    let path = dir.join("summary.json");
+    let text = std::fs::read_to_string(&path)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    strict_json(&text).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
 /// Whether `pid` is still a process (not a zombie).
@@ -188,9 +259,7 @@ pub fn assert_same_run(a: &Path, b: &Path) {
         );
     }
     let strip = |p: &Path| {
-        let mut v: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(p.join("summary.json")).unwrap())
-                .unwrap();
+        let mut v = summary(p);
         let m = v.as_object_mut().unwrap();
         for k in ["mode", "wall_time_s", "runtime"] {
             m.remove(k);

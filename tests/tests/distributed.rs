@@ -1,6 +1,6 @@
 //! Distributed runs give the in-process run's bytes: same scenario, same binary, same bits.
 
-use formation_tests::{assert_same_run, scenario_variant, Sandbox};
+use formation_tests::{assert_same_run, scenario_variant, summary, Sandbox};
 
 /// Runs `args` both ways (`extra` only distributed) and compares them.
 fn same_as_inproc(
@@ -19,10 +19,6 @@ fn same_as_inproc(
     assert_same_run(&dist, &inproc);
     assert!(sandbox.runs().is_empty(), "the run left its folder behind");
     dist
-}
-
-fn summary(dir: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
 }
 
 #[test]

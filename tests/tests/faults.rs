@@ -2,15 +2,12 @@
 //! one; under the `wait` policy the run completes with the bytes of a run without faults.
 
 use formation_tests::{
-    assert_same_run, assert_success, participant_pids, scenario_variant, wait_timeout, Sandbox,
+    assert_same_run, assert_success, participant_pids, scenario_variant, summary, wait_timeout,
+    Sandbox,
 };
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::time::Duration;
-
-fn summary(dir: &std::path::Path) -> serde_json::Value {
-    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
-}
 
 #[test]
 fn killing_every_role_mid_run_changes_no_byte() {

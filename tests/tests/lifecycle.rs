@@ -29,10 +29,7 @@ fn two_runs_at_once_do_not_cross() {
     assert_same_run(&sb.out("a"), &ia);
     assert_same_run(&sb.out("b"), &ib);
     for out in ["a", "b"] {
-        let s: serde_json::Value = serde_json::from_str(
-            &std::fs::read_to_string(sb.out(out).join("summary.json")).unwrap(),
-        )
-        .unwrap();
+        let s = formation_tests::summary(&sb.out(out));
         assert_eq!(
             s["runtime"]["rejected_messages"], 0,
             "run {out} saw foreign traffic"

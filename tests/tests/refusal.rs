@@ -127,9 +127,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
     let status = wait_timeout(&mut child, Duration::from_secs(30)).expect("run finishes");
     drop(publisher);
     assert!(status.success());
-    let s: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(sb.out("run").join("summary.json")).unwrap())
-            .unwrap();
+    let s = formation_tests::summary(&sb.out("run"));
     // RL's state goes to the leader, both virtual robots and the recorder: 2 × 4 rejections
     assert_eq!(s["runtime"]["rejected_messages"], 8, "{}", s["runtime"]);
     assert_eq!(s["runtime"]["clock"]["participants"]["RL"]["rejected"], 2);

@@ -30,7 +30,7 @@ pub struct BenchArgs {
     #[arg(default_value = "eight")]
     pub scenario: String,
     /// Ticks per fast-mode configuration.
-    #[arg(long, default_value_t = 3000)]
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=services::limits::MAX_TICKS as i64))]
     pub ticks: u64,
     /// Follower counts to sweep, comma-separated (a run has 2 processes per follower).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
@@ -48,11 +48,12 @@ pub struct BenchArgs {
     /// Round trips of the two-process ping-pong per transport and wait (0: skip).
     #[arg(long, default_value_t = 10_000)]
     pub pingpong_rounds: u64,
-    /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip).
-    #[arg(long, default_value_t = 0.0)]
+    /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip; at
+    /// most a day).
+    #[arg(long, default_value_t = 0.0, value_parser = seconds_up_to_a_day)]
     pub realtime_s: f64,
-    /// With `--wait hybrid`: microseconds to poll before blocking.
-    #[arg(long, default_value_t = 200)]
+    /// With `--wait hybrid`: microseconds to poll before blocking (at most 1 s).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub spin_budget_us: u64,
     /// Print JSON instead of a table.
     #[arg(long)]
@@ -69,6 +70,18 @@ pub struct BenchArgs {
     /// results (shown beside the tick figures when present).
     #[arg(long, default_value = "target/criterion")]
     pub criterion: PathBuf,
+}
+
+/// A number of seconds from 0 to 86,400.
+fn seconds_up_to_a_day(text: &str) -> Result<f64, String> {
+    let v: f64 = text
+        .parse()
+        .map_err(|_| format!("'{text}' is not a number of seconds"))?;
+    if (0.0..=86_400.0).contains(&v) {
+        Ok(v)
+    } else {
+        Err(format!("{text}: give 0 to 86400 seconds"))
+    }
 }
 
 #[derive(Debug, Serialize, Deserialize)]

@@ -33,8 +33,8 @@ pub struct ParticipantArgs {
     /// Report on stderr any wait longer than this many milliseconds.
     #[arg(long, default_value_t = 2000)]
     pub warn_ms: u64,
-    /// Give up (exit with an error) after waiting this many seconds for a peer.
-    #[arg(long, default_value_t = 30)]
+    /// Give up (exit with an error) after waiting this many seconds for a peer (1 to 3600).
+    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
     pub give_up_s: u64,
     /// How to wait for inputs; every participant of a run must use the same.
     #[arg(long, value_enum, default_value_t = WaitStrategy::Block)]
@@ -47,8 +47,8 @@ pub struct ParticipantArgs {
     /// of the participants' own loop).
     #[arg(long)]
     pub no_recorder: bool,
-    /// With `--wait hybrid`: microseconds to poll before blocking.
-    #[arg(long, default_value_t = 200)]
+    /// With `--wait hybrid`: microseconds to poll before blocking (at most 1 s).
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub spin_budget_us: u64,
     /// Fault injection: add this many milliseconds to each step of the ticks given by
     /// `--delay-from-tick` and `--delay-ticks`.
