@@ -636,8 +636,12 @@ fn every_summary_is_strict_json() {
         let s = summary(&d);
         assert_eq!(s["ticks"], 100, "{name}");
     }
-    for doc in ["docs/benchmarks.json"] {
-        let text = std::fs::read_to_string(repo().join(doc)).unwrap();
-        formation_tests::strict_json(&text).unwrap_or_else(|e| panic!("{doc}: {e}"));
+    // and every JSON the project ships
+    for e in std::fs::read_dir(repo().join("docs")).unwrap().flatten() {
+        if e.path().extension().is_some_and(|x| x == "json") {
+            let text = std::fs::read_to_string(e.path()).unwrap();
+            formation_tests::strict_json(&text)
+                .unwrap_or_else(|err| panic!("{}: {err}", e.path().display()));
+        }
     }
 }

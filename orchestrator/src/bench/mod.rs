@@ -30,7 +30,7 @@ pub struct BenchArgs {
     #[arg(default_value = "eight")]
     pub scenario: String,
     /// Ticks per fast-mode configuration.
-    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=services::limits::MAX_TICKS as i64))]
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=services::limits::MAX_TICKS))]
     pub ticks: u64,
     /// Follower counts to sweep, comma-separated (a run has 2 processes per follower).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
