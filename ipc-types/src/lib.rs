@@ -165,6 +165,21 @@ pub struct VirtualState {
     pub diag: Diagnostics,
 }
 
+impl VirtualState {
+    /// Its pose and wheel speeds, as a [`RobotState`].
+    pub fn robot_state(&self) -> RobotState {
+        RobotState {
+            header: self.header,
+            robot: self.robot,
+            x: self.x,
+            y: self.y,
+            theta: self.theta,
+            omega_r: self.omega_r,
+            omega_l: self.omega_l,
+        }
+    }
+}
+
 /// One obstacle seen by a follower's range sensor.
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
@@ -257,6 +272,156 @@ impl Snapshot {
         1024 + 48 * (followers + 1) + 8 * obstacles
     }
 }
+
+/// What a stream of the tick protocol carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Payload {
+    Tick,
+    RobotState,
+    VirtualState,
+    Scan,
+    Command,
+    Ack,
+    Snapshot,
+}
+
+impl Payload {
+    pub fn name(self) -> &'static str {
+        match self {
+            Payload::Tick => "Tick",
+            Payload::RobotState => "RobotState",
+            Payload::VirtualState => "VirtualState",
+            Payload::Scan => "Scan",
+            Payload::Command => "Command",
+            Payload::Ack => "Ack",
+            Payload::Snapshot => "Snapshot",
+        }
+    }
+}
+
+/// Any message of the tick protocol: what a transport carries and a participant steps on.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Message {
+    Tick(Tick),
+    State(RobotState),
+    Virtual(VirtualState),
+    Scan(Scan),
+    Command(Command),
+    Ack(Ack),
+    Snapshot(Snapshot),
+}
+
+impl Message {
+    pub fn header(&self) -> &Header {
+        match self {
+            Message::Tick(m) => &m.header,
+            Message::State(m) => &m.header,
+            Message::Virtual(m) => &m.header,
+            Message::Scan(m) => &m.header,
+            Message::Command(m) => &m.header,
+            Message::Ack(m) => &m.header,
+            Message::Snapshot(m) => &m.header,
+        }
+    }
+
+    pub fn payload(&self) -> Payload {
+        match self {
+            Message::Tick(_) => Payload::Tick,
+            Message::State(_) => Payload::RobotState,
+            Message::Virtual(_) => Payload::VirtualState,
+            Message::Scan(_) => Payload::Scan,
+            Message::Command(_) => Payload::Command,
+            Message::Ack(_) => Payload::Ack,
+            Message::Snapshot(_) => Payload::Snapshot,
+        }
+    }
+
+    /// The robot the message is about, if any.
+    pub fn robot(&self) -> Option<RobotId> {
+        match self {
+            Message::State(m) => Some(m.robot),
+            Message::Virtual(m) => Some(m.robot),
+            Message::Scan(m) => Some(m.robot),
+            Message::Command(m) => Some(m.robot),
+            Message::Tick(_) | Message::Ack(_) | Message::Snapshot(_) => None,
+        }
+    }
+}
+
+impl Stamped for Message {
+    fn header(&self) -> &Header {
+        Message::header(self)
+    }
+}
+
+impl Message {
+    /// Appends the message's bytes for a byte transport (sockets, the network): a plain wire
+    /// type exactly as laid out (`docs/ipc.md`), a snapshot as its header, then its data.
+    pub fn write_bytes(&self, out: &mut Vec<u8>) {
+        match self {
+            Message::Tick(m) => out.extend_from_slice(m.as_bytes()),
+            Message::State(m) => out.extend_from_slice(m.as_bytes()),
+            Message::Virtual(m) => out.extend_from_slice(m.as_bytes()),
+            Message::Scan(m) => out.extend_from_slice(m.as_bytes()),
+            Message::Command(m) => out.extend_from_slice(m.as_bytes()),
+            Message::Ack(m) => out.extend_from_slice(m.as_bytes()),
+            Message::Snapshot(m) => {
+                out.extend_from_slice(m.header.as_bytes());
+                out.extend_from_slice(&m.data);
+            }
+        }
+    }
+
+    /// A message of `payload` from the bytes [`Message::write_bytes`] made, or `None` if they
+    /// are not one.
+    pub fn from_bytes(payload: Payload, bytes: &[u8]) -> Option<Message> {
+        Some(match payload {
+            Payload::Tick => Message::Tick(Tick::from_bytes(bytes)?),
+            Payload::RobotState => Message::State(RobotState::from_bytes(bytes)?),
+            Payload::VirtualState => Message::Virtual(VirtualState::from_bytes(bytes)?),
+            Payload::Scan => Message::Scan(Scan::from_bytes(bytes)?),
+            Payload::Command => Message::Command(Command::from_bytes(bytes)?),
+            Payload::Ack => Message::Ack(Ack::from_bytes(bytes)?),
+            Payload::Snapshot => {
+                let h = std::mem::size_of::<Header>();
+                Message::Snapshot(Snapshot {
+                    header: Header::from_bytes(bytes.get(..h)?)?,
+                    data: bytes[h..].to_vec(),
+                })
+            }
+        })
+    }
+}
+
+/// A fixed-size wire type, and the [`Message`] it travels as.
+pub trait Carried: Plain + Stamped {
+    const PAYLOAD: Payload;
+    fn into_message(self) -> Message;
+    fn from_message(m: &Message) -> Option<Self>;
+}
+
+macro_rules! carried {
+    ($($t:ident => $variant:ident),*) => {$(
+        impl Carried for $t {
+            const PAYLOAD: Payload = Payload::$t;
+            fn into_message(self) -> Message {
+                Message::$variant(self)
+            }
+            fn from_message(m: &Message) -> Option<Self> {
+                match m {
+                    Message::$variant(x) => Some(*x),
+                    _ => None,
+                }
+            }
+        }
+        impl From<$t> for Message {
+            fn from(m: $t) -> Message {
+                Message::$variant(m)
+            }
+        }
+    )*};
+}
+carried!(Tick => Tick, RobotState => State, VirtualState => Virtual, Scan => Scan, Command => Command, Ack => Ack);
 
 /// Every message starts with a [`Header`].
 pub trait Stamped {
@@ -437,6 +602,39 @@ mod tests {
                 end += f.size;
             }
             assert_eq!(end, l.size, "{}: padding at the end", l.name);
+        }
+    }
+
+    #[test]
+    fn every_message_round_trips_through_its_bytes() {
+        let h = Header::new(3, 9);
+        let all = [
+            Message::Ack(Ack {
+                header: h,
+                participant: 1,
+                rejected: 2,
+                compute_ns: 3,
+                wait_ns: 4,
+            }),
+            Message::Snapshot(Snapshot {
+                header: h,
+                data: vec![1, 2, 3],
+            }),
+            Message::Tick(Tick {
+                header: h,
+                t: 0.5,
+                last: 1,
+                _pad: 0,
+            }),
+        ];
+        for m in all {
+            let mut bytes = Vec::new();
+            m.write_bytes(&mut bytes);
+            assert_eq!(Message::from_bytes(m.payload(), &bytes), Some(m.clone()));
+            assert_eq!(
+                Message::from_bytes(m.payload(), &bytes[..bytes.len() - 1]).is_some(),
+                m.payload() == Payload::Snapshot
+            );
         }
     }
 

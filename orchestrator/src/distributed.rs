@@ -5,28 +5,23 @@
 
 use crate::faults::{FaultRecord, FaultSpec};
 use crate::launcher::Launcher;
-use crate::recovery::{Memory, Recovery, TickMessages};
+use crate::recorder::RecorderRun;
+use crate::recovery::Recovery;
 use crate::supervisor::Supervisor;
 use anyhow::{anyhow, Context, Result};
-use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Snapshot, Tick, VirtualState};
 use serde::Serialize;
-use services::record::{Frame, Metrics, Recorder};
-use services::runtime::iceoryx::{create_run_services, RunServices, SnapshotSubscription};
+use services::record::{trajectory_writer, Metrics, Recorder};
+use services::runtime::iceoryx::{create_run_services, RunServices};
 use services::runtime::ports::WaitStrategy;
-use services::runtime::ports::{fill_all, rejected};
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{RunDir, RunLock};
-use services::runtime::session::TickReport;
-use services::runtime::transport::{Transport, TransportKind};
-use services::runtime::{Input, ParticipantArgs, Role, Roster, RuntimeError, Session};
+use services::runtime::transport::TransportKind;
+use services::runtime::{Graph, ParticipantArgs, Role, Roster, RuntimeError, Session};
 use services::scenario::Scenario;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
-
-/// How long participants may take to exit after the last tick.
-const FINISH: Duration = Duration::from_secs(10);
+use std::time::Duration;
 
 /// Settings of a distributed run.
 #[derive(Debug, Clone)]
@@ -156,7 +151,7 @@ fn launch(
     roster.recorder = recorder;
     // every service exists before any participant starts (see `create_run_services`)
     let services = match options.transport {
-        TransportKind::Iceoryx2 => Some(create_run_services(dir, &roster)?),
+        TransportKind::Iceoryx2 => Some(create_run_services(dir, &Graph::new(roster))?),
         TransportKind::Uds => None,
     };
     let hash = s.hash();
@@ -242,18 +237,15 @@ fn run_in(
     dir: &RunDir,
 ) -> Result<(Metrics, Outcome)> {
     let (launcher, mut supervisor, args, _services) = launch(s, options, dir, true)?;
-    let roster = Roster::new(s.followers.len());
-    let csv: Option<Box<dyn std::io::Write>> = if options.trajectory {
-        let path = out.join("trajectory.csv");
-        let f =
-            std::fs::File::create(&path).with_context(|| format!("creating {}", path.display()))?;
-        Some(Box::new(std::io::BufWriter::with_capacity(1 << 20, f)))
+    let csv = if options.trajectory {
+        Some(trajectory_writer(out)?)
     } else {
         None
     };
     let mut recorder =
-        Recorder::new(s, csv)?.with_sink(crate::run::recording(options.record.as_deref(), s)?);
-    let mut recovery = Recovery::new(roster, s, options.faults.clone());
+        Recorder::new(s, csv)?.with_sink(crate::recording::open(options.record.as_deref(), s)?);
+    let session = Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), &args)?;
+    let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
     let mut run = RecorderRun {
         supervisor: &mut supervisor,
         launcher: &launcher,
@@ -262,7 +254,9 @@ fn run_in(
         quiet: options.quiet,
     };
     let recorder_rejected = run
-        .record(s, dir, &args, &mut recorder)
+        .record(s, &session, &mut recorder, |sup| {
+            start_participants(s, &launcher, sup)
+        })
         .map_err(|e| match e {
             RuntimeError::Stopped => anyhow!("interrupted"),
             e => anyhow!(e),
@@ -271,233 +265,4 @@ fn run_in(
     supervisor.check()?;
     let outcome = Outcome::read(dir, Some(recorder_rejected), recovery.finish())?;
     Ok((metrics, outcome))
-}
-
-/// Every input of the recorder, and what it has gathered.
-struct Feeds {
-    states: Vec<Input<RobotState>>,
-    commands: Vec<Input<Command>>,
-    virtuals: Vec<Input<VirtualState>>,
-    scans: Vec<Input<Scan>>,
-    tick: Input<Tick>,
-    acks: Input<Ack>,
-    snapshots: Vec<(String, Input<Snapshot, SnapshotSubscription>)>,
-    got: TickMessages,
-    /// Acks received since the last frame, for the recording.
-    new_acks: Vec<Ack>,
-    memory: Memory,
-}
-
-impl Feeds {
-    fn open(session: &Session, followers: u32) -> Result<Self, RuntimeError> {
-        let run = &session.dir.run;
-        let physical: Vec<String> = std::iter::once(RobotId::leader())
-            .chain((1..=followers).map(RobotId::follower))
-            .map(|id| id.name())
-            .collect();
-        let virtuals: Vec<String> = (1..=followers)
-            .map(|i| RobotId::virtual_robot(i).name())
-            .collect();
-        let n = followers as usize;
-        Ok(Self {
-            states: physical
-                .iter()
-                .map(|r| session.input(&names::state(run, r)))
-                .collect::<Result<_, _>>()?,
-            commands: physical
-                .iter()
-                .map(|r| session.input(&names::command(run, r)))
-                .collect::<Result<_, _>>()?,
-            virtuals: virtuals
-                .iter()
-                .map(|r| session.input(&names::virtual_state(run, r)))
-                .collect::<Result<_, _>>()?,
-            scans: physical[1..]
-                .iter()
-                .map(|r| session.input(&names::scan(run, r)))
-                .collect::<Result<_, _>>()?,
-            tick: session.input(&names::tick(run))?,
-            acks: session.input(&names::ack(run))?,
-            snapshots: session
-                .roster
-                .processes()
-                .iter()
-                .map(|r| {
-                    let name = r.name();
-                    let capacity = services::limits::snapshot_capacity(
-                        session.scenario.followers.len(),
-                        session.scenario.obstacles.len(),
-                    );
-                    let source = session
-                        .transport
-                        .snapshot_source(&names::snapshot(run, &name), capacity)?;
-                    Ok((name, Input::new(source, session.dir.run_id)))
-                })
-                .collect::<Result<_, RuntimeError>>()?,
-            got: TickMessages {
-                states: vec![None; n + 1],
-                commands: vec![None; n + 1],
-                virtuals: vec![None; n],
-                scans: vec![None; n],
-                tick: None,
-            },
-            new_acks: Vec::new(),
-            memory: Memory::default(),
-        })
-    }
-
-    fn clear(&mut self) {
-        let g = &mut self.got;
-        g.states.iter_mut().for_each(|x| *x = None);
-        g.commands.iter_mut().for_each(|x| *x = None);
-        g.virtuals.iter_mut().for_each(|x| *x = None);
-        g.scans.iter_mut().for_each(|x| *x = None);
-        g.tick = None;
-    }
-
-    /// Takes in whatever has arrived; says whether all of tick `k` is there.
-    fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
-        let memory = &mut self.memory;
-        let new_acks = &mut self.new_acks;
-        self.acks.drain(|a| {
-            memory.note_ack(a);
-            new_acks.push(a);
-        })?;
-        for (name, input) in &mut self.snapshots {
-            input.drain(|s| {
-                memory
-                    .snapshots
-                    .insert(name.clone(), (s.header.tick, s.data));
-            })?;
-        }
-        let g = &mut self.got;
-        let all = fill_all(&mut g.states, &mut self.states, k)?
-            & fill_all(&mut g.commands, &mut self.commands, k)?
-            & fill_all(&mut g.virtuals, &mut self.virtuals, k)?
-            & fill_all(&mut g.scans, &mut self.scans, k)?
-            & self.tick.fill(&mut g.tick, k)?;
-        self.memory.keep(k, &self.got);
-        Ok(all)
-    }
-
-    fn rejected(&self) -> u64 {
-        rejected(&self.states)
-            + rejected(&self.commands)
-            + rejected(&self.virtuals)
-            + rejected(&self.scans)
-            + self.tick.rejected
-            + self.acks.rejected
-    }
-}
-
-/// The orchestrator's side of a run while it ticks.
-struct RecorderRun<'a> {
-    supervisor: &'a mut Supervisor,
-    launcher: &'a Launcher,
-    recovery: &'a mut Recovery,
-    stop: Arc<AtomicBool>,
-    quiet: bool,
-}
-
-impl RecorderRun<'_> {
-    /// The recorder's tick loop: every message of each tick into the recorder, then an ack.
-    /// Returns the messages it rejected.
-    fn record(
-        &mut self,
-        s: &Scenario,
-        dir: &RunDir,
-        args: &ParticipantArgs,
-        recorder: &mut Recorder<'_>,
-    ) -> Result<u64, RuntimeError> {
-        let session = Session::join(
-            Role::Recorder,
-            dir.clone(),
-            s.clone(),
-            self.stop.clone(),
-            args,
-        )?;
-        // subscribed before the others start, so every READY they say is seen (and can be
-        // replayed to a clock restarted before its first snapshot)
-        let mut feeds = Feeds::open(&session, s.followers.len() as u32)?;
-        start_participants(s, self.launcher, self.supervisor)
-            .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
-        let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), self.quiet);
-        let mut io_error = None;
-        session
-            .run_ticks(|k, waiter| {
-                feeds.clear();
-                let wait = waiter.until(&|| format!("every message of tick {k}"), || {
-                    if self.stop.load(Ordering::Relaxed) {
-                        return Err(RuntimeError::Stopped);
-                    }
-                    let all = feeds.fill(k)?;
-                    self.recovery
-                        .service(k, self.supervisor, self.launcher, &feeds.memory, &session)
-                        .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
-                    Ok(all)
-                })?;
-                let start = Instant::now();
-                let g = &feeds.got;
-                let states: Vec<RobotState> = g.states.iter().flatten().copied().collect();
-                let commands: Vec<Command> = g.commands.iter().flatten().copied().collect();
-                let virtuals: Vec<VirtualState> = g.virtuals.iter().flatten().copied().collect();
-                let scans: Vec<Scan> = g.scans.iter().flatten().copied().collect();
-                let acks = std::mem::take(&mut feeds.new_acks);
-                if let Err(e) = recorder.record(&Frame {
-                    tick: k,
-                    states: &states,
-                    virtuals: &virtuals,
-                    commands: &commands,
-                    clock: g.tick.as_ref(),
-                    scans: &scans,
-                    acks: &acks,
-                }) {
-                    io_error = Some(e);
-                    return Err(RuntimeError::Other("recording the run failed".into()));
-                }
-                progress.set(k + 1);
-                Ok(TickReport {
-                    wait,
-                    compute: start.elapsed(),
-                    rejected: feeds.rejected(),
-                    state: Vec::new(),
-                })
-            })
-            .map_err(|e| match io_error.take() {
-                Some(record) => RuntimeError::Other(record.to_string()),
-                None => e,
-            })?;
-        // faults at the last tick: restarts still catching up, stops still to end; then every
-        // participant exits by itself
-        let last = s.ticks().saturating_sub(1);
-        let end = Instant::now() + FINISH;
-        loop {
-            if self.stop.load(Ordering::Relaxed) {
-                return Err(RuntimeError::Stopped);
-            }
-            let _ = feeds.fill(last)?;
-            self.recovery
-                .service(
-                    last,
-                    self.supervisor,
-                    self.launcher,
-                    &feeds.memory,
-                    &session,
-                )
-                .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
-            if self.recovery.idle()
-                && self.supervisor.end_run()
-                && self.supervisor.wait_all(Duration::ZERO)
-            {
-                break;
-            }
-            if Instant::now() > end {
-                return Err(RuntimeError::Other(format!(
-                    "participants still running {FINISH:?} after the last tick"
-                )));
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        Ok(feeds.rejected())
-    }
 }

@@ -4,11 +4,13 @@
 //! distributed, except that only distributed runs have acks.
 
 use anyhow::{Context, Result};
-use ipc_types::{Ack, Command, Diagnostics, RobotState, Scan, Tick, VirtualState};
+use ipc_types::{
+    Ack, Command, Diagnostics, Message, Payload, RobotState, Scan, Tick, VirtualState,
+};
 use mcap::records::MessageHeader;
 use serde_json::{json, Value};
 use services::record::{Frame, FrameSink};
-use services::runtime::Roster;
+use services::runtime::{Graph, Roster};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -67,6 +69,17 @@ fn diag(d: &Diagnostics) -> Value {
         "eta_ref_r": d.eta_ref_r, "eta_ref_l": d.eta_ref_l,
         "offset_x": d.offset_x, "offset_y": d.offset_y,
         "tau_es_r": d.tau_es_r, "tau_es_l": d.tau_es_l,
+    })
+}
+
+/// The MCAP recording of a run of `s` at `path`, if one was asked for.
+pub fn open(
+    path: Option<&Path>,
+    s: &services::scenario::Scenario,
+) -> Result<Option<Box<dyn FrameSink>>> {
+    Ok(match path {
+        Some(p) => Some(Box::new(McapSink::create(p, s.dt, s.followers.len())?)),
+        None => None,
     })
 }
 
@@ -188,27 +201,27 @@ impl McapSink {
                 channels.insert(topic, id);
                 Ok(())
             };
-        add(&mut writer, "/tick".into(), tick_s)?;
-        add(&mut writer, "/state/RL".into(), state_s)?;
-        add(&mut writer, "/command/RL".into(), command_s)?;
-        for i in 1..=followers {
-            add(&mut writer, format!("/state/RF{i}"), state_s)?;
-            add(&mut writer, format!("/virtual/RV{i}"), virtual_s)?;
-            add(&mut writer, format!("/scan/RF{i}"), scan_s)?;
-            add(&mut writer, format!("/command/RF{i}"), command_s)?;
+        // a channel per stream of the tick graph (snapshots are not recorded)
+        let graph = Graph::new(Roster::new(followers));
+        for stream in &graph.streams {
+            let schema = match stream.payload {
+                Payload::Tick => tick_s,
+                Payload::RobotState => state_s,
+                Payload::VirtualState => virtual_s,
+                Payload::Scan => scan_s,
+                Payload::Command => command_s,
+                Payload::Ack => ack_s,
+                Payload::Snapshot => continue,
+            };
+            add(&mut writer, format!("/{}", stream.short_name()), schema)?;
         }
-        add(&mut writer, "/ack".into(), ack_s)?;
         add(&mut writer, "/faults".into(), fault_s)?;
         Ok(Self {
             writer,
             dt,
             channels,
             sequence: BTreeMap::new(),
-            ack_names: Roster::new(followers)
-                .ackers()
-                .iter()
-                .map(|r| r.name())
-                .collect(),
+            ack_names: graph.ackers().iter().map(|r| r.name()).collect(),
         })
     }
 
@@ -270,28 +283,17 @@ impl FrameSink for McapSink {
     fn frame(&mut self, f: &Frame<'_>) -> std::io::Result<()> {
         let k = f.tick;
         let t = self.t(k);
-        if let Some(tick) = f.clock {
-            self.write("/tick", k, &tick_json(tick))?;
-        }
-        for s in f.states {
-            self.write(&format!("/state/{}", s.robot.name()), k, &state_json(s, t))?;
-        }
-        for v in f.virtuals {
-            self.write(
-                &format!("/virtual/{}", v.robot.name()),
-                k,
-                &virtual_json(v, t),
-            )?;
-        }
-        for s in f.scans {
-            self.write(&format!("/scan/{}", s.robot.name()), k, &scan_json(s, t))?;
-        }
-        for c in f.commands {
-            self.write(
-                &format!("/command/{}", c.robot.name()),
-                k,
-                &command_json(c, t),
-            )?;
+        for m in f.slots.iter().flatten() {
+            let robot = m.robot().map(|r| r.name()).unwrap_or_default();
+            let (topic, value) = match m {
+                Message::Tick(tick) => ("/tick".to_string(), tick_json(tick)),
+                Message::State(s) => (format!("/state/{robot}"), state_json(s, t)),
+                Message::Virtual(v) => (format!("/virtual/{robot}"), virtual_json(v, t)),
+                Message::Scan(s) => (format!("/scan/{robot}"), scan_json(s, t)),
+                Message::Command(c) => (format!("/command/{robot}"), command_json(c, t)),
+                Message::Ack(_) | Message::Snapshot(_) => continue,
+            };
+            self.write(&topic, k, &value)?;
         }
         for a in f.acks {
             let a: &Ack = a;

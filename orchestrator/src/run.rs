@@ -8,8 +8,6 @@ use serde::Serialize;
 use services::record::{Metrics, Recorder};
 use services::runtime::ports::WaitStrategy;
 use services::scenario::{self, Scenario};
-use std::fs::File;
-use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -104,21 +102,6 @@ pub fn load(arg: &str, followers: Option<usize>) -> Result<(Scenario, PathBuf)> 
     Ok((s, path))
 }
 
-/// The MCAP recording of a run, if one was asked for.
-pub fn recording(
-    path: Option<&Path>,
-    s: &Scenario,
-) -> Result<Option<Box<dyn services::record::FrameSink>>> {
-    Ok(match path {
-        Some(p) => Some(Box::new(crate::recording::McapSink::create(
-            p,
-            s.dt,
-            s.followers.len(),
-        )?)),
-        None => None,
-    })
-}
-
 /// Runs `s` in this process; with `out`, writes trajectory.csv there.
 pub fn run_inproc(s: &Scenario, out: Option<&Path>, stop: &AtomicBool) -> Result<(Metrics, f64)> {
     run_inproc_recorded(s, out, None, true, stop)
@@ -133,12 +116,7 @@ pub fn run_inproc_recorded(
     stop: &AtomicBool,
 ) -> Result<(Metrics, f64)> {
     let csv = match out {
-        Some(dir) => {
-            let path = dir.join("trajectory.csv");
-            let f =
-                File::create_new(&path).with_context(|| format!("creating {}", path.display()))?;
-            Some(Box::new(BufWriter::with_capacity(1 << 20, f)) as Box<dyn std::io::Write>)
-        }
+        Some(dir) => Some(services::record::trajectory_writer(dir)?),
         None => None,
     };
     let start = Instant::now();
@@ -233,7 +211,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             let (m, wall) = run_inproc_recorded(
                 &s,
                 Some(&dir),
-                recording(record.as_deref(), &s)?,
+                crate::recording::open(record.as_deref(), &s)?,
                 args.quiet,
                 &stop,
             )?;

@@ -1,24 +1,28 @@
-//! Each participant's `step` on its own, at a tick of the obstacles scenario where the
+//! Each participant's step on its own, at a tick of the obstacles scenario where the
 //! followers' planners are at work, so the tick figures of `formation bench` can be read
 //! against what the computing costs. Also the bincode encoding of each resumable state, which
 //! every process publishes as its snapshot after each tick.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use services::inproc::Lane;
-use services::participants::{build, Team};
-use services::runtime::session::encode;
+use services::inproc::Runner;
+use services::participants::world::WorldOutput;
+use services::participants::{Follower, Leader, Task, VirtualRobot, World};
+use services::runtime::session::{decode, encode};
+use services::runtime::Role;
 use services::scenario::Scenario;
 use std::hint::black_box;
 use std::path::Path;
 
-/// The team and the messages of the tick before `k`, stepped in process.
-fn at_tick(s: &Scenario, k: u64) -> (Team, Lane) {
-    let mut team = build(s, 0);
-    let mut lane = Lane::new(&team);
-    for t in 0..k {
-        lane.step(&mut team, t);
-    }
-    (team, lane)
+/// Participant `role` as it is before tick `k` of `runner`'s run (restored from its snapshot).
+fn before<T: Task>(s: &Scenario, runner: &Runner, role: Role) -> T {
+    let mut t = T::build(s, 0, role).unwrap_or_else(|e| panic!("{e}"));
+    let snapshot = runner
+        .task(role)
+        .map(|r| r.snapshot())
+        .and_then(Result::ok)
+        .unwrap_or_else(|| panic!("no {}", role.name()));
+    t.resume(decode(&snapshot).unwrap_or_else(|e| panic!("{e}")));
+    t
 }
 
 fn steps(c: &mut Criterion) {
@@ -26,66 +30,67 @@ fn steps(c: &mut Criterion) {
     let s = Scenario::load(&path).unwrap_or_else(|e| panic!("{e}"));
     // halfway: the first obstacle is being passed
     let k = s.ticks() / 2;
-    let (team, lane) = at_tick(&s, k);
+    let mut runner = Runner::new(&s, 0);
+    for _ in 0..k {
+        runner.step();
+    }
+    let at_k = runner.clone();
+    let world: World = before(&s, &runner, Role::World);
+    let leader: Leader = before(&s, &runner, Role::Leader);
+    let rv: VirtualRobot = before(&s, &runner, Role::Virtual(1));
+    let rf: Follower = before(&s, &runner, Role::Follower(1));
+    let commands: Vec<_> = runner.frame(k - 1).commands().copied().collect();
+    runner.step();
+    let frame = runner.frame(k);
+    let states: Vec<_> = frame.states().copied().collect();
+    let virtuals: Vec<_> = frame.virtuals().copied().collect();
+    let scans: Vec<_> = frame.scans().copied().collect();
     let mut group = c.benchmark_group("step");
     group.bench_function("world (plant of every robot, scans)", |b| {
         b.iter_batched_ref(
-            || (team.world.clone(), lane.world.clone()),
-            |(w, out)| w.step(k, black_box(&lane.commands), out),
+            || (world.clone(), WorldOutput::default()),
+            |(w, out)| w.integrate(k, black_box(&commands), out),
             BatchSize::SmallInput,
         )
     });
-    let leader_state = lane.world.states[0];
     group.bench_function("leader (IOL + CTC)", |b| {
         b.iter_batched_ref(
-            || team.leader.clone(),
-            |l| l.step(k, black_box(&leader_state)),
+            || leader.clone(),
+            |l| l.command(k, black_box(&states[0])),
             BatchSize::SmallInput,
         )
     });
     group.bench_function("virtual (SBC + CTC + dynamics)", |b| {
         b.iter_batched_ref(
-            || team.virtuals[0].clone(),
-            |v| v.step(k, black_box(&leader_state)),
+            || rv.clone(),
+            |v| v.advance(k, black_box(&states[0])),
             BatchSize::SmallInput,
         )
     });
     group.bench_function("follower (planner + IOL + CTC)", |b| {
         b.iter_batched_ref(
-            || team.followers[0].clone(),
+            || rf.clone(),
             |f| {
-                f.step(
+                f.command(
                     k,
-                    black_box(&lane.world.states[1]),
-                    black_box(&lane.virtuals[0]),
-                    black_box(&lane.world.scans[0]),
+                    black_box(&states[1]),
+                    black_box(&virtuals[0]),
+                    black_box(&scans[0]),
                 )
             },
             BatchSize::SmallInput,
         )
     });
     group.bench_function("whole tick in process (every participant)", |b| {
-        b.iter_batched_ref(
-            || (team.clone(), lane.clone()),
-            |(t, l)| l.step(t, k),
-            BatchSize::SmallInput,
-        )
+        b.iter_batched_ref(|| at_k.clone(), |r| r.step(), BatchSize::SmallInput)
     });
     group.finish();
 
     let mut group = c.benchmark_group("snapshot encode");
-    group.bench_function("world", |b| {
-        b.iter(|| encode(black_box(team.world.state())))
-    });
-    group.bench_function("leader", |b| {
-        b.iter(|| encode(black_box(team.leader.state())))
-    });
-    group.bench_function("virtual", |b| {
-        b.iter(|| encode(black_box(team.virtuals[0].state())))
-    });
-    group.bench_function("follower", |b| {
-        b.iter(|| encode(black_box(team.followers[0].state())))
-    });
+    group.bench_function("world", |b| b.iter(|| encode(black_box(world.state()))));
+    group.bench_function("leader", |b| b.iter(|| encode(black_box(leader.state()))));
+    group.bench_function("virtual", |b| b.iter(|| encode(black_box(rv.state()))));
+    group.bench_function("follower", |b| b.iter(|| encode(black_box(rf.state()))));
     group.finish();
 }
 

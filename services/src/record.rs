@@ -5,33 +5,140 @@
 use crate::control::sbc::{self, Separation};
 use crate::model::Pose;
 use crate::participants::team::slot;
+use crate::runtime::graph::{Graph, StreamId};
 use crate::scenario::Scenario;
-use ipc_types::{Ack, Command, Diagnostics, RobotState, Scan, Tick, VirtualState};
+use ipc_types::{
+    Ack, Command, Diagnostics, Message, Payload, RobotId, RobotState, Scan, Tick, VirtualState,
+};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write;
 
+/// `trajectory.csv` in `dir`, buffered; a new file (a run folder is written once).
+pub fn trajectory_writer(dir: &std::path::Path) -> std::io::Result<Box<dyn Write>> {
+    let path = dir.join("trajectory.csv");
+    let f = std::fs::File::create_new(&path)
+        .map_err(|e| std::io::Error::new(e.kind(), format!("creating {}: {e}", path.display())))?;
+    Ok(Box::new(std::io::BufWriter::with_capacity(1 << 20, f)))
+}
+
 /// The header of `trajectory.csv`.
 pub const CSV_HEADER: &str = "tick,t,robot,x,y,theta,omega_r,omega_l,ref_x,ref_y,e_x,e_y,\
 eta_ref_r,eta_ref_l,tau_r,tau_l,offset_x,offset_y,tau_es_r,tau_es_l";
 
-/// Everything the participants published at one tick.
+/// Where each message of a tick lies among the tick graph's streams: what a frame is read by.
+#[derive(Debug, Clone)]
+pub struct FrameLayout {
+    tick: Option<StreamId>,
+    /// State and command of each physical robot: RL, RF1 ….
+    physical: Vec<(StreamId, StreamId)>,
+    /// RV1 ….
+    virtuals: Vec<StreamId>,
+    /// One per follower.
+    scans: Vec<StreamId>,
+}
+
+impl FrameLayout {
+    pub fn new(graph: &Graph) -> Self {
+        let n = graph.roster.followers;
+        let find = |p, r| graph.find(p, Some(r));
+        let physical = std::iter::once(RobotId::leader())
+            .chain((1..=n).map(RobotId::follower))
+            .filter_map(|r| Some((find(Payload::RobotState, r)?, find(Payload::Command, r)?)))
+            .collect();
+        Self {
+            tick: graph.find(Payload::Tick, None),
+            physical,
+            virtuals: (1..=n)
+                .filter_map(|i| find(Payload::VirtualState, RobotId::virtual_robot(i)))
+                .collect(),
+            scans: (1..=n)
+                .filter_map(|i| find(Payload::Scan, RobotId::follower(i)))
+                .collect(),
+        }
+    }
+}
+
+/// Everything the participants published at one tick, by stream of the tick graph.
 #[derive(Debug, Clone, Copy)]
 pub struct Frame<'a> {
     pub tick: u64,
-    /// Physical robots: RL, RF1 ….
-    pub states: &'a [RobotState],
-    /// RV1 ….
-    pub virtuals: &'a [VirtualState],
-    /// Commands of the physical robots, in the order of `states`.
-    pub commands: &'a [Command],
-    /// The clock's tick message.
-    pub clock: Option<&'a Tick>,
-    /// One per follower.
-    pub scans: &'a [Scan],
+    pub layout: &'a FrameLayout,
+    /// The tick's message of each stream of the graph.
+    pub slots: &'a [Option<Message>],
     /// Acks received since the previous frame (distributed runs only).
     pub acks: &'a [Ack],
+}
+
+impl<'a> Frame<'a> {
+    fn slot(&self, id: StreamId) -> Option<&'a Message> {
+        self.slots.get(id).and_then(Option::as_ref)
+    }
+
+    /// The clock's tick message.
+    pub fn clock(&self) -> Option<&'a Tick> {
+        match self.slot(self.layout.tick?) {
+            Some(Message::Tick(t)) => Some(t),
+            _ => None,
+        }
+    }
+
+    /// Index (RL 0, RF1 1 …), state and command of each physical robot that has both.
+    pub fn physical(&self) -> impl Iterator<Item = (usize, &'a RobotState, &'a Command)> + '_ {
+        self.layout
+            .physical
+            .iter()
+            .enumerate()
+            .filter_map(|(i, (s, c))| match (self.slot(*s), self.slot(*c)) {
+                (Some(Message::State(s)), Some(Message::Command(c))) => Some((i, s, c)),
+                _ => None,
+            })
+    }
+
+    /// Every physical robot's state, RL first.
+    pub fn states(&self) -> impl Iterator<Item = &'a RobotState> + '_ {
+        self.layout
+            .physical
+            .iter()
+            .filter_map(|(s, _)| match self.slot(*s) {
+                Some(Message::State(s)) => Some(s),
+                _ => None,
+            })
+    }
+
+    /// Every physical robot's command, RL first.
+    pub fn commands(&self) -> impl Iterator<Item = &'a Command> + '_ {
+        self.layout
+            .physical
+            .iter()
+            .filter_map(|(_, c)| match self.slot(*c) {
+                Some(Message::Command(c)) => Some(c),
+                _ => None,
+            })
+    }
+
+    /// RV1 ….
+    pub fn virtuals(&self) -> impl Iterator<Item = &'a VirtualState> + '_ {
+        self.layout
+            .virtuals
+            .iter()
+            .filter_map(|id| match self.slot(*id) {
+                Some(Message::Virtual(v)) => Some(v),
+                _ => None,
+            })
+    }
+
+    /// One per follower.
+    pub fn scans(&self) -> impl Iterator<Item = &'a Scan> + '_ {
+        self.layout
+            .scans
+            .iter()
+            .filter_map(|id| match self.slot(*id) {
+                Some(Message::Scan(s)) => Some(s),
+                _ => None,
+            })
+    }
 }
 
 /// Why a run could not be recorded.
@@ -100,13 +207,13 @@ fn check_finite(frame: &Frame<'_>, t: f64) -> Result<(), RecordError> {
         quantity,
         value,
     };
-    for s in frame.states {
+    for s in frame.states() {
         if let Some(bad) = first_non_finite(&state_values(s.x, s.y, s.theta, s.omega_r, s.omega_l))
         {
             return Err(diverged(s.robot.name(), bad));
         }
     }
-    for v in frame.virtuals {
+    for v in frame.virtuals() {
         let torques = [("torque τ_R", v.tau_r), ("torque τ_L", v.tau_l)];
         if let Some(bad) = first_non_finite(&state_values(v.x, v.y, v.theta, v.omega_r, v.omega_l))
             .or_else(|| first_non_finite(&torques))
@@ -115,7 +222,7 @@ fn check_finite(frame: &Frame<'_>, t: f64) -> Result<(), RecordError> {
             return Err(diverged(v.robot.name(), bad));
         }
     }
-    for c in frame.commands {
+    for c in frame.commands() {
         let torques = [("torque τ_R", c.tau_r), ("torque τ_L", c.tau_l)];
         if let Some(bad) =
             first_non_finite(&torques).or_else(|| first_non_finite(&diag_values(&c.diag)))
@@ -281,35 +388,33 @@ impl<'w> Recorder<'w> {
             sink.frame(frame)?;
         }
         self.ticks += 1;
-        for (i, (s, c)) in frame.states.iter().zip(frame.commands).enumerate() {
+        for (i, s, c) in frame.physical() {
             let clear = self.clearance(s.x, s.y);
             self.physical[i].add(&c.diag, s.omega_r, s.omega_l, clear);
         }
-        for (i, v) in frame.virtuals.iter().enumerate() {
+        for (i, v) in frame.virtuals().enumerate() {
             let clear = self.clearance(v.x, v.y);
             self.virtuals[i].add(&v.diag, v.omega_r, v.omega_l, clear);
         }
-        for (i, a) in frame.states.iter().enumerate() {
-            for b in &frame.states[i + 1..] {
+        self.last_states.clear();
+        self.last_states.extend(frame.states().copied());
+        self.last_virtuals.clear();
+        self.last_virtuals.extend(frame.virtuals().copied());
+        for (i, a) in self.last_states.iter().enumerate() {
+            for b in &self.last_states[i + 1..] {
                 let dist = (a.x - b.x).hypot(a.y - b.y);
                 self.min_robot_distance =
                     Some(self.min_robot_distance.map_or(dist, |m| m.min(dist)));
             }
         }
         if self.csv.is_some() {
-            if let (Some(leader), Some(lc)) = (frame.states.first(), frame.commands.first()) {
+            // rows RL, RV1 … RVn, RF1 … RFn
+            let mut physical = frame.physical();
+            if let Some((_, leader, lc)) = physical.next() {
                 self.row(frame.tick, t, "RL", leader, lc.tau_r, lc.tau_l, &lc.diag)?;
             }
-            for v in frame.virtuals {
-                let s = RobotState {
-                    header: v.header,
-                    robot: v.robot,
-                    x: v.x,
-                    y: v.y,
-                    theta: v.theta,
-                    omega_r: v.omega_r,
-                    omega_l: v.omega_l,
-                };
+            for v in frame.virtuals() {
+                let s = v.robot_state();
                 self.row(
                     frame.tick,
                     t,
@@ -320,14 +425,10 @@ impl<'w> Recorder<'w> {
                     &v.diag,
                 )?;
             }
-            for (s, c) in frame.states.iter().zip(frame.commands).skip(1) {
+            for (_, s, c) in physical {
                 self.row(frame.tick, t, &s.robot.name(), s, c.tau_r, c.tau_l, &c.diag)?;
             }
         }
-        self.last_states.clear();
-        self.last_states.extend_from_slice(frame.states);
-        self.last_virtuals.clear();
-        self.last_virtuals.extend_from_slice(frame.virtuals);
         Ok(())
     }
 

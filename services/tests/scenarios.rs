@@ -2,8 +2,7 @@
 
 use services::control::sbc;
 use services::control::wrap_angle;
-use services::inproc::Lane;
-use services::participants::build;
+use services::inproc::Runner;
 use services::participants::team::slot;
 use services::record::{Metrics, Recorder};
 use services::scenario::Scenario;
@@ -33,19 +32,19 @@ fn metrics(s: &Scenario) -> Metrics {
 /// Largest |l − l^r| and |φ − φ^r| of each follower, measured from positions with eqs 5–6 over
 /// the last `window` seconds.
 fn slot_error_at_end(s: &Scenario, window: f64) -> Vec<(f64, f64)> {
-    let mut team = build(s, 0);
-    let mut lane = Lane::new(&team);
+    let mut runner = Runner::new(s, 0);
     let ticks = s.ticks();
     let from = ticks - (window / s.dt) as u64;
     let mut worst = vec![(0.0f64, 0.0f64); s.followers.len()];
-    for k in 0..ticks {
-        lane.step(&mut team, k);
+    while let Some(k) = runner.step() {
         if k < from {
             continue;
         }
-        let leader = services::participants::body_of(&lane.world.states[0]).pose;
+        let frame = runner.frame(k);
+        let states: Vec<_> = frame.states().collect();
+        let leader = services::participants::body_of(states[0]).pose;
         for (i, w) in worst.iter_mut().enumerate() {
-            let f = services::participants::body_of(&lane.world.states[i + 1]).pose;
+            let f = services::participants::body_of(states[i + 1]).pose;
             let m = sbc::measure(&leader, &f, s.robot.d);
             let target = slot(s, i);
             w.0 = w.0.max((m.l - target.l).abs());

@@ -4,7 +4,7 @@
 use formation_tests::{assert_same_run, bin_dir, repo, wait_timeout, Sandbox};
 use iceoryx2::prelude::*;
 use ipc_types::{names, Header, RobotId, RobotState};
-use services::runtime::ports::{open_pubsub, ServiceLimits};
+use services::runtime::iceoryx::{open_pubsub, ServiceLimits};
 use services::runtime::run_dir::RunDir;
 use services::scenario::Scenario;
 use std::process::{Command, Stdio};
@@ -79,11 +79,8 @@ fn a_mismatched_message_type_refuses_to_join() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
-    let _service = open_pubsub::<u64>(
-        &node,
-        &names::tick(&dir.run),
-        ServiceLimits::for_followers(2),
-    );
+    let limits = ServiceLimits::for_followers(2);
+    let _service = open_pubsub::<u64>(&node, &names::tick(&dir.run), limits, 8);
     let o = world(&dir, &s.hash());
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
@@ -105,10 +102,12 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
+    let limits = ServiceLimits::for_followers(2);
     let service = open_pubsub::<RobotState>(
         &node,
         &names::state(&run.run, "RL"),
-        ServiceLimits::for_followers(2),
+        limits,
+        limits.buffer(ipc_types::Payload::RobotState),
     )
     .unwrap();
     let publisher = service.publisher_builder().create().unwrap();

@@ -5,15 +5,16 @@
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use hdrhistogram::Histogram;
-use ipc_types::{Ack, Header, Tick, READY};
+use ipc_types::{Ack, Header, Message, Payload, Tick, READY};
 use serde::{Deserialize, Serialize};
+use services::runtime::graph::Stream;
 use services::runtime::iceoryx::Iceoryx;
 use services::runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
 use services::runtime::report::Percentiles;
-use services::runtime::run_dir::{new_run_id, RunDir};
-use services::runtime::transport::{Block, Endpoint, Sink, Transport, TransportKind};
+use services::runtime::run_dir::RunDir;
+use services::runtime::transport::{Block, Endpoint, Transport, TransportKind};
 use services::runtime::uds::Uds;
-use services::runtime::RuntimeError;
+use services::runtime::{Role, RuntimeError};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::sync::atomic::AtomicBool;
@@ -49,11 +50,15 @@ pub struct PingPong {
     pub max_ns: u64,
 }
 
-fn ping_service(run: &str) -> String {
-    format!("formation/{run}/bench/ping")
+/// The pinging side takes the clock's place, the answering side the world's.
+const PING: Role = Role::Clock;
+const PONG: Role = Role::World;
+
+fn ping_stream() -> Stream {
+    Stream::named("bench/ping", Payload::Tick, PING, PONG)
 }
-fn pong_service(run: &str) -> String {
-    format!("formation/{run}/bench/pong")
+fn pong_stream() -> Stream {
+    Stream::named("bench/pong", Payload::Ack, PONG, PING)
 }
 
 fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
@@ -65,11 +70,12 @@ fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
     }
 }
 
-fn open<Tr: Transport>(dir: &RunDir, me: &str, wait: WaitStrategy) -> Result<Tr, RuntimeError> {
+fn open<Tr: Transport>(dir: &RunDir, me: Role, wait: WaitStrategy) -> Result<Tr, RuntimeError> {
     Tr::open(&Endpoint {
         dir,
-        me,
+        me: &me.name(),
         followers: 0,
+        snapshot_capacity: 0,
         notify: wait.notifies(),
     })
 }
@@ -108,9 +114,9 @@ fn ping<Tr: Transport>(
     rounds: u64,
     stop: &AtomicBool,
 ) -> Result<Histogram<u64>> {
-    let tr: Tr = open(dir, "ping", wait)?;
-    let mut answers = Input::new(tr.source::<Ack>(&pong_service(&dir.run))?, dir.run_id);
-    let out = tr.sink::<Tick>(&ping_service(&dir.run), &["pong".to_string()])?;
+    let tr: Tr = open(dir, PING, wait)?;
+    let mut answers = Input::new(tr.source(&pong_stream())?, dir.run_id);
+    let out = tr.sink(&ping_stream())?;
     let mut peer = peer()?;
     let mut h = Histogram::<u64>::new(3).context("histogram")?;
     tr.with_block(|block: &dyn Block| {
@@ -121,12 +127,12 @@ fn ping<Tr: Transport>(
         })?;
         for k in 0..WARM_UP + rounds {
             let sent = Instant::now();
-            out.send(Tick {
+            out.send(&Message::Tick(Tick {
                 header: Header::new(dir.run_id, k),
                 t: 0.0,
                 last: u32::from(k + 1 == WARM_UP + rounds),
                 _pad: 0,
-            })?;
+            }))?;
             let mut answer = None;
             waiter.until(&|| format!("the answer to ping {k}"), || {
                 answers.fill(&mut answer, k)
@@ -146,17 +152,19 @@ fn ping<Tr: Transport>(
 }
 
 fn pong<Tr: Transport>(dir: &RunDir, args: &PeerArgs, stop: &AtomicBool) -> Result<()> {
-    let tr: Tr = open(dir, "pong", args.wait)?;
-    let mut pings = Input::new(tr.source::<Tick>(&ping_service(&dir.run))?, dir.run_id);
-    let out = tr.sink::<Ack>(&pong_service(&dir.run), &["ping".to_string()])?;
-    let answer = |tick| Ack {
-        header: Header::new(dir.run_id, tick),
-        participant: 0,
-        rejected: 0,
-        compute_ns: 0,
-        wait_ns: 0,
+    let tr: Tr = open(dir, PONG, args.wait)?;
+    let mut pings = Input::new(tr.source(&ping_stream())?, dir.run_id);
+    let out = tr.sink(&pong_stream())?;
+    let answer = |tick| {
+        Message::Ack(Ack {
+            header: Header::new(dir.run_id, tick),
+            participant: 0,
+            rejected: 0,
+            compute_ns: 0,
+            wait_ns: 0,
+        })
     };
-    out.send(answer(READY))?;
+    out.send(&answer(READY))?;
     tr.with_block(|block: &dyn Block| {
         let waiter = Waiter::new(
             "bench-peer",
@@ -167,7 +175,7 @@ fn pong<Tr: Transport>(dir: &RunDir, args: &PeerArgs, stop: &AtomicBool) -> Resu
         for k in 0..WARM_UP + args.rounds {
             let mut p = None;
             waiter.until(&|| format!("ping {k}"), || pings.fill(&mut p, k))?;
-            out.send(answer(k))?;
+            out.send(&answer(k))?;
         }
         Ok(())
     })
@@ -194,9 +202,8 @@ pub fn measure(
     rounds: u64,
     stop: &AtomicBool,
 ) -> Result<PingPong> {
-    let dir = RunDir::new(runtime_dir, new_run_id());
-    std::fs::create_dir_all(&dir.path)
-        .with_context(|| format!("creating {}", dir.path.display()))?;
+    // locked like a run's, so `formation clean` leaves it alone while it is measured
+    let (dir, lock) = RunDir::create(runtime_dir)?;
     let peer_args: Vec<String> = vec![
         "--transport".into(),
         transport.name().into(),
@@ -214,6 +221,7 @@ pub fn measure(
         TransportKind::Uds => ping::<Uds>(&dir, peer, wait, spin_budget_us, rounds, stop),
     };
     let cleanup = dir.remove();
+    drop(lock);
     let h = result?;
     cleanup.with_context(|| format!("removing {}", dir.path.display()))?;
     let p = Percentiles::of(&h);

@@ -1,11 +1,14 @@
 //! A follower RFi: its planner's offset (eqs 13–14) on its virtual robot's point → IOL
 //! (eq 12) → the same wheel loop, with the observer when it is on (eq 3).
 
+use super::task::{Inputs, Outputs, Task};
 use super::{body_of, diagnostics};
 use crate::avoid::{self, PlannerConfig, PlannerState};
 use crate::control::drive::{self, DriveConfig, DriveState};
 use crate::control::iol;
-use crate::model::{point_p_velocity, Pose};
+use crate::model::point_p_velocity;
+use crate::runtime::Role;
+use crate::scenario::Scenario;
 use ipc_types::{Command, Header, RobotId, RobotState, Scan, VirtualState};
 use serde::{Deserialize, Serialize};
 
@@ -49,18 +52,19 @@ impl Follower {
     }
 
     /// Tick k: torque from its own state, its virtual robot's state and its scan at t_k.
-    pub fn step(&mut self, tick: u64, own: &RobotState, rv: &VirtualState, scan: &Scan) -> Command {
+    pub fn command(
+        &mut self,
+        tick: u64,
+        own: &RobotState,
+        rv: &VirtualState,
+        scan: &Scan,
+    ) -> Command {
         let t = tick as f64 * self.drive.dt;
         let params = &self.drive.params;
         let d = params.d;
         let body = body_of(own);
         let p = body.pose.point_p(d);
-        let rv_pose = Pose {
-            x: rv.x,
-            y: rv.y,
-            theta: rv.theta,
-        };
-        let p_v = rv_pose.point_p(d);
+        let p_v = body_of(&rv.robot_state()).pose.point_p(d);
         let (v_v, omega_v) = params.body_velocity(nalgebra::Vector2::new(rv.omega_r, rv.omega_l));
         let p_v_dot = point_p_velocity(rv.theta, d, v_v, omega_v);
         let offset = avoid::step(
@@ -85,12 +89,38 @@ impl Follower {
             diag: diagnostics(p_ref, p, &out, offset.h),
         }
     }
+}
 
-    pub fn state(&self) -> &FollowerState {
+impl Task for Follower {
+    type State = FollowerState;
+
+    fn build(s: &Scenario, run_id: u64, role: Role) -> Result<Self, String> {
+        let Role::Follower(i) = role else {
+            return Err(format!("{} is no follower", role.name()));
+        };
+        super::team::build(s, run_id).take_follower(i)
+    }
+
+    fn role(&self) -> Role {
+        Role::Follower(self.id.index)
+    }
+
+    fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
+        let rv = RobotId::virtual_robot(self.id.index);
+        if let (Some(own), Some(v), Some(scan)) = (
+            inputs.state(self.id),
+            inputs.virtual_state(rv),
+            inputs.scan(self.id),
+        ) {
+            out.push(self.command(k, own, v, scan));
+        }
+    }
+
+    fn state(&self) -> &FollowerState {
         &self.state
     }
 
-    pub fn resume(&mut self, state: FollowerState) {
+    fn resume(&mut self, state: FollowerState) {
         self.state = state;
     }
 }

@@ -1,9 +1,12 @@
 //! The leader RL: kinematic IOL on the reference (eq 11) → wheel loop (eq 2, observer optional).
 
+use super::task::{Inputs, Outputs, Task};
 use super::{body_of, diagnostics};
 use crate::control::drive::{self, DriveConfig, DriveState};
 use crate::control::iol;
 use crate::reference::Reference;
+use crate::runtime::Role;
+use crate::scenario::Scenario;
 use ipc_types::{Command, Header, RobotId, RobotState};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -35,7 +38,7 @@ impl Leader {
     }
 
     /// Tick k: torque from the leader's own state at t_k.
-    pub fn step(&mut self, tick: u64, own: &RobotState) -> Command {
+    pub fn command(&mut self, tick: u64, own: &RobotState) -> Command {
         let t = tick as f64 * self.drive.dt;
         let d = self.drive.params.d;
         let body = body_of(own);
@@ -52,12 +55,30 @@ impl Leader {
             diag: diagnostics(p_ref, p, &out, Vector2::zeros()),
         }
     }
+}
 
-    pub fn state(&self) -> &LeaderState {
+impl Task for Leader {
+    type State = LeaderState;
+
+    fn build(s: &Scenario, run_id: u64, _role: Role) -> Result<Self, String> {
+        Ok(super::team::build(s, run_id).leader)
+    }
+
+    fn role(&self) -> Role {
+        Role::Leader
+    }
+
+    fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
+        if let Some(own) = inputs.state(RobotId::leader()) {
+            out.push(self.command(k, own));
+        }
+    }
+
+    fn state(&self) -> &LeaderState {
         &self.state
     }
 
-    pub fn resume(&mut self, state: LeaderState) {
+    fn resume(&mut self, state: LeaderState) {
         self.state = state;
     }
 }

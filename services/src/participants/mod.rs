@@ -8,6 +8,8 @@
 pub mod clock;
 pub mod follower;
 pub mod leader;
+pub mod stand_in;
+pub mod task;
 pub mod team;
 pub mod virtual_robot;
 pub mod world;
@@ -15,6 +17,8 @@ pub mod world;
 pub use clock::Clock;
 pub use follower::Follower;
 pub use leader::Leader;
+pub use stand_in::StandIn;
+pub use task::{Inputs, Outputs, Stepper, Task};
 pub use team::{build, Team};
 pub use virtual_robot::VirtualRobot;
 pub use world::World;

@@ -1,13 +1,14 @@
 //! The one place that turns a scenario into participants, used by the in-process runner and
 //! by every process alike.
 
-use super::{Clock, Follower, Leader, VirtualRobot, World};
+use super::{Clock, Follower, Leader, Stepper, VirtualRobot, World};
 use crate::avoid::PlannerConfig;
 use crate::control::ctc::CtcGains;
 use crate::control::drive::DriveConfig;
 use crate::control::iol;
 use crate::control::sbc::{self, Separation};
 use crate::model::{BodyState, Plant, Pose};
+use crate::runtime::Role;
 use crate::scenario::{Scenario, StartError};
 use ipc_types::RobotId;
 use nalgebra::Vector2;
@@ -23,6 +24,22 @@ pub struct Team {
 }
 
 impl Team {
+    /// Every participant but the clock as a task, by role.
+    pub fn into_steppers(self) -> std::collections::HashMap<Role, Box<dyn Stepper>> {
+        let mut all: Vec<Box<dyn Stepper>> = vec![Box::new(self.world), Box::new(self.leader)];
+        all.extend(
+            self.virtuals
+                .into_iter()
+                .map(|v| Box::new(v) as Box<dyn Stepper>),
+        );
+        all.extend(
+            self.followers
+                .into_iter()
+                .map(|f| Box::new(f) as Box<dyn Stepper>),
+        );
+        all.into_iter().map(|t| (t.role(), t)).collect()
+    }
+
     /// Virtual robot RV`index` (1-based), or why there is none.
     pub fn take_virtual(self, index: u32) -> Result<VirtualRobot, String> {
         let n = self.virtuals.len();
@@ -213,4 +230,17 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
         virtuals,
         followers,
     }
+}
+
+/// The stand-in for dead participant `role` under `policy` (hold, brake or drop), from the
+/// last command or virtual state it published.
+pub fn stand_in(
+    s: &Scenario,
+    run_id: u64,
+    role: Role,
+    policy: crate::scenario::Policy,
+    last_command: Option<ipc_types::Command>,
+    last_virtual: Option<ipc_types::VirtualState>,
+) -> super::StandIn {
+    super::StandIn::new(s, run_id, role, policy, last_command, last_virtual)
 }

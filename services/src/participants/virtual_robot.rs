@@ -1,10 +1,13 @@
 //! A virtual robot RVi: SBC l-φ law against the leader (eqs 5–10) → the same wheel loop →
 //! integrated with the same dynamics, without disturbance and without obstacles.
 
+use super::task::{Inputs, Outputs, Task};
 use super::{body_of, diagnostics, robot_state};
 use crate::control::drive::{self, DriveConfig, DriveState};
 use crate::control::sbc::{self, SbcGains, Separation};
 use crate::model::{BodyState, Plant};
+use crate::runtime::Role;
+use crate::scenario::Scenario;
 use ipc_types::{Header, RobotId, RobotState, VirtualState};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
@@ -57,7 +60,7 @@ impl VirtualRobot {
 
     /// Tick k: returns its state at t_k with the control it computed from the leader's state
     /// at t_k, and integrates itself to t_{k+1}.
-    pub fn step(&mut self, tick: u64, leader: &RobotState) -> VirtualState {
+    pub fn advance(&mut self, tick: u64, leader: &RobotState) -> VirtualState {
         let dt = self.drive.dt;
         let d = self.drive.params.d;
         let leader_body = body_of(leader);
@@ -94,12 +97,33 @@ impl VirtualRobot {
             diag: diagnostics(p_ref, body.pose.point_p(d), &out, Vector2::zeros()),
         }
     }
+}
 
-    pub fn state(&self) -> &VirtualRobotState {
+impl Task for VirtualRobot {
+    type State = VirtualRobotState;
+
+    fn build(s: &Scenario, run_id: u64, role: Role) -> Result<Self, String> {
+        let Role::Virtual(i) = role else {
+            return Err(format!("{} is no virtual robot", role.name()));
+        };
+        super::team::build(s, run_id).take_virtual(i)
+    }
+
+    fn role(&self) -> Role {
+        Role::Virtual(self.id.index)
+    }
+
+    fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
+        if let Some(leader) = inputs.state(RobotId::leader()) {
+            out.push(self.advance(k, leader));
+        }
+    }
+
+    fn state(&self) -> &VirtualRobotState {
         &self.state
     }
 
-    pub fn resume(&mut self, state: VirtualRobotState) {
+    fn resume(&mut self, state: VirtualRobotState) {
         self.state = state;
     }
 }

@@ -3,9 +3,12 @@
 //! follower its range-sensor reading.
 
 use super::robot_state;
+use super::task::{Inputs, Outputs, Task};
 use crate::model::{BodyState, Plant};
+use crate::runtime::Role;
+use crate::scenario::Scenario;
 use crate::scenario::{Disturbance, Obstacle};
-use ipc_types::{Command, Header, RobotId, RobotState, Scan, ScanHit, MAX_SCAN_HITS};
+use ipc_types::{Command, Header, Message, RobotId, RobotState, Scan, ScanHit, MAX_SCAN_HITS};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -38,6 +41,9 @@ pub struct World {
     /// Which of `robots` the disturbance acts on.
     disturbed: Vec<bool>,
     state: WorldState,
+    /// Reused from tick to tick by [`Task::step`].
+    commands: Vec<Command>,
+    out: WorldOutput,
 }
 
 impl World {
@@ -73,6 +79,8 @@ impl World {
                 bodies: initial,
                 next_tick: 0,
             },
+            commands: Vec::new(),
+            out: WorldOutput::default(),
         }
     }
 
@@ -82,14 +90,18 @@ impl World {
     }
 
     /// Tick k: integrates t_{k−1} → t_k with `commands` (the controllers' commands of tick
-    /// k−1, in [`World::robots`] order; ignored at k = 0) and writes the states and scans of
-    /// t_k into `out`.
-    pub fn step(&mut self, tick: u64, commands: &[Command], out: &mut WorldOutput) {
+    /// k−1, one per robot of [`World::robots`]; ignored at k = 0) and writes the states and
+    /// scans of t_k into `out`.
+    pub fn integrate(&mut self, tick: u64, commands: &[Command], out: &mut WorldOutput) {
         if tick > 0 {
             let t0 = (tick - 1) as f64 * self.dt;
-            for (i, body) in self.state.bodies.iter_mut().enumerate() {
-                let tau = commands
+            for (i, (id, body)) in self.robots.iter().zip(&mut self.state.bodies).enumerate() {
+                // commands come in robot order; a robot without one gets no torque
+                let command = commands
                     .get(i)
+                    .filter(|c| c.robot == *id)
+                    .or_else(|| commands.iter().find(|c| c.robot == *id));
+                let tau = command
                     .map(|c| Vector2::new(c.tau_r, c.tau_l))
                     .unwrap_or_else(Vector2::zeros);
                 match (&self.disturbance, self.disturbed[i]) {
@@ -148,12 +160,40 @@ impl World {
             hits,
         }
     }
+}
 
-    pub fn state(&self) -> &WorldState {
+impl Task for World {
+    type State = WorldState;
+
+    fn build(s: &Scenario, run_id: u64, _role: Role) -> Result<Self, String> {
+        Ok(super::team::build(s, run_id).world)
+    }
+
+    fn role(&self) -> Role {
+        Role::World
+    }
+
+    /// The commands of tick k − 1 are the inputs (none at tick 0).
+    fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
+        // both buffers are reused from tick to tick
+        let mut commands = std::mem::take(&mut self.commands);
+        let mut world_out = std::mem::take(&mut self.out);
+        commands.clear();
+        commands.extend(inputs.commands().copied());
+        self.integrate(k, &commands, &mut world_out);
+        out.messages
+            .extend(world_out.states.iter().copied().map(Message::State));
+        out.messages
+            .extend(world_out.scans.iter().copied().map(Message::Scan));
+        self.commands = commands;
+        self.out = world_out;
+    }
+
+    fn state(&self) -> &WorldState {
         &self.state
     }
 
-    pub fn resume(&mut self, state: WorldState) {
+    fn resume(&mut self, state: WorldState) {
         self.state = state;
     }
 }

@@ -1,15 +1,20 @@
 //! The iceoryx2 transport, in the shape of iceoryx2's own examples: a sink is a publisher plus
 //! the notifiers that wake its consumers, a source a subscriber, and a participant blocks on its
-//! own wake-up listener in a WaitSet.
+//! own wake-up listener in a WaitSet. Every port is opened from a stream of the tick graph
+//! ([`super::graph`]); its payload picks the zero-copy type (`#[repr(C)]` structs of
+//! `ipc-types`, or a byte slice with a [`Header`] for snapshots).
 
-use super::transport::{Block, Endpoint, Message, Sink, Source, Transport};
+use super::graph::{Graph, Stream};
+use super::transport::{Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use ipc_types::{Header, Snapshot};
+use ipc_types::{
+    Ack, Carried, Command, Header, Message, Payload, RobotState, Scan, Snapshot, Tick, VirtualState,
+};
 use std::cell::RefCell;
 use std::collections::HashMap;
 use std::fmt::Debug;
@@ -21,6 +26,8 @@ use std::time::Duration;
 pub const SUBSCRIBER_BUFFER: usize = 8;
 /// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
 pub const EXTRA_SUBSCRIBERS: usize = 16;
+/// Samples the recorder holds of each snapshot service (it keeps only the latest).
+pub const SNAPSHOT_BUFFER: usize = 4;
 
 /// Limits of every service of a run with `followers` followers.
 #[derive(Debug, Clone, Copy)]
@@ -30,13 +37,6 @@ pub struct ServiceLimits {
     pub nodes: usize,
     /// Every participant publishes acks; room too for restarted processes.
     pub publishers: usize,
-    /// Samples a subscriber of a data service holds per publisher.
-    pub buffer: usize,
-    /// Samples the clock's and the recorder's ack subscribers hold per publisher: a restarted
-    /// clock is handed every ack of a tick at once by one publisher.
-    pub ack_buffer: usize,
-    /// Samples the recorder holds of each snapshot service (it keeps only the latest).
-    pub snapshot_buffer: usize,
     pub subscribers: usize,
     pub notifiers: usize,
 }
@@ -48,20 +48,19 @@ impl ServiceLimits {
             participants,
             nodes: participants + EXTRA_SUBSCRIBERS,
             publishers: 2 * participants,
-            buffer: SUBSCRIBER_BUFFER,
-            ack_buffer: participants + SUBSCRIBER_BUFFER,
-            snapshot_buffer: 4,
             subscribers: participants + EXTRA_SUBSCRIBERS,
             notifiers: participants + EXTRA_SUBSCRIBERS,
         }
     }
 
-    /// The subscriber buffer of a service carrying `T`.
-    fn buffer_of<T: 'static>(&self) -> usize {
-        if std::any::TypeId::of::<T>() == std::any::TypeId::of::<ipc_types::Ack>() {
-            self.ack_buffer
-        } else {
-            self.buffer
+    /// Samples a subscriber of a service carrying `payload` holds per publisher. The ack
+    /// service holds a whole tick's acks per publisher: a restarted clock is handed every ack
+    /// of a tick at once by one publisher.
+    pub fn buffer(&self, payload: Payload) -> usize {
+        match payload {
+            Payload::Ack => self.participants + SUBSCRIBER_BUFFER,
+            Payload::Snapshot => SNAPSHOT_BUFFER,
+            _ => SUBSCRIBER_BUFFER,
         }
     }
 
@@ -82,15 +81,17 @@ fn type_name<T: ZeroCopySend>() -> String {
     unsafe { <T as ZeroCopySend>::type_name() }.to_string()
 }
 
-/// Opens (or creates) the publish-subscribe service `name` for `T`.
+type PubSub<T, H = ()> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, H>;
+
+/// Opens (or creates) the publish-subscribe service `name` for `T`, whose subscribers hold
+/// `buffer` samples per publisher.
 pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
     node: &Node<ipc::Service>,
     name: &str,
     limits: ServiceLimits,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
-    RuntimeError,
-> {
+    buffer: usize,
+) -> Result<PubSub<T>, RuntimeError> {
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as O;
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError as E;
     node.service_builder(&service_name(name)?)
@@ -98,7 +99,7 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
         .max_publishers(limits.publishers)
         .max_subscribers(limits.subscribers)
         .max_nodes(limits.nodes)
-        .subscriber_max_buffer_size(limits.buffer_of::<T>())
+        .subscriber_max_buffer_size(buffer)
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
@@ -116,17 +117,14 @@ pub fn open_snapshots(
     node: &Node<ipc::Service>,
     name: &str,
     limits: ServiceLimits,
-) -> Result<
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], Header>,
-    RuntimeError,
-> {
+) -> Result<PubSub<[u8], Header>, RuntimeError> {
     node.service_builder(&service_name(name)?)
         .publish_subscribe::<[u8]>()
         .user_header::<Header>()
         .max_publishers(limits.publishers)
         .max_subscribers(limits.subscribers)
         .max_nodes(limits.nodes)
-        .subscriber_max_buffer_size(limits.snapshot_buffer)
+        .subscriber_max_buffer_size(limits.buffer(Payload::Snapshot))
         .history_size(0)
         .enable_safe_overflow(true)
         .open_or_create()
@@ -148,6 +146,24 @@ pub fn open_event(
         .map_err(|e| RuntimeError::ipc(format!("open event {name}"), e))
 }
 
+/// A node of run `dir` with `limits`, named `name`.
+fn node(
+    dir: &super::RunDir,
+    name: &str,
+    limits: ServiceLimits,
+) -> Result<Node<ipc::Service>, RuntimeError> {
+    // iceoryx2 warns that it runs on its default configuration: that is intended
+    set_log_level(LogLevel::Error);
+    let node_name =
+        NodeName::new(name).map_err(|e| RuntimeError::ipc(format!("node name {name}"), e))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(&dir.iceoryx_config(limits.expired_connections())?)
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<ipc::Service>()
+        .map_err(|e| RuntimeError::ipc("create node", e))
+}
+
 /// Every service of a run, made by the orchestrator before any participant starts and held
 /// until the run ends. A participant only opens services: one killed while it made a service
 /// would leave it half made, and nobody could open it again (iceoryx2's `HangsInCreation`).
@@ -156,73 +172,35 @@ pub struct RunServices {
     _services: Vec<Box<dyn std::any::Any>>,
 }
 
-/// Makes every service of the run in `dir` with `roster`: ticks, states, virtual states,
-/// scans, commands, acks, each participant's snapshots and wake-up event.
+/// Makes every service of the run in `dir`: each stream of `graph` and each participant's
+/// wake-up event.
 pub fn create_run_services(
     dir: &super::RunDir,
-    roster: &super::Roster,
+    graph: &Graph,
 ) -> Result<RunServices, RuntimeError> {
-    use ipc_types::{names, Ack, Command, RobotId, RobotState, Scan, Tick, VirtualState};
-    set_log_level(LogLevel::Error);
-    let followers = roster.followers as usize;
-    let limits = ServiceLimits::for_followers(followers);
-    let node = NodeBuilder::new()
-        .name(&NodeName::new("formation").map_err(|e| RuntimeError::ipc("node name", e))?)
-        .config(&dir.iceoryx_config(limits.expired_connections())?)
-        .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
-        .map_err(|e| RuntimeError::ipc("create node", e))?;
-    let run = &dir.run;
-    let mut held: Vec<Box<dyn std::any::Any>> = vec![
-        Box::new(open_pubsub::<Tick>(&node, &names::tick(run), limits)?),
-        Box::new(open_pubsub::<Ack>(&node, &names::ack(run), limits)?),
-    ];
-    let physical = std::iter::once(RobotId::leader())
-        .chain((1..=roster.followers).map(RobotId::follower))
-        .map(|id| id.name());
-    for robot in physical {
-        held.push(Box::new(open_pubsub::<RobotState>(
-            &node,
-            &names::state(run, &robot),
-            limits,
-        )?));
-        held.push(Box::new(open_pubsub::<Command>(
-            &node,
-            &names::command(run, &robot),
-            limits,
-        )?));
+    let limits = ServiceLimits::for_followers(graph.roster.followers as usize);
+    let node = node(dir, "formation", limits)?;
+    let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
+    for stream in &graph.streams {
+        let name = stream.service(&dir.run);
+        let buffer = limits.buffer(stream.payload);
+        held.push(match stream.payload {
+            Payload::Tick => Box::new(open_pubsub::<Tick>(&node, &name, limits, buffer)?),
+            Payload::RobotState => {
+                Box::new(open_pubsub::<RobotState>(&node, &name, limits, buffer)?)
+            }
+            Payload::VirtualState => {
+                Box::new(open_pubsub::<VirtualState>(&node, &name, limits, buffer)?)
+            }
+            Payload::Scan => Box::new(open_pubsub::<Scan>(&node, &name, limits, buffer)?),
+            Payload::Command => Box::new(open_pubsub::<Command>(&node, &name, limits, buffer)?),
+            Payload::Ack => Box::new(open_pubsub::<Ack>(&node, &name, limits, buffer)?),
+            Payload::Snapshot => Box::new(open_snapshots(&node, &name, limits)?),
+        });
     }
-    for i in 1..=roster.followers {
-        let rv = RobotId::virtual_robot(i).name();
-        let rf = RobotId::follower(i).name();
-        held.push(Box::new(open_pubsub::<VirtualState>(
-            &node,
-            &names::virtual_state(run, &rv),
-            limits,
-        )?));
-        held.push(Box::new(open_pubsub::<Scan>(
-            &node,
-            &names::scan(run, &rf),
-            limits,
-        )?));
-    }
-    for p in roster.processes() {
-        held.push(Box::new(open_snapshots(
-            &node,
-            &names::snapshot(run, &p.name()),
-            limits,
-        )?));
-    }
-    let mut woken = roster.processes();
-    if roster.recorder {
-        woken.push(super::Role::Recorder);
-    }
-    for p in woken {
-        held.push(Box::new(open_event(
-            &node,
-            &names::wake(run, &p.name()),
-            limits,
-        )?));
+    for role in graph.roles() {
+        let name = ipc_types::names::wake(&dir.run, &role.name());
+        held.push(Box::new(open_event(&node, &name, limits)?));
     }
     Ok(RunServices {
         _node: node,
@@ -236,6 +214,7 @@ pub struct Iceoryx {
     pub limits: ServiceLimits,
     run: String,
     notify: bool,
+    snapshot_capacity: usize,
     wake: Listener<ipc::Service>,
     /// One notifier per consumer's wake-up event, shared by every output to it (the world
     /// alone has two outputs per follower for the recorder).
@@ -259,27 +238,53 @@ impl Iceoryx {
             .insert(consumer.to_string(), Rc::clone(&n));
         Ok(n)
     }
+
+    fn typed_source<T: Carried + Debug + ZeroCopySend + 'static>(
+        &self,
+        service: &str,
+    ) -> Result<Box<dyn Source>, RuntimeError> {
+        let subscriber = open_pubsub::<T>(
+            &self.node,
+            service,
+            self.limits,
+            self.limits.buffer(T::PAYLOAD),
+        )?
+        .subscriber_builder()
+        .buffer_size(self.limits.buffer(T::PAYLOAD))
+        .create()
+        .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
+        Ok(Box::new(Subscription {
+            subscriber,
+            service: service.to_string(),
+        }))
+    }
+
+    fn typed_sink<T: Carried + Debug + ZeroCopySend + 'static>(
+        &self,
+        service: &str,
+        notifiers: Vec<Rc<Notifier<ipc::Service>>>,
+    ) -> Result<Box<dyn Sink>, RuntimeError> {
+        let publisher = open_pubsub::<T>(
+            &self.node,
+            service,
+            self.limits,
+            self.limits.buffer(T::PAYLOAD),
+        )?
+        .publisher_builder()
+        .create()
+        .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
+        Ok(Box::new(Output {
+            publisher,
+            notifiers,
+            service: service.to_string(),
+        }))
+    }
 }
 
 impl Transport for Iceoryx {
-    type Source<T: Message> = Subscription<T>;
-    type Sink<T: Message> = Output<T>;
-    type SnapshotSource = SnapshotSubscription;
-    type SnapshotSink = SnapshotOutput;
-
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
-        // iceoryx2 warns that it runs on its default configuration: that is intended
-        set_log_level(LogLevel::Error);
         let limits = ServiceLimits::for_followers(at.followers);
-        let config = at.dir.iceoryx_config(limits.expired_connections())?;
-        let node_name = NodeName::new(at.me)
-            .map_err(|e| RuntimeError::ipc(format!("node name {}", at.me), e))?;
-        let node = NodeBuilder::new()
-            .name(&node_name)
-            .config(&config)
-            .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc::Service>()
-            .map_err(|e| RuntimeError::ipc("create node", e))?;
+        let node = node(at.dir, at.me, limits)?;
         let name = ipc_types::names::wake(&at.dir.run, at.me);
         let wake = open_event(&node, &name, limits)?
             .listener_builder()
@@ -290,67 +295,65 @@ impl Transport for Iceoryx {
             limits,
             run: at.dir.run.clone(),
             notify: at.notify,
+            snapshot_capacity: at.snapshot_capacity,
             wake,
             notifiers: RefCell::new(HashMap::new()),
         })
     }
 
-    fn source<T: Message>(&self, service: &str) -> Result<Subscription<T>, RuntimeError> {
-        let subscriber = open_pubsub::<T>(&self.node, service, self.limits)?
-            .subscriber_builder()
-            .buffer_size(self.limits.buffer_of::<T>())
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
-        Ok(Subscription {
-            subscriber,
-            service: service.to_string(),
-        })
+    fn source(&self, stream: &Stream) -> Result<Box<dyn Source>, RuntimeError> {
+        let service = stream.service(&self.run);
+        match stream.payload {
+            Payload::Tick => self.typed_source::<Tick>(&service),
+            Payload::RobotState => self.typed_source::<RobotState>(&service),
+            Payload::VirtualState => self.typed_source::<VirtualState>(&service),
+            Payload::Scan => self.typed_source::<Scan>(&service),
+            Payload::Command => self.typed_source::<Command>(&service),
+            Payload::Ack => self.typed_source::<Ack>(&service),
+            Payload::Snapshot => {
+                let subscriber = open_snapshots(&self.node, &service, self.limits)?
+                    .subscriber_builder()
+                    .buffer_size(self.limits.buffer(Payload::Snapshot))
+                    .create()
+                    .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
+                Ok(Box::new(SnapshotSubscription {
+                    subscriber,
+                    service,
+                }))
+            }
+        }
     }
 
-    fn sink<T: Message>(
-        &self,
-        service: &str,
-        consumers: &[String],
-    ) -> Result<Output<T>, RuntimeError> {
-        let consumers = if self.notify { consumers } else { &[] };
-        let notifiers = consumers
-            .iter()
-            .map(|c| self.notifier(c))
-            .collect::<Result<_, _>>()?;
-        Output::open(&self.node, service, notifiers, self.limits)
-    }
-
-    fn snapshot_source(
-        &self,
-        service: &str,
-        _capacity: usize,
-    ) -> Result<SnapshotSubscription, RuntimeError> {
-        let subscriber = open_snapshots(&self.node, service, self.limits)?
-            .subscriber_builder()
-            .buffer_size(self.limits.snapshot_buffer)
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
-        Ok(SnapshotSubscription {
-            subscriber,
-            service: service.to_string(),
-        })
-    }
-
-    fn snapshot_sink(
-        &self,
-        service: &str,
-        capacity: usize,
-    ) -> Result<SnapshotOutput, RuntimeError> {
-        let publisher = open_snapshots(&self.node, service, self.limits)?
-            .publisher_builder()
-            .initial_max_slice_len(capacity)
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
-        Ok(SnapshotOutput {
-            publisher,
-            capacity,
-            service: service.to_string(),
-        })
+    fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError> {
+        let service = stream.service(&self.run);
+        let notifiers = if self.notify {
+            stream
+                .woken()
+                .map(|r| self.notifier(&r.name()))
+                .collect::<Result<_, _>>()?
+        } else {
+            Vec::new()
+        };
+        match stream.payload {
+            Payload::Tick => self.typed_sink::<Tick>(&service, notifiers),
+            Payload::RobotState => self.typed_sink::<RobotState>(&service, notifiers),
+            Payload::VirtualState => self.typed_sink::<VirtualState>(&service, notifiers),
+            Payload::Scan => self.typed_sink::<Scan>(&service, notifiers),
+            Payload::Command => self.typed_sink::<Command>(&service, notifiers),
+            Payload::Ack => self.typed_sink::<Ack>(&service, notifiers),
+            Payload::Snapshot => {
+                let publisher = open_snapshots(&self.node, &service, self.limits)?
+                    .publisher_builder()
+                    .initial_max_slice_len(self.snapshot_capacity)
+                    .create()
+                    .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
+                Ok(Box::new(SnapshotOutput {
+                    publisher,
+                    capacity: self.snapshot_capacity,
+                    service,
+                }))
+            }
+        }
     }
 
     fn with_block<R>(
@@ -371,64 +374,46 @@ impl Transport for Iceoryx {
     }
 }
 
-/// A subscriber of one service.
-pub struct Subscription<T: Debug + ZeroCopySend + Copy + 'static> {
+/// A subscriber of one service of fixed-size messages.
+struct Subscription<T: Debug + ZeroCopySend + Copy + 'static> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     service: String,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Source<T> for Subscription<T> {
-    fn next(&mut self) -> Result<Option<T>, RuntimeError> {
+impl<T: Carried + Debug + ZeroCopySend + 'static> Source for Subscription<T> {
+    fn next(&mut self) -> Result<Option<Message>, RuntimeError> {
         let sample = self
             .subscriber
             .receive()
             .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
-        Ok(sample.map(|s| *s.payload()))
+        Ok(sample.map(|s| s.payload().into_message()))
     }
 }
 
 /// A publisher that notifies its consumers' wake-up events after each send.
-pub struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
+struct Output<T: Debug + ZeroCopySend + Copy + 'static> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifiers: Vec<Rc<Notifier<ipc::Service>>>,
     service: String,
 }
 
-impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
-    /// A publisher on `service` that wakes its consumers through `notifiers` after each send.
-    fn open(
-        node: &Node<ipc::Service>,
-        service: &str,
-        notifiers: Vec<Rc<Notifier<ipc::Service>>>,
-        limits: ServiceLimits,
-    ) -> Result<Self, RuntimeError> {
-        let publisher = open_pubsub::<T>(node, service, limits)?
-            .publisher_builder()
-            .create()
-            .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
-        Ok(Self {
-            publisher,
-            notifiers,
-            service: service.to_string(),
-        })
-    }
-}
-
-impl<T: Debug + ZeroCopySend + Copy + 'static> Sink<T> for Output<T> {
-    fn send(&self, message: T) -> Result<(), RuntimeError> {
-        Output::send(self, message)
-    }
-}
-
-impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
-    /// Writes `message` into shared memory, sends it and wakes the consumers.
-    pub fn send(&self, message: T) -> Result<(), RuntimeError> {
+impl<T: Carried + Debug + ZeroCopySend + 'static> Sink for Output<T> {
+    /// Writes the message into shared memory, sends it and wakes the consumers.
+    fn send(&self, message: &Message) -> Result<(), RuntimeError> {
+        let Some(m) = T::from_message(message) else {
+            return Err(RuntimeError::Other(format!(
+                "{}: a {} sent on a service of {}",
+                self.service,
+                message.payload().name(),
+                T::PAYLOAD.name()
+            )));
+        };
         let sample = self
             .publisher
             .loan_uninit()
             .map_err(|e| RuntimeError::ipc(format!("loan on {}", self.service), e))?;
         sample
-            .write_payload(message)
+            .write_payload(m)
             .send()
             .map_err(|e| RuntimeError::ipc(format!("send on {}", self.service), e))?;
         for n in &self.notifiers {
@@ -440,33 +425,42 @@ impl<T: Debug + ZeroCopySend + Copy + 'static> Output<T> {
 }
 
 /// A subscriber of one participant's snapshots.
-pub struct SnapshotSubscription {
+struct SnapshotSubscription {
     subscriber: Subscriber<ipc::Service, [u8], Header>,
     service: String,
 }
 
-impl Source<Snapshot> for SnapshotSubscription {
-    fn next(&mut self) -> Result<Option<Snapshot>, RuntimeError> {
+impl Source for SnapshotSubscription {
+    fn next(&mut self) -> Result<Option<Message>, RuntimeError> {
         let sample = self
             .subscriber
             .receive()
             .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
-        Ok(sample.map(|s| Snapshot {
-            header: *s.user_header(),
-            data: s.payload().to_vec(),
+        Ok(sample.map(|s| {
+            Message::Snapshot(Snapshot {
+                header: *s.user_header(),
+                data: s.payload().to_vec(),
+            })
         }))
     }
 }
 
 /// A publisher of one participant's snapshots, each of up to `capacity` bytes.
-pub struct SnapshotOutput {
+struct SnapshotOutput {
     publisher: Publisher<ipc::Service, [u8], Header>,
     capacity: usize,
     service: String,
 }
 
-impl Sink<Snapshot> for SnapshotOutput {
-    fn send(&self, snapshot: Snapshot) -> Result<(), RuntimeError> {
+impl Sink for SnapshotOutput {
+    fn send(&self, message: &Message) -> Result<(), RuntimeError> {
+        let Message::Snapshot(snapshot) = message else {
+            return Err(RuntimeError::Other(format!(
+                "{}: a {} sent on a snapshot service",
+                self.service,
+                message.payload().name()
+            )));
+        };
         if snapshot.data.len() > self.capacity {
             return Err(RuntimeError::Other(format!(
                 "{}: a snapshot of {} bytes exceeds the run's {} (limits.rs)",

@@ -4,6 +4,9 @@
 //! and the start-up every participant process shares ([`session`]). The participants
 //! themselves know none of this: each bin wires its participant's `step` to these ports.
 
+pub mod clock_loop;
+pub mod error;
+pub mod graph;
 pub mod iceoryx;
 pub mod identity;
 pub mod ports;
@@ -11,70 +14,14 @@ pub mod report;
 pub mod roster;
 pub mod run_dir;
 pub mod session;
+pub mod task_loop;
 pub mod transport;
 pub mod uds;
 
+pub use error::{exit_code, RuntimeError};
+pub use graph::Graph;
 pub use iceoryx::Iceoryx;
-pub use ports::{Input, Output, Waiter};
+pub use ports::{Input, Waiter};
 pub use roster::{Role, Roster};
 pub use run_dir::RunDir;
 pub use session::{ParticipantArgs, Session};
-
-use std::time::Duration;
-
-/// Why a participant process cannot go on.
-#[derive(Debug, thiserror::Error)]
-pub enum RuntimeError {
-    #[error("iceoryx2: {what}: {detail}")]
-    Ipc { what: String, detail: String },
-    #[error(
-        "service {service} exists with another message type or layout (this build speaks {expected}): \
-         is a participant of another protocol version running in this run?"
-    )]
-    IncompatibleType { service: String, expected: String },
-    #[error(
-        "scenario hash mismatch: the run expects {expected}, but {file} has {found}; refusing to join"
-    )]
-    ScenarioMismatch {
-        expected: String,
-        found: String,
-        file: String,
-    },
-    #[error(transparent)]
-    Scenario(#[from] crate::scenario::ScenarioError),
-    #[error(
-        "runtime folder {path}: {problem}; choose another with FORMATION_RUNTIME_DIR or \
-         --runtime-dir (at most {} bytes)",
-        run_dir::MAX_RUNTIME_DIR_BYTES
-    )]
-    RuntimeDir { path: String, problem: String },
-    #[error("gave up waiting for {what} after {after:?}")]
-    Timeout { what: String, after: Duration },
-    #[error("stopped by a signal")]
-    Stopped,
-    #[error("{0}")]
-    Io(#[from] std::io::Error),
-    #[error("{0}")]
-    Other(String),
-}
-
-impl RuntimeError {
-    pub(crate) fn ipc(what: impl Into<String>, detail: impl std::fmt::Debug) -> Self {
-        RuntimeError::Ipc {
-            what: what.into(),
-            detail: format!("{detail:?}"),
-        }
-    }
-}
-
-/// The exit code of a participant process for a result.
-pub fn exit_code(name: &str, result: Result<(), RuntimeError>) -> std::process::ExitCode {
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(RuntimeError::Stopped) => std::process::ExitCode::from(130),
-        Err(e) => {
-            eprintln!("{name}: error: {e}");
-            std::process::ExitCode::FAILURE
-        }
-    }
-}

@@ -3,10 +3,9 @@
 //! [`WaitStrategy`] says) until what a participant needs has arrived, with a deadline on every
 //! wait.
 
-pub use super::iceoryx::{open_event, open_pubsub, Output, ServiceLimits, Subscription};
 use super::transport::{Block, Source};
 use super::RuntimeError;
-use ipc_types::Stamped;
+use ipc_types::Message;
 use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -59,17 +58,17 @@ impl WaitStrategy {
 }
 
 /// A source that hands out only messages of this run and of the tick asked for.
-pub struct Input<T: Stamped, S: Source<T> = Subscription<T>> {
-    source: S,
+pub struct Input {
+    source: Box<dyn Source>,
     run_id: u64,
     /// A message of a later tick, kept for when that tick is asked for.
-    early: Option<T>,
+    early: Option<Message>,
     /// Messages thrown away: another run's, or of a tick already past.
     pub rejected: u64,
 }
 
-impl<T: Stamped, S: Source<T>> Input<T, S> {
-    pub fn new(source: S, run_id: u64) -> Self {
+impl Input {
+    pub fn new(source: Box<dyn Source>, run_id: u64) -> Self {
         Self {
             source,
             run_id,
@@ -80,7 +79,7 @@ impl<T: Stamped, S: Source<T>> Input<T, S> {
 
     /// Every message of this run waiting in the queue, oldest first; another run's are counted
     /// and dropped.
-    pub fn drain(&mut self, mut each: impl FnMut(T)) -> Result<(), RuntimeError> {
+    pub fn drain(&mut self, mut each: impl FnMut(Message)) -> Result<(), RuntimeError> {
         if let Some(m) = self.early.take() {
             each(m);
         }
@@ -96,7 +95,7 @@ impl<T: Stamped, S: Source<T>> Input<T, S> {
 
     /// Fills `slot` with the message for `tick` if it is still empty and the message has
     /// arrived; says whether `slot` is filled.
-    pub fn fill(&mut self, slot: &mut Option<T>, tick: u64) -> Result<bool, RuntimeError> {
+    pub fn fill(&mut self, slot: &mut Option<Message>, tick: u64) -> Result<bool, RuntimeError> {
         if slot.is_none() {
             *slot = self.poll(tick)?;
         }
@@ -105,7 +104,7 @@ impl<T: Stamped, S: Source<T>> Input<T, S> {
 
     /// The message for `tick` if it has arrived. Older ticks are counted and dropped; a later
     /// one is kept for its turn.
-    pub fn poll(&mut self, tick: u64) -> Result<Option<T>, RuntimeError> {
+    pub fn poll(&mut self, tick: u64) -> Result<Option<Message>, RuntimeError> {
         let mut found = None;
         let mut stale = 0;
         let mut early = None;
@@ -122,22 +121,9 @@ impl<T: Stamped, S: Source<T>> Input<T, S> {
     }
 }
 
-/// Fills every empty slot whose message for `tick` has arrived; says whether all are filled.
-pub fn fill_all<T: Stamped, S: Source<T>>(
-    slots: &mut [Option<T>],
-    inputs: &mut [Input<T, S>],
-    tick: u64,
-) -> Result<bool, RuntimeError> {
-    let mut all = true;
-    for (slot, input) in slots.iter_mut().zip(inputs) {
-        all &= input.fill(slot, tick)?;
-    }
-    Ok(all)
-}
-
 /// Messages a set of inputs rejected.
-pub fn rejected<T: Stamped, S: Source<T>>(inputs: &[Input<T, S>]) -> u64 {
-    inputs.iter().map(|i| i.rejected).sum()
+pub fn rejected<'a>(inputs: impl IntoIterator<Item = &'a Input>) -> u64 {
+    inputs.into_iter().map(|i| i.rejected).sum()
 }
 
 /// How long a wait may last.

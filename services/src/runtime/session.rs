@@ -2,15 +2,16 @@
 //! check its hash, open an iceoryx2 node in the run's configuration, catch SIGINT and SIGTERM,
 //! say READY, then ack each tick.
 
+use super::graph::{Graph, StreamId, StreamKind};
 use super::iceoryx::Iceoryx;
 use super::ports::{Input, WaitLimits, WaitStrategy, Waiter};
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
-use super::transport::{Endpoint, Message, Sink, Transport, TransportKind};
+use super::transport::{Endpoint, Sink, Transport, TransportKind};
 use super::uds::Uds;
 use super::RuntimeError;
 use crate::scenario::Scenario;
-use ipc_types::{names, Ack, Header, Snapshot, READY};
+use ipc_types::{Ack, Header, Message, Snapshot, READY};
 use std::path::PathBuf;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -163,12 +164,13 @@ pub struct Session<Tr: Transport = Iceoryx> {
     pub role: Role,
     pub dir: RunDir,
     pub scenario: Scenario,
-    pub roster: Roster,
+    /// The run's tick graph: what this participant reads and publishes.
+    pub graph: Graph,
     pub transport: Tr,
     pub stop: Arc<AtomicBool>,
     wait_limits: WaitLimits,
-    ack: Tr::Sink<Ack>,
-    snapshot: Tr::SnapshotSink,
+    ack: Box<dyn Sink>,
+    snapshot: Option<Box<dyn Sink>>,
     ack_index: u32,
     /// Set when this process was restarted from a snapshot.
     pub resume: Option<Resume>,
@@ -178,17 +180,26 @@ pub struct Session<Tr: Transport = Iceoryx> {
     signalled: Option<std::os::unix::net::UnixStream>,
 }
 
-/// A participant's tick loop, run over whichever transport the run's arguments name.
-pub trait Participant {
+/// What a participant process runs once joined, over whichever transport the run names.
+pub trait Program {
     fn serve<Tr: Transport>(self, session: Session<Tr>) -> Result<(), RuntimeError>;
 }
 
-/// Joins the run named in `args` as `role` over the transport it names, and serves `p`.
-pub fn serve(role: Role, args: &ParticipantArgs, p: impl Participant) -> Result<(), RuntimeError> {
+/// Joins the run named in `args` as `role` over the transport it names, and runs `p`.
+pub fn serve(role: Role, args: &ParticipantArgs, p: impl Program) -> Result<(), RuntimeError> {
     match args.transport {
         TransportKind::Iceoryx2 => p.serve(Session::<Iceoryx>::start(role, args)?),
         TransportKind::Uds => p.serve(Session::<Uds>::start(role, args)?),
     }
+}
+
+/// The stream of `kind`, which every run's graph has.
+fn stream_of(graph: &Graph, kind: &StreamKind) -> Result<StreamId, RuntimeError> {
+    graph
+        .streams
+        .iter()
+        .position(|s| s.kind == *kind)
+        .ok_or_else(|| RuntimeError::Other(format!("the run has no stream {kind:?}")))
 }
 
 impl<Tr: Transport> Session<Tr> {
@@ -246,22 +257,27 @@ impl<Tr: Transport> Session<Tr> {
                     .into(),
             ));
         }
+        let graph = Graph::new(roster);
         let transport = Tr::open(&Endpoint {
             dir: &dir,
             me: &role.name(),
             followers: scenario.followers.len(),
+            snapshot_capacity: crate::limits::snapshot_capacity(
+                scenario.followers.len(),
+                scenario.obstacles.len(),
+            ),
             notify: args.wait.notifies(),
         })?;
-        let ack = transport.sink(&names::ack(&dir.run), &[Role::Clock.name()])?;
-        let snapshot = transport.snapshot_sink(
-            &names::snapshot(&dir.run, &role.name()),
-            crate::limits::snapshot_capacity(scenario.followers.len(), scenario.obstacles.len()),
-        )?;
+        let ack = transport.sink(graph.stream(stream_of(&graph, &StreamKind::Ack)?))?;
+        let snapshot = match stream_of(&graph, &StreamKind::Snapshot(role)) {
+            Ok(id) => Some(transport.sink(graph.stream(id))?),
+            Err(_) => None,
+        };
         let resume = match &args.resume {
             Some(path) => Some(Resume::read(path)?),
             None => None,
         };
-        let ack_index = roster.ack_index(role).unwrap_or(u32::MAX);
+        let ack_index = graph.ack_index(role).unwrap_or(u32::MAX);
         Ok(Self {
             role,
             wait_limits: WaitLimits {
@@ -272,7 +288,7 @@ impl<Tr: Transport> Session<Tr> {
             },
             dir,
             scenario,
-            roster,
+            graph,
             transport,
             stop,
             ack,
@@ -287,26 +303,17 @@ impl<Tr: Transport> Session<Tr> {
         })
     }
 
-    /// Messages of `service` for this run.
-    pub fn input<T: Message>(
-        &self,
-        service: &str,
-    ) -> Result<Input<T, Tr::Source<T>>, RuntimeError> {
-        Ok(Input::new(self.transport.source(service)?, self.dir.run_id))
+    /// The messages of stream `id` for this run.
+    pub fn input(&self, id: StreamId) -> Result<Input, RuntimeError> {
+        Ok(Input::new(
+            self.transport.source(self.graph.stream(id))?,
+            self.dir.run_id,
+        ))
     }
 
-    /// Publishes on `service` for `consumers` (those of them the run has).
-    pub fn output<T: Message>(
-        &self,
-        service: &str,
-        consumers: &[Role],
-    ) -> Result<Tr::Sink<T>, RuntimeError> {
-        let present: Vec<String> = consumers
-            .iter()
-            .filter(|r| self.roster.has(**r))
-            .map(Role::name)
-            .collect();
-        self.transport.sink(service, &present)
+    /// A publisher on stream `id` that wakes its waiting consumers.
+    pub fn output(&self, id: StreamId) -> Result<Box<dyn Sink>, RuntimeError> {
+        self.transport.sink(self.graph.stream(id))
     }
 
     /// Runs `f` with this participant's [`Waiter`].
@@ -320,21 +327,25 @@ impl<Tr: Transport> Session<Tr> {
     }
 
     fn send_ack(&self, tick: u64, report: TickReport) -> Result<(), RuntimeError> {
-        self.ack.send(Ack {
+        self.ack.send(&Message::Ack(Ack {
             header: Header::new(self.dir.run_id, tick),
             participant: self.ack_index,
             rejected: report.rejected.min(u64::from(u32::MAX)) as u32,
             compute_ns: report.compute.as_nanos() as u64,
             wait_ns: report.wait.as_nanos() as u64,
-        })
+        }))
     }
 
-    /// Publishes the resumable state after `tick`.
+    /// Publishes the resumable state after `tick` (a participant without a snapshot stream,
+    /// the recorder, has none).
     pub fn send_snapshot(&self, tick: u64, state: &[u8]) -> Result<(), RuntimeError> {
-        self.snapshot.send(Snapshot {
-            header: Header::new(self.dir.run_id, tick),
-            data: state.to_vec(),
-        })
+        match &self.snapshot {
+            Some(sink) => sink.send(&Message::Snapshot(Snapshot {
+                header: Header::new(self.dir.run_id, tick),
+                data: state.to_vec(),
+            })),
+            None => Ok(()),
+        }
     }
 
     /// The first tick to step: 0, or the one after the resumed snapshot.

@@ -1,26 +1,23 @@
 //! What a participant needs of the wire, so the same tick loop runs over iceoryx2 (every run)
-//! or over Unix datagram sockets (the benchmark's baseline): sources to read messages from,
-//! sinks to send them to named consumers, and a way to sleep until something arrives.
+//! or over Unix datagram sockets (the benchmark's baseline): a source of one stream's messages,
+//! a sink that publishes on a stream and wakes its waiting consumers, and a way to sleep until
+//! something arrives. Ports are opened from a [`Stream`] of the tick graph; each transport turns
+//! its payload into what it needs (iceoryx2 zero-copy types, plain bytes for a socket).
 
+use super::graph::Stream;
 use super::RuntimeError;
-use iceoryx2::prelude::ZeroCopySend;
-use ipc_types::{Plain, Snapshot, Stamped};
-use std::fmt::Debug;
+use ipc_types::Message;
 use std::time::Duration;
 
-/// A wire message: zero-copy for iceoryx2, plain bytes for a socket, stamped with run and tick.
-pub trait Message: Debug + ZeroCopySend + Plain + Stamped {}
-impl<T: Debug + ZeroCopySend + Plain + Stamped> Message for T {}
-
-/// Where messages of one service arrive, oldest first.
-pub trait Source<T> {
+/// Where messages of one stream arrive, oldest first.
+pub trait Source {
     /// The next message waiting, without blocking.
-    fn next(&mut self) -> Result<Option<T>, RuntimeError>;
+    fn next(&mut self) -> Result<Option<Message>, RuntimeError>;
 }
 
-/// Where a participant sends messages of one service.
-pub trait Sink<T> {
-    fn send(&self, message: T) -> Result<(), RuntimeError>;
+/// Where a participant sends messages of one stream.
+pub trait Sink {
+    fn send(&self, message: &Message) -> Result<(), RuntimeError>;
 }
 
 /// Sleeps until a message may have arrived, or for at most `slice`.
@@ -67,42 +64,22 @@ pub struct Endpoint<'a> {
     pub me: &'a str,
     /// Followers of the run (sizes iceoryx2's services).
     pub followers: usize,
+    /// Bytes a snapshot of this run may need.
+    pub snapshot_capacity: usize,
     /// Whether senders must wake blocked consumers (false when every participant spins).
     pub notify: bool,
 }
 
 /// One participant's connection to the others.
 pub trait Transport: Sized {
-    type Source<T: Message>: Source<T>;
-    type Sink<T: Message>: Sink<T>;
-    type SnapshotSource: Source<Snapshot>;
-    type SnapshotSink: Sink<Snapshot>;
-
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError>;
 
-    /// Messages published on `service`.
-    fn source<T: Message>(&self, service: &str) -> Result<Self::Source<T>, RuntimeError>;
+    /// The messages published on `stream`.
+    fn source(&self, stream: &Stream) -> Result<Box<dyn Source>, RuntimeError>;
 
-    /// Publishes on `service`; `consumers` are the participants that wait for it.
-    fn sink<T: Message>(
-        &self,
-        service: &str,
-        consumers: &[String],
-    ) -> Result<Self::Sink<T>, RuntimeError>;
-
-    /// Snapshots published on `service`, each of up to `capacity` bytes.
-    fn snapshot_source(
-        &self,
-        service: &str,
-        capacity: usize,
-    ) -> Result<Self::SnapshotSource, RuntimeError>;
-
-    /// Publishes snapshots of up to `capacity` bytes on `service` (nobody waits for them).
-    fn snapshot_sink(
-        &self,
-        service: &str,
-        capacity: usize,
-    ) -> Result<Self::SnapshotSink, RuntimeError>;
+    /// Publishes on `stream`; after each send it wakes the stream's waiting consumers (those
+    /// the run has).
+    fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError>;
 
     /// Runs `f` with a [`Block`] that sleeps until this participant may have input.
     fn with_block<R>(

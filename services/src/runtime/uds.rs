@@ -7,12 +7,13 @@
 //! It has no recorder, no snapshots readers and no fault recovery: it exists so `formation
 //! bench` can compare iceoryx2 against the kernel's own socket path.
 
-use super::transport::{Block, Endpoint, Message, Sink, Source, Transport};
+use super::graph::Stream;
+use super::transport::{Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
+use ipc_types::{Message, Payload};
 use nix::sys::socket::{recv, MsgFlags};
 use std::cell::{Cell, RefCell};
 use std::collections::{HashMap, VecDeque};
-use std::marker::PhantomData;
 use std::os::fd::AsRawFd;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
@@ -113,6 +114,7 @@ pub struct Uds {
     inbox: Rc<RefCell<Inbox>>,
     dir: super::RunDir,
     path: PathBuf,
+    snapshot_capacity: usize,
 }
 
 impl Drop for Uds {
@@ -122,11 +124,6 @@ impl Drop for Uds {
 }
 
 impl Transport for Uds {
-    type Source<T: Message> = UdsSource<T>;
-    type Sink<T: Message> = UdsSink<T>;
-    type SnapshotSource = UdsSnapshots;
-    type SnapshotSink = UdsSnapshotSink;
-
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
         let path = socket_path(at.dir, at.me);
         if path.as_os_str().len() > super::run_dir::SOCKET_PATH_MAX {
@@ -149,65 +146,39 @@ impl Transport for Uds {
             })),
             dir: at.dir.clone(),
             path,
+            snapshot_capacity: at.snapshot_capacity,
         })
     }
 
-    fn source<T: Message>(&self, service: &str) -> Result<UdsSource<T>, RuntimeError> {
-        let key = key(service);
+    fn source(&self, stream: &Stream) -> Result<Box<dyn Source>, RuntimeError> {
+        let service = stream.service(&self.dir.run);
+        let key = key(&service);
         self.inbox.borrow_mut().queues.entry(key).or_default();
-        Ok(UdsSource {
+        Ok(Box::new(UdsSource {
             inbox: Rc::clone(&self.inbox),
             key,
-            service: service.to_string(),
-            _message: PhantomData,
-        })
+            payload: stream.payload,
+            service,
+        }))
     }
 
-    fn sink<T: Message>(
-        &self,
-        service: &str,
-        consumers: &[String],
-    ) -> Result<UdsSink<T>, RuntimeError> {
-        let mut head = key(service).to_le_bytes().to_vec();
-        head.reserve(std::mem::size_of::<T>());
-        Ok(UdsSink {
-            peers: consumers
+    fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError> {
+        let service = stream.service(&self.dir.run);
+        let head = key(&service).to_le_bytes().to_vec();
+        Ok(Box::new(UdsSink {
+            // a datagram is both the message and the wake-up: every consumer gets it
+            peers: stream
+                .consumers
                 .iter()
                 .map(|c| Peer {
-                    path: socket_path(&self.dir, c),
+                    path: socket_path(&self.dir, &c.role.name()),
                     socket: RefCell::new(None),
                 })
                 .collect(),
             buf: RefCell::new(head),
-            service: service.to_string(),
-            _message: PhantomData,
-        })
-    }
-
-    fn snapshot_source(
-        &self,
-        service: &str,
-        _capacity: usize,
-    ) -> Result<UdsSnapshots, RuntimeError> {
-        let key = key(service);
-        self.inbox.borrow_mut().queues.entry(key).or_default();
-        Ok(UdsSnapshots {
-            inbox: Rc::clone(&self.inbox),
-            key,
-            service: service.to_string(),
-        })
-    }
-
-    fn snapshot_sink(
-        &self,
-        service: &str,
-        capacity: usize,
-    ) -> Result<UdsSnapshotSink, RuntimeError> {
-        // nobody in a socket run reads snapshots (it has no recorder): they are only checked
-        Ok(UdsSnapshotSink {
-            capacity,
-            service: service.to_string(),
-        })
+            capacity: self.snapshot_capacity,
+            service,
+        }))
     }
 
     fn with_block<R>(
@@ -218,74 +189,16 @@ impl Transport for Uds {
     }
 }
 
-/// Snapshots out of the participant's inbox: a header, then the state's bytes.
-pub struct UdsSnapshots {
-    inbox: Rc<RefCell<Inbox>>,
-    key: u64,
-    service: String,
-}
-
-impl Source<ipc_types::Snapshot> for UdsSnapshots {
-    fn next(&mut self) -> Result<Option<ipc_types::Snapshot>, RuntimeError> {
-        let mut inbox = self.inbox.borrow_mut();
-        if inbox.queues.get(&self.key).is_none_or(VecDeque::is_empty) {
-            inbox.pump()?;
-        }
-        let Some(bytes) = inbox
-            .queues
-            .get_mut(&self.key)
-            .and_then(VecDeque::pop_front)
-        else {
-            return Ok(None);
-        };
-        let h = std::mem::size_of::<ipc_types::Header>();
-        let header = bytes
-            .get(..h)
-            .and_then(<ipc_types::Header as ipc_types::Plain>::from_bytes)
-            .ok_or_else(|| {
-                RuntimeError::Other(format!(
-                    "uds: a snapshot datagram of {} bytes on {}",
-                    bytes.len(),
-                    self.service
-                ))
-            })?;
-        Ok(Some(ipc_types::Snapshot {
-            header,
-            data: bytes[h..].to_vec(),
-        }))
-    }
-}
-
-/// Checks each snapshot against the run's capacity; a socket run has nobody to send it to.
-pub struct UdsSnapshotSink {
-    capacity: usize,
-    service: String,
-}
-
-impl Sink<ipc_types::Snapshot> for UdsSnapshotSink {
-    fn send(&self, snapshot: ipc_types::Snapshot) -> Result<(), RuntimeError> {
-        if snapshot.data.len() > self.capacity {
-            return Err(RuntimeError::Other(format!(
-                "{}: a snapshot of {} bytes exceeds the run's {}",
-                self.service,
-                snapshot.data.len(),
-                self.capacity
-            )));
-        }
-        Ok(())
-    }
-}
-
 /// Messages of one service out of the participant's inbox.
-pub struct UdsSource<T> {
+pub struct UdsSource {
     inbox: Rc<RefCell<Inbox>>,
     key: u64,
+    payload: Payload,
     service: String,
-    _message: PhantomData<T>,
 }
 
-impl<T: Message> Source<T> for UdsSource<T> {
-    fn next(&mut self) -> Result<Option<T>, RuntimeError> {
+impl Source for UdsSource {
+    fn next(&mut self) -> Result<Option<Message>, RuntimeError> {
         let mut inbox = self.inbox.borrow_mut();
         let empty = inbox.queues.get(&self.key).is_none_or(VecDeque::is_empty);
         if empty {
@@ -298,14 +211,16 @@ impl<T: Message> Source<T> for UdsSource<T> {
         else {
             return Ok(None);
         };
-        T::from_bytes(&bytes).map(Some).ok_or_else(|| {
-            RuntimeError::Other(format!(
-                "uds: a datagram of {} bytes on {}, which carries {} bytes",
-                bytes.len(),
-                self.service,
-                std::mem::size_of::<T>()
-            ))
-        })
+        Message::from_bytes(self.payload, &bytes)
+            .map(Some)
+            .ok_or_else(|| {
+                RuntimeError::Other(format!(
+                    "uds: a datagram of {} bytes on {}, which carries {}",
+                    bytes.len(),
+                    self.service,
+                    self.payload.name()
+                ))
+            })
     }
 }
 
@@ -364,19 +279,30 @@ fn connect(path: &Path) -> std::io::Result<UnixDatagram> {
 }
 
 /// Sends each message as one datagram to every consumer.
-pub struct UdsSink<T> {
+pub struct UdsSink {
     peers: Vec<Peer>,
     /// The service key, then room for one message.
     buf: RefCell<Vec<u8>>,
+    /// The largest snapshot of the run.
+    capacity: usize,
     service: String,
-    _message: PhantomData<T>,
 }
 
-impl<T: Message> Sink<T> for UdsSink<T> {
-    fn send(&self, message: T) -> Result<(), RuntimeError> {
+impl Sink for UdsSink {
+    fn send(&self, message: &Message) -> Result<(), RuntimeError> {
+        if let Message::Snapshot(s) = message {
+            if s.data.len() > self.capacity {
+                return Err(RuntimeError::Other(format!(
+                    "{}: a snapshot of {} bytes exceeds the run's {}",
+                    self.service,
+                    s.data.len(),
+                    self.capacity
+                )));
+            }
+        }
         let mut buf = self.buf.borrow_mut();
         buf.truncate(8);
-        buf.extend_from_slice(message.as_bytes());
+        message.write_bytes(&mut buf);
         for p in &self.peers {
             p.send(&buf)
                 .map_err(|e| RuntimeError::Other(format!("{}: {e}", self.service)))?;
@@ -396,17 +322,18 @@ impl Block for InboxWait<'_> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::runtime::RunDir;
+    use crate::runtime::graph::{Consumer, Lag, StreamKind, Take};
+    use crate::runtime::{Role, RunDir};
     use ipc_types::{Header, Tick};
     use std::time::Instant;
 
-    fn tick(k: u64) -> Tick {
-        Tick {
+    fn tick(k: u64) -> Message {
+        Message::Tick(Tick {
             header: Header::new(1, k),
             t: k as f64,
             last: 0,
             _pad: 0,
-        }
+        })
     }
 
     fn endpoint<'a>(dir: &'a RunDir, me: &'a str) -> Endpoint<'a> {
@@ -414,7 +341,26 @@ mod tests {
             dir,
             me,
             followers: 0,
+            snapshot_capacity: 64,
             notify: true,
+        }
+    }
+
+    /// A stream from the world to `to`.
+    fn stream(name: &'static str, to: &[Role]) -> Stream {
+        Stream {
+            kind: StreamKind::Named(name),
+            payload: Payload::Tick,
+            publishers: vec![Role::World],
+            consumers: to
+                .iter()
+                .map(|r| Consumer {
+                    role: *r,
+                    lag: Lag::Same,
+                    take: Take::Wait,
+                    wake: true,
+                })
+                .collect(),
         }
     }
 
@@ -440,14 +386,14 @@ mod tests {
     fn messages_reach_their_own_source_and_a_filed_one_does_not_block_the_wait() {
         let tmp = run_dir("route");
         let dir = &tmp.0;
-        let a = Uds::open(&endpoint(dir, "a")).unwrap();
-        let b = Uds::open(&endpoint(dir, "b")).unwrap();
-        let mut one = b.source::<Tick>("one").unwrap();
-        let mut two = b.source::<Tick>("two").unwrap();
-        let to_two = a.sink::<Tick>("two", &["b".into()]).unwrap();
-        let to_nobody = a.sink::<Tick>("three", &["b".into()]).unwrap();
-        to_nobody.send(tick(9)).unwrap();
-        to_two.send(tick(5)).unwrap();
+        let a = Uds::open(&endpoint(dir, "world")).unwrap();
+        let b = Uds::open(&endpoint(dir, "RL")).unwrap();
+        let mut one = b.source(&stream("one", &[Role::Leader])).unwrap();
+        let mut two = b.source(&stream("two", &[Role::Leader])).unwrap();
+        let to_two = a.sink(&stream("two", &[Role::Leader])).unwrap();
+        let to_nobody = a.sink(&stream("three", &[Role::Leader])).unwrap();
+        to_nobody.send(&tick(9)).unwrap();
+        to_two.send(&tick(5)).unwrap();
         // `one` takes in the socket's datagrams: `two`'s is filed, the unread service's dropped
         assert_eq!(one.next().unwrap(), None);
         let start = Instant::now();
@@ -469,15 +415,17 @@ mod tests {
     fn a_consumer_that_has_left_is_not_an_error() {
         let tmp = run_dir("gone");
         let dir = &tmp.0;
-        let a = Uds::open(&endpoint(dir, "a")).unwrap();
-        let b = Uds::open(&endpoint(dir, "b")).unwrap();
-        let out = a.sink::<Tick>("x", &["b".into(), "never".into()]).unwrap();
-        out.send(tick(1)).unwrap();
+        let a = Uds::open(&endpoint(dir, "world")).unwrap();
+        let b = Uds::open(&endpoint(dir, "RL")).unwrap();
+        let out = a
+            .sink(&stream("x", &[Role::Leader, Role::Follower(9)]))
+            .unwrap();
+        out.send(&tick(1)).unwrap();
         drop(b);
         assert!(
-            !socket_path(dir, "b").exists(),
+            !socket_path(dir, "RL").exists(),
             "a transport removes its socket"
         );
-        out.send(tick(2)).unwrap();
+        out.send(&tick(2)).unwrap();
     }
 }

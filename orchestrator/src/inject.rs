@@ -1,0 +1,108 @@
+//! Fault injection: the `--fault`s of a run go out when the recorder reaches their tick, and
+//! a stopped participant is continued when its stop has lasted as long as asked.
+
+use crate::faults::{FaultKind, FaultRecord, FaultSpec, Outcome};
+use crate::supervisor::Supervisor;
+use nix::sys::signal::Signal;
+use services::runtime::Role;
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+pub struct Injector {
+    /// Kills and stops, each with whether it went out.
+    faults: Vec<(FaultSpec, bool)>,
+    /// Stopped participants: when to continue them, and their fault record.
+    conts: Vec<(Role, Instant, usize)>,
+    /// Injected kills not yet seen: when they went out, and their fault record.
+    kills: HashMap<Role, (Instant, usize)>,
+}
+
+impl Injector {
+    /// The injector of `faults`; each delay (which its participant applies itself) gets its
+    /// record in `records` at once.
+    pub fn new(faults: Vec<FaultSpec>, records: &mut Vec<FaultRecord>) -> Self {
+        for f in faults.iter().filter(|f| f.kind == FaultKind::Delay) {
+            let mut r = FaultRecord::new(FaultKind::Delay, f.target, true, Some(f.tick));
+            r.outcome = Outcome::Delayed;
+            records.push(r);
+        }
+        Self {
+            faults: faults
+                .into_iter()
+                .filter(|f| f.kind != FaultKind::Delay)
+                .map(|f| (f, false))
+                .collect(),
+            conts: Vec::new(),
+            kills: HashMap::new(),
+        }
+    }
+
+    /// Whether a stop is still to end.
+    pub fn stopping(&self) -> bool {
+        !self.conts.is_empty()
+    }
+
+    /// Sends the faults of ticks up to `k` that have not gone out yet.
+    pub fn inject(&mut self, k: u64, supervisor: &mut Supervisor, records: &mut Vec<FaultRecord>) {
+        for (f, done) in &mut self.faults {
+            if *done || f.tick > k {
+                continue;
+            }
+            *done = true;
+            let mut record = FaultRecord::new(f.kind, f.target, true, Some(k));
+            match f.kind {
+                FaultKind::Kill => {
+                    tracing::info!("injecting SIGKILL into {} at tick {k}", f.target.name());
+                    if supervisor.signal(f.target, Signal::SIGKILL) {
+                        self.kills.insert(f.target, (Instant::now(), records.len()));
+                    } else {
+                        record.outcome = Outcome::FinishedBeforeIt;
+                    }
+                }
+                FaultKind::Stop => {
+                    tracing::info!("injecting SIGSTOP into {} at tick {k}", f.target.name());
+                    if supervisor.signal(f.target, Signal::SIGSTOP) {
+                        // checked at parse time: finite and at most an hour
+                        let length = Duration::try_from_secs_f64(f.length_s.unwrap_or(0.0))
+                            .unwrap_or_default();
+                        self.conts
+                            .push((f.target, Instant::now() + length, records.len()));
+                    } else {
+                        record.outcome = Outcome::FinishedBeforeIt;
+                    }
+                }
+                FaultKind::Delay => {}
+            }
+            records.push(record);
+        }
+    }
+
+    /// Continues the stopped participants whose time has come. A stopped participant is slow,
+    /// not dead: the run waited and goes on at the tick it stopped in (the clock's stalls say
+    /// for how long).
+    pub fn continue_stopped(
+        &mut self,
+        k: u64,
+        supervisor: &mut Supervisor,
+        records: &mut [FaultRecord],
+    ) {
+        let now = Instant::now();
+        self.conts.retain(|(role, at, record)| {
+            if now < *at {
+                return true;
+            }
+            supervisor.signal(*role, Signal::SIGCONT);
+            records[*record].tick_detected = Some(k);
+            records[*record].tick_recovered = Some(k);
+            records[*record].outcome = Outcome::Continued;
+            false
+        });
+    }
+
+    /// The record of a kill of `role` this injector sent, with how long ago it went out.
+    pub fn take_kill(&mut self, role: Role) -> Option<(Duration, usize)> {
+        self.kills
+            .remove(&role)
+            .map(|(at, record)| (at.elapsed(), record))
+    }
+}

@@ -1,0 +1,78 @@
+//! What the recorder remembers of a run that a restart may need: the messages of the last
+//! ticks by stream of the tick graph, the acks of the last ticks, who said READY, who acked
+//! which tick last, and every participant's latest snapshot.
+
+use ipc_types::{Ack, Message, READY};
+use services::runtime::graph::StreamId;
+use services::runtime::Role;
+use std::collections::{BTreeMap, HashMap, VecDeque};
+
+/// How many ticks of messages are kept for replay.
+const KEEP: usize = 3;
+
+#[derive(Default)]
+pub struct Memory {
+    /// The last ticks gathered, oldest first, each by stream; the last entry is the tick being
+    /// gathered.
+    ticks: VecDeque<(u64, Vec<Option<Message>>)>,
+    /// Acks by tick (the last few ticks).
+    pub acks: BTreeMap<u64, Vec<Ack>>,
+    /// READY acks seen, by ack index.
+    pub ready: HashMap<u32, u32>,
+    /// The last tick acked, by ack index.
+    pub last_ack: HashMap<u32, u64>,
+    /// Latest snapshot (tick, state) by participant.
+    pub snapshots: HashMap<Role, (u64, Vec<u8>)>,
+}
+
+impl Memory {
+    pub fn note_ack(&mut self, a: Ack) {
+        if a.header.tick == READY {
+            *self.ready.entry(a.participant).or_insert(0) += 1;
+            return;
+        }
+        let last = self.last_ack.entry(a.participant).or_insert(0);
+        *last = (*last).max(a.header.tick);
+        self.acks.entry(a.header.tick).or_default().push(a);
+        while self.acks.len() > KEEP + 1 {
+            self.acks.pop_first();
+        }
+    }
+
+    /// Keeps the messages of tick `k` gathered so far (called as they come).
+    pub fn keep(&mut self, k: u64, slots: &[Option<Message>]) {
+        match self.ticks.back_mut() {
+            Some((t, m)) if *t == k => m.clone_from_slice(slots),
+            _ => self.ticks.push_back((k, slots.to_vec())),
+        }
+        while self.ticks.len() > KEEP {
+            self.ticks.pop_front();
+        }
+    }
+
+    /// The messages of tick `k`, by stream, if it is still remembered.
+    pub fn at(&self, k: u64) -> Option<&[Option<Message>]> {
+        self.ticks
+            .iter()
+            .find(|(t, _)| *t == k)
+            .map(|(_, m)| m.as_slice())
+    }
+
+    /// The message of tick `k` on stream `id`.
+    pub fn message(&self, k: u64, id: StreamId) -> Option<&Message> {
+        self.at(k)?.get(id)?.as_ref()
+    }
+
+    /// The latest message remembered on stream `id`.
+    pub fn latest(&self, id: StreamId) -> Option<&Message> {
+        self.ticks
+            .iter()
+            .rev()
+            .find_map(|(_, m)| m.get(id)?.as_ref())
+    }
+
+    /// The ticks remembered, oldest first.
+    pub fn ticks(&self) -> impl Iterator<Item = u64> + '_ {
+        self.ticks.iter().map(|(t, _)| *t)
+    }
+}

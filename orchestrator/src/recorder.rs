@@ -1,0 +1,199 @@
+//! The orchestrator's part in a distributed run: the recorder. It subscribes to every stream
+//! the tick graph gives it, gathers each tick's messages into one frame for `trajectory.csv`
+//! (and the recording), acks the tick, and meanwhile keeps the memory a restart needs and lets
+//! [`crate::recovery`] inject faults and bring back participants that died.
+
+use crate::launcher::Launcher;
+use crate::memory::Memory;
+use crate::recovery::Recovery;
+use crate::supervisor::Supervisor;
+use ipc_types::{Ack, Message};
+use services::record::{Frame, FrameLayout, Recorder};
+use services::runtime::graph::{StreamId, StreamKind, Take};
+use services::runtime::ports::rejected;
+use services::runtime::session::TickReport;
+use services::runtime::{Input, Role, RuntimeError, Session};
+use services::scenario::Scenario;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// How long participants may take to exit after the last tick.
+pub const FINISH: Duration = Duration::from_secs(10);
+
+/// Every input of the recorder, and what it has gathered.
+pub struct Feeds {
+    /// The streams it waits for each tick.
+    waits: Vec<(StreamId, Input)>,
+    acks: Input,
+    snapshots: Vec<(Role, Input)>,
+    /// This tick's message of each stream.
+    slots: Vec<Option<Message>>,
+    layout: FrameLayout,
+    /// Acks received since the last frame, for the recording.
+    new_acks: Vec<Ack>,
+    pub memory: Memory,
+}
+
+impl Feeds {
+    /// Subscribes to every stream the recorder consumes.
+    pub fn open(session: &Session) -> Result<Self, RuntimeError> {
+        let g = &session.graph;
+        let mut waits = Vec::new();
+        let mut acks = None;
+        let mut snapshots = Vec::new();
+        for (id, c) in g.inputs(Role::Recorder) {
+            let input = session.input(id)?;
+            match (&g.stream(id).kind, c.take) {
+                (_, Take::Wait) => waits.push((id, input)),
+                (StreamKind::Ack, Take::Drain) => acks = Some(input),
+                (StreamKind::Snapshot(p), Take::Drain) => snapshots.push((*p, input)),
+                _ => {}
+            }
+        }
+        let acks = acks.ok_or_else(|| RuntimeError::Other("the recorder reads no acks".into()))?;
+        Ok(Self {
+            waits,
+            acks,
+            snapshots,
+            slots: vec![None; g.streams.len()],
+            layout: FrameLayout::new(g),
+            new_acks: Vec::new(),
+            memory: Memory::default(),
+        })
+    }
+
+    fn clear(&mut self) {
+        self.slots.iter_mut().for_each(|s| *s = None);
+    }
+
+    /// Takes in whatever has arrived; says whether all of tick `k` is there.
+    fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
+        let memory = &mut self.memory;
+        let new_acks = &mut self.new_acks;
+        self.acks.drain(|m| {
+            if let Message::Ack(a) = m {
+                memory.note_ack(a);
+                new_acks.push(a);
+            }
+        })?;
+        for (role, input) in &mut self.snapshots {
+            input.drain(|m| {
+                if let Message::Snapshot(s) = m {
+                    memory.snapshots.insert(*role, (s.header.tick, s.data));
+                }
+            })?;
+        }
+        let mut all = true;
+        for (id, input) in &mut self.waits {
+            all &= input.fill(&mut self.slots[*id], k)?;
+        }
+        self.memory.keep(k, &self.slots);
+        Ok(all)
+    }
+
+    pub fn rejected(&self) -> u64 {
+        rejected(self.waits.iter().map(|(_, i)| i)) + self.acks.rejected
+    }
+}
+
+/// The recorder while the run ticks, with the processes it watches.
+pub struct RecorderRun<'a> {
+    pub supervisor: &'a mut Supervisor,
+    pub launcher: &'a Launcher,
+    pub recovery: &'a mut Recovery,
+    pub stop: Arc<AtomicBool>,
+    pub quiet: bool,
+}
+
+impl RecorderRun<'_> {
+    /// The recorder's tick loop: every message of each tick into `recorder`, then an ack;
+    /// `start_others` is called once it listens, before its first tick. Returns the messages
+    /// it rejected.
+    pub fn record(
+        &mut self,
+        s: &Scenario,
+        session: &Session,
+        recorder: &mut Recorder<'_>,
+        start_others: impl FnOnce(&mut Supervisor) -> anyhow::Result<()>,
+    ) -> Result<u64, RuntimeError> {
+        // subscribed before the others start, so every READY they say is seen (and can be
+        // replayed to a clock restarted before its first snapshot)
+        let mut feeds = Feeds::open(session)?;
+        start_others(self.supervisor).map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+        let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), self.quiet);
+        let mut failure = None;
+        session
+            .run_ticks(|k, waiter| {
+                feeds.clear();
+                let wait = waiter.until(&|| format!("every message of tick {k}"), || {
+                    if self.stop.load(Ordering::Relaxed) {
+                        return Err(RuntimeError::Stopped);
+                    }
+                    let all = feeds.fill(k)?;
+                    self.recovery
+                        .service(k, self.supervisor, self.launcher, &feeds.memory, session)
+                        .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+                    Ok(all)
+                })?;
+                let start = Instant::now();
+                let acks = std::mem::take(&mut feeds.new_acks);
+                let frame = Frame {
+                    tick: k,
+                    layout: &feeds.layout,
+                    slots: &feeds.slots,
+                    acks: &acks,
+                };
+                if let Err(e) = recorder.record(&frame) {
+                    failure = Some(e);
+                    return Err(RuntimeError::Other("recording the run failed".into()));
+                }
+                progress.set(k + 1);
+                Ok(TickReport {
+                    wait,
+                    compute: start.elapsed(),
+                    rejected: feeds.rejected(),
+                    state: Vec::new(),
+                })
+            })
+            .map_err(|e| match failure.take() {
+                Some(record) => RuntimeError::Other(record.to_string()),
+                None => e,
+            })?;
+        self.finish(s, session, &mut feeds)?;
+        Ok(feeds.rejected())
+    }
+
+    /// After the last tick: faults of the last tick still under way (restarts catching up,
+    /// stops to end), then the end of the run once the clock has every last ack.
+    fn finish(
+        &mut self,
+        s: &Scenario,
+        session: &Session,
+        feeds: &mut Feeds,
+    ) -> Result<(), RuntimeError> {
+        let last = s.ticks().saturating_sub(1);
+        let end = Instant::now() + FINISH;
+        loop {
+            if self.stop.load(Ordering::Relaxed) {
+                return Err(RuntimeError::Stopped);
+            }
+            let _ = feeds.fill(last)?;
+            self.recovery
+                .service(last, self.supervisor, self.launcher, &feeds.memory, session)
+                .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+            if self.recovery.idle()
+                && self.supervisor.end_run()
+                && self.supervisor.wait_all(Duration::ZERO)
+            {
+                return Ok(());
+            }
+            if Instant::now() > end {
+                return Err(RuntimeError::Other(format!(
+                    "participants still running {FINISH:?} after the last tick"
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}

@@ -1,0 +1,367 @@
+//! What keeps a run going after a participant died. Under `wait` it is restarted from its last
+//! snapshot and handed again the inputs of the tick it resumes at, which its predecessor had
+//! consumed: the tick graph says which streams those are and at which tick. Every task is
+//! deterministic, so the run's bytes are those of a run without faults. Under `hold`, `brake`
+//! or `drop` a stand-in task takes its place for the rest of the run.
+
+use crate::faults::{FaultRecord, Outcome};
+use crate::launcher::Launcher;
+use crate::memory::Memory;
+use crate::supervisor::Supervisor;
+use anyhow::{Context, Result};
+use ipc_types::{Ack, Header, Message, Payload, READY};
+use services::participants::{team, Inputs, Outputs, Stepper};
+use services::runtime::graph::{Graph, StreamId, Take};
+use services::runtime::session::Resume;
+use services::runtime::transport::Sink;
+use services::runtime::{Role, RuntimeError, Session};
+use services::scenario::{Policy, Scenario};
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// Publishers the recorder hands messages again with (or stands in with), by stream.
+#[derive(Default)]
+struct Replayer {
+    sinks: HashMap<StreamId, Box<dyn Sink>>,
+    /// READY acks replayed to a restarted clock, by ack index: the recorder reads them back
+    /// too, and they do not mean that participant has started again.
+    replayed_ready: HashMap<u32, i64>,
+}
+
+impl Replayer {
+    fn send(&mut self, session: &Session, id: StreamId, m: &Message) -> Result<(), RuntimeError> {
+        tracing::debug!(
+            "replaying {} tick {}",
+            session.graph.stream(id).short_name(),
+            m.header().tick
+        );
+        let sink = match self.sinks.entry(id) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => e.insert(session.output(id)?),
+        };
+        sink.send(m)
+    }
+
+    /// Acks `tick` on behalf of participant `ix` (one that died or is stood in for; the clock
+    /// ignores an ack of a tick it is past).
+    fn ack_for(&mut self, session: &Session, ix: u32, tick: u64) -> Result<(), RuntimeError> {
+        let Some(id) = session.graph.find(Payload::Ack, None) else {
+            return Ok(());
+        };
+        let ack = Ack {
+            header: Header::new(session.dir.run_id, tick),
+            participant: ix,
+            rejected: 0,
+            compute_ns: 0,
+            wait_ns: 0,
+        };
+        self.send(session, id, &Message::Ack(ack))
+    }
+
+    /// READYs of participant `ix` that came from the participant itself.
+    fn ready_count(&self, memory: &Memory, ix: u32) -> i64 {
+        i64::from(memory.ready.get(&ix).copied().unwrap_or(0))
+            - self.replayed_ready.get(&ix).copied().unwrap_or(0)
+    }
+}
+
+/// A restarted participant on its way back.
+struct Pending {
+    role: Role,
+    /// The first tick it steps.
+    resume_tick: u64,
+    detected: Instant,
+    ready_before: i64,
+    replayed: bool,
+    record: usize,
+    /// Times [`Restarts::progress`] has looked at it.
+    looks: u32,
+}
+
+/// A participant the run goes on without, and the stand-in that publishes in its place.
+struct Gone {
+    role: Role,
+    stand_in: Box<dyn Stepper>,
+    record: usize,
+    /// The last tick stood in for.
+    done: Option<u64>,
+}
+
+pub struct Restarts {
+    graph: Graph,
+    scenario: Scenario,
+    pending: Vec<Pending>,
+    gone: Vec<Gone>,
+    replayer: Replayer,
+}
+
+impl Restarts {
+    pub fn new(graph: Graph, scenario: &Scenario) -> Self {
+        Self {
+            graph,
+            scenario: scenario.clone(),
+            pending: Vec::new(),
+            gone: Vec::new(),
+            replayer: Replayer::default(),
+        }
+    }
+
+    /// Whether a restarted participant is still catching up.
+    pub fn catching_up(&self) -> bool {
+        !self.pending.is_empty()
+    }
+
+    /// Starts `role` again from its last snapshot; returns the first tick it will step. Its
+    /// fault record is `record`.
+    pub fn restart(
+        &mut self,
+        role: Role,
+        record: usize,
+        supervisor: &mut Supervisor,
+        launcher: &Launcher,
+        memory: &Memory,
+    ) -> Result<u64> {
+        let detected = Instant::now();
+        let snapshot = memory.snapshots.get(&role);
+        let resume_tick = snapshot.map_or(0, |(t, _)| t + 1);
+        let resume_file = match snapshot {
+            Some((tick, state)) => {
+                let path = launcher
+                    .dir
+                    .path
+                    .join(format!("resume-{}.bin", role.name()));
+                Resume {
+                    tick: *tick,
+                    state: state.clone(),
+                }
+                .write(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+                Some(path)
+            }
+            None => None,
+        };
+        let ready_before = self
+            .graph
+            .ack_index(role)
+            .map_or(0, |i| self.replayer.ready_count(memory, i));
+        launcher.spawn(supervisor, role, resume_file.as_deref())?;
+        self.pending.push(Pending {
+            role,
+            resume_tick,
+            detected,
+            ready_before,
+            replayed: false,
+            record,
+            looks: 0,
+        });
+        Ok(resume_tick)
+    }
+
+    /// Goes on without `role` under `policy`: a stand-in publishes in its place from now on.
+    pub fn give_up_on(
+        &mut self,
+        role: Role,
+        policy: Policy,
+        record: usize,
+        memory: &Memory,
+        run_id: u64,
+    ) {
+        let latest = |p: Payload, r| self.graph.find(p, r).and_then(|id| memory.latest(id));
+        let (last_command, last_virtual) = match (role, role.robot()) {
+            (Role::Virtual(_), r) => (
+                None,
+                match latest(Payload::VirtualState, r) {
+                    Some(Message::Virtual(v)) => Some(*v),
+                    _ => None,
+                },
+            ),
+            (_, r) => (
+                match latest(Payload::Command, r) {
+                    Some(Message::Command(c)) => Some(*c),
+                    _ => None,
+                },
+                None,
+            ),
+        };
+        let stand_in = team::stand_in(
+            &self.scenario,
+            run_id,
+            role,
+            policy,
+            last_command,
+            last_virtual,
+        );
+        self.gone.push(Gone {
+            role,
+            stand_in: Box::new(stand_in),
+            record,
+            done: None,
+        });
+    }
+
+    /// Replays inputs to restarted participants once they are ready, and notes when they are
+    /// back.
+    pub fn progress(
+        &mut self,
+        session: &Session,
+        memory: &Memory,
+        records: &mut [FaultRecord],
+    ) -> Result<()> {
+        let ticks = self.scenario.ticks();
+        let mut i = 0;
+        while i < self.pending.len() {
+            let p = &mut self.pending[i];
+            let index = self.graph.ack_index(p.role);
+            // the clock has no READY: it was ready when `spawn` returned, but the acks sent
+            // while it was down reach the recorder's memory only at the next look
+            let ready = match index {
+                Some(ix) => self.replayer.ready_count(memory, ix) > p.ready_before,
+                None => p.looks > 0,
+            };
+            p.looks += 1;
+            if ready && !p.replayed {
+                p.replayed = true;
+                tracing::debug!(
+                    "{} is ready: replaying its inputs from tick {} (memory holds ticks {:?})",
+                    p.role.name(),
+                    p.resume_tick,
+                    memory.ticks().collect::<Vec<_>>()
+                );
+                replay(
+                    &self.graph,
+                    &mut self.replayer,
+                    session,
+                    memory,
+                    p.role,
+                    p.resume_tick,
+                )?;
+                // it may have died after its snapshot of the tick before and before that tick's
+                // ack: ack it on its behalf
+                if let (Some(ix), Some(before)) = (index, p.resume_tick.checked_sub(1)) {
+                    self.replayer.ack_for(session, ix, before)?;
+                }
+            }
+            // a process restarted after its last tick has nothing to step: it is back once ready
+            let back = p.replayed
+                && index.is_none_or(|ix| {
+                    p.resume_tick >= ticks
+                        || memory
+                            .last_ack
+                            .get(&ix)
+                            .is_some_and(|t| *t >= p.resume_tick)
+                });
+            if back {
+                let r = &mut records[p.record];
+                r.tick_recovered = Some(p.resume_tick.min(ticks));
+                r.restart_ms = Some(p.detected.elapsed().as_secs_f64() * 1e3);
+                r.outcome = if p.resume_tick >= ticks {
+                    Outcome::FinishedBeforeIt
+                } else {
+                    Outcome::Recovered
+                };
+                tracing::info!("{} is back at tick {}", p.role.name(), p.resume_tick);
+                self.pending.remove(i);
+            } else {
+                i += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Publishes, for each participant the run goes on without, its stand-in's output of tick
+    /// `k` and its ack, once the stand-in's inputs of that tick have come.
+    pub fn stand_in(
+        &mut self,
+        k: u64,
+        session: &Session,
+        memory: &Memory,
+        records: &mut [FaultRecord],
+    ) -> Result<(), RuntimeError> {
+        let Some(now) = memory.at(k) else {
+            return Ok(());
+        };
+        for g in &mut self.gone {
+            if g.done.is_some_and(|d| d >= k) {
+                continue;
+            }
+            let ack_index = self.graph.ack_index(g.role);
+            if let (None, Some(ix), Some(before)) = (g.done, ack_index, k.checked_sub(1)) {
+                // it may have died after its output of the tick before and before that tick's
+                // ack: ack it on its behalf
+                self.replayer.ack_for(session, ix, before)?;
+            }
+            let waits: Vec<StreamId> = self
+                .graph
+                .inputs(g.role)
+                .into_iter()
+                .filter(|(_, c)| c.take == Take::Wait)
+                .map(|(id, _)| id)
+                .collect();
+            let inputs: Vec<Option<Message>> = waits.iter().map(|id| now[*id].clone()).collect();
+            if inputs.iter().any(Option::is_none) {
+                continue;
+            }
+            let mut out = Outputs::default();
+            g.stand_in.step(k, &Inputs::new(&inputs), &mut out);
+            for m in &out.messages {
+                if let Some(id) = self.graph.find(m.payload(), m.robot()) {
+                    self.replayer.send(session, id, m)?;
+                }
+            }
+            if let Some(ix) = ack_index {
+                self.replayer.ack_for(session, ix, k)?;
+            }
+            g.done = Some(k);
+            let r = &mut records[g.record];
+            r.ticks_lost = k + 1 - r.tick_detected.unwrap_or(k);
+        }
+        Ok(())
+    }
+}
+
+/// Publishes again the inputs `role` needs from tick `r` on: those of tick r and, where they
+/// were already published before the restarted process subscribed, of tick r + 1 (lockstep
+/// keeps everyone within one tick of the recorder, and an input keeps one early message).
+fn replay(
+    graph: &Graph,
+    out: &mut Replayer,
+    session: &Session,
+    memory: &Memory,
+    role: Role,
+    r: u64,
+) -> Result<(), RuntimeError> {
+    for (id, consumer) in graph.inputs(role) {
+        if consumer.take != Take::Wait {
+            continue;
+        }
+        for t in [r, r + 1] {
+            let Some(source) = consumer.lag.source_tick(t) else {
+                continue;
+            };
+            if graph.stream(id).payload == Payload::Ack {
+                // a clock restarted before its first snapshot waits for READY again: from
+                // everyone that said it (the others say it themselves when they are ready)
+                if t == r {
+                    for ix in memory.ready.keys() {
+                        *out.replayed_ready.entry(*ix).or_insert(0) += 1;
+                        let ready = Ack {
+                            header: Header::new(session.dir.run_id, READY),
+                            participant: *ix,
+                            rejected: 0,
+                            compute_ns: 0,
+                            wait_ns: 0,
+                        };
+                        out.send(session, id, &Message::Ack(ready))?;
+                    }
+                }
+                for a in memory.acks.get(&source).into_iter().flatten() {
+                    out.send(session, id, &Message::Ack(*a))?;
+                }
+            } else if let Some(m) = memory.message(source, id) {
+                let m = m.clone();
+                out.send(session, id, &m)?;
+            }
+        }
+    }
+    Ok(())
+}

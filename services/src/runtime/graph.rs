@@ -1,0 +1,487 @@
+//! The tick graph: who publishes what, who consumes it and at which tick, for a run with N
+//! followers. It is the one description of the tick protocol (DESIGN §2): the services a run
+//! makes and their sizes, which events wake whom, what each participant waits for, what the
+//! recorder subscribes to, who holds a stalled tick, what a restarted participant is handed
+//! again, and the order the in-process runner steps in are all read from it. A protocol change
+//! is an edit of [`Graph::new`].
+
+use super::roster::{Role, Roster};
+use ipc_types::{names, Payload, RobotId};
+
+/// Which tick of its consumer a message belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Lag {
+    /// The message of tick k is an input of the consumer's tick k.
+    Same,
+    /// The message of tick k − 1 is an input of tick k (the world integrates with the commands
+    /// of the tick before).
+    Previous,
+}
+
+impl Lag {
+    /// The tick whose message is the input of tick `k`, if there is one.
+    pub fn source_tick(self, k: u64) -> Option<u64> {
+        match self {
+            Lag::Same => Some(k),
+            Lag::Previous => k.checked_sub(1),
+        }
+    }
+}
+
+/// How a consumer takes a stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Take {
+    /// It waits for the message of its tick before it goes on.
+    Wait,
+    /// It reads whatever arrives and waits for none of it (the recorder's acks and snapshots).
+    Drain,
+}
+
+/// One consumer of a stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Consumer {
+    pub role: Role,
+    pub lag: Lag,
+    pub take: Take,
+    /// Whether the publisher wakes it after each send. A consumer that waits for several
+    /// streams needs waking only by those that can come last: the recorder is not woken by the
+    /// tick and the scans, which come before the states, virtual states and commands.
+    pub wake: bool,
+}
+
+impl Consumer {
+    fn waits(role: Role) -> Self {
+        Self {
+            role,
+            lag: Lag::Same,
+            take: Take::Wait,
+            wake: true,
+        }
+    }
+    fn waits_previous(role: Role) -> Self {
+        Self {
+            lag: Lag::Previous,
+            ..Self::waits(role)
+        }
+    }
+}
+
+/// Which service a stream is, and so its name.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum StreamKind {
+    Tick,
+    State(RobotId),
+    Virtual(RobotId),
+    Scan(RobotId),
+    Command(RobotId),
+    Ack,
+    Snapshot(Role),
+    /// A service outside the tick protocol (the benchmark's ping-pong).
+    Named(&'static str),
+}
+
+/// One service of the run: what it carries, who publishes it and who consumes it.
+#[derive(Debug, Clone)]
+pub struct Stream {
+    pub kind: StreamKind,
+    pub payload: Payload,
+    pub publishers: Vec<Role>,
+    pub consumers: Vec<Consumer>,
+}
+
+impl Stream {
+    /// The iceoryx2 service name in run `run` (`docs/ipc.md`).
+    pub fn service(&self, run: &str) -> String {
+        match &self.kind {
+            StreamKind::Tick => names::tick(run),
+            StreamKind::State(r) => names::state(run, &r.name()),
+            StreamKind::Virtual(r) => names::virtual_state(run, &r.name()),
+            StreamKind::Scan(r) => names::scan(run, &r.name()),
+            StreamKind::Command(r) => names::command(run, &r.name()),
+            StreamKind::Ack => names::ack(run),
+            StreamKind::Snapshot(p) => names::snapshot(run, &p.name()),
+            StreamKind::Named(n) => format!("formation/{run}/{n}"),
+        }
+    }
+
+    /// The service name without the run: `tick`, `state/RL`, …
+    pub fn short_name(&self) -> String {
+        let full = self.service("");
+        full.trim_start_matches("formation//").to_string()
+    }
+
+    /// A stream outside the tick graph, `formation/<run>/<name>`, carrying `payload` from
+    /// `publisher` to `consumer`, which is woken.
+    pub fn named(name: &'static str, payload: Payload, publisher: Role, consumer: Role) -> Self {
+        Stream {
+            kind: StreamKind::Named(name),
+            payload,
+            publishers: vec![publisher],
+            consumers: vec![Consumer::waits(consumer)],
+        }
+    }
+
+    /// The robot the stream is about, if any.
+    pub fn robot(&self) -> Option<RobotId> {
+        match &self.kind {
+            StreamKind::State(r)
+            | StreamKind::Virtual(r)
+            | StreamKind::Scan(r)
+            | StreamKind::Command(r) => Some(*r),
+            _ => None,
+        }
+    }
+
+    /// The consumers whoever publishes on it wakes after each send.
+    pub fn woken(&self) -> impl Iterator<Item = Role> + '_ {
+        self.consumers.iter().filter(|c| c.wake).map(|c| c.role)
+    }
+
+    /// How `role` consumes it, if it does.
+    pub fn consumer(&self, role: Role) -> Option<&Consumer> {
+        self.consumers.iter().find(|c| c.role == role)
+    }
+}
+
+/// Index of a stream in [`Graph::streams`].
+pub type StreamId = usize;
+
+/// The tick graph of one run.
+#[derive(Debug, Clone)]
+pub struct Graph {
+    pub roster: Roster,
+    pub streams: Vec<Stream>,
+}
+
+impl Graph {
+    /// The graph of a run with `roster`'s participants (DESIGN §2, "The lockstep tick").
+    pub fn new(roster: Roster) -> Self {
+        let n = roster.followers;
+        let recorder = roster.recorder;
+        let mut streams = Vec::new();
+        // how the recorder takes a stream, if it records it
+        let (woken, unwoken, drained) = (
+            Some((Take::Wait, true)),
+            Some((Take::Wait, false)),
+            Some((Take::Drain, false)),
+        );
+        let mut add = |kind: StreamKind,
+                       payload,
+                       publishers: Vec<Role>,
+                       mut consumers: Vec<Consumer>,
+                       record: Option<(Take, bool)>| {
+            if let (true, Some((take, wake))) = (recorder, record) {
+                consumers.push(Consumer {
+                    role: Role::Recorder,
+                    lag: Lag::Same,
+                    take,
+                    wake,
+                });
+            }
+            streams.push(Stream {
+                kind,
+                payload,
+                publishers,
+                consumers,
+            });
+        };
+        // 1. the clock starts tick k
+        add(
+            StreamKind::Tick,
+            Payload::Tick,
+            vec![Role::Clock],
+            vec![Consumer::waits(Role::World)],
+            unwoken,
+        );
+        // 2. the world publishes every physical robot's state at t_k and each follower's scan
+        let mut leader_readers = vec![Consumer::waits(Role::Leader)];
+        leader_readers.extend((1..=n).map(|i| Consumer::waits(Role::Virtual(i))));
+        add(
+            StreamKind::State(RobotId::leader()),
+            Payload::RobotState,
+            vec![Role::World],
+            leader_readers,
+            woken,
+        );
+        for i in 1..=n {
+            let rf = RobotId::follower(i);
+            add(
+                StreamKind::State(rf),
+                Payload::RobotState,
+                vec![Role::World],
+                vec![Consumer::waits(Role::Follower(i))],
+                woken,
+            );
+            add(
+                StreamKind::Scan(rf),
+                Payload::Scan,
+                vec![Role::World],
+                vec![Consumer::waits(Role::Follower(i))],
+                unwoken,
+            );
+        }
+        // 3. each virtual robot publishes its state at t_k for its follower
+        for i in 1..=n {
+            add(
+                StreamKind::Virtual(RobotId::virtual_robot(i)),
+                Payload::VirtualState,
+                vec![Role::Virtual(i)],
+                vec![Consumer::waits(Role::Follower(i))],
+                woken,
+            );
+        }
+        // 4. the leader and each follower command their wheels; the world applies the commands
+        //    of tick k over [t_k, t_k+1], so it takes them at tick k + 1
+        add(
+            StreamKind::Command(RobotId::leader()),
+            Payload::Command,
+            vec![Role::Leader],
+            vec![Consumer::waits_previous(Role::World)],
+            woken,
+        );
+        for i in 1..=n {
+            add(
+                StreamKind::Command(RobotId::follower(i)),
+                Payload::Command,
+                vec![Role::Follower(i)],
+                vec![Consumer::waits_previous(Role::World)],
+                woken,
+            );
+        }
+        // 5. everyone acks k; the clock starts k + 1 once all acks are in
+        add(
+            StreamKind::Ack,
+            Payload::Ack,
+            roster.ackers(),
+            vec![Consumer::waits(Role::Clock)],
+            drained,
+        );
+        // every process publishes its resumable state after each tick, for a restart
+        for p in roster.processes() {
+            add(
+                StreamKind::Snapshot(p),
+                Payload::Snapshot,
+                vec![p],
+                vec![],
+                drained,
+            );
+        }
+        Graph { roster, streams }
+    }
+
+    pub fn stream(&self, id: StreamId) -> &Stream {
+        &self.streams[id]
+    }
+
+    /// Every participant: the clock, the world, RL, RV1 … RVn, RF1 … RFn, the recorder.
+    pub fn roles(&self) -> Vec<Role> {
+        let mut v = self.roster.processes();
+        if self.roster.recorder {
+            v.push(Role::Recorder);
+        }
+        v
+    }
+
+    /// Everyone that acks each tick, in ack-index order.
+    pub fn ackers(&self) -> &[Role] {
+        self.streams
+            .iter()
+            .find(|s| s.kind == StreamKind::Ack)
+            .map_or(&[], |s| s.publishers.as_slice())
+    }
+
+    /// Position of `role` in [`Graph::ackers`].
+    pub fn ack_index(&self, role: Role) -> Option<u32> {
+        self.ackers()
+            .iter()
+            .position(|r| *r == role)
+            .map(|i| i as u32)
+    }
+
+    /// The streams `role` consumes, with how it takes each.
+    pub fn inputs(&self, role: Role) -> Vec<(StreamId, Consumer)> {
+        self.streams
+            .iter()
+            .enumerate()
+            .filter_map(|(id, s)| s.consumer(role).map(|c| (id, *c)))
+            .collect()
+    }
+
+    /// The streams `role` publishes on.
+    pub fn outputs(&self, role: Role) -> Vec<StreamId> {
+        self.streams
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.publishers.contains(&role))
+            .map(|(id, _)| id)
+            .collect()
+    }
+
+    /// The stream of `payload` about `robot`.
+    pub fn find(&self, payload: Payload, robot: Option<RobotId>) -> Option<StreamId> {
+        self.streams
+            .iter()
+            .position(|s| s.payload == payload && s.robot() == robot)
+    }
+
+    /// Hops from Tick{k} to the point where `role` can step tick k: 0 for the clock, one more
+    /// than the deepest publisher of what it waits for within the same tick.
+    pub fn depth(&self, role: Role) -> u32 {
+        if role == Role::Clock {
+            return 0;
+        }
+        self.inputs(role)
+            .iter()
+            .filter(|(_, c)| c.take == Take::Wait && c.lag == Lag::Same)
+            .flat_map(|(id, _)| self.streams[*id].publishers.iter())
+            .filter(|p| **p != role)
+            .map(|p| self.depth(*p) + 1)
+            .max()
+            .unwrap_or(1)
+    }
+
+    /// The order in which a tick's participants can step one after the other: by depth, then
+    /// in roster order (what the in-process runner does).
+    pub fn step_order(&self) -> Vec<Role> {
+        let mut v: Vec<Role> = self
+            .roster
+            .processes()
+            .into_iter()
+            .filter(|r| *r != Role::Clock)
+            .collect();
+        v.sort_by_key(|r| self.depth(*r));
+        v
+    }
+
+    /// The critical path of a tick: the longest chain of messages that must pass one after the
+    /// other from Tick{k} to the last Ack{k}, as (from, stream, to) hops.
+    pub fn critical_path(&self) -> Vec<(Role, StreamId, Role)> {
+        let Some(&deepest) = self.ackers().iter().max_by_key(|r| self.depth(**r)) else {
+            return Vec::new();
+        };
+        let mut hops = Vec::new();
+        let mut at = deepest;
+        while at != Role::Clock {
+            let d = self.depth(at);
+            let step = self
+                .inputs(at)
+                .into_iter()
+                .filter(|(_, c)| c.take == Take::Wait && c.lag == Lag::Same)
+                .find_map(|(id, _)| {
+                    self.streams[id]
+                        .publishers
+                        .iter()
+                        .find(|p| self.depth(**p) + 1 == d)
+                        .map(|p| (*p, id))
+                });
+            let Some((from, id)) = step else { break };
+            hops.push((from, id, at));
+            at = from;
+        }
+        hops.reverse();
+        if let Some(ack) = self.find(Payload::Ack, None) {
+            hops.push((deepest, ack, Role::Clock));
+        }
+        hops
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn graph(n: u32, recorder: bool) -> Graph {
+        let mut r = Roster::new(n as usize);
+        r.recorder = recorder;
+        Graph::new(r)
+    }
+
+    #[test]
+    fn every_service_has_one_stream_and_a_publisher() {
+        let g = graph(3, true);
+        let mut names: Vec<String> = g.streams.iter().map(|s| s.service("r")).collect();
+        let n = names.len();
+        names.sort();
+        names.dedup();
+        assert_eq!(names.len(), n, "a service twice");
+        // tick, 4 states, 3 scans, 3 virtual states, 4 commands, ack, 9 snapshots
+        assert_eq!(n, 1 + 4 + 3 + 3 + 4 + 1 + 9);
+        assert!(g.streams.iter().all(|s| !s.publishers.is_empty()));
+    }
+
+    #[test]
+    fn a_follower_waits_for_its_state_scan_and_virtual_robot() {
+        let g = graph(2, true);
+        let ins: Vec<String> = g
+            .inputs(Role::Follower(2))
+            .iter()
+            .map(|(id, _)| g.stream(*id).short_name())
+            .collect();
+        assert_eq!(ins, ["state/RF2", "scan/RF2", "virtual/RV2"]);
+        let world: Vec<(String, Lag)> = g
+            .inputs(Role::World)
+            .iter()
+            .map(|(id, c)| (g.stream(*id).short_name(), c.lag))
+            .collect();
+        assert_eq!(world[0], ("tick".into(), Lag::Same));
+        assert!(world[1..]
+            .iter()
+            .all(|(n, l)| n.starts_with("command/") && *l == Lag::Previous));
+    }
+
+    #[test]
+    fn depths_and_the_critical_path_follow_the_data() {
+        let g = graph(2, true);
+        assert_eq!(g.depth(Role::World), 1);
+        assert_eq!(g.depth(Role::Leader), 2);
+        assert_eq!(g.depth(Role::Virtual(1)), 2);
+        assert_eq!(g.depth(Role::Follower(1)), 3);
+        assert_eq!(g.depth(Role::Recorder), 4);
+        let path: Vec<String> = g
+            .critical_path()
+            .iter()
+            .map(|(from, id, to)| {
+                format!(
+                    "{}-{}->{}",
+                    from.name(),
+                    g.stream(*id).short_name(),
+                    to.name()
+                )
+            })
+            .collect();
+        assert_eq!(
+            path,
+            [
+                "clock-tick->world",
+                "world-state/RL->RV1",
+                "RV1-virtual/RV1->RF1",
+                "RF1-command/RF1->recorder",
+                "recorder-ack->clock"
+            ]
+        );
+        let bare = graph(2, false);
+        assert_eq!(bare.critical_path().len(), 4);
+        assert_eq!(
+            bare.step_order(),
+            [
+                Role::World,
+                Role::Leader,
+                Role::Virtual(1),
+                Role::Virtual(2),
+                Role::Follower(1),
+                Role::Follower(2)
+            ]
+        );
+    }
+
+    #[test]
+    fn without_a_recorder_nobody_waits_for_it() {
+        let g = graph(2, false);
+        assert!(g.inputs(Role::Recorder).is_empty());
+        assert_eq!(g.ack_index(Role::Recorder), None);
+        assert!(g
+            .streams
+            .iter()
+            .all(|s| s.consumer(Role::Recorder).is_none()));
+    }
+}

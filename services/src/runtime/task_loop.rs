@@ -1,0 +1,126 @@
+//! The one loop every participant process but the clock runs, over any transport: wait for
+//! the inputs the tick graph names for this tick, step the task, publish what it made on its
+//! streams, then snapshot and ack (in [`Session::run_ticks`]).
+
+use super::graph::{Lag, StreamId, Take};
+use super::ports::{rejected, Input};
+use super::session::{decode, encode, ParticipantArgs, Program, TickReport};
+use super::transport::{Sink, Transport};
+use super::{Role, RuntimeError, Session};
+use crate::participants::{Inputs, Outputs, Task};
+use ipc_types::{Message, Payload, RobotId};
+use std::cell::RefCell;
+use std::collections::HashMap;
+use std::time::Instant;
+
+/// Joins the run named in `args` as `role` over the transport it names and runs task `T`
+/// to the end of the run; the exit code says how it went.
+pub fn program<T: Task>(role: Role, args: &ParticipantArgs) -> std::process::ExitCode {
+    struct Runs<T>(std::marker::PhantomData<T>);
+    impl<T: Task> Program for Runs<T> {
+        fn serve<Tr: Transport>(self, session: Session<Tr>) -> Result<(), RuntimeError> {
+            serve::<T, Tr>(session)
+        }
+    }
+    super::exit_code(
+        &role.name(),
+        super::session::serve(role, args, Runs::<T>(std::marker::PhantomData)),
+    )
+}
+
+/// What one input the task waits for is: its stream's name and the tick it belongs to.
+struct Wanted {
+    lag: Lag,
+    name: String,
+}
+
+/// Runs task `T` as the session's participant until the run's last tick.
+pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), RuntimeError> {
+    let role = session.role;
+    if !session.graph.roster.has(role) {
+        return Err(RuntimeError::Other(format!(
+            "{}: the run has {} followers",
+            role.name(),
+            session.graph.roster.followers
+        )));
+    }
+    let mut task =
+        T::build(&session.scenario, session.dir.run_id, role).map_err(RuntimeError::Other)?;
+    if let Some(r) = &session.resume {
+        task.resume(decode(&r.state)?);
+    }
+    let graph = &session.graph;
+    let waits: Vec<_> = graph
+        .inputs(role)
+        .into_iter()
+        .filter(|(_, c)| c.take == Take::Wait)
+        .collect();
+    let wanted: Vec<Wanted> = waits
+        .iter()
+        .map(|(id, c)| Wanted {
+            lag: c.lag,
+            name: graph.stream(*id).short_name(),
+        })
+        .collect();
+    let mut inputs: Vec<Input> = waits
+        .iter()
+        .map(|(id, _)| session.input(*id))
+        .collect::<Result<_, _>>()?;
+    // its data streams: the session publishes its acks and snapshots
+    let outputs: HashMap<(Payload, Option<RobotId>), Box<dyn Sink>> = graph
+        .outputs(role)
+        .into_iter()
+        .filter(|id| !matches!(graph.stream(*id).payload, Payload::Ack | Payload::Snapshot))
+        .map(|id: StreamId| {
+            let s = graph.stream(id);
+            Ok(((s.payload, s.robot()), session.output(id)?))
+        })
+        .collect::<Result<_, RuntimeError>>()?;
+    let slots: RefCell<Vec<Option<Message>>> = RefCell::new(vec![None; wanted.len()]);
+    let mut out = Outputs::default();
+    session.run_ticks(|k, waiter| {
+        slots.borrow_mut().iter_mut().for_each(|s| *s = None);
+        let missing = || {
+            let slots = slots.borrow();
+            let names: Vec<&str> = wanted
+                .iter()
+                .zip(slots.iter())
+                .filter(|(w, s)| s.is_none() && w.lag.source_tick(k).is_some())
+                .map(|(w, _)| w.name.as_str())
+                .collect();
+            format!("{} of tick {k}", names.join(", "))
+        };
+        let wait = waiter.until(&missing, || {
+            let mut slots = slots.borrow_mut();
+            let mut all = true;
+            for ((w, input), slot) in wanted.iter().zip(inputs.iter_mut()).zip(slots.iter_mut()) {
+                if let Some(t) = w.lag.source_tick(k) {
+                    all &= input.fill(slot, t)?;
+                }
+            }
+            Ok(all)
+        })?;
+        let start = Instant::now();
+        out.messages.clear();
+        task.step(k, &Inputs::new(&slots.borrow()), &mut out);
+        for m in &out.messages {
+            match outputs.get(&(m.payload(), m.robot())) {
+                Some(sink) => sink.send(m)?,
+                None => {
+                    return Err(RuntimeError::Other(format!(
+                        "{} made a {} of {:?}, which it does not publish",
+                        role.name(),
+                        m.payload().name(),
+                        m.robot().map(|r| r.name())
+                    )))
+                }
+            }
+        }
+        Ok(TickReport {
+            wait,
+            compute: start.elapsed(),
+            rejected: rejected(&inputs),
+            state: encode(task.state())?,
+        })
+    })
+}
