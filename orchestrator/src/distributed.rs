@@ -189,7 +189,7 @@ fn launch(
         run: dir.run.clone(),
         runtime_dir: Some(options.runtime_dir.clone()),
         scenario_hash: hash,
-        warn_ms: 2000,
+        warn_ms: services::runtime::ports::WARN_MS,
         give_up_s: options.give_up_s,
         wait: options.wait,
         spin_budget_us: options.spin_budget_us,

@@ -6,6 +6,7 @@ mod clean;
 mod distributed;
 mod fault_cmd;
 mod faults;
+mod graph_cmd;
 mod inject;
 mod launcher;
 mod memory;
@@ -71,6 +72,9 @@ enum Command {
     /// Draw the paper's figures (paths, kinematic and wheel errors, formation) as PNG from a
     /// run folder, with report.md beside the paper's values.
     Report(report::ReportArgs),
+    /// Print the tick graph: who publishes what, who consumes it at which tick, the critical
+    /// path (text, markdown, dot, mermaid or json).
+    Graph(graph_cmd::GraphArgs),
     /// Kill, stop or continue a participant of a live run.
     Fault(fault_cmd::FaultArgs),
     /// List the live runs and their participants.
@@ -93,7 +97,7 @@ fn check_runtime_dir(
         Command::Bench(_) => true,
         Command::BenchPeer(_) => true,
         Command::Ps(_) | Command::Fault(_) | Command::Clean(_) => false,
-        Command::Results(_) | Command::Report(_) => return Ok(()),
+        Command::Results(_) | Command::Report(_) | Command::Graph(_) => return Ok(()),
     };
     if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
         return Ok(());
@@ -140,6 +144,7 @@ fn main() -> ExitCode {
         Command::Ps(args) => ps::main(args, &runtime_dir, &stop),
         Command::Report(args) => report::main(args, &stop),
         Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
+        Command::Graph(args) => graph_cmd::main(args),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };
     if interruptible && stop.load(Ordering::Relaxed) {

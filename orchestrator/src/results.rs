@@ -192,9 +192,9 @@ pub fn main(args: ResultsArgs, stop: &std::sync::atomic::AtomicBool) -> Result<(
         let (lm, _) = run_inproc(&literal, None, stop)?;
         for (i, robot) in ["RL", "RF1", "RF2"].iter().enumerate() {
             let (kp, kd) = if i == 0 {
-                (s.leader.kp, s.leader.kd)
+                (s.leader.gains.kp, s.leader.gains.kd)
             } else {
-                (s.followers[i - 1].kp, s.followers[i - 1].kd)
+                (s.followers[i - 1].gains.kp, s.followers[i - 1].gains.kd)
             };
             let _ = writeln!(
                 out,
@@ -231,7 +231,7 @@ const CHOICES: &str = "
 | run length | 126 s, one lap of either reference | every config |
 | eq 5 | the y term lacks d sin θ_V in the paper; restored, so l is the distance from the leader's axle midpoint to the virtual robot's point P | `control/sbc.rs` |
 | SBC gains | k1 = k2 = 5 | `[sbc]` |
-| virtual robots' CTC gains | the leader's, as the paper says for RV | `Scenario::virtual_spec` |
+| virtual robots' CTC gains | the leader's, as the paper says for RV | `Scenario::virtual_gains` |
 | RF2 on the circle | the paper gives RF1's set only; RF2 uses it | `configs/circle.toml` |
 | start | the leader's P on the reference at t = 0, heading along it; each virtual robot in its slot with the leader's heading; each follower on its virtual robot; then each robot's `initial_error`. All robots start at rest (`at_rest = true`): the paper's peak error at t = 0.02 s (Fig. 8) points to a start from rest, and with it our eight's RL MSE lands beside the paper's. `at_rest = false` starts the wheels at the speeds that keep the error-free start on its reference | `participants/team.rs` |
 | circle heading error | 45° on RV1 and RV2 (`virtual_initial_error.theta`) | `configs/circle.toml` |

@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use services::record::{Metrics, Recorder};
-use services::runtime::ports::WaitStrategy;
+use services::runtime::ports::{self, WaitStrategy};
 use services::scenario::{self, Scenario};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -36,7 +36,7 @@ pub struct RunArgs {
     #[arg(long, num_args = 0..=1, default_missing_value = "1", value_name = "SPEEDUP")]
     pub realtime: Option<f64>,
     /// Seconds a participant waits for a silent peer before the run fails (1 to 3600).
-    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    #[arg(long, default_value_t = ports::GIVE_UP_S, value_parser = clap::value_parser!(u64).range(1..=ports::MAX_GIVE_UP_S))]
     pub give_up: u64,
     /// How every participant waits for its inputs: block on events, spin (poll and yield, no
     /// syscalls on the data path), or hybrid (poll briefly, then block; block at once between

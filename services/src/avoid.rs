@@ -58,11 +58,10 @@ impl Side {
     }
 }
 
-/// Fixed settings of one follower's planner.
+/// How avoidance manoeuvres are timed (`[planner]` of a scenario; docs/avoidance.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct PlannerConfig {
-    pub kind: PlannerKind,
-    pub side: Side,
+#[serde(deny_unknown_fields, default)]
+pub struct PlannerTiming {
     /// Blend-in time of σ (s).
     pub blend_in: f64,
     /// Blend-out time of σ after the path (s).
@@ -73,6 +72,26 @@ pub struct PlannerConfig {
     pub margin: f64,
     /// Time constant of the low-pass filter on the virtual robot's turn rate (s).
     pub turn_filter: f64,
+}
+
+impl Default for PlannerTiming {
+    fn default() -> Self {
+        Self {
+            blend_in: 1.0,
+            blend_out: 2.0,
+            min_speed: 0.05,
+            margin: 0.1,
+            turn_filter: 1.0,
+        }
+    }
+}
+
+/// Fixed settings of one follower's planner.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlannerConfig {
+    pub kind: PlannerKind,
+    pub side: Side,
+    pub timing: PlannerTiming,
     /// Tick period (s).
     pub dt: f64,
 }
@@ -252,7 +271,7 @@ fn plan(
     start_velocity: Vector2<f64>,
     turn_rate: f64,
 ) -> Option<(Path, f64)> {
-    let speed = start_velocity.norm().max(config.min_speed);
+    let speed = start_velocity.norm().max(config.timing.min_speed);
     let heading = if start_velocity.norm() > 0.0 {
         start_velocity.y.atan2(start_velocity.x)
     } else {
@@ -283,7 +302,7 @@ fn plan(
                     start: theta_ob,
                     sweep: sign * sweep,
                 },
-                exit_time.max(2.0 * config.blend_in),
+                exit_time.max(2.0 * config.timing.blend_in),
             ))
         }
         PlannerKind::Halfsquare => {
@@ -293,7 +312,7 @@ fn plan(
             // keep the follower's side unless the obstacle is on that side and too close
             // ahead to cross in front of it
             let mut side = config.side;
-            if rel.dot(&side.normal(heading)) < 0.0 && u0.abs() < radius + config.margin {
+            if rel.dot(&side.normal(heading)) < 0.0 && u0.abs() < radius + config.timing.margin {
                 side = side.other();
             }
             let n = side.normal(heading);
@@ -312,7 +331,7 @@ fn plan(
             ];
             let total: f64 = lengths.iter().sum();
             // four half-sides are covered in the time the virtual robot needs for two
-            let duration = (total / (2.0 * speed)).max(2.0 * config.blend_in);
+            let duration = (total / (2.0 * speed)).max(2.0 * config.timing.blend_in);
             let min_side = 0.05 * duration;
             let durations = lengths.map(|l| (duration * l / total).max(min_side));
             let duration = durations.iter().sum();
@@ -342,7 +361,7 @@ pub fn step(
     if config.kind == PlannerKind::None {
         return zero;
     }
-    let alpha = (config.dt / config.turn_filter).min(1.0);
+    let alpha = (config.dt / config.timing.turn_filter).min(1.0);
     let turn_rate = match state.turn_rate {
         Some(w) => w + alpha * (turn_rate - w),
         None => turn_rate,
@@ -352,7 +371,7 @@ pub fn step(
         .passed
         .retain(|id| scan.iter().any(|hit| hit.obstacle == *id));
     if let Some(m) = state.maneuver {
-        if t - m.t0 >= m.duration + config.blend_out {
+        if t - m.t0 >= m.duration + config.timing.blend_out {
             state.maneuver = None;
             if scan.iter().any(|hit| hit.obstacle == m.obstacle) {
                 state.passed.push(m.obstacle);
@@ -385,14 +404,14 @@ pub fn step(
     };
     let tr = t - m.t0;
     let (w, w_dot) = m.path.at(tr, m.duration);
-    let (sigma, sigma_dot) = if tr < config.blend_in {
-        let (s, ds) = min_jerk(tr / config.blend_in);
-        (s, ds / config.blend_in)
+    let (sigma, sigma_dot) = if tr < config.timing.blend_in {
+        let (s, ds) = min_jerk(tr / config.timing.blend_in);
+        (s, ds / config.timing.blend_in)
     } else if tr < m.duration {
         (1.0, 0.0)
     } else {
-        let (s, ds) = min_jerk((tr - m.duration) / config.blend_out);
-        (1.0 - s, -ds / config.blend_out)
+        let (s, ds) = min_jerk((tr - m.duration) / config.timing.blend_out);
+        (1.0 - s, -ds / config.timing.blend_out)
     };
     // H = σ (W − P_V), Ḣ = σ̇ (W − P_V) + σ (Ẇ − Ṗ_V)
     Offset {
@@ -417,11 +436,7 @@ mod tests {
         PlannerConfig {
             kind,
             side,
-            blend_in: 1.0,
-            blend_out: 2.0,
-            min_speed: 0.05,
-            margin: 0.1,
-            turn_filter: 1.0,
+            timing: PlannerTiming::default(),
             dt: 0.01,
         }
     }

@@ -6,6 +6,7 @@ use iceoryx2::prelude::*;
 use ipc_types::{names, Header, RobotId, RobotState};
 use services::runtime::iceoryx::{open_pubsub, ServiceLimits};
 use services::runtime::run_dir::RunDir;
+use services::runtime::{Graph, Roster};
 use services::scenario::Scenario;
 use std::process::{Command, Stdio};
 use std::time::Duration;
@@ -59,7 +60,7 @@ fn a_different_scenario_hash_refuses_to_join() {
     let sb = Sandbox::new("hash");
     let (dir, s) = fake_run(&sb);
     let mut other = s.clone();
-    other.followers[0].kp += 1.0;
+    other.followers[0].gains.kp += 1.0;
     let o = world(&dir, &other.hash());
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
@@ -79,7 +80,7 @@ fn a_mismatched_message_type_refuses_to_join() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
-    let limits = ServiceLimits::for_followers(2);
+    let limits = ServiceLimits::of(&Graph::new(Roster::new(2)));
     let _service = open_pubsub::<u64>(&node, &names::tick(&dir.run), limits, 8);
     let o = world(&dir, &s.hash());
     assert!(!o.status.success());
@@ -102,7 +103,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
-    let limits = ServiceLimits::for_followers(2);
+    let limits = ServiceLimits::of(&Graph::new(Roster::new(2)));
     let service = open_pubsub::<RobotState>(
         &node,
         &names::state(&run.run, "RL"),

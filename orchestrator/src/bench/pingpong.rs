@@ -63,7 +63,7 @@ fn pong_stream() -> Stream {
 
 fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
     WaitLimits {
-        warn_after: Duration::from_secs(2),
+        warn_after: Duration::from_millis(services::runtime::ports::WARN_MS),
         give_up: Duration::from_secs(10),
         strategy: wait,
         spin_budget: Duration::from_micros(spin_budget_us),
@@ -74,7 +74,7 @@ fn open<Tr: Transport>(dir: &RunDir, me: Role, wait: WaitStrategy) -> Result<Tr,
     Tr::open(&Endpoint {
         dir,
         me: &me.name(),
-        followers: 0,
+        participants: 2,
         snapshot_capacity: 0,
         notify: wait.notifies(),
     })

@@ -2,8 +2,9 @@
 
 use clap::Parser;
 use services::participants::Follower;
+use services::runtime::session::IndexedArgs;
 use services::runtime::task_loop::program;
-use services::runtime::{ParticipantArgs, Role};
+use services::runtime::Role;
 
 #[derive(Parser)]
 #[command(
@@ -11,13 +12,10 @@ use services::runtime::{ParticipantArgs, Role};
 )]
 struct Args {
     #[command(flatten)]
-    common: ParticipantArgs,
-    /// Which follower, 1-based (RF1, RF2, ...).
-    #[arg(long)]
-    index: u32,
+    args: IndexedArgs,
 }
 
 fn main() -> std::process::ExitCode {
-    let args = Args::parse();
-    program::<Follower>(Role::Follower(args.index), &args.common)
+    let a = Args::parse().args;
+    program::<Follower>(Role::Follower(a.index), &a.common)
 }

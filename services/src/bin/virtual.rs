@@ -2,8 +2,9 @@
 
 use clap::Parser;
 use services::participants::VirtualRobot;
+use services::runtime::session::IndexedArgs;
 use services::runtime::task_loop::program;
-use services::runtime::{ParticipantArgs, Role};
+use services::runtime::Role;
 
 #[derive(Parser)]
 #[command(
@@ -11,13 +12,10 @@ use services::runtime::{ParticipantArgs, Role};
 )]
 struct Args {
     #[command(flatten)]
-    common: ParticipantArgs,
-    /// Which virtual robot, 1-based (RV1, RV2, ...).
-    #[arg(long)]
-    index: u32,
+    args: IndexedArgs,
 }
 
 fn main() -> std::process::ExitCode {
-    let args = Args::parse();
-    program::<VirtualRobot>(Role::Virtual(args.index), &args.common)
+    let a = Args::parse().args;
+    program::<VirtualRobot>(Role::Virtual(a.index), &a.common)
 }

@@ -3,13 +3,15 @@
 use nalgebra::{Matrix2, Vector2};
 use serde::{Deserialize, Serialize};
 
-/// The wheel-loop gains K_r, K_p, K_d, K_i of eq 2 (scalars times I).
+/// The wheel-loop gains K_r, K_p, K_d, K_i of eq 2 (scalars times I); in a scenario, the
+/// keys `kr kp kd ki` of the leader, the virtual robots and each follower.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CtcGains {
-    pub kr: f64,
     pub kp: f64,
     pub kd: f64,
     pub ki: f64,
+    pub kr: f64,
 }
 
 /// How the derivative term K_d ė of eq 2 is discretised.

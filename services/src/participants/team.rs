@@ -141,25 +141,9 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
         run_id,
         l.k,
         s.reference.clone(),
-        drive_config(
-            s,
-            CtcGains {
-                kr: l.kr,
-                kp: l.kp,
-                kd: l.kd,
-                ki: l.ki,
-            },
-            l.dob,
-            l.observer_gain,
-        ),
+        drive_config(s, l.gains, l.dob, l.observer_gain),
     );
-    let vg = s.virtual_spec();
-    let virtual_gains = CtcGains {
-        kr: vg.kr,
-        kp: vg.kp,
-        kd: vg.kd,
-        ki: vg.ki,
-    };
+    let virtual_gains = s.virtual_gains();
     let virtuals = virtuals0
         .iter()
         .enumerate()
@@ -183,28 +167,14 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
             let planner = PlannerConfig {
                 kind: f.planner,
                 side: s.follower_side(i),
-                blend_in: s.planner.blend_in,
-                blend_out: s.planner.blend_out,
-                min_speed: s.planner.min_speed,
-                margin: s.planner.margin,
-                turn_filter: s.planner.turn_filter,
+                timing: s.planner,
                 dt: s.dt,
             };
             Follower::new(
                 run_id,
                 i as u32 + 1,
                 f.k,
-                drive_config(
-                    s,
-                    CtcGains {
-                        kr: f.kr,
-                        kp: f.kp,
-                        kd: f.kd,
-                        ki: f.ki,
-                    },
-                    f.dob,
-                    f.observer_gain,
-                ),
+                drive_config(s, f.gains, f.dob, f.observer_gain),
                 planner,
             )
         })

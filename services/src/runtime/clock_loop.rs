@@ -3,6 +3,7 @@
 //! also says who held a stalled tick: of those still missing when it stalled, the one furthest
 //! upstream in the tick graph ([`super::graph::Graph::depth`]), since the others waited for it.
 
+use super::ports::{Input, Waiter};
 use super::report::{ClockReport, ParticipantReport, Percentiles, Stall};
 use super::session::{decode, encode, CpuMeter};
 use super::transport::Transport;
@@ -203,6 +204,62 @@ impl Measures {
     }
 }
 
+/// Waits until every acker has said READY (an ack of a tick already goes to the barrier).
+fn wait_ready(
+    waiter: &Waiter<'_>,
+    acks: &mut Input,
+    barrier: &mut Barrier,
+    names: &[String],
+) -> Result<(), RuntimeError> {
+    let mut ready = vec![false; names.len()];
+    waiter.until(
+        &|| format!("READY from every participant ({})", names.join(", ")),
+        || {
+            acks.drain(|msg| {
+                if let Message::Ack(a) = msg {
+                    if a.header.tick != READY {
+                        barrier.take(a, Instant::now());
+                    } else if let Some(r) = ready.get_mut(a.participant as usize) {
+                        *r = true;
+                    }
+                }
+            })?;
+            Ok(ready.iter().all(|r| *r))
+        },
+    )?;
+    Ok(())
+}
+
+/// Waits at the barrier until every ack of tick `k` is in; returns those that counted.
+fn await_acks(
+    waiter: &Waiter<'_>,
+    acks: &mut Input,
+    barrier: &mut Barrier,
+    names: &[String],
+    k: u64,
+) -> Result<Vec<Ack>, RuntimeError> {
+    barrier.begin(k);
+    let barrier = std::cell::RefCell::new(barrier);
+    let mut taken = Vec::new();
+    let missing = || {
+        let b = barrier.borrow();
+        let who: Vec<&str> = b.missing().map(|i| names[i].as_str()).collect();
+        format!("the acks of tick {k} from {}", who.join(", "))
+    };
+    waiter.until(&missing, || {
+        let mut b = barrier.borrow_mut();
+        acks.drain(|msg| {
+            if let Message::Ack(a) = msg {
+                if b.take(a, Instant::now()) {
+                    taken.push(a);
+                }
+            }
+        })?;
+        Ok(b.complete())
+    })?;
+    Ok(taken)
+}
+
 /// The clock of the session's run: every tick, then clock.json.
 pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), RuntimeError> {
     let graph = &session.graph;
@@ -254,22 +311,9 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
     let mut last_k = 0;
     session.with_waiter(|waiter| {
         // a restarted clock finds everyone long since ready
-        let mut ready = vec![session.resume.is_some(); ackers.len()];
-        waiter.until(
-            &|| format!("READY from every participant ({})", m.names.join(", ")),
-            || {
-                acks.drain(|msg| {
-                    if let Message::Ack(a) = msg {
-                        if a.header.tick != READY {
-                            barrier.take(a, Instant::now());
-                        } else if let Some(r) = ready.get_mut(a.participant as usize) {
-                            *r = true;
-                        }
-                    }
-                })?;
-                Ok(ready.iter().all(|r| *r))
-            },
-        )?;
+        if session.resume.is_none() {
+            wait_ready(waiter, &mut acks, &mut barrier, &m.names)?;
+        }
         let t0 = Instant::now();
         while let Some(tick) = clock.step() {
             let k = tick.header.tick;
@@ -285,25 +329,7 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
                 header: Header::new(session.dir.run_id, k),
                 ..tick
             }))?;
-            barrier.begin(k);
-            let missing = |b: &Barrier| {
-                let who: Vec<&str> = b.missing().map(|i| m.names[i].as_str()).collect();
-                format!("the acks of tick {k} from {}", who.join(", "))
-            };
-            let barrier_cell = std::cell::RefCell::new(&mut barrier);
-            let mut taken: Vec<Ack> = Vec::new();
-            waiter.until(&|| missing(&barrier_cell.borrow()), || {
-                let mut b = barrier_cell.borrow_mut();
-                acks.drain(|msg| {
-                    if let Message::Ack(a) = msg {
-                        if b.take(a, Instant::now()) {
-                            taken.push(a);
-                        }
-                    }
-                })?;
-                Ok(b.complete())
-            })?;
-            for a in &taken {
+            for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, k)? {
                 m.ack(a, k);
             }
             session.send_snapshot(k, &encode(clock.state())?)?;

@@ -5,7 +5,7 @@
 //! `ipc-types`, or a byte slice with a [`Header`] for snapshots).
 
 use super::graph::{Graph, Stream};
-use super::transport::{Block, Endpoint, Sink, Source, Transport};
+use super::transport::{check_snapshot, Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
@@ -29,7 +29,7 @@ pub const EXTRA_SUBSCRIBERS: usize = 16;
 /// Samples the recorder holds of each snapshot service (it keeps only the latest).
 pub const SNAPSHOT_BUFFER: usize = 4;
 
-/// Limits of every service of a run with `followers` followers.
+/// Limits of every service of a run, from how many participants it has.
 #[derive(Debug, Clone, Copy)]
 pub struct ServiceLimits {
     /// Processes that take part (clock, world, leader, 2 per follower, recorder).
@@ -42,8 +42,13 @@ pub struct ServiceLimits {
 }
 
 impl ServiceLimits {
-    pub fn for_followers(followers: usize) -> Self {
-        let participants = 4 + 2 * followers;
+    /// The limits of the services of run `graph`.
+    pub fn of(graph: &Graph) -> Self {
+        Self::for_participants(graph.roles().len())
+    }
+
+    /// The limits of the services of a run with `participants` participants.
+    pub fn for_participants(participants: usize) -> Self {
         Self {
             participants,
             nodes: participants + EXTRA_SUBSCRIBERS,
@@ -178,7 +183,7 @@ pub fn create_run_services(
     dir: &super::RunDir,
     graph: &Graph,
 ) -> Result<RunServices, RuntimeError> {
-    let limits = ServiceLimits::for_followers(graph.roster.followers as usize);
+    let limits = ServiceLimits::of(graph);
     let node = node(dir, "formation", limits)?;
     let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
     for stream in &graph.streams {
@@ -283,7 +288,7 @@ impl Iceoryx {
 
 impl Transport for Iceoryx {
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
-        let limits = ServiceLimits::for_followers(at.followers);
+        let limits = ServiceLimits::for_participants(at.participants);
         let node = node(at.dir, at.me, limits)?;
         let name = ipc_types::names::wake(&at.dir.run, at.me);
         let wake = open_event(&node, &name, limits)?
@@ -461,14 +466,7 @@ impl Sink for SnapshotOutput {
                 message.payload().name()
             )));
         };
-        if snapshot.data.len() > self.capacity {
-            return Err(RuntimeError::Other(format!(
-                "{}: a snapshot of {} bytes exceeds the run's {} (limits.rs)",
-                self.service,
-                snapshot.data.len(),
-                self.capacity
-            )));
-        }
+        check_snapshot(&self.service, message, self.capacity)?;
         let mut sample = self
             .publisher
             .loan_slice_uninit(snapshot.data.len())

@@ -7,6 +7,7 @@
 pub mod clock_loop;
 pub mod error;
 pub mod graph;
+pub mod graph_doc;
 pub mod iceoryx;
 pub mod identity;
 pub mod ports;

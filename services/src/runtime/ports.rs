@@ -10,6 +10,13 @@ use std::cell::Cell;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+/// How long a participant waits for a silent peer before it gives up, by default (s).
+pub const GIVE_UP_S: u64 = 30;
+/// The longest a participant may be told to wait for a peer (s).
+pub const MAX_GIVE_UP_S: u64 = 3600;
+/// A wait this long is reported on stderr, by default (ms).
+pub const WARN_MS: u64 = 2000;
+
 /// A hybrid wait whose inputs are due more than this many spin budgets away blocks at once.
 pub const IDLE_BUDGETS: u32 = 10;
 

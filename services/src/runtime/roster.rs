@@ -1,4 +1,5 @@
-//! Who takes part in a run, in which order they ack, and who wakes whom.
+//! Who takes part in a run, and in which order they ack; what flows between them is the tick
+//! graph's ([`super::graph`]).
 
 use ipc_types::RobotId;
 
@@ -113,26 +114,5 @@ impl Roster {
         let mut v = vec![Role::Clock];
         v.extend(self.ackers().into_iter().filter(|r| r.binary().is_some()));
         v
-    }
-
-    /// Position of `role` in [`Roster::ackers`].
-    pub fn ack_index(&self, role: Role) -> Option<u32> {
-        self.ackers()
-            .iter()
-            .position(|r| *r == role)
-            .map(|i| i as u32)
-    }
-
-    /// Who waits for the state of physical robot `robot`.
-    pub fn state_consumers(&self, robot: RobotId) -> Vec<Role> {
-        match robot.role {
-            RobotId::LEADER => {
-                let mut v = vec![Role::Leader];
-                v.extend((1..=self.followers).map(Role::Virtual));
-                v.push(Role::Recorder);
-                v
-            }
-            _ => vec![Role::Follower(robot.index), Role::Recorder],
-        }
     }
 }

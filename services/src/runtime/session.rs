@@ -4,7 +4,7 @@
 
 use super::graph::{Graph, StreamId, StreamKind};
 use super::iceoryx::Iceoryx;
-use super::ports::{Input, WaitLimits, WaitStrategy, Waiter};
+use super::ports::{Input, WaitLimits, WaitStrategy, Waiter, GIVE_UP_S, MAX_GIVE_UP_S, WARN_MS};
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
 use super::transport::{Endpoint, Sink, Transport, TransportKind};
@@ -32,10 +32,10 @@ pub struct ParticipantArgs {
     #[arg(long)]
     pub scenario_hash: String,
     /// Report on stderr any wait longer than this many milliseconds.
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = WARN_MS)]
     pub warn_ms: u64,
     /// Give up (exit with an error) after waiting this many seconds for a peer (1 to 3600).
-    #[arg(long, default_value_t = 30, value_parser = clap::value_parser!(u64).range(1..=3600))]
+    #[arg(long, default_value_t = GIVE_UP_S, value_parser = clap::value_parser!(u64).range(1..=MAX_GIVE_UP_S))]
     pub give_up_s: u64,
     /// How to wait for inputs; every participant of a run must use the same.
     #[arg(long, value_enum, default_value_t = WaitStrategy::Block)]
@@ -63,6 +63,16 @@ pub struct ParticipantArgs {
     /// published state) instead of starting at tick 0.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+}
+
+/// The arguments of a participant that is one of several (a virtual robot, a follower).
+#[derive(clap::Args, Debug, Clone)]
+pub struct IndexedArgs {
+    #[command(flatten)]
+    pub common: ParticipantArgs,
+    /// Which one, 1-based (RV1, RF1, …).
+    #[arg(long)]
+    pub index: u32,
 }
 
 /// Where a restarted participant continues: its state after `tick`.
@@ -261,7 +271,7 @@ impl<Tr: Transport> Session<Tr> {
         let transport = Tr::open(&Endpoint {
             dir: &dir,
             me: &role.name(),
-            followers: scenario.followers.len(),
+            participants: graph.roles().len(),
             snapshot_capacity: crate::limits::snapshot_capacity(
                 scenario.followers.len(),
                 scenario.obstacles.len(),

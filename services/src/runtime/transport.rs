@@ -20,6 +20,21 @@ pub trait Sink {
     fn send(&self, message: &Message) -> Result<(), RuntimeError>;
 }
 
+/// Refuses a snapshot larger than the run's `capacity` (which sizes its service).
+pub fn check_snapshot(
+    service: &str,
+    message: &Message,
+    capacity: usize,
+) -> Result<(), RuntimeError> {
+    match message {
+        Message::Snapshot(s) if s.data.len() > capacity => Err(RuntimeError::Other(format!(
+            "{service}: a snapshot of {} bytes exceeds the run's {capacity} (limits.rs)",
+            s.data.len()
+        ))),
+        _ => Ok(()),
+    }
+}
+
 /// Sleeps until a message may have arrived, or for at most `slice`.
 pub trait Block {
     fn block(&self, slice: Duration) -> Result<(), RuntimeError>;
@@ -62,8 +77,8 @@ pub struct Endpoint<'a> {
     pub dir: &'a super::RunDir,
     /// The participant's own name ([`super::Role::name`], or any name for a benchmark peer).
     pub me: &'a str,
-    /// Followers of the run (sizes iceoryx2's services).
-    pub followers: usize,
+    /// Participants of the run (sizes iceoryx2's services).
+    pub participants: usize,
     /// Bytes a snapshot of this run may need.
     pub snapshot_capacity: usize,
     /// Whether senders must wake blocked consumers (false when every participant spins).

@@ -8,7 +8,7 @@
 //! bench` can compare iceoryx2 against the kernel's own socket path.
 
 use super::graph::Stream;
-use super::transport::{Block, Endpoint, Sink, Source, Transport};
+use super::transport::{check_snapshot, Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
 use ipc_types::{Message, Payload};
 use nix::sys::socket::{recv, MsgFlags};
@@ -290,16 +290,7 @@ pub struct UdsSink {
 
 impl Sink for UdsSink {
     fn send(&self, message: &Message) -> Result<(), RuntimeError> {
-        if let Message::Snapshot(s) = message {
-            if s.data.len() > self.capacity {
-                return Err(RuntimeError::Other(format!(
-                    "{}: a snapshot of {} bytes exceeds the run's {}",
-                    self.service,
-                    s.data.len(),
-                    self.capacity
-                )));
-            }
-        }
+        check_snapshot(&self.service, message, self.capacity)?;
         let mut buf = self.buf.borrow_mut();
         buf.truncate(8);
         message.write_bytes(&mut buf);
@@ -340,7 +331,7 @@ mod tests {
         Endpoint {
             dir,
             me,
-            followers: 0,
+            participants: 2,
             snapshot_capacity: 64,
             notify: true,
         }

@@ -1,0 +1,399 @@
+//! The checks a scenario must pass beyond its schema: finite numbers in range, the limits of
+//! `limits.rs`, at least one tick, known robots in the disturbance and the policies, a name fit
+//! for a folder. Each problem carries the key path it is about, for the error's line.
+
+use super::load::line_of;
+use super::{Policy, Reference, Scenario, StartError};
+use crate::control::ctc::CtcGains;
+use crate::limits::{MAX_FOLLOWERS, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
+use ipc_types::RobotId;
+
+/// Where a problem is: a key path like `followers[1].phi`.
+#[derive(Debug, Clone)]
+pub(super) enum Seg {
+    Key(&'static str),
+    Index(usize),
+}
+
+pub(super) struct Problem {
+    pub(super) path: Vec<Seg>,
+    pub(super) message: String,
+}
+
+pub(super) fn path_string(path: &[Seg]) -> String {
+    let mut s = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push_str(k);
+            }
+            Seg::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+/// Collects range problems with their key paths.
+struct Checker {
+    problems: Vec<Problem>,
+}
+
+impl Checker {
+    fn check(&mut self, path: &[Seg], value: f64, ok: bool, expect: &str) {
+        let message = if !value.is_finite() {
+            format!(
+                "`{}` must be a finite number, got {value}",
+                path_string(path)
+            )
+        } else if !ok {
+            format!(
+                "`{}` = {value} is out of range: {expect}",
+                path_string(path)
+            )
+        } else {
+            return;
+        };
+        self.problems.push(Problem {
+            path: path.to_vec(),
+            message,
+        });
+    }
+    fn positive(&mut self, path: &[Seg], v: f64) {
+        self.check(path, v, v > 0.0, "it must be > 0");
+    }
+    fn non_negative(&mut self, path: &[Seg], v: f64) {
+        self.check(path, v, v >= 0.0, "it must be ≥ 0");
+    }
+    fn finite(&mut self, path: &[Seg], v: f64) {
+        self.check(path, v, true, "");
+    }
+    fn fail(&mut self, path: &[Seg], message: String) {
+        self.problems.push(Problem {
+            path: path.to_vec(),
+            message,
+        });
+    }
+}
+
+fn k(name: &'static str) -> Seg {
+    Seg::Key(name)
+}
+
+impl Scenario {
+    /// Every range problem, in file order of the checks.
+    pub(super) fn problems(&self) -> Vec<Problem> {
+        let mut c = Checker {
+            problems: Vec::new(),
+        };
+        if !valid_name(&self.name) {
+            c.fail(
+                &[k("name")],
+                format!(
+                    "`name` = {:?}: a scenario name names its run folder, so it is 1 to 64 \
+                     letters, digits, '-', '_' or '.', not starting with '.'",
+                    self.name
+                ),
+            );
+        }
+        c.positive(&[k("dt")], self.dt);
+        c.positive(&[k("duration")], self.duration);
+        if self.dt > 0.0 && self.duration > 0.0 && self.duration.is_finite() {
+            let ticks = (self.duration / self.dt).round();
+            if ticks < 1.0 {
+                c.fail(
+                    &[k("duration")],
+                    format!(
+                        "`duration` = {} is shorter than half a tick of dt = {}: the run would \
+                         have no tick",
+                        self.duration, self.dt
+                    ),
+                );
+            } else if ticks > MAX_TICKS as f64 {
+                c.fail(
+                    &[k("duration")],
+                    format!(
+                        "`duration` = {} is {ticks} ticks of dt = {}: more than {MAX_TICKS}",
+                        self.duration, self.dt
+                    ),
+                );
+            }
+        }
+        c.positive(&[k("wheel_limit")], self.wheel_limit);
+        if !(1..=1000).contains(&self.substeps) {
+            c.fail(
+                &[k("substeps")],
+                format!("`substeps` = {} is out of range: 1 to 1000", self.substeps),
+            );
+        }
+        c.positive(&[k("sensor_range")], self.sensor_range);
+        let p = &self.robot;
+        for (name, v) in [
+            ("r", p.r),
+            ("b", p.b),
+            ("d", p.d),
+            ("m_c", p.m_c),
+            ("i_c", p.i_c),
+            ("i_w", p.i_w),
+        ] {
+            c.positive(&[k("robot"), k(name)], v);
+        }
+        c.non_negative(&[k("robot"), k("m_w")], p.m_w);
+        c.non_negative(&[k("robot"), k("i_m")], p.i_m);
+        c.positive(&[k("sbc"), k("k1")], self.sbc.k1);
+        c.positive(&[k("sbc"), k("k2")], self.sbc.k2);
+        self.check_reference(&mut c);
+        let l = &self.leader;
+        self.check_gains(&mut c, &[k("leader")], l.k, &l.gains, l.observer_gain);
+        check_start(&mut c, &[k("leader"), k("initial_error")], &l.initial_error);
+        if let Some(v) = &self.virtual_gains {
+            self.check_gains(&mut c, &[k("virtual")], 1.0, v, 1.0);
+        }
+        if self.followers.is_empty() {
+            c.fail(
+                &[k("followers")],
+                "a scenario needs at least one [[followers]] table".into(),
+            );
+        }
+        if self.followers.len() > MAX_FOLLOWERS {
+            c.fail(
+                &[k("followers")],
+                format!(
+                    "{} [[followers]]: at most {MAX_FOLLOWERS} (limits.rs)",
+                    self.followers.len()
+                ),
+            );
+        }
+        for (i, f) in self.followers.iter().enumerate() {
+            let at = [k("followers"), Seg::Index(i)];
+            c.positive(&[at[0].clone(), at[1].clone(), k("l")], f.l);
+            c.finite(&[at[0].clone(), at[1].clone(), k("phi")], f.phi);
+            self.check_gains(&mut c, &at, f.k, &f.gains, f.observer_gain);
+            check_start(
+                &mut c,
+                &[at[0].clone(), at[1].clone(), k("initial_error")],
+                &f.initial_error,
+            );
+            check_start(
+                &mut c,
+                &[at[0].clone(), at[1].clone(), k("virtual_initial_error")],
+                &f.virtual_initial_error,
+            );
+        }
+        if self.obstacles.len() > MAX_OBSTACLES {
+            c.fail(
+                &[k("obstacles")],
+                format!(
+                    "{} [[obstacles]]: at most {MAX_OBSTACLES} (limits.rs)",
+                    self.obstacles.len()
+                ),
+            );
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let at = |key| [k("obstacles"), Seg::Index(i), k(key)];
+            c.finite(&at("x"), o.x);
+            c.finite(&at("y"), o.y);
+            c.positive(&at("radius"), o.radius);
+        }
+        if let Some(d) = &self.disturbance {
+            let at = |key| [k("disturbance"), k(key)];
+            c.finite(&at("amplitude"), d.amplitude);
+            c.non_negative(&at("frequency"), d.frequency);
+            c.finite(&at("step"), d.step);
+            c.non_negative(&at("step_time"), d.step_time);
+            for name in &d.robots {
+                let known = RobotId::parse(name).is_some_and(|id| match id.role {
+                    RobotId::LEADER => true,
+                    RobotId::FOLLOWER => (id.index as usize) <= self.followers.len(),
+                    _ => false,
+                });
+                if !known {
+                    c.fail(
+                        &at("robots"),
+                        format!(
+                            "`disturbance.robots` names '{name}', which is not a physical robot of \
+                             this scenario (RL, RF1 … RF{})",
+                            self.followers.len()
+                        ),
+                    );
+                }
+            }
+        }
+        for message in self.policy_problems() {
+            c.fail(&[k("policies")], message);
+        }
+        let t = &self.planner;
+        c.positive(&[k("planner"), k("blend_in")], t.blend_in);
+        c.positive(&[k("planner"), k("blend_out")], t.blend_out);
+        c.positive(&[k("planner"), k("min_speed")], t.min_speed);
+        c.non_negative(&[k("planner"), k("margin")], t.margin);
+        c.positive(&[k("planner"), k("turn_filter")], t.turn_filter);
+        c.problems
+    }
+
+    /// What is wrong with `policies`: a name that is no participant of this scenario, or a
+    /// policy other than `wait` for the clock or the world. Also checked after `--policy`.
+    pub fn policy_problems(&self) -> Vec<String> {
+        let mut problems = Vec::new();
+        for (name, policy) in &self.policies {
+            let known = RobotId::parse(name).is_some_and(|id| match id.role {
+                RobotId::LEADER => true,
+                _ => (id.index as usize) <= self.followers.len(),
+            });
+            let fixed = name == "clock" || name == "world";
+            if fixed && *policy != Policy::Wait {
+                problems.push(format!(
+                    "`policies.{name}`: the run cannot go on without the {name}; only \"wait\" applies"
+                ));
+            } else if !known && !fixed {
+                problems.push(format!(
+                    "`policies` names '{name}', which is no participant of this scenario \
+                     (clock, world, RL, RV1 … RV{n}, RF1 … RF{n})",
+                    n = self.followers.len()
+                ));
+            }
+        }
+        problems
+    }
+
+    fn check_reference(&self, c: &mut Checker) {
+        let at = |key| [k("reference"), k(key)];
+        match &self.reference {
+            Reference::Circle {
+                radius,
+                rate,
+                center,
+            } => {
+                c.positive(&at("radius"), *radius);
+                c.finite(&at("rate"), *rate);
+                c.finite(&at("center"), center[0]);
+                c.finite(&at("center"), center[1]);
+            }
+            Reference::Eight {
+                ax,
+                ay,
+                wx,
+                wy,
+                center,
+            } => {
+                for (name, v) in [("ax", ax), ("ay", ay), ("wx", wx), ("wy", wy)] {
+                    c.finite(&at(name), *v);
+                }
+                c.finite(&at("center"), center[0]);
+                c.finite(&at("center"), center[1]);
+            }
+            Reference::Waypoints { points, speed } => {
+                c.positive(&at("speed"), *speed);
+                if points.len() > MAX_WAYPOINTS {
+                    c.fail(
+                        &at("points"),
+                        format!(
+                            "`reference.points` has {} points: at most {MAX_WAYPOINTS}",
+                            points.len()
+                        ),
+                    );
+                }
+                if points.len() < 2 {
+                    c.fail(
+                        &at("points"),
+                        "`reference.points` needs at least two [x, y] points".into(),
+                    );
+                }
+                for p in points {
+                    c.finite(&at("points"), p[0]);
+                    c.finite(&at("points"), p[1]);
+                }
+            }
+        }
+    }
+
+    fn check_gains(
+        &self,
+        c: &mut Checker,
+        at: &[Seg],
+        kinematic: f64,
+        gains: &CtcGains,
+        observer_gain: f64,
+    ) {
+        let key = |name| {
+            let mut p = at.to_vec();
+            p.push(k(name));
+            p
+        };
+        c.positive(&key("k"), kinematic);
+        c.non_negative(&key("kp"), gains.kp);
+        c.non_negative(&key("kd"), gains.kd);
+        c.non_negative(&key("ki"), gains.ki);
+        c.non_negative(&key("kr"), gains.kr);
+        let ok = observer_gain > 0.0 && observer_gain * self.dt < 2.0;
+        c.check(
+            &key("observer_gain"),
+            observer_gain,
+            ok,
+            &format!(
+                "it must be > 0 and below 2/dt = {} for the explicit observer to be stable",
+                2.0 / self.dt
+            ),
+        );
+    }
+}
+
+fn check_start(c: &mut Checker, at: &[Seg], s: &StartError) {
+    for (name, v) in [("x", s.x), ("y", s.y), ("theta", s.theta)] {
+        let mut p = at.to_vec();
+        p.push(k(name));
+        c.finite(&p, v);
+    }
+}
+
+/// Whether `name` can name a run folder: 1 to 64 of `[A-Za-z0-9._-]`, not starting with `.`.
+pub fn valid_name(name: &str) -> bool {
+    (1..=64).contains(&name.len())
+        && !name.starts_with('.')
+        && name
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || matches!(b, b'-' | b'_' | b'.'))
+}
+
+/// A scenario name from a file name: characters a run folder's name may not have become `_`.
+pub(super) fn name_from_stem(stem: &str) -> String {
+    let mut name: String = stem
+        .chars()
+        .take(64)
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.') {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect();
+    if name.starts_with('.') {
+        name.replace_range(..1, "_");
+    }
+    name
+}
+/// The line of the deepest part of `path` present in the document (1 if none is).
+pub(super) fn locate(text: &str, path: &[Seg]) -> usize {
+    let Ok(doc) = toml_edit::Document::parse(text) else {
+        return 1;
+    };
+    let mut item = doc.as_item();
+    let mut line = 1;
+    for seg in path {
+        let next = match seg {
+            Seg::Key(key) => item.get(*key),
+            Seg::Index(i) => item.get(*i),
+        };
+        let Some(next) = next else { break };
+        item = next;
+        if let Some(span) = item.span() {
+            line = line_of(text, span.start);
+        } else if let Some(span) = item.as_table().and_then(|t| t.span()) {
+            line = line_of(text, span.start);
+        }
+    }
+    line
+}
