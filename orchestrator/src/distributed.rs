@@ -244,7 +244,8 @@ fn run_in(
     };
     let mut recorder =
         Recorder::new(s, csv)?.with_sink(crate::recording::open(options.record.as_deref(), s)?);
-    let session = Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), &args)?;
+    let session: Session =
+        Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), &args)?;
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
     let mut run = RecorderRun {
         supervisor: &mut supervisor,

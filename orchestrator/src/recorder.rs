@@ -12,6 +12,7 @@ use services::record::{Frame, FrameLayout, Recorder};
 use services::runtime::graph::{StreamId, StreamKind, Take};
 use services::runtime::ports::rejected;
 use services::runtime::session::TickReport;
+use services::runtime::transport::Transport;
 use services::runtime::{Input, Role, RuntimeError, Session};
 use services::scenario::Scenario;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -37,7 +38,7 @@ pub struct Feeds {
 
 impl Feeds {
     /// Subscribes to every stream the recorder consumes.
-    pub fn open(session: &Session) -> Result<Self, RuntimeError> {
+    pub fn open<Tr: Transport>(session: &Session<Tr>) -> Result<Self, RuntimeError> {
         let g = &session.graph;
         let mut waits = Vec::new();
         let mut acks = None;
@@ -110,10 +111,10 @@ impl RecorderRun<'_> {
     /// The recorder's tick loop: every message of each tick into `recorder`, then an ack;
     /// `start_others` is called once it listens, before its first tick. Returns the messages
     /// it rejected.
-    pub fn record(
+    pub fn record<Tr: Transport>(
         &mut self,
         s: &Scenario,
-        session: &Session,
+        session: &Session<Tr>,
         recorder: &mut Recorder<'_>,
         start_others: impl FnOnce(&mut Supervisor) -> anyhow::Result<()>,
     ) -> Result<u64, RuntimeError> {
@@ -166,10 +167,10 @@ impl RecorderRun<'_> {
 
     /// After the last tick: faults of the last tick still under way (restarts catching up,
     /// stops to end), then the end of the run once the clock has every last ack.
-    fn finish(
+    fn finish<Tr: Transport>(
         &mut self,
         s: &Scenario,
-        session: &Session,
+        session: &Session<Tr>,
         feeds: &mut Feeds,
     ) -> Result<(), RuntimeError> {
         let last = s.ticks().saturating_sub(1);

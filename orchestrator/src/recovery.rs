@@ -10,6 +10,7 @@ use crate::memory::Memory;
 use crate::restart::Restarts;
 use crate::supervisor::Supervisor;
 use anyhow::Result;
+use services::runtime::transport::Transport;
 use services::runtime::{Graph, Role, Session};
 use services::scenario::{Policy, Scenario};
 
@@ -42,13 +43,13 @@ impl Recovery {
     }
 
     /// Called whenever the recorder looks around while gathering tick `k`.
-    pub fn service(
+    pub fn service<Tr: Transport>(
         &mut self,
         k: u64,
         supervisor: &mut Supervisor,
         launcher: &Launcher,
         memory: &Memory,
-        session: &Session,
+        session: &Session<Tr>,
     ) -> Result<()> {
         self.injector.inject(k, supervisor, &mut self.records);
         self.injector
@@ -56,8 +57,8 @@ impl Recovery {
         let crashed = supervisor.take_crashed();
         if !crashed.is_empty() {
             // their nodes' ports leave the services before anyone starts again
-            let cleaned = session.transport.node.try_cleanup_dead_nodes();
-            tracing::debug!("cleaned up dead nodes: {cleaned:?}");
+            let cleaned = session.transport.forget_dead();
+            tracing::debug!("cleared {cleaned} dead participants from the transport");
         }
         for (role, status) in crashed {
             let record = self.record_death(k, role);

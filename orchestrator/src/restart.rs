@@ -13,7 +13,7 @@ use ipc_types::{Ack, Header, Message, Payload, READY};
 use services::participants::{team, Inputs, Outputs, Stepper};
 use services::runtime::graph::{Graph, StreamId, Take};
 use services::runtime::session::Resume;
-use services::runtime::transport::Sink;
+use services::runtime::transport::{Sink, Transport};
 use services::runtime::{Role, RuntimeError, Session};
 use services::scenario::{Policy, Scenario};
 use std::collections::HashMap;
@@ -29,7 +29,12 @@ struct Replayer {
 }
 
 impl Replayer {
-    fn send(&mut self, session: &Session, id: StreamId, m: &Message) -> Result<(), RuntimeError> {
+    fn send<Tr: Transport>(
+        &mut self,
+        session: &Session<Tr>,
+        id: StreamId,
+        m: &Message,
+    ) -> Result<(), RuntimeError> {
         tracing::debug!(
             "replaying {} tick {}",
             session.graph.stream(id).short_name(),
@@ -44,7 +49,12 @@ impl Replayer {
 
     /// Acks `tick` on behalf of participant `ix` (one that died or is stood in for; the clock
     /// ignores an ack of a tick it is past).
-    fn ack_for(&mut self, session: &Session, ix: u32, tick: u64) -> Result<(), RuntimeError> {
+    fn ack_for<Tr: Transport>(
+        &mut self,
+        session: &Session<Tr>,
+        ix: u32,
+        tick: u64,
+    ) -> Result<(), RuntimeError> {
         let Some(id) = session.graph.find(Payload::Ack, None) else {
             return Ok(());
         };
@@ -201,9 +211,9 @@ impl Restarts {
 
     /// Replays inputs to restarted participants once they are ready, and notes when they are
     /// back.
-    pub fn progress(
+    pub fn progress<Tr: Transport>(
         &mut self,
-        session: &Session,
+        session: &Session<Tr>,
         memory: &Memory,
         records: &mut [FaultRecord],
     ) -> Result<()> {
@@ -270,10 +280,10 @@ impl Restarts {
 
     /// Publishes, for each participant the run goes on without, its stand-in's output of tick
     /// `k` and its ack, once the stand-in's inputs of that tick have come.
-    pub fn stand_in(
+    pub fn stand_in<Tr: Transport>(
         &mut self,
         k: u64,
-        session: &Session,
+        session: &Session<Tr>,
         memory: &Memory,
         records: &mut [FaultRecord],
     ) -> Result<(), RuntimeError> {
@@ -322,10 +332,10 @@ impl Restarts {
 /// Publishes again the inputs `role` needs from tick `r` on: those of tick r and, where they
 /// were already published before the restarted process subscribed, of tick r + 1 (lockstep
 /// keeps everyone within one tick of the recorder, and an input keeps one early message).
-fn replay(
+fn replay<Tr: Transport>(
     graph: &Graph,
     out: &mut Replayer,
-    session: &Session,
+    session: &Session<Tr>,
     memory: &Memory,
     role: Role,
     r: u64,

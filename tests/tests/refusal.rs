@@ -76,7 +76,7 @@ fn a_mismatched_message_type_refuses_to_join() {
     let (dir, s) = fake_run(&sb);
     // someone holds the run's tick service with another payload type
     let node = NodeBuilder::new()
-        .config(&dir.iceoryx_config(128).unwrap())
+        .config(&services::runtime::iceoryx::config(&dir, 128).unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
@@ -99,7 +99,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
     let sb = Sandbox::new("foreign");
     let (mut child, run) = sb.start_circle("20", "run", 50);
     let node = NodeBuilder::new()
-        .config(&run.iceoryx_config(128).unwrap())
+        .config(&services::runtime::iceoryx::config(&run, 128).unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();

@@ -5,6 +5,7 @@
 //! `ipc-types`, or a byte slice with a [`Header`] for snapshots).
 
 use super::graph::{Graph, Stream};
+use super::run_dir::{RunDir, SOCKET_PATH_MAX};
 use super::transport::{check_snapshot, Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
 use iceoryx2::port::listener::Listener;
@@ -12,6 +13,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::prelude::{Config, FileName, Path as IoxPath, SemanticString};
 use ipc_types::{
     Ack, Carried, Command, Header, Message, Payload, RobotState, Scan, Snapshot, Tick, VirtualState,
 };
@@ -151,6 +153,44 @@ pub fn open_event(
         .map_err(|e| RuntimeError::ipc(format!("open event {name}"), e))
 }
 
+/// iceoryx2 configuration of this run; a subscriber keeps reading from up to
+/// `expired_connections` publishers that left with messages unread.
+pub fn config(dir: &RunDir, expired_connections: usize) -> Result<Config, RuntimeError> {
+    let mut config = Config::default();
+    config
+        .defaults
+        .publish_subscribe
+        .subscriber_expired_connection_buffer = expired_connections;
+    // dead participants are cleaned up by the orchestrator, once, before their restart
+    // (participants cleaning up the same dead node while its successor opens its ports
+    // left the successor's subscribers deaf)
+    config.global.node.cleanup_dead_nodes_on_creation = false;
+    config.global.node.cleanup_dead_nodes_on_destruction = false;
+    config.global.service.cleanup_dead_nodes_on_open = false;
+    let prefix = dir.shm_prefix();
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| RuntimeError::ipc(format!("prefix {prefix}"), e))?;
+    let mut root = dir.iceoryx_root().display().to_string();
+    root.push('/');
+    // iceoryx2 names an event socket <root><prefix><up to 39 digits>.event
+    let longest = root.len() + prefix.len() + 39 + ".event".len();
+    if longest > SOCKET_PATH_MAX {
+        return Err(RuntimeError::Other(format!(
+            "the runtime folder {} is too long: this run's socket paths would reach {longest} \
+             bytes, over the {SOCKET_PATH_MAX} a Unix socket allows; set \
+             FORMATION_RUNTIME_DIR (or --runtime-dir) to a shorter folder",
+            dir.path
+                .parent()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default()
+        )));
+    }
+    let root_path = IoxPath::new(root.as_bytes())
+        .map_err(|e| RuntimeError::ipc(format!("root path {root}"), e))?;
+    config.global.set_root_path(&root_path);
+    Ok(config)
+}
+
 /// A node of run `dir` with `limits`, named `name`.
 fn node(
     dir: &super::RunDir,
@@ -163,7 +203,7 @@ fn node(
         NodeName::new(name).map_err(|e| RuntimeError::ipc(format!("node name {name}"), e))?;
     NodeBuilder::new()
         .name(&node_name)
-        .config(&dir.iceoryx_config(limits.expired_connections())?)
+        .config(&config(dir, limits.expired_connections())?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .map_err(|e| RuntimeError::ipc("create node", e))
@@ -359,6 +399,10 @@ impl Transport for Iceoryx {
                 }))
             }
         }
+    }
+
+    fn forget_dead(&self) -> usize {
+        self.node.try_cleanup_dead_nodes().cleanups as usize
     }
 
     fn with_block<R>(

@@ -8,7 +8,6 @@
 //! `formation clean` can tell a live or starting run from a dead one ([`RunDir::lock_if_dead`]).
 
 use super::RuntimeError;
-use iceoryx2::prelude::{Config, FileName, Path as IoxPath, SemanticString};
 use nix::fcntl::{Flock, FlockArg};
 use std::fs::{DirBuilder, File, OpenOptions};
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt};
@@ -232,44 +231,6 @@ impl RunDir {
     /// The prefix of this run's shared-memory files in /dev/shm (and of its sockets).
     pub fn shm_prefix(&self) -> String {
         format!("f{}_", &self.run[..12])
-    }
-
-    /// iceoryx2 configuration of this run; a subscriber keeps reading from up to
-    /// `expired_connections` publishers that left with messages unread.
-    pub fn iceoryx_config(&self, expired_connections: usize) -> Result<Config, RuntimeError> {
-        let mut config = Config::default();
-        config
-            .defaults
-            .publish_subscribe
-            .subscriber_expired_connection_buffer = expired_connections;
-        // dead participants are cleaned up by the orchestrator, once, before their restart
-        // (participants cleaning up the same dead node while its successor opens its ports
-        // left the successor's subscribers deaf)
-        config.global.node.cleanup_dead_nodes_on_creation = false;
-        config.global.node.cleanup_dead_nodes_on_destruction = false;
-        config.global.service.cleanup_dead_nodes_on_open = false;
-        let prefix = self.shm_prefix();
-        config.global.prefix = FileName::new(prefix.as_bytes())
-            .map_err(|e| RuntimeError::ipc(format!("prefix {prefix}"), e))?;
-        let mut root = self.iceoryx_root().display().to_string();
-        root.push('/');
-        // iceoryx2 names an event socket <root><prefix><up to 39 digits>.event
-        let longest = root.len() + prefix.len() + 39 + ".event".len();
-        if longest > SOCKET_PATH_MAX {
-            return Err(RuntimeError::Other(format!(
-                "the runtime folder {} is too long: this run's socket paths would reach {longest} \
-                 bytes, over the {SOCKET_PATH_MAX} a Unix socket allows; set \
-                 FORMATION_RUNTIME_DIR (or --runtime-dir) to a shorter folder",
-                self.path
-                    .parent()
-                    .map(|p| p.display().to_string())
-                    .unwrap_or_default()
-            )));
-        }
-        let root_path = IoxPath::new(root.as_bytes())
-            .map_err(|e| RuntimeError::ipc(format!("root path {root}"), e))?;
-        config.global.set_root_path(&root_path);
-        Ok(config)
     }
 
     /// Removes everything of this run: its folder and its shared-memory files.

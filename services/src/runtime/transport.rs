@@ -96,6 +96,12 @@ pub trait Transport: Sized {
     /// the run has).
     fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError>;
 
+    /// Clears what participants that died left in the transport (iceoryx2: their nodes'
+    /// ports), so that their successors start clean; says how many it cleared.
+    fn forget_dead(&self) -> usize {
+        0
+    }
+
     /// Runs `f` with a [`Block`] that sleeps until this participant may have input.
     fn with_block<R>(
         &self,
