@@ -75,8 +75,12 @@ impl RobotId {
         } else {
             return None;
         };
+        // digits only, no sign and no leading zero: `RF01` is not `RF1`
+        if rest.is_empty() || rest.starts_with('0') || !rest.bytes().all(|b| b.is_ascii_digit()) {
+            return None;
+        }
         let index: u32 = rest.parse().ok()?;
-        (index >= 1).then_some(Self { role, index })
+        Some(Self { role, index })
     }
 }
 
@@ -671,7 +675,8 @@ mod tests {
         ] {
             assert_eq!(RobotId::parse(&id.name()), Some(id));
         }
-        assert_eq!(RobotId::parse("RF0"), None);
-        assert_eq!(RobotId::parse("RX1"), None);
+        for bad in ["RF0", "RX1", "RF01", "RF+1", "RF", "RF1 ", "RF99999999999"] {
+            assert_eq!(RobotId::parse(bad), None, "{bad}");
+        }
     }
 }

@@ -181,6 +181,7 @@ fn launch(
         options.realtime,
         options.faults.clone(),
         s.dt,
+        Duration::from_secs(options.give_up_s),
     )?;
     let mut supervisor = Supervisor::default();
     // the clock first: once it is ready its ack subscriber exists, and the others may start

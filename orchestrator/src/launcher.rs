@@ -3,7 +3,7 @@
 
 use crate::faults::FaultSpec;
 use crate::supervisor::{bin_dir, Supervisor};
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use services::runtime::identity::Identity;
 use services::runtime::{Role, RunDir};
@@ -13,8 +13,11 @@ use std::process::Stdio;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-/// How long the clock may take to open its ports.
+/// How long the clock may take to open its ports, at least (a stopped clock is waited for as
+/// long as its peers wait, `--give-up`).
 const CLOCK_START: Duration = Duration::from_secs(10);
+/// How often the clock is started again when it is killed before it is ready.
+const CLOCK_ATTEMPTS: usize = 10;
 
 /// `run.json` in the run folder.
 #[derive(Debug, Serialize, Deserialize)]
@@ -49,6 +52,10 @@ pub struct Launcher {
     faults: Vec<FaultSpec>,
     dt: f64,
     started: u64,
+    /// How long the clock may take to be ready.
+    clock_start: Duration,
+    /// Participants killed while they started, for the fault records.
+    start_kills: std::cell::RefCell<Vec<Role>>,
 }
 
 impl Launcher {
@@ -59,6 +66,7 @@ impl Launcher {
         realtime: Option<f64>,
         faults: Vec<FaultSpec>,
         dt: f64,
+        give_up: Duration,
     ) -> Result<Self> {
         Ok(Self {
             dir,
@@ -72,6 +80,8 @@ impl Launcher {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map(|d| d.as_secs())
                 .unwrap_or(0),
+            clock_start: CLOCK_START.max(give_up),
+            start_kills: std::cell::RefCell::new(Vec::new()),
         })
     }
 
@@ -104,18 +114,32 @@ impl Launcher {
         if let Some(path) = resume {
             args.extend(["--resume".to_string(), path.display().to_string()]);
         }
-        let is_clock = role == Role::Clock;
-        let stdout = if is_clock {
-            Stdio::piped()
-        } else {
-            Stdio::null()
-        };
-        let p = supervisor.spawn(role, &self.bins.join(program), &args, stdout)?;
-        if is_clock {
-            let stdout = p.child.stdout.take().context("clock stdout")?;
-            wait_for_ready(stdout, supervisor)?;
+        if role != Role::Clock {
+            supervisor.spawn(role, &self.bins.join(program), &args, Stdio::null())?;
+            return self.write_run_info(supervisor);
         }
-        self.write_run_info(supervisor)
+        // the clock: started again if it is killed before it is ready
+        for _ in 0..CLOCK_ATTEMPTS {
+            let p = supervisor.spawn(role, &self.bins.join(program), &args, Stdio::piped())?;
+            let stdout = p.child.stdout.take().context("clock stdout")?;
+            self.write_run_info(supervisor)?;
+            match wait_for_ready(stdout, supervisor, self.clock_start)? {
+                ClockStart::Ready => return Ok(()),
+                ClockStart::Killed(status) => {
+                    tracing::warn!(
+                        "the clock was killed while it started ({status}); starting it again"
+                    );
+                    supervisor.forget(role);
+                    self.start_kills.borrow_mut().push(role);
+                }
+            }
+        }
+        bail!("the clock was killed {CLOCK_ATTEMPTS} times while it started")
+    }
+
+    /// Participants killed while they started, and started again, since the last call.
+    pub fn take_start_kills(&self) -> Vec<Role> {
+        std::mem::take(&mut self.start_kills.borrow_mut())
     }
 
     /// Rewrites run.json with the processes now running.
@@ -143,17 +167,29 @@ impl Launcher {
     }
 }
 
-/// An error if the clock being started has exited (others may die meanwhile: that is the
-/// recovery's business, not the clock's start).
-fn clock_alive(supervisor: &mut Supervisor) -> Result<()> {
-    match supervisor.exit_status(Role::Clock) {
-        Some(status) => Err(anyhow!("the clock exited with {status} while starting")),
-        None => Ok(()),
+/// How a start of the clock went.
+enum ClockStart {
+    Ready,
+    /// Killed by a signal before it was ready (by a fault, or anyone else).
+    Killed(std::process::ExitStatus),
+}
+
+/// How the clock's exit while it started is taken: a signal is a kill to recover from, an
+/// exit code is the clock's own error.
+fn exited(status: std::process::ExitStatus) -> Result<ClockStart> {
+    use std::os::unix::process::ExitStatusExt;
+    match status.signal() {
+        Some(_) => Ok(ClockStart::Killed(status)),
+        None => Err(anyhow!("the clock exited with {status} while it started")),
     }
 }
 
-/// Waits for the clock's "ready" line: from then on its subscribers exist.
-fn wait_for_ready(stdout: std::process::ChildStdout, supervisor: &mut Supervisor) -> Result<()> {
+/// Waits for the clock's "ready" line (from then on its subscribers exist), at most `limit`.
+fn wait_for_ready(
+    stdout: std::process::ChildStdout,
+    supervisor: &mut Supervisor,
+    limit: Duration,
+) -> Result<ClockStart> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         let mut line = String::new();
@@ -163,25 +199,21 @@ fn wait_for_ready(stdout: std::process::ChildStdout, supervisor: &mut Supervisor
     let start = Instant::now();
     loop {
         match rx.recv_timeout(Duration::from_millis(20)) {
-            Ok(line) if line.trim() == "ready" => return Ok(()),
-            Ok(line) => {
-                clock_alive(supervisor)?;
-                return Err(anyhow!(
-                    "the clock did not start (it said {:?})",
-                    line.trim()
-                ));
+            Ok(line) if line.trim() == "ready" => return Ok(ClockStart::Ready),
+            // its output ended: it is exiting; how it exits says what to do
+            Ok(_) | Err(mpsc::RecvTimeoutError::Disconnected) => {
+                return match supervisor.wait_exit(Role::Clock, Duration::from_secs(2)) {
+                    Some(status) => exited(status),
+                    None => Err(anyhow!("the clock closed its output before it was ready")),
+                };
             }
             Err(mpsc::RecvTimeoutError::Timeout) => {
-                clock_alive(supervisor)?;
-                if start.elapsed() > CLOCK_START {
-                    return Err(anyhow!(
-                        "the clock did not open its ports within {CLOCK_START:?}"
-                    ));
+                if let Some(status) = supervisor.exit_status(Role::Clock) {
+                    return exited(status);
                 }
-            }
-            Err(mpsc::RecvTimeoutError::Disconnected) => {
-                clock_alive(supervisor)?;
-                return Err(anyhow!("the clock closed its output before it was ready"));
+                if start.elapsed() > limit {
+                    return Err(anyhow!("the clock did not open its ports within {limit:?}"));
+                }
             }
         }
     }

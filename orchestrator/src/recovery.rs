@@ -54,6 +54,13 @@ impl Recovery {
         self.injector.inject(k, supervisor, &mut self.records);
         self.injector
             .continue_stopped(k, supervisor, &mut self.records);
+        // killed while they started, and started again already
+        for role in launcher.take_start_kills() {
+            let record = self.record_death(k, role);
+            let r = &mut self.records[record];
+            r.tick_recovered = Some(k);
+            r.outcome = Outcome::Recovered;
+        }
         let crashed = supervisor.take_crashed();
         if !crashed.is_empty() {
             // their nodes' ports leave the services before anyone starts again

@@ -41,8 +41,25 @@ struct Track {
     e_wl: Vec<f64>,
 }
 
-fn read_tracks(path: &Path, stop: &AtomicBool) -> Result<BTreeMap<String, Track>> {
+/// The robots of `s`, in the order of each tick's rows: RL, RV1 … RVn, RF1 … RFn.
+fn row_order(s: &Scenario) -> Vec<String> {
+    let n = s.followers.len();
+    std::iter::once("RL".to_string())
+        .chain((1..=n).map(|i| format!("RV{i}")))
+        .chain((1..=n).map(|i| format!("RF{i}")))
+        .collect()
+}
+
+/// Every robot's rows of trajectory.csv, checked against the run's scenario: each tick has a
+/// row per robot in order, with its tick and its time, and `ticks` ticks in all.
+fn read_tracks(
+    path: &Path,
+    s: &Scenario,
+    ticks: Option<u64>,
+    stop: &AtomicBool,
+) -> Result<BTreeMap<String, Track>> {
     let text = read_text(path)?;
+    let order = row_order(s);
     let mut lines = text.lines();
     let header: Vec<&str> = lines
         .next()
@@ -55,7 +72,8 @@ fn read_tracks(path: &Path, stop: &AtomicBool) -> Result<BTreeMap<String, Track>
             .position(|h| *h == name)
             .with_context(|| format!("{}: no column {name}", path.display()))
     };
-    let (ct, cr, cx, cy, cth) = (
+    let (ck, ct, cr, cx, cy, cth) = (
+        col("tick")?,
         col("t")?,
         col("robot")?,
         col("x")?,
@@ -70,6 +88,7 @@ fn read_tracks(path: &Path, stop: &AtomicBool) -> Result<BTreeMap<String, Track>
         col("eta_ref_l")?,
     );
     let mut tracks: BTreeMap<String, Track> = BTreeMap::new();
+    let mut rows = 0usize;
     for (n, line) in lines.enumerate() {
         if n % 4096 == 0 && stop.load(Ordering::Relaxed) {
             bail!("interrupted");
@@ -97,8 +116,21 @@ fn read_tracks(path: &Path, stop: &AtomicBool) -> Result<BTreeMap<String, Track>
         let robot = f
             .get(cr)
             .with_context(|| format!("{}:{}: no robot", path.display(), n + 2))?;
+        // row n is robot n mod R of tick n / R, at t = tick·dt
+        let (tick, expected) = (n / order.len(), &order[n % order.len()]);
+        let line_tick: Option<u64> = f.get(ck).and_then(|v| v.parse().ok());
+        let t = num(ct)?;
+        if *robot != expected || line_tick != Some(tick as u64) || t != tick as f64 * s.dt {
+            bail!(
+                "{}:{}: expected {expected}'s row of tick {tick} (t = {}), found {line:?}: the \
+                 file is not this run's trajectory",
+                path.display(),
+                n + 2,
+                tick as f64 * s.dt
+            );
+        }
         let tr = tracks.entry(robot.to_string()).or_default();
-        tr.t.push(num(ct)?);
+        tr.t.push(t);
         tr.x.push(num(cx)?);
         tr.y.push(num(cy)?);
         tr.theta.push(num(cth)?);
@@ -106,6 +138,17 @@ fn read_tracks(path: &Path, stop: &AtomicBool) -> Result<BTreeMap<String, Track>
         tr.e_y.push(num(cey)?);
         tr.e_wr.push(num(crr)? - num(cwr)?);
         tr.e_wl.push(num(crl)? - num(cwl)?);
+        rows += 1;
+    }
+    let want = ticks.map(|t| t as usize * order.len());
+    if !rows.is_multiple_of(order.len()) || want.is_some_and(|w| w != rows) {
+        bail!(
+            "{}: {rows} rows, not {} ticks of {} robots (summary.json): the file is cut short or \
+             not this run's",
+            path.display(),
+            ticks.map_or("whole".to_string(), |t| t.to_string()),
+            order.len()
+        );
     }
     Ok(tracks)
 }
@@ -330,7 +373,12 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
     let s = Scenario::parse(&text, &scenario_file.display().to_string(), "run")?;
     let summary: serde_json::Value =
         serde_json::from_str(&read_text(&run_dir.join("summary.json"))?)?;
-    let tracks = read_tracks(&run_dir.join("trajectory.csv"), stop)?;
+    let tracks = read_tracks(
+        &run_dir.join("trajectory.csv"),
+        &s,
+        summary["ticks"].as_u64(),
+        stop,
+    )?;
     if !tracks.contains_key("RL") {
         bail!("{}: trajectory.csv has no RL rows", run_dir.display());
     }

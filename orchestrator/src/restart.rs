@@ -68,6 +68,16 @@ impl Replayer {
         self.send(session, id, &Message::Ack(ack))
     }
 
+    /// Says READY on behalf of participant `ix` (which the recorder will read back).
+    fn ready_for<Tr: Transport>(
+        &mut self,
+        session: &Session<Tr>,
+        ix: u32,
+    ) -> Result<(), RuntimeError> {
+        *self.replayed_ready.entry(ix).or_insert(0) += 1;
+        self.ack_for(session, ix, READY)
+    }
+
     /// READYs of participant `ix` that came from the participant itself.
     fn ready_count(&self, memory: &Memory, ix: u32) -> i64 {
         i64::from(memory.ready.get(&ix).copied().unwrap_or(0))
@@ -95,6 +105,8 @@ struct Gone {
     record: usize,
     /// The last tick stood in for.
     done: Option<u64>,
+    /// Whether the stand-in has said READY for it (if it died before it did).
+    readied: bool,
 }
 
 pub struct Restarts {
@@ -206,6 +218,7 @@ impl Restarts {
             stand_in: Box::new(stand_in),
             record,
             done: None,
+            readied: false,
         });
     }
 
@@ -295,6 +308,13 @@ impl Restarts {
                 continue;
             }
             let ack_index = self.graph.ack_index(g.role);
+            if let (false, Some(ix)) = (g.readied, ack_index) {
+                // it died before it said READY (the clock would wait for it): say it for it
+                g.readied = true;
+                if self.replayer.ready_count(memory, ix) <= 0 {
+                    self.replayer.ready_for(session, ix)?;
+                }
+            }
             if let (None, Some(ix), Some(before)) = (g.done, ack_index, k.checked_sub(1)) {
                 // it may have died after its output of the tick before and before that tick's
                 // ack: ack it on its behalf
@@ -353,15 +373,7 @@ fn replay<Tr: Transport>(
                 // everyone that said it (the others say it themselves when they are ready)
                 if t == r {
                     for ix in memory.ready.keys() {
-                        *out.replayed_ready.entry(*ix).or_insert(0) += 1;
-                        let ready = Ack {
-                            header: Header::new(session.dir.run_id, READY),
-                            participant: *ix,
-                            rejected: 0,
-                            compute_ns: 0,
-                            wait_ns: 0,
-                        };
-                        out.send(session, id, &Message::Ack(ready))?;
+                        out.ready_for(session, *ix)?;
                     }
                 }
                 for a in memory.acks.get(&source).into_iter().flatten() {

@@ -145,6 +145,36 @@ fn apply_policies(s: &mut Scenario, policies: &[String]) -> Result<()> {
     Ok(())
 }
 
+/// Bytes a row of trajectory.csv takes, about (290 measured on the paper's scenarios), and a
+/// robot's messages of one tick in a recording.
+const CSV_ROW_BYTES: u64 = 300;
+const RECORDING_ROW_BYTES: u64 = 1500;
+
+/// Refuses a run whose files would not fit on the disk that holds `out`.
+fn check_disk(s: &Scenario, out: &Path, record: bool) -> Result<()> {
+    let rows = s.ticks().saturating_mul(1 + 2 * s.followers.len() as u64);
+    let per_row = CSV_ROW_BYTES + if record { RECORDING_ROW_BYTES } else { 0 };
+    let need = rows.saturating_mul(per_row);
+    let mut at = std::path::absolute(out).unwrap_or_else(|_| out.to_path_buf());
+    while !at.exists() && at.pop() {}
+    let Ok(fs) = nix::sys::statvfs::statvfs(&at) else {
+        return Ok(());
+    };
+    let free = fs.blocks_available().saturating_mul(fs.fragment_size());
+    if need > free {
+        let gb = |b: u64| b as f64 / 1e9;
+        bail!(
+            "this run's files would take about {:.1} GB ({rows} rows of trajectory{}), and {} has \
+             {:.1} GB free: shorten `duration`, use fewer followers, or choose another --out",
+            gb(need),
+            if record { " and a recording" } else { "" },
+            at.display(),
+            gb(free)
+        );
+    }
+    Ok(())
+}
+
 /// The first bytes of an MCAP file.
 const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 
@@ -198,6 +228,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
+    check_disk(&s, &out, args.record.is_some())?;
     let mut staging = Staging::begin(&out)?;
     let record = match &args.record {
         Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),

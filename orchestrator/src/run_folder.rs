@@ -15,6 +15,46 @@ use std::path::{Path, PathBuf};
 /// The files that make a folder a run folder (`formation run` writes both).
 const RUN_MARKERS: [&str; 2] = ["summary.json", "scenario.toml"];
 
+/// The file that marks a staging folder as a run's own: only such a folder is ever removed.
+const STAGING_MARKER: &str = ".formation-staging";
+
+/// `out` made absolute, its last part a plain name (`d/.` is `d`, `d/..` its parent's name).
+fn normalized(out: &Path) -> Result<PathBuf> {
+    let abs = std::path::absolute(out).with_context(|| format!("resolving {}", out.display()))?;
+    let mut clean = PathBuf::new();
+    for c in abs.components() {
+        match c {
+            std::path::Component::ParentDir => {
+                clean.pop();
+            }
+            std::path::Component::CurDir => {}
+            c => clean.push(c),
+        }
+    }
+    if clean.file_name().is_none() {
+        bail!("{}: an output folder needs a name", out.display());
+    }
+    Ok(clean)
+}
+
+/// A name beside `path` that nothing has: `.<name>.<what>-<pid>-<n>`, made with `make` (which
+/// fails if it exists).
+fn fresh_beside<T>(
+    path: &Path,
+    what: &str,
+    make: impl Fn(&Path) -> std::io::Result<T>,
+) -> Result<(PathBuf, T)> {
+    for n in 0..1000 {
+        let candidate = beside(path, &format!("{what}-{}-{n}", std::process::id()))?;
+        match make(&candidate) {
+            Ok(t) => return Ok((candidate, t)),
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+            Err(e) => return Err(e).with_context(|| format!("creating {}", candidate.display())),
+        }
+    }
+    bail!("no free name beside {}", path.display())
+}
+
 /// A run being written: its staging folder, and the lock on its output folder.
 pub struct Staging {
     out: PathBuf,
@@ -22,7 +62,35 @@ pub struct Staging {
     /// Files written elsewhere (a recording), moved into place with the folder.
     extra: Vec<(PathBuf, PathBuf)>,
     committed: bool,
-    _lock: Flock<File>,
+    /// The locks beside the output folder and beside each file written elsewhere.
+    locks: Vec<Flock<File>>,
+}
+
+/// Takes the lock beside `out` (`.<name>.lock`, made if missing and kept): no other run writes
+/// `out` while it is held.
+fn lock_beside(out: &Path) -> Result<Flock<File>> {
+    let lock_path = beside(out, "lock")?;
+    if let Some(parent) = lock_path.parent() {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating {}", parent.display()))?;
+    }
+    let file = OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .mode(0o600)
+        .custom_flags(nix::libc::O_NOFOLLOW)
+        .open(&lock_path)
+        .with_context(|| format!("opening {}", lock_path.display()))?;
+    match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
+        Ok(l) => Ok(l),
+        Err((_, nix::errno::Errno::EWOULDBLOCK)) => bail!(
+            "another `formation run` is writing {} right now: wait for it, or choose another \
+             path",
+            out.display()
+        ),
+        Err((_, e)) => bail!("locking {}: {e}", lock_path.display()),
+    }
 }
 
 /// `<parent>/.<name>.<what>` beside `out`.
@@ -72,41 +140,35 @@ fn replaceable(dir: &Path) -> Result<()> {
 impl Staging {
     /// Claims `out` for a run.
     pub fn begin(out: &Path) -> Result<Staging> {
+        let out = &normalized(out)?;
         replaceable(out)?;
-        let lock_path = beside(out, "lock")?;
-        if let Some(parent) = lock_path.parent() {
-            std::fs::create_dir_all(parent)
-                .with_context(|| format!("creating {}", parent.display()))?;
-        }
-        let file = OpenOptions::new()
-            .create(true)
-            .truncate(false)
-            .write(true)
-            .mode(0o600)
-            .custom_flags(nix::libc::O_NOFOLLOW)
-            .open(&lock_path)
-            .with_context(|| format!("opening {}", lock_path.display()))?;
-        let lock = match Flock::lock(file, FlockArg::LockExclusiveNonblock) {
-            Ok(l) => l,
-            Err((_, nix::errno::Errno::EWOULDBLOCK)) => bail!(
-                "another `formation run` is writing {} right now: wait for it, or choose another \
-                 --out",
-                out.display()
-            ),
-            Err((_, e)) => bail!("locking {}: {e}", lock_path.display()),
-        };
+        let lock = lock_beside(out)?;
         let staging = beside(out, "partial")?;
-        // a run that was killed left it; we hold the lock, so nobody else is writing it
-        if std::fs::symlink_metadata(&staging).is_ok() {
+        if let Ok(meta) = std::fs::symlink_metadata(&staging) {
+            // a run that was killed left it (we hold the lock, so nobody is writing it); but a
+            // folder of that name that a run did not make is not ours to remove
+            let ours = meta.is_dir()
+                && std::fs::symlink_metadata(staging.join(STAGING_MARKER))
+                    .is_ok_and(|m| m.is_file());
+            if !ours {
+                bail!(
+                    "{} is in the way: a run writes there before it moves into {}; it is not a \
+                     run's own, so it stays: move it, or choose another --out",
+                    staging.display(),
+                    out.display()
+                );
+            }
             remove(&staging)?;
         }
         std::fs::create_dir(&staging).with_context(|| format!("creating {}", staging.display()))?;
+        File::create_new(staging.join(STAGING_MARKER))
+            .with_context(|| format!("creating {}", staging.display()))?;
         Ok(Staging {
-            out: out.to_path_buf(),
+            out: out.clone(),
             staging,
             extra: Vec::new(),
             committed: false,
-            _lock: lock,
+            locks: vec![lock],
         })
     }
 
@@ -119,6 +181,12 @@ impl Staging {
     /// returned and moved to `target` with the folder. An existing `target` must be an MCAP
     /// recording (it is replaced), not any other file.
     pub fn file_beside(&mut self, target: &Path, magic: &[u8]) -> Result<PathBuf> {
+        let target = &normalized(target)?;
+        if *target == self.out {
+            bail!("{} is the run's own folder", target.display());
+        }
+        // nobody else writes there meanwhile (another run's folder or recording)
+        self.locks.push(lock_beside(target)?);
         match std::fs::symlink_metadata(target) {
             Ok(m) if m.file_type().is_symlink() || !m.is_file() => bail!(
                 "{} exists and is not a plain file: refusing to replace it",
@@ -139,10 +207,14 @@ impl Staging {
             }
             Err(_) => {}
         }
-        let partial = beside(target, "partial")?;
-        if std::fs::symlink_metadata(&partial).is_ok() {
-            remove(&partial)?;
-        }
+        // a name of its own, so no other run's staging (nor anything else) is touched
+        let (partial, _) = fresh_beside(target, "recording", |p| {
+            OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .mode(0o644)
+                .open(p)
+        })?;
         self.extra.push((partial.clone(), target.to_path_buf()));
         Ok(partial)
     }
@@ -154,19 +226,24 @@ impl Staging {
             std::fs::rename(partial, target)
                 .with_context(|| format!("moving the recording to {}", target.display()))?;
         }
-        let old = beside(&self.out, "old")?;
-        if std::fs::symlink_metadata(&old).is_ok() {
-            remove(&old)?;
-        }
-        let had_old = std::fs::symlink_metadata(&self.out).is_ok();
-        if had_old {
-            std::fs::rename(&self.out, &old)
-                .with_context(|| format!("moving the earlier run out of {}", self.out.display()))?;
-        }
+        // the earlier run goes to a name nothing had, then away
+        let old = match std::fs::symlink_metadata(&self.out) {
+            Ok(_) => {
+                let (old, ()) = fresh_beside(&self.out, "old", |p| {
+                    if std::fs::symlink_metadata(p).is_ok() {
+                        return Err(std::io::ErrorKind::AlreadyExists.into());
+                    }
+                    std::fs::rename(&self.out, p)
+                })?;
+                Some(old)
+            }
+            Err(_) => None,
+        };
         std::fs::rename(&self.staging, &self.out)
             .with_context(|| format!("moving the run into {}", self.out.display()))?;
         self.committed = true;
-        if had_old {
+        let _ = std::fs::remove_file(self.out.join(STAGING_MARKER));
+        if let Some(old) = old {
             remove(&old)?;
         }
         Ok(())
@@ -232,18 +309,26 @@ pub fn write_file(path: &Path, bytes: &[u8]) -> Result<()> {
     })
 }
 
-/// Opens a file of a run folder for reading, refusing a symbolic link.
+/// Opens a file of a run folder for reading, refusing a symbolic link and anything but a
+/// plain file (a FIFO would block the open, and the reader with it, for ever).
 pub fn open_file(path: &Path) -> Result<File> {
-    OpenOptions::new()
+    let f = OpenOptions::new()
         .read(true)
-        .custom_flags(nix::libc::O_NOFOLLOW)
+        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
         .open(path)
         .with_context(|| match std::fs::symlink_metadata(path) {
             Ok(m) if m.file_type().is_symlink() => {
                 format!("{} is a symbolic link: not followed", path.display())
             }
             _ => format!("reading {}", path.display()),
-        })
+        })?;
+    let meta = f
+        .metadata()
+        .with_context(|| format!("reading {}", path.display()))?;
+    if !meta.is_file() {
+        bail!("{} is not a plain file", path.display());
+    }
+    Ok(f)
 }
 
 /// Reads a file of a run folder as text, refusing a symbolic link.
@@ -302,8 +387,14 @@ mod tests {
             std::fs::read_to_string(out.join("summary.json")).unwrap(),
             "new"
         );
-        assert!(!beside(&out, "partial").unwrap().exists());
-        assert!(!beside(&out, "old").unwrap().exists());
+        let left: Vec<_> = std::fs::read_dir(&base)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .filter(|n| n.contains("partial") || n.contains("old"))
+            .collect();
+        assert!(left.is_empty(), "{left:?}");
+        assert!(!out.join(STAGING_MARKER).exists());
     }
 
     #[test]
@@ -322,6 +413,23 @@ mod tests {
         let link = base.join("link");
         std::os::unix::fs::symlink(&out, &link).unwrap();
         assert!(Staging::begin(&link).is_err());
+        // nor is a folder of the staging folder's name that no run made
+        let run = base.join("run");
+        let squatter = beside(&run, "partial").unwrap();
+        std::fs::create_dir(&squatter).unwrap();
+        std::fs::write(squatter.join("draft.tex"), "mine").unwrap();
+        let e = Staging::begin(&run).err().unwrap().to_string();
+        assert!(e.contains("in the way"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(squatter.join("draft.tex")).unwrap(),
+            "mine"
+        );
+        // and a recording beside a folder touches neither that folder's staging nor anything else
+        let other = base.join("other");
+        let mut s = Staging::begin(&other).unwrap();
+        let partial = s.file_beside(&run, b"\x89MCAP0\r\n").unwrap();
+        assert_ne!(partial, squatter);
+        assert!(squatter.join("draft.tex").exists());
     }
 
     #[test]

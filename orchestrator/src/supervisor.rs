@@ -158,6 +158,31 @@ impl Supervisor {
         true
     }
 
+    /// Waits up to `timeout` for the latest process of `role` to exit; how it exited.
+    pub fn wait_exit(&mut self, role: Role, timeout: Duration) -> Option<ExitStatus> {
+        let end = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.exit_status(role) {
+                return Some(status);
+            }
+            if Instant::now() > end {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+
+    /// Forgets the latest process of `role`, which has exited (it is not reported as crashed).
+    pub fn forget(&mut self, role: Role) {
+        if let Some(i) = self
+            .children
+            .iter()
+            .rposition(|p| p.role == role && p.exited.is_some())
+        {
+            self.children.remove(i);
+        }
+    }
+
     /// How the latest process of `role` exited, if it has.
     pub fn exit_status(&mut self, role: Role) -> Option<ExitStatus> {
         let p = self.children.iter_mut().rev().find(|p| p.role == role)?;

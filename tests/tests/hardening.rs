@@ -645,3 +645,168 @@ fn every_summary_is_strict_json() {
         }
     }
 }
+
+/// The pids of `parent`'s children running `program`.
+fn children_named(parent: u32, program: &str) -> Vec<u32> {
+    std::fs::read_dir("/proc")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| e.file_name().to_string_lossy().parse::<u32>().ok())
+        .filter(|pid| {
+            let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+            let Some(close) = stat.rfind(')') else {
+                return false;
+            };
+            let name = stat[..close].split_once('(').map_or("", |(_, n)| n);
+            let ppid = stat[close + 1..].split_whitespace().nth(1);
+            name == program && ppid == Some(parent.to_string().as_str())
+        })
+        .collect()
+}
+
+#[test]
+fn a_clock_killed_while_it_starts_is_started_again() {
+    let sb = Sandbox::new("hclk");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.0");
+    let short = short.to_str().unwrap();
+    let mut child = sb
+        .formation()
+        .args(["run", short, "--quiet", "--out"])
+        .arg(sb.out("run"))
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // kill the first two clocks as soon as they appear, before they can be ready
+    let mut killed = Vec::new();
+    let start = Instant::now();
+    while killed.len() < 2 && start.elapsed() < Duration::from_secs(10) {
+        for pid in children_named(child.id(), "clock") {
+            if !killed.contains(&pid) {
+                let _ = kill(Pid::from_raw(pid as i32), Signal::SIGKILL);
+                killed.push(pid);
+            }
+        }
+    }
+    assert_eq!(killed.len(), 2, "no clock to kill");
+    let status = wait_timeout(&mut child, Duration::from_secs(60)).expect("the run ends");
+    assert!(status.success(), "{status}");
+    let clean = sb.run("inproc", &[short, "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let faults = &summary(&sb.out("run"))["runtime"]["faults"];
+    assert!(
+        faults
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|f| f["participant"] == "clock" && f["outcome"] == "recovered")
+            .count()
+            >= 1,
+        "{faults}"
+    );
+}
+
+#[test]
+fn a_kill_at_tick_0_under_a_policy_goes_on_without_the_robot() {
+    let sb = Sandbox::new("hpol0");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.0");
+    let short = short.to_str().unwrap();
+    for (who, policy) in [("RF2", "drop"), ("RL", "hold"), ("RV1", "brake")] {
+        let d = sb.run(
+            &format!("{who}{policy}"),
+            &[
+                short,
+                "--give-up",
+                "5",
+                "--policy",
+                &format!("{who}={policy}"),
+                "--fault",
+                &format!("kill:{who}@0"),
+            ],
+        );
+        let f = &summary(&d)["runtime"]["faults"][0];
+        assert_eq!(f["outcome"], "went_on_without_it", "{who}: {f}");
+    }
+}
+
+#[test]
+fn a_recording_cannot_take_another_runs_folder() {
+    let sb = Sandbox::new("hrec");
+    let (mut a, _) = sb.start_circle("2", "a", 10);
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 0.5");
+    let o = sb
+        .formation()
+        .args(["run", short.to_str().unwrap(), "--quiet", "--out"])
+        .arg(sb.out("b"))
+        .arg("--record")
+        .arg(sb.out("a"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "b recorded into a's folder");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("another `formation run`"));
+    kill(Pid::from_raw(a.id() as i32), Signal::SIGINT).unwrap();
+    let status = wait_timeout(&mut a, Duration::from_secs(15)).expect("a stops");
+    assert_eq!(status.code(), Some(130), "a was harmed: {status}");
+}
+
+#[test]
+fn report_refuses_a_fifo_instead_of_blocking() {
+    let sb = Sandbox::new("hfifo");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 0.5");
+    let run = sb.run("run", &[short.to_str().unwrap(), "--mode", "inproc"]);
+    std::fs::remove_file(run.join("trajectory.csv")).unwrap();
+    nix::unistd::mkfifo(
+        &run.join("trajectory.csv"),
+        nix::sys::stat::Mode::from_bits_truncate(0o600),
+    )
+    .unwrap();
+    let mut child = sb
+        .formation()
+        .arg("report")
+        .arg(&run)
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let status = wait_timeout(&mut child, Duration::from_secs(10)).expect("report answers");
+    assert!(!status.success());
+    let mut err = String::new();
+    use std::io::Read;
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut err)
+        .unwrap();
+    assert!(err.contains("not a plain file"), "{err}");
+}
+
+#[test]
+fn an_output_folder_written_with_a_trailing_dot_is_that_folder() {
+    let sb = Sandbox::new("hdot");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 0.5");
+    let d = sb.out("d");
+    std::fs::create_dir_all(&d).unwrap();
+    let o = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--mode",
+            "inproc",
+            "--quiet",
+            "--out",
+        ])
+        .arg(d.join("."))
+        .output()
+        .unwrap();
+    assert_success(&o, "run into d/.");
+    assert!(d.join("summary.json").is_file());
+    // and a bench flag that would overflow is refused
+    let o = sb
+        .formation()
+        .args(["bench", "--pingpong-rounds", "18446744073709551615"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("panicked"));
+}

@@ -438,14 +438,25 @@ fn plot(r: &Report, file: &Path) -> DrawResult {
 /// Writes `path` (Markdown), the report as JSON beside it (same name, `.json`) and its plot;
 /// returns the files written.
 pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
+    let json = path.with_extension("json");
+    if path == json {
+        anyhow::bail!(
+            "{}: --doc is the Markdown page, e.g. docs/benchmarks.md",
+            path.display()
+        );
+    }
+    // only an earlier bench page and its JSON are replaced
+    refuse_foreign(path, "# Benchmarks")?;
+    refuse_foreign(&json, "{")?;
     let dir = path.parent().unwrap_or(Path::new("."));
     let figures = dir.join("figures");
     std::fs::create_dir_all(&figures).with_context(|| format!("creating {}", figures.display()))?;
     let png = figures.join("bench-latency-vs-followers.png");
-    plot(r, &png).map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))?;
+    crate::run_folder::write_with(&png, |tmp| {
+        plot(r, tmp).map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))
+    })?;
     let mut s = String::new();
     let _ = writeln!(s, "# Benchmarks\n");
-    let json = path.with_extension("json");
     let json_name = json
         .file_name()
         .map(|n| n.to_string_lossy().to_string())
@@ -498,8 +509,25 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     let _ = writeln!(s, "![tick latency against followers]({rel})\n");
     let _ = writeln!(s, "## Figures\n");
     s.push_str(&tables(r));
-    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))?;
-    std::fs::write(&json, serde_json::to_string_pretty(r)?)
-        .with_context(|| format!("writing {}", json.display()))?;
+    crate::run_folder::write_file(path, s.as_bytes())?;
+    crate::run_folder::write_file(&json, serde_json::to_string_pretty(r)?.as_bytes())?;
     Ok(vec![path.to_path_buf(), json, png])
+}
+
+/// Refuses to replace an existing file that does not start with `head` (an earlier page or
+/// JSON of `formation bench`): `--doc` is not to overwrite anything else.
+fn refuse_foreign(path: &Path, head: &str) -> Result<()> {
+    if std::fs::symlink_metadata(path).is_err() {
+        return Ok(());
+    }
+    let start = crate::run_folder::read_text(path).unwrap_or_default();
+    let ours =
+        start.trim_start().starts_with(head) && (head != "{" || start.contains("\"configs\""));
+    if !ours {
+        anyhow::bail!(
+            "{} exists and is not a page of `formation bench`: refusing to replace it",
+            path.display()
+        );
+    }
+    Ok(())
 }

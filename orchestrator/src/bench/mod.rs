@@ -45,8 +45,9 @@ pub struct BenchArgs {
     /// participants' own loop is then measured.
     #[arg(long)]
     pub no_recorder: bool,
-    /// Round trips of the two-process ping-pong per transport and wait (0: skip).
-    #[arg(long, default_value_t = 10_000)]
+    /// Round trips of the two-process ping-pong per transport and wait (0: skip; at most
+    /// 10^7).
+    #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
     pub pingpong_rounds: u64,
     /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip; at
     /// most a day).

@@ -33,9 +33,9 @@ pub struct PeerArgs {
     pub transport: TransportKind,
     #[arg(long, value_enum)]
     pub wait: WaitStrategy,
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub spin_budget_us: u64,
-    #[arg(long)]
+    #[arg(long, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
     pub rounds: u64,
 }
 
@@ -125,12 +125,12 @@ fn ping<Tr: Transport>(
         waiter.until(&|| "the peer's READY".into(), || {
             answers.fill(&mut ready, READY)
         })?;
-        for k in 0..WARM_UP + rounds {
+        for k in 0..WARM_UP.saturating_add(rounds) {
             let sent = Instant::now();
             out.send(&Message::Tick(Tick {
                 header: Header::new(dir.run_id, k),
                 t: 0.0,
-                last: u32::from(k + 1 == WARM_UP + rounds),
+                last: u32::from(k + 1 == WARM_UP.saturating_add(rounds)),
                 _pad: 0,
             }))?;
             let mut answer = None;
@@ -172,7 +172,7 @@ fn pong<Tr: Transport>(dir: &RunDir, args: &PeerArgs, stop: &AtomicBool) -> Resu
             stop,
             limits(args.wait, args.spin_budget_us),
         );
-        for k in 0..WARM_UP + args.rounds {
+        for k in 0..WARM_UP.saturating_add(args.rounds) {
             let mut p = None;
             waiter.until(&|| format!("ping {k}"), || pings.fill(&mut p, k))?;
             out.send(&answer(k))?;

@@ -203,7 +203,8 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
 }
 
 /// The stand-in for dead participant `role` under `policy` (hold, brake or drop), from the
-/// last command or virtual state it published.
+/// last command or virtual state it published. A virtual robot that died before it published
+/// stands still where it started.
 pub fn stand_in(
     s: &Scenario,
     run_id: u64,
@@ -212,5 +213,26 @@ pub fn stand_in(
     last_command: Option<ipc_types::Command>,
     last_virtual: Option<ipc_types::VirtualState>,
 ) -> super::StandIn {
+    let last_virtual = last_virtual.or_else(|| match role {
+        Role::Virtual(i) => {
+            let (_, virtuals, _) = initial_states(s);
+            let body = virtuals.get((i as usize).checked_sub(1)?)?;
+            let id = ipc_types::RobotId::virtual_robot(i);
+            let state = super::robot_state(ipc_types::Header::new(run_id, 0), id, body);
+            Some(ipc_types::VirtualState {
+                header: state.header,
+                robot: id,
+                x: state.x,
+                y: state.y,
+                theta: state.theta,
+                omega_r: 0.0,
+                omega_l: 0.0,
+                tau_r: 0.0,
+                tau_l: 0.0,
+                diag: ipc_types::Diagnostics::default(),
+            })
+        }
+        _ => None,
+    });
     super::StandIn::new(s, run_id, role, policy, last_command, last_virtual)
 }

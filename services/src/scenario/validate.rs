@@ -41,6 +41,16 @@ struct Checker {
     problems: Vec<Problem>,
 }
 
+/// A number as an error shows it: plainly, or in scientific notation when it is very large or
+/// very small (1e300 is not worth 301 digits).
+pub(super) fn show(v: f64) -> String {
+    if v != 0.0 && v.is_finite() && !(1e-4..1e7).contains(&v.abs()) {
+        format!("{v:e}")
+    } else {
+        format!("{v}")
+    }
+}
+
 impl Checker {
     fn check(&mut self, path: &[Seg], value: f64, ok: bool, expect: &str) {
         let message = if !value.is_finite() {
@@ -50,8 +60,9 @@ impl Checker {
             )
         } else if !ok {
             format!(
-                "`{}` = {value} is out of range: {expect}",
-                path_string(path)
+                "`{}` = {} is out of range: {expect}",
+                path_string(path),
+                show(value)
             )
         } else {
             return;
@@ -108,7 +119,8 @@ impl Scenario {
                     format!(
                         "`duration` = {} is shorter than half a tick of dt = {}: the run would \
                          have no tick",
-                        self.duration, self.dt
+                        show(self.duration),
+                        show(self.dt)
                     ),
                 );
             } else if ticks > MAX_TICKS as f64 {
@@ -116,7 +128,8 @@ impl Scenario {
                     &[k("duration")],
                     format!(
                         "`duration` = {} is {ticks} ticks of dt = {}: more than {MAX_TICKS}",
-                        self.duration, self.dt
+                        show(self.duration),
+                        show(self.dt)
                     ),
                 );
             }
