@@ -34,18 +34,21 @@ impl RobotId {
     pub const VIRTUAL: u32 = 1;
     pub const FOLLOWER: u32 = 2;
 
+    #[inline]
     pub const fn leader() -> Self {
         Self {
             role: Self::LEADER,
             index: 0,
         }
     }
+    #[inline]
     pub const fn virtual_robot(index: u32) -> Self {
         Self {
             role: Self::VIRTUAL,
             index,
         }
     }
+    #[inline]
     pub const fn follower(index: u32) -> Self {
         Self {
             role: Self::FOLLOWER,
@@ -96,6 +99,7 @@ pub struct Header {
 }
 
 impl Header {
+    #[inline]
     pub const fn new(run_id: u64, tick: u64) -> Self {
         Self { run_id, tick }
     }
@@ -171,6 +175,7 @@ pub struct VirtualState {
 
 impl VirtualState {
     /// Its pose and wheel speeds, as a [`RobotState`].
+    #[inline]
     pub fn robot_state(&self) -> RobotState {
         RobotState {
             header: self.header,
@@ -213,6 +218,7 @@ pub struct Scan {
 }
 
 impl Scan {
+    #[inline]
     pub fn hits(&self) -> &[ScanHit] {
         let n = (self.count as usize).min(MAX_SCAN_HITS);
         &self.hits[..n]
@@ -316,6 +322,7 @@ pub enum Message {
 }
 
 impl Message {
+    #[inline]
     pub fn header(&self) -> &Header {
         match self {
             Message::Tick(m) => &m.header,
@@ -328,6 +335,7 @@ impl Message {
         }
     }
 
+    #[inline]
     pub fn payload(&self) -> Payload {
         match self {
             Message::Tick(_) => Payload::Tick,
@@ -341,6 +349,7 @@ impl Message {
     }
 
     /// The robot the message is about, if any.
+    #[inline]
     pub fn robot(&self) -> Option<RobotId> {
         match self {
             Message::State(m) => Some(m.robot),
@@ -352,7 +361,25 @@ impl Message {
     }
 }
 
+impl Message {
+    /// Puts a copy of `m` in `slot`, overwriting the payload where it lies when `slot` already
+    /// holds a message of the same type (a copy of the payload, not of a whole `Message`).
+    #[inline]
+    pub fn copy_into(&self, slot: &mut Option<Message>) {
+        match (slot.as_mut(), self) {
+            (Some(Message::Tick(a)), Message::Tick(b)) => *a = *b,
+            (Some(Message::State(a)), Message::State(b)) => *a = *b,
+            (Some(Message::Virtual(a)), Message::Virtual(b)) => *a = *b,
+            (Some(Message::Scan(a)), Message::Scan(b)) => *a = *b,
+            (Some(Message::Command(a)), Message::Command(b)) => *a = *b,
+            (Some(Message::Ack(a)), Message::Ack(b)) => *a = *b,
+            _ => *slot = Some(self.clone()),
+        }
+    }
+}
+
 impl Stamped for Message {
+    #[inline]
     fn header(&self) -> &Header {
         Message::header(self)
     }
@@ -402,23 +429,35 @@ pub trait Carried: Plain + Stamped {
     const PAYLOAD: Payload;
     fn into_message(self) -> Message;
     fn from_message(m: &Message) -> Option<Self>;
+    /// The payload of `m` to overwrite in place, if `m` is one of this type.
+    fn in_message(m: &mut Message) -> Option<&mut Self>;
 }
 
 macro_rules! carried {
     ($($t:ident => $variant:ident),*) => {$(
         impl Carried for $t {
             const PAYLOAD: Payload = Payload::$t;
+            #[inline]
             fn into_message(self) -> Message {
                 Message::$variant(self)
             }
+            #[inline]
             fn from_message(m: &Message) -> Option<Self> {
                 match m {
                     Message::$variant(x) => Some(*x),
                     _ => None,
                 }
             }
+            #[inline]
+            fn in_message(m: &mut Message) -> Option<&mut Self> {
+                match m {
+                    Message::$variant(x) => Some(x),
+                    _ => None,
+                }
+            }
         }
         impl From<$t> for Message {
+            #[inline]
             fn from(m: $t) -> Message {
                 Message::$variant(m)
             }
@@ -435,6 +474,7 @@ pub trait Stamped {
 macro_rules! stamped {
     ($($t:ty),*) => {$(
         impl Stamped for $t {
+            #[inline]
             fn header(&self) -> &Header {
                 &self.header
             }
@@ -451,6 +491,7 @@ stamped!(Tick, RobotState, VirtualState, Scan, Command, Ack, Snapshot);
 /// `wire_types_have_no_padding`) and whose fields are integers, floats or arrays of them.
 pub unsafe trait Plain: Copy + 'static {
     /// The message's bytes, as they lie in memory.
+    #[inline]
     fn as_bytes(&self) -> &[u8] {
         // SAFETY: Plain types have no padding, so every byte is initialised
         unsafe {
@@ -462,6 +503,7 @@ pub unsafe trait Plain: Copy + 'static {
     }
 
     /// A message from exactly `size_of::<Self>()` bytes.
+    #[inline]
     fn from_bytes(bytes: &[u8]) -> Option<Self> {
         (bytes.len() == std::mem::size_of::<Self>())
             // SAFETY: the length matches and any bit pattern is a valid Plain value

@@ -283,7 +283,7 @@ impl FrameSink for McapSink {
     fn frame(&mut self, f: &Frame<'_>) -> std::io::Result<()> {
         let k = f.tick;
         let t = self.t(k);
-        for m in f.slots.iter().flatten() {
+        for m in f.messages() {
             let robot = m.robot().map(|r| r.name()).unwrap_or_default();
             let (topic, value) = match m {
                 Message::Tick(tick) => ("/tick".to_string(), tick_json(tick)),

@@ -332,8 +332,8 @@ impl Restarts {
                 continue;
             }
             let mut out = Outputs::default();
-            g.stand_in.step(k, &Inputs::new(&inputs), &mut out);
-            for m in &out.messages {
+            Inputs::of(&inputs, |inputs| g.stand_in.step(k, inputs, &mut out));
+            for m in out.messages() {
                 if let Some(id) = self.graph.find(m.payload(), m.robot()) {
                     self.replayer.send(session, id, m)?;
                 }

@@ -28,6 +28,23 @@ fn eight(c: &mut Criterion) {
             rec.finish().unwrap_or_else(|e| panic!("{e}"))
         })
     });
+    let s8 = s.with_followers(8).unwrap_or_else(|e| panic!("{e}"));
+    group.throughput(Throughput::Elements(s8.ticks() * 17));
+    group.bench_function("eight, 8 followers (robot-steps)", |b| {
+        b.iter(|| {
+            let mut rec = Recorder::new(&s8, None).unwrap_or_else(|e| panic!("{e}"));
+            services::inproc::run(
+                &s8,
+                0,
+                &mut rec,
+                &std::sync::atomic::AtomicBool::new(false),
+                0,
+                &mut |_, _| {},
+            )
+            .unwrap_or_else(|e| panic!("{e}"));
+            rec.finish().unwrap_or_else(|e| panic!("{e}"))
+        })
+    });
     group.finish();
 }
 

@@ -4,9 +4,9 @@
 //! every process publishes as its snapshot after each tick.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use ipc_types::Message;
 use services::inproc::Runner;
-use services::participants::world::WorldOutput;
-use services::participants::{Follower, Leader, Task, VirtualRobot, World};
+use services::participants::{Follower, Inputs, Leader, Outputs, Task, VirtualRobot, World};
 use services::runtime::session::{decode, encode};
 use services::runtime::Role;
 use services::scenario::Scenario;
@@ -39,7 +39,11 @@ fn steps(c: &mut Criterion) {
     let leader: Leader = before(&s, &runner, Role::Leader);
     let rv: VirtualRobot = before(&s, &runner, Role::Virtual(1));
     let rf: Follower = before(&s, &runner, Role::Follower(1));
-    let commands: Vec<_> = runner.frame(k - 1).commands().copied().collect();
+    let commands: Vec<_> = runner
+        .frame(k - 1)
+        .commands()
+        .map(|c| Some(Message::Command(*c)))
+        .collect();
     runner.step();
     let frame = runner.frame(k);
     let states: Vec<_> = frame.states().copied().collect();
@@ -48,8 +52,8 @@ fn steps(c: &mut Criterion) {
     let mut group = c.benchmark_group("step");
     group.bench_function("world (plant of every robot, scans)", |b| {
         b.iter_batched_ref(
-            || (world.clone(), WorldOutput::default()),
-            |(w, out)| w.integrate(k, black_box(&commands), out),
+            || (world.clone(), Outputs::default()),
+            |(w, out)| Inputs::of(black_box(&commands), |inputs| w.step(k, inputs, out)),
             BatchSize::SmallInput,
         )
     });

@@ -1,14 +1,14 @@
 //! The in-process runner: every participant's task stepped in the tick graph's order
-//! ([`Graph::step_order`]), each message put in its stream's slot and handed to the tasks that
-//! consume it, with no IPC in between. A distributed run goes through the same tasks and the
-//! same graph, so both give the same bytes.
+//! ([`Graph::step_order`]) over one table holding the last message of each stream, with no IPC
+//! in between. A distributed run goes through the same tasks and the same graph, so both give
+//! the same bytes.
 
 use crate::participants::{build, Inputs, Outputs, Stepper};
 use crate::record::{Frame, FrameLayout, RecordError, Recorder};
-use crate::runtime::graph::{Graph, Lag, StreamId, Take};
+use crate::runtime::graph::{Graph, Lag, Router, StreamId, Take};
 use crate::runtime::{Role, Roster};
 use crate::scenario::Scenario;
-use ipc_types::{Message, Payload, RobotId, Tick};
+use ipc_types::{Message, Payload};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -38,11 +38,13 @@ pub fn run(
     Ok(())
 }
 
-/// One participant and where its inputs and outputs lie among the streams.
+/// One participant, the streams it waits for, and what it published last (its own buffer, so
+/// each message is overwritten in place from tick to tick).
 #[derive(Clone)]
 struct Wired {
     task: Box<dyn Stepper>,
     inputs: Vec<(StreamId, Lag)>,
+    out: Outputs,
 }
 
 /// Every participant of a run in one process, and the messages of the tick last stepped.
@@ -51,15 +53,14 @@ pub struct Runner {
     graph: Graph,
     layout: FrameLayout,
     clock: crate::participants::Clock,
+    /// In the graph's order of steps.
     tasks: Vec<Wired>,
-    /// The stream each (payload, robot) is published on.
-    routes: HashMap<(Payload, Option<RobotId>), StreamId>,
+    router: Router,
     tick_stream: StreamId,
-    /// The messages of this tick and of the one before, by stream.
-    now: Vec<Option<Message>>,
-    before: Vec<Option<Message>>,
-    inputs: Vec<Option<Message>>,
-    out: Outputs,
+    /// The last message of each stream: while a tick is stepped, this tick's for the streams
+    /// whose publisher has stepped (`fresh`), the tick before's for the others.
+    table: Vec<Option<Message>>,
+    fresh: Vec<bool>,
 }
 
 impl Runner {
@@ -71,7 +72,7 @@ impl Runner {
         let team = build(s, run_id);
         let clock = team.clock.clone();
         let mut by_role: HashMap<Role, Box<dyn Stepper>> = team.into_steppers();
-        let tasks = graph
+        let tasks: Vec<Wired> = graph
             .step_order()
             .into_iter()
             .filter_map(|role| {
@@ -82,28 +83,23 @@ impl Runner {
                     .filter(|(_, c)| c.take == Take::Wait)
                     .map(|(id, c)| (id, c.lag))
                     .collect();
-                Some(Wired { task, inputs })
+                Some(Wired {
+                    task,
+                    inputs,
+                    out: Outputs::default(),
+                })
             })
             .collect();
-        let routes = graph
-            .streams
-            .iter()
-            .enumerate()
-            .map(|(id, st)| ((st.payload, st.robot()), id))
-            .collect();
-        let tick_stream = graph.find(Payload::Tick, None).unwrap_or(0);
         let n = graph.streams.len();
         Self {
             layout: FrameLayout::new(&graph),
+            router: graph.router(),
+            tick_stream: graph.find(Payload::Tick, None).unwrap_or(0),
             graph,
             clock,
             tasks,
-            routes,
-            tick_stream,
-            now: vec![None; n],
-            before: vec![None; n],
-            inputs: Vec::new(),
-            out: Outputs::default(),
+            table: vec![None; n],
+            fresh: vec![false; n],
         }
     }
 
@@ -117,28 +113,39 @@ impl Runner {
 
     /// Steps the next tick; returns it, or `None` when the run is complete.
     pub fn step(&mut self) -> Option<u64> {
-        let tick: Tick = self.clock.step()?;
+        let tick = self.clock.step()?;
         let k = tick.header.tick;
-        std::mem::swap(&mut self.now, &mut self.before);
-        self.now.iter_mut().for_each(|m| *m = None);
-        self.now[self.tick_stream] = Some(Message::Tick(tick));
-        for wired in &mut self.tasks {
-            self.inputs.clear();
-            for (id, lag) in &wired.inputs {
-                let slot = match lag {
-                    Lag::Same => &self.now[*id],
-                    Lag::Previous => &self.before[*id],
+        self.fresh.iter_mut().for_each(|f| *f = false);
+        Message::Tick(tick).copy_into(&mut self.table[self.tick_stream]);
+        self.fresh[self.tick_stream] = true;
+        for task in &mut self.tasks {
+            // an input of this tick is there once its publisher has stepped; one of the tick
+            // before until then (the graph's order steps a consumer of k − 1 first)
+            let find = |(id, lag): &(StreamId, Lag)| {
+                let due = match lag {
+                    Lag::Same => self.fresh[*id],
+                    Lag::Previous => !self.fresh[*id],
                 };
-                self.inputs.push(slot.clone());
-            }
-            self.out.messages.clear();
-            wired
-                .task
-                .step(k, &Inputs::new(&self.inputs), &mut self.out);
-            for m in self.out.messages.drain(..) {
-                if let Some(id) = self.routes.get(&(m.payload(), m.robot())) {
-                    self.now[*id] = Some(m);
+                self.table[*id].as_ref().filter(|_| due)
+            };
+            task.out.clear();
+            let (inputs, out) = (&task.inputs, &mut task.out);
+            Inputs::gather(
+                inputs.len(),
+                |i| find(&inputs[i]),
+                |inputs| task.task.step(k, inputs, out),
+            );
+            for m in task.out.messages() {
+                if let Some(id) = self.router.stream(m.payload(), m.robot()) {
+                    m.copy_into(&mut self.table[id]);
+                    self.fresh[id] = true;
                 }
+            }
+        }
+        // what was not published this tick is not in its frame
+        for (slot, fresh) in self.table.iter_mut().zip(&self.fresh) {
+            if !fresh {
+                *slot = None;
             }
         }
         Some(k)
@@ -149,7 +156,7 @@ impl Runner {
         Frame {
             tick: k,
             layout: &self.layout,
-            slots: &self.now,
+            slots: &self.table,
             acks: &[],
         }
     }

@@ -37,6 +37,8 @@ pub struct FrameLayout {
     virtuals: Vec<StreamId>,
     /// One per follower.
     scans: Vec<StreamId>,
+    /// Streams of the graph.
+    streams: usize,
 }
 
 impl FrameLayout {
@@ -56,6 +58,7 @@ impl FrameLayout {
             scans: (1..=n)
                 .filter_map(|i| find(Payload::Scan, RobotId::follower(i)))
                 .collect(),
+            streams: graph.streams.len(),
         }
     }
 }
@@ -73,7 +76,12 @@ pub struct Frame<'a> {
 
 impl<'a> Frame<'a> {
     fn slot(&self, id: StreamId) -> Option<&'a Message> {
-        self.slots.get(id).and_then(Option::as_ref)
+        self.slots.get(id)?.as_ref()
+    }
+
+    /// Every message of the tick, in the graph's order of streams.
+    pub fn messages(&self) -> impl Iterator<Item = &'a Message> + '_ {
+        (0..self.layout.streams).filter_map(|id| self.slot(id))
     }
 
     /// The clock's tick message.
@@ -163,10 +171,12 @@ pub enum RecordError {
 }
 
 /// The first value of a robot's message that is not finite, with its name.
+#[inline]
 fn first_non_finite(values: &[(&'static str, f64)]) -> Option<(&'static str, f64)> {
     values.iter().copied().find(|(_, v)| !v.is_finite())
 }
 
+#[inline]
 fn diag_values(d: &Diagnostics) -> [(&'static str, f64); 10] {
     [
         ("reference x", d.ref_x),
@@ -182,6 +192,7 @@ fn diag_values(d: &Diagnostics) -> [(&'static str, f64); 10] {
     ]
 }
 
+#[inline]
 fn state_values(
     x: f64,
     y: f64,
@@ -199,21 +210,29 @@ fn state_values(
 }
 
 /// Refuses a frame holding a value that is not finite, naming the robot and the quantity.
-fn check_finite(frame: &Frame<'_>, t: f64) -> Result<(), RecordError> {
+/// The states, virtual states and commands of one tick (`tick`, time `t`).
+#[inline]
+fn check_finite<'a>(
+    tick: u64,
+    t: f64,
+    states: &[RobotState],
+    virtuals: &[VirtualState],
+    commands: impl Iterator<Item = &'a Command>,
+) -> Result<(), RecordError> {
     let diverged = |robot: String, (quantity, value): (&'static str, f64)| RecordError::Diverged {
         robot,
-        tick: frame.tick,
+        tick,
         t,
         quantity,
         value,
     };
-    for s in frame.states() {
+    for s in states {
         if let Some(bad) = first_non_finite(&state_values(s.x, s.y, s.theta, s.omega_r, s.omega_l))
         {
             return Err(diverged(s.robot.name(), bad));
         }
     }
-    for v in frame.virtuals() {
+    for v in virtuals {
         let torques = [("torque τ_R", v.tau_r), ("torque τ_L", v.tau_l)];
         if let Some(bad) = first_non_finite(&state_values(v.x, v.y, v.theta, v.omega_r, v.omega_l))
             .or_else(|| first_non_finite(&torques))
@@ -222,7 +241,7 @@ fn check_finite(frame: &Frame<'_>, t: f64) -> Result<(), RecordError> {
             return Err(diverged(v.robot.name(), bad));
         }
     }
-    for c in frame.commands() {
+    for c in commands {
         let torques = [("torque τ_R", c.tau_r), ("torque τ_L", c.tau_l)];
         if let Some(bad) =
             first_non_finite(&torques).or_else(|| first_non_finite(&diag_values(&c.diag)))
@@ -383,7 +402,18 @@ impl<'w> Recorder<'w> {
     /// finite is refused ([`RecordError::Diverged`]): nothing of it is written.
     pub fn record(&mut self, frame: &Frame<'_>) -> Result<(), RecordError> {
         let t = frame.tick as f64 * self.dt;
-        check_finite(frame, t)?;
+        // the frame is read as few times as can be: states and virtual states are kept
+        self.last_states.clear();
+        self.last_states.extend(frame.states().copied());
+        self.last_virtuals.clear();
+        self.last_virtuals.extend(frame.virtuals().copied());
+        check_finite(
+            frame.tick,
+            t,
+            &self.last_states,
+            &self.last_virtuals,
+            frame.commands(),
+        )?;
         if let Some(sink) = self.sink.as_mut() {
             sink.frame(frame)?;
         }
@@ -392,14 +422,10 @@ impl<'w> Recorder<'w> {
             let clear = self.clearance(s.x, s.y);
             self.physical[i].add(&c.diag, s.omega_r, s.omega_l, clear);
         }
-        for (i, v) in frame.virtuals().enumerate() {
+        for (i, v) in self.last_virtuals.iter().enumerate() {
             let clear = self.clearance(v.x, v.y);
             self.virtuals[i].add(&v.diag, v.omega_r, v.omega_l, clear);
         }
-        self.last_states.clear();
-        self.last_states.extend(frame.states().copied());
-        self.last_virtuals.clear();
-        self.last_virtuals.extend(frame.virtuals().copied());
         for (i, a) in self.last_states.iter().enumerate() {
             for b in &self.last_states[i + 1..] {
                 let dist = (a.x - b.x).hypot(a.y - b.y);
@@ -413,7 +439,8 @@ impl<'w> Recorder<'w> {
             if let Some((_, leader, lc)) = physical.next() {
                 self.row(frame.tick, t, "RL", leader, lc.tau_r, lc.tau_l, &lc.diag)?;
             }
-            for v in frame.virtuals() {
+            for i in 0..self.last_virtuals.len() {
+                let v = self.last_virtuals[i];
                 let s = v.robot_state();
                 self.row(
                     frame.tick,

@@ -8,7 +8,7 @@ use crate::model::{BodyState, Plant};
 use crate::runtime::Role;
 use crate::scenario::Scenario;
 use crate::scenario::{Disturbance, Obstacle};
-use ipc_types::{Command, Header, Message, RobotId, RobotState, Scan, ScanHit, MAX_SCAN_HITS};
+use ipc_types::{Command, Header, Message, RobotId, Scan, ScanHit, MAX_SCAN_HITS};
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
@@ -18,15 +18,6 @@ pub struct WorldState {
     pub bodies: Vec<BodyState>,
     /// The next tick to step.
     pub next_tick: u64,
-}
-
-/// What the world publishes at tick k.
-#[derive(Debug, Clone, Default)]
-pub struct WorldOutput {
-    /// RL first, then RF1 ….
-    pub states: Vec<RobotState>,
-    /// One per follower.
-    pub scans: Vec<Scan>,
 }
 
 #[derive(Debug, Clone)]
@@ -41,9 +32,6 @@ pub struct World {
     /// Which of `robots` the disturbance acts on.
     disturbed: Vec<bool>,
     state: WorldState,
-    /// Reused from tick to tick by [`Task::step`].
-    commands: Vec<Command>,
-    out: WorldOutput,
 }
 
 impl World {
@@ -79,8 +67,6 @@ impl World {
                 bodies: initial,
                 next_tick: 0,
             },
-            commands: Vec::new(),
-            out: WorldOutput::default(),
         }
     }
 
@@ -89,19 +75,13 @@ impl World {
         &self.robots
     }
 
-    /// Tick k: integrates t_{k−1} → t_k with `commands` (the controllers' commands of tick
-    /// k−1, one per robot of [`World::robots`]; ignored at k = 0) and writes the states and
-    /// scans of t_k into `out`.
-    pub fn integrate(&mut self, tick: u64, commands: &[Command], out: &mut WorldOutput) {
+    /// Integrates every robot from t_{k−1} to t_k with `command(robot)`, its command of tick
+    /// k − 1, asked in the order of [`World::robots`] (none at k = 0: nothing moves yet).
+    pub fn advance(&mut self, tick: u64, mut command: impl FnMut(RobotId) -> Option<Command>) {
         if tick > 0 {
             let t0 = (tick - 1) as f64 * self.dt;
             for (i, (id, body)) in self.robots.iter().zip(&mut self.state.bodies).enumerate() {
-                // commands come in robot order; a robot without one gets no torque
-                let command = commands
-                    .get(i)
-                    .filter(|c| c.robot == *id)
-                    .or_else(|| commands.iter().find(|c| c.robot == *id));
-                let tau = command
+                let tau = command(*id)
                     .map(|c| Vector2::new(c.tau_r, c.tau_l))
                     .unwrap_or_else(Vector2::zeros);
                 match (&self.disturbance, self.disturbed[i]) {
@@ -113,19 +93,18 @@ impl World {
             }
         }
         self.state.next_tick = tick + 1;
+    }
+
+    /// Publishes every robot's state at t_k, then each follower's scan.
+    pub fn publish(&self, tick: u64, out: &mut Outputs) {
         let header = Header::new(self.run_id, tick);
-        out.states.clear();
-        out.states.extend(
-            self.robots
-                .iter()
-                .zip(&self.state.bodies)
-                .map(|(id, body)| robot_state(header, *id, body)),
-        );
-        out.scans.clear();
+        for (id, body) in self.robots.iter().zip(&self.state.bodies) {
+            out.push(robot_state(header, *id, body));
+        }
         let d = self.plant.params().d;
         for (id, body) in self.robots.iter().zip(&self.state.bodies) {
             if id.role == RobotId::FOLLOWER {
-                out.scans.push(self.scan(header, *id, body.pose.point_p(d)));
+                out.push(self.scan(header, *id, body.pose.point_p(d)));
             }
         }
     }
@@ -175,18 +154,18 @@ impl Task for World {
 
     /// The commands of tick k − 1 are the inputs (none at tick 0).
     fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
-        // both buffers are reused from tick to tick
-        let mut commands = std::mem::take(&mut self.commands);
-        let mut world_out = std::mem::take(&mut self.out);
-        commands.clear();
-        commands.extend(inputs.commands().copied());
-        self.integrate(k, &commands, &mut world_out);
-        out.messages
-            .extend(world_out.states.iter().copied().map(Message::State));
-        out.messages
-            .extend(world_out.scans.iter().copied().map(Message::Scan));
-        self.commands = commands;
-        self.out = world_out;
+        // the graph gives the commands in robot order: each search starts after the last find
+        let n = inputs.len();
+        let mut next = 0;
+        self.advance(k, |id| {
+            let (j, c) = (next..n).chain(0..next).find_map(|j| match inputs.get(j) {
+                Some(Message::Command(c)) if c.robot == id => Some((j, *c)),
+                _ => None,
+            })?;
+            next = j + 1;
+            Some(c)
+        });
+        self.publish(k, out);
     }
 
     fn state(&self) -> &WorldState {

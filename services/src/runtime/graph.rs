@@ -146,6 +146,50 @@ impl Stream {
 /// Index of a stream in [`Graph::streams`].
 pub type StreamId = usize;
 
+/// Which stream a message goes on, by its payload and robot: a table, not a search.
+#[derive(Debug, Clone)]
+pub struct Router {
+    followers: usize,
+    table: Vec<Option<StreamId>>,
+}
+
+/// Payload kinds (`Snapshot` is the last).
+const PAYLOADS: usize = Payload::Snapshot as usize + 1;
+
+impl Router {
+    /// 0 for no robot, then RL, RV1 … RVn, RF1 … RFn.
+    #[inline]
+    fn robot_slot(&self, robot: Option<RobotId>) -> Option<usize> {
+        let n = self.followers;
+        match robot {
+            None => Some(0),
+            Some(r) => {
+                let i = r.index as usize;
+                match r.role {
+                    RobotId::LEADER => Some(1),
+                    RobotId::VIRTUAL if (1..=n).contains(&i) => Some(1 + i),
+                    RobotId::FOLLOWER if (1..=n).contains(&i) => Some(1 + n + i),
+                    _ => None,
+                }
+            }
+        }
+    }
+
+    #[inline]
+    fn index(&self, payload: Payload, robot: Option<RobotId>) -> Option<usize> {
+        Some(payload as usize * (2 + 2 * self.followers) + self.robot_slot(robot)?)
+    }
+
+    /// The stream of `payload` about `robot`, if the run has it.
+    #[inline]
+    pub fn stream(&self, payload: Payload, robot: Option<RobotId>) -> Option<StreamId> {
+        self.table
+            .get(self.index(payload, robot)?)
+            .copied()
+            .flatten()
+    }
+}
+
 /// The tick graph of one run.
 #[derive(Debug, Clone)]
 pub struct Graph {
@@ -317,6 +361,24 @@ impl Graph {
             .collect()
     }
 
+    /// Where each message goes, as a table (what the runners route by).
+    pub fn router(&self) -> Router {
+        let followers = self.roster.followers as usize;
+        let mut r = Router {
+            followers,
+            table: vec![None; PAYLOADS * (2 + 2 * followers)],
+        };
+        for (id, st) in self.streams.iter().enumerate() {
+            if let (StreamKind::Snapshot(_), _) | (_, Payload::Snapshot) = (&st.kind, st.payload) {
+                continue;
+            }
+            if let Some(i) = r.index(st.payload, st.robot()) {
+                r.table[i] = Some(id);
+            }
+        }
+        r
+    }
+
     /// The stream of `payload` about `robot`.
     pub fn find(&self, payload: Payload, robot: Option<RobotId>) -> Option<StreamId> {
         self.streams
@@ -471,6 +533,30 @@ mod tests {
                 Role::Follower(1),
                 Role::Follower(2)
             ]
+        );
+    }
+
+    #[test]
+    fn the_router_finds_the_stream_of_every_message() {
+        let g = graph(3, true);
+        let r = g.router();
+        for (id, st) in g.streams.iter().enumerate() {
+            if st.payload != Payload::Snapshot {
+                assert_eq!(
+                    r.stream(st.payload, st.robot()),
+                    Some(id),
+                    "{}",
+                    st.short_name()
+                );
+            }
+        }
+        assert_eq!(
+            r.stream(Payload::RobotState, Some(RobotId::follower(4))),
+            None
+        );
+        assert_eq!(
+            r.stream(Payload::Command, Some(RobotId::virtual_robot(1))),
+            None
         );
     }
 

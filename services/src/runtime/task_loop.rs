@@ -2,15 +2,14 @@
 //! the inputs the tick graph names for this tick, step the task, publish what it made on its
 //! streams, then snapshot and ack (in [`Session::run_ticks`]).
 
-use super::graph::{Lag, StreamId, Take};
+use super::graph::{Lag, Take};
 use super::ports::{rejected, Input};
 use super::session::{decode, encode, ParticipantArgs, Program, TickReport};
 use super::transport::{Sink, Transport};
 use super::{Role, RuntimeError, Session};
 use crate::participants::{Inputs, Outputs, Task};
-use ipc_types::{Message, Payload, RobotId};
+use ipc_types::{Message, Payload};
 use std::cell::RefCell;
-use std::collections::HashMap;
 use std::time::Instant;
 
 /// Joins the run named in `args` as `role` over the transport it names and runs task `T`
@@ -66,16 +65,14 @@ pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), Runtime
         .iter()
         .map(|(id, _)| session.input(*id))
         .collect::<Result<_, _>>()?;
-    // its data streams: the session publishes its acks and snapshots
-    let outputs: HashMap<(Payload, Option<RobotId>), Box<dyn Sink>> = graph
-        .outputs(role)
-        .into_iter()
-        .filter(|id| !matches!(graph.stream(*id).payload, Payload::Ack | Payload::Snapshot))
-        .map(|id: StreamId| {
-            let s = graph.stream(id);
-            Ok(((s.payload, s.robot()), session.output(id)?))
-        })
-        .collect::<Result<_, RuntimeError>>()?;
+    // its data streams, by stream (the session publishes its acks and snapshots)
+    let router = graph.router();
+    let mut outputs: Vec<Option<Box<dyn Sink>>> = (0..graph.streams.len()).map(|_| None).collect();
+    for id in graph.outputs(role) {
+        if !matches!(graph.stream(id).payload, Payload::Ack | Payload::Snapshot) {
+            outputs[id] = Some(session.output(id)?);
+        }
+    }
     let slots: RefCell<Vec<Option<Message>>> = RefCell::new(vec![None; wanted.len()]);
     let mut out = Outputs::default();
     session.run_ticks(|k, waiter| {
@@ -101,10 +98,13 @@ pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), Runtime
             Ok(all)
         })?;
         let start = Instant::now();
-        out.messages.clear();
-        task.step(k, &Inputs::new(&slots.borrow()), &mut out);
-        for m in &out.messages {
-            match outputs.get(&(m.payload(), m.robot())) {
+        out.clear();
+        Inputs::of(&slots.borrow(), |inputs| task.step(k, inputs, &mut out));
+        for m in out.messages() {
+            let sink = router
+                .stream(m.payload(), m.robot())
+                .and_then(|id| outputs.get(id)?.as_ref());
+            match sink {
                 Some(sink) => sink.send(m)?,
                 None => {
                     return Err(RuntimeError::Other(format!(
