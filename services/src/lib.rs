@@ -22,3 +22,5 @@ pub mod record;
 pub mod reference;
 pub mod runtime;
 pub mod scenario;
+pub mod shortest;
+pub mod trajectory_csv;

@@ -16,16 +16,15 @@ use std::collections::BTreeMap;
 use std::io::Write;
 
 /// `trajectory.csv` in `dir`, buffered; a new file (a run folder is written once).
-pub fn trajectory_writer(dir: &std::path::Path) -> std::io::Result<Box<dyn Write>> {
+pub fn trajectory_writer(dir: &std::path::Path) -> std::io::Result<Box<dyn Write + Send>> {
     let path = dir.join("trajectory.csv");
     let f = std::fs::File::create_new(&path)
         .map_err(|e| std::io::Error::new(e.kind(), format!("creating {}: {e}", path.display())))?;
     Ok(Box::new(std::io::BufWriter::with_capacity(1 << 20, f)))
 }
 
-/// The header of `trajectory.csv`.
-pub const CSV_HEADER: &str = "tick,t,robot,x,y,theta,omega_r,omega_l,ref_x,ref_y,e_x,e_y,\
-eta_ref_r,eta_ref_l,tau_r,tau_l,offset_x,offset_y,tau_es_r,tau_es_l";
+use crate::trajectory_csv::CsvWriter;
+pub use crate::trajectory_csv::CSV_HEADER;
 
 /// Where each message of a tick lies among the tick graph's streams: what a frame is read by.
 #[derive(Debug, Clone)]
@@ -354,16 +353,21 @@ pub struct Recorder<'w> {
     last_virtuals: Vec<VirtualState>,
     min_robot_distance: Option<f64>,
     ticks: u64,
-    csv: Option<Box<dyn Write + 'w>>,
+    csv: Option<CsvWriter>,
     sink: Option<Box<dyn FrameSink + 'w>>,
-    line: String,
 }
 
 impl<'w> Recorder<'w> {
     /// A recorder for scenario `s`; with `csv`, it writes `trajectory.csv` there.
-    pub fn new(s: &Scenario, csv: Option<Box<dyn Write + 'w>>) -> std::io::Result<Self> {
+    pub fn new(s: &Scenario, csv: Option<Box<dyn Write + Send>>) -> std::io::Result<Self> {
         let n = s.followers.len();
-        let mut rec = Self {
+        // the robot column, by row index: RL, RV1 … RVn, RF1 … RFn
+        let names = std::iter::once("RL".to_string())
+            .chain((1..=n).map(|i| format!("RV{i}")))
+            .chain((1..=n).map(|i| format!("RF{i}")))
+            .collect();
+        let csv = csv.map(|w| CsvWriter::spawn(w, names, s.dt)).transpose()?;
+        Ok(Self {
             dt: s.dt,
             d: s.robot.d,
             obstacles: s
@@ -380,12 +384,7 @@ impl<'w> Recorder<'w> {
             ticks: 0,
             csv,
             sink: None,
-            line: String::with_capacity(512),
-        };
-        if let Some(w) = rec.csv.as_mut() {
-            writeln!(w, "{CSV_HEADER}")?;
-        }
-        Ok(rec)
+        })
     }
 
     /// Also hands every frame to `sink`.
@@ -433,54 +432,19 @@ impl<'w> Recorder<'w> {
                     Some(self.min_robot_distance.map_or(dist, |m| m.min(dist)));
             }
         }
-        if self.csv.is_some() {
+        if let Some(csv) = self.csv.as_mut() {
             // rows RL, RV1 … RVn, RF1 … RFn
+            let n = self.last_virtuals.len() as u32;
             let mut physical = frame.physical();
             if let Some((_, leader, lc)) = physical.next() {
-                self.row(frame.tick, t, "RL", leader, lc.tau_r, lc.tau_l, &lc.diag)?;
+                csv.row(frame.tick, 0, leader, (lc.tau_r, lc.tau_l), &lc.diag)?;
             }
-            for i in 0..self.last_virtuals.len() {
-                let v = self.last_virtuals[i];
-                let s = v.robot_state();
-                self.row(
-                    frame.tick,
-                    t,
-                    &v.robot.name(),
-                    &s,
-                    v.tau_r,
-                    v.tau_l,
-                    &v.diag,
-                )?;
+            for (i, v) in (1..).zip(&self.last_virtuals) {
+                csv.row(frame.tick, i, &v.robot_state(), (v.tau_r, v.tau_l), &v.diag)?;
             }
-            for (_, s, c) in physical {
-                self.row(frame.tick, t, &s.robot.name(), s, c.tau_r, c.tau_l, &c.diag)?;
+            for (i, (_, s, c)) in (n + 1..).zip(physical) {
+                csv.row(frame.tick, i, s, (c.tau_r, c.tau_l), &c.diag)?;
             }
-        }
-        Ok(())
-    }
-
-    #[allow(clippy::too_many_arguments)]
-    fn row(
-        &mut self,
-        tick: u64,
-        t: f64,
-        name: &str,
-        s: &RobotState,
-        tau_r: f64,
-        tau_l: f64,
-        d: &Diagnostics,
-    ) -> std::io::Result<()> {
-        use std::fmt::Write as _;
-        self.line.clear();
-        // `{:?}` prints the shortest text that reads back to the same f64
-        let _ = write!(
-            self.line,
-            "{tick},{t:?},{name},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{tau_r:?},{tau_l:?},{:?},{:?},{:?},{:?}",
-            s.x, s.y, s.theta, s.omega_r, s.omega_l, d.ref_x, d.ref_y, d.e_x, d.e_y,
-            d.eta_ref_r, d.eta_ref_l, d.offset_x, d.offset_y, d.tau_es_r, d.tau_es_l
-        );
-        if let Some(w) = self.csv.as_mut() {
-            writeln!(w, "{}", self.line)?;
         }
         Ok(())
     }
@@ -488,7 +452,7 @@ impl<'w> Recorder<'w> {
     /// Flushes the CSV and returns the metrics.
     pub fn finish(mut self) -> std::io::Result<Metrics> {
         if let Some(w) = self.csv.as_mut() {
-            w.flush()?;
+            w.finish()?;
         }
         if let Some(sink) = self.sink.as_mut() {
             sink.finish()?;

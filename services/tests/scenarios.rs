@@ -184,10 +184,22 @@ fn more_followers_hold_their_slots() {
 #[test]
 fn same_scenario_same_bits() {
     let s = load("obstacles");
+    /// The CSV's bytes, shared with the recorder's writer thread.
+    #[derive(Clone, Default)]
+    struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+    impl std::io::Write for Shared {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
     let run = || {
-        let mut buf = Vec::new();
+        let buf = Shared::default();
         {
-            let mut rec = Recorder::new(&s, Some(Box::new(&mut buf))).unwrap();
+            let mut rec = Recorder::new(&s, Some(Box::new(buf.clone()))).unwrap();
             services::inproc::run(
                 &s,
                 0,
@@ -199,7 +211,8 @@ fn same_scenario_same_bits() {
             .unwrap();
             rec.finish().unwrap();
         }
-        buf
+        let bytes = buf.0.lock().unwrap().clone();
+        bytes
     };
     let a = run();
     assert!(a.len() > 1_000_000);
