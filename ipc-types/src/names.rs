@@ -16,6 +16,12 @@ pub fn virtual_state(run: &str, robot: &str) -> String {
     format!("formation/{run}/virtual/{robot}")
 }
 
+/// Virtual robot → its follower: its [`crate::RobotState`] at the next tick (`RV1`, ...),
+/// published at the end of the tick before, so the follower need not wait for it.
+pub fn next_state(run: &str, robot: &str) -> String {
+    format!("formation/{run}/next/{robot}")
+}
+
 /// World → follower: [`crate::Scan`] (`RF1`, ...).
 pub fn scan(run: &str, robot: &str) -> String {
     format!("formation/{run}/scan/{robot}")

@@ -190,10 +190,23 @@ impl Restarts {
     ) {
         let latest = |p: Payload, r| self.graph.find(p, r).and_then(|id| memory.latest(id));
         let (last_command, last_virtual) = match (role, role.robot()) {
+            // it stands still where it said it would be next (its record of the tick before
+            // is a tick behind that)
             (Role::Virtual(_), r) => (
                 None,
-                match latest(Payload::VirtualState, r) {
-                    Some(Message::Virtual(v)) => Some(*v),
+                match (
+                    latest(Payload::VirtualState, r),
+                    latest(Payload::RobotState, r),
+                ) {
+                    (Some(Message::Virtual(v)), Some(Message::State(next))) => {
+                        Some(ipc_types::VirtualState {
+                            x: next.x,
+                            y: next.y,
+                            theta: next.theta,
+                            ..*v
+                        })
+                    }
+                    (Some(Message::Virtual(v)), _) => Some(*v),
                     _ => None,
                 },
             ),
@@ -320,15 +333,27 @@ impl Restarts {
                 // ack: ack it on its behalf
                 self.replayer.ack_for(session, ix, before)?;
             }
-            let waits: Vec<StreamId> = self
-                .graph
-                .inputs(g.role)
-                .into_iter()
-                .filter(|(_, c)| c.take == Take::Wait)
-                .map(|(id, _)| id)
-                .collect();
-            let inputs: Vec<Option<Message>> = waits.iter().map(|id| now[*id].clone()).collect();
-            if inputs.iter().any(Option::is_none) {
+            // its inputs of tick k: each of the tick its lag says (none before tick 0)
+            let mut inputs: Vec<Option<Message>> = Vec::new();
+            let mut complete = true;
+            for (id, c) in self.graph.inputs(g.role) {
+                if c.take != Take::Wait {
+                    continue;
+                }
+                match c.lag.source_tick(k) {
+                    None => inputs.push(None),
+                    Some(t) => {
+                        let m = if t == k {
+                            now[id].as_ref()
+                        } else {
+                            memory.message(t, id)
+                        };
+                        complete &= m.is_some();
+                        inputs.push(m.cloned());
+                    }
+                }
+            }
+            if !complete {
                 continue;
             }
             let mut out = Outputs::default();

@@ -47,7 +47,8 @@ fn steps(c: &mut Criterion) {
     runner.step();
     let frame = runner.frame(k);
     let states: Vec<_> = frame.states().copied().collect();
-    let virtuals: Vec<_> = frame.virtuals().copied().collect();
+    // what a follower is handed of its virtual robot: its state (as `next/RVi` of the tick before)
+    let virtuals: Vec<_> = frame.virtuals().map(|v| v.robot_state()).collect();
     let scans: Vec<_> = frame.scans().copied().collect();
     let mut group = c.benchmark_group("step");
     group.bench_function("world (plant of every robot, scans)", |b| {

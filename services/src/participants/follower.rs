@@ -9,7 +9,7 @@ use crate::control::iol;
 use crate::model::point_p_velocity;
 use crate::runtime::Role;
 use crate::scenario::Scenario;
-use ipc_types::{Command, Header, RobotId, RobotState, Scan, VirtualState};
+use ipc_types::{Command, Header, RobotId, RobotState, Scan};
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
@@ -26,6 +26,9 @@ pub struct Follower {
     k: f64,
     drive: DriveConfig,
     planner: PlannerConfig,
+    /// Its virtual robot's state at t_0 (from tick 1 on its virtual robot publishes the state
+    /// at the tick to come).
+    rv_start: RobotState,
     state: FollowerState,
 }
 
@@ -36,6 +39,7 @@ impl Follower {
         k: f64,
         drive: DriveConfig,
         planner: PlannerConfig,
+        rv_start: RobotState,
     ) -> Self {
         Self {
             run_id,
@@ -43,6 +47,7 @@ impl Follower {
             k,
             drive,
             planner,
+            rv_start,
             state: FollowerState::default(),
         }
     }
@@ -52,11 +57,13 @@ impl Follower {
     }
 
     /// Tick k: torque from its own state, its virtual robot's state and its scan at t_k.
+    /// The virtual robot's state at t_k is the one it published at tick k − 1 (eqs 12–14 need
+    /// its pose and wheel speeds only).
     pub fn command(
         &mut self,
         tick: u64,
         own: &RobotState,
-        rv: &VirtualState,
+        rv: &RobotState,
         scan: &Scan,
     ) -> Command {
         let t = tick as f64 * self.drive.dt;
@@ -64,7 +71,7 @@ impl Follower {
         let d = params.d;
         let body = body_of(own);
         let p = body.pose.point_p(d);
-        let p_v = body_of(&rv.robot_state()).pose.point_p(d);
+        let p_v = body_of(rv).pose.point_p(d);
         let (v_v, omega_v) = params.body_velocity(nalgebra::Vector2::new(rv.omega_r, rv.omega_l));
         let p_v_dot = point_p_velocity(rv.theta, d, v_v, omega_v);
         let offset = avoid::step(
@@ -106,13 +113,12 @@ impl Task for Follower {
     }
 
     fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
-        let rv = RobotId::virtual_robot(self.id.index);
-        if let (Some(own), Some(v), Some(scan)) = (
-            inputs.state(self.id),
-            inputs.virtual_state(rv),
-            inputs.scan(self.id),
-        ) {
-            out.push(self.command(k, own, v, scan));
+        let rv = inputs.state(RobotId::virtual_robot(self.id.index));
+        let rv = if k == 0 { Some(&self.rv_start) } else { rv };
+        if let (Some(own), Some(rv), Some(scan)) = (inputs.state(self.id), rv, inputs.scan(self.id))
+        {
+            let rv = *rv;
+            out.push(self.command(k, own, &rv, scan));
         }
     }
 

@@ -8,7 +8,7 @@ use crate::model::RobotParams;
 use crate::reference::Reference;
 use crate::runtime::Role;
 use crate::scenario::{Policy, Scenario};
-use ipc_types::{Command, Diagnostics, Header, RobotId, VirtualState};
+use ipc_types::{Command, Diagnostics, Header, RobotId, RobotState, VirtualState};
 use nalgebra::Vector2;
 
 /// A stand-in for the leader, a follower or a virtual robot.
@@ -24,6 +24,8 @@ pub struct StandIn {
     last_command: Option<Command>,
     /// A dead virtual robot's last state (it stands still there).
     last_virtual: Option<VirtualState>,
+    /// A dead follower's virtual robot at t_0 (what it follows at tick 0).
+    virtual_start: Option<RobotState>,
 }
 
 impl StandIn {
@@ -46,7 +48,14 @@ impl StandIn {
             reference: s.reference.clone(),
             last_command,
             last_virtual,
+            virtual_start: None,
         }
+    }
+
+    /// For a follower's stand-in: its virtual robot's state at t_0.
+    pub fn with_virtual_start(mut self, start: Option<RobotState>) -> Self {
+        self.virtual_start = start;
+        self
     }
 
     /// The torque the policy applies to a robot at wheel speeds `eta`.
@@ -87,8 +96,15 @@ impl Task for StandIn {
             Role::Leader => RobotId::leader(),
             Role::Follower(i) => RobotId::follower(i),
             Role::Virtual(_) => {
-                // a dead virtual robot stands still where it was
+                // a dead virtual robot stands still where it was: there at the next tick too
                 if let Some(last) = self.last_virtual {
+                    let next = last.robot_state();
+                    out.push(RobotState {
+                        header,
+                        omega_r: 0.0,
+                        omega_l: 0.0,
+                        ..next
+                    });
                     out.push(VirtualState {
                         header,
                         omega_r: 0.0,
@@ -107,10 +123,17 @@ impl Task for StandIn {
         };
         // the point it should be at: the reference, or its virtual robot's point
         let p_ref = match self.role {
-            Role::Follower(i) => match inputs.virtual_state(RobotId::virtual_robot(i)) {
-                Some(v) => body_of(&v.robot_state()).pose.point_p(self.params.d),
-                None => return,
-            },
+            Role::Follower(i) => {
+                let published = inputs.state(RobotId::virtual_robot(i));
+                match if k == 0 {
+                    self.virtual_start.as_ref()
+                } else {
+                    published
+                } {
+                    Some(v) => body_of(v).pose.point_p(self.params.d),
+                    None => return,
+                }
+            }
             _ => self.reference.at(k as f64 * self.dt).0,
         };
         let body = body_of(state);

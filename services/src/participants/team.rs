@@ -176,6 +176,11 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
                 f.k,
                 drive_config(s, f.gains, f.dob, f.observer_gain),
                 planner,
+                super::robot_state(
+                    ipc_types::Header::new(run_id, 0),
+                    RobotId::virtual_robot(i as u32 + 1),
+                    &virtuals0[i],
+                ),
             )
         })
         .collect();
@@ -215,13 +220,10 @@ pub fn stand_in(
 ) -> super::StandIn {
     let last_virtual = last_virtual.or_else(|| match role {
         Role::Virtual(i) => {
-            let (_, virtuals, _) = initial_states(s);
-            let body = virtuals.get((i as usize).checked_sub(1)?)?;
-            let id = ipc_types::RobotId::virtual_robot(i);
-            let state = super::robot_state(ipc_types::Header::new(run_id, 0), id, body);
+            let state = virtual_start(s, run_id, i)?;
             Some(ipc_types::VirtualState {
                 header: state.header,
-                robot: id,
+                robot: state.robot,
                 x: state.x,
                 y: state.y,
                 theta: state.theta,
@@ -234,5 +236,21 @@ pub fn stand_in(
         }
         _ => None,
     });
+    let followed = match role {
+        Role::Follower(i) => virtual_start(s, run_id, i),
+        _ => None,
+    };
     super::StandIn::new(s, run_id, role, policy, last_command, last_virtual)
+        .with_virtual_start(followed)
+}
+
+/// Virtual robot RVi's state at t_0.
+fn virtual_start(s: &Scenario, run_id: u64, i: u32) -> Option<ipc_types::RobotState> {
+    let (_, virtuals, _) = initial_states(s);
+    let body = virtuals.get((i as usize).checked_sub(1)?)?;
+    Some(super::robot_state(
+        ipc_types::Header::new(run_id, 0),
+        RobotId::virtual_robot(i),
+        body,
+    ))
 }

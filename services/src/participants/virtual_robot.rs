@@ -113,9 +113,16 @@ impl Task for VirtualRobot {
         Role::Virtual(self.id.index)
     }
 
+    /// Its state at t_{k+1} for its follower's next tick, then its record of tick k.
     fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
         if let Some(leader) = inputs.state(RobotId::leader()) {
-            out.push(self.advance(k, leader));
+            let record = self.advance(k, leader);
+            out.push(robot_state(
+                Header::new(self.run_id, k),
+                self.id,
+                &self.state.body,
+            ));
+            out.push(record);
         }
     }
 

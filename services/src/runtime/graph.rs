@@ -72,6 +72,8 @@ pub enum StreamKind {
     Tick,
     State(RobotId),
     Virtual(RobotId),
+    /// A virtual robot's state at t_{k+1}, published at tick k.
+    Next(RobotId),
     Scan(RobotId),
     Command(RobotId),
     Ack,
@@ -96,6 +98,7 @@ impl Stream {
             StreamKind::Tick => names::tick(run),
             StreamKind::State(r) => names::state(run, &r.name()),
             StreamKind::Virtual(r) => names::virtual_state(run, &r.name()),
+            StreamKind::Next(r) => names::next_state(run, &r.name()),
             StreamKind::Scan(r) => names::scan(run, &r.name()),
             StreamKind::Command(r) => names::command(run, &r.name()),
             StreamKind::Ack => names::ack(run),
@@ -126,6 +129,7 @@ impl Stream {
         match &self.kind {
             StreamKind::State(r)
             | StreamKind::Virtual(r)
+            | StreamKind::Next(r)
             | StreamKind::Scan(r)
             | StreamKind::Command(r) => Some(*r),
             _ => None,
@@ -264,13 +268,23 @@ impl Graph {
                 unwoken,
             );
         }
-        // 3. each virtual robot publishes its state at t_k for its follower
+        // 3. each virtual robot publishes, for its follower's next tick, its state at t_{k+1}
+        //    (which it knows once it has stepped tick k: the follower waits only for the world),
+        //    then its state, control and diagnostics at t_k for the record
         for i in 1..=n {
+            let rv = RobotId::virtual_robot(i);
             add(
-                StreamKind::Virtual(RobotId::virtual_robot(i)),
+                StreamKind::Next(rv),
+                Payload::RobotState,
+                vec![Role::Virtual(i)],
+                vec![Consumer::waits_previous(Role::Follower(i))],
+                unwoken,
+            );
+            add(
+                StreamKind::Virtual(rv),
                 Payload::VirtualState,
                 vec![Role::Virtual(i)],
-                vec![Consumer::waits(Role::Follower(i))],
+                vec![],
                 woken,
             );
         }
@@ -402,17 +416,48 @@ impl Graph {
             .unwrap_or(1)
     }
 
-    /// The order in which a tick's participants can step one after the other: by depth, then
-    /// in roster order (what the in-process runner does).
+    /// The order in which a tick's participants can step one after the other (what the
+    /// in-process runner does): a publisher before whoever takes its message in the same tick,
+    /// a consumer of the tick before's message before its publisher steps again; among those
+    /// free to go, by depth, then in roster order.
     pub fn step_order(&self) -> Vec<Role> {
-        let mut v: Vec<Role> = self
+        let roles: Vec<Role> = self
             .roster
             .processes()
             .into_iter()
             .filter(|r| *r != Role::Clock)
             .collect();
-        v.sort_by_key(|r| self.depth(*r));
-        v
+        // (before, after) pairs
+        let mut edges = Vec::new();
+        for s in &self.streams {
+            for c in s.consumers.iter().filter(|c| c.take == Take::Wait) {
+                for p in s.publishers.iter().filter(|p| **p != c.role) {
+                    edges.push(match c.lag {
+                        Lag::Same => (*p, c.role),
+                        Lag::Previous => (c.role, *p),
+                    });
+                }
+            }
+        }
+        let mut left = roles.clone();
+        let mut order = Vec::with_capacity(roles.len());
+        while !left.is_empty() {
+            let free = |r: &Role| {
+                !edges
+                    .iter()
+                    .any(|(before, after)| after == r && left.contains(before))
+            };
+            let next = left
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| free(r))
+                .min_by_key(|(i, r)| (self.depth(**r), *i))
+                .map(|(i, _)| i)
+                // a cycle (no graph of ours has one): the rest in roster order
+                .unwrap_or(0);
+            order.push(left.remove(next));
+        }
+        order
     }
 
     /// The critical path of a tick: the longest chain of messages that must pass one after the
@@ -466,20 +511,32 @@ mod tests {
         names.sort();
         names.dedup();
         assert_eq!(names.len(), n, "a service twice");
-        // tick, 4 states, 3 scans, 3 virtual states, 4 commands, ack, 9 snapshots
-        assert_eq!(n, 1 + 4 + 3 + 3 + 4 + 1 + 9);
+        // tick, 4 states, 3 scans, 3 next states, 3 virtual states, 4 commands, ack, 9 snapshots
+        assert_eq!(n, 1 + 4 + 3 + 3 + 3 + 4 + 1 + 9);
         assert!(g.streams.iter().all(|s| !s.publishers.is_empty()));
     }
 
     #[test]
-    fn a_follower_waits_for_its_state_scan_and_virtual_robot() {
+    fn a_follower_waits_for_its_state_and_scan_and_takes_its_virtual_robot_from_before() {
         let g = graph(2, true);
         let ins: Vec<String> = g
             .inputs(Role::Follower(2))
             .iter()
             .map(|(id, _)| g.stream(*id).short_name())
             .collect();
-        assert_eq!(ins, ["state/RF2", "scan/RF2", "virtual/RV2"]);
+        assert_eq!(ins, ["state/RF2", "scan/RF2", "next/RV2"]);
+        let lags: Vec<Lag> = g
+            .inputs(Role::Follower(2))
+            .iter()
+            .map(|(_, c)| c.lag)
+            .collect();
+        assert_eq!(lags, [Lag::Same, Lag::Same, Lag::Previous]);
+        // what the virtual robot reports of tick k is for the record only
+        let virt = g.find(Payload::VirtualState, Some(RobotId::virtual_robot(2)));
+        let readers: Vec<Role> = virt.map_or(vec![], |id| {
+            g.stream(id).consumers.iter().map(|c| c.role).collect()
+        });
+        assert_eq!(readers, [Role::Recorder]);
         let world: Vec<(String, Lag)> = g
             .inputs(Role::World)
             .iter()
@@ -497,8 +554,8 @@ mod tests {
         assert_eq!(g.depth(Role::World), 1);
         assert_eq!(g.depth(Role::Leader), 2);
         assert_eq!(g.depth(Role::Virtual(1)), 2);
-        assert_eq!(g.depth(Role::Follower(1)), 3);
-        assert_eq!(g.depth(Role::Recorder), 4);
+        assert_eq!(g.depth(Role::Follower(1)), 2);
+        assert_eq!(g.depth(Role::Recorder), 3);
         let path: Vec<String> = g
             .critical_path()
             .iter()
@@ -516,22 +573,22 @@ mod tests {
             [
                 "clock-tick->world",
                 "world-state/RL->RV1",
-                "RV1-virtual/RV1->RF1",
-                "RF1-command/RF1->recorder",
+                "RV1-next/RV1->recorder",
                 "recorder-ack->clock"
             ]
         );
         let bare = graph(2, false);
-        assert_eq!(bare.critical_path().len(), 4);
+        assert_eq!(bare.critical_path().len(), 3);
+        // a follower takes its virtual robot's message of the tick before: it steps first
         assert_eq!(
             bare.step_order(),
             [
                 Role::World,
                 Role::Leader,
-                Role::Virtual(1),
-                Role::Virtual(2),
                 Role::Follower(1),
-                Role::Follower(2)
+                Role::Virtual(1),
+                Role::Follower(2),
+                Role::Virtual(2)
             ]
         );
     }

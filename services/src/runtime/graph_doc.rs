@@ -105,6 +105,7 @@ fn general_name(kind: &StreamKind) -> String {
         StreamKind::Tick => "tick".into(),
         StreamKind::State(r) => format!("state/{}", robot(r)),
         StreamKind::Virtual(r) => format!("virtual/{}", robot(r)),
+        StreamKind::Next(r) => format!("next/{}", robot(r)),
         StreamKind::Scan(r) => format!("scan/{}", robot(r)),
         StreamKind::Command(r) => format!("command/{}", robot(r)),
         StreamKind::Ack => "ack".into(),
@@ -306,6 +307,6 @@ mod tests {
             assert!(json(&g).contains(&name), "json lacks {name}");
         }
         let j: serde_json::Value = serde_json::from_str(&json(&g)).unwrap();
-        assert_eq!(j["critical_path"].as_array().unwrap().len(), 5);
+        assert_eq!(j["critical_path"].as_array().unwrap().len(), 4);
     }
 }
