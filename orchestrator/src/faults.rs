@@ -139,6 +139,14 @@ impl FaultSpec {
                 ticks.saturating_sub(1) as f64 * self.dt
             );
         }
+        if let (FaultKind::Stop, Some(len)) = (self.kind, self.length_s) {
+            if len >= give_up_s as f64 {
+                bail!(
+                    "--fault {text}: a stop of {len} s outlasts the {give_up_s} s its peers wait \
+                     (--give-up)"
+                );
+            }
+        }
         if let Some(ms) = self.delay_ms {
             if ms >= give_up_s.saturating_mul(1000) {
                 bail!(
@@ -256,6 +264,7 @@ mod tests {
             ("kill:RL@126s", "ticks are 0 to 12599"),
             ("kill:RL@1e300s", "ticks are 0 to 12599"),
             ("delay:RL@1s+1s=30000ms", "outlasts"),
+            ("stop:RL@1s+30s", "outlasts"),
         ] {
             let f = FaultSpec::parse(bad, 0.01).unwrap();
             let e = format!("{:#}", f.check(bad, &roster, 12600, 30).unwrap_err());

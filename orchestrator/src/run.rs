@@ -208,6 +208,18 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared> {
             Ok(spec)
         })
         .collect::<Result<Vec<_>>>()?;
+    // the same fault twice is one fault (its second copy would never be resolved)
+    for (i, f) in faults.iter().enumerate() {
+        if faults[..i]
+            .iter()
+            .any(|g| (g.kind, g.target, g.tick) == (f.kind, f.target, f.tick))
+        {
+            bail!(
+                "--fault {}: given twice (same kind, participant and tick)",
+                args.faults[i]
+            );
+        }
+    }
     if !faults.is_empty() && args.mode == Mode::Inproc {
         bail!("--fault needs processes to kill; it does not apply to --mode inproc");
     }

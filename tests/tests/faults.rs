@@ -109,6 +109,29 @@ fn a_stopped_leader_holds_the_run_and_is_named() {
 }
 
 #[test]
+fn a_clock_restarted_in_real_time_goes_on_at_once() {
+    // its first tick after a restart is due now, not tick × period after its start: at 50×
+    // real time tick 10000 is 2 s in, more than the 1 s everyone waits
+    let sb = Sandbox::new("rtclock");
+    let d = sb.run(
+        "run",
+        &[
+            "circle",
+            "--realtime",
+            "50",
+            "--give-up",
+            "1",
+            "--fault",
+            "kill:clock@10000",
+        ],
+    );
+    let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
+    assert_same_run(&d, &clean);
+    let faults = &summary(&d)["runtime"]["faults"];
+    assert_eq!(faults[0]["outcome"], "recovered", "{faults}");
+}
+
+#[test]
 fn a_delay_raises_late_ticks_in_real_time_without_changing_the_result() {
     let sb = Sandbox::new("delay");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.0");
@@ -255,6 +278,34 @@ fn last_row(dir: &std::path::Path, robot: &str) -> (f64, f64) {
         .map(|v| v.parse().unwrap())
         .collect();
     (f[0], f[1])
+}
+
+#[test]
+fn a_dead_virtual_robot_shows_what_its_absence_cost() {
+    // it stands still while its slot moves on behind the leader: its error is against that
+    // slot, not the last one it computed
+    let sb = Sandbox::new("policy-rv");
+    let clean = summary(&sb.run("inproc", &["circle", "--mode", "inproc"]));
+    for (at, policy) in [("0", "hold"), ("6300", "brake")] {
+        let d = sb.run(
+            policy,
+            &[
+                "circle",
+                "--fault",
+                &format!("kill:RV1@{at}"),
+                "--policy",
+                &format!("RV1={policy}"),
+            ],
+        );
+        let s = summary(&d);
+        let mse = |s: &serde_json::Value| s["robots"]["RV1"]["mse_ex"].as_f64().unwrap();
+        assert!(
+            mse(&s) > 100.0 * mse(&clean) && mse(&s) > 1e-2,
+            "{policy} at {at}: RV1 mse_ex {} against {} without the fault",
+            mse(&s),
+            mse(&clean)
+        );
+    }
 }
 
 #[test]

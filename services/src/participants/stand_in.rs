@@ -4,6 +4,7 @@
 
 use super::body_of;
 use super::task::{Inputs, Outputs, Task};
+use crate::control::sbc::Separation;
 use crate::model::RobotParams;
 use crate::reference::Reference;
 use crate::runtime::Role;
@@ -26,6 +27,8 @@ pub struct StandIn {
     last_virtual: Option<VirtualState>,
     /// A dead follower's virtual robot at t_0 (what it follows at tick 0).
     virtual_start: Option<RobotState>,
+    /// Each follower's slot behind the leader (l, φ), RV1 first.
+    slots: Vec<Separation>,
 }
 
 impl StandIn {
@@ -49,7 +52,16 @@ impl StandIn {
             last_command,
             last_virtual,
             virtual_start: None,
+            slots: (0..s.followers.len())
+                .map(|i| super::team::slot(s, i))
+                .collect(),
         }
+    }
+
+    fn slot(&self, virtual_index: u32) -> Option<Separation> {
+        self.slots
+            .get((virtual_index as usize).checked_sub(1)?)
+            .copied()
     }
 
     /// For a follower's stand-in: its virtual robot's state at t_0.
@@ -99,6 +111,27 @@ impl Task for StandIn {
                 // a dead virtual robot stands still where it was: there at the next tick too
                 if let Some(last) = self.last_virtual {
                     let next = last.robot_state();
+                    // its error against the slot it should hold behind the leader (eqs 5–6), so
+                    // its MSE shows what its absence cost
+                    let mut diag = last.diag;
+                    if let (Role::Virtual(i), Some(leader)) =
+                        (self.role, inputs.state(RobotId::leader()))
+                    {
+                        if let Some(slot) = self.slot(i) {
+                            let p_ref =
+                                crate::control::sbc::slot_point(&body_of(leader).pose, slot);
+                            let p = body_of(&next).pose.point_p(self.params.d);
+                            diag = Diagnostics {
+                                ref_x: p_ref.x,
+                                ref_y: p_ref.y,
+                                e_x: p_ref.x - p.x,
+                                e_y: p_ref.y - p.y,
+                                eta_ref_r: 0.0,
+                                eta_ref_l: 0.0,
+                                ..Diagnostics::default()
+                            };
+                        }
+                    }
                     out.push(RobotState {
                         header,
                         omega_r: 0.0,
@@ -111,6 +144,7 @@ impl Task for StandIn {
                         omega_l: 0.0,
                         tau_r: 0.0,
                         tau_l: 0.0,
+                        diag,
                         ..last
                     });
                 }

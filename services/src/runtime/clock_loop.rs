@@ -211,22 +211,30 @@ fn wait_ready(
     barrier: &mut Barrier,
     names: &[String],
 ) -> Result<(), RuntimeError> {
-    let mut ready = vec![false; names.len()];
-    waiter.until(
-        &|| format!("READY from every participant ({})", names.join(", ")),
-        || {
-            acks.drain(|msg| {
-                if let Message::Ack(a) = msg {
-                    if a.header.tick != READY {
-                        barrier.take(a, Instant::now());
-                    } else if let Some(r) = ready.get_mut(a.participant as usize) {
-                        *r = true;
-                    }
+    let ready = std::cell::RefCell::new(vec![false; names.len()]);
+    let missing = || {
+        let ready = ready.borrow();
+        let who: Vec<&str> = names
+            .iter()
+            .zip(ready.iter())
+            .filter(|(_, r)| !**r)
+            .map(|(n, _)| n.as_str())
+            .collect();
+        format!("READY from {}", who.join(", "))
+    };
+    waiter.until(&missing, || {
+        let mut ready = ready.borrow_mut();
+        acks.drain(|msg| {
+            if let Message::Ack(a) = msg {
+                if a.header.tick != READY {
+                    barrier.take(a, Instant::now());
+                } else if let Some(r) = ready.get_mut(a.participant as usize) {
+                    *r = true;
                 }
-            })?;
-            Ok(ready.iter().all(|r| *r))
-        },
-    )?;
+            }
+        })?;
+        Ok(ready.iter().all(|r| *r))
+    })?;
     Ok(())
 }
 
@@ -314,7 +322,15 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
         if session.resume.is_none() {
             wait_ready(waiter, &mut acks, &mut barrier, &m.names)?;
         }
-        let t0 = Instant::now();
+        // tick k's slot is t0 + k·period: a restarted clock's first tick is due now
+        let first = session
+            .resume
+            .as_ref()
+            .map_or(0, |r| r.tick.saturating_add(1));
+        let now = Instant::now();
+        let t0 = period
+            .and_then(|p| now.checked_sub(p.mul_f64(first as f64)))
+            .unwrap_or(now);
         while let Some(tick) = clock.step() {
             let k = tick.header.tick;
             let _ = session.injected_delay(k);

@@ -289,8 +289,8 @@ pub fn list_runs(runtime_dir: &Path) -> Vec<RunDir> {
 }
 
 /// Folders of runs whose orchestrator died while making them (`.<run>.new`, see
-/// [`RunDir::create`]): no orchestrator holds their lock, or they never got one and are older
-/// than a minute.
+/// [`RunDir::create`]): older than a minute, and no orchestrator holds their lock or they never
+/// got one.
 pub fn stale_staging(runtime_dir: &Path) -> Vec<PathBuf> {
     let me = nix::unistd::geteuid().as_raw();
     let Ok(entries) = std::fs::read_dir(runtime_dir) else {
@@ -312,17 +312,20 @@ pub fn stale_staging(runtime_dir: &Path) -> Vec<PathBuf> {
             if !meta.is_dir() || meta.uid() != me {
                 return false;
             }
-            match OpenOptions::new()
+            // a run being made has its lock file a moment before it holds the lock: only a
+            // folder older than a minute can be one whose orchestrator died
+            let old = meta
+                .modified()
+                .ok()
+                .and_then(|m| m.elapsed().ok())
+                .is_some_and(|age| age > std::time::Duration::from_secs(60));
+            old && match OpenOptions::new()
                 .read(true)
                 .custom_flags(nix::libc::O_NOFOLLOW)
                 .open(e.path().join(LOCK_FILE))
             {
                 Ok(f) => Flock::lock(f, FlockArg::LockExclusiveNonblock).is_ok(),
-                Err(_) => meta
-                    .modified()
-                    .ok()
-                    .and_then(|m| m.elapsed().ok())
-                    .is_some_and(|age| age > std::time::Duration::from_secs(60)),
+                Err(_) => true,
             }
         })
         .map(|e| e.path())
@@ -338,4 +341,39 @@ pub fn new_run_id() -> u64 {
         h.write_u128(t.as_nanos());
     }
     h.finish()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_staging_folder_is_stale_only_once_it_is_a_minute_old() {
+        let root = std::env::temp_dir().join(format!("fr-stage-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        DirBuilder::new().mode(0o700).create(&root).unwrap();
+        // as a run leaves it between making its lock file and locking it
+        let staging = root.join(format!(".{:016x}.new", 0x1234_5678_9abc_def0u64));
+        DirBuilder::new().mode(0o700).create(&staging).unwrap();
+        std::fs::write(staging.join(LOCK_FILE), b"").unwrap();
+        assert!(
+            stale_staging(&root).is_empty(),
+            "a run being made is not stale"
+        );
+        let old = std::time::SystemTime::now() - std::time::Duration::from_secs(120);
+        std::fs::File::open(&staging)
+            .and_then(|d| d.set_modified(old))
+            .unwrap();
+        assert_eq!(stale_staging(&root), [staging.clone()]);
+        // one whose orchestrator holds the lock is never stale
+        let held = Flock::lock(
+            std::fs::File::open(staging.join(LOCK_FILE)).unwrap(),
+            FlockArg::LockExclusiveNonblock,
+        )
+        .map_err(|(_, e)| e)
+        .unwrap();
+        assert!(stale_staging(&root).is_empty());
+        drop(held);
+        let _ = std::fs::remove_dir_all(&root);
+    }
 }
