@@ -364,7 +364,7 @@ mod tests {
         std::fs::File::open(&staging)
             .and_then(|d| d.set_modified(old))
             .unwrap();
-        assert_eq!(stale_staging(&root), [staging.clone()]);
+        assert_eq!(stale_staging(&root), std::slice::from_ref(&staging));
         // one whose orchestrator holds the lock is never stale
         let held = Flock::lock(
             std::fs::File::open(staging.join(LOCK_FILE)).unwrap(),
