@@ -71,6 +71,21 @@ impl Memory {
             .find_map(|(_, m)| m.get(id)?.as_ref())
     }
 
+    /// The tick the recorder is gathering.
+    pub fn gathering(&self) -> Option<u64> {
+        self.ticks.back().map(|(t, _)| *t)
+    }
+
+    /// The tick the run is at: the one after the last that all of `ackers` (the participants
+    /// in lockstep, by ack index) have acked; the recorder may trail it by its window.
+    pub fn frontier(&self, ackers: &[u32]) -> u64 {
+        ackers
+            .iter()
+            .map(|ix| self.last_ack.get(ix).map_or(0, |t| t.saturating_add(1)))
+            .min()
+            .unwrap_or(0)
+    }
+
     /// The ticks remembered, oldest first.
     pub fn ticks(&self) -> impl Iterator<Item = u64> + '_ {
         self.ticks.iter().map(|(t, _)| *t)

@@ -19,12 +19,21 @@ pub struct Recovery {
     injector: Injector,
     restarts: Restarts,
     records: Vec<FaultRecord>,
+    /// Ack indices of the participants in lockstep (all but the recorder).
+    lockstep: Vec<u32>,
 }
 
 impl Recovery {
     pub fn new(graph: Graph, scenario: &Scenario, faults: Vec<FaultSpec>) -> Self {
         let mut records = Vec::new();
+        let lockstep = graph
+            .ackers()
+            .iter()
+            .filter(|r| graph.ack_window(**r) == 0)
+            .filter_map(|r| graph.ack_index(*r))
+            .collect();
         Self {
+            lockstep,
             scenario: scenario.clone(),
             injector: Injector::new(faults, &mut records),
             restarts: Restarts::new(graph, scenario),
@@ -42,7 +51,8 @@ impl Recovery {
         std::mem::take(&mut self.records)
     }
 
-    /// Called whenever the recorder looks around while gathering tick `k`.
+    /// Called whenever the recorder looks around while gathering tick `k`. Faults go out, and
+    /// deaths are dated, at the tick the run is at (which the recorder may trail).
     pub fn service<Tr: Transport>(
         &mut self,
         k: u64,
@@ -51,6 +61,8 @@ impl Recovery {
         memory: &Memory,
         session: &Session<Tr>,
     ) -> Result<()> {
+        let gathered = k;
+        let k = memory.frontier(&self.lockstep).max(gathered);
         self.injector.inject(k, supervisor, &mut self.records);
         self.injector
             .continue_stopped(k, supervisor, &mut self.records);
@@ -89,13 +101,13 @@ impl Recovery {
                     r.policy = policy;
                     r.outcome = Outcome::WentOnWithoutIt;
                     self.restarts
-                        .give_up_on(role, policy, record, memory, session.dir.run_id);
+                        .give_up_on(role, policy, record);
                 }
             }
         }
         self.restarts.progress(session, memory, &mut self.records)?;
         self.restarts
-            .stand_in(k, session, memory, &mut self.records)?;
+            .stand_in(gathered, session, memory, &mut self.records)?;
         Ok(())
     }
 

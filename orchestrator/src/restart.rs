@@ -10,7 +10,7 @@ use crate::memory::Memory;
 use crate::supervisor::Supervisor;
 use anyhow::{Context, Result};
 use ipc_types::{Ack, Header, Message, Payload, READY};
-use services::participants::{team, Inputs, Outputs, Stepper};
+use services::participants::{team, Inputs, Outputs, StandIn, Stepper};
 use services::runtime::graph::{Graph, StreamId, Take};
 use services::runtime::session::Resume;
 use services::runtime::transport::{Sink, Transport};
@@ -98,10 +98,12 @@ struct Pending {
     looks: u32,
 }
 
-/// A participant the run goes on without, and the stand-in that publishes in its place.
+/// A participant the run goes on without, and the stand-in that publishes in its place (made
+/// at the first tick it did not publish, from what it published last).
 struct Gone {
     role: Role,
-    stand_in: Box<dyn Stepper>,
+    policy: Policy,
+    stand_in: Option<Box<dyn Stepper>>,
     record: usize,
     /// The last tick stood in for.
     done: Option<u64>,
@@ -179,15 +181,21 @@ impl Restarts {
         Ok(resume_tick)
     }
 
-    /// Goes on without `role` under `policy`: a stand-in publishes in its place from now on.
-    pub fn give_up_on(
-        &mut self,
-        role: Role,
-        policy: Policy,
-        record: usize,
-        memory: &Memory,
-        run_id: u64,
-    ) {
+    /// Goes on without `role` under `policy`: a stand-in publishes in its place from the first
+    /// tick it did not publish.
+    pub fn give_up_on(&mut self, role: Role, policy: Policy, record: usize) {
+        self.gone.push(Gone {
+            role,
+            policy,
+            stand_in: None,
+            record,
+            done: None,
+            readied: false,
+        });
+    }
+
+    /// The stand-in for `role` from what it published last that the memory holds.
+    fn make_stand_in(&self, role: Role, policy: Policy, memory: &Memory, run_id: u64) -> StandIn {
         let latest = |p: Payload, r| self.graph.find(p, r).and_then(|id| memory.latest(id));
         let (last_command, last_virtual) = match (role, role.robot()) {
             // it stands still where it said it would be next (its record of the tick before
@@ -218,21 +226,14 @@ impl Restarts {
                 None,
             ),
         };
-        let stand_in = team::stand_in(
+        team::stand_in(
             &self.scenario,
             run_id,
             role,
             policy,
             last_command,
             last_virtual,
-        );
-        self.gone.push(Gone {
-            role,
-            stand_in: Box::new(stand_in),
-            record,
-            done: None,
-            readied: false,
-        });
+        )
     }
 
     /// Replays inputs to restarted participants once they are ready, and notes when they are
@@ -255,7 +256,14 @@ impl Restarts {
                 None => p.looks > 0,
             };
             p.looks += 1;
-            if ready && !p.replayed {
+            // what it missed is replayed from the recorder's memory, so the recorder must have
+            // reached its resume tick (it may trail the run by its window; the run waits for
+            // the restarted one meanwhile). The clock's inputs, the acks, are kept as they come.
+            let caught_up = p.role == Role::Clock
+                || memory
+                    .gathering()
+                    .is_some_and(|g| g >= p.resume_tick.min(ticks.saturating_sub(1)));
+            if ready && caught_up && !p.replayed {
                 p.replayed = true;
                 tracing::debug!(
                     "{} is ready: replaying its inputs from tick {} (memory holds ticks {:?})",
@@ -316,10 +324,34 @@ impl Restarts {
         let Some(now) = memory.at(k) else {
             return Ok(());
         };
-        for g in &mut self.gone {
+        for gi in 0..self.gone.len() {
+            let g = &self.gone[gi];
             if g.done.is_some_and(|d| d >= k) {
                 continue;
             }
+            // what it published itself before it died needs no stand-in (the recorder may be
+            // ticks behind the run)
+            let own: Vec<StreamId> = self
+                .graph
+                .outputs(g.role)
+                .into_iter()
+                .filter(|id| {
+                    !matches!(
+                        self.graph.stream(*id).payload,
+                        Payload::Ack | Payload::Snapshot
+                    )
+                })
+                .collect();
+            if g.stand_in.is_none() && !own.is_empty() && own.iter().all(|id| now[*id].is_some())
+            {
+                self.gone[gi].done = Some(k);
+                continue;
+            }
+            if g.stand_in.is_none() {
+                let made = self.make_stand_in(g.role, g.policy, memory, session.dir.run_id);
+                self.gone[gi].stand_in = Some(Box::new(made));
+            }
+            let g = &mut self.gone[gi];
             let ack_index = self.graph.ack_index(g.role);
             if let (false, Some(ix)) = (g.readied, ack_index) {
                 // it died before it said READY (the clock would wait for it): say it for it
@@ -357,7 +389,9 @@ impl Restarts {
                 continue;
             }
             let mut out = Outputs::default();
-            Inputs::of(&inputs, |inputs| g.stand_in.step(k, inputs, &mut out));
+            if let Some(stand_in) = g.stand_in.as_mut() {
+                Inputs::of(&inputs, |inputs| stand_in.step(k, inputs, &mut out));
+            }
             for m in out.messages() {
                 if let Some(id) = self.graph.find(m.payload(), m.robot()) {
                     self.replayer.send(session, id, m)?;
@@ -368,7 +402,7 @@ impl Restarts {
             }
             g.done = Some(k);
             let r = &mut records[g.record];
-            r.ticks_lost = k + 1 - r.tick_detected.unwrap_or(k);
+            r.ticks_lost = (k + 1).saturating_sub(r.tick_detected.unwrap_or(k));
         }
         Ok(())
     }
@@ -403,6 +437,13 @@ fn replay<Tr: Transport>(
                 }
                 for a in memory.acks.get(&source).into_iter().flatten() {
                     out.send(session, id, &Message::Ack(*a))?;
+                }
+                // and how far each has acked: the recorder's ack it waits for is of an older
+                // tick than any kept
+                if t == r {
+                    for (ix, tick) in &memory.last_ack {
+                        out.ack_for(session, *ix, *tick)?;
+                    }
                 }
             } else if let Some(m) = memory.message(source, id) {
                 let m = m.clone();

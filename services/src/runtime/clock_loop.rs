@@ -21,62 +21,81 @@ const MAX_STALLS: usize = 1000;
 /// How often status.json is written for `formation ps`.
 const STATUS_EVERY: Duration = Duration::from_millis(250);
 
-/// The acks of one tick: who has acked, when, and who acked last.
+/// The acks the clock waits for before the next tick: who has acked how far, when the ack that
+/// counts for this tick came, and who came last. An acker with a window (the recorder) need
+/// only have acked that many ticks before.
 #[derive(Debug)]
 pub struct Barrier {
     /// Depth of each acker in the tick graph, by ack index.
     depth: Vec<u32>,
-    /// The tick whose acks it waits for (none before the first).
-    tick: Option<u64>,
+    /// Ticks each acker may be behind.
+    window: Vec<u64>,
+    /// The tick each acker must have acked (none: nothing yet).
+    need: Vec<Option<u64>>,
+    /// The last tick each acker acked.
+    acked: Vec<Option<u64>>,
     arrived: Vec<Option<Instant>>,
     last: usize,
-    /// Acks of a tick still to come (a restarted clock is handed READY and the acks it missed
-    /// at once): kept for their tick.
-    later: Vec<Ack>,
 }
 
 impl Barrier {
-    /// A barrier for ackers of these depths.
-    pub fn new(depth: Vec<u32>) -> Self {
+    /// A barrier for ackers of these depths and windows.
+    pub fn new(depth: Vec<u32>, window: Vec<u64>) -> Self {
         let n = depth.len();
         Self {
             depth,
-            tick: None,
+            window,
+            need: vec![None; n],
+            acked: vec![None; n],
             arrived: vec![None; n],
             last: 0,
-            later: Vec::new(),
         }
     }
 
-    /// Waits for the acks of `tick` from now on, taking those that came early.
+    fn satisfied(&self, i: usize) -> bool {
+        match self.need[i] {
+            None => true,
+            Some(t) => self.acked[i].is_some_and(|a| a >= t),
+        }
+    }
+
+    /// Waits, from now on, until every acker has acked `tick` less its window.
     pub fn begin(&mut self, tick: u64) {
-        self.tick = Some(tick);
-        self.arrived.iter_mut().for_each(|a| *a = None);
-        for a in std::mem::take(&mut self.later) {
-            self.take(a, Instant::now());
+        for i in 0..self.need.len() {
+            let w = self.window.get(i).copied().unwrap_or(0);
+            self.need[i] = tick.checked_sub(w);
+        }
+        self.reset();
+    }
+
+    /// Waits until every acker has acked `tick` (the last tick: the recorder catches up).
+    pub fn begin_all(&mut self, tick: u64) {
+        self.need.iter_mut().for_each(|n| *n = Some(tick));
+        self.reset();
+    }
+
+    fn reset(&mut self) {
+        let now = Instant::now();
+        for i in 0..self.arrived.len() {
+            // who is already far enough counts as there from the start
+            self.arrived[i] = self.satisfied(i).then_some(now);
         }
     }
 
-    /// Takes an ack that arrived `at`; says whether it counted (the tick's, first of its
-    /// participant).
+    /// Takes an ack that arrived `at`; says whether it is new (a tick its participant had not
+    /// acked yet). Acks come in tick order from each participant.
     pub fn take(&mut self, a: Ack, at: Instant) -> bool {
         let i = a.participant as usize;
         let k = a.header.tick;
-        if k == READY {
+        if k == READY || i >= self.acked.len() || self.acked[i].is_some_and(|t| t >= k) {
             return false;
         }
-        match self.tick {
-            Some(t) if k == t && i < self.arrived.len() && self.arrived[i].is_none() => {
-                self.arrived[i] = Some(at);
-                self.last = i;
-                true
-            }
-            Some(t) if k <= t => false,
-            _ => {
-                self.later.push(a);
-                false
-            }
+        self.acked[i] = Some(k);
+        if self.arrived[i].is_none() && self.satisfied(i) {
+            self.arrived[i] = Some(at);
+            self.last = i;
         }
+        true
     }
 
     pub fn complete(&self) -> bool {
@@ -147,13 +166,13 @@ struct Measures {
 }
 
 impl Measures {
-    fn ack(&mut self, a: &Ack, k: u64) {
+    fn ack(&mut self, a: &Ack) {
         let i = a.participant as usize;
         if let Some(p) = self.per.get_mut(i) {
             p.compute_ns_mean += a.compute_ns as f64;
             p.wait_ns_mean += a.wait_ns as f64;
             p.rejected = u64::from(a.rejected);
-            self.last_tick[i] = Some(k);
+            self.last_tick[i] = Some(a.header.tick);
         }
     }
 
@@ -238,7 +257,7 @@ fn wait_ready(
     Ok(())
 }
 
-/// Waits at the barrier until every ack of tick `k` is in; returns those that counted.
+/// Waits at the barrier (begun for tick `k`) until it opens; returns the new acks.
 fn await_acks(
     waiter: &Waiter<'_>,
     acks: &mut Input,
@@ -246,7 +265,6 @@ fn await_acks(
     names: &[String],
     k: u64,
 ) -> Result<Vec<Ack>, RuntimeError> {
-    barrier.begin(k);
     let barrier = std::cell::RefCell::new(barrier);
     let mut taken = Vec::new();
     let missing = || {
@@ -313,10 +331,14 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
         last_tick: vec![None; ackers.len()],
         names,
     };
-    let mut barrier = Barrier::new(ackers.iter().map(|r| graph.depth(*r)).collect());
+    let mut barrier = Barrier::new(
+        ackers.iter().map(|r| graph.depth(*r)).collect(),
+        ackers.iter().map(|r| graph.ack_window(*r)).collect(),
+    );
     let mut last_status = Instant::now();
     let mut cpu = CpuMeter::default();
     let mut last_k = 0;
+    let mut stepped = false;
     session.with_waiter(|waiter| {
         // a restarted clock finds everyone long since ready
         if session.resume.is_none() {
@@ -345,8 +367,9 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
                 header: Header::new(session.dir.run_id, k),
                 ..tick
             }))?;
+            barrier.begin(k);
             for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, k)? {
-                m.ack(a, k);
+                m.ack(a);
             }
             session.send_snapshot(k, &encode(clock.state())?)?;
             let done = Instant::now();
@@ -357,8 +380,17 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
             }
             cpu.ticked(k);
             last_k = k;
+            stepped = true;
         }
         m.report.wall_time_s = t0.elapsed().as_secs_f64();
+        // the recorder's last acks, for its figures in clock.json (a clock restarted after
+        // the last tick has none to wait for)
+        if stepped {
+            barrier.begin_all(last_k);
+            for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, last_k)? {
+                m.ack(a);
+            }
+        }
         Ok(())
     })?;
     cpu.write(&session.dir, "clock", last_k);
@@ -417,15 +449,15 @@ mod tests {
 
     #[test]
     fn a_barrier_opens_when_every_ack_of_its_tick_is_in() {
-        let mut b = Barrier::new(vec![1, 2, 3]);
+        let mut b = Barrier::new(vec![1, 2, 3], vec![0, 0, 0]);
         b.begin(5);
         let now = Instant::now();
         assert!(b.take(ack(0, 5), now));
         assert!(!b.take(ack(0, 5), now), "twice");
-        assert!(!b.take(ack(1, 4), now), "a tick past");
-        // an ack of a later tick is kept for it
-        assert!(!b.take(ack(2, 6), now));
-        assert!(b.take(ack(2, 5), now));
+        assert!(b.take(ack(1, 4), now), "a tick past is new, but not enough");
+        assert!(!b.take(ack(1, 3), now), "older than one already in");
+        // an ack of a later tick counts for this one (a participant acks in order)
+        assert!(b.take(ack(2, 6), now));
         assert!(!b.complete());
         assert_eq!(b.missing().collect::<Vec<_>>(), [1]);
         assert!(b.take(ack(1, 5), now));
@@ -440,9 +472,39 @@ mod tests {
     }
 
     #[test]
+    fn the_recorder_may_be_its_window_behind() {
+        // world and RL ack every tick; the recorder (window 8) tick k − 8
+        let mut b = Barrier::new(vec![1, 2, 3], vec![0, 0, 8]);
+        let now = Instant::now();
+        for k in 0..8 {
+            b.begin(k);
+            assert!(b.take(ack(0, k), now) && b.take(ack(1, k), now));
+            assert!(b.complete(), "tick {k} needs nothing of the recorder yet");
+        }
+        b.begin(8);
+        b.take(ack(0, 8), now);
+        b.take(ack(1, 8), now);
+        assert_eq!(b.missing().collect::<Vec<_>>(), [2], "tick 8 needs its ack of 0");
+        b.take(ack(2, 0), now);
+        assert!(b.complete());
+        b.begin(12);
+        b.take(ack(0, 12), now);
+        b.take(ack(1, 12), now);
+        b.take(ack(2, 3), now);
+        assert!(!b.complete());
+        b.take(ack(2, 4), now);
+        assert!(b.complete());
+        // at the end everyone, the recorder too, must have acked the last tick
+        b.begin_all(12);
+        assert_eq!(b.missing().collect::<Vec<_>>(), [2]);
+        b.take(ack(2, 12), now);
+        assert!(b.complete());
+    }
+
+    #[test]
     fn the_holder_of_a_stall_is_the_missing_one_furthest_upstream() {
         // world (depth 1), RL (2), RF1 (3): RL was stopped; RF1, waiting for it, came after
-        let mut b = Barrier::new(vec![1, 2, 3]);
+        let mut b = Barrier::new(vec![1, 2, 3], vec![0, 0, 0]);
         b.begin(0);
         let sent = Instant::now();
         b.take(ack(0, 0), sent);

@@ -147,6 +147,12 @@ impl Stream {
     }
 }
 
+/// How many ticks the recorder may fall behind: the clock starts tick k once every participant
+/// has acked k − 1 and the recorder k − 1 − `RECORDER_WINDOW`, so recording costs a run its
+/// pace only when the recorder is that far behind. Subscriber buffers hold as many more
+/// messages.
+pub const RECORDER_WINDOW: u64 = 8;
+
 /// Index of a stream in [`Graph::streams`].
 pub type StreamId = usize;
 
@@ -348,6 +354,14 @@ impl Graph {
             .map_or(&[], |s| s.publishers.as_slice())
     }
 
+    /// How many ticks behind the others `role` may ack: the recorder's window, 0 for the rest.
+    pub fn ack_window(&self, role: Role) -> u64 {
+        match role {
+            Role::Recorder => RECORDER_WINDOW,
+            _ => 0,
+        }
+    }
+
     /// Position of `role` in [`Graph::ackers`].
     pub fn ack_index(&self, role: Role) -> Option<u32> {
         self.ackers()
@@ -461,9 +475,15 @@ impl Graph {
     }
 
     /// The critical path of a tick: the longest chain of messages that must pass one after the
-    /// other from Tick{k} to the last Ack{k}, as (from, stream, to) hops.
+    /// other from Tick{k} to the last Ack{k} the clock waits for before Tick{k+1} (the
+    /// recorder's is of an older tick), as (from, stream, to) hops.
     pub fn critical_path(&self) -> Vec<(Role, StreamId, Role)> {
-        let Some(&deepest) = self.ackers().iter().max_by_key(|r| self.depth(**r)) else {
+        let Some(&deepest) = self
+            .ackers()
+            .iter()
+            .filter(|r| self.ack_window(**r) == 0)
+            .max_by_key(|r| self.depth(**r))
+        else {
             return Vec::new();
         };
         let mut hops = Vec::new();
@@ -572,13 +592,14 @@ mod tests {
             path,
             [
                 "clock-tick->world",
-                "world-state/RL->RV1",
-                "RV1-next/RV1->recorder",
-                "recorder-ack->clock"
+                "world-state/RF2->RF2",
+                "RF2-ack->clock"
             ]
         );
+        // the recorder acks an older tick: it is off the path
+        assert_eq!(g.ack_window(Role::Recorder), RECORDER_WINDOW);
         let bare = graph(2, false);
-        assert_eq!(bare.critical_path().len(), 3);
+        assert_eq!(bare.critical_path(), g.critical_path());
         // a follower takes its virtual robot's message of the tick before: it steps first
         assert_eq!(
             bare.step_order(),

@@ -91,6 +91,9 @@ pub fn text(g: &Graph) -> String {
         );
     }
     let _ = writeln!(s, "\ncritical path, {}", critical_path(g));
+    if let Some(w) = recorder_window(g) {
+        let _ = writeln!(s, "{w}");
+    }
     s
 }
 
@@ -164,7 +167,20 @@ pub fn markdown(g: &Graph) -> String {
         );
     }
     let _ = writeln!(s, "\nCritical path, {}.", critical_path(g));
+    if let Some(w) = recorder_window(g) {
+        let _ = writeln!(s, "{w}");
+    }
     s
+}
+
+/// What the clock waits for of the recorder, if the run has one.
+fn recorder_window(g: &Graph) -> Option<String> {
+    g.ack_index(Role::Recorder)?;
+    Some(format!(
+        "The clock starts Tick{{k+1}} once every participant has acked k and the recorder \
+         k − {}: the recorder is off the path unless it falls that far behind.",
+        g.ack_window(Role::Recorder)
+    ))
 }
 
 /// Graphviz dot: a node per role, an edge per stream and consumer.
@@ -307,6 +323,6 @@ mod tests {
             assert!(json(&g).contains(&name), "json lacks {name}");
         }
         let j: serde_json::Value = serde_json::from_str(&json(&g)).unwrap();
-        assert_eq!(j["critical_path"].as_array().unwrap().len(), 4);
+        assert_eq!(j["critical_path"].as_array().unwrap().len(), 3);
     }
 }

@@ -4,7 +4,7 @@
 //! ([`super::graph`]); its payload picks the zero-copy type (`#[repr(C)]` structs of
 //! `ipc-types`, or a byte slice with a [`Header`] for snapshots).
 
-use super::graph::{Graph, Stream};
+use super::graph::{Graph, Stream, RECORDER_WINDOW};
 use super::run_dir::{RunDir, SOCKET_PATH_MAX};
 use super::transport::{check_snapshot, Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
@@ -24,8 +24,9 @@ use std::rc::Rc;
 use std::time::Duration;
 
 /// Samples a subscriber of a data service holds per publisher: lockstep keeps every publisher
-/// within two ticks of its consumers, and a replay after a restart adds two more.
-pub const SUBSCRIBER_BUFFER: usize = 8;
+/// within two ticks of its consumers, and a replay after a restart adds two more; the
+/// recorder may be [`RECORDER_WINDOW`] ticks behind on top.
+pub const SUBSCRIBER_BUFFER: usize = 8 + RECORDER_WINDOW as usize;
 /// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
 pub const EXTRA_SUBSCRIBERS: usize = 16;
 /// Samples the recorder holds of each snapshot service (it keeps only the latest).

@@ -68,8 +68,9 @@ impl WaitStrategy {
 pub struct Input {
     source: Box<dyn Source>,
     run_id: u64,
-    /// A message of a later tick, kept for when that tick is asked for.
-    early: Option<Message>,
+    /// Messages of later ticks, oldest first, kept for when their tick is asked for (the
+    /// recorder may be several ticks behind).
+    early: std::collections::VecDeque<Message>,
     /// Messages thrown away: another run's, or of a tick already past.
     pub rejected: u64,
 }
@@ -79,7 +80,7 @@ impl Input {
         Self {
             source,
             run_id,
-            early: None,
+            early: std::collections::VecDeque::new(),
             rejected: 0,
         }
     }
@@ -87,7 +88,7 @@ impl Input {
     /// Every message of this run waiting in the queue, oldest first; another run's are counted
     /// and dropped.
     pub fn drain(&mut self, mut each: impl FnMut(Message)) -> Result<(), RuntimeError> {
-        if let Some(m) = self.early.take() {
+        while let Some(m) = self.early.pop_front() {
             each(m);
         }
         while let Some(m) = self.source.next()? {
@@ -109,21 +110,32 @@ impl Input {
         Ok(slot.is_some())
     }
 
-    /// The message for `tick` if it has arrived. Older ticks are counted and dropped; a later
-    /// one is kept for its turn.
+    /// The message for `tick` if it has arrived. Older ticks are counted and dropped; later
+    /// ones are kept for their turn.
     pub fn poll(&mut self, tick: u64) -> Result<Option<Message>, RuntimeError> {
         let mut found = None;
         let mut stale = 0;
-        let mut early = None;
-        self.drain(|m| match m.header().tick.cmp(&tick) {
-            std::cmp::Ordering::Equal => found = Some(m),
-            std::cmp::Ordering::Less => stale += 1,
-            std::cmp::Ordering::Greater => early = Some(m),
-        })?;
-        self.rejected += stale;
-        if early.is_some() {
-            self.early = early;
+        let mut sort = |m: Message, early: &mut std::collections::VecDeque<Message>| {
+            match m.header().tick.cmp(&tick) {
+                std::cmp::Ordering::Equal => found = Some(m),
+                std::cmp::Ordering::Less => stale += 1,
+                std::cmp::Ordering::Greater => early.push_back(m),
+            }
+        };
+        // those kept from before, then the queue (in place: no allocation once it has grown)
+        for _ in 0..self.early.len() {
+            if let Some(m) = self.early.pop_front() {
+                sort(m, &mut self.early);
+            }
         }
+        while let Some(m) = self.source.next()? {
+            if m.header().run_id == self.run_id {
+                sort(m, &mut self.early);
+            } else {
+                self.rejected += 1;
+            }
+        }
+        self.rejected += stale;
         Ok(found)
     }
 }
