@@ -39,14 +39,30 @@ impl Memory {
         }
     }
 
-    /// Keeps the messages of tick `k` gathered so far (called as they come).
-    pub fn keep(&mut self, k: u64, slots: &[Option<Message>]) {
-        match self.ticks.back_mut() {
-            Some((t, m)) if *t == k => m.clone_from_slice(slots),
-            _ => self.ticks.push_back((k, slots.to_vec())),
+    /// Starts keeping tick `k` (of `streams` streams), if it is not the one being kept.
+    pub fn begin(&mut self, k: u64, streams: usize) {
+        if self.ticks.back().is_some_and(|(t, _)| *t == k) {
+            return;
         }
-        while self.ticks.len() > KEEP {
-            self.ticks.pop_front();
+        // the oldest tick's table is reused for the new one
+        let mut table = if self.ticks.len() >= KEEP {
+            self.ticks.pop_front().map(|(_, m)| m).unwrap_or_default()
+        } else {
+            Vec::new()
+        };
+        table.clear();
+        table.resize(streams, None);
+        self.ticks.push_back((k, table));
+    }
+
+    /// Keeps the message of tick `k` (the one begun last) on stream `id`.
+    pub fn keep(&mut self, k: u64, id: StreamId, m: &Message) {
+        if let Some((t, table)) = self.ticks.back_mut() {
+            if *t == k {
+                if let Some(slot) = table.get_mut(id) {
+                    m.copy_into(slot);
+                }
+            }
         }
     }
 

@@ -86,10 +86,20 @@ impl Feeds {
             })?;
         }
         let mut all = true;
+        self.memory.begin(k, self.slots.len());
         for (id, input) in &mut self.waits {
-            all &= input.fill(&mut self.slots[*id], k)?;
+            let slot = &mut self.slots[*id];
+            if slot.is_some() {
+                continue;
+            }
+            if input.fill(slot, k)? {
+                if let Some(m) = slot.as_ref() {
+                    self.memory.keep(k, *id, m);
+                }
+            } else {
+                all = false;
+            }
         }
-        self.memory.keep(k, &self.slots);
         Ok(all)
     }
 

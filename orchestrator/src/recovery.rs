@@ -62,8 +62,12 @@ impl Recovery {
         session: &Session<Tr>,
     ) -> Result<()> {
         let gathered = k;
-        let k = memory.frontier(&self.lockstep).max(gathered);
-        self.injector.inject(k, supervisor, &mut self.records);
+        // a fault of tick k goes out once everyone has acked k − 1 (the recorder can be a
+        // step ahead of that: it has a participant's last message before its ack)
+        let frontier = memory.frontier(&self.lockstep);
+        self.injector
+            .inject(frontier, supervisor, &mut self.records);
+        let k = frontier.max(gathered);
         self.injector
             .continue_stopped(k, supervisor, &mut self.records);
         // killed while they started, and started again already
@@ -100,8 +104,7 @@ impl Recovery {
                     let r = &mut self.records[record];
                     r.policy = policy;
                     r.outcome = Outcome::WentOnWithoutIt;
-                    self.restarts
-                        .give_up_on(role, policy, record);
+                    self.restarts.give_up_on(role, policy, record);
                 }
             }
         }

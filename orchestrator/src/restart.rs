@@ -342,8 +342,11 @@ impl Restarts {
                     )
                 })
                 .collect();
-            if g.stand_in.is_none() && !own.is_empty() && own.iter().all(|id| now[*id].is_some())
-            {
+            if g.stand_in.is_none() && !own.is_empty() && own.iter().all(|id| now[*id].is_some()) {
+                // it may have died before its ack of that tick
+                if let Some(ix) = self.graph.ack_index(g.role) {
+                    self.replayer.ack_for(session, ix, k)?;
+                }
                 self.gone[gi].done = Some(k);
                 continue;
             }

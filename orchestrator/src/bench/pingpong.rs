@@ -67,6 +67,7 @@ fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
         give_up: Duration::from_secs(10),
         strategy: wait,
         spin_budget: Duration::from_micros(spin_budget_us),
+        slice: services::runtime::ports::WAIT_SLICE,
     }
 }
 

@@ -484,7 +484,11 @@ mod tests {
         b.begin(8);
         b.take(ack(0, 8), now);
         b.take(ack(1, 8), now);
-        assert_eq!(b.missing().collect::<Vec<_>>(), [2], "tick 8 needs its ack of 0");
+        assert_eq!(
+            b.missing().collect::<Vec<_>>(),
+            [2],
+            "tick 8 needs its ack of 0"
+        );
         b.take(ack(2, 0), now);
         assert!(b.complete());
         b.begin(12);

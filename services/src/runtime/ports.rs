@@ -22,6 +22,9 @@ pub const IDLE_BUDGETS: u32 = 10;
 
 /// How long one blocking wait lasts before the stop flag and the deadline are looked at again.
 pub const WAIT_SLICE: Duration = Duration::from_millis(20);
+/// How often the recorder looks at its inputs when nobody notifies it (a spinning run): it is
+/// off the tick's path, so it blocks, and this is short against its window of ticks.
+pub const RECORDER_POLL: Duration = Duration::from_micros(100);
 
 /// How a participant waits for its inputs. Results are byte-identical whichever is chosen.
 #[derive(
@@ -115,12 +118,14 @@ impl Input {
     pub fn poll(&mut self, tick: u64) -> Result<Option<Message>, RuntimeError> {
         let mut found = None;
         let mut stale = 0;
-        let mut sort = |m: Message, early: &mut std::collections::VecDeque<Message>| {
-            match m.header().tick.cmp(&tick) {
-                std::cmp::Ordering::Equal => found = Some(m),
-                std::cmp::Ordering::Less => stale += 1,
-                std::cmp::Ordering::Greater => early.push_back(m),
-            }
+        let mut sort = |m: Message, early: &mut std::collections::VecDeque<Message>| match m
+            .header()
+            .tick
+            .cmp(&tick)
+        {
+            std::cmp::Ordering::Equal => found = Some(m),
+            std::cmp::Ordering::Less => stale += 1,
+            std::cmp::Ordering::Greater => early.push_back(m),
         };
         // those kept from before, then the queue (in place: no allocation once it has grown)
         for _ in 0..self.early.len() {
@@ -155,6 +160,9 @@ pub struct WaitLimits {
     pub strategy: WaitStrategy,
     /// With [`WaitStrategy::Hybrid`]: how long to poll before blocking.
     pub spin_budget: Duration,
+    /// The longest a block lasts before the inputs are looked at again ([`WAIT_SLICE`]; shorter
+    /// for a waiter nobody notifies).
+    pub slice: Duration,
 }
 
 /// Blocks until what a participant needs has arrived.
@@ -250,7 +258,7 @@ impl<'a> Waiter<'a> {
                 std::thread::yield_now();
                 continue;
             }
-            let slice = WAIT_SLICE.min(self.limits.give_up - waited);
+            let slice = self.limits.slice.min(self.limits.give_up - waited);
             self.block.block(slice)?;
         }
     }

@@ -4,7 +4,10 @@
 
 use super::graph::{Graph, StreamId, StreamKind};
 use super::iceoryx::Iceoryx;
-use super::ports::{Input, WaitLimits, WaitStrategy, Waiter, GIVE_UP_S, MAX_GIVE_UP_S, WARN_MS};
+use super::ports::{
+    Input, WaitLimits, WaitStrategy, Waiter, GIVE_UP_S, MAX_GIVE_UP_S, RECORDER_POLL, WAIT_SLICE,
+    WARN_MS,
+};
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
 use super::transport::{Endpoint, Sink, Transport, TransportKind};
@@ -288,13 +291,22 @@ impl<Tr: Transport> Session<Tr> {
             None => None,
         };
         let ack_index = graph.ack_index(role).unwrap_or(u32::MAX);
+        // one that may trail the run (the recorder) never spins: it blocks, woken by its
+        // inputs, or when nobody notifies (a spinning run) it looks every RECORDER_POLL
+        let off_path = graph.ack_window(role) > 0;
+        let (strategy, slice) = match (off_path, args.wait) {
+            (false, w) => (w, WAIT_SLICE),
+            (true, WaitStrategy::Spin) => (WaitStrategy::Block, RECORDER_POLL),
+            (true, _) => (WaitStrategy::Block, WAIT_SLICE),
+        };
         Ok(Self {
             role,
             wait_limits: WaitLimits {
                 warn_after: Duration::from_millis(args.warn_ms.max(1)),
                 give_up: Duration::from_secs(args.give_up_s.max(1)),
-                strategy: args.wait,
+                strategy,
                 spin_budget: Duration::from_micros(args.spin_budget_us),
+                slice,
             },
             dir,
             scenario,
