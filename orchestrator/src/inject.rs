@@ -37,6 +37,13 @@ impl Injector {
         }
     }
 
+    /// Whether a kill or stop of tick `k` or before has not gone out yet.
+    pub fn due(&self, k: u64) -> bool {
+        self.faults
+            .iter()
+            .any(|(f, done)| !*done && f.tick <= k && f.kind != FaultKind::Delay)
+    }
+
     /// Whether a stop is still to end.
     pub fn stopping(&self) -> bool {
         !self.conts.is_empty()

@@ -105,6 +105,16 @@ impl Launcher {
                 if let Some(speedup) = self.realtime {
                     args.extend(["--realtime".to_string(), speedup.to_string()]);
                 }
+                // the recorder injects a kill or stop between its tick and the one before
+                let sync: Vec<String> = self
+                    .faults
+                    .iter()
+                    .filter(|f| f.kind != crate::faults::FaultKind::Delay && f.tick > 0)
+                    .map(|f| f.tick.to_string())
+                    .collect();
+                if !sync.is_empty() {
+                    args.extend(["--sync-at".to_string(), sync.join(",")]);
+                }
             }
             _ => {}
         }

@@ -68,8 +68,8 @@ impl Feeds {
         self.slots.iter_mut().for_each(|s| *s = None);
     }
 
-    /// Takes in whatever has arrived; says whether all of tick `k` is there.
-    fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
+    /// Takes in the acks and snapshots that have arrived.
+    fn drain_acks(&mut self) -> Result<(), RuntimeError> {
         let memory = &mut self.memory;
         let new_acks = &mut self.new_acks;
         self.acks.drain(|m| {
@@ -85,6 +85,12 @@ impl Feeds {
                 }
             })?;
         }
+        Ok(())
+    }
+
+    /// Takes in whatever has arrived; says whether all of tick `k` is there.
+    fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
+        self.drain_acks()?;
         let mut all = true;
         self.memory.begin(k, self.slots.len());
         for (id, input) in &mut self.waits {
@@ -160,6 +166,23 @@ impl RecorderRun<'_> {
                     return Err(RuntimeError::Other("recording the run failed".into()));
                 }
                 progress.set(k + 1);
+                // a kill or stop of tick k + 1 goes out between the ticks: once everyone has
+                // acked k, and before this ack lets the clock start k + 1 (it waits for it)
+                if self.recovery.due(k + 1) {
+                    waiter.until(
+                        &|| format!("every ack of tick {k}, for the faults of {}", k + 1),
+                        || {
+                            if self.stop.load(Ordering::Relaxed) {
+                                return Err(RuntimeError::Stopped);
+                            }
+                            feeds.drain_acks()?;
+                            self.recovery
+                                .service(k, self.supervisor, self.launcher, &feeds.memory, session)
+                                .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+                            Ok(!self.recovery.due(k + 1))
+                        },
+                    )?;
+                }
                 Ok(TickReport {
                     wait,
                     compute: start.elapsed(),

@@ -41,6 +41,11 @@ impl Recovery {
         }
     }
 
+    /// Whether a kill or stop of tick `k` (or before) has yet to go out.
+    pub fn due(&self, k: u64) -> bool {
+        self.injector.due(k)
+    }
+
     /// Whether nothing is under way: no restart waiting to catch up, no stop to end.
     pub fn idle(&self) -> bool {
         !self.restarts.catching_up() && !self.injector.stopping()

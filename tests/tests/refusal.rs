@@ -103,7 +103,12 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
-    let limits = ServiceLimits::of(&Graph::new(Roster::new(2)));
+    // the limits the run made the service with (a stream's own, not the run's)
+    let graph = Graph::new(Roster::new(2));
+    let state_rl = graph
+        .find(ipc_types::Payload::RobotState, Some(RobotId::leader()))
+        .unwrap();
+    let limits = ServiceLimits::of(&graph).for_stream(graph.stream(state_rl));
     let service = open_pubsub::<RobotState>(
         &node,
         &names::state(&run.run, "RL"),

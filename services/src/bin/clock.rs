@@ -21,6 +21,10 @@ struct Args {
     /// 1 ns, so it wakes within this).
     #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     spin_us: u64,
+    /// Ticks whose Tick{k} goes out only once the recorder too has acked k − 1 (the ticks of
+    /// injected faults: the recorder injects them between the two ticks).
+    #[arg(long, value_delimiter = ',')]
+    sync_at: Vec<u64>,
 }
 
 struct Clock(Pacing);
@@ -36,6 +40,7 @@ fn main() -> std::process::ExitCode {
     let pacing = Pacing {
         speedup: args.realtime.filter(|s| s.is_finite() && *s > 0.0),
         spin: Duration::from_micros(args.spin_us),
+        sync_at: args.sync_at.into_iter().collect(),
     };
     exit_code("clock", serve(Role::Clock, &args.common, Clock(pacing)))
 }

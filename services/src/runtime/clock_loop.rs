@@ -68,7 +68,8 @@ impl Barrier {
         self.reset();
     }
 
-    /// Waits until every acker has acked `tick` (the last tick: the recorder catches up).
+    /// Waits until every acker has acked `tick`, the recorder too (before a tick it must be
+    /// in step for, and after the last).
     pub fn begin_all(&mut self, tick: u64) {
         self.need.iter_mut().for_each(|n| *n = Some(tick));
         self.reset();
@@ -149,10 +150,12 @@ fn histogram() -> Result<Histogram<u64>, RuntimeError> {
 
 /// How the clock paces: as fast as the chain allows, or `speedup` times real time spinning
 /// the last `spin` before each slot.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Pacing {
     pub speedup: Option<f64>,
     pub spin: Duration,
+    /// Ticks that start only once every acker, the recorder too, has acked the tick before.
+    pub sync_at: std::collections::BTreeSet<u64>,
 }
 
 /// What the clock measures over the run, per participant and per tick.
@@ -367,7 +370,11 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
                 header: Header::new(session.dir.run_id, k),
                 ..tick
             }))?;
-            barrier.begin(k);
+            if pacing.sync_at.contains(&(k + 1)) {
+                barrier.begin_all(k);
+            } else {
+                barrier.begin(k);
+            }
             for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, k)? {
                 m.ack(a);
             }

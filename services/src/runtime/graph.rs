@@ -43,9 +43,8 @@ pub struct Consumer {
     pub role: Role,
     pub lag: Lag,
     pub take: Take,
-    /// Whether the publisher wakes it after each send. A consumer that waits for several
-    /// streams needs waking only by those that can come last: the recorder is not woken by the
-    /// tick and the scans, which come before the states, virtual states and commands.
+    /// Whether the publisher wakes it after each send. The recorder, which trails the run, is
+    /// woken by nobody: it looks at its inputs on its own.
     pub wake: bool,
 }
 
@@ -151,7 +150,7 @@ impl Stream {
 /// has acked k − 1 and the recorder k − 1 − `RECORDER_WINDOW`, so recording costs a run its
 /// pace only when the recorder is that far behind. Subscriber buffers hold as many more
 /// messages.
-pub const RECORDER_WINDOW: u64 = 8;
+pub const RECORDER_WINDOW: u64 = 128;
 
 /// Index of a stream in [`Graph::streams`].
 pub type StreamId = usize;
@@ -213,12 +212,9 @@ impl Graph {
         let n = roster.followers;
         let recorder = roster.recorder;
         let mut streams = Vec::new();
-        // how the recorder takes a stream, if it records it
-        let (woken, unwoken, drained) = (
-            Some((Take::Wait, true)),
-            Some((Take::Wait, false)),
-            Some((Take::Drain, false)),
-        );
+        // how the recorder takes a stream, if it records it: nobody wakes it (it trails the
+        // run by up to its window and looks on its own, every RECORDER_POLL or so)
+        let (recorded, drained) = (Some((Take::Wait, false)), Some((Take::Drain, false)));
         let mut add = |kind: StreamKind,
                        payload,
                        publishers: Vec<Role>,
@@ -245,7 +241,7 @@ impl Graph {
             Payload::Tick,
             vec![Role::Clock],
             vec![Consumer::waits(Role::World)],
-            unwoken,
+            recorded,
         );
         // 2. the world publishes every physical robot's state at t_k and each follower's scan
         let mut leader_readers = vec![Consumer::waits(Role::Leader)];
@@ -255,7 +251,7 @@ impl Graph {
             Payload::RobotState,
             vec![Role::World],
             leader_readers,
-            woken,
+            recorded,
         );
         for i in 1..=n {
             let rf = RobotId::follower(i);
@@ -264,14 +260,14 @@ impl Graph {
                 Payload::RobotState,
                 vec![Role::World],
                 vec![Consumer::waits(Role::Follower(i))],
-                woken,
+                recorded,
             );
             add(
                 StreamKind::Scan(rf),
                 Payload::Scan,
                 vec![Role::World],
                 vec![Consumer::waits(Role::Follower(i))],
-                unwoken,
+                recorded,
             );
         }
         // 3. each virtual robot publishes, for its follower's next tick, its state at t_{k+1}
@@ -284,14 +280,14 @@ impl Graph {
                 Payload::RobotState,
                 vec![Role::Virtual(i)],
                 vec![Consumer::waits_previous(Role::Follower(i))],
-                unwoken,
+                recorded,
             );
             add(
                 StreamKind::Virtual(rv),
                 Payload::VirtualState,
                 vec![Role::Virtual(i)],
                 vec![],
-                woken,
+                recorded,
             );
         }
         // 4. the leader and each follower command their wheels; the world applies the commands
@@ -301,7 +297,7 @@ impl Graph {
             Payload::Command,
             vec![Role::Leader],
             vec![Consumer::waits_previous(Role::World)],
-            woken,
+            recorded,
         );
         for i in 1..=n {
             add(
@@ -309,7 +305,7 @@ impl Graph {
                 Payload::Command,
                 vec![Role::Follower(i)],
                 vec![Consumer::waits_previous(Role::World)],
-                woken,
+                recorded,
             );
         }
         // 5. everyone acks k; the clock starts k + 1 once all acks are in

@@ -50,6 +50,18 @@ impl ServiceLimits {
         Self::for_participants(graph.roles().len())
     }
 
+    /// The limits of one stream's service: room for its publishers twice over (a restarted one
+    /// beside the dead one) and the orchestrator's (replays, stand-ins), and for its consumers
+    /// twice over and passive subscribers. Every receive walks the service's publisher slots,
+    /// so they are as few as the stream needs, not one per participant.
+    pub fn for_stream(&self, stream: &Stream) -> Self {
+        Self {
+            publishers: 2 * stream.publishers.len() + 2,
+            subscribers: 2 * stream.consumers.len() + EXTRA_SUBSCRIBERS,
+            ..*self
+        }
+    }
+
     /// The limits of the services of a run with `participants` participants.
     pub fn for_participants(participants: usize) -> Self {
         Self {
@@ -230,6 +242,7 @@ pub fn create_run_services(
     for stream in &graph.streams {
         let name = stream.service(&dir.run);
         let buffer = limits.buffer(stream.payload);
+        let limits = limits.for_stream(stream);
         held.push(match stream.payload {
             Payload::Tick => Box::new(open_pubsub::<Tick>(&node, &name, limits, buffer)?),
             Payload::RobotState => {
@@ -288,17 +301,14 @@ impl Iceoryx {
     fn typed_source<T: Carried + Debug + ZeroCopySend + 'static>(
         &self,
         service: &str,
+        limits: ServiceLimits,
     ) -> Result<Box<dyn Source>, RuntimeError> {
-        let subscriber = open_pubsub::<T>(
-            &self.node,
-            service,
-            self.limits,
-            self.limits.buffer(T::PAYLOAD),
-        )?
-        .subscriber_builder()
-        .buffer_size(self.limits.buffer(T::PAYLOAD))
-        .create()
-        .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
+        let subscriber =
+            open_pubsub::<T>(&self.node, service, limits, self.limits.buffer(T::PAYLOAD))?
+                .subscriber_builder()
+                .buffer_size(self.limits.buffer(T::PAYLOAD))
+                .create()
+                .map_err(|e| RuntimeError::ipc(format!("subscribe to {service}"), e))?;
         Ok(Box::new(Subscription {
             subscriber,
             service: service.to_string(),
@@ -308,17 +318,14 @@ impl Iceoryx {
     fn typed_sink<T: Carried + Debug + ZeroCopySend + 'static>(
         &self,
         service: &str,
+        limits: ServiceLimits,
         notifiers: Vec<Rc<Notifier<ipc::Service>>>,
     ) -> Result<Box<dyn Sink>, RuntimeError> {
-        let publisher = open_pubsub::<T>(
-            &self.node,
-            service,
-            self.limits,
-            self.limits.buffer(T::PAYLOAD),
-        )?
-        .publisher_builder()
-        .create()
-        .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
+        let publisher =
+            open_pubsub::<T>(&self.node, service, limits, self.limits.buffer(T::PAYLOAD))?
+                .publisher_builder()
+                .create()
+                .map_err(|e| RuntimeError::ipc(format!("publish to {service}"), e))?;
         Ok(Box::new(Output {
             publisher,
             notifiers,
@@ -349,15 +356,16 @@ impl Transport for Iceoryx {
 
     fn source(&self, stream: &Stream) -> Result<Box<dyn Source>, RuntimeError> {
         let service = stream.service(&self.run);
+        let limits = self.limits.for_stream(stream);
         match stream.payload {
-            Payload::Tick => self.typed_source::<Tick>(&service),
-            Payload::RobotState => self.typed_source::<RobotState>(&service),
-            Payload::VirtualState => self.typed_source::<VirtualState>(&service),
-            Payload::Scan => self.typed_source::<Scan>(&service),
-            Payload::Command => self.typed_source::<Command>(&service),
-            Payload::Ack => self.typed_source::<Ack>(&service),
+            Payload::Tick => self.typed_source::<Tick>(&service, limits),
+            Payload::RobotState => self.typed_source::<RobotState>(&service, limits),
+            Payload::VirtualState => self.typed_source::<VirtualState>(&service, limits),
+            Payload::Scan => self.typed_source::<Scan>(&service, limits),
+            Payload::Command => self.typed_source::<Command>(&service, limits),
+            Payload::Ack => self.typed_source::<Ack>(&service, limits),
             Payload::Snapshot => {
-                let subscriber = open_snapshots(&self.node, &service, self.limits)?
+                let subscriber = open_snapshots(&self.node, &service, limits)?
                     .subscriber_builder()
                     .buffer_size(self.limits.buffer(Payload::Snapshot))
                     .create()
@@ -372,6 +380,7 @@ impl Transport for Iceoryx {
 
     fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError> {
         let service = stream.service(&self.run);
+        let limits = self.limits.for_stream(stream);
         let notifiers = if self.notify {
             stream
                 .woken()
@@ -381,14 +390,14 @@ impl Transport for Iceoryx {
             Vec::new()
         };
         match stream.payload {
-            Payload::Tick => self.typed_sink::<Tick>(&service, notifiers),
-            Payload::RobotState => self.typed_sink::<RobotState>(&service, notifiers),
-            Payload::VirtualState => self.typed_sink::<VirtualState>(&service, notifiers),
-            Payload::Scan => self.typed_sink::<Scan>(&service, notifiers),
-            Payload::Command => self.typed_sink::<Command>(&service, notifiers),
-            Payload::Ack => self.typed_sink::<Ack>(&service, notifiers),
+            Payload::Tick => self.typed_sink::<Tick>(&service, limits, notifiers),
+            Payload::RobotState => self.typed_sink::<RobotState>(&service, limits, notifiers),
+            Payload::VirtualState => self.typed_sink::<VirtualState>(&service, limits, notifiers),
+            Payload::Scan => self.typed_sink::<Scan>(&service, limits, notifiers),
+            Payload::Command => self.typed_sink::<Command>(&service, limits, notifiers),
+            Payload::Ack => self.typed_sink::<Ack>(&service, limits, notifiers),
             Payload::Snapshot => {
-                let publisher = open_snapshots(&self.node, &service, self.limits)?
+                let publisher = open_snapshots(&self.node, &service, limits)?
                     .publisher_builder()
                     .initial_max_slice_len(self.snapshot_capacity)
                     .create()

@@ -22,9 +22,11 @@ pub const IDLE_BUDGETS: u32 = 10;
 
 /// How long one blocking wait lasts before the stop flag and the deadline are looked at again.
 pub const WAIT_SLICE: Duration = Duration::from_millis(20);
-/// How often the recorder looks at its inputs when nobody notifies it (a spinning run): it is
-/// off the tick's path, so it blocks, and this is short against its window of ticks.
-pub const RECORDER_POLL: Duration = Duration::from_micros(100);
+/// How often the recorder looks at its inputs: nobody wakes it (it is off the tick's path), so
+/// it sleeps this long, short against its window of ticks in a fast run, and twice as long
+/// after each look that found it still waiting, up to [`RECORDER_POLL_MAX`] (a paced run).
+pub const RECORDER_POLL: Duration = Duration::from_micros(500);
+pub const RECORDER_POLL_MAX: Duration = Duration::from_millis(4);
 
 /// How a participant waits for its inputs. Results are byte-identical whichever is chosen.
 #[derive(
@@ -114,34 +116,28 @@ impl Input {
     }
 
     /// The message for `tick` if it has arrived. Older ticks are counted and dropped; later
-    /// ones are kept for their turn.
+    /// ones are kept for their turn. It reads no further than the message it looks for, so a
+    /// consumer that trails (the recorder) leaves the rest in the transport's buffer.
     pub fn poll(&mut self, tick: u64) -> Result<Option<Message>, RuntimeError> {
-        let mut found = None;
-        let mut stale = 0;
-        let mut sort = |m: Message, early: &mut std::collections::VecDeque<Message>| match m
-            .header()
-            .tick
-            .cmp(&tick)
-        {
-            std::cmp::Ordering::Equal => found = Some(m),
-            std::cmp::Ordering::Less => stale += 1,
-            std::cmp::Ordering::Greater => early.push_back(m),
-        };
-        // those kept from before, then the queue (in place: no allocation once it has grown)
-        for _ in 0..self.early.len() {
-            if let Some(m) = self.early.pop_front() {
-                sort(m, &mut self.early);
-            }
+        if let Some(i) = self.early.iter().position(|m| m.header().tick == tick) {
+            return Ok(self.early.remove(i));
         }
+        let before = self.early.len();
+        self.early.retain(|m| m.header().tick > tick);
+        self.rejected += (before - self.early.len()) as u64;
         while let Some(m) = self.source.next()? {
-            if m.header().run_id == self.run_id {
-                sort(m, &mut self.early);
-            } else {
+            if m.header().run_id != self.run_id {
                 self.rejected += 1;
+                continue;
+            }
+            match m.header().tick.cmp(&tick) {
+                std::cmp::Ordering::Equal => return Ok(Some(m)),
+                std::cmp::Ordering::Less => self.rejected += 1,
+                // another publisher's (a stand-in's) may come first: read on
+                std::cmp::Ordering::Greater => self.early.push_back(m),
             }
         }
-        self.rejected += stale;
-        Ok(found)
+        Ok(None)
     }
 }
 
@@ -222,6 +218,7 @@ impl<'a> Waiter<'a> {
     ) -> Result<Duration, RuntimeError> {
         let start = Instant::now();
         let mut next_warning = self.limits.warn_after;
+        let mut slice = self.limits.slice;
         let may_spin = match self.limits.strategy {
             WaitStrategy::Spin => true,
             WaitStrategy::Hybrid => self.due_soon(start),
@@ -258,8 +255,14 @@ impl<'a> Waiter<'a> {
                 std::thread::yield_now();
                 continue;
             }
-            let slice = self.limits.slice.min(self.limits.give_up - waited);
-            self.block.block(slice)?;
+            if slice < WAIT_SLICE {
+                // a poller nobody wakes: a plain sleep (an event wait counts in whole
+                // milliseconds), longer each time nothing has come
+                std::thread::sleep(slice);
+                slice = (slice * 2).min(RECORDER_POLL_MAX);
+            } else {
+                self.block.block(slice.min(self.limits.give_up - waited))?;
+            }
         }
     }
 }

@@ -291,13 +291,12 @@ impl<Tr: Transport> Session<Tr> {
             None => None,
         };
         let ack_index = graph.ack_index(role).unwrap_or(u32::MAX);
-        // one that may trail the run (the recorder) never spins: it blocks, woken by its
-        // inputs, or when nobody notifies (a spinning run) it looks every RECORDER_POLL
-        let off_path = graph.ack_window(role) > 0;
-        let (strategy, slice) = match (off_path, args.wait) {
-            (false, w) => (w, WAIT_SLICE),
-            (true, WaitStrategy::Spin) => (WaitStrategy::Block, RECORDER_POLL),
-            (true, _) => (WaitStrategy::Block, WAIT_SLICE),
+        // one that may trail the run (the recorder) is woken by nobody and never spins: it
+        // sleeps between looks (RECORDER_POLL and longer while nothing comes)
+        let (strategy, slice) = if graph.ack_window(role) > 0 {
+            (WaitStrategy::Block, RECORDER_POLL)
+        } else {
+            (args.wait, WAIT_SLICE)
         };
         Ok(Self {
             role,
