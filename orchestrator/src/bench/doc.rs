@@ -236,8 +236,9 @@ fn reading(r: &Report) -> Option<String> {
     let uds_block = r.find("uds", "block", n, false);
     let inproc = r.find("inproc", "none", n, false);
     let mut s = format!(
-        "With {n} followers a tick passes four hops (clock → world → RL and the virtual robots \
-         → the followers; then every ack to the clock) through {} processes on {} cores. \
+        "With {n} followers a tick passes three hops (clock → world → RL, the virtual robots \
+         and the followers side by side; then their acks to the clock; the recorder trails) \
+         through {} processes on {} cores. \
          Computing is the smallest part: the whole tick in one process takes {} µs. The best \
          iceoryx2 tick ({}) takes {} µs with {:.0} context switches, about {:.1} µs a switch",
         best.processes - 1,
@@ -269,80 +270,131 @@ fn reading(r: &Report) -> Option<String> {
     }
     s += " What would bring the tick towards the transport's floor: as many cores as processes \
           on the tick's path (or processes pinned so that each hop crosses to a core that is \
-          not busy), fewer processes per tick, and the recorder taken off the critical path \
-          (it acks every tick; see *with recorder ÷ without*).";
+          not busy) and fewer processes per tick. The recorder is off the tick's path (the clock \
+          waits for its ack of a tick 128 back), but on 2 cores its work still takes core time \
+          from the participants: see *with recorder ÷ without*.";
     Some(s)
 }
 
-/// One target of issue #5 and whether the figures meet it.
+/// One goal of the loop-speed issue (#12) and whether the figures meet it.
 struct Target {
     what: String,
     figure: String,
     met: Option<bool>,
 }
 
+fn over(a: u64, b: u64) -> f64 {
+    a as f64 / b.max(1) as f64
+}
+
 fn targets(r: &Report) -> Vec<Target> {
-    let n = 2;
     let mut t = Vec::new();
-    if let Some(b) = r.best_iceoryx2(n) {
-        let same = r.find("uds", &b.wait, n, false);
-        t.push(Target {
-            what: format!(
-                "iceoryx2 tick p50 ≤ ½ of UDS with the same wait ({n} followers, best wait: {})",
-                b.wait
-            ),
-            figure: same.map_or("no UDS run".into(), |u| {
-                format!(
-                    "{} µs vs {} µs: × {:.2}",
-                    us(b.p50_ns),
-                    us(u.p50_ns),
-                    b.p50_ns as f64 / u.p50_ns.max(1) as f64
-                )
-            }),
-            met: same.map(|u| 2 * b.p50_ns <= u.p50_ns),
-        });
-        let block = r.find("uds", "block", n, false);
-        t.push(Target {
-            what: format!("iceoryx2 tick p50 ≤ ⅕ of blocking UDS ({n} followers)"),
-            figure: block.map_or("no UDS run".into(), |u| {
-                format!(
-                    "{} µs vs {} µs: × {:.2}",
-                    us(b.p50_ns),
-                    us(u.p50_ns),
-                    b.p50_ns as f64 / u.p50_ns.max(1) as f64
-                )
-            }),
-            met: block.map(|u| 5 * b.p50_ns <= u.p50_ns),
-        });
-        t.push(Target {
-            what: format!("iceoryx2 p99 ≤ 100 µs ({n} followers, {})", b.wait),
-            figure: format!("{} µs", us(b.p99_ns)),
-            met: Some(b.p99_ns <= 100_000),
-        });
-        let fastest = ["block", "spin", "hybrid"]
-            .iter()
-            .flat_map(|w| {
-                [
-                    r.find("iceoryx2", w, n, false),
-                    r.find("iceoryx2", w, n, true),
-                ]
-            })
-            .flatten()
-            .max_by(|a, b| a.ticks_per_s.total_cmp(&b.ticks_per_s));
-        if let Some(f) = fastest {
+    // the recorder off the path: p50 and throughput, each wait, 2 and 8 followers
+    for n in [2, 8] {
+        for w in ["block", "spin", "hybrid"] {
+            let (Some(bare), Some(rec)) = (
+                r.find("iceoryx2", w, n, false),
+                r.find("iceoryx2", w, n, true),
+            ) else {
+                continue;
+            };
+            let p50 = over(rec.p50_ns, bare.p50_ns);
+            let rate = bare.ticks_per_s / rec.ticks_per_s.max(1e-9);
             t.push(Target {
-                what: format!("≥ 20,000 ticks/s in fast mode ({n} followers)"),
-                figure: format!("{:.0} ticks/s ({})", f.ticks_per_s, f.label()),
-                met: Some(f.ticks_per_s >= 20_000.0),
+                what: format!("with the recorder ÷ without ≤ 1.15 (iceoryx2 {w}, {n} followers)"),
+                figure: format!(
+                    "p50 {} vs {} µs: × {p50:.2}; ticks/s {:.0} vs {:.0}: × {rate:.2} slower",
+                    us(rec.p50_ns),
+                    us(bare.p50_ns),
+                    rec.ticks_per_s,
+                    bare.ticks_per_s
+                ),
+                met: Some(p50 <= 1.15 && rate <= 1.15),
             });
         }
     }
-    for g in r.growth.iter().filter(|g| g.label.starts_with("iceoryx2")) {
+    let n = 2;
+    if let (Some(best), Some(inproc)) = (r.best_iceoryx2(n), r.find("inproc", "none", n, false)) {
+        let x = over(best.p50_ns, inproc.p50_ns);
+        t.push(Target {
+            what: format!("best iceoryx2 tick ÷ in-process tick ≤ 8 ({n} followers)"),
+            figure: format!(
+                "{} ({}) vs {} µs: × {x:.1}",
+                us(best.p50_ns),
+                best.wait,
+                us(inproc.p50_ns)
+            ),
+            met: Some(x <= 8.0),
+        });
+        let best_uds = ["block", "spin", "hybrid"]
+            .iter()
+            .filter_map(|w| r.find("uds", w, n, false))
+            .min_by_key(|c| c.p50_ns);
+        if let Some(u) = best_uds {
+            let x = over(best.p50_ns, u.p50_ns);
+            t.push(Target {
+                what: format!("best iceoryx2 tick ≤ 0.8 × best socket tick ({n} followers)"),
+                figure: format!(
+                    "{} ({}) vs {} µs ({}): × {x:.2}",
+                    us(best.p50_ns),
+                    best.wait,
+                    us(u.p50_ns),
+                    u.wait
+                ),
+                met: Some(x <= 0.8),
+            });
+        }
+    }
+    if let Some(w) = &r.whole_run {
+        let rate = w.median_rate();
+        let best = w.wall_s.iter().copied().fold(f64::INFINITY, f64::min);
         t.push(Target {
             what: format!(
-                "tick latency no worse than linear in followers ({})",
-                g.label
+                "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, CSV included",
+                w.scenario
             ),
+            figure: format!(
+                "{:.2} M/s at the median of {} runs (best {:.2} M/s); the steps alone, {}",
+                rate / 1e6,
+                w.wall_s.len(),
+                w.robot_steps as f64 / best.max(1e-9) / 1e6,
+                r.find("inproc", "none", n, false)
+                    .map_or("–".into(), |c| format!(
+                        "{:.2} M/s ({n} followers, in-process row)",
+                        (1 + 2 * n) as f64 * 1e3 / c.p50_ns.max(1) as f64
+                    ))
+            ),
+            met: Some(rate >= 1e6),
+        });
+    }
+    if let Some(d) = r.find("iceoryx2", "hybrid", n, true) {
+        t.push(Target {
+            what: format!(
+                "`formation run` as it runs (hybrid, recorder) ≥ 20,000 ticks/s ({n} followers; reported, not tested)"
+            ),
+            figure: format!("{:.0} ticks/s", d.ticks_per_s),
+            met: Some(d.ticks_per_s >= 20_000.0),
+        });
+    }
+    for w in ["spin", "hybrid"] {
+        for rec in [false, true] {
+            if let Some(c) = r.find("iceoryx2", w, n, rec) {
+                t.push(Target {
+                    what: format!("p99 ≤ 2 × p50 ({}, {n} followers)", c.label()),
+                    figure: format!(
+                        "{} vs {} µs: × {:.1}",
+                        us(c.p99_ns),
+                        us(c.p50_ns),
+                        over(c.p99_ns, c.p50_ns)
+                    ),
+                    met: Some(c.p99_ns <= 2 * c.p50_ns),
+                });
+            }
+        }
+    }
+    for g in &r.growth {
+        t.push(Target {
+            what: format!("growth with followers no worse than linear ({})", g.label),
             figure: format!("exponent {:.3}", g.exponent),
             met: Some(g.exponent <= 1.0),
         });

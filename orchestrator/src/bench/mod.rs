@@ -139,6 +139,53 @@ pub struct Report {
     /// --bench steps` has been run.
     #[serde(default)]
     pub micro: Vec<criterion::Micro>,
+    /// The whole in-process run of the scenario, trajectory.csv included.
+    #[serde(default)]
+    pub whole_run: Option<WholeRun>,
+}
+
+/// `formation run <scenario> --mode inproc` timed from start to end, trajectory.csv written.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct WholeRun {
+    pub scenario: String,
+    /// Ticks × robots (RL, RV1 … RVn, RF1 … RFn).
+    pub robot_steps: u64,
+    /// Wall time of each run (s), in the order measured.
+    pub wall_s: Vec<f64>,
+}
+
+impl WholeRun {
+    /// Robot-steps per second at the median wall time.
+    pub fn median_rate(&self) -> f64 {
+        let mut w = self.wall_s.clone();
+        w.sort_by(f64::total_cmp);
+        w.get(w.len() / 2)
+            .map_or(0.0, |t| self.robot_steps as f64 / t.max(1e-9))
+    }
+}
+
+/// Runs `s` in process `runs` times, each into a fresh folder of `scratch`.
+fn whole_run(
+    s: &services::scenario::Scenario,
+    scratch: &Path,
+    runs: usize,
+    stop: &AtomicBool,
+) -> Result<WholeRun> {
+    let mut wall_s = Vec::new();
+    for i in 0..runs {
+        let out = scratch.join(format!("whole-{}-{i}", std::process::id()));
+        std::fs::create_dir(&out).with_context(|| format!("creating {}", out.display()))?;
+        let start = std::time::Instant::now();
+        let result = crate::run::run_inproc(s, Some(&out), stop);
+        wall_s.push(start.elapsed().as_secs_f64());
+        let _ = std::fs::remove_dir_all(&out);
+        result?;
+    }
+    Ok(WholeRun {
+        scenario: s.name.clone(),
+        robot_steps: s.ticks() * (1 + 2 * s.followers.len() as u64),
+        wall_s,
+    })
 }
 
 impl Report {
@@ -364,7 +411,10 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             paced.push(realtime::measure(&d, &s, args.realtime_s, wait)?);
         }
     }
+    say(&format!("the whole in-process run of {}", base.name));
+    let whole = whole_run(&base, runtime_dir, 5, stop)?;
     let mut report = Report {
+        whole_run: Some(whole),
         command: command_line(),
         spin_budget_us: args.spin_budget_us,
         machine: machine(),
