@@ -350,7 +350,7 @@ fn targets(r: &Report) -> Vec<Target> {
         let best = w.wall_s.iter().copied().fold(f64::INFINITY, f64::min);
         t.push(Target {
             what: format!(
-                "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, CSV included",
+                "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, CSV included (the run itself: the process's start, the summary and the folder's fsync left out)",
                 w.scenario
             ),
             figure: format!(

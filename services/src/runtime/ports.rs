@@ -26,7 +26,7 @@ pub const WAIT_SLICE: Duration = Duration::from_millis(20);
 /// it sleeps this long, short against its window of ticks in a fast run, and twice as long
 /// after each look that found it still waiting, up to [`RECORDER_POLL_MAX`] (a paced run).
 pub const RECORDER_POLL: Duration = Duration::from_micros(500);
-pub const RECORDER_POLL_MAX: Duration = Duration::from_millis(4);
+pub const RECORDER_POLL_MAX: Duration = Duration::from_millis(16);
 
 /// How a participant waits for its inputs. Results are byte-identical whichever is chosen.
 #[derive(
