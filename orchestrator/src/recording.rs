@@ -88,6 +88,8 @@ pub struct McapSink {
     writer: mcap::Writer<BufWriter<File>>,
     dt: f64,
     channels: BTreeMap<String, u16>,
+    /// The channel topic of each stream of the tick graph, by index (none for snapshots).
+    topics: Vec<Option<String>>,
     sequence: BTreeMap<u16, u32>,
     ack_names: Vec<String>,
 }
@@ -201,6 +203,8 @@ impl McapSink {
                 channels.insert(topic, id);
                 Ok(())
             };
+        // the topic of each stream, by its index in the graph (what a frame is indexed by)
+        let mut topics = Vec::new();
         // a channel per stream of the tick graph (snapshots are not recorded)
         let graph = Graph::new(Roster::new(followers));
         for stream in &graph.streams {
@@ -211,15 +215,21 @@ impl McapSink {
                 Payload::Scan => scan_s,
                 Payload::Command => command_s,
                 Payload::Ack => ack_s,
-                Payload::Snapshot => continue,
+                Payload::Snapshot => {
+                    topics.push(None);
+                    continue;
+                }
             };
-            add(&mut writer, format!("/{}", stream.short_name()), schema)?;
+            let topic = format!("/{}", stream.short_name());
+            add(&mut writer, topic.clone(), schema)?;
+            topics.push(Some(topic));
         }
         add(&mut writer, "/faults".into(), fault_s)?;
         Ok(Self {
             writer,
             dt,
             channels,
+            topics,
             sequence: BTreeMap::new(),
             ack_names: graph.ackers().iter().map(|r| r.name()).collect(),
         })
@@ -227,7 +237,9 @@ impl McapSink {
 
     fn write(&mut self, topic: &str, tick: u64, value: &Value) -> std::io::Result<()> {
         let Some(&channel_id) = self.channels.get(topic) else {
-            return Ok(());
+            return Err(std::io::Error::other(format!(
+                "recording: no channel {topic} (a stream the recording was not made for)"
+            )));
         };
         let seq = self.sequence.entry(channel_id).or_insert(0);
         *seq += 1;
@@ -283,15 +295,20 @@ impl FrameSink for McapSink {
     fn frame(&mut self, f: &Frame<'_>) -> std::io::Result<()> {
         let k = f.tick;
         let t = self.t(k);
-        for m in f.messages() {
-            let robot = m.robot().map(|r| r.name()).unwrap_or_default();
-            let (topic, value) = match m {
-                Message::Tick(tick) => ("/tick".to_string(), tick_json(tick)),
-                Message::State(s) => (format!("/state/{robot}"), state_json(s, t)),
-                Message::Virtual(v) => (format!("/virtual/{robot}"), virtual_json(v, t)),
-                Message::Scan(s) => (format!("/scan/{robot}"), scan_json(s, t)),
-                Message::Command(c) => (format!("/command/{robot}"), command_json(c, t)),
+        for (id, m) in f.slots.iter().enumerate() {
+            let Some(m) = m else { continue };
+            let value = match m {
+                Message::Tick(tick) => tick_json(tick),
+                Message::State(s) => state_json(s, t),
+                Message::Virtual(v) => virtual_json(v, t),
+                Message::Scan(s) => scan_json(s, t),
+                Message::Command(c) => command_json(c, t),
                 Message::Ack(_) | Message::Snapshot(_) => continue,
+            };
+            let Some(Some(topic)) = self.topics.get(id).cloned() else {
+                return Err(std::io::Error::other(format!(
+                    "recording: stream {id} has no channel"
+                )));
             };
             self.write(&topic, k, &value)?;
         }

@@ -21,6 +21,7 @@ def main() -> int:
         expected[f"/command/{r}"] = ticks
     for v in virtuals:
         expected[f"/virtual/{v}"] = ticks
+        expected[f"/next/{v}"] = ticks
     for r in robots[1:]:
         expected[f"/scan/{r}"] = ticks
 
