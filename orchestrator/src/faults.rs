@@ -208,6 +208,8 @@ pub enum Outcome {
     Delayed,
     WentOnWithoutIt,
     FinishedBeforeIt,
+    /// A stopped participant died before its stop ended (nothing left to continue).
+    DiedWhileStopped,
     Pending,
 }
 

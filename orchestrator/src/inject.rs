@@ -106,6 +106,19 @@ impl Injector {
         });
     }
 
+    /// `role` died at tick `k`: a stop of it still to end has nothing left to continue (the run
+    /// need not wait for its time).
+    pub fn died(&mut self, role: Role, k: u64, records: &mut [FaultRecord]) {
+        self.conts.retain(|(r, _, record)| {
+            if *r != role {
+                return true;
+            }
+            records[*record].tick_detected = Some(k);
+            records[*record].outcome = Outcome::DiedWhileStopped;
+            false
+        });
+    }
+
     /// The record of a kill of `role` this injector sent, with how long ago it went out.
     pub fn take_kill(&mut self, role: Role) -> Option<(Duration, usize)> {
         self.kills

@@ -89,6 +89,7 @@ impl Recovery {
             tracing::debug!("cleared {cleaned} dead participants from the transport");
         }
         for (role, status) in crashed {
+            self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);
             match Policy::of(&self.scenario.policies, &role.name()) {
                 Policy::Wait => {

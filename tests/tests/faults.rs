@@ -109,6 +109,39 @@ fn a_stopped_leader_holds_the_run_and_is_named() {
 }
 
 #[test]
+fn a_participant_killed_while_stopped_is_not_waited_out() {
+    // the kill brings it back at once; the stop of 20 s has nothing left to continue
+    let sb = Sandbox::new("stopkill");
+    let start = std::time::Instant::now();
+    let d = sb.run(
+        "run",
+        &[
+            "circle",
+            "--fault",
+            "stop:RF1@1s+20s",
+            "--fault",
+            "kill:RF1@1s",
+        ],
+    );
+    assert!(
+        start.elapsed() < std::time::Duration::from_secs(15),
+        "the run waited out the stop: {:?}",
+        start.elapsed()
+    );
+    let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
+    assert_same_run(&d, &clean);
+    let faults = &summary(&d)["runtime"]["faults"];
+    let stop = faults
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|f| f["kind"] == "stop")
+        .unwrap();
+    assert_eq!(stop["outcome"], "died_while_stopped", "{faults}");
+    assert_eq!(stop["tick_detected"], 100, "{faults}");
+}
+
+#[test]
 fn a_clock_restarted_in_real_time_goes_on_at_once() {
     // its first tick after a restart is due now, not tick × period after its start: at 50×
     // real time tick 10000 is 2 s in, more than the 1 s everyone waits
