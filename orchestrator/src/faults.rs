@@ -158,6 +158,12 @@ impl FaultSpec {
         Ok(())
     }
 
+    /// Whether the orchestrator sends it (a kill or stop, between two ticks); a delay its
+    /// participant applies itself.
+    pub fn is_signal(&self) -> bool {
+        self.kind != FaultKind::Delay
+    }
+
     /// The extra arguments a delayed participant is started with.
     pub fn delay_args(&self, dt: f64) -> Vec<String> {
         match (self.kind, self.length_s, self.delay_ms) {

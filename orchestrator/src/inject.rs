@@ -21,7 +21,7 @@ impl Injector {
     /// The injector of `faults`; each delay (which its participant applies itself) gets its
     /// record in `records` at once.
     pub fn new(faults: Vec<FaultSpec>, records: &mut Vec<FaultRecord>) -> Self {
-        for f in faults.iter().filter(|f| f.kind == FaultKind::Delay) {
+        for f in faults.iter().filter(|f| !f.is_signal()) {
             let mut r = FaultRecord::new(FaultKind::Delay, f.target, true, Some(f.tick));
             r.outcome = Outcome::Delayed;
             records.push(r);
@@ -29,7 +29,7 @@ impl Injector {
         Self {
             faults: faults
                 .into_iter()
-                .filter(|f| f.kind != FaultKind::Delay)
+                .filter(FaultSpec::is_signal)
                 .map(|f| (f, false))
                 .collect(),
             conts: Vec::new(),
@@ -39,9 +39,7 @@ impl Injector {
 
     /// Whether a kill or stop of tick `k` or before has not gone out yet.
     pub fn due(&self, k: u64) -> bool {
-        self.faults
-            .iter()
-            .any(|(f, done)| !*done && f.tick <= k && f.kind != FaultKind::Delay)
+        self.faults.iter().any(|(f, done)| !*done && f.tick <= k)
     }
 
     /// Whether a stop is still to end.

@@ -109,7 +109,7 @@ impl Launcher {
                 let sync: Vec<String> = self
                     .faults
                     .iter()
-                    .filter(|f| f.kind != crate::faults::FaultKind::Delay && f.tick > 0)
+                    .filter(|f| f.is_signal() && f.tick > 0)
                     .map(|f| f.tick.to_string())
                     .collect();
                 if !sync.is_empty() {

@@ -144,13 +144,8 @@ impl RecorderRun<'_> {
             .run_ticks(|k, waiter| {
                 feeds.clear();
                 let wait = waiter.until(&|| format!("every message of tick {k}"), || {
-                    if self.stop.load(Ordering::Relaxed) {
-                        return Err(RuntimeError::Stopped);
-                    }
                     let all = feeds.fill(k)?;
-                    self.recovery
-                        .service(k, self.supervisor, self.launcher, &feeds.memory, session)
-                        .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+                    self.look_around(k, &feeds.memory, session)?;
                     Ok(all)
                 })?;
                 let start = Instant::now();
@@ -172,13 +167,8 @@ impl RecorderRun<'_> {
                     waiter.until(
                         &|| format!("every ack of tick {k}, for the faults of {}", k + 1),
                         || {
-                            if self.stop.load(Ordering::Relaxed) {
-                                return Err(RuntimeError::Stopped);
-                            }
                             feeds.drain_acks()?;
-                            self.recovery
-                                .service(k, self.supervisor, self.launcher, &feeds.memory, session)
-                                .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+                            self.look_around(k, &feeds.memory, session)?;
                             Ok(!self.recovery.due(k + 1))
                         },
                     )?;
@@ -198,6 +188,22 @@ impl RecorderRun<'_> {
         Ok(feeds.rejected())
     }
 
+    /// One look around while the recorder is at tick `k`: Ctrl-C, then faults to send, deaths,
+    /// restarts and stand-ins ([`Recovery::service`]).
+    fn look_around<Tr: Transport>(
+        &mut self,
+        k: u64,
+        memory: &Memory,
+        session: &Session<Tr>,
+    ) -> Result<(), RuntimeError> {
+        if self.stop.load(Ordering::Relaxed) {
+            return Err(RuntimeError::Stopped);
+        }
+        self.recovery
+            .service(k, self.supervisor, self.launcher, memory, session)
+            .map_err(|e| RuntimeError::Other(format!("{e:#}")))
+    }
+
     /// After the last tick: faults of the last tick still under way (restarts catching up,
     /// stops to end), then the end of the run once the clock has every last ack.
     fn finish<Tr: Transport>(
@@ -209,13 +215,8 @@ impl RecorderRun<'_> {
         let last = s.ticks().saturating_sub(1);
         let end = Instant::now() + FINISH;
         loop {
-            if self.stop.load(Ordering::Relaxed) {
-                return Err(RuntimeError::Stopped);
-            }
             let _ = feeds.fill(last)?;
-            self.recovery
-                .service(last, self.supervisor, self.launcher, &feeds.memory, session)
-                .map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
+            self.look_around(last, &feeds.memory, session)?;
             if self.recovery.idle()
                 && self.supervisor.end_run()
                 && self.supervisor.wait_all(Duration::ZERO)

@@ -104,6 +104,8 @@ struct Gone {
     role: Role,
     policy: Policy,
     stand_in: Option<Box<dyn Stepper>>,
+    /// The data streams it published on (a tick with all of them needs no stand-in).
+    own: Vec<StreamId>,
     record: usize,
     /// The last tick stood in for.
     done: Option<u64>,
@@ -184,10 +186,22 @@ impl Restarts {
     /// Goes on without `role` under `policy`: a stand-in publishes in its place from the first
     /// tick it did not publish.
     pub fn give_up_on(&mut self, role: Role, policy: Policy, record: usize) {
+        let own = self
+            .graph
+            .outputs(role)
+            .into_iter()
+            .filter(|id| {
+                !matches!(
+                    self.graph.stream(*id).payload,
+                    Payload::Ack | Payload::Snapshot
+                )
+            })
+            .collect();
         self.gone.push(Gone {
             role,
             policy,
             stand_in: None,
+            own,
             record,
             done: None,
             readied: false,
@@ -331,18 +345,10 @@ impl Restarts {
             }
             // what it published itself before it died needs no stand-in (the recorder may be
             // ticks behind the run)
-            let own: Vec<StreamId> = self
-                .graph
-                .outputs(g.role)
-                .into_iter()
-                .filter(|id| {
-                    !matches!(
-                        self.graph.stream(*id).payload,
-                        Payload::Ack | Payload::Snapshot
-                    )
-                })
-                .collect();
-            if g.stand_in.is_none() && !own.is_empty() && own.iter().all(|id| now[*id].is_some()) {
+            if g.stand_in.is_none()
+                && !g.own.is_empty()
+                && g.own.iter().all(|id| now[*id].is_some())
+            {
                 // it may have died before its ack of that tick
                 if let Some(ix) = self.graph.ack_index(g.role) {
                     self.replayer.ack_for(session, ix, k)?;

@@ -4,7 +4,6 @@
 
 /// Appends `x` to `out` as `format!("{x:?}")` would.
 pub fn push_f64(out: &mut Vec<u8>, x: f64) {
-    let start = out.len();
     // from 2^53 on, integers may tie too: core::fmt writes those (none in a run)
     if !x.is_finite() || x.abs() >= 9_007_199_254_740_992.0 {
         out.extend_from_slice(format!("{x:?}").as_bytes());
@@ -21,6 +20,12 @@ pub fn push_f64(out: &mut Vec<u8>, x: f64) {
     let abs = x.abs();
     let mut buf = zmij::Buffer::new();
     let text = buf.format_finite(abs).as_bytes();
+    if exact_digits(abs).is_some_and(|n| n == decimal(text).0.len + 1) {
+        // zmij breaks a tie between two shortest texts to even, core::fmt away from zero:
+        // rare, and then core::fmt writes it
+        out.extend_from_slice(format!("{x:?}").as_bytes());
+        return;
+    }
     if x < 0.0 {
         out.push(b'-');
     }
@@ -53,28 +58,6 @@ pub fn push_f64(out: &mut Vec<u8>, x: f64) {
         // from 1e-4 to 1e16 both write the same digits the same way
         None => out.extend_from_slice(text),
     }
-    if exact_digits(abs).is_some_and(|n| n == significant(text) + 1) {
-        // zmij breaks a tie between two shortest texts to even, core::fmt away from zero:
-        // rare, and then core::fmt writes it
-        out.truncate(start);
-        out.extend_from_slice(format!("{x:?}").as_bytes());
-    }
-}
-
-/// Significant digits in zmij's text (leading zeros and the exponent left out).
-fn significant(text: &[u8]) -> usize {
-    let mantissa = text.split(|&b| b == b'e').next().unwrap_or(text);
-    let digits = mantissa.iter().filter(|b| b.is_ascii_digit());
-    let mut n = digits.skip_while(|b| **b == b'0').count();
-    // trailing zeros of an integer written in full (12340000000.0) are not significant
-    let trailing = mantissa
-        .iter()
-        .rev()
-        .filter(|b| b.is_ascii_digit())
-        .take_while(|b| **b == b'0')
-        .count();
-    n = n.saturating_sub(trailing);
-    n.max(1)
 }
 
 /// The significant digits of `x`'s exact decimal expansion (positive, finite), where they

@@ -113,19 +113,18 @@ impl CsvWriter {
         let sent = self.full.as_ref().map(|tx| tx.send(batch));
         if let Some(Err(_)) = sent {
             // the writer stopped: its error says why
-            return self.join();
+            self.join()?;
+            return Err(io::Error::other("the trajectory.csv writer stopped early"));
         }
         Ok(())
     }
 
-    /// Waits for the writer to stop and returns its error, if any.
+    /// Lets the writer end, waits for it and returns its error, if any.
     fn join(&mut self) -> io::Result<()> {
         self.full = None;
         match self.thread.take().map(JoinHandle::join) {
             None => Ok(()),
-            Some(Ok(done)) => {
-                done.and_then(|()| Err(io::Error::other("the trajectory.csv writer stopped early")))
-            }
+            Some(Ok(done)) => done,
             Some(Err(_)) => Err(io::Error::other("the trajectory.csv writer panicked")),
         }
     }
@@ -135,12 +134,7 @@ impl CsvWriter {
         if !self.batch.is_empty() {
             self.hand_over()?;
         }
-        self.full = None;
-        match self.thread.take().map(JoinHandle::join) {
-            None | Some(Ok(Ok(()))) => Ok(()),
-            Some(Ok(Err(e))) => Err(e),
-            Some(Err(_)) => Err(io::Error::other("the trajectory.csv writer panicked")),
-        }
+        self.join()
     }
 }
 

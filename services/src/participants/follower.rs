@@ -113,11 +113,9 @@ impl Task for Follower {
     }
 
     fn step(&mut self, k: u64, inputs: &Inputs<'_>, out: &mut Outputs) {
-        let rv = inputs.state(RobotId::virtual_robot(self.id.index));
-        let rv = if k == 0 { Some(&self.rv_start) } else { rv };
+        let rv = super::followed(k, inputs, self.id.index, Some(&self.rv_start));
         if let (Some(own), Some(rv), Some(scan)) = (inputs.state(self.id), rv, inputs.scan(self.id))
         {
-            let rv = *rv;
             out.push(self.command(k, own, &rv, scan));
         }
     }

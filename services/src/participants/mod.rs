@@ -40,6 +40,21 @@ pub fn body_of(s: &RobotState) -> BodyState {
     }
 }
 
+/// Virtual robot RVi's state at t_k as its follower has it: what RVi published at tick k − 1
+/// (`next/RVi`), or at tick 0 its start.
+pub fn followed(
+    k: u64,
+    inputs: &task::Inputs<'_>,
+    i: u32,
+    start: Option<&RobotState>,
+) -> Option<RobotState> {
+    if k == 0 {
+        start.copied()
+    } else {
+        inputs.state(RobotId::virtual_robot(i)).copied()
+    }
+}
+
 /// A [`RobotState`] message for a plant state.
 pub fn robot_state(header: Header, robot: RobotId, body: &BodyState) -> RobotState {
     RobotState {

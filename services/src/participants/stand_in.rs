@@ -157,17 +157,10 @@ impl Task for StandIn {
         };
         // the point it should be at: the reference, or its virtual robot's point
         let p_ref = match self.role {
-            Role::Follower(i) => {
-                let published = inputs.state(RobotId::virtual_robot(i));
-                match if k == 0 {
-                    self.virtual_start.as_ref()
-                } else {
-                    published
-                } {
-                    Some(v) => body_of(v).pose.point_p(self.params.d),
-                    None => return,
-                }
-            }
+            Role::Follower(i) => match super::followed(k, inputs, i, self.virtual_start.as_ref()) {
+                Some(v) => body_of(&v).pose.point_p(self.params.d),
+                None => return,
+            },
             _ => self.reference.at(k as f64 * self.dt).0,
         };
         let body = body_of(state);

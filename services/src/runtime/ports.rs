@@ -96,14 +96,21 @@ impl Input {
         while let Some(m) = self.early.pop_front() {
             each(m);
         }
-        while let Some(m) = self.source.next()? {
-            if m.header().run_id == self.run_id {
-                each(m);
-            } else {
-                self.rejected += 1;
-            }
+        while let Some(m) = self.next_of_run()? {
+            each(m);
         }
         Ok(())
+    }
+
+    /// The next message of this run from the transport; another run's are counted and dropped.
+    fn next_of_run(&mut self) -> Result<Option<Message>, RuntimeError> {
+        while let Some(m) = self.source.next()? {
+            if m.header().run_id == self.run_id {
+                return Ok(Some(m));
+            }
+            self.rejected += 1;
+        }
+        Ok(None)
     }
 
     /// Fills `slot` with the message for `tick` if it is still empty and the message has
@@ -125,11 +132,7 @@ impl Input {
         let before = self.early.len();
         self.early.retain(|m| m.header().tick > tick);
         self.rejected += (before - self.early.len()) as u64;
-        while let Some(m) = self.source.next()? {
-            if m.header().run_id != self.run_id {
-                self.rejected += 1;
-                continue;
-            }
+        while let Some(m) = self.next_of_run()? {
             match m.header().tick.cmp(&tick) {
                 std::cmp::Ordering::Equal => return Ok(Some(m)),
                 std::cmp::Ordering::Less => self.rejected += 1,
