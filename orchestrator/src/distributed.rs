@@ -4,6 +4,7 @@
 //! each tick it injects faults and restarts participants that die ([`crate::recovery`]).
 
 use crate::faults::{FaultRecord, FaultSpec};
+use crate::hosts::Hosts;
 use crate::launcher::Launcher;
 use crate::recorder::RecorderRun;
 use crate::recovery::Recovery;
@@ -12,13 +13,18 @@ use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
 use services::record::{trajectory_writer, Metrics, Recorder};
 use services::runtime::iceoryx::{create_run_services, RunServices};
+use services::runtime::placement::Placement;
 use services::runtime::ports::WaitStrategy;
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{RunDir, RunLock};
-use services::runtime::transport::TransportKind;
+use services::runtime::split::Split;
+use services::runtime::transport::{Transport, TransportKind};
+use services::runtime::Iceoryx;
 use services::runtime::{Graph, ParticipantArgs, Role, Roster, RuntimeError, Session};
 use services::scenario::Scenario;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::Duration;
@@ -43,6 +49,18 @@ pub struct Options {
     pub faults: Vec<FaultSpec>,
     /// The wire between participants ([`TransportKind::Uds`] only in [`run_bare`]).
     pub transport: TransportKind,
+    /// Participants placed on other hosts, and the agents of those hosts (name → endpoint).
+    pub placement: Placement,
+    pub hosts: BTreeMap<String, String>,
+    /// The token the agents want (`--token-file`).
+    pub token: Option<String>,
+}
+
+impl Options {
+    /// Whether the run's participants speak Zenoh to some others.
+    fn spread(&self) -> bool {
+        self.transport == TransportKind::Zenoh || !self.placement.away.is_empty()
+    }
 }
 
 /// What a distributed run adds to the summary.
@@ -67,9 +85,9 @@ pub fn run(
     options: &Options,
     stop: Arc<AtomicBool>,
 ) -> Result<(Metrics, Outcome)> {
-    if options.transport != TransportKind::Iceoryx2 {
+    if options.transport == TransportKind::Uds {
         return Err(anyhow!(
-            "a run with a recorder speaks iceoryx2; {} is for `formation bench` only",
+            "a run with a recorder speaks iceoryx2 (or Zenoh); {} is for `formation bench` only",
             options.transport.name()
         ));
     }
@@ -84,6 +102,7 @@ pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Resul
     let (dir, lock) = RunDir::create(&options.runtime_dir)?;
     in_run_dir(&dir, lock, || {
         let (launcher, mut supervisor, _, _services) = launch(s, options, &dir, false)?;
+        let _hosts = launcher.hosts.clone();
         start_participants(s, &launcher, &mut supervisor)?;
         loop {
             if stop.load(Ordering::Relaxed) {
@@ -138,8 +157,9 @@ fn in_run_dir<R>(dir: &RunDir, lock: RunLock, f: impl FnOnce() -> Result<R>) -> 
     Ok(r)
 }
 
-/// Writes the run's scenario and starts the clock; returns how to start participants, who
-/// runs, and the arguments a participant of this run takes.
+/// Writes the run's scenario, reaches the other hosts of a run spread over several, and starts
+/// the clock; returns how to start participants, who runs, and the arguments a participant of
+/// this run takes.
 fn launch(
     s: &Scenario,
     options: &Options,
@@ -149,47 +169,16 @@ fn launch(
     std::fs::write(dir.scenario_file(), s.to_bytes())?;
     let mut roster = Roster::new(s.followers.len());
     roster.recorder = recorder;
+    let graph = Graph::new(roster);
     // every service exists before any participant starts (see `create_run_services`)
     let services = match options.transport {
-        TransportKind::Iceoryx2 => Some(create_run_services(dir, &Graph::new(roster))?),
+        TransportKind::Iceoryx2 | TransportKind::Zenoh => Some(create_run_services(dir, &graph)?),
         TransportKind::Uds => None,
     };
-    let hash = s.hash();
-    let mut common = vec![
-        "--run".to_string(),
-        dir.run.clone(),
-        "--runtime-dir".to_string(),
-        options.runtime_dir.display().to_string(),
-        "--scenario-hash".to_string(),
-        hash.clone(),
-        "--give-up-s".to_string(),
-        options.give_up_s.to_string(),
-        "--wait".to_string(),
-        options.wait.name().to_string(),
-        "--spin-budget-us".to_string(),
-        options.spin_budget_us.to_string(),
-        "--transport".to_string(),
-        options.transport.name().to_string(),
-    ];
-    if !recorder {
-        common.push("--no-recorder".to_string());
-    }
-    let launcher = Launcher::new(
-        dir.clone(),
-        &s.name,
-        common,
-        options.realtime,
-        options.faults.clone(),
-        s.dt,
-        Duration::from_secs(options.give_up_s),
-    )?;
-    let mut supervisor = Supervisor::default();
-    // the clock first: once it is ready its ack subscriber exists, and the others may start
-    launcher.spawn(&mut supervisor, Role::Clock, None)?;
-    let args = ParticipantArgs {
+    let mut args = ParticipantArgs {
         run: dir.run.clone(),
         runtime_dir: Some(options.runtime_dir.clone()),
-        scenario_hash: hash,
+        scenario_hash: s.hash(),
         warn_ms: services::runtime::ports::WARN_MS,
         give_up_s: options.give_up_s,
         wait: options.wait,
@@ -200,7 +189,43 @@ fn launch(
         resume: None,
         transport: options.transport,
         no_recorder: !recorder,
+        zenoh: None,
+        here: None,
+        home: options.placement.home.clone(),
+        placement: options.placement.to_arg(),
     };
+    let hosts = if options.spread() {
+        let placement = match options.transport {
+            TransportKind::Zenoh => Placement::apart(&graph.roles()),
+            _ => options.placement.clone(),
+        };
+        let hosts = Hosts::connect(
+            dir,
+            placement.clone(),
+            &options.hosts,
+            options.token.clone().unwrap_or_default(),
+        )?;
+        args.zenoh = Some(hosts.local_endpoint.clone());
+        args.home = placement.home.clone();
+        args.here = Some(placement.home.clone());
+        hosts.prepare(&s.to_bytes(), &args)?;
+        Some(Rc::new(hosts))
+    } else {
+        None
+    };
+    let launcher = Launcher::new(
+        dir.clone(),
+        &s.name,
+        args.clone(),
+        hosts,
+        options.realtime,
+        options.faults.clone(),
+        s.dt,
+        Duration::from_secs(options.give_up_s),
+    )?;
+    let mut supervisor = Supervisor::default();
+    // the clock first: once it is ready its ack subscriber exists, and the others may start
+    launcher.spawn(&mut supervisor, Role::Clock, None)?;
     Ok((launcher, supervisor, args, services))
 }
 
@@ -238,6 +263,62 @@ fn run_in(
     dir: &RunDir,
 ) -> Result<(Metrics, Outcome)> {
     let (launcher, mut supervisor, args, _services) = launch(s, options, dir, true)?;
+    match launcher.hosts.clone() {
+        Some(hosts) => {
+            let session = Session::<Split>::join(
+                Role::Recorder,
+                dir.clone(),
+                s.clone(),
+                stop.clone(),
+                &args,
+                Some(hosts.remote()),
+            )?;
+            record(
+                s,
+                out,
+                options,
+                stop,
+                dir,
+                &launcher,
+                &mut supervisor,
+                &session,
+            )
+        }
+        None => {
+            let session = Session::<Iceoryx>::join(
+                Role::Recorder,
+                dir.clone(),
+                s.clone(),
+                stop.clone(),
+                &args,
+                None,
+            )?;
+            record(
+                s,
+                out,
+                options,
+                stop,
+                dir,
+                &launcher,
+                &mut supervisor,
+                &session,
+            )
+        }
+    }
+}
+
+/// Records the run as its recorder over `session` until its last tick, recovering from faults.
+#[allow(clippy::too_many_arguments)]
+fn record<Tr: Transport>(
+    s: &Scenario,
+    out: &Path,
+    options: &Options,
+    stop: Arc<AtomicBool>,
+    dir: &RunDir,
+    launcher: &Launcher,
+    supervisor: &mut Supervisor,
+    session: &Session<Tr>,
+) -> Result<(Metrics, Outcome)> {
     let csv = if options.trajectory {
         Some(trajectory_writer(out)?)
     } else {
@@ -245,19 +326,17 @@ fn run_in(
     };
     let mut recorder =
         Recorder::new(s, csv)?.with_sink(crate::recording::open(options.record.as_deref(), s)?);
-    let session: Session =
-        Session::join(Role::Recorder, dir.clone(), s.clone(), stop.clone(), &args)?;
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
     let mut run = RecorderRun {
-        supervisor: &mut supervisor,
-        launcher: &launcher,
+        supervisor,
+        launcher,
         recovery: &mut recovery,
         stop,
         quiet: options.quiet,
     };
     let recorder_rejected = run
-        .record(s, &session, &mut recorder, |sup| {
-            start_participants(s, &launcher, sup)
+        .record(s, session, &mut recorder, |sup| {
+            start_participants(s, launcher, sup)
         })
         .map_err(|e| match e {
             RuntimeError::Stopped => anyhow!("interrupted"),

@@ -69,6 +69,15 @@ pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
             names.join(", ")
         );
     };
+    if let Some(host) = &p.host {
+        bail!(
+            "{} of run {} runs on host {host}: inject a fault there with `formation run … \
+             --fault`, or signal its pid {} on that host",
+            p.name,
+            dir.run,
+            p.identity.pid
+        );
+    }
     let signal = match args.action {
         Action::Kill => Signal::SIGKILL,
         Action::Stop => Signal::SIGSTOP,

@@ -164,18 +164,13 @@ impl FaultSpec {
         self.kind != FaultKind::Delay
     }
 
-    /// The extra arguments a delayed participant is started with.
-    pub fn delay_args(&self, dt: f64) -> Vec<String> {
+    /// The step delay a delayed participant applies: ms, from tick, ticks.
+    pub fn delay(&self, dt: f64) -> Option<(u64, u64, u64)> {
         match (self.kind, self.length_s, self.delay_ms) {
-            (FaultKind::Delay, Some(len), Some(ms)) => vec![
-                "--delay-ms".into(),
-                ms.to_string(),
-                "--delay-from-tick".into(),
-                self.tick.to_string(),
-                "--delay-ticks".into(),
-                ((len / dt).round() as u64).to_string(),
-            ],
-            _ => vec![],
+            (FaultKind::Delay, Some(len), Some(ms)) => {
+                Some((ms, self.tick, (len / dt).round() as u64))
+            }
+            _ => None,
         }
     }
 }
@@ -257,7 +252,7 @@ mod tests {
                 if let Some(l) = f.length_s {
                     prop_assert!(std::time::Duration::try_from_secs_f64(l).is_ok(), "{text}");
                 }
-                let _ = f.delay_args(dt);
+                let _ = f.delay(dt);
                 let _ = f.check(&text, &Roster::new(2), 12600, 30);
             }
         }
@@ -299,7 +294,7 @@ mod tests {
             (f.target, f.tick, f.delay_ms),
             (Role::Virtual(2), 300, Some(30))
         );
-        assert_eq!(f.delay_args(0.01)[5], "100");
+        assert_eq!(f.delay(0.01).map(|d| d.2), Some(100));
         let f = FaultSpec::parse("kill:world@1234", 0.01).unwrap();
         assert_eq!((f.target, f.tick), (Role::World, 1234));
     }

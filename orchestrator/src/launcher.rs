@@ -2,14 +2,17 @@
 //! after a crash (with `--resume`), and keeps `run.json` (who runs, with pids) up to date.
 
 use crate::faults::FaultSpec;
+use crate::hosts::Hosts;
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use services::runtime::identity::Identity;
-use services::runtime::{Role, RunDir};
+use services::runtime::session::Resume;
+use services::runtime::{ParticipantArgs, Role, RunDir};
 use std::io::{BufRead, BufReader};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::process::Stdio;
+use std::rc::Rc;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
@@ -35,6 +38,9 @@ pub struct RunInfo {
 /// process ([`Identity::signal`]).
 #[derive(Debug, Serialize, Deserialize)]
 pub struct ProcessInfo {
+    /// The host it runs on, when not the orchestrator's (its pid is that host's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub host: Option<String>,
     pub name: String,
     pub program: String,
     pub robot: Option<String>,
@@ -47,7 +53,10 @@ pub struct Launcher {
     pub dir: RunDir,
     scenario: String,
     bins: PathBuf,
-    common: Vec<String>,
+    /// The arguments every participant of the run shares.
+    base: ParticipantArgs,
+    /// The other hosts of a run spread over several.
+    pub hosts: Option<Rc<Hosts>>,
     realtime: Option<f64>,
     faults: Vec<FaultSpec>,
     dt: f64,
@@ -59,10 +68,12 @@ pub struct Launcher {
 }
 
 impl Launcher {
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         dir: RunDir,
         scenario: &str,
-        common: Vec<String>,
+        base: ParticipantArgs,
+        hosts: Option<Rc<Hosts>>,
         realtime: Option<f64>,
         faults: Vec<FaultSpec>,
         dt: f64,
@@ -72,7 +83,8 @@ impl Launcher {
             dir,
             scenario: scenario.to_string(),
             bins: bin_dir()?,
-            common,
+            base,
+            hosts,
             realtime,
             faults,
             dt,
@@ -85,18 +97,45 @@ impl Launcher {
         })
     }
 
-    /// Starts `role` (resuming from `resume` if given) and, for the clock, waits until its
-    /// ports are open.
+    /// The step delay the run's faults inject into `role`: ms, from tick, ticks.
+    fn delay(&self, role: Role) -> (u64, u64, u64) {
+        self.faults
+            .iter()
+            .filter(|f| f.target == role)
+            .find_map(|f| f.delay(self.dt))
+            .unwrap_or((0, 0, 0))
+    }
+
+    /// Starts `role` (resuming from `resume` if given) on its host and, for the clock, waits
+    /// until its ports are open.
     pub fn spawn(
         &self,
         supervisor: &mut Supervisor,
         role: Role,
-        resume: Option<&Path>,
+        resume: Option<Resume>,
     ) -> Result<()> {
         let Some(program) = role.binary() else {
             return Ok(());
         };
-        let mut args = self.common.clone();
+        let delay = self.delay(role);
+        if let Some(hosts) = self.hosts.as_ref().filter(|h| h.away(role).is_some()) {
+            supervisor.spawn_away(role, hosts, delay, resume)?;
+            return self.write_run_info(supervisor);
+        }
+        let mut base = ParticipantArgs {
+            delay_ms: delay.0,
+            delay_from_tick: delay.1,
+            delay_ticks: delay.2,
+            ..self.base.clone()
+        };
+        if let Some(resume) = resume {
+            let path = self.dir.path.join(format!("resume-{}.bin", role.name()));
+            resume
+                .write(&path)
+                .with_context(|| format!("writing {}", path.display()))?;
+            base.resume = Some(path);
+        }
+        let mut args = base.to_args();
         match role {
             Role::Virtual(i) | Role::Follower(i) => {
                 args.extend(["--index".to_string(), i.to_string()])
@@ -118,12 +157,6 @@ impl Launcher {
             }
             _ => {}
         }
-        for f in self.faults.iter().filter(|f| f.target == role) {
-            args.extend(f.delay_args(self.dt));
-        }
-        if let Some(path) = resume {
-            args.extend(["--resume".to_string(), path.display().to_string()]);
-        }
         if role != Role::Clock {
             supervisor.spawn(role, &self.bins.join(program), &args, Stdio::null())?;
             return self.write_run_info(supervisor);
@@ -131,7 +164,7 @@ impl Launcher {
         // the clock: started again if it is killed before it is ready
         for _ in 0..CLOCK_ATTEMPTS {
             let p = supervisor.spawn(role, &self.bins.join(program), &args, Stdio::piped())?;
-            let stdout = p.child.stdout.take().context("clock stdout")?;
+            let stdout = p.take_stdout().context("clock stdout")?;
             self.write_run_info(supervisor)?;
             match wait_for_ready(stdout, supervisor, self.clock_start)? {
                 ClockStart::Ready => return Ok(()),
@@ -163,6 +196,7 @@ impl Launcher {
                 .children
                 .iter()
                 .map(|p| ProcessInfo {
+                    host: p.host().map(str::to_string),
                     name: p.role.name(),
                     program: p.role.binary().unwrap_or("formation").to_string(),
                     robot: p.role.robot().map(|r| r.name()),

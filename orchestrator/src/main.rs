@@ -1,12 +1,15 @@
 //! `formation`: run the paper's scenarios in one process or as one process per robot, and
 //! report them against the paper.
 
+mod agent;
+mod agent_protocol;
 mod bench;
 mod clean;
 mod distributed;
 mod fault_cmd;
 mod faults;
 mod graph_cmd;
+mod hosts;
 mod inject;
 mod launcher;
 mod memory;
@@ -81,6 +84,10 @@ enum Command {
     Ps(ps::PsArgs),
     /// Remove what dead runs left behind (iceoryx2 files, run folders).
     Clean(clean::CleanArgs),
+    /// Lend this host to runs whose orchestrator is on another (`formation run --host …
+    /// --place …`): starts this installation's participant programs on request, for an
+    /// orchestrator that presents the token (docs/multihost.md). Runs until Ctrl-C.
+    Agent(agent::AgentArgs),
 }
 
 /// Refuses a runtime folder that is not the user's own before a command uses it: commands that
@@ -95,7 +102,7 @@ fn check_runtime_dir(
         Command::Run(_) => true,
         Command::Bench(a) if a.from_json.is_some() => return Ok(()),
         Command::Bench(_) => true,
-        Command::BenchPeer(_) => true,
+        Command::BenchPeer(_) | Command::Agent(_) => true,
         Command::Ps(_) | Command::Fault(_) | Command::Clean(_) => false,
         Command::Results(_) | Command::Report(_) | Command::Graph(_) => return Ok(()),
     };
@@ -117,7 +124,10 @@ fn main() -> ExitCode {
         .with_writer(std::io::stderr)
         .with_target(false)
         .init();
-    let runs_processes = matches!(cli.command, Command::Run(_) | Command::Bench(_));
+    let runs_processes = matches!(
+        cli.command,
+        Command::Run(_) | Command::Bench(_) | Command::Agent(_)
+    );
     let interruptible =
         runs_processes || matches!(cli.command, Command::Results(_) | Command::Report(_));
     let runtime_dir = cli
@@ -146,6 +156,7 @@ fn main() -> ExitCode {
         Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
         Command::Graph(args) => graph_cmd::main(args),
         Command::Clean(args) => clean::main(args, &runtime_dir),
+        Command::Agent(args) => agent::run(args, runtime_dir.clone(), Arc::clone(&stop)),
     };
     if interruptible && stop.load(Ordering::Relaxed) {
         if runs_processes {

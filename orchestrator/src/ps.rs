@@ -4,6 +4,7 @@ use crate::launcher::RunInfo;
 use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
+use services::runtime::placement::HOME;
 use services::runtime::run_dir::{list_runs, RunDir};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -35,6 +36,9 @@ pub struct RunRow {
 #[derive(Debug, Serialize)]
 pub struct ParticipantRow {
     pub name: String,
+    /// The host it runs on: `local` (the orchestrator's) or the name of another; the pid is
+    /// that host's.
+    pub host: String,
     pub role: String,
     pub robot: Option<String>,
     pub pid: u32,
@@ -74,10 +78,15 @@ pub fn inspect(dir: &RunDir) -> RunRow {
                 .iter()
                 .map(|p| ParticipantRow {
                     name: p.name.clone(),
+                    host: p.host.clone().unwrap_or_else(|| HOME.to_string()),
                     role: p.program.clone(),
                     robot: p.robot.clone(),
                     pid: p.identity.pid,
-                    alive: p.identity.is_alive(),
+                    // one on another host is as alive as this host can tell: its run is
+                    alive: match p.host {
+                        Some(_) => dir.is_live(),
+                        None => p.identity.is_alive(),
+                    },
                     tick: field(&p.name, "tick").and_then(|v| v.as_u64()),
                     compute_us: field(&p.name, "compute_ns_mean")
                         .and_then(|v| v.as_f64())
@@ -143,8 +152,9 @@ fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
             opt(r.ticks)
         );
         crate::say!(
-            "  {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
+            "  {:<9} {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
             "name",
+            "host",
             "role",
             "robot",
             "pid",
@@ -153,8 +163,9 @@ fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
         );
         for p in &r.participants {
             crate::say!(
-                "  {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
+                "  {:<9} {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
                 p.name,
+                p.host,
                 p.role,
                 p.robot.as_deref().unwrap_or("-"),
                 p.pid,

@@ -87,6 +87,17 @@ impl Recovery {
             // their nodes' ports leave the services before anyone starts again
             let cleaned = session.transport.forget_dead();
             tracing::debug!("cleared {cleaned} dead participants from the transport");
+            if let Some(hosts) = &launcher.hosts {
+                let mut away: Vec<&str> =
+                    crashed.iter().filter_map(|(r, _)| hosts.away(*r)).collect();
+                away.dedup();
+                for host in away
+                    .into_iter()
+                    .filter(|h| !hosts.gone().iter().any(|g| g == h))
+                {
+                    hosts.forget_dead(host)?;
+                }
+            }
         }
         for (role, status) in crashed {
             self.injector.died(role, k, &mut self.records);

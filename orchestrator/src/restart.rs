@@ -8,7 +8,7 @@ use crate::faults::{FaultRecord, Outcome};
 use crate::launcher::Launcher;
 use crate::memory::Memory;
 use crate::supervisor::Supervisor;
-use anyhow::{Context, Result};
+use anyhow::Result;
 use ipc_types::{Ack, Header, Message, Payload, READY};
 use services::participants::{team, Inputs, Outputs, StandIn, Stepper};
 use services::runtime::graph::{Graph, StreamId, Take};
@@ -150,27 +150,15 @@ impl Restarts {
         let detected = Instant::now();
         let snapshot = memory.snapshots.get(&role);
         let resume_tick = snapshot.map_or(0, |(t, _)| t + 1);
-        let resume_file = match snapshot {
-            Some((tick, state)) => {
-                let path = launcher
-                    .dir
-                    .path
-                    .join(format!("resume-{}.bin", role.name()));
-                Resume {
-                    tick: *tick,
-                    state: state.clone(),
-                }
-                .write(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
-                Some(path)
-            }
-            None => None,
-        };
+        let resume = snapshot.map(|(tick, state)| Resume {
+            tick: *tick,
+            state: state.clone(),
+        });
         let ready_before = self
             .graph
             .ack_index(role)
             .map_or(0, |i| self.replayer.ready_count(memory, i));
-        launcher.spawn(supervisor, role, resume_file.as_deref())?;
+        launcher.spawn(supervisor, role, resume)?;
         self.pending.push(Pending {
             role,
             resume_tick,

@@ -6,8 +6,12 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use serde::Serialize;
 use services::record::{Metrics, Recorder};
+use services::runtime::placement::{check_host_name, Placement, HOME};
 use services::runtime::ports::{self, WaitStrategy};
+use services::runtime::transport::TransportKind;
+use services::runtime::zenoh_link;
 use services::scenario::{self, Scenario};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
@@ -72,6 +76,82 @@ pub struct RunArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
+    /// Another host that lends itself to the run (repeatable): NAME=tcp/ADDRESS:PORT, where
+    /// `formation agent --name NAME --listen tcp/ADDRESS:PORT` runs (docs/multihost.md).
+    #[arg(long = "host", value_name = "NAME=ENDPOINT")]
+    pub hosts: Vec<String>,
+    /// Run a participant on one of the `--host`s (repeatable): RF2=NAME. Unplaced ones, the
+    /// clock and the recorder run here. Distributed only.
+    #[arg(long = "place", value_name = "PARTICIPANT=NAME")]
+    pub place: Vec<String>,
+    /// The token the agents of the `--host`s want: the first line of this file.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
+    /// The wire between participants: iceoryx2 (between hosts Zenoh, where some are placed
+    /// elsewhere), or zenoh for every hop even on one host (to measure what a hop between
+    /// hosts costs).
+    #[arg(long, value_enum, default_value_t = Wire::Iceoryx2)]
+    pub transport: Wire,
+}
+
+/// The wires a run with a recorder can use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Wire {
+    Iceoryx2,
+    Zenoh,
+}
+
+/// The placement and hosts of `--place` and `--host`, checked against each other and the
+/// scenario's participants.
+pub fn placement(
+    args: &RunArgs,
+    s: &Scenario,
+) -> Result<(Placement, BTreeMap<String, String>, Option<String>)> {
+    let mut hosts = BTreeMap::new();
+    for h in &args.hosts {
+        let (name, endpoint) = h
+            .split_once('=')
+            .with_context(|| format!("--host {h}: write NAME=tcp/ADDRESS:PORT"))?;
+        check_host_name(name).with_context(|| format!("--host {h}"))?;
+        zenoh_link::check_endpoint(endpoint).with_context(|| format!("--host {h}"))?;
+        if name == HOME {
+            bail!("--host {h}: `{HOME}` is this host's name");
+        }
+        if hosts
+            .insert(name.to_string(), endpoint.to_string())
+            .is_some()
+        {
+            bail!("--host {name} is given twice");
+        }
+    }
+    let placement = Placement::from_arg(HOME, &args.place.join(","))
+        .map_err(|e| anyhow::anyhow!("--place: {e}"))?;
+    let roster = services::runtime::Roster::new(s.followers.len());
+    for (p, host) in &placement.away {
+        let role = services::runtime::Role::parse(p)
+            .filter(|r| roster.has(*r))
+            .with_context(|| {
+                format!("--place {p}={host}: {p} is no participant of this scenario")
+            })?;
+        if role == services::runtime::Role::Clock {
+            bail!("--place {p}={host}: the clock runs with the orchestrator");
+        }
+        if !hosts.contains_key(host) {
+            bail!("--place {p}={host}: no --host {host}=<endpoint> names that host");
+        }
+    }
+    if let Some(unused) = hosts
+        .keys()
+        .find(|h| !placement.away.values().any(|v| v == *h))
+    {
+        bail!("--host {unused}: nobody is placed there (--place PARTICIPANT={unused})");
+    }
+    let token = args
+        .token_file
+        .as_deref()
+        .map(crate::agent::read_token)
+        .transpose()?;
+    Ok((placement, hosts, token))
 }
 
 /// `summary.json`.
@@ -236,6 +316,11 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         path,
         faults,
     } = prepare(&args)?;
+    let (placement, hosts, token) = placement(&args, &s)?;
+    if args.mode == Mode::Inproc && (!placement.away.is_empty() || args.transport != Wire::Iceoryx2)
+    {
+        bail!("--place, --host and --transport are for a distributed run (not --mode inproc)");
+    }
     let out = args
         .out
         .clone()
@@ -271,7 +356,13 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 record: record.clone(),
                 quiet: args.quiet,
                 faults,
-                transport: Default::default(),
+                transport: match args.transport {
+                    Wire::Iceoryx2 => TransportKind::Iceoryx2,
+                    Wire::Zenoh => TransportKind::Zenoh,
+                },
+                placement,
+                hosts,
+                token,
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &dir, &options, stop)?;

@@ -2,14 +2,17 @@
 //! process group and a parent-death signal (SIGKILL), and [`Supervisor::shutdown`] stops them
 //! SIGINT → SIGTERM → SIGKILL with grace periods.
 
+use crate::hosts::Hosts;
 use anyhow::{bail, Context, Result};
 use nix::sys::signal::{killpg, Signal};
 use nix::unistd::Pid;
 use services::runtime::identity::Identity;
+use services::runtime::session::Resume;
 use services::runtime::Role;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
+use std::rc::Rc;
 use std::time::{Duration, Instant};
 
 /// Grace period after SIGINT, then after SIGTERM, before SIGKILL.
@@ -27,18 +30,69 @@ pub fn bin_dir() -> Result<PathBuf> {
         .unwrap_or_else(|| PathBuf::from(".")))
 }
 
+/// Where a participant's process runs.
+pub enum Proc {
+    /// A child of this process.
+    Local(Child),
+    /// On another host, started by its agent.
+    Away { host: String, hosts: Rc<Hosts> },
+}
+
 /// A running participant.
 pub struct Participant {
     pub role: Role,
-    pub child: Child,
+    pub proc: Proc,
     pub exited: Option<ExitStatus>,
-    /// Its pid, start time and program, read when it was started.
+    /// Its pid, start time and program, read when it was started (on its host).
     pub identity: Identity,
 }
 
 impl Participant {
     pub fn pid(&self) -> u32 {
-        self.child.id()
+        match &self.proc {
+            Proc::Local(c) => c.id(),
+            Proc::Away { .. } => self.identity.pid,
+        }
+    }
+
+    /// The host it runs on, if not this one.
+    pub fn host(&self) -> Option<&str> {
+        match &self.proc {
+            Proc::Local(_) => None,
+            Proc::Away { host, .. } => Some(host),
+        }
+    }
+
+    /// How it exited, if it has (without waiting).
+    pub fn try_wait(&mut self) -> Option<ExitStatus> {
+        match &mut self.proc {
+            Proc::Local(c) => c.try_wait().ok().flatten(),
+            Proc::Away { host, hosts } => hosts.exit_status(host, self.role, self.identity.pid),
+        }
+    }
+
+    /// Sends `signal` to it (to its process group if `group`); false if that failed.
+    pub fn send(&mut self, signal: Signal, group: bool) -> bool {
+        if self.exited.is_none() {
+            self.exited = self.try_wait();
+        }
+        if self.exited.is_some() {
+            return false;
+        }
+        let pid = self.pid();
+        match &self.proc {
+            Proc::Local(_) if group => killpg(Pid::from_raw(pid as i32), signal).is_ok(),
+            Proc::Local(_) => nix::sys::signal::kill(Pid::from_raw(pid as i32), signal).is_ok(),
+            Proc::Away { host, hosts } => hosts.signal(host, self.role, pid, signal as i32, group),
+        }
+    }
+
+    /// Its standard output, if it is a child of ours started with a pipe there.
+    pub fn take_stdout(&mut self) -> Option<std::process::ChildStdout> {
+        match &mut self.proc {
+            Proc::Local(c) => c.stdout.take(),
+            Proc::Away { .. } => None,
+        }
     }
 }
 
@@ -94,10 +148,36 @@ impl Supervisor {
         let pid = child.id();
         self.children.push(Participant {
             role,
-            child,
+            proc: Proc::Local(child),
             exited: None,
             // spawn returns once the program is exec'd, so /proc shows the participant's
             identity: Identity::record(pid),
+        });
+        let last = self.children.len() - 1;
+        Ok(&mut self.children[last])
+    }
+
+    /// Starts `role` on its host through its agent (from `resume` if given).
+    pub fn spawn_away(
+        &mut self,
+        role: Role,
+        hosts: &Rc<Hosts>,
+        delay: (u64, u64, u64),
+        resume: Option<Resume>,
+    ) -> Result<&mut Participant> {
+        let host = hosts
+            .away(role)
+            .map(str::to_string)
+            .with_context(|| format!("{} is not placed on another host", role.name()))?;
+        let identity = hosts.start(role, delay, resume)?;
+        self.children.push(Participant {
+            role,
+            proc: Proc::Away {
+                host,
+                hosts: Rc::clone(hosts),
+            },
+            exited: None,
+            identity,
         });
         let last = self.children.len() - 1;
         Ok(&mut self.children[last])
@@ -107,10 +187,17 @@ impl Supervisor {
     pub fn check(&mut self) -> Result<()> {
         for p in &mut self.children {
             if p.exited.is_none() {
-                p.exited = p.child.try_wait()?;
+                p.exited = p.try_wait();
             }
             if let Some(status) = p.exited.filter(|s| !s.success()) {
-                bail!("{} (pid {}) exited with {status}", p.role.name(), p.pid());
+                match p.host() {
+                    Some(h) => bail!(
+                        "{} (pid {} on host {h}) exited with {status}",
+                        p.role.name(),
+                        p.pid()
+                    ),
+                    None => bail!("{} (pid {}) exited with {status}", p.role.name(), p.pid()),
+                }
             }
         }
         Ok(())
@@ -124,9 +211,7 @@ impl Supervisor {
         while i < self.children.len() {
             let p = &mut self.children[i];
             if p.exited.is_none() {
-                if let Ok(Some(status)) = p.child.try_wait() {
-                    p.exited = Some(status);
-                }
+                p.exited = p.try_wait();
             }
             // whoever reaped it, a failed child still listed has not been reported yet
             match p.exited {
@@ -148,12 +233,7 @@ impl Supervisor {
             return false;
         }
         for p in &mut self.children {
-            if p.exited.is_none() {
-                p.exited = p.child.try_wait().ok().flatten();
-            }
-            if p.exited.is_none() {
-                let _ = nix::sys::signal::kill(Pid::from_raw(p.pid() as i32), Signal::SIGTERM);
-            }
+            p.send(Signal::SIGTERM, false);
         }
         true
     }
@@ -187,7 +267,7 @@ impl Supervisor {
     pub fn exit_status(&mut self, role: Role) -> Option<ExitStatus> {
         let p = self.children.iter_mut().rev().find(|p| p.role == role)?;
         if p.exited.is_none() {
-            p.exited = p.child.try_wait().ok().flatten();
+            p.exited = p.try_wait();
         }
         p.exited
     }
@@ -205,23 +285,13 @@ impl Supervisor {
         self.children
             .iter_mut()
             .filter(|p| p.role == role)
-            .any(|p| {
-                if p.exited.is_none() {
-                    if let Ok(Some(status)) = p.child.try_wait() {
-                        p.exited = Some(status);
-                    }
-                }
-                p.exited.is_none()
-                    && nix::sys::signal::kill(Pid::from_raw(p.pid() as i32), signal).is_ok()
-            })
+            .any(|p| p.send(signal, false))
     }
 
     fn all_exited(&mut self) -> bool {
         for p in &mut self.children {
             if p.exited.is_none() {
-                if let Ok(Some(status)) = p.child.try_wait() {
-                    p.exited = Some(status);
-                }
+                p.exited = p.try_wait();
             }
         }
         self.children.iter().all(|p| p.exited.is_some())
@@ -240,10 +310,8 @@ impl Supervisor {
     }
 
     fn signal_all(&mut self, signal: Signal) {
-        for p in &self.children {
-            if p.exited.is_none() {
-                let _ = killpg(Pid::from_raw(p.pid() as i32), signal);
-            }
+        for p in &mut self.children {
+            p.send(signal, true);
         }
     }
 

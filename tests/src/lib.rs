@@ -2,6 +2,8 @@
 //! emptied (processes killed, iceoryx2 files removed) even when the test fails, and the
 //! comparisons the tests make.
 
+pub mod netns;
+
 use services::runtime::identity::Identity;
 use services::runtime::run_dir::{list_runs, RunDir};
 use std::path::{Path, PathBuf};

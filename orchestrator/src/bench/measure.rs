@@ -168,6 +168,11 @@ impl Distributed<'_> {
             quiet: true,
             faults: Vec::new(),
             transport,
+            placement: services::runtime::placement::Placement::at_home(
+                services::runtime::placement::HOME,
+            ),
+            hosts: Default::default(),
+            token: None,
         }
     }
 

@@ -9,11 +9,14 @@ use ipc_types::{Ack, Header, Message, Payload, Tick, READY};
 use serde::{Deserialize, Serialize};
 use services::runtime::graph::Stream;
 use services::runtime::iceoryx::Iceoryx;
+use services::runtime::placement::Placement;
 use services::runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
 use services::runtime::report::Percentiles;
 use services::runtime::run_dir::RunDir;
+use services::runtime::split::{Remote, Split};
 use services::runtime::transport::{Block, Endpoint, Transport, TransportKind};
 use services::runtime::uds::Uds;
+use services::runtime::zenoh_link;
 use services::runtime::{Role, RuntimeError};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
@@ -71,13 +74,35 @@ fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
     }
 }
 
-fn open<Tr: Transport>(dir: &RunDir, me: Role, wait: WaitStrategy) -> Result<Tr, RuntimeError> {
+fn open<Tr: Transport>(
+    dir: &RunDir,
+    me: Role,
+    wait: WaitStrategy,
+    remote: Option<&Remote>,
+) -> Result<Tr, RuntimeError> {
     Tr::open(&Endpoint {
         dir,
         me: &me.name(),
         participants: 2,
         snapshot_capacity: 0,
         notify: wait.notifies(),
+        remote,
+    })
+}
+
+/// Over Zenoh the pinging side is the router (on a Unix socket in the run's folder) and the
+/// answering side its client, each as if on a host of its own.
+fn zenoh_remote(dir: &RunDir, me: Role) -> Result<Remote, RuntimeError> {
+    let endpoint = zenoh_link::local_endpoint(&dir.path);
+    let session = if me == PING {
+        zenoh_link::router(std::slice::from_ref(&endpoint), &[], Duration::from_secs(5))?
+    } else {
+        zenoh_link::client(&endpoint)?
+    };
+    Ok(Remote {
+        placement: Placement::apart(&[PING, PONG]),
+        here: me.name(),
+        session,
     })
 }
 
@@ -107,6 +132,7 @@ fn spawn_peer(runtime_dir: &Path, run: &str, args: &[String]) -> Result<PeerProc
     ))
 }
 
+#[allow(clippy::too_many_arguments)]
 fn ping<Tr: Transport>(
     dir: &RunDir,
     peer: impl FnOnce() -> Result<PeerProcess>,
@@ -114,8 +140,9 @@ fn ping<Tr: Transport>(
     spin_budget_us: u64,
     rounds: u64,
     stop: &AtomicBool,
+    remote: Option<&Remote>,
 ) -> Result<Histogram<u64>> {
-    let tr: Tr = open(dir, PING, wait)?;
+    let tr: Tr = open(dir, PING, wait, remote)?;
     let mut answers = Input::new(tr.source(&pong_stream())?, dir.run_id);
     let out = tr.sink(&ping_stream())?;
     let mut peer = peer()?;
@@ -152,8 +179,13 @@ fn ping<Tr: Transport>(
     Ok(h)
 }
 
-fn pong<Tr: Transport>(dir: &RunDir, args: &PeerArgs, stop: &AtomicBool) -> Result<()> {
-    let tr: Tr = open(dir, PONG, args.wait)?;
+fn pong<Tr: Transport>(
+    dir: &RunDir,
+    args: &PeerArgs,
+    stop: &AtomicBool,
+    remote: Option<&Remote>,
+) -> Result<()> {
+    let tr: Tr = open(dir, PONG, args.wait, remote)?;
     let mut pings = Input::new(tr.source(&ping_stream())?, dir.run_id);
     let out = tr.sink(&pong_stream())?;
     let answer = |tick| {
@@ -189,8 +221,12 @@ pub fn peer_main(args: PeerArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> R
         .ok_or_else(|| anyhow!("--run {}: a run id is 16 hex digits", args.run))?;
     let dir = RunDir::new(runtime_dir, run_id);
     match args.transport {
-        TransportKind::Iceoryx2 => pong::<Iceoryx>(&dir, &args, &stop),
-        TransportKind::Uds => pong::<Uds>(&dir, &args, &stop),
+        TransportKind::Iceoryx2 => pong::<Iceoryx>(&dir, &args, &stop, None),
+        TransportKind::Uds => pong::<Uds>(&dir, &args, &stop, None),
+        TransportKind::Zenoh => {
+            let remote = zenoh_remote(&dir, PONG)?;
+            pong::<Split>(&dir, &args, &stop, Some(&remote))
+        }
     }
 }
 
@@ -218,8 +254,25 @@ pub fn measure(
     let rd: PathBuf = runtime_dir.to_path_buf();
     let peer = || spawn_peer(&rd, &dir.run, &peer_args);
     let result = match transport {
-        TransportKind::Iceoryx2 => ping::<Iceoryx>(&dir, peer, wait, spin_budget_us, rounds, stop),
-        TransportKind::Uds => ping::<Uds>(&dir, peer, wait, spin_budget_us, rounds, stop),
+        TransportKind::Iceoryx2 => {
+            ping::<Iceoryx>(&dir, peer, wait, spin_budget_us, rounds, stop, None)
+        }
+        TransportKind::Uds => ping::<Uds>(&dir, peer, wait, spin_budget_us, rounds, stop, None),
+        TransportKind::Zenoh => {
+            zenoh_remote(&dir, PING)
+                .map_err(|e| anyhow!(e))
+                .and_then(|remote| {
+                    ping::<Split>(
+                        &dir,
+                        peer,
+                        wait,
+                        spin_budget_us,
+                        rounds,
+                        stop,
+                        Some(&remote),
+                    )
+                })
+        }
     };
     let cleanup = dir.remove();
     drop(lock);

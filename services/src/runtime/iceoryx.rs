@@ -230,6 +230,14 @@ pub struct RunServices {
     _services: Vec<Box<dyn std::any::Any>>,
 }
 
+impl RunServices {
+    /// Clears the ports of participants that died from the run's services, so that their
+    /// successors start clean; says how many it cleared.
+    pub fn forget_dead(&self) -> usize {
+        self._node.try_cleanup_dead_nodes().cleanups as usize
+    }
+}
+
 /// Makes every service of the run in `dir`: each stream of `graph` and each participant's
 /// wake-up event.
 pub fn create_run_services(
@@ -264,6 +272,40 @@ pub fn create_run_services(
     Ok(RunServices {
         _node: node,
         _services: held,
+    })
+}
+
+/// A notifier of participant `me`'s wake-up event, on a node of its own (for a thread that
+/// wakes `me` when something arrives by another way than iceoryx2).
+pub struct WakeNotifier {
+    notifier: Notifier<ipc::Service>,
+    _node: Node<ipc::Service>,
+}
+
+impl WakeNotifier {
+    pub fn notify(&self) -> Result<(), RuntimeError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| RuntimeError::ipc("notify", e))
+    }
+}
+
+/// Opens a [`WakeNotifier`] of `me` in run `dir`.
+pub fn wake_notifier(
+    dir: &RunDir,
+    me: &str,
+    limits: ServiceLimits,
+) -> Result<WakeNotifier, RuntimeError> {
+    let node = node(dir, &format!("{me}-waker"), limits)?;
+    let name = ipc_types::names::wake(&dir.run, me);
+    let notifier = open_event(&node, &name, limits)?
+        .notifier_builder()
+        .create()
+        .map_err(|e| RuntimeError::ipc(format!("notifier for {name}"), e))?;
+    Ok(WakeNotifier {
+        notifier,
+        _node: node,
     })
 }
 

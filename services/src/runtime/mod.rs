@@ -10,14 +10,17 @@ pub mod graph;
 pub mod graph_doc;
 pub mod iceoryx;
 pub mod identity;
+pub mod placement;
 pub mod ports;
 pub mod report;
 pub mod roster;
 pub mod run_dir;
 pub mod session;
+pub mod split;
 pub mod task_loop;
 pub mod transport;
 pub mod uds;
+pub mod zenoh_link;
 
 pub use error::{exit_code, RuntimeError};
 pub use graph::Graph;

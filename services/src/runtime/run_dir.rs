@@ -129,7 +129,22 @@ impl RunDir {
     /// folder is made under a temporary name, locked, and only then renamed into place, so no
     /// run folder is ever without its lock while its orchestrator lives.
     pub fn create(runtime_dir: &Path) -> Result<(RunDir, RunLock), RuntimeError> {
-        let dir = RunDir::new(runtime_dir, new_run_id());
+        Self::create_with_id(runtime_dir, new_run_id())
+    }
+
+    /// As [`RunDir::create`], for run `run_id` (an agent's share of a run spread over hosts);
+    /// fails if this host has a folder of that run already.
+    pub fn create_with_id(
+        runtime_dir: &Path,
+        run_id: u64,
+    ) -> Result<(RunDir, RunLock), RuntimeError> {
+        let dir = RunDir::new(runtime_dir, run_id);
+        if dir.path.exists() {
+            return Err(RuntimeError::Other(format!(
+                "{}: this run has a folder here already",
+                dir.path.display()
+            )));
+        }
         let staging = runtime_dir.join(format!(".{}.new", dir.run));
         DirBuilder::new()
             .mode(0o700)

@@ -4,12 +4,14 @@
 
 use super::graph::{Graph, StreamId, StreamKind};
 use super::iceoryx::Iceoryx;
+use super::placement::Placement;
 use super::ports::{
     Input, WaitLimits, WaitStrategy, Waiter, GIVE_UP_S, MAX_GIVE_UP_S, RECORDER_POLL, WAIT_SLICE,
     WARN_MS,
 };
 use super::roster::{Role, Roster};
 use super::run_dir::{runtime_dir, RunDir};
+use super::split::{Remote, Split};
 use super::transport::{Endpoint, Sink, Transport, TransportKind};
 use super::uds::Uds;
 use super::RuntimeError;
@@ -21,7 +23,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 /// Command-line arguments every participant process takes.
-#[derive(clap::Args, Debug, Clone)]
+#[derive(clap::Args, Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ParticipantArgs {
     /// The run to join: its id, 16 hex digits, as `formation ps` shows it.
     #[arg(long)]
@@ -66,6 +68,104 @@ pub struct ParticipantArgs {
     /// published state) instead of starting at tick 0.
     #[arg(long)]
     pub resume: Option<PathBuf>,
+    /// A run spread over hosts: the Zenoh router of this host to connect to
+    /// (`unixsock-stream/PATH` or `tcp/ADDR:PORT`).
+    #[arg(long, requires = "here")]
+    pub zenoh: Option<String>,
+    /// A run spread over hosts: the host this participant runs on.
+    #[arg(long, requires = "zenoh")]
+    pub here: Option<String>,
+    /// A run spread over hosts: the orchestrator's host.
+    #[arg(long, default_value = super::placement::HOME)]
+    pub home: String,
+    /// A run spread over hosts: the participants away from home, `RF1=b,RV1=b,…`.
+    #[arg(long, default_value = "")]
+    pub placement: String,
+}
+
+impl ParticipantArgs {
+    /// The command line that parses back into these arguments (how the orchestrator and an
+    /// agent start a participant: from typed fields, never from a command line they were sent).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a: Vec<String> = vec![
+            "--run".into(),
+            self.run.clone(),
+            "--scenario-hash".into(),
+            self.scenario_hash.clone(),
+            "--warn-ms".into(),
+            self.warn_ms.to_string(),
+            "--give-up-s".into(),
+            self.give_up_s.to_string(),
+            "--wait".into(),
+            self.wait.name().into(),
+            "--transport".into(),
+            self.transport.name().into(),
+            "--spin-budget-us".into(),
+            self.spin_budget_us.to_string(),
+            "--delay-ms".into(),
+            self.delay_ms.to_string(),
+            "--delay-from-tick".into(),
+            self.delay_from_tick.to_string(),
+            "--delay-ticks".into(),
+            self.delay_ticks.to_string(),
+            "--home".into(),
+            self.home.clone(),
+            "--placement".into(),
+            self.placement.clone(),
+        ];
+        if let Some(d) = &self.runtime_dir {
+            a.extend(["--runtime-dir".into(), d.display().to_string()]);
+        }
+        if self.no_recorder {
+            a.push("--no-recorder".into());
+        }
+        if let Some(r) = &self.resume {
+            a.extend(["--resume".into(), r.display().to_string()]);
+        }
+        if let Some(z) = &self.zenoh {
+            a.extend(["--zenoh".into(), z.clone()]);
+        }
+        if let Some(h) = &self.here {
+            a.extend(["--here".into(), h.clone()]);
+        }
+        a
+    }
+
+    /// Where the others run, and this process's Zenoh session, for a run spread over hosts
+    /// (or every hop over Zenoh); `None` on one host.
+    pub fn remote(&self, role: Role, roles: &[Role]) -> Result<Option<Remote>, RuntimeError> {
+        let Some(endpoint) = &self.zenoh else {
+            if self.transport == TransportKind::Zenoh {
+                return Err(RuntimeError::Other(
+                    "--transport zenoh needs --zenoh (the orchestrator's router)".into(),
+                ));
+            }
+            return Ok(None);
+        };
+        super::zenoh_link::check_endpoint(endpoint)?;
+        let placement = match self.transport {
+            TransportKind::Zenoh => Placement::apart(roles),
+            _ => Placement::from_arg(&self.home, &self.placement)?,
+        };
+        let here = match (&self.here, self.transport) {
+            (_, TransportKind::Zenoh) => placement.host(role).to_string(),
+            (Some(h), _) => h.clone(),
+            (None, _) => placement.home.clone(),
+        };
+        super::placement::check_host_name(&here)?;
+        if placement.host(role) != here {
+            return Err(RuntimeError::Other(format!(
+                "{} is placed on host {}, not on {here}",
+                role.name(),
+                placement.host(role)
+            )));
+        }
+        Ok(Some(Remote {
+            placement,
+            here,
+            session: super::zenoh_link::client(endpoint)?,
+        }))
+    }
 }
 
 /// The arguments of a participant that is one of several (a virtual robot, a follower).
@@ -79,7 +179,7 @@ pub struct IndexedArgs {
 }
 
 /// Where a restarted participant continues: its state after `tick`.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Resume {
     pub tick: u64,
     pub state: Vec<u8>,
@@ -191,6 +291,8 @@ pub struct Session<Tr: Transport = Iceoryx> {
     delay: (Duration, std::ops::Range<u64>),
     /// Readable once SIGINT or SIGTERM has come (a process of its own only).
     signalled: Option<std::os::unix::net::UnixStream>,
+    /// Where the others run, for a run spread over hosts.
+    pub remote: Option<Remote>,
 }
 
 /// What a participant process runs once joined, over whichever transport the run names.
@@ -201,6 +303,10 @@ pub trait Program {
 /// Joins the run named in `args` as `role` over the transport it names, and runs `p`.
 pub fn serve(role: Role, args: &ParticipantArgs, p: impl Program) -> Result<(), RuntimeError> {
     match args.transport {
+        TransportKind::Iceoryx2 if args.zenoh.is_some() => {
+            p.serve(Session::<Split>::start(role, args)?)
+        }
+        TransportKind::Zenoh => p.serve(Session::<Split>::start(role, args)?),
         TransportKind::Iceoryx2 => p.serve(Session::<Iceoryx>::start(role, args)?),
         TransportKind::Uds => p.serve(Session::<Uds>::start(role, args)?),
     }
@@ -249,18 +355,23 @@ impl<Tr: Transport> Session<Tr> {
             signal_hook::flag::register(signal, Arc::clone(&stop))?;
             signal_hook::low_level::pipe::register(signal, wake.try_clone()?)?;
         }
-        let mut session = Self::join(role, dir, scenario, stop, args)?;
+        let mut roster = Roster::new(scenario.followers.len());
+        roster.recorder = !args.no_recorder;
+        let remote = args.remote(role, &Graph::new(roster).roles())?;
+        let mut session = Self::join(role, dir, scenario, stop, args, remote)?;
         session.signalled = Some(signalled);
         Ok(session)
     }
 
-    /// Joins with an already loaded scenario (the orchestrator's recorder).
+    /// Joins with an already loaded scenario (the orchestrator's recorder), and for a run
+    /// spread over hosts the Zenoh session to use.
     pub fn join(
         role: Role,
         dir: RunDir,
         scenario: Scenario,
         stop: Arc<AtomicBool>,
         args: &ParticipantArgs,
+        remote: Option<Remote>,
     ) -> Result<Self, RuntimeError> {
         let mut roster = Roster::new(scenario.followers.len());
         roster.recorder = !args.no_recorder;
@@ -280,6 +391,7 @@ impl<Tr: Transport> Session<Tr> {
                 scenario.obstacles.len(),
             ),
             notify: args.wait.notifies(),
+            remote: remote.as_ref(),
         })?;
         let ack = transport.sink(graph.stream(stream_of(&graph, &StreamKind::Ack)?))?;
         let snapshot = match stream_of(&graph, &StreamKind::Snapshot(role)) {
@@ -321,6 +433,7 @@ impl<Tr: Transport> Session<Tr> {
                 args.delay_from_tick..args.delay_from_tick.saturating_add(args.delay_ticks),
             ),
             signalled: None,
+            remote,
         })
     }
 
@@ -432,5 +545,35 @@ impl<Tr: Transport> Session<Tr> {
             &mut fds,
             nix::poll::PollTimeout::try_from(ms).unwrap_or(nix::poll::PollTimeout::MAX),
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(Parser)]
+    struct Cli {
+        #[command(flatten)]
+        args: ParticipantArgs,
+    }
+
+    #[test]
+    fn a_command_line_parses_back_into_the_arguments_it_was_made_from() {
+        let mut args =
+            Cli::parse_from(["p", "--run", "00000000000000ab", "--scenario-hash", "h"]).args;
+        let plain = Cli::parse_from(std::iter::once("p".to_string()).chain(args.to_args())).args;
+        assert_eq!(plain, args);
+        args.runtime_dir = Some("/tmp/x".into());
+        args.no_recorder = true;
+        args.resume = Some("/tmp/x/r.bin".into());
+        args.zenoh = Some("unixsock-stream//tmp/x/z.sock".into());
+        args.here = Some("b".into());
+        args.placement = "RF1=b".into();
+        args.wait = WaitStrategy::Spin;
+        args.delay_ms = 5;
+        let back = Cli::parse_from(std::iter::once("p".to_string()).chain(args.to_args())).args;
+        assert_eq!(back, args);
     }
 }

@@ -60,6 +60,9 @@ pub enum TransportKind {
     /// Unix datagram sockets, one per participant: the benchmark's baseline only (no recorder,
     /// no fault recovery).
     Uds,
+    /// Every hop over Zenoh, even on one host (each participant as if on a host of its own):
+    /// what a hop between hosts costs, for the benchmark.
+    Zenoh,
 }
 
 impl TransportKind {
@@ -67,6 +70,7 @@ impl TransportKind {
         match self {
             TransportKind::Iceoryx2 => "iceoryx2",
             TransportKind::Uds => "uds",
+            TransportKind::Zenoh => "zenoh",
         }
     }
 }
@@ -83,6 +87,8 @@ pub struct Endpoint<'a> {
     pub snapshot_capacity: usize,
     /// Whether senders must wake blocked consumers (false when every participant spins).
     pub notify: bool,
+    /// Where the others run, for a run spread over hosts ([`super::split::Split`]).
+    pub remote: Option<&'a super::split::Remote>,
 }
 
 /// One participant's connection to the others.

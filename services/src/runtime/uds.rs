@@ -334,6 +334,7 @@ mod tests {
             participants: 2,
             snapshot_capacity: 64,
             notify: true,
+            remote: None,
         }
     }
 

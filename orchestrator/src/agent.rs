@@ -1,0 +1,416 @@
+//! `formation agent`: lends this host to runs whose orchestrator is on another. It listens on
+//! a Zenoh endpoint, and on a request that carries its token it prepares a run's folder and
+//! services here, starts this installation's own participant programs with arguments it builds
+//! itself, signals them, and reports their exits. Its participants die with it (process group,
+//! parent-death signal), and a run whose orchestrator goes is ended here too.
+
+use crate::agent_protocol::{Body, Exit, Reply, Request};
+use crate::supervisor::{bin_dir, Supervisor};
+use anyhow::{anyhow, Context, Result};
+use nix::sys::signal::Signal;
+use services::runtime::iceoryx::{create_run_services, RunServices};
+use services::runtime::placement::{check_host_name, Placement};
+use services::runtime::ports::MAX_GIVE_UP_S;
+use services::runtime::run_dir::{checked_runtime_dir, RunDir, RunLock};
+use services::runtime::transport::TransportKind;
+use services::runtime::{zenoh_link, Graph, ParticipantArgs, Role, Roster};
+use services::scenario::Scenario;
+use std::collections::BTreeMap;
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::Stdio;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use zenoh::Wait;
+
+#[derive(clap::Args, Debug)]
+pub struct AgentArgs {
+    /// Zenoh endpoint to listen on for orchestrators, e.g. tcp/192.168.1.20:7447.
+    #[arg(long)]
+    pub listen: String,
+    /// This host's name in `--host NAME=…` and `--place …=NAME` [default: the host name].
+    #[arg(long)]
+    pub name: Option<String>,
+    /// A file whose first line is the token an orchestrator must present (its own
+    /// `--token-file`). Without one, any orchestrator that reaches the endpoint may use this
+    /// host (a warning says so).
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+}
+
+/// Reads a token file: its first line, trimmed, at least 16 characters.
+pub fn read_token(path: &Path) -> Result<String> {
+    let text = std::fs::read_to_string(path)
+        .with_context(|| format!("{}: cannot read the token file", path.display()))?;
+    let token = text.lines().next().unwrap_or("").trim().to_string();
+    if token.len() < 16 {
+        anyhow::bail!(
+            "{}: line 1: a token is at least 16 characters (e.g. `head -c 24 /dev/urandom | \
+             base64 > {}`)",
+            path.display(),
+            path.display()
+        );
+    }
+    Ok(token)
+}
+
+fn host_name() -> String {
+    nix::unistd::gethostname()
+        .ok()
+        .and_then(|h| h.into_string().ok())
+        .map(|h| {
+            h.chars()
+                .map(|c| if c.is_ascii_alphanumeric() { c } else { '-' })
+                .take(32)
+                .collect()
+        })
+        .unwrap_or_else(|| "agent".into())
+}
+
+/// One run this agent takes part in.
+struct AgentRun {
+    dir: RunDir,
+    _lock: RunLock,
+    services: RunServices,
+    args: ParticipantArgs,
+    placement: Placement,
+    supervisor: Supervisor,
+    /// pids whose exit has been published
+    reported: Vec<u32>,
+    orchestrator_alive: Arc<AtomicBool>,
+    _orchestrator: zenoh::pubsub::Subscriber<()>,
+}
+
+impl AgentRun {
+    /// Ends the run here: every process stopped, the folder and shared memory removed.
+    fn finish(mut self) {
+        self.supervisor.shutdown();
+        drop(self.services);
+        if let Err(e) = self.dir.remove() {
+            tracing::warn!("removing {}: {e}", self.dir.path.display());
+        }
+    }
+}
+
+struct Agent {
+    name: String,
+    token: Option<String>,
+    runtime: PathBuf,
+    endpoint: String,
+    session: zenoh::Session,
+    runs: BTreeMap<String, AgentRun>,
+}
+
+pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<()> {
+    let name = args.name.clone().unwrap_or_else(host_name);
+    check_host_name(&name)?;
+    zenoh_link::check_endpoint(&args.listen)?;
+    let token = match &args.token_file {
+        Some(f) => Some(read_token(f)?),
+        None => {
+            tracing::warn!(
+                "no --token-file: any orchestrator that reaches {} may start participants here",
+                args.listen
+            );
+            None
+        }
+    };
+    checked_runtime_dir(&runtime, true)?;
+    let socket = runtime.join(format!("agent-{name}.sock"));
+    remove_stale_socket(&socket)?;
+    let endpoint = format!("unixsock-stream/{}", socket.display());
+    let session = zenoh_link::router(
+        &[args.listen.clone(), endpoint.clone()],
+        &[],
+        Duration::from_secs(5),
+    )?;
+    let _alive = session
+        .liveliness()
+        .declare_token(zenoh_link::agent::alive(&name))
+        .wait()
+        .map_err(|e| anyhow!("zenoh: declaring this agent alive: {e}"))?;
+    let queries = session
+        .declare_queryable(zenoh_link::agent::requests(&name))
+        .wait()
+        .map_err(|e| anyhow!("zenoh: listening for requests: {e}"))?;
+    println!("agent {name} listening on {}", args.listen);
+    let mut agent = Agent {
+        name,
+        token,
+        runtime,
+        endpoint,
+        session,
+        runs: BTreeMap::new(),
+    };
+    while !stop.load(Ordering::Relaxed) {
+        if let Ok(Some(query)) = queries.recv_timeout(Duration::from_millis(20)) {
+            let reply = agent.answer(query.payload().map(|p| p.to_bytes().to_vec()));
+            let bytes = serde_json::to_vec(&reply)?;
+            if let Err(e) = query.reply(query.key_expr().clone(), bytes).wait() {
+                tracing::warn!("replying to a request: {e}");
+            }
+        }
+        agent.look_after_runs();
+    }
+    for (_, run) in std::mem::take(&mut agent.runs) {
+        run.finish();
+    }
+    let _ = std::fs::remove_file(&socket);
+    Ok(())
+}
+
+/// A socket left at `path` by an agent of ours that died (the runtime folder is private).
+fn remove_stale_socket(path: &Path) -> Result<()> {
+    use std::os::unix::fs::FileTypeExt;
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.file_type().is_socket() => {
+            if std::os::unix::net::UnixStream::connect(path).is_ok() {
+                anyhow::bail!("{}: another agent listens there", path.display());
+            }
+            std::fs::remove_file(path).with_context(|| format!("removing {}", path.display()))
+        }
+        Ok(_) => anyhow::bail!("{}: exists and is not a socket", path.display()),
+        Err(_) => Ok(()),
+    }
+}
+
+impl Agent {
+    fn answer(&mut self, payload: Option<Vec<u8>>) -> Reply {
+        let request: Request = match payload.as_deref().map(serde_json::from_slice) {
+            Some(Ok(r)) => r,
+            _ => return Reply::Refused("not a request of this formation version".into()),
+        };
+        if let Some(token) = &self.token {
+            if &request.token != token {
+                tracing::warn!(
+                    "refused a request for run {}: the token does not match this agent's \
+                     --token-file",
+                    request.run
+                );
+                return Reply::Refused(format!(
+                    "agent {}: the token does not match its --token-file",
+                    self.name
+                ));
+            }
+        }
+        let run = request.run.clone();
+        let result = match request.body {
+            Body::Prepare { scenario, args } => self.prepare(&run, &scenario, *args),
+            Body::Start {
+                participant,
+                delay,
+                resume,
+            } => self.start(&run, &participant, delay, resume),
+            Body::Signal {
+                participant,
+                pid,
+                signal,
+                group,
+            } => self.signal(&run, &participant, pid, signal, group),
+            Body::ForgetDead => self.with_run(&run, |r| {
+                let cleaned = r.services.forget_dead();
+                tracing::debug!("run {run}: cleared {cleaned} dead participants");
+                Ok(Reply::Done)
+            }),
+            Body::Finish => {
+                if let Some(r) = self.runs.remove(&run) {
+                    tracing::info!("run {run}: finished by its orchestrator");
+                    r.finish();
+                }
+                Ok(Reply::Done)
+            }
+        };
+        result.unwrap_or_else(|e| Reply::Refused(format!("agent {}: {e:#}", self.name)))
+    }
+
+    fn with_run(
+        &mut self,
+        run: &str,
+        f: impl FnOnce(&mut AgentRun) -> Result<Reply>,
+    ) -> Result<Reply> {
+        let r = self
+            .runs
+            .get_mut(run)
+            .ok_or_else(|| anyhow!("no run {run} here"))?;
+        f(r)
+    }
+
+    fn prepare(&mut self, run: &str, scenario: &[u8], args: ParticipantArgs) -> Result<Reply> {
+        let run_id = RunDir::parse_run(run).ok_or_else(|| anyhow!("run {run:?}: not a run id"))?;
+        if self.runs.contains_key(run) {
+            anyhow::bail!("run {run} is already prepared here");
+        }
+        if args.run != run {
+            anyhow::bail!("the arguments are for run {}, not {run}", args.run);
+        }
+        let s = Scenario::from_bytes(scenario).context("the run's scenario")?;
+        if s.hash() != args.scenario_hash {
+            anyhow::bail!("the scenario does not hash to the run's --scenario-hash");
+        }
+        if !(1..=MAX_GIVE_UP_S).contains(&args.give_up_s) || args.spin_budget_us > 1_000_000 {
+            anyhow::bail!("give-up time or spin budget out of range");
+        }
+        if !matches!(args.transport, TransportKind::Iceoryx2) {
+            anyhow::bail!("a run spread over hosts speaks iceoryx2 and Zenoh");
+        }
+        let placement = Placement::from_arg(&args.home, &args.placement)?;
+        if !placement.away.values().any(|h| h == &self.name) {
+            anyhow::bail!("nobody is placed on {}", self.name);
+        }
+        let (dir, lock) = RunDir::create_with_id(&self.runtime, run_id)?;
+        std::fs::write(dir.scenario_file(), s.to_bytes())?;
+        let mut roster = Roster::new(s.followers.len());
+        roster.recorder = !args.no_recorder;
+        let services = create_run_services(&dir, &Graph::new(roster))?;
+        let alive = Arc::new(AtomicBool::new(true));
+        let flag = Arc::clone(&alive);
+        let watch = self
+            .session
+            .liveliness()
+            .declare_subscriber(zenoh_link::agent::orchestrator(run))
+            .history(true)
+            .callback(move |sample| {
+                if sample.kind() == zenoh::sample::SampleKind::Delete {
+                    flag.store(false, Ordering::Relaxed);
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("zenoh: watching the orchestrator: {e}"))?;
+        let args = ParticipantArgs {
+            runtime_dir: Some(self.runtime.clone()),
+            zenoh: Some(self.endpoint.clone()),
+            here: Some(self.name.clone()),
+            resume: None,
+            delay_ms: 0,
+            delay_from_tick: 0,
+            delay_ticks: 0,
+            ..args
+        };
+        tracing::info!("run {run}: prepared ({})", s.name);
+        self.runs.insert(
+            run.to_string(),
+            AgentRun {
+                dir,
+                _lock: lock,
+                services,
+                args,
+                placement,
+                supervisor: Supervisor::default(),
+                reported: Vec::new(),
+                orchestrator_alive: alive,
+                _orchestrator: watch,
+            },
+        );
+        Ok(Reply::Done)
+    }
+
+    fn start(
+        &mut self,
+        run: &str,
+        participant: &str,
+        delay: (u64, u64, u64),
+        resume: Option<services::runtime::session::Resume>,
+    ) -> Result<Reply> {
+        let name = self.name.clone();
+        let bins = bin_dir()?;
+        self.with_run(run, |r| {
+            let role = Role::parse(participant)
+                .filter(|role| r.placement.host(*role) == name)
+                .ok_or_else(|| anyhow!("{participant} is not placed on {name}"))?;
+            let program = role
+                .binary()
+                .filter(|_| role != Role::Clock)
+                .ok_or_else(|| anyhow!("{participant} runs with the orchestrator"))?;
+            if delay.0 > 60_000 {
+                anyhow::bail!("a delay of {} ms per step is over a minute", delay.0);
+            }
+            let mut args = ParticipantArgs {
+                delay_ms: delay.0,
+                delay_from_tick: delay.1,
+                delay_ticks: delay.2,
+                ..r.args.clone()
+            };
+            if let Some(resume) = resume {
+                let path = r.dir.path.join(format!("resume-{participant}.bin"));
+                resume
+                    .write(&path)
+                    .with_context(|| format!("writing {}", path.display()))?;
+                args.resume = Some(path);
+            }
+            let mut line = args.to_args();
+            if let Role::Virtual(i) | Role::Follower(i) = role {
+                line.extend(["--index".to_string(), i.to_string()]);
+            }
+            // their stderr is ours: the agent's log says what they say
+            let p = r
+                .supervisor
+                .spawn(role, &bins.join(program), &line, Stdio::null())?;
+            tracing::info!("run {run}: started {participant} (pid {})", p.pid());
+            Ok(Reply::Started {
+                identity: p.identity.clone(),
+            })
+        })
+    }
+
+    fn signal(
+        &mut self,
+        run: &str,
+        participant: &str,
+        pid: u32,
+        signal: i32,
+        group: bool,
+    ) -> Result<Reply> {
+        let signal = Signal::try_from(signal).map_err(|e| anyhow!("signal {signal}: {e}"))?;
+        self.with_run(run, |r| {
+            let p = r
+                .supervisor
+                .children
+                .iter_mut()
+                .find(|p| p.pid() == pid && p.role.name() == participant)
+                .ok_or_else(|| anyhow!("{participant} pid {pid} is not one of run {run}'s"))?;
+            Ok(if p.send(signal, group) {
+                Reply::Done
+            } else {
+                Reply::Failed(format!("{participant} pid {pid} has exited"))
+            })
+        })
+    }
+
+    /// Publishes the exits of the runs' participants, and ends runs whose orchestrator went.
+    fn look_after_runs(&mut self) {
+        let mut ended = Vec::new();
+        for (run, r) in &mut self.runs {
+            for p in &mut r.supervisor.children {
+                if p.exited.is_none() {
+                    p.exited = p.try_wait();
+                }
+                if let Some(status) = p.exited {
+                    if !r.reported.contains(&p.pid()) {
+                        r.reported.push(p.pid());
+                        let exit = Exit {
+                            participant: p.role.name(),
+                            pid: p.pid(),
+                            wait_status: status.into_raw(),
+                        };
+                        if let Ok(bytes) = serde_json::to_vec(&exit) {
+                            let key = zenoh_link::agent::exits(&self.name, run);
+                            if let Err(e) = self.session.put(key, bytes).wait() {
+                                tracing::warn!("reporting an exit: {e}");
+                            }
+                        }
+                    }
+                }
+            }
+            if !r.orchestrator_alive.load(Ordering::Relaxed) {
+                ended.push(run.clone());
+            }
+        }
+        for run in ended {
+            if let Some(r) = self.runs.remove(&run) {
+                tracing::warn!("run {run}: its orchestrator is gone; ending its processes here");
+                r.finish();
+            }
+        }
+    }
+}

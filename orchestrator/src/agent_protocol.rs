@@ -1,0 +1,96 @@
+//! What an orchestrator and a `formation agent` say to each other over Zenoh: requests are
+//! JSON in the payload of a query to the agent, each answered by one reply; exits of the
+//! participants an agent started are published to the run's orchestrator. A request carries
+//! typed fields only: the agent builds every command line itself, for its own programs.
+
+use anyhow::{anyhow, bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use services::runtime::identity::Identity;
+use services::runtime::session::Resume;
+use services::runtime::zenoh_link;
+use services::runtime::ParticipantArgs;
+use std::time::Duration;
+use zenoh::Wait;
+
+/// How long an agent has to answer a request.
+pub const ANSWER_WITHIN: Duration = Duration::from_secs(10);
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Request {
+    /// The agent's token, as the orchestrator read it from its `--token-file`.
+    pub token: String,
+    /// The run the request is about (16 hex digits).
+    pub run: String,
+    pub body: Body,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub enum Body {
+    /// Make the run's folder and iceoryx2 services on the agent's host, with the run's scenario
+    /// (as `Scenario::to_bytes`) and the arguments its participants share.
+    Prepare {
+        scenario: Vec<u8>,
+        args: Box<ParticipantArgs>,
+    },
+    /// Start one participant placed on the agent's host, with an injected step delay
+    /// (ms, from tick, ticks) and from a snapshot when it is a restart.
+    Start {
+        participant: String,
+        delay: (u64, u64, u64),
+        resume: Option<Resume>,
+    },
+    /// Send `signal` to the participant's process (to its process group if `group`).
+    Signal {
+        participant: String,
+        pid: u32,
+        signal: i32,
+        group: bool,
+    },
+    /// Clear the ports of dead participants from the host's services before a restart.
+    ForgetDead,
+    /// Stop every process of the run and remove its folder and shared memory.
+    Finish,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub enum Reply {
+    Done,
+    Started {
+        identity: Identity,
+    },
+    /// The agent will not do it (wrong token, a participant not placed there, bad fields).
+    Refused(String),
+    /// It tried and failed.
+    Failed(String),
+}
+
+/// A participant process that has exited, as its agent saw it.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Exit {
+    pub participant: String,
+    pub pid: u32,
+    /// The raw wait status (`ExitStatusExt::from_raw` makes it an `ExitStatus`).
+    pub wait_status: i32,
+}
+
+/// Sends `request` to agent `name` through `session` and waits for its reply.
+pub fn ask(session: &zenoh::Session, name: &str, request: &Request) -> Result<Reply> {
+    let key = zenoh_link::agent::requests(name);
+    let replies = session
+        .get(&key)
+        .payload(serde_json::to_vec(request)?)
+        .timeout(ANSWER_WITHIN)
+        .wait()
+        .map_err(|e| anyhow!("zenoh: asking agent {name}: {e}"))?;
+    let Ok(reply) = replies.recv() else {
+        bail!(
+            "host {name}: no agent named {name} answered within {ANSWER_WITHIN:?} (is \
+             `formation agent --name {name}` running there, and reachable?)"
+        );
+    };
+    let sample = reply
+        .result()
+        .map_err(|e| anyhow!("host {name}: the agent answered with an error: {e:?}"))?;
+    serde_json::from_slice(&sample.payload().to_bytes())
+        .with_context(|| format!("host {name}: an answer that is not one of ours"))
+}

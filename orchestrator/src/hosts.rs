@@ -1,0 +1,282 @@
+//! The orchestrator's side of a run spread over hosts: its Zenoh router (connected to every
+//! agent named by `--host`, and listening on a Unix socket for the participants of its own
+//! host), its liveliness for the run (agents end the run's processes when it goes), and one
+//! link per agent that starts, signals and hears of the exits of the participants placed there.
+
+use crate::agent_protocol::{ask, Body, Exit, Reply, Request};
+use anyhow::{anyhow, bail, Result};
+use services::runtime::identity::Identity;
+use services::runtime::placement::Placement;
+use services::runtime::session::Resume;
+use services::runtime::split::Remote;
+use services::runtime::{zenoh_link, ParticipantArgs, Role, RunDir};
+use std::collections::{BTreeMap, HashMap};
+use std::os::unix::process::ExitStatusExt;
+use std::process::ExitStatus;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How long an agent named by `--host` has to show it is there.
+const AGENT_WITHIN: Duration = Duration::from_secs(5);
+/// The raw wait status of a process killed by SIGKILL: what a participant of a host whose
+/// agent is gone counts as.
+const KILLED: i32 = 9;
+
+/// One agent of the run.
+struct Link {
+    endpoint: String,
+    alive: Arc<AtomicBool>,
+    /// Exits heard of, by (participant, pid): raw wait status.
+    exits: Arc<Mutex<HashMap<(String, u32), i32>>>,
+    _alive: zenoh::pubsub::Subscriber<()>,
+    _exits: zenoh::pubsub::Subscriber<()>,
+}
+
+pub struct Hosts {
+    pub placement: Placement,
+    pub session: zenoh::Session,
+    /// Where the participants on this host reach the router.
+    pub local_endpoint: String,
+    token: String,
+    run: String,
+    links: BTreeMap<String, Link>,
+    _orchestrator: zenoh::liveliness::LivelinessToken,
+}
+
+impl Hosts {
+    /// Opens the router of run `dir` and reaches every agent of `endpoints` (name → endpoint);
+    /// fails naming any host that does not answer.
+    pub fn connect(
+        dir: &RunDir,
+        placement: Placement,
+        endpoints: &BTreeMap<String, String>,
+        token: String,
+    ) -> Result<Self> {
+        let local_endpoint = zenoh_link::local_endpoint(&dir.path);
+        let connect: Vec<String> = endpoints.values().cloned().collect();
+        let session = zenoh_link::router(
+            std::slice::from_ref(&local_endpoint),
+            &connect,
+            AGENT_WITHIN,
+        )
+        .map_err(|e| {
+            anyhow!(
+                "{e} (hosts: {})",
+                endpoints
+                    .iter()
+                    .map(|(n, e)| format!("{n}={e}"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )
+        })?;
+        let orchestrator = session
+            .liveliness()
+            .declare_token(zenoh_link::agent::orchestrator(&dir.run))
+            .wait()
+            .map_err(|e| anyhow!("zenoh: declaring the run alive: {e}"))?;
+        let mut links = BTreeMap::new();
+        for (name, endpoint) in endpoints {
+            links.insert(
+                name.clone(),
+                Self::link(&session, &dir.run, name, endpoint)?,
+            );
+        }
+        Ok(Self {
+            placement,
+            session,
+            local_endpoint,
+            token,
+            run: dir.run.clone(),
+            links,
+            _orchestrator: orchestrator,
+        })
+    }
+
+    fn link(session: &zenoh::Session, run: &str, name: &str, endpoint: &str) -> Result<Link> {
+        let alive = Arc::new(AtomicBool::new(false));
+        let flag = Arc::clone(&alive);
+        let alive_sub = session
+            .liveliness()
+            .declare_subscriber(zenoh_link::agent::alive(name))
+            .history(true)
+            .callback(move |s| {
+                flag.store(
+                    s.kind() == zenoh::sample::SampleKind::Put,
+                    Ordering::Relaxed,
+                )
+            })
+            .wait()
+            .map_err(|e| anyhow!("zenoh: watching agent {name}: {e}"))?;
+        let exits = Arc::new(Mutex::new(HashMap::new()));
+        let heard = Arc::clone(&exits);
+        let exits_sub = session
+            .declare_subscriber(zenoh_link::agent::exits(name, run))
+            .callback(move |s| {
+                if let Ok(e) = serde_json::from_slice::<Exit>(&s.payload().to_bytes()) {
+                    if let Ok(mut m) = heard.lock() {
+                        m.insert((e.participant, e.pid), e.wait_status);
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| anyhow!("zenoh: listening to agent {name}: {e}"))?;
+        let start = Instant::now();
+        while !alive.load(Ordering::Relaxed) {
+            if start.elapsed() > AGENT_WITHIN {
+                bail!(
+                    "host {name} ({endpoint}): no agent named {name} answered within \
+                     {AGENT_WITHIN:?} (is `formation agent --name {name} --listen {endpoint}` \
+                     running there?)"
+                );
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        Ok(Link {
+            endpoint: endpoint.to_string(),
+            alive,
+            exits,
+            _alive: alive_sub,
+            _exits: exits_sub,
+        })
+    }
+
+    /// What a participant on this host needs to reach the others.
+    pub fn remote(&self) -> Remote {
+        Remote {
+            placement: self.placement.clone(),
+            here: self.placement.home.clone(),
+            session: self.session.clone(),
+        }
+    }
+
+    /// The host whose agent runs `role`, if not this one (under `--transport zenoh` every
+    /// participant is a host of its own, all of them here).
+    pub fn away(&self, role: Role) -> Option<&str> {
+        let h = self.placement.host(role);
+        self.links.contains_key(h).then_some(h)
+    }
+
+    fn ask(&self, host: &str, body: Body) -> Result<Reply> {
+        let link = self
+            .links
+            .get(host)
+            .ok_or_else(|| anyhow!("no --host {host}=<endpoint> for this placement"))?;
+        if !link.alive.load(Ordering::Relaxed) {
+            bail!("host {host} ({}): its agent is gone", link.endpoint);
+        }
+        let reply = ask(
+            &self.session,
+            host,
+            &Request {
+                token: self.token.clone(),
+                run: self.run.clone(),
+                body,
+            },
+        )?;
+        match reply {
+            Reply::Refused(why) => bail!("host {host} refused: {why}"),
+            Reply::Failed(why) => bail!("host {host}: {why}"),
+            r => Ok(r),
+        }
+    }
+
+    /// Hands every agent the run's scenario and the arguments its participants share.
+    pub fn prepare(&self, scenario: &[u8], args: &ParticipantArgs) -> Result<()> {
+        for host in self.links.keys() {
+            self.ask(
+                host,
+                Body::Prepare {
+                    scenario: scenario.to_vec(),
+                    args: Box::new(args.clone()),
+                },
+            )?;
+        }
+        Ok(())
+    }
+
+    /// Starts `role` on its host; the process as the agent recorded it.
+    pub fn start(
+        &self,
+        role: Role,
+        delay: (u64, u64, u64),
+        resume: Option<Resume>,
+    ) -> Result<Identity> {
+        let host = self
+            .away(role)
+            .ok_or_else(|| anyhow!("{} runs here", role.name()))?;
+        match self.ask(
+            host,
+            Body::Start {
+                participant: role.name(),
+                delay,
+                resume,
+            },
+        )? {
+            Reply::Started { identity } => Ok(identity),
+            r => bail!("host {host}: unexpected answer {r:?}"),
+        }
+    }
+
+    /// Sends `signal` to `role`'s process `pid` on `host`; false if it is gone.
+    pub fn signal(&self, host: &str, role: Role, pid: u32, signal: i32, group: bool) -> bool {
+        self.ask(
+            host,
+            Body::Signal {
+                participant: role.name(),
+                pid,
+                signal,
+                group,
+            },
+        )
+        .is_ok()
+    }
+
+    /// How `role`'s process `pid` on `host` exited, if it has: as its agent reported, or as
+    /// killed when the agent itself is gone.
+    pub fn exit_status(&self, host: &str, role: Role, pid: u32) -> Option<ExitStatus> {
+        let link = self.links.get(host)?;
+        let heard = link
+            .exits
+            .lock()
+            .ok()
+            .and_then(|m| m.get(&(role.name(), pid)).copied());
+        match heard {
+            Some(raw) => Some(ExitStatus::from_raw(raw)),
+            None if !link.alive.load(Ordering::Relaxed) => Some(ExitStatus::from_raw(KILLED)),
+            None => None,
+        }
+    }
+
+    /// Hosts whose agent is gone.
+    pub fn gone(&self) -> Vec<String> {
+        self.links
+            .iter()
+            .filter(|(_, l)| !l.alive.load(Ordering::Relaxed))
+            .map(|(n, _)| n.clone())
+            .collect()
+    }
+
+    /// Clears dead participants' ports on `host` before a restart there.
+    pub fn forget_dead(&self, host: &str) -> Result<()> {
+        self.ask(host, Body::ForgetDead).map(|_| ())
+    }
+
+    /// Ends the run on every agent still there.
+    pub fn finish(&self) {
+        for (host, link) in &self.links {
+            if link.alive.load(Ordering::Relaxed) {
+                if let Err(e) = self.ask(host, Body::Finish) {
+                    tracing::warn!("ending the run on {host}: {e:#}");
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}

@@ -1,0 +1,123 @@
+//! Zenoh between hosts: how a run's processes open their sessions, and the key expressions a
+//! run uses. Every host of a run has one router (the orchestrator on its host, `formation agent`
+//! on the others); the orchestrator's router connects to each agent's, and every participant is
+//! a client of its own host's router over a Unix socket. Nothing is scouted: no multicast, no
+//! gossip, no address but those given.
+
+use super::RuntimeError;
+use zenoh::Wait;
+
+fn zerr(what: impl std::fmt::Display, e: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::Other(format!("zenoh: {what}: {e}"))
+}
+
+/// The configuration every session of ours starts from: no scouting, only the endpoints given.
+fn base(mode: &str) -> Result<zenoh::Config, RuntimeError> {
+    let mut c = zenoh::Config::default();
+    for (key, value) in [
+        ("mode", format!("\"{mode}\"")),
+        ("scouting/multicast/enabled", "false".into()),
+        ("scouting/gossip/enabled", "false".into()),
+        ("listen/endpoints", "[]".into()),
+        ("connect/endpoints", "[]".into()),
+        // the admin space answers queries about the session: ours answer nothing
+        ("adminspace/enabled", "false".into()),
+    ] {
+        c.insert_json5(key, &value)
+            .map_err(|e| zerr(format!("setting {key}"), e))?;
+    }
+    Ok(c)
+}
+
+fn json_list(endpoints: &[String]) -> String {
+    serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into())
+}
+
+/// A router listening on `listen` and connecting to `connect` (each must answer within
+/// `connect_timeout`, or opening fails naming it); later link failures are retried.
+pub fn router(
+    listen: &[String],
+    connect: &[String],
+    connect_timeout: std::time::Duration,
+) -> Result<zenoh::Session, RuntimeError> {
+    let mut c = base("router")?;
+    for (key, value) in [
+        ("listen/endpoints", json_list(listen)),
+        ("connect/endpoints", json_list(connect)),
+        (
+            "connect/timeout_ms",
+            connect_timeout.as_millis().to_string(),
+        ),
+        ("connect/exit_on_failure", "true".into()),
+    ] {
+        c.insert_json5(key, &value)
+            .map_err(|e| zerr(format!("setting {key} to {value}"), e))?;
+    }
+    zenoh::open(c).wait().map_err(|e| {
+        zerr(
+            format!(
+                "opening a router (listening on {}, connecting to {})",
+                json_list(listen),
+                json_list(connect)
+            ),
+            e,
+        )
+    })
+}
+
+/// A client of the router at `endpoint`.
+pub fn client(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
+    let mut c = base("client")?;
+    let value = json_list(&[endpoint.to_string()]);
+    c.insert_json5("connect/endpoints", &value)
+        .map_err(|e| zerr(format!("setting connect/endpoints to {value}"), e))?;
+    zenoh::open(c)
+        .wait()
+        .map_err(|e| zerr(format!("connecting to {endpoint}"), e))
+}
+
+/// The Unix-socket endpoint of a host's router in `dir`, for its own participants.
+pub fn local_endpoint(dir: &std::path::Path) -> String {
+    format!("unixsock-stream/{}", dir.join("zenoh.sock").display())
+}
+
+/// The key a message of iceoryx2 service `service` published on `host` travels under.
+pub fn data_key(service: &str, host: &str) -> String {
+    format!("{service}/from/{host}")
+}
+
+/// The key expressions of an agent's requests, of its participants' exits and of its
+/// liveliness.
+pub mod agent {
+    pub fn requests(name: &str) -> String {
+        format!("formation/agent/{name}/request")
+    }
+    pub fn exits(name: &str, run: &str) -> String {
+        format!("formation/agent/{name}/exits/{run}")
+    }
+    pub fn alive(name: &str) -> String {
+        format!("formation/agent/{name}/alive")
+    }
+    /// The orchestrator's liveliness for run `run`: an agent ends the run's processes when it
+    /// goes.
+    pub fn orchestrator(run: &str) -> String {
+        format!("formation/orchestrator/{run}")
+    }
+}
+
+/// Whether `e` can be a Zenoh endpoint of ours (`tcp/ADDR:PORT` or `unixsock-stream/PATH`).
+pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
+    let ok = e.strip_prefix("tcp/").is_some_and(|a| {
+        a.rsplit_once(':')
+            .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+    }) || e
+        .strip_prefix("unixsock-stream/")
+        .is_some_and(|p| !p.is_empty());
+    if ok {
+        Ok(())
+    } else {
+        Err(RuntimeError::Other(format!(
+            "endpoint {e:?}: write tcp/ADDRESS:PORT (e.g. tcp/192.168.1.20:7447)"
+        )))
+    }
+}
