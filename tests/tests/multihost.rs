@@ -1,0 +1,396 @@
+//! Runs spread over hosts. Each "host" is a network namespace of the test's own with a private
+//! /dev/shm and /tmp ([`Net`]); host 0 runs the orchestrator, the others `formation agent`.
+//! Every split run must give the in-process run's bytes; faults across hosts (a kill, a link
+//! down for 2 s, an agent killed) and a wrong token are each tested; no process may be left on
+//! any host.
+
+use formation_tests::netns::Net;
+use formation_tests::{assert_same_run, bin_dir, summary, Sandbox};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+use std::time::Duration;
+
+/// A folder every namespace sees (their /tmp is their own).
+fn shared(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mh{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A token file in `dir`.
+fn token(dir: &Path, name: &str, text: &str) -> String {
+    let p = dir.join(name);
+    std::fs::write(&p, format!("{text}\n")).unwrap();
+    p.display().to_string()
+}
+
+const TOKEN: &str = "a-test-token-of-enough-length";
+
+/// A test's hosts: the network, an agent on each host but 0, and a shared folder.
+struct Hosts {
+    net: Net,
+    dir: PathBuf,
+    token: String,
+    /// Agent processes' indices in the net, by host.
+    agents: Vec<usize>,
+}
+
+impl Hosts {
+    fn new(tag: &str, hosts: usize) -> Self {
+        let dir = shared(tag);
+        let token = token(&dir, "token", TOKEN);
+        let mut h = Hosts {
+            net: Net::new(tag, hosts),
+            dir,
+            token,
+            agents: Vec::new(),
+        };
+        for i in 1..hosts {
+            let a = h.start_agent(i);
+            h.agents.push(a);
+        }
+        h
+    }
+
+    fn name(i: usize) -> String {
+        ((b'a' + i as u8) as char).to_string()
+    }
+
+    fn endpoint(i: usize) -> String {
+        format!("tcp/{}:7447", Net::addr(i))
+    }
+
+    /// Starts host `i`'s agent and waits until it listens.
+    fn start_agent(&mut self, i: usize) -> usize {
+        let bins = bin_dir();
+        let mut c = self.net.command(
+            i,
+            &bins.join("formation"),
+            &[
+                "agent",
+                "--listen",
+                &Self::endpoint(i),
+                "--name",
+                &Self::name(i),
+                "--token-file",
+                &self.token,
+            ],
+            &[("FORMATION_BIN_DIR", &bins.display().to_string())],
+        );
+        c.stdout(Stdio::piped()).stderr(Stdio::piped());
+        let ix = self.net.spawn(c);
+        let child = self.net.child(ix);
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        assert!(
+            line.contains("listening"),
+            "agent {i} did not start: {line:?}"
+        );
+        ix
+    }
+
+    /// `formation run <args> --host … --out <dir>/<name>` on host 0; its output and folder.
+    fn run(&mut self, name: &str, args: &[&str], token: &str) -> (Output, PathBuf) {
+        let out = self.dir.join(name);
+        let bins = bin_dir();
+        let mut all: Vec<String> = vec!["run".into()];
+        all.extend(args.iter().map(|a| a.to_string()));
+        for i in 1..self.net.ns.len() {
+            all.extend([
+                "--host".into(),
+                format!("{}={}", Self::name(i), Self::endpoint(i)),
+            ]);
+        }
+        all.extend([
+            "--token-file".into(),
+            token.to_string(),
+            "--quiet".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ]);
+        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
+        let mut c = self.net.command(
+            0,
+            &bins.join("formation"),
+            &refs,
+            &[("FORMATION_BIN_DIR", &bins.display().to_string())],
+        );
+        c.current_dir(formation_tests::repo());
+        let o = c.output().unwrap();
+        (o, out)
+    }
+
+    /// Whether host `i` has nothing running but its agent.
+    fn only_agent_left(&mut self, i: usize) -> bool {
+        let agent = self.net.child(self.agents[i - 1]).id() as i32;
+        let end = std::time::Instant::now() + Duration::from_secs(10);
+        loop {
+            let others: Vec<i32> = self
+                .net
+                .pids(i)
+                .into_iter()
+                .filter(|p| *p != agent)
+                .collect();
+            if others.is_empty() {
+                return true;
+            }
+            if std::time::Instant::now() > end {
+                eprintln!("left on host {i}: {others:?}");
+                return false;
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+fn ok(o: &Output, what: &str) {
+    formation_tests::assert_success(o, what);
+}
+
+/// The in-process run of `args`, the reference.
+fn inproc(sb: &Sandbox, name: &str, args: &[&str]) -> PathBuf {
+    let mut a = args.to_vec();
+    a.extend(["--mode", "inproc"]);
+    sb.run(name, &a)
+}
+
+fn places(pairs: &[(&str, usize)]) -> Vec<String> {
+    pairs
+        .iter()
+        .flat_map(|(p, h)| ["--place".to_string(), format!("{p}={}", Hosts::name(*h))])
+        .collect()
+}
+
+fn with(args: &[&str], extra: &[String]) -> Vec<String> {
+    args.iter()
+        .map(|a| a.to_string())
+        .chain(extra.iter().cloned())
+        .collect()
+}
+
+fn strs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
+#[test]
+fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
+    let sb = Sandbox::new("mh2");
+    let mut h = Hosts::new("two", 2);
+    let away = places(&[("RV1", 1), ("RF1", 1), ("RV2", 1), ("RF2", 1)]);
+    for scenario in ["circle", "obstacles"] {
+        let args = with(&[scenario], &away);
+        let tok = h.token.clone();
+        let (o, out) = h.run(scenario, &strs(&args), &tok);
+        ok(&o, &format!("{scenario} over two hosts"));
+        assert_same_run(&out, &inproc(&sb, scenario, &[scenario]));
+        assert!(h.only_agent_left(1), "the run left processes on host b");
+    }
+    assert!(
+        h.net.empties(0, Duration::from_secs(5)),
+        "the orchestrator's host is not empty"
+    );
+}
+
+#[test]
+fn circle_over_three_hosts_one_follower_each_is_byte_identical() {
+    let sb = Sandbox::new("mh3");
+    let mut h = Hosts::new("three", 3);
+    let args = with(
+        &["circle"],
+        &places(&[("RV1", 1), ("RF1", 1), ("RV2", 2), ("RF2", 2)]),
+    );
+    let tok = h.token.clone();
+    let (o, out) = h.run("circle", &strs(&args), &tok);
+    ok(&o, "circle over three hosts");
+    assert_same_run(&out, &inproc(&sb, "circle", &["circle"]));
+    assert!(h.only_agent_left(1) && h.only_agent_left(2));
+}
+
+#[test]
+fn a_follower_killed_on_another_host_is_restarted_there_byte_identical() {
+    let sb = Sandbox::new("mhk");
+    let mut h = Hosts::new("kill", 2);
+    let args = with(
+        &["circle", "--fault", "kill:RF2@5s", "--fault", "kill:RV2@7s"],
+        &places(&[("RV2", 1), ("RF2", 1)]),
+    );
+    let tok = h.token.clone();
+    let (o, out) = h.run("kill", &strs(&args), &tok);
+    ok(&o, "circle with kills on host b");
+    assert_same_run(&out, &inproc(&sb, "circle", &["circle"]));
+    let faults = summary(&out)["runtime"]["faults"].clone();
+    let faults = faults.as_array().unwrap();
+    assert_eq!(faults.len(), 2, "{faults:?}");
+    for f in faults {
+        assert_eq!(f["outcome"], "recovered", "{f}");
+        assert_eq!(f["injected"], true, "{f}");
+    }
+    assert!(h.only_agent_left(1));
+}
+
+#[test]
+fn a_link_down_for_two_seconds_holds_the_tick_and_the_run_completes_identical() {
+    let sb = Sandbox::new("mhl");
+    let mut h = Hosts::new("link", 2);
+    let args = with(
+        &["circle", "--realtime", "4"],
+        &places(&[("RV2", 1), ("RF2", 1)]),
+    );
+    let tok = h.token.clone();
+    let out = h.dir.join("link");
+    let bins = bin_dir();
+    let mut all: Vec<String> = vec!["run".into()];
+    all.extend(args);
+    all.extend([
+        "--host".into(),
+        format!("b={}", Hosts::endpoint(1)),
+        "--token-file".into(),
+        tok,
+        "--out".into(),
+        out.display().to_string(),
+    ]);
+    let mut c = h.net.command(
+        0,
+        &bins.join("formation"),
+        &strs(&all),
+        &[("FORMATION_BIN_DIR", &bins.display().to_string())],
+    );
+    c.current_dir(formation_tests::repo())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped());
+    let ix = h.net.spawn(c);
+    // 12600 ticks at 4x real time take 31.5 s: the link goes down 8 s in, for 2 s
+    std::thread::sleep(Duration::from_secs(8));
+    h.net.link(1, false);
+    std::thread::sleep(Duration::from_secs(2));
+    h.net.link(1, true);
+    let child = h.net.child(ix);
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "the run failed after the link came back:\n{err}"
+    );
+    assert!(
+        err.lines().any(|l| l.starts_with("clock: tick")
+            && l.contains("held")
+            && (l.contains("RF2") || l.contains("RV2"))),
+        "the clock did not name what held the tick:\n{err}"
+    );
+    assert_same_run(&out, &inproc(&sb, "circle", &["circle"]));
+    assert!(h.only_agent_left(1));
+}
+
+#[test]
+fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_robots() {
+    let mut h = Hosts::new("agent", 2);
+    let away = places(&[("RV2", 1), ("RF2", 1)]);
+    for (name, policies, ends) in [
+        ("wait", vec![], true),
+        (
+            "brake",
+            vec!["--policy", "RF2=brake", "--policy", "RV2=hold"],
+            false,
+        ),
+    ] {
+        let out = h.dir.join(name);
+        let bins = bin_dir();
+        let mut all: Vec<String> = vec![
+            "run".into(),
+            "circle".into(),
+            "--realtime".into(),
+            "4".into(),
+        ];
+        all.extend(policies.iter().map(|s| s.to_string()));
+        all.extend(away.iter().cloned());
+        all.extend([
+            "--host".into(),
+            format!("b={}", Hosts::endpoint(1)),
+            "--token-file".into(),
+            h.token.clone(),
+            "--quiet".into(),
+            "--out".into(),
+            out.display().to_string(),
+        ]);
+        let mut c = h.net.command(
+            0,
+            &bins.join("formation"),
+            &strs(&all),
+            &[("FORMATION_BIN_DIR", &bins.display().to_string())],
+        );
+        c.current_dir(formation_tests::repo())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        let ix = h.net.spawn(c);
+        std::thread::sleep(Duration::from_secs(5));
+        let agent = h.agents[0];
+        h.net.child(agent).kill().unwrap();
+        h.net.child(agent).wait().unwrap();
+        // its participants die with it
+        assert!(
+            h.net.empties(1, Duration::from_secs(5)),
+            "processes left on host b"
+        );
+        let child = h.net.child(ix);
+        let mut err = String::new();
+        std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+        let status = child.wait().unwrap();
+        if ends {
+            assert!(
+                !status.success(),
+                "the run went on without host b under `wait`"
+            );
+            assert!(
+                err.contains("host b") && err.contains("agent is gone"),
+                "the error does not name the host:\n{err}"
+            );
+        } else {
+            assert!(
+                status.success(),
+                "the run did not go on without host b:\n{err}"
+            );
+            let s = summary(&out);
+            let faults = s["runtime"]["faults"].as_array().unwrap().clone();
+            assert!(
+                faults.iter().all(|f| f["outcome"] == "went_on_without_it"),
+                "{faults:?}"
+            );
+        }
+        assert!(
+            h.net.empties(0, Duration::from_secs(5)),
+            "processes left on host a"
+        );
+        let a = h.start_agent(1);
+        h.agents[0] = a;
+    }
+}
+
+#[test]
+fn a_wrong_token_is_refused_on_both_sides() {
+    let mut h = Hosts::new("token", 2);
+    let bad = token(&h.dir, "bad", "not-the-agents-token-at-all");
+    let args = with(&["circle"], &places(&[("RF2", 1)]));
+    let (o, out) = h.run("refused", &strs(&args), &bad);
+    assert!(!o.status.success(), "a run with a wrong token went ahead");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("host b refused") && err.contains("token"),
+        "the orchestrator's error does not say why:\n{err}"
+    );
+    assert!(!out.exists());
+    // the agent says so too, and starts nothing
+    let agent = h.agents[0];
+    h.net.child(agent).kill().unwrap();
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut h.net.child(agent).stderr.take().unwrap(), &mut log)
+        .unwrap();
+    assert!(
+        log.contains("refused a request") && log.contains("token"),
+        "the agent's log does not say it refused:\n{log}"
+    );
+}
