@@ -124,8 +124,11 @@ pub fn placement(
             bail!("--host {name} is given twice");
         }
     }
-    let placement = Placement::from_arg(HOME, &args.place.join(","))
+    let mut placement = Placement::at_home(HOME);
+    placement.away = s.placement.clone();
+    let places = Placement::from_arg(HOME, &args.place.join(","))
         .map_err(|e| anyhow::anyhow!("--place: {e}"))?;
+    placement.away.extend(places.away);
     let roster = services::runtime::Roster::new(s.followers.len());
     for (p, host) in &placement.away {
         let role = services::runtime::Role::parse(p)
@@ -133,11 +136,17 @@ pub fn placement(
             .with_context(|| {
                 format!("--place {p}={host}: {p} is no participant of this scenario")
             })?;
-        if role == services::runtime::Role::Clock {
-            bail!("--place {p}={host}: the clock runs with the orchestrator");
+        if matches!(
+            role,
+            services::runtime::Role::Clock | services::runtime::Role::Recorder
+        ) {
+            bail!("--place {p}={host}: the {p} runs with the orchestrator");
         }
         if !hosts.contains_key(host) {
-            bail!("--place {p}={host}: no --host {host}=<endpoint> names that host");
+            bail!(
+                "{p} is placed on host {host} (--place or the scenario's [placement]), but no \
+                 --host {host}=<endpoint> says where that host is"
+            );
         }
     }
     if let Some(unused) = hosts
@@ -316,11 +325,17 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         path,
         faults,
     } = prepare(&args)?;
-    let (placement, hosts, token) = placement(&args, &s)?;
-    if args.mode == Mode::Inproc && (!placement.away.is_empty() || args.transport != Wire::Iceoryx2)
+    let inproc = args.mode == Mode::Inproc;
+    if inproc
+        && (!args.place.is_empty() || !args.hosts.is_empty() || args.transport != Wire::Iceoryx2)
     {
         bail!("--place, --host and --transport are for a distributed run (not --mode inproc)");
     }
+    // an in-process run ignores the scenario's [placement]
+    let (placement, hosts, token) = match inproc {
+        true => (Placement::at_home(HOME), BTreeMap::new(), None),
+        false => placement(&args, &s)?,
+    };
     let out = args
         .out
         .clone()

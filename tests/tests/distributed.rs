@@ -38,6 +38,13 @@ fn circle_distributed_is_byte_identical() {
 }
 
 #[test]
+fn every_hop_over_zenoh_on_one_host_is_byte_identical() {
+    let sb = Sandbox::new("zenoh");
+    let d = same_as_inproc(&sb, "obstacles", &["obstacles"], &["--transport", "zenoh"]);
+    assert_eq!(summary(&d)["runtime"]["clock"]["ticks"], 12600);
+}
+
+#[test]
 fn obstacles_distributed_is_byte_identical() {
     let sb = Sandbox::new("obstacles");
     same_as_inproc(&sb, "obstacles", &["obstacles"], &[]);

@@ -180,13 +180,22 @@ fn strs(v: &[String]) -> Vec<&str> {
 fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
     let sb = Sandbox::new("mh2");
     let mut h = Hosts::new("two", 2);
+    // circle placed by --place, obstacles by the scenario's [placement] table
     let away = places(&[("RV1", 1), ("RF1", 1), ("RV2", 1), ("RF2", 1)]);
-    for scenario in ["circle", "obstacles"] {
-        let args = with(&[scenario], &away);
+    let table = h.dir.join("obstacles-placed.toml");
+    let text = std::fs::read_to_string(formation_tests::repo().join("configs/obstacles.toml"))
+        .unwrap()
+        + "\n[placement]\nRV1 = \"b\"\nRF1 = \"b\"\nRV2 = \"b\"\nRF2 = \"b\"\n";
+    std::fs::write(&table, text).unwrap();
+    let table = table.display().to_string();
+    for (scenario, file, args) in [
+        ("circle", "circle", with(&["circle"], &away)),
+        ("obstacles", table.as_str(), with(&[&table], &[])),
+    ] {
         let tok = h.token.clone();
         let (o, out) = h.run(scenario, &strs(&args), &tok);
         ok(&o, &format!("{scenario} over two hosts"));
-        assert_same_run(&out, &inproc(&sb, scenario, &[scenario]));
+        assert_same_run(&out, &inproc(&sb, scenario, &[file]));
         assert!(h.only_agent_left(1), "the run left processes on host b");
     }
     assert!(

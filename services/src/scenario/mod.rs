@@ -200,6 +200,11 @@ pub struct Scenario {
     /// not listed.
     #[serde(default)]
     pub policies: std::collections::BTreeMap<String, Policy>,
+    /// Which host runs a participant, by participant (`RF2 = "b"`), for a run spread over hosts
+    /// (each host named by `formation run --host b=…`); those not listed run with the
+    /// orchestrator. `--place` overrides it; an in-process run ignores it.
+    #[serde(default)]
+    pub placement: std::collections::BTreeMap<String, String>,
 }
 
 /// What the run does when a participant dies (docs/faults.md).

@@ -237,6 +237,26 @@ impl Scenario {
         for message in self.policy_problems() {
             c.fail(&[k("policies")], message);
         }
+        for (name, host) in &self.placement {
+            let participant = crate::runtime::Role::parse(name)
+                .filter(|r| crate::runtime::Roster::new(self.followers.len()).has(*r));
+            let message = match participant {
+                None => Some(format!(
+                    "`placement` names '{name}', which is no participant of this scenario \
+                     (world, RL, RV1 … RV{n}, RF1 … RF{n})",
+                    n = self.followers.len()
+                )),
+                Some(r @ (crate::runtime::Role::Clock | crate::runtime::Role::Recorder)) => Some(
+                    format!("`placement.{}`: it runs with the orchestrator", r.name()),
+                ),
+                Some(_) => crate::runtime::placement::check_host_name(host)
+                    .err()
+                    .map(|e| format!("`placement.{name}`: {e}")),
+            };
+            if let Some(m) = message {
+                c.fail(&[k("placement")], m);
+            }
+        }
         let t = &self.planner;
         c.positive(&[k("planner"), k("blend_in")], t.blend_in);
         c.positive(&[k("planner"), k("blend_out")], t.blend_out);
