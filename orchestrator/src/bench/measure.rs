@@ -10,6 +10,7 @@ use services::record::Recorder;
 use services::runtime::ports::WaitStrategy;
 use services::runtime::report::{ClockReport, ParticipantReport, Percentiles};
 use services::runtime::transport::TransportKind;
+use services::runtime::Role;
 use services::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -198,6 +199,39 @@ impl Distributed<'_> {
         Ok((outcome.clock, usage() - u0, per_tick))
     }
 
+    /// One fast-mode configuration with the recorder whose followers and virtual robots run
+    /// on `host` (NAME=ENDPOINT, where `formation agent` runs).
+    pub fn measure_split(
+        &self,
+        s: &Scenario,
+        host: &str,
+        token: Option<String>,
+        wait: WaitStrategy,
+    ) -> Result<Config> {
+        let (name, endpoint) = host
+            .split_once('=')
+            .with_context(|| format!("--split-host {host}: write NAME=tcp/ADDRESS:PORT"))?;
+        services::runtime::placement::check_host_name(name)?;
+        services::runtime::zenoh_link::check_endpoint(endpoint)?;
+        let mut options = self.options(TransportKind::Iceoryx2, wait);
+        let away: Vec<String> = services::runtime::Roster::new(s.followers.len())
+            .processes()
+            .into_iter()
+            .filter(|r| matches!(r, Role::Virtual(_) | Role::Follower(_)))
+            .map(|r| format!("{}={name}", r.name()))
+            .collect();
+        options.placement = services::runtime::placement::Placement::from_arg(
+            services::runtime::placement::HOME,
+            &away.join(","),
+        )?;
+        options.hosts = [(name.to_string(), endpoint.to_string())].into();
+        options.token = token;
+        let mut c = self.config(s, &options, true)?;
+        // CPU and context switches are this host's processes' only
+        c.transport = format!("split: followers on {name} (CPU of this host only)");
+        Ok(c)
+    }
+
     /// One fast-mode configuration.
     pub fn measure(
         &self,
@@ -206,11 +240,16 @@ impl Distributed<'_> {
         wait: WaitStrategy,
         recorder: bool,
     ) -> Result<Config> {
-        let (c, u, cpu_per_tick) = self.run(s, &self.options(transport, wait), recorder)?;
+        self.config(s, &self.options(transport, wait), recorder)
+    }
+
+    /// One fast-mode configuration run with `options`.
+    fn config(&self, s: &Scenario, options: &Options, recorder: bool) -> Result<Config> {
+        let (c, u, cpu_per_tick) = self.run(s, options, recorder)?;
         let n = s.followers.len();
         Ok(Config {
-            transport: transport.name().into(),
-            wait: wait.name().into(),
+            transport: options.transport.name().into(),
+            wait: options.wait.name().into(),
             followers: n,
             recorder,
             // the clock, the world, RL, the virtual robots and followers, the orchestrator

@@ -41,6 +41,14 @@ pub struct BenchArgs {
     /// Transports to measure, comma-separated; `uds` is the Unix-datagram-socket baseline.
     #[arg(long, value_delimiter = ',', default_value = "iceoryx2,uds")]
     pub transport: Vec<TransportKind>,
+    /// Also measure a run split over two hosts: 2 followers and their virtual robots on the
+    /// host whose `formation agent` answers at NAME=tcp/ADDRESS:PORT (with the recorder, for
+    /// each wait); its ticks cross the network twice (docs/multihost.md).
+    #[arg(long, value_name = "NAME=ENDPOINT")]
+    pub split_host: Option<String>,
+    /// The token of the `--split-host`'s agent: the first line of this file.
+    #[arg(long, value_name = "FILE")]
+    pub token_file: Option<PathBuf>,
     /// Skip the iceoryx2 runs with the recorder (as `formation run` has it); only the
     /// participants' own loop is then measured.
     #[arg(long)]
@@ -381,6 +389,21 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             if interrupted() {
                 anyhow::bail!("interrupted");
             }
+        }
+    }
+    if let Some(host) = &args.split_host {
+        let s = measure::shortened(&base, args.ticks, 2)?;
+        let token = args
+            .token_file
+            .as_deref()
+            .map(crate::agent::read_token)
+            .transpose()?;
+        for &wait in &args.wait {
+            say(&format!(
+                "2 followers on {host}: {}, with the recorder",
+                wait.name()
+            ));
+            configs.push(d.measure_split(&s, host, token.clone(), wait)?);
         }
     }
     let mut pingpong = Vec::new();
