@@ -5,6 +5,7 @@
 //! parent-death signal), and a run whose orchestrator goes is ended here too.
 
 use crate::agent_protocol::{Body, Exit, Reply, Request};
+use crate::launcher::write_run_info;
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
 use nix::sys::signal::Signal;
@@ -76,6 +77,9 @@ struct AgentRun {
     args: ParticipantArgs,
     placement: Placement,
     supervisor: Supervisor,
+    /// The scenario's name and when the run came here (Unix seconds), for run.json.
+    scenario: String,
+    started: u64,
     /// pids whose exit has been published
     reported: Vec<u32>,
     orchestrator_alive: Arc<AtomicBool>,
@@ -259,6 +263,15 @@ impl Agent {
             anyhow::bail!("nobody is placed on {}", self.name);
         }
         let (dir, lock) = RunDir::create_with_id(&self.runtime, run_id)?;
+        if !dir.shm_files().is_empty() {
+            drop(lock);
+            let _ = std::fs::remove_dir_all(&dir.path);
+            anyhow::bail!(
+                "this host already has run {run}'s shared memory: it shares /dev/shm with the \
+                 orchestrator's host (the same machine?); an agent lends another host, or a \
+                 network namespace with a /dev/shm of its own (docs/multihost.md)"
+            );
+        }
         std::fs::write(dir.scenario_file(), s.to_bytes())?;
         let mut roster = Roster::new(s.followers.len());
         roster.recorder = !args.no_recorder;
@@ -297,6 +310,11 @@ impl Agent {
                 args,
                 placement,
                 supervisor: Supervisor::default(),
+                scenario: s.name.clone(),
+                started: std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map(|d| d.as_secs())
+                    .unwrap_or(0),
                 reported: Vec::new(),
                 orchestrator_alive: alive,
                 _orchestrator: watch,
@@ -347,9 +365,10 @@ impl Agent {
                 .supervisor
                 .spawn(role, &bins.join(program), &line, Stdio::null())?;
             tracing::info!("run {run}: started {participant} (pid {})", p.pid());
-            Ok(Reply::Started {
-                identity: p.identity.clone(),
-            })
+            let identity = p.identity.clone();
+            // `formation ps` on this host shows the run's participants here
+            write_run_info(&r.dir, &r.scenario, r.started, &r.supervisor)?;
+            Ok(Reply::Started { identity })
         })
     }
 

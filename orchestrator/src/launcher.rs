@@ -187,28 +187,39 @@ impl Launcher {
 
     /// Rewrites run.json with the processes now running.
     pub fn write_run_info(&self, supervisor: &Supervisor) -> Result<()> {
-        let info = RunInfo {
-            run: self.dir.run.clone(),
-            scenario: self.scenario.clone(),
-            orchestrator: Identity::record(std::process::id()),
-            started_unix_s: self.started,
-            participants: supervisor
-                .children
-                .iter()
-                .map(|p| ProcessInfo {
-                    host: p.host().map(str::to_string),
-                    name: p.role.name(),
-                    program: p.role.binary().unwrap_or("formation").to_string(),
-                    robot: p.role.robot().map(|r| r.name()),
-                    identity: p.identity.clone(),
-                })
-                .collect(),
-        };
-        let tmp = self.dir.run_file().with_extension("json.tmp");
-        std::fs::write(&tmp, serde_json::to_string_pretty(&info)?)?;
-        std::fs::rename(&tmp, self.dir.run_file())?;
-        Ok(())
+        write_run_info(&self.dir, &self.scenario, self.started, supervisor)
     }
+}
+
+/// Writes run.json of run `dir` (of scenario `scenario`, started at `started` Unix seconds):
+/// this process, and the processes of `supervisor` as they were started.
+pub fn write_run_info(
+    dir: &RunDir,
+    scenario: &str,
+    started: u64,
+    supervisor: &Supervisor,
+) -> Result<()> {
+    let info = RunInfo {
+        run: dir.run.clone(),
+        scenario: scenario.to_string(),
+        orchestrator: Identity::record(std::process::id()),
+        started_unix_s: started,
+        participants: supervisor
+            .children
+            .iter()
+            .map(|p| ProcessInfo {
+                host: p.host().map(str::to_string),
+                name: p.role.name(),
+                program: p.role.binary().unwrap_or("formation").to_string(),
+                robot: p.role.robot().map(|r| r.name()),
+                identity: p.identity.clone(),
+            })
+            .collect(),
+    };
+    let tmp = dir.run_file().with_extension("json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&info)?)?;
+    std::fs::rename(&tmp, dir.run_file())?;
+    Ok(())
 }
 
 /// How a start of the clock went.
