@@ -1,5 +1,6 @@
 //! `formation agent`: lends this host to runs whose orchestrator is on another. It listens on
-//! a Zenoh endpoint, and on a request that carries its token it prepares a run's folder and
+//! a Zenoh endpoint, and on a request of an orchestrator that proved it has its token (Zenoh's
+//! authentication, before any request can be made) it prepares a run's folder and
 //! services here, starts this installation's own participant programs with arguments it builds
 //! itself, signals them, and reports their exits. Its participants die with it (process group,
 //! parent-death signal), and a run whose orchestrator goes is ended here too.
@@ -38,6 +39,29 @@ pub struct AgentArgs {
     /// host (a warning says so).
     #[arg(long)]
     pub token_file: Option<PathBuf>,
+}
+
+/// Says on stderr when Zenoh refuses a session that did not prove it has this agent's token
+/// (Zenoh reports it only among its debug lines, without the peer's address).
+pub struct RefusalWatch;
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RefusalWatch {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        struct Text(String);
+        impl tracing::field::Visit for Text {
+            fn record_debug(&mut self, _: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+                self.0.push_str(&format!("{value:?}"));
+            }
+        }
+        let mut text = Text(String::new());
+        event.record(&mut text);
+        if text.0.contains("UsrPwd") && text.0.contains("Recv OpenSyn") {
+            eprintln!(
+                "formation agent: refused a connection: it did not prove it has this agent's \
+                 token (--token-file)"
+            );
+        }
+    }
 }
 
 /// Reads a token file: its first line, trimmed, at least 16 characters.
@@ -87,19 +111,32 @@ struct AgentRun {
 }
 
 impl AgentRun {
-    /// Ends the run here: every process stopped, the folder and shared memory removed.
-    fn finish(mut self) {
-        self.supervisor.shutdown();
-        drop(self.services);
-        if let Err(e) = self.dir.remove() {
-            tracing::warn!("removing {}: {e}", self.dir.path.display());
+    /// Exits not yet reported, marked as reported.
+    fn new_exits(&mut self) -> Vec<Exit> {
+        let mut exits = Vec::new();
+        for p in &mut self.supervisor.children {
+            if p.exited.is_none() {
+                p.exited = p.try_wait();
+            }
+            if let Some(status) = p.exited {
+                if !self.reported.contains(&p.pid()) {
+                    self.reported.push(p.pid());
+                    exits.push(Exit {
+                        participant: p.role.name(),
+                        pid: p.pid(),
+                        wait_status: status.into_raw(),
+                    });
+                }
+            }
         }
+        exits
     }
 }
 
 struct Agent {
     name: String,
-    token: Option<String>,
+    /// The credentials file of a token, for the participants started here.
+    credentials: Option<PathBuf>,
     runtime: PathBuf,
     endpoint: String,
     session: zenoh::Session,
@@ -120,14 +157,31 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
             None
         }
     };
+    if args.listen.ends_with(":0") {
+        anyhow::bail!(
+            "--listen {}: give the port to listen on (e.g. :7447)",
+            args.listen
+        );
+    }
     checked_runtime_dir(&runtime, true)?;
     let socket = runtime.join(format!("agent-{name}.sock"));
     remove_stale_socket(&socket)?;
     let endpoint = format!("unixsock-stream/{}", socket.display());
+    // with a token, every Zenoh session here (orchestrators and our own participants) proves
+    // it has it
+    let credentials = match &token {
+        Some(t) => {
+            let path = runtime.join(format!("agent-{name}.credentials"));
+            zenoh_link::write_credentials(&path, t)?;
+            Some(path)
+        }
+        None => None,
+    };
     let session = zenoh_link::router(
         &[args.listen.clone(), endpoint.clone()],
         &[],
         Duration::from_secs(5),
+        credentials.as_deref(),
     )?;
     let _alive = session
         .liveliness()
@@ -141,7 +195,7 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
     println!("agent {name} listening on {}", args.listen);
     let mut agent = Agent {
         name,
-        token,
+        credentials: credentials.clone(),
         runtime,
         endpoint,
         session,
@@ -157,10 +211,13 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
         }
         agent.look_after_runs();
     }
-    for (_, run) in std::mem::take(&mut agent.runs) {
-        run.finish();
+    for run in std::mem::take(&mut agent.runs).into_keys() {
+        agent.finish(&run, "this agent is stopping");
     }
     let _ = std::fs::remove_file(&socket);
+    if let Some(c) = &credentials {
+        let _ = std::fs::remove_file(c);
+    }
     Ok(())
 }
 
@@ -185,19 +242,6 @@ impl Agent {
             Some(Ok(r)) => r,
             _ => return Reply::Refused("not a request of this formation version".into()),
         };
-        if let Some(token) = &self.token {
-            if &request.token != token {
-                tracing::warn!(
-                    "refused a request for run {}: the token does not match this agent's \
-                     --token-file",
-                    request.run
-                );
-                return Reply::Refused(format!(
-                    "agent {}: the token does not match its --token-file",
-                    self.name
-                ));
-            }
-        }
         let run = request.run.clone();
         let result = match request.body {
             Body::Prepare { scenario, args } => self.prepare(&run, &scenario, *args),
@@ -218,10 +262,7 @@ impl Agent {
                 Ok(Reply::Done)
             }),
             Body::Finish => {
-                if let Some(r) = self.runs.remove(&run) {
-                    tracing::info!("run {run}: finished by its orchestrator");
-                    r.finish();
-                }
+                self.finish(&run, "finished by its orchestrator");
                 Ok(Reply::Done)
             }
         };
@@ -294,6 +335,7 @@ impl Agent {
             runtime_dir: Some(self.runtime.clone()),
             zenoh: Some(self.endpoint.clone()),
             here: Some(self.name.clone()),
+            zenoh_credentials: self.credentials.clone(),
             resume: None,
             delay_ms: 0,
             delay_from_tick: 0,
@@ -400,35 +442,42 @@ impl Agent {
     fn look_after_runs(&mut self) {
         let mut ended = Vec::new();
         for (run, r) in &mut self.runs {
-            for p in &mut r.supervisor.children {
-                if p.exited.is_none() {
-                    p.exited = p.try_wait();
-                }
-                if let Some(status) = p.exited {
-                    if !r.reported.contains(&p.pid()) {
-                        r.reported.push(p.pid());
-                        let exit = Exit {
-                            participant: p.role.name(),
-                            pid: p.pid(),
-                            wait_status: status.into_raw(),
-                        };
-                        if let Ok(bytes) = serde_json::to_vec(&exit) {
-                            let key = zenoh_link::agent::exits(&self.name, run);
-                            if let Err(e) = self.session.put(key, bytes).wait() {
-                                tracing::warn!("reporting an exit: {e}");
-                            }
-                        }
-                    }
-                }
-            }
+            let exits = r.new_exits();
+            publish(&self.session, &self.name, run, &exits);
             if !r.orchestrator_alive.load(Ordering::Relaxed) {
                 ended.push(run.clone());
             }
         }
         for run in ended {
-            if let Some(r) = self.runs.remove(&run) {
-                tracing::warn!("run {run}: its orchestrator is gone; ending its processes here");
-                r.finish();
+            tracing::warn!("run {run}: its orchestrator is gone; ending its processes here");
+            self.finish(&run, "its orchestrator is gone");
+        }
+    }
+
+    /// Ends run `run` here (`why`): every process stopped and its exit reported, the folder
+    /// and shared memory removed.
+    fn finish(&mut self, run: &str, why: &str) {
+        let Some(mut r) = self.runs.remove(run) else {
+            return;
+        };
+        tracing::info!("run {run}: {why}");
+        r.supervisor.shutdown();
+        let exits = r.new_exits();
+        publish(&self.session, &self.name, run, &exits);
+        drop(r.services);
+        if let Err(e) = r.dir.remove() {
+            tracing::warn!("removing {}: {e}", r.dir.path.display());
+        }
+    }
+}
+
+/// Tells run `run`'s orchestrator of `exits`.
+fn publish(session: &zenoh::Session, agent: &str, run: &str, exits: &[Exit]) {
+    for exit in exits {
+        if let Ok(bytes) = serde_json::to_vec(exit) {
+            let key = zenoh_link::agent::exits(agent, run);
+            if let Err(e) = session.put(key, bytes).wait() {
+                tracing::warn!("reporting an exit: {}", zenoh_link::plain(e));
             }
         }
     }

@@ -1,7 +1,9 @@
 //! What an orchestrator and a `formation agent` say to each other over Zenoh: requests are
 //! JSON in the payload of a query to the agent, each answered by one reply; exits of the
 //! participants an agent started are published to the run's orchestrator. A request carries
-//! typed fields only: the agent builds every command line itself, for its own programs.
+//! typed fields only: the agent builds every command line itself, for its own programs. Who may
+//! ask is settled underneath: with a token, no Zenoh session opens with an agent unless it
+//! proves it has the token (Zenoh's user-password challenge, [`zenoh_link::router`]).
 
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -17,8 +19,6 @@ pub const ANSWER_WITHIN: Duration = Duration::from_secs(10);
 
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Request {
-    /// The agent's token, as the orchestrator read it from its `--token-file`.
-    pub token: String,
     /// The run the request is about (16 hex digits).
     pub run: String,
     pub body: Body,

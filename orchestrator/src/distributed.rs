@@ -191,6 +191,7 @@ fn launch(
         no_recorder: !recorder,
         zenoh: None,
         here: None,
+        zenoh_credentials: None,
         home: options.placement.home.clone(),
         placement: options.placement.to_arg(),
     };
@@ -203,9 +204,10 @@ fn launch(
             dir,
             placement.clone(),
             &options.hosts,
-            options.token.clone().unwrap_or_default(),
+            options.token.clone(),
         )?;
         args.zenoh = Some(hosts.local_endpoint.clone());
+        args.zenoh_credentials = hosts.credentials.clone();
         args.home = placement.home.clone();
         args.here = Some(placement.home.clone());
         hosts.prepare(&s.to_bytes(), &args)?;

@@ -71,8 +71,8 @@ pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
     };
     if let Some(host) = &p.host {
         bail!(
-            "{} of run {} runs on host {host}: inject a fault there with `formation run … \
-             --fault`, or signal its pid {} on that host",
+            "{} of run {} runs on host {host} (pid {} there): run this command on {host}, or \
+             give `--fault` when starting the run",
             p.name,
             dir.run,
             p.identity.pid

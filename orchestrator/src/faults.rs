@@ -198,6 +198,10 @@ pub struct FaultRecord {
     /// `delayed`, `went on without it` (hold, brake, drop), `finished before it` (the kill or
     /// stop came after the participant's last step), or `pending` (the run ended first).
     pub outcome: Outcome,
+    /// Set when the participant was not killed but lost with the host it ran on (its agent,
+    /// the host or the link to it gone): that host's name.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lost_with_host: Option<String>,
 }
 
 /// What came of a fault.
@@ -229,6 +233,7 @@ impl FaultRecord {
             detect_ms: None,
             restart_ms: None,
             outcome: Outcome::Pending,
+            lost_with_host: None,
         }
     }
 }

@@ -24,6 +24,40 @@ const AGENT_WITHIN: Duration = Duration::from_secs(5);
 /// agent is gone counts as.
 const KILLED: i32 = 9;
 
+/// Why the router could not reach every agent: for each host, whether anything answers at its
+/// address at all (an agent that refuses our credentials closes the connection it accepted).
+fn unreached(
+    e: services::runtime::RuntimeError,
+    endpoints: &BTreeMap<String, String>,
+    token: bool,
+) -> anyhow::Error {
+    let mut why = Vec::new();
+    for (name, endpoint) in endpoints {
+        let answers = endpoint
+            .strip_prefix("tcp/")
+            .and_then(|a| a.parse::<std::net::SocketAddr>().ok())
+            .map(|a| std::net::TcpStream::connect_timeout(&a, Duration::from_secs(2)).is_ok());
+        why.push(match answers {
+            Some(false) => format!(
+                "host {name} ({endpoint}): nothing answers there (is `formation agent --listen \
+                 {endpoint}` running, and the address reachable?)"
+            ),
+            _ if token => format!(
+                "host {name} ({endpoint}): it answers but refused this orchestrator's \
+                 credentials: the --token-file must hold the agent's token"
+            ),
+            _ => format!(
+                "host {name} ({endpoint}): it answers but refused this orchestrator: its agent \
+                 wants a token (--token-file)"
+            ),
+        });
+    }
+    anyhow!(
+        "cannot reach every host of the run: {}\n  ({e})",
+        why.join("; ")
+    )
+}
+
 /// One agent of the run.
 struct Link {
     endpoint: String,
@@ -39,7 +73,8 @@ pub struct Hosts {
     pub session: zenoh::Session,
     /// Where the participants on this host reach the router.
     pub local_endpoint: String,
-    token: String,
+    /// The credentials of the token, for the participants on this host.
+    pub credentials: Option<std::path::PathBuf>,
     run: String,
     links: BTreeMap<String, Link>,
     _orchestrator: zenoh::liveliness::LivelinessToken,
@@ -52,25 +87,25 @@ impl Hosts {
         dir: &RunDir,
         placement: Placement,
         endpoints: &BTreeMap<String, String>,
-        token: String,
+        token: Option<String>,
     ) -> Result<Self> {
         let local_endpoint = zenoh_link::local_endpoint(&dir.path);
+        let credentials = match &token {
+            Some(t) => {
+                let path = dir.path.join("zenoh.credentials");
+                zenoh_link::write_credentials(&path, t)?;
+                Some(path)
+            }
+            None => None,
+        };
         let connect: Vec<String> = endpoints.values().cloned().collect();
         let session = zenoh_link::router(
             std::slice::from_ref(&local_endpoint),
             &connect,
             AGENT_WITHIN,
+            credentials.as_deref(),
         )
-        .map_err(|e| {
-            anyhow!(
-                "{e} (hosts: {})",
-                endpoints
-                    .iter()
-                    .map(|(n, e)| format!("{n}={e}"))
-                    .collect::<Vec<_>>()
-                    .join(", ")
-            )
-        })?;
+        .map_err(|e| unreached(e, endpoints, token.is_some()))?;
         let orchestrator = session
             .liveliness()
             .declare_token(zenoh_link::agent::orchestrator(&dir.run))
@@ -87,7 +122,7 @@ impl Hosts {
             placement,
             session,
             local_endpoint,
-            token,
+            credentials,
             run: dir.run.clone(),
             links,
             _orchestrator: orchestrator,
@@ -170,7 +205,6 @@ impl Hosts {
             &self.session,
             host,
             &Request {
-                token: self.token.clone(),
                 run: self.run.clone(),
                 body,
             },
@@ -249,6 +283,20 @@ impl Hosts {
         }
     }
 
+    /// If `role` ran on a host whose agent is gone: what became of that host, for a message.
+    pub fn lost(&self, role: Role) -> Option<String> {
+        let host = self.away(role)?;
+        let link = self.links.get(host)?;
+        (!link.alive.load(Ordering::Relaxed)).then(|| {
+            format!(
+                "lost host {host} ({}): its agent, the host or the link to it is gone (its \
+                 connection closed, or nothing came for {} s)",
+                link.endpoint,
+                zenoh_link::LEASE_MS / 1000
+            )
+        })
+    }
+
     /// Hosts whose agent is gone.
     pub fn gone(&self) -> Vec<String> {
         self.links
@@ -268,7 +316,7 @@ impl Hosts {
         for (host, link) in &self.links {
             if link.alive.load(Ordering::Relaxed) {
                 if let Err(e) = self.ask(host, Body::Finish) {
-                    tracing::warn!("ending the run on {host}: {e:#}");
+                    tracing::debug!("ending the run on {host}: {e:#}");
                 }
             }
         }

@@ -119,11 +119,33 @@ fn main() -> ExitCode {
         1 => tracing::Level::INFO,
         _ => tracing::Level::DEBUG,
     };
-    tracing_subscriber::fmt()
-        .with_max_level(level)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .init();
+    // Zenoh's own log lines (with their source paths) only with -vv: what matters of them comes
+    // back as our errors, said plainly
+    let zenoh_level = if cli.verbose >= 2 {
+        tracing::level_filters::LevelFilter::from_level(level)
+    } else {
+        tracing::level_filters::LevelFilter::OFF
+    };
+    {
+        use tracing_subscriber::filter::Targets;
+        use tracing_subscriber::prelude::*;
+        tracing_subscriber::registry()
+            .with(
+                tracing_subscriber::fmt::layer()
+                    .with_writer(std::io::stderr)
+                    .with_target(false)
+                    .with_filter(
+                        Targets::new()
+                            .with_default(level)
+                            .with_target("zenoh", zenoh_level),
+                    ),
+            )
+            .with(agent::RefusalWatch.with_filter(Targets::new().with_target(
+                "zenoh_transport::unicast::establishment",
+                tracing::Level::DEBUG,
+            )))
+            .init();
+    }
     let runs_processes = matches!(
         cli.command,
         Command::Run(_) | Command::Bench(_) | Command::Agent(_)

@@ -102,7 +102,31 @@ impl Recovery {
         for (role, status) in crashed {
             self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);
-            match Policy::of(&self.scenario.policies, &role.name()) {
+            let policy = Policy::of(&self.scenario.policies, &role.name());
+            if let Some(lost) = launcher.hosts.as_ref().and_then(|h| h.lost(role)) {
+                self.records[record].lost_with_host = launcher
+                    .hosts
+                    .as_ref()
+                    .and_then(|h| h.away(role).map(str::to_string));
+                if policy == Policy::Wait {
+                    anyhow::bail!(
+                        "{lost}: the run cannot wait for {} there (at tick {k}; under \
+                         --policy {}=hold, brake or drop it would go on without it)",
+                        role.name(),
+                        role.name()
+                    );
+                }
+                tracing::warn!(
+                    "{} lost at tick {k} with {lost}; going on without it ({policy:?})",
+                    role.name()
+                );
+                let r = &mut self.records[record];
+                r.policy = policy;
+                r.outcome = Outcome::WentOnWithoutIt;
+                self.restarts.give_up_on(role, policy, record);
+                continue;
+            }
+            match policy {
                 Policy::Wait => {
                     tracing::warn!(
                         "{} died ({status}) at tick {k}; restarting it from its last snapshot",

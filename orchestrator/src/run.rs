@@ -117,6 +117,9 @@ pub fn placement(
         if name == HOME {
             bail!("--host {h}: `{HOME}` is this host's name");
         }
+        if let Some((other, _)) = hosts.iter().find(|(_, e)| *e == endpoint) {
+            bail!("--host {name} and --host {other} name the same endpoint {endpoint}");
+        }
         if hosts
             .insert(name.to_string(), endpoint.to_string())
             .is_some()
@@ -126,9 +129,24 @@ pub fn placement(
     }
     let mut placement = Placement::at_home(HOME);
     placement.away = s.placement.clone();
-    let places = Placement::from_arg(HOME, &args.place.join(","))
-        .map_err(|e| anyhow::anyhow!("--place: {e}"))?;
-    placement.away.extend(places.away);
+    let mut placed = BTreeMap::new();
+    for p in &args.place {
+        let one = Placement::from_arg(HOME, p).map_err(|e| anyhow::anyhow!("--place: {e}"))?;
+        for (who, host) in one.away {
+            if let Some(before) = placed.insert(who.clone(), host.clone()) {
+                if before != host {
+                    bail!("--place {who}={before} and --place {who}={host}: {who} is placed twice");
+                }
+            }
+        }
+    }
+    placement.away.extend(placed);
+    if !placement.away.is_empty() && args.transport == Wire::Zenoh {
+        bail!(
+            "--transport zenoh puts every participant on a host of its own, here: it is not for \
+             a run placed over hosts (which uses Zenoh between hosts anyway)"
+        );
+    }
     let roster = services::runtime::Roster::new(s.followers.len());
     for (p, host) in &placement.away {
         let role = services::runtime::Role::parse(p)

@@ -388,7 +388,7 @@ fn a_wrong_token_is_refused_on_both_sides() {
     assert!(!o.status.success(), "a run with a wrong token went ahead");
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("host b refused") && err.contains("token"),
+        err.contains("host b") && err.contains("refused") && err.contains("token"),
         "the orchestrator's error does not say why:\n{err}"
     );
     assert!(!out.exists());
@@ -399,7 +399,7 @@ fn a_wrong_token_is_refused_on_both_sides() {
     std::io::Read::read_to_string(&mut h.net.child(agent).stderr.take().unwrap(), &mut log)
         .unwrap();
     assert!(
-        log.contains("refused a request") && log.contains("token"),
+        log.contains("refused a connection") && log.contains("token"),
         "the agent's log does not say it refused:\n{log}"
     );
 }

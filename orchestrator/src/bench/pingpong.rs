@@ -95,9 +95,14 @@ fn open<Tr: Transport>(
 fn zenoh_remote(dir: &RunDir, me: Role) -> Result<Remote, RuntimeError> {
     let endpoint = zenoh_link::local_endpoint(&dir.path);
     let session = if me == PING {
-        zenoh_link::router(std::slice::from_ref(&endpoint), &[], Duration::from_secs(5))?
+        zenoh_link::router(
+            std::slice::from_ref(&endpoint),
+            &[],
+            Duration::from_secs(5),
+            None,
+        )?
     } else {
-        zenoh_link::client(&endpoint)?
+        zenoh_link::client(&endpoint, None)?
     };
     Ok(Remote {
         placement: Placement::apart(&[PING, PONG]),

@@ -75,6 +75,10 @@ pub struct ParticipantArgs {
     /// A run spread over hosts: the host this participant runs on.
     #[arg(long, requires = "zenoh")]
     pub here: Option<String>,
+    /// A run spread over hosts with a token: the credentials file its Zenoh sessions
+    /// authenticate with.
+    #[arg(long, requires = "zenoh")]
+    pub zenoh_credentials: Option<PathBuf>,
     /// A run spread over hosts: the orchestrator's host.
     #[arg(long, default_value = super::placement::HOME)]
     pub home: String,
@@ -128,6 +132,9 @@ impl ParticipantArgs {
         if let Some(h) = &self.here {
             a.extend(["--here".into(), h.clone()]);
         }
+        if let Some(c) = &self.zenoh_credentials {
+            a.extend(["--zenoh-credentials".into(), c.display().to_string()]);
+        }
         a
     }
 
@@ -163,7 +170,7 @@ impl ParticipantArgs {
         Ok(Some(Remote {
             placement,
             here,
-            session: super::zenoh_link::client(endpoint)?,
+            session: super::zenoh_link::client(endpoint, self.zenoh_credentials.as_deref())?,
         }))
     }
 }
@@ -570,6 +577,7 @@ mod tests {
         args.resume = Some("/tmp/x/r.bin".into());
         args.zenoh = Some("unixsock-stream//tmp/x/z.sock".into());
         args.here = Some("b".into());
+        args.zenoh_credentials = Some("/tmp/x/c".into());
         args.placement = "RF1=b".into();
         args.wait = WaitStrategy::Spin;
         args.delay_ms = 5;

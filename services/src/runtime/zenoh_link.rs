@@ -8,8 +8,11 @@ use super::RuntimeError;
 use zenoh::Wait;
 
 fn zerr(what: impl std::fmt::Display, e: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Other(format!("zenoh: {what}: {e}"))
+    RuntimeError::Other(format!("zenoh: {what}: {}", plain(e)))
 }
+
+/// How long a silent link stays open, in ms.
+pub const LEASE_MS: u64 = 30_000;
 
 /// The configuration every session of ours starts from: no scouting, only the endpoints given.
 fn base(mode: &str) -> Result<zenoh::Config, RuntimeError> {
@@ -22,6 +25,9 @@ fn base(mode: &str) -> Result<zenoh::Config, RuntimeError> {
         ("connect/endpoints", "[]".into()),
         // the admin space answers queries about the session: ours answer nothing
         ("adminspace/enabled", "false".into()),
+        // a link may be silent this long before its session is closed (Zenoh's default is
+        // 10 s): as long as a participant waits for a peer by default (`--give-up`)
+        ("transport/link/tx/lease", LEASE_MS.to_string()),
     ] {
         c.insert_json5(key, &value)
             .map_err(|e| zerr(format!("setting {key}"), e))?;
@@ -29,18 +35,81 @@ fn base(mode: &str) -> Result<zenoh::Config, RuntimeError> {
     Ok(c)
 }
 
+/// The user every session of a run with a token authenticates as; the token is its password.
+const USER: &str = "formation";
+
+/// Writes the credentials file of a run with `token` to `path` (owner-only): Zenoh's
+/// user-password dictionary, which also gives this host's participants their credentials.
+pub fn write_credentials(path: &std::path::Path, token: &str) -> Result<(), RuntimeError> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    let _ = std::fs::remove_file(path);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(nix::libc::O_NOFOLLOW)
+        .open(path)
+        .map_err(|e| zerr(format!("writing {}", path.display()), e))?;
+    writeln!(f, "{USER}:{token}").map_err(|e| zerr(format!("writing {}", path.display()), e))
+}
+
+/// Makes the sessions of `c` authenticate (and require authentication) with the credentials
+/// in the file at `path` (made by [`write_credentials`]): Zenoh's challenge-response, so the
+/// token itself never crosses the wire.
+fn authenticate(c: &mut zenoh::Config, path: &std::path::Path) -> Result<(), RuntimeError> {
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| zerr(format!("reading the credentials {}", path.display()), e))?;
+    let password = text
+        .lines()
+        .next()
+        .and_then(|l| l.strip_prefix(&format!("{USER}:")))
+        .ok_or_else(|| {
+            RuntimeError::Other(format!("{}: not a credentials file", path.display()))
+        })?;
+    for (key, value) in [
+        ("transport/auth/usrpwd/user", serde_json::to_string(USER)),
+        (
+            "transport/auth/usrpwd/password",
+            serde_json::to_string(password),
+        ),
+        (
+            "transport/auth/usrpwd/dictionary_file",
+            serde_json::to_string(&path.display().to_string()),
+        ),
+    ] {
+        let value = value.map_err(|e| zerr(key, e))?;
+        c.insert_json5(key, &value).map_err(|e| zerr(key, e))?;
+    }
+    Ok(())
+}
+
+/// Zenoh's error, without the source location it appends (`… at /…/x.rs:12.`).
+pub fn plain(e: impl std::fmt::Display) -> String {
+    let text = e.to_string();
+    match text.find(" at /") {
+        Some(i) if text[i..].contains(".rs:") => text[..i].trim_end_matches('.').to_string(),
+        _ => text,
+    }
+}
+
 fn json_list(endpoints: &[String]) -> String {
     serde_json::to_string(endpoints).unwrap_or_else(|_| "[]".into())
 }
 
 /// A router listening on `listen` and connecting to `connect` (each must answer within
-/// `connect_timeout`, or opening fails naming it); later link failures are retried.
+/// `connect_timeout`, or opening fails naming it), authenticating with `credentials` if given;
+/// later link failures are retried.
 pub fn router(
     listen: &[String],
     connect: &[String],
     connect_timeout: std::time::Duration,
+    credentials: Option<&std::path::Path>,
 ) -> Result<zenoh::Session, RuntimeError> {
     let mut c = base("router")?;
+    if let Some(path) = credentials {
+        authenticate(&mut c, path)?;
+    }
     for (key, value) in [
         ("listen/endpoints", json_list(listen)),
         ("connect/endpoints", json_list(connect)),
@@ -65,9 +134,15 @@ pub fn router(
     })
 }
 
-/// A client of the router at `endpoint`.
-pub fn client(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
+/// A client of the router at `endpoint`, authenticating with `credentials` if given.
+pub fn client(
+    endpoint: &str,
+    credentials: Option<&std::path::Path>,
+) -> Result<zenoh::Session, RuntimeError> {
     let mut c = base("client")?;
+    if let Some(path) = credentials {
+        authenticate(&mut c, path)?;
+    }
     let value = json_list(&[endpoint.to_string()]);
     c.insert_json5("connect/endpoints", &value)
         .map_err(|e| zerr(format!("setting connect/endpoints to {value}"), e))?;
