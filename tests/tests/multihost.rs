@@ -355,7 +355,7 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
                 "the run went on without host b under `wait`"
             );
             assert!(
-                err.contains("host b") && err.contains("agent is gone"),
+                err.contains("lost host b") && err.contains("agent"),
                 "the error does not name the host:\n{err}"
             );
         } else {
@@ -366,7 +366,9 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
             let s = summary(&out);
             let faults = s["runtime"]["faults"].as_array().unwrap().clone();
             assert!(
-                faults.iter().all(|f| f["outcome"] == "went_on_without_it"),
+                faults
+                    .iter()
+                    .all(|f| f["outcome"] == "went_on_without_it" && f["lost_with_host"] == "b"),
                 "{faults:?}"
             );
         }
