@@ -1,13 +1,17 @@
 //! Obstacle avoidance for a follower: eq 13 (bearing of the robot from the obstacle), the
-//! semicircle planner (eq 14) and the half-square planner, both turned into the smooth offset
-//! (x_H, y_H) with continuous (ẋ_H, ẏ_H) that eq 12 adds to the virtual robot's point.
-//! `docs/avoidance.md` defines both planners completely.
+//! semicircle planner (eq 14), the half-square planner and the tangent planner (beyond the
+//! paper), each giving the smooth offset (x_H, y_H) with continuous (ẋ_H, ẏ_H) that eq 12 adds
+//! to the virtual robot's point. `docs/avoidance.md` defines the planners completely.
 //!
-//! A manoeuvre is a path W(t) around the obstacle plus a blend weight σ(t):
+//! The tangent planner ([`tangent`]) has no manoeuvre: every tick it lifts the virtual robot's
+//! point sideways just enough to clear each obstacle in the scan. The paper's two plan a
+//! manoeuvre, a path W(t) around the obstacle plus a blend weight σ(t):
 //! the follower's reference is R = P_V + σ (W − P_V), so H = σ (W − P_V). σ rises from 0 to 1
 //! (minimum-jerk) while W leaves the start, stays 1 along the path and falls back to 0 after
 //! it, handing the follower back to its virtual robot. W itself moves with minimum-jerk timing,
 //! so H is C² and the wheel loop sees no step in η̇_r.
+
+mod tangent;
 
 use ipc_types::ScanHit;
 use nalgebra::Vector2;
@@ -24,6 +28,9 @@ pub enum PlannerKind {
     Semicircle,
     /// Three sides of a square around the obstacle.
     Halfsquare,
+    /// Beyond the paper: the virtual robot's point lifted sideways onto the shortest smooth
+    /// detour that keeps `planner.margin` between the body and each obstacle.
+    Tangent,
 }
 
 /// The side a follower passes an obstacle on. RF1 takes the + sign of eq 14 (right), RF2 the −.
@@ -68,7 +75,8 @@ pub struct PlannerTiming {
     pub blend_out: f64,
     /// Speed assumed for the virtual robot when it is slower than this (m/s).
     pub min_speed: f64,
-    /// Extra clearance the half square keeps when it decides to cross in front (m).
+    /// Extra clearance the half square keeps when it decides to cross in front; the clearance
+    /// the tangent planner keeps between the robot's body and an obstacle (m).
     pub margin: f64,
     /// Time constant of the low-pass filter on the virtual robot's turn rate (s).
     pub turn_filter: f64,
@@ -86,6 +94,9 @@ impl Default for PlannerTiming {
     }
 }
 
+/// The least `planner.margin` (m) a scenario with the tangent planner may set.
+pub const MIN_TANGENT_MARGIN: f64 = 0.1;
+
 /// Fixed settings of one follower's planner.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct PlannerConfig {
@@ -94,6 +105,8 @@ pub struct PlannerConfig {
     pub timing: PlannerTiming,
     /// Tick period (s).
     pub dt: f64,
+    /// The robot's footprint radius (m, `[robot] footprint`).
+    pub footprint: f64,
 }
 
 /// The path of a manoeuvre.
@@ -129,9 +142,12 @@ pub struct Maneuver {
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct PlannerState {
     pub maneuver: Option<Maneuver>,
-    /// Obstacles already avoided and still in sensor range: they do not trigger again until they
-    /// have left the range.
+    /// Obstacles already avoided (semicircle, half square) or whose side is decided (tangent),
+    /// and still in sensor range: they do not trigger again until they have left the range.
     pub passed: Vec<u32>,
+    /// Tangent planner: the obstacles of `passed` it passes on the side opposite its own.
+    #[serde(default)]
+    pub other_side: Vec<u32>,
     /// How many manoeuvres this planner has started.
     pub count: u32,
     /// The virtual robot's turn rate, low-pass filtered: a disturbed leader makes the raw rate
@@ -279,7 +295,7 @@ fn plan(
     };
     let r0 = (start - obstacle).norm();
     match config.kind {
-        PlannerKind::None => None,
+        PlannerKind::None | PlannerKind::Tangent => None,
         PlannerKind::Semicircle => {
             // eq 13
             let theta_ob = obstacle_bearing(p_follower, obstacle);
@@ -361,6 +377,11 @@ pub fn step(
     if config.kind == PlannerKind::None {
         return zero;
     }
+    if config.kind == PlannerKind::Tangent {
+        return tangent::step(
+            config, state, p_follower, p_virtual, v_virtual, turn_rate, scan,
+        );
+    }
     let alpha = (config.dt / config.timing.turn_filter).min(1.0);
     let turn_rate = match state.turn_rate {
         Some(w) => w + alpha * (turn_rate - w),
@@ -438,6 +459,7 @@ mod tests {
             side,
             timing: PlannerTiming::default(),
             dt: 0.01,
+            footprint: crate::model::RobotParams::PAPER.footprint,
         }
     }
 
@@ -516,16 +538,17 @@ mod tests {
         (min_clear, max_jump, lateral, prev.unwrap().h)
     }
 
-    /// Drives through an obstacle on both sides and checks the manoeuvre: on its side, clear,
-    /// smooth (Ḣ changes by at most `max_jump` per tick) and back in the slot at the end.
-    fn goes_around_and_returns(kind: PlannerKind, max_jump: f64) {
+    /// Drives through an obstacle on both sides and checks the manoeuvre: on its side by at
+    /// least `min_lateral`, at least `min_clear` from the obstacle's edge, smooth (Ḣ changes by
+    /// at most `max_jump` per tick) and back in the slot at the end.
+    fn goes_around_and_returns(kind: PlannerKind, max_jump: f64, min_lateral: f64, min_clear: f64) {
         for side in [Side::Right, Side::Left] {
             let (clear, jump, lateral, h_end) = drive_through(kind, side);
             assert!(
-                -side.sign() * lateral > 0.8,
+                -side.sign() * lateral > min_lateral,
                 "{side:?} passes on its side: {lateral}"
             );
-            assert!(clear > 0.5, "clearance {clear}");
+            assert!(clear > min_clear, "clearance {clear}");
             assert!(jump < max_jump, "Ḣ jumped by {jump}");
             assert!(
                 h_end.x.abs() < 1e-6 && h_end.y.abs() < 1e-3,
@@ -538,7 +561,7 @@ mod tests {
     fn semicircle_goes_around_on_its_side_and_returns() {
         // a step in velocity would jump by the virtual robot's speed (0.2 m/s) in one tick;
         // 0.01 per tick is a smooth 1 m/s² acceleration
-        goes_around_and_returns(PlannerKind::Semicircle, 0.01);
+        goes_around_and_returns(PlannerKind::Semicircle, 0.01, 0.8, 0.5);
     }
 
     #[test]
@@ -570,7 +593,24 @@ mod tests {
     #[test]
     fn half_square_goes_around_and_returns() {
         // its corners turn faster than the arc: 3 m/s², still far from a 0.2 m/s step
-        goes_around_and_returns(PlannerKind::Halfsquare, 0.03);
+        goes_around_and_returns(PlannerKind::Halfsquare, 0.03, 0.8, 0.5);
+    }
+
+    #[test]
+    fn tangent_goes_around_at_its_margin_and_returns() {
+        // the reference passes footprint + margin (0.25 m) from the edge, no further out than
+        // ρ = 0.4 m from the centre beside it
+        let (footprint, margin) = (crate::model::RobotParams::PAPER.footprint, 0.1);
+        goes_around_and_returns(
+            PlannerKind::Tangent,
+            0.01,
+            0.4 - 1e-9,
+            footprint + margin - 1e-9,
+        );
+        for side in [Side::Right, Side::Left] {
+            let (_, _, lateral, _) = drive_through(PlannerKind::Tangent, side);
+            assert!(lateral.abs() < 0.4 + 1e-9, "{side:?}: {lateral}");
+        }
     }
 
     #[test]

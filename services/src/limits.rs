@@ -56,6 +56,7 @@ mod tests {
                     },
                 }),
                 passed: vec![u32::MAX; MAX_OBSTACLES],
+                other_side: vec![u32::MAX; MAX_OBSTACLES],
                 count: u32::MAX,
                 turn_rate: Some(1.0),
             },

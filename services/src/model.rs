@@ -24,6 +24,10 @@ pub struct RobotParams {
     pub i_w: f64,
     /// Wheel inertia about a diameter I_m.
     pub i_m: f64,
+    /// Radius of the disc around the axle midpoint that holds the whole robot (m): the body
+    /// that obstacle clearances and robot-robot distances are measured from. Not in the paper;
+    /// 0.15 m holds the wheels at ±b = ±0.1 m with their width and P at d = 0.05 m ahead.
+    pub footprint: f64,
 }
 
 impl RobotParams {
@@ -37,6 +41,7 @@ impl RobotParams {
         i_c: 1.5625,
         i_w: 0.0005,
         i_m: 0.00025,
+        footprint: 0.15,
     };
 
     /// m = m_c + 2 m_w

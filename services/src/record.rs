@@ -3,7 +3,9 @@
 //! [`Recorder`] the same messages, so both write the same bytes.
 
 use crate::control::sbc::{self, Separation};
+use crate::control::wrap_angle;
 use crate::model::Pose;
+use crate::participants::body_of;
 use crate::participants::team::slot;
 use crate::runtime::graph::{Graph, StreamId};
 use crate::scenario::Scenario;
@@ -266,6 +268,94 @@ pub struct SlotSummary {
     pub phi_final: f64,
 }
 
+/// Largest value and root mean square of one error over a set of ticks, with the tick of the
+/// largest (none over no tick).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ErrorStats {
+    pub max: f64,
+    pub max_tick: Option<u64>,
+    pub rms: f64,
+}
+
+/// How far a robot is from its formation slot over a set of ticks, from positions: the
+/// distance of its point P from the slot point behind the leader's pose, and |l − l^r|,
+/// |φ − φ^r| with l and φ measured by eqs 5–6.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct SlotError {
+    pub ticks: u64,
+    /// |P − slot point| (m).
+    pub distance: ErrorStats,
+    /// |l − l^r| (m).
+    pub l: ErrorStats,
+    /// |φ − φ^r| wrapped to [0, π] (rad).
+    pub phi: ErrorStats,
+}
+
+/// The slot error over the whole run, split into the ticks on which the planner's offset H is
+/// not zero ("avoiding") and the others.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct FormationError {
+    pub all: SlotError,
+    pub avoiding: SlotError,
+    pub otherwise: SlotError,
+    /// Largest |ω_R|, |ω_L| on the avoiding ticks (rad/s); null without any.
+    pub max_abs_wheel_speed_avoiding: Option<f64>,
+}
+
+/// Mean squared errors over a part of the run: kinematic e_x, e_y (m²), wheel e_ωR, e_ωL
+/// ((rad/s)²).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Mse {
+    pub ticks: u64,
+    pub ex: f64,
+    pub ey: f64,
+    pub ewr: f64,
+    pub ewl: f64,
+}
+
+/// The kinematic error of a follower against its virtual robot's point P_V instead of the
+/// planner's detour P_V + H: (e_x − x_H, e_y − y_H).
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct VirtualError {
+    pub mse_ex: f64,
+    pub mse_ey: f64,
+    pub max_abs_ex: f64,
+    pub max_abs_ey: f64,
+}
+
+/// The smallest value of a distance over the run and the tick where it happened.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct MinAt {
+    pub value: f64,
+    pub tick: u64,
+}
+
+impl MinAt {
+    fn keep(slot: &mut Option<MinAt>, value: f64, tick: u64) {
+        if slot.is_none_or(|m| value < m.value) {
+            *slot = Some(MinAt { value, tick });
+        }
+    }
+}
+
+/// A robot's smallest clearance from the obstacles' edges: from its body (the footprint disc
+/// around the axle midpoint, `[robot] footprint`) and from its point P (m).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Clearance {
+    pub body: MinAt,
+    pub point_p: MinAt,
+}
+
+/// The closest two physical robots came: the gap between their bodies (centre distance − two
+/// footprints) and the distance between their points P (m), each with the two robots.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Closest {
+    pub body_gap: MinAt,
+    pub body_gap_robots: [String; 2],
+    pub point_p: MinAt,
+    pub point_p_robots: [String; 2],
+}
+
 /// Per-robot figures of `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RobotSummary {
@@ -277,55 +367,218 @@ pub struct RobotSummary {
     pub mse_ewl: f64,
     pub max_abs_ex: f64,
     pub max_abs_ey: f64,
+    /// The same means over the first second of the run and over the rest.
+    pub mse_first_second: Mse,
+    pub mse_rest: Mse,
     /// Largest |ω_R|, |ω_L| seen (rad/s).
     pub max_abs_wheel_speed: f64,
     /// Smallest distance from the axle midpoint to an obstacle's edge (m); null without obstacles.
     pub min_obstacle_clearance: Option<f64>,
+    /// Smallest clearance from the body and from P, with its tick; null without obstacles.
+    pub clearance: Option<Clearance>,
     /// For virtual robots and followers: the slot behind the leader at the last tick.
     pub slot: Option<SlotSummary>,
+    /// For virtual robots and followers: the slot error over the run.
+    pub formation: Option<FormationError>,
+    /// For followers: the kinematic error against the virtual robot.
+    pub against_virtual: Option<VirtualError>,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct StatsAcc {
+    sum_sq: f64,
+    max: f64,
+    max_tick: Option<u64>,
+}
+
+impl StatsAcc {
+    fn add(&mut self, e: f64, tick: u64) {
+        self.sum_sq += e * e;
+        if self.max_tick.is_none() || e > self.max {
+            self.max = e;
+            self.max_tick = Some(tick);
+        }
+    }
+
+    fn stats(&self, n: u64) -> ErrorStats {
+        ErrorStats {
+            max: self.max,
+            max_tick: self.max_tick,
+            rms: (self.sum_sq / n.max(1) as f64).sqrt(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct SlotAcc {
+    n: u64,
+    /// distance, |Δl|, |Δφ|
+    e: [StatsAcc; 3],
+}
+
+impl SlotAcc {
+    fn add(&mut self, e: [f64; 3], tick: u64) {
+        self.n += 1;
+        for (acc, e) in self.e.iter_mut().zip(e) {
+            acc.add(e, tick);
+        }
+    }
+
+    fn summary(&self) -> SlotError {
+        SlotError {
+            ticks: self.n,
+            distance: self.e[0].stats(self.n),
+            l: self.e[1].stats(self.n),
+            phi: self.e[2].stats(self.n),
+        }
+    }
+}
+
+/// What the recorder knows of a robot's slot at one tick.
+struct SlotSample {
+    /// distance, |Δl|, |Δφ|
+    error: [f64; 3],
+    avoiding: bool,
+    wheel: f64,
+}
+
+#[derive(Debug, Clone, Copy, Default)]
+struct FormationAcc {
+    all: SlotAcc,
+    avoiding: SlotAcc,
+    otherwise: SlotAcc,
+    max_wheel_avoiding: Option<f64>,
+}
+
+impl FormationAcc {
+    fn add(&mut self, sample: &SlotSample, tick: u64) {
+        self.all.add(sample.error, tick);
+        if sample.avoiding {
+            self.avoiding.add(sample.error, tick);
+            self.max_wheel_avoiding = Some(
+                self.max_wheel_avoiding
+                    .map_or(sample.wheel, |m| m.max(sample.wheel)),
+            );
+        } else {
+            self.otherwise.add(sample.error, tick);
+        }
+    }
+
+    fn summary(&self) -> FormationError {
+        FormationError {
+            all: self.all.summary(),
+            avoiding: self.avoiding.summary(),
+            otherwise: self.otherwise.summary(),
+            max_abs_wheel_speed_avoiding: self.max_wheel_avoiding,
+        }
+    }
 }
 
 #[derive(Debug, Clone, Default)]
 struct Accumulator {
-    n: u64,
-    se: [f64; 4],
+    /// Sums of squared errors e_x, e_y, e_ωR, e_ωL: over the run, over the first second and
+    /// over the rest.
+    se: [Mse; 3],
     max_e: [f64; 2],
     max_wheel: f64,
     min_clear: Option<f64>,
+    min_body: Option<MinAt>,
+    min_p: Option<MinAt>,
+    formation: Option<FormationAcc>,
+    /// Sums of squares and largest |e_x − x_H|, |e_y − y_H| (followers only).
+    virtual_se: [f64; 2],
+    virtual_max: [f64; 2],
+}
+
+/// A robot's distances at one tick: from the axle midpoint, body and P to the nearest
+/// obstacle's edge.
+struct Clear {
+    axle: f64,
+    body: f64,
+    point_p: f64,
 }
 
 impl Accumulator {
-    fn add(&mut self, diag: &Diagnostics, omega_r: f64, omega_l: f64, clearance: Option<f64>) {
-        self.n += 1;
+    fn add(
+        &mut self,
+        tick: u64,
+        first_second: bool,
+        diag: &Diagnostics,
+        omega_r: f64,
+        omega_l: f64,
+        clear: Option<Clear>,
+    ) {
         let e = [
             diag.e_x,
             diag.e_y,
             diag.eta_ref_r - omega_r,
             diag.eta_ref_l - omega_l,
         ];
-        for (s, e) in self.se.iter_mut().zip(e) {
-            *s += e * e;
+        for part in [0, if first_second { 1 } else { 2 }] {
+            let part = &mut self.se[part];
+            part.ticks += 1;
+            for (s, e) in [&mut part.ex, &mut part.ey, &mut part.ewr, &mut part.ewl]
+                .into_iter()
+                .zip(e)
+            {
+                *s += e * e;
+            }
         }
         self.max_e[0] = self.max_e[0].max(diag.e_x.abs());
         self.max_e[1] = self.max_e[1].max(diag.e_y.abs());
         self.max_wheel = self.max_wheel.max(omega_r.abs()).max(omega_l.abs());
-        if let Some(c) = clearance {
-            self.min_clear = Some(self.min_clear.map_or(c, |m: f64| m.min(c)));
+        if let Some(c) = clear {
+            self.min_clear = Some(self.min_clear.map_or(c.axle, |m: f64| m.min(c.axle)));
+            MinAt::keep(&mut self.min_body, c.body, tick);
+            MinAt::keep(&mut self.min_p, c.point_p, tick);
         }
     }
 
-    fn summary(&self, slot: Option<SlotSummary>) -> RobotSummary {
-        let n = self.n.max(1) as f64;
+    /// A follower's kinematic error against its virtual robot, e − H.
+    fn add_virtual_error(&mut self, diag: &Diagnostics) {
+        let e = [diag.e_x - diag.offset_x, diag.e_y - diag.offset_y];
+        for ((se, max), e) in self.virtual_se.iter_mut().zip(&mut self.virtual_max).zip(e) {
+            *se += e * e;
+            *max = max.max(e.abs());
+        }
+    }
+
+    fn summary(&self, slot: Option<SlotSummary>, follower: bool) -> RobotSummary {
+        let mean = |m: &Mse| {
+            let n = m.ticks.max(1) as f64;
+            Mse {
+                ticks: m.ticks,
+                ex: m.ex / n,
+                ey: m.ey / n,
+                ewr: m.ewr / n,
+                ewl: m.ewl / n,
+            }
+        };
+        let all = mean(&self.se[0]);
+        let n = self.se[0].ticks.max(1) as f64;
         RobotSummary {
-            mse_ex: self.se[0] / n,
-            mse_ey: self.se[1] / n,
-            mse_ewr: self.se[2] / n,
-            mse_ewl: self.se[3] / n,
+            mse_ex: all.ex,
+            mse_ey: all.ey,
+            mse_ewr: all.ewr,
+            mse_ewl: all.ewl,
             max_abs_ex: self.max_e[0],
             max_abs_ey: self.max_e[1],
+            mse_first_second: mean(&self.se[1]),
+            mse_rest: mean(&self.se[2]),
             max_abs_wheel_speed: self.max_wheel,
             min_obstacle_clearance: self.min_clear,
+            clearance: self
+                .min_body
+                .zip(self.min_p)
+                .map(|(body, point_p)| Clearance { body, point_p }),
             slot,
+            formation: self.formation.as_ref().map(FormationAcc::summary),
+            against_virtual: follower.then(|| VirtualError {
+                mse_ex: self.virtual_se[0] / n,
+                mse_ey: self.virtual_se[1] / n,
+                max_abs_ex: self.virtual_max[0],
+                max_abs_ey: self.virtual_max[1],
+            }),
         }
     }
 }
@@ -337,12 +590,24 @@ pub struct Metrics {
     pub robots: BTreeMap<String, RobotSummary>,
     /// Smallest distance between the axle midpoints of any two physical robots (m).
     pub min_robot_distance: Option<f64>,
+    /// The closest any two physical robots came, from their bodies and from their points P.
+    pub closest: Option<Closest>,
+}
+
+/// Keeps `value` at `tick` for robots `pair` if it is the smallest yet.
+fn keep_pair(slot: &mut Option<(MinAt, [usize; 2])>, value: f64, tick: u64, pair: [usize; 2]) {
+    if slot.is_none_or(|(m, _)| value < m.value) {
+        *slot = Some((MinAt { value, tick }, pair));
+    }
 }
 
 /// Accumulates metrics and, optionally, writes `trajectory.csv`.
 pub struct Recorder<'w> {
     dt: f64,
     d: f64,
+    footprint: f64,
+    /// RL, RF1 …: the robot names of `closest`.
+    physical_names: Vec<String>,
     obstacles: Vec<(Vector2<f64>, f64)>,
     slots: Vec<Separation>,
     /// RL, RF1 …
@@ -352,6 +617,10 @@ pub struct Recorder<'w> {
     last_states: Vec<RobotState>,
     last_virtuals: Vec<VirtualState>,
     min_robot_distance: Option<f64>,
+    /// Smallest body gap and P distance, each with its pair of robots (indices into
+    /// `physical_names`).
+    min_body_gap: Option<(MinAt, [usize; 2])>,
+    min_p_distance: Option<(MinAt, [usize; 2])>,
     ticks: u64,
     csv: Option<CsvWriter>,
     sink: Option<Box<dyn FrameSink + 'w>>,
@@ -367,20 +636,31 @@ impl<'w> Recorder<'w> {
             .chain((1..=n).map(|i| format!("RF{i}")))
             .collect();
         let csv = csv.map(|w| CsvWriter::spawn(w, names, s.dt)).transpose()?;
+        let mut physical = vec![Accumulator::default(); n + 1];
+        let mut virtuals = vec![Accumulator::default(); n];
+        for acc in physical.iter_mut().skip(1).chain(&mut virtuals) {
+            acc.formation = Some(FormationAcc::default());
+        }
         Ok(Self {
             dt: s.dt,
             d: s.robot.d,
+            footprint: s.robot.footprint,
+            physical_names: std::iter::once("RL".to_string())
+                .chain((1..=n).map(|i| format!("RF{i}")))
+                .collect(),
             obstacles: s
                 .obstacles
                 .iter()
                 .map(|o| (Vector2::new(o.x, o.y), o.radius))
                 .collect(),
             slots: (0..n).map(|i| slot(s, i)).collect(),
-            physical: vec![Accumulator::default(); n + 1],
-            virtuals: vec![Accumulator::default(); n],
+            physical,
+            virtuals,
             last_states: Vec::new(),
             last_virtuals: Vec::new(),
             min_robot_distance: None,
+            min_body_gap: None,
+            min_p_distance: None,
             ticks: 0,
             csv,
             sink: None,
@@ -393,8 +673,27 @@ impl<'w> Recorder<'w> {
         self
     }
 
-    fn clearance(&self, x: f64, y: f64) -> Option<f64> {
-        crate::avoid::clearance(Vector2::new(x, y), &self.obstacles)
+    /// Clearances of a robot at pose (x, y, θ) from the nearest obstacle's edge.
+    fn clearance(&self, x: f64, y: f64, theta: f64) -> Option<Clear> {
+        let axle = crate::avoid::clearance(Vector2::new(x, y), &self.obstacles)?;
+        let p = Pose { x, y, theta }.point_p(self.d);
+        Some(Clear {
+            axle,
+            body: axle - self.footprint,
+            point_p: crate::avoid::clearance(p, &self.obstacles)?,
+        })
+    }
+
+    /// The slot error of a robot at pose (x, y, θ) in slot `i` behind `leader`.
+    fn slot_error(&self, leader: &Pose, i: usize, x: f64, y: f64, theta: f64) -> [f64; 3] {
+        let robot = Pose { x, y, theta };
+        let target = self.slots[i];
+        let m = sbc::measure(leader, &robot, self.d);
+        [
+            (robot.point_p(self.d) - sbc::slot_point(leader, target)).norm(),
+            (m.l - target.l).abs(),
+            wrap_angle(m.phi - target.phi).abs(),
+        ]
     }
 
     /// Adds one tick. Rows go RL, RV1 … RVn, RF1 … RFn. A frame with a value that is not
@@ -417,19 +716,57 @@ impl<'w> Recorder<'w> {
             sink.frame(frame)?;
         }
         self.ticks += 1;
+        let tick = frame.tick;
+        let first_second = t < 1.0;
+        let leader = self.last_states.first().map(|s| body_of(s).pose);
         for (i, s, c) in frame.physical() {
-            let clear = self.clearance(s.x, s.y);
-            self.physical[i].add(&c.diag, s.omega_r, s.omega_l, clear);
+            let clear = self.clearance(s.x, s.y, s.theta);
+            let wheel = s.omega_r.abs().max(s.omega_l.abs());
+            let sample = match (i, leader) {
+                (1.., Some(leader)) => Some(SlotSample {
+                    error: self.slot_error(&leader, i - 1, s.x, s.y, s.theta),
+                    avoiding: c.diag.offset_x != 0.0 || c.diag.offset_y != 0.0,
+                    wheel,
+                }),
+                _ => None,
+            };
+            let acc = &mut self.physical[i];
+            acc.add(tick, first_second, &c.diag, s.omega_r, s.omega_l, clear);
+            if let (Some(f), Some(sample)) = (acc.formation.as_mut(), sample) {
+                f.add(&sample, tick);
+                acc.add_virtual_error(&c.diag);
+            }
         }
-        for (i, v) in self.last_virtuals.iter().enumerate() {
-            let clear = self.clearance(v.x, v.y);
-            self.virtuals[i].add(&v.diag, v.omega_r, v.omega_l, clear);
+        for i in 0..self.last_virtuals.len() {
+            let v = self.last_virtuals[i];
+            let clear = self.clearance(v.x, v.y, v.theta);
+            let sample = leader.map(|leader| SlotSample {
+                error: self.slot_error(&leader, i, v.x, v.y, v.theta),
+                avoiding: false,
+                wheel: v.omega_r.abs().max(v.omega_l.abs()),
+            });
+            let acc = &mut self.virtuals[i];
+            acc.add(tick, first_second, &v.diag, v.omega_r, v.omega_l, clear);
+            if let (Some(f), Some(sample)) = (acc.formation.as_mut(), sample) {
+                f.add(&sample, tick);
+            }
         }
         for (i, a) in self.last_states.iter().enumerate() {
-            for b in &self.last_states[i + 1..] {
+            for (j, b) in self.last_states.iter().enumerate().skip(i + 1) {
                 let dist = (a.x - b.x).hypot(a.y - b.y);
                 self.min_robot_distance =
                     Some(self.min_robot_distance.map_or(dist, |m| m.min(dist)));
+                let (pa, pb) = (
+                    body_of(a).pose.point_p(self.d),
+                    body_of(b).pose.point_p(self.d),
+                );
+                keep_pair(
+                    &mut self.min_body_gap,
+                    dist - 2.0 * self.footprint,
+                    tick,
+                    [i, j],
+                );
+                keep_pair(&mut self.min_p_distance, (pa - pb).norm(), tick, [i, j]);
             }
         }
         if let Some(csv) = self.csv.as_mut() {
@@ -457,11 +794,7 @@ impl<'w> Recorder<'w> {
         if let Some(sink) = self.sink.as_mut() {
             sink.finish()?;
         }
-        let leader_pose = self.last_states.first().map(|s| Pose {
-            x: s.x,
-            y: s.y,
-            theta: s.theta,
-        });
+        let leader_pose = self.last_states.first().map(|s| body_of(s).pose);
         let slot_of = |i: usize, x: f64, y: f64, theta: f64| {
             leader_pose.map(|lp| {
                 let m = sbc::measure(&lp, &Pose { x, y, theta }, self.d);
@@ -474,25 +807,40 @@ impl<'w> Recorder<'w> {
             })
         };
         let mut robots = BTreeMap::new();
-        robots.insert("RL".to_string(), self.physical[0].summary(None));
+        robots.insert("RL".to_string(), self.physical[0].summary(None, false));
         for (i, acc) in self.virtuals.iter().enumerate() {
             let slot = self
                 .last_virtuals
                 .get(i)
                 .and_then(|v| slot_of(i, v.x, v.y, v.theta));
-            robots.insert(format!("RV{}", i + 1), acc.summary(slot));
+            robots.insert(format!("RV{}", i + 1), acc.summary(slot, false));
         }
         for (i, acc) in self.physical.iter().enumerate().skip(1) {
             let slot = self
                 .last_states
                 .get(i)
                 .and_then(|s| slot_of(i - 1, s.x, s.y, s.theta));
-            robots.insert(format!("RF{i}"), acc.summary(slot));
+            robots.insert(format!("RF{i}"), acc.summary(slot, true));
         }
+        let names = |[a, b]: [usize; 2]| {
+            [
+                self.physical_names[a].clone(),
+                self.physical_names[b].clone(),
+            ]
+        };
+        let closest = self.min_body_gap.zip(self.min_p_distance).map(
+            |((body_gap, body_pair), (point_p, p_pair))| Closest {
+                body_gap,
+                body_gap_robots: names(body_pair),
+                point_p,
+                point_p_robots: names(p_pair),
+            },
+        );
         Ok(Metrics {
             ticks: self.ticks,
             robots,
             min_robot_distance: self.min_robot_distance,
+            closest,
         })
     }
 }

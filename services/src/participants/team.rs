@@ -169,6 +169,7 @@ pub fn build(s: &Scenario, run_id: u64) -> Team {
                 side: s.follower_side(i),
                 timing: s.planner,
                 dt: s.dt,
+                footprint: s.robot.footprint,
             };
             Follower::new(
                 run_id,

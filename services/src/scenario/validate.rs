@@ -4,6 +4,7 @@
 
 use super::load::line_of;
 use super::{Policy, Reference, Scenario, StartError};
+use crate::avoid::{PlannerKind, MIN_TANGENT_MARGIN};
 use crate::control::ctc::CtcGains;
 use crate::limits::{MAX_FOLLOWERS, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
 use ipc_types::RobotId;
@@ -150,6 +151,7 @@ impl Scenario {
             ("m_c", p.m_c),
             ("i_c", p.i_c),
             ("i_w", p.i_w),
+            ("footprint", p.footprint),
         ] {
             c.positive(&[k("robot"), k(name)], v);
         }
@@ -242,6 +244,22 @@ impl Scenario {
         c.positive(&[k("planner"), k("blend_out")], t.blend_out);
         c.positive(&[k("planner"), k("min_speed")], t.min_speed);
         c.non_negative(&[k("planner"), k("margin")], t.margin);
+        if t.margin.is_finite()
+            && self
+                .followers
+                .iter()
+                .any(|f| f.planner == PlannerKind::Tangent)
+        {
+            c.check(
+                &[k("planner"), k("margin")],
+                t.margin,
+                t.margin >= MIN_TANGENT_MARGIN,
+                &format!(
+                    "the tangent planner keeps it between body and obstacle, so it must be ≥ \
+                     {MIN_TANGENT_MARGIN} m"
+                ),
+            );
+        }
         c.positive(&[k("planner"), k("turn_filter")], t.turn_filter);
         c.problems
     }
