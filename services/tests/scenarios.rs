@@ -181,40 +181,376 @@ fn more_followers_hold_their_slots() {
     }
 }
 
+/// The CSV's bytes, shared with the recorder's writer thread.
+#[derive(Clone, Default)]
+struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+impl std::io::Write for Shared {
+    fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+        self.0.lock().unwrap().extend_from_slice(b);
+        Ok(b.len())
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        Ok(())
+    }
+}
+
+/// Runs `s` in process: its metrics and the bytes of its trajectory.csv.
+fn run_with_csv(s: &Scenario) -> (Metrics, Vec<u8>) {
+    let buf = Shared::default();
+    let metrics = {
+        let mut rec = Recorder::new(s, Some(Box::new(buf.clone()))).unwrap();
+        services::inproc::run(
+            s,
+            0,
+            &mut rec,
+            &std::sync::atomic::AtomicBool::new(false),
+            0,
+            &mut |_, _| {},
+        )
+        .unwrap();
+        rec.finish().unwrap()
+    };
+    let bytes = buf.0.lock().unwrap().clone();
+    (metrics, bytes)
+}
+
 #[test]
 fn same_scenario_same_bits() {
     let s = load("obstacles");
-    /// The CSV's bytes, shared with the recorder's writer thread.
-    #[derive(Clone, Default)]
-    struct Shared(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
-    impl std::io::Write for Shared {
-        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
-            self.0.lock().unwrap().extend_from_slice(b);
-            Ok(b.len())
-        }
-        fn flush(&mut self) -> std::io::Result<()> {
-            Ok(())
+    let (_, a) = run_with_csv(&s);
+    assert!(a.len() > 1_000_000);
+    assert!(a == run_with_csv(&s).1);
+}
+
+/// The goals of the tangent planner (issue 14) on scenario `name`: the slot error while
+/// avoiding at most 0.45 m, no collision (body clearance > 0, two bodies never touch), the
+/// wheels within their limit while avoiding, and the kinematic MSE against the detour < 1e-4.
+/// Returns the metrics.
+fn check_tangent_goals(name: &str) -> Metrics {
+    let s = load(name);
+    assert!(s
+        .followers
+        .iter()
+        .all(|f| f.planner == services::avoid::PlannerKind::Tangent));
+    let m = check_paper_criteria(name);
+    for robot in ["RF1", "RF2"] {
+        let r = &m.robots[robot];
+        let f = r.formation.expect("a follower's formation error");
+        assert!(
+            f.avoiding.ticks > 500,
+            "{name}: {robot} avoided on {} ticks only",
+            f.avoiding.ticks
+        );
+        assert!(
+            f.avoiding.distance.max <= 0.45,
+            "{name}: {robot} left its slot by {} m while avoiding (tick {:?})",
+            f.avoiding.distance.max,
+            f.avoiding.distance.max_tick
+        );
+        let c = r.clearance.expect("clearance with obstacles");
+        assert!(
+            c.body.value > 0.0,
+            "{name}: {robot} body touched an obstacle at tick {} ({} m)",
+            c.body.tick,
+            c.body.value
+        );
+        let wheel = f.max_abs_wheel_speed_avoiding.expect("ticks avoiding");
+        assert!(
+            wheel < s.wheel_limit,
+            "{name}: {robot} saturated its wheels while avoiding: {wheel} rad/s"
+        );
+        assert!(r.mse_ex < 1e-4 && r.mse_ey < 1e-4, "{name}: {robot}");
+    }
+    let closest = m.closest.clone().expect("robot distances");
+    assert!(
+        closest.body_gap.value > 0.0,
+        "{name}: {:?} came within two footprints at tick {} (gap {} m)",
+        closest.body_gap_robots,
+        closest.body_gap.tick,
+        closest.body_gap.value
+    );
+    m
+}
+
+#[test]
+fn tangent_planner_keeps_the_formation_on_obstacles_tangent() {
+    let m = check_tangent_goals("obstacles-tangent");
+    // and does so where the semicircle leaves the slot by more than twice as much
+    let semicircle = metrics(&load("obstacles"));
+    for robot in ["RF1", "RF2"] {
+        let tangent = m.robots[robot].formation.unwrap().avoiding.distance.max;
+        let arc = semicircle.robots[robot]
+            .formation
+            .unwrap()
+            .avoiding
+            .distance
+            .max;
+        assert!(
+            2.0 * tangent <= arc,
+            "{robot}: tangent {tangent}, semicircle {arc}"
+        );
+    }
+}
+
+#[test]
+fn tangent_planner_keeps_the_formation_between_close_obstacles() {
+    let s = load("obstacles-tangent-pair");
+    // two obstacles of a pair stand closer along the path than one detour is long:
+    // 2 (ρ √2 + blend) with ρ = radius + footprint + margin, 45° tangents and a 0.1 m blend
+    let rho = s.obstacles[0].radius + s.robot.footprint + s.planner.margin;
+    let detour = 2.0 * (rho * 2f64.sqrt() + 0.1);
+    let gap = |a: usize, b: usize| {
+        (s.obstacles[a].x - s.obstacles[b].x).hypot(s.obstacles[a].y - s.obstacles[b].y)
+    };
+    for pair in [0, 2, 4, 6] {
+        assert!(
+            gap(pair, pair + 1) < detour / 2.0,
+            "pair {pair}: {}",
+            gap(pair, pair + 1)
+        );
+    }
+    check_tangent_goals("obstacles-tangent-pair");
+}
+
+/// One row of trajectory.csv, the columns the summary is made from.
+struct Row {
+    tick: u64,
+    t: f64,
+    robot: String,
+    x: f64,
+    y: f64,
+    theta: f64,
+    omega: [f64; 2],
+    e: [f64; 2],
+    eta_ref: [f64; 2],
+    offset: [f64; 2],
+}
+
+fn parse_csv(bytes: &[u8]) -> Vec<Row> {
+    let text = std::str::from_utf8(bytes).unwrap();
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (tick, t, robot) = (col("tick"), col("t"), col("robot"));
+    let [x, y, theta, wr, wl, ex, ey, er, el, ox, oy] = [
+        "x",
+        "y",
+        "theta",
+        "omega_r",
+        "omega_l",
+        "e_x",
+        "e_y",
+        "eta_ref_r",
+        "eta_ref_l",
+        "offset_x",
+        "offset_y",
+    ]
+    .map(col);
+    lines
+        .map(|line| {
+            let v: Vec<&str> = line.split(',').collect();
+            let f = |i: usize| v[i].parse::<f64>().unwrap();
+            Row {
+                tick: v[tick].parse().unwrap(),
+                t: f(t),
+                robot: v[robot].to_string(),
+                x: f(x),
+                y: f(y),
+                theta: f(theta),
+                omega: [f(wr), f(wl)],
+                e: [f(ex), f(ey)],
+                eta_ref: [f(er), f(el)],
+                offset: [f(ox), f(oy)],
+            }
+        })
+        .collect()
+}
+
+/// Maximum (first tick reaching it) and RMS of (tick, value) pairs.
+fn max_rms(values: &[(u64, f64)]) -> (f64, Option<u64>, f64) {
+    let mut best: Option<(u64, f64)> = None;
+    for &(k, v) in values {
+        if best.is_none_or(|(_, b)| v > b) {
+            best = Some((k, v));
         }
     }
-    let run = || {
-        let buf = Shared::default();
-        {
-            let mut rec = Recorder::new(&s, Some(Box::new(buf.clone()))).unwrap();
-            services::inproc::run(
-                &s,
-                0,
-                &mut rec,
-                &std::sync::atomic::AtomicBool::new(false),
-                0,
-                &mut |_, _| {},
-            )
-            .unwrap();
-            rec.finish().unwrap();
-        }
-        let bytes = buf.0.lock().unwrap().clone();
-        bytes
+    let rms = (values.iter().map(|(_, v)| v * v).sum::<f64>() / values.len().max(1) as f64).sqrt();
+    (best.map_or(0.0, |b| b.1), best.map(|b| b.0), rms)
+}
+
+fn assert_close(what: &str, ours: f64, summary: f64) {
+    assert!(
+        (ours - summary).abs() <= 1e-9 * summary.abs() + 1e-15,
+        "{what}: recomputed {ours}, summary {summary}"
+    );
+}
+
+/// Every new figure of the summary, recomputed from trajectory.csv alone (and the scenario's
+/// obstacles, slots, d and footprint) with formulas written out here.
+#[test]
+fn summary_figures_recomputed_from_trajectory_csv() {
+    let s = load("obstacles-tangent");
+    let (m, csv) = run_with_csv(&s);
+    let rows = parse_csv(&csv);
+    let (d, foot) = (s.robot.d, s.robot.footprint);
+    let p_of = |r: &Row| (r.x + d * r.theta.cos(), r.y + d * r.theta.sin());
+    let by_robot = |name: &str| -> Vec<&Row> { rows.iter().filter(|r| r.robot == name).collect() };
+    let leader = by_robot("RL");
+    assert_eq!(leader.len() as u64, m.ticks);
+    let edge = |px: f64, py: f64| {
+        s.obstacles
+            .iter()
+            .map(|o| (px - o.x).hypot(py - o.y) - o.radius)
+            .fold(f64::INFINITY, f64::min)
     };
-    let a = run();
-    assert!(a.len() > 1_000_000);
-    assert!(a == run());
+    for name in ["RL", "RV1", "RV2", "RF1", "RF2"] {
+        let rs = by_robot(name);
+        let r = &m.robots[name];
+        // MSE over the first second and the rest
+        for (part, summary) in [(true, r.mse_first_second), (false, r.mse_rest)] {
+            let sel: Vec<&&Row> = rs.iter().filter(|x| (x.t < 1.0) == part).collect();
+            let mse = |f: &dyn Fn(&Row) -> f64| {
+                sel.iter().map(|x| f(x).powi(2)).sum::<f64>() / sel.len() as f64
+            };
+            assert_eq!(summary.ticks, sel.len() as u64);
+            assert_close(&format!("{name} mse e_x"), mse(&|x| x.e[0]), summary.ex);
+            assert_close(&format!("{name} mse e_y"), mse(&|x| x.e[1]), summary.ey);
+            assert_close(
+                &format!("{name} mse e_ωR"),
+                mse(&|x| x.eta_ref[0] - x.omega[0]),
+                summary.ewr,
+            );
+            assert_close(
+                &format!("{name} mse e_ωL"),
+                mse(&|x| x.eta_ref[1] - x.omega[1]),
+                summary.ewl,
+            );
+        }
+        // clearances from the body and from P, with the tick
+        let clear = r.clearance.unwrap();
+        let body: Vec<(u64, f64)> = rs
+            .iter()
+            .map(|x| (x.tick, -(edge(x.x, x.y) - foot)))
+            .collect();
+        let point: Vec<(u64, f64)> = rs
+            .iter()
+            .map(|x| {
+                let (px, py) = p_of(x);
+                (x.tick, -edge(px, py))
+            })
+            .collect();
+        let (b, bt, _) = max_rms(&body);
+        let (p, pt, _) = max_rms(&point);
+        assert_close(&format!("{name} body clearance"), -b, clear.body.value);
+        assert_close(&format!("{name} P clearance"), -p, clear.point_p.value);
+        assert_eq!(
+            (bt, pt),
+            (Some(clear.body.tick), Some(clear.point_p.tick)),
+            "{name}"
+        );
+        if name == "RL" {
+            continue;
+        }
+        // the slot error, whole run, avoiding (offset not zero) and otherwise
+        let i: usize = name[2..].parse::<usize>().unwrap() - 1;
+        let (l_r, phi_r) = (s.followers[i].l, s.followers[i].phi);
+        let mut sets: [Vec<[(u64, f64); 3]>; 3] = Default::default();
+        for (x, lead) in rs.iter().zip(&leader) {
+            assert_eq!(x.tick, lead.tick);
+            let (px, py) = p_of(x);
+            let (dx, dy) = (px - lead.x, py - lead.y);
+            let a = lead.theta + phi_r;
+            let dist = (px - lead.x - l_r * a.cos()).hypot(py - lead.y - l_r * a.sin());
+            let dl = (dx.hypot(dy) - l_r).abs();
+            let dphi = wrap_angle(dy.atan2(dx) - lead.theta - phi_r).abs();
+            let sample = [(x.tick, dist), (x.tick, dl), (x.tick, dphi)];
+            let avoiding = x.offset != [0.0, 0.0];
+            sets[0].push(sample);
+            sets[if avoiding { 1 } else { 2 }].push(sample);
+        }
+        let f = r.formation.unwrap();
+        if name.starts_with("RF") {
+            assert!(!sets[1].is_empty(), "{name} never avoided");
+        }
+        for (set, summary) in sets.iter().zip([f.all, f.avoiding, f.otherwise]) {
+            assert_eq!(summary.ticks, set.len() as u64, "{name}");
+            for (j, stats) in [summary.distance, summary.l, summary.phi]
+                .into_iter()
+                .enumerate()
+            {
+                let column: Vec<(u64, f64)> = set.iter().map(|e| e[j]).collect();
+                let (max, tick, rms) = max_rms(&column);
+                assert_close(&format!("{name} slot error {j} max"), max, stats.max);
+                // the maximum may be reached at two ticks within rounding: compare the value there
+                if tick != stats.max_tick {
+                    let at = column
+                        .iter()
+                        .find(|(k, _)| Some(*k) == stats.max_tick)
+                        .unwrap();
+                    assert_close(&format!("{name} slot error {j} at its tick"), at.1, max);
+                }
+                assert_close(&format!("{name} slot error {j} rms"), rms, stats.rms);
+            }
+        }
+        if name.starts_with("RF") {
+            let v = r.against_virtual.unwrap();
+            let n = rs.len() as f64;
+            let ev = |k: usize| {
+                rs.iter()
+                    .map(|x| (x.e[k] - x.offset[k]).powi(2))
+                    .sum::<f64>()
+                    / n
+            };
+            assert_close(&format!("{name} MSE against RV e_x"), ev(0), v.mse_ex);
+            assert_close(&format!("{name} MSE against RV e_y"), ev(1), v.mse_ey);
+            let wheel = rs
+                .iter()
+                .filter(|x| x.offset != [0.0, 0.0])
+                .map(|x| x.omega[0].abs().max(x.omega[1].abs()))
+                .fold(0.0, f64::max);
+            assert_close(
+                &format!("{name} wheel speed while avoiding"),
+                wheel,
+                f.max_abs_wheel_speed_avoiding.unwrap(),
+            );
+        } else {
+            assert!(r.against_virtual.is_none());
+        }
+    }
+    // the closest two physical robots came, body and P
+    let physical = ["RL", "RF1", "RF2"].map(by_robot);
+    let mut gap: Option<(f64, u64, [&str; 2])> = None;
+    let mut pdist: Option<(f64, u64, [&str; 2])> = None;
+    for tick in 0..leader.len() {
+        let at: Vec<&Row> = physical.iter().map(|rows| rows[tick]).collect();
+        for a in 0..3 {
+            for b in a + 1..3 {
+                let (ra, rb) = (at[a], at[b]);
+                let names = [ra.robot.as_str(), rb.robot.as_str()];
+                let g = (ra.x - rb.x).hypot(ra.y - rb.y) - 2.0 * foot;
+                let (pa, pb) = (p_of(ra), p_of(rb));
+                let pd = (pa.0 - pb.0).hypot(pa.1 - pb.1);
+                if gap.is_none_or(|(v, _, _)| g < v) {
+                    gap = Some((g, ra.tick, names));
+                }
+                if pdist.is_none_or(|(v, _, _)| pd < v) {
+                    pdist = Some((pd, ra.tick, names));
+                }
+            }
+        }
+    }
+    let closest = m.closest.unwrap();
+    let (g, gt, gn) = gap.unwrap();
+    let (pd, pt, pn) = pdist.unwrap();
+    assert_close("body gap", g, closest.body_gap.value);
+    assert_close("P distance", pd, closest.point_p.value);
+    assert_eq!(
+        (gt, gn.map(String::from)),
+        (closest.body_gap.tick, closest.body_gap_robots)
+    );
+    assert_eq!(
+        (pt, pn.map(String::from)),
+        (closest.point_p.tick, closest.point_p_robots)
+    );
 }

@@ -365,6 +365,32 @@ kr = 0.4
     }
 
     #[test]
+    fn tangent_margin_below_its_floor_names_key_and_line() {
+        let text = MINIMAL.replace("kr = 0.4", "kr = 0.4\nplanner = \"tangent\"")
+            + "\n[planner]\nmargin = 0.05\n";
+        let e = err(&text);
+        assert!(
+            e.starts_with("configs/x.toml:28:")
+                && e.contains("planner.margin")
+                && e.contains("≥ 0.1"),
+            "{e}"
+        );
+        // the half square alone may keep a smaller margin
+        let text = MINIMAL.replace("kr = 0.4", "kr = 0.4\nplanner = \"halfsquare\"")
+            + "\n[planner]\nmargin = 0.05\n";
+        assert!(Scenario::parse(&text, "x.toml", "x").is_ok());
+    }
+
+    #[test]
+    fn footprint_must_be_positive() {
+        let e = err(&(MINIMAL.to_string() + "\n[robot]\nfootprint = 0.0\n"));
+        assert!(
+            e.starts_with("configs/x.toml:27:") && e.contains("robot.footprint"),
+            "{e}"
+        );
+    }
+
+    #[test]
     fn bad_reference_kind_is_an_error() {
         let e = err(&MINIMAL.replace("kind = \"circle\"", "kind = \"square\""));
         assert!(e.contains(":6:") && e.contains("square"), "{e}");
