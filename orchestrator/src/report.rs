@@ -39,6 +39,9 @@ struct Track {
     e_y: Vec<f64>,
     e_wr: Vec<f64>,
     e_wl: Vec<f64>,
+    /// The planner's offset (x_H, y_H).
+    h_x: Vec<f64>,
+    h_y: Vec<f64>,
 }
 
 /// The robots of `s`, in the order of each tick's rows: RL, RV1 … RVn, RF1 … RFn.
@@ -87,6 +90,7 @@ fn read_tracks(
         col("eta_ref_r")?,
         col("eta_ref_l")?,
     );
+    let (chx, chy) = (col("offset_x")?, col("offset_y")?);
     let mut tracks: BTreeMap<String, Track> = BTreeMap::new();
     let mut rows = 0usize;
     for (n, line) in lines.enumerate() {
@@ -138,6 +142,8 @@ fn read_tracks(
         tr.e_y.push(num(cey)?);
         tr.e_wr.push(num(crr)? - num(cwr)?);
         tr.e_wl.push(num(crl)? - num(cwl)?);
+        tr.h_x.push(num(chx)?);
+        tr.h_y.push(num(chy)?);
         rows += 1;
     }
     let want = ticks.map(|t| t as usize * order.len());
@@ -270,16 +276,30 @@ fn paths(file: &Path, s: &Scenario, tracks: &BTreeMap<String, Track>) -> DrawRes
     Ok(())
 }
 
-/// Time and two named series of one panel.
-type Series<'a> = (&'a [f64], [(&'a str, &'a [f64]); 2]);
+/// One panel: time, named series, and the ticks to shade (a follower avoiding).
+struct Panel<'a> {
+    t: &'a [f64],
+    series: Vec<(&'a str, &'a [f64])>,
+    shade: Option<&'a [bool]>,
+}
 
-/// One figure with a panel per robot, each with two series.
+impl<'a> Panel<'a> {
+    fn new(t: &'a [f64], series: Vec<(&'a str, &'a [f64])>) -> Self {
+        Self {
+            t,
+            series,
+            shade: None,
+        }
+    }
+}
+
+/// One figure with a panel per robot.
 fn panels<'a>(
     file: &Path,
     title: &str,
     unit: &str,
     robots: &[String],
-    series: &dyn Fn(&str) -> Option<Series<'a>>,
+    panel: &dyn Fn(&str) -> Option<Panel<'a>>,
 ) -> DrawResult {
     let n = robots.len().max(1) as u32;
     let root = BitMapBackend::new(file, (WIDTH, PANEL_HEIGHT * n + 40)).into_drawing_area();
@@ -287,11 +307,11 @@ fn panels<'a>(
     let (head, body) = root.split_vertically(40);
     head.titled(title, ("sans-serif", 26))?;
     for (area, robot) in body.split_evenly((n as usize, 1)).iter().zip(robots) {
-        let Some((t, [(na, a), (nb, b)])) = series(robot) else {
+        let Some(Panel { t, series, shade }) = panel(robot) else {
             continue;
         };
         let (t0, t1) = range(t.iter().copied());
-        let (v0, v1) = range(a.iter().chain(b).copied());
+        let (v0, v1) = range(series.iter().flat_map(|(_, s)| s.iter().copied()));
         let mut chart = ChartBuilder::on(area)
             .caption(robot, ("sans-serif", 18))
             .margin(8)
@@ -312,16 +332,26 @@ fn panels<'a>(
                 }
             })
             .draw()?;
-        for (name, data, c) in [
-            (na, a, RGBColor(31, 119, 180)),
-            (nb, b, RGBColor(214, 39, 40)),
-        ] {
+        if let Some(shade) = shade {
+            let spans = spans(t, shade);
+            let grey = RGBColor(225, 225, 225).filled();
+            chart
+                .draw_series(
+                    spans
+                        .iter()
+                        .map(|&(a, b)| Rectangle::new([(a, v0), (b, v1)], grey)),
+                )?
+                .label("avoiding")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], grey));
+        }
+        for (i, (name, data)) in series.iter().enumerate() {
+            let c = crate::plot::TAB10[[0, 3, 2, 1][i % 4]];
             chart
                 .draw_series(LineSeries::new(
                     t.iter().copied().zip(data.iter().copied()),
                     c.stroke_width(1),
                 ))?
-                .label(name)
+                .label(*name)
                 .legend(line_mark(c));
         }
         legend(&mut chart, 14, false)?;
@@ -330,21 +360,66 @@ fn panels<'a>(
     Ok(())
 }
 
-/// Time, l − l^r and φ − φ^r of one follower.
-type SlotError = (Vec<f64>, Vec<f64>, Vec<f64>);
+/// The time spans over which `mask` holds.
+fn spans(t: &[f64], mask: &[bool]) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for (k, (&tk, &on)) in t.iter().zip(mask).enumerate() {
+        match (on, start) {
+            (true, None) => start = Some(tk),
+            (false, Some(a)) => {
+                out.push((a, t[k.saturating_sub(1)]));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(a), Some(&b)) = (start, t.last()) {
+        out.push((a, b));
+    }
+    out
+}
 
-/// l and φ of each follower behind RL (eqs 5–6), over time.
-fn formation_series(s: &Scenario, tracks: &BTreeMap<String, Track>) -> BTreeMap<String, SlotError> {
+/// One follower's slot error over time (eqs 5–6 from positions), its kinematic error against
+/// its virtual robot, and the ticks it avoids on.
+struct FollowerSeries {
+    t: Vec<f64>,
+    /// |P − slot point|
+    distance: Vec<f64>,
+    dl: Vec<f64>,
+    dphi: Vec<f64>,
+    /// e − H: against the virtual robot, not the detour
+    ev_x: Vec<f64>,
+    ev_y: Vec<f64>,
+    avoiding: Vec<bool>,
+}
+
+/// Each follower's series behind RL.
+fn formation_series(
+    s: &Scenario,
+    tracks: &BTreeMap<String, Track>,
+) -> BTreeMap<String, FollowerSeries> {
     let mut out = BTreeMap::new();
     let Some(rl) = tracks.get("RL") else {
         return out;
     };
+    let d = s.robot.d;
     for (i, name) in ordered(tracks, "RF").iter().enumerate() {
         let Some(f) = tracks.get(name) else { continue };
         let target = slot(s, i.min(s.followers.len().saturating_sub(1)));
-        let mut dl = Vec::new();
-        let mut dphi = Vec::new();
-        for k in 0..rl.t.len().min(f.t.len()) {
+        let k_max = rl.t.len().min(f.t.len());
+        let mut fs = FollowerSeries {
+            t: f.t[..k_max].to_vec(),
+            distance: Vec::with_capacity(k_max),
+            dl: Vec::with_capacity(k_max),
+            dphi: Vec::with_capacity(k_max),
+            ev_x: (0..k_max).map(|k| f.e_x[k] - f.h_x[k]).collect(),
+            ev_y: (0..k_max).map(|k| f.e_y[k] - f.h_y[k]).collect(),
+            avoiding: (0..k_max)
+                .map(|k| f.h_x[k] != 0.0 || f.h_y[k] != 0.0)
+                .collect(),
+        };
+        for k in 0..k_max {
             let leader = Pose {
                 x: rl.x[k],
                 y: rl.y[k],
@@ -355,11 +430,14 @@ fn formation_series(s: &Scenario, tracks: &BTreeMap<String, Track>) -> BTreeMap<
                 y: f.y[k],
                 theta: f.theta[k],
             };
-            let m = sbc::measure(&leader, &robot, s.robot.d);
-            dl.push(m.l - target.l);
-            dphi.push(services::control::wrap_angle(m.phi - target.phi));
+            let m = sbc::measure(&leader, &robot, d);
+            fs.distance
+                .push((robot.point_p(d) - sbc::slot_point(&leader, target)).norm());
+            fs.dl.push(m.l - target.l);
+            fs.dphi
+                .push(services::control::wrap_angle(m.phi - target.phi));
         }
-        out.insert(name.clone(), (f.t.clone(), dl, dphi));
+        out.insert(name.clone(), fs);
     }
     out
 }
@@ -390,6 +468,7 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
         out.join("kinematic_errors.png"),
         out.join("wheel_errors.png"),
         out.join("formation.png"),
+        out.join("against_virtual.png"),
     ];
     let err = |e: Box<dyn std::error::Error>| anyhow::anyhow!("drawing: {e}");
     // each figure is drawn beside its file and renamed over it, between checks of Ctrl-C
@@ -408,9 +487,9 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
             &physical,
             &|r| {
                 tracks.get(r).map(|t| {
-                    (
-                        t.t.as_slice(),
-                        [("e_x", t.e_x.as_slice()), ("e_y", t.e_y.as_slice())],
+                    Panel::new(
+                        &t.t,
+                        vec![("e_x", t.e_x.as_slice()), ("e_y", t.e_y.as_slice())],
                     )
                 })
             },
@@ -424,9 +503,9 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
             &physical,
             &|r| {
                 tracks.get(r).map(|t| {
-                    (
-                        t.t.as_slice(),
-                        [("e_ωR", t.e_wr.as_slice()), ("e_ωL", t.e_wl.as_slice())],
+                    Panel::new(
+                        &t.t,
+                        vec![("e_ωR", t.e_wr.as_slice()), ("e_ωL", t.e_wl.as_slice())],
                     )
                 })
             },
@@ -437,18 +516,45 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
     draw(&files[3], &|p| {
         panels(
             p,
-            &format!("{}: formation slot error behind RL (eqs 5–6)", s.name),
+            &format!(
+                "{}: formation slot error behind RL (eqs 5–6; shaded: avoiding)",
+                s.name
+            ),
             "m / rad",
             &followers,
             &|r| {
-                formation.get(r).map(|(t, dl, dphi)| {
-                    (
-                        t.as_slice(),
-                        [
-                            ("l − l^r (m)", dl.as_slice()),
-                            ("φ − φ^r (rad)", dphi.as_slice()),
-                        ],
-                    )
+                formation.get(r).map(|f| Panel {
+                    t: &f.t,
+                    series: vec![
+                        ("|P − slot point| (m)", f.distance.as_slice()),
+                        ("l − l^r (m)", f.dl.as_slice()),
+                        ("φ − φ^r (rad)", f.dphi.as_slice()),
+                    ],
+                    shade: Some(&f.avoiding),
+                })
+            },
+        )
+    })?;
+    draw(&files[4], &|p| {
+        panels(
+            p,
+            &format!(
+                "{}: kinematic error against the detour (e) and against the virtual robot (e − H)",
+                s.name
+            ),
+            "m",
+            &followers,
+            &|r| {
+                let (t, f) = (tracks.get(r)?, formation.get(r)?);
+                Some(Panel {
+                    t: &f.t,
+                    series: vec![
+                        ("e_x", t.e_x.as_slice()),
+                        ("e_y", t.e_y.as_slice()),
+                        ("e_x − x_H", f.ev_x.as_slice()),
+                        ("e_y − y_H", f.ev_y.as_slice()),
+                    ],
+                    shade: Some(&f.avoiding),
                 })
             },
         )
@@ -463,7 +569,7 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
         summary["ticks"],
         summary["dt"]
     );
-    md.push_str("| robot | MSE e_x | MSE e_y | MSE e_ωR | MSE e_ωL | max abs wheel speed | min obstacle clearance |\n|---|---|---|---|---|---|---|\n");
+    md.push_str("| robot | MSE e_x | MSE e_y | MSE e_ωR | MSE e_ωL | max abs wheel speed | min obstacle clearance (axle midpoint) |\n|---|---|---|---|---|---|---|\n");
     let mut robots: Vec<String> = vec!["RL".into()];
     robots.extend(ordered(&tracks, "RV"));
     robots.extend(ordered(&tracks, "RF"));
@@ -492,12 +598,55 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
                 .map_or("–".into(), |x| format!("{x:.3} m"))
         );
     }
-    md.push_str("\n![paths](paths.png)\n\n![kinematic errors](kinematic_errors.png)\n\n![wheel errors](wheel_errors.png)\n\n![formation](formation.png)\n");
+    formation_table(&mut md, &summary, &ordered(&tracks, "RF"));
+    md.push_str("\n![paths](paths.png)\n\n![kinematic errors](kinematic_errors.png)\n\n![wheel errors](wheel_errors.png)\n\n![formation](formation.png)\n\n![against the virtual robot](against_virtual.png)\n");
     let report = out.join("report.md");
     write_file(&report, md.as_bytes())?;
     let mut written = files.to_vec();
     written.push(report);
     Ok(written)
+}
+
+/// The followers' formation figures of summary.json: slot error while avoiding and otherwise,
+/// clearance from the body, kinematic error against the virtual robot.
+fn formation_table(md: &mut String, summary: &serde_json::Value, followers: &[String]) {
+    let num =
+        |v: &serde_json::Value, fmt: &dyn Fn(f64) -> String| v.as_f64().map_or("–".into(), fmt);
+    let m3 = |x: f64| format!("{x:.3}");
+    let e3 = |x: f64| format!("{x:.3e}");
+    md.push_str(
+        "\n| follower | slot error max / RMS avoiding (m) | ticks avoiding | slot error max / RMS otherwise (m) | min body clearance (m, tick) | MSE against RV e_x / e_y |\n|---|---|---|---|---|---|\n",
+    );
+    for r in followers {
+        let v = &summary["robots"][r];
+        let (a, o) = (&v["formation"]["avoiding"], &v["formation"]["otherwise"]);
+        let body = &v["clearance"]["body"];
+        let _ = writeln!(
+            md,
+            "| {r} | {} / {} | {} | {} / {} | {} ({}) | {} / {} |",
+            num(&a["distance"]["max"], &m3),
+            num(&a["distance"]["rms"], &m3),
+            a["ticks"],
+            num(&o["distance"]["max"], &m3),
+            num(&o["distance"]["rms"], &m3),
+            num(&body["value"], &m3),
+            body["tick"],
+            num(&v["against_virtual"]["mse_ex"], &e3),
+            num(&v["against_virtual"]["mse_ey"], &e3),
+        );
+    }
+    let c = &summary["closest"];
+    if c.is_object() {
+        let _ = writeln!(
+            md,
+            "\nClosest two robots came: body gap {} m ({} and {}, tick {}), points P {} m apart.",
+            num(&c["body_gap"]["value"], &m3),
+            c["body_gap_robots"][0].as_str().unwrap_or("?"),
+            c["body_gap_robots"][1].as_str().unwrap_or("?"),
+            c["body_gap"]["tick"],
+            num(&c["point_p"]["value"], &m3),
+        );
+    }
 }
 
 pub fn main(args: ReportArgs, stop: &AtomicBool) -> Result<()> {

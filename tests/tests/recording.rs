@@ -56,7 +56,13 @@ fn report_draws_every_figure() {
     let run = sb.run("run", &["obstacles", "--mode", "inproc"]);
     let o = sb.formation().arg("report").arg(&run).output().unwrap();
     assert_success(&o, "formation report");
-    for fig in ["paths", "kinematic_errors", "wheel_errors", "formation"] {
+    for fig in [
+        "paths",
+        "kinematic_errors",
+        "wheel_errors",
+        "formation",
+        "against_virtual",
+    ] {
         let path = run.join(format!("{fig}.png"));
         let (w, h) = png_size(&path);
         // at least two 260-pixel panels, 1200 wide
@@ -69,7 +75,9 @@ fn report_draws_every_figure() {
     }
     let md = std::fs::read_to_string(run.join("report.md")).unwrap();
     assert!(
-        md.contains("| RF2 |") && md.contains("![paths](paths.png)"),
+        md.contains("| RF2 |")
+            && md.contains("![paths](paths.png)")
+            && md.contains("slot error max / RMS avoiding"),
         "{md}"
     );
     // a folder that is not a run is a clear error
