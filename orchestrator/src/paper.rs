@@ -17,3 +17,33 @@ pub fn values(scenario: &str, robot: &str) -> PaperRow {
         _ => [None; 4],
     }
 }
+
+/// What the paper states of a test's set-up (section III), for the like-for-like table of
+/// docs/results.md; None for a scenario that is not one of its tests.
+pub fn setup(scenario: &str) -> Option<&'static str> {
+    Some(match scenario {
+        "eight" => {
+            "8-shaped reference, formula not given; RL gains K=120 set; dt 0.01 s; ±100 rad/s; \
+             duration, start state and initial errors not given (the peak error at t = 0.02 s, \
+             Fig. 8, points to a start from rest)"
+        }
+        "circle" => {
+            "x = 4 sin(t/20), y = 4 sin(t/20) (a line: a typo for the circle); 45° initial \
+             heading error of RV1 and RV2; ±100 rad/s; duration and start state not given"
+        }
+        "obstacles" => {
+            "8 obstacles, positions not given; 0.8 m sensor; semicircle planner (eq 14), r_ob \
+             not given; 0.25 m initial position error of each RV and RF; ±100 rad/s; duration \
+             and start state not given"
+        }
+        "obstacles-halfsquare" => {
+            "as the obstacles test with the half square, of which one example condition is \
+             given"
+        }
+        "disturbance" => {
+            "obstacles with disturbances on RL and the followers (signal not given), observer \
+             on; ±35 rad/s; initial errors not stated"
+        }
+        _ => return None,
+    })
+}
