@@ -23,7 +23,27 @@ fn inproc_run_writes_summary_and_trajectory() {
             assert!(r[key].is_f64(), "{robot}.{key}: {r}");
         }
         assert!(r["min_obstacle_clearance"].is_null());
+        assert!(
+            r["clearance"].is_null(),
+            "{robot}: no obstacles, no clearance"
+        );
+        assert!(r["mse_first_second"]["ticks"] == 100, "{robot}: {r}");
+        let slot_robot = robot != "RL";
+        assert_eq!(
+            r["formation"]["all"]["ticks"].is_u64(),
+            slot_robot,
+            "{robot}"
+        );
+        assert_eq!(
+            r["against_virtual"].is_object(),
+            robot.starts_with("RF"),
+            "{robot}"
+        );
     }
+    assert!(
+        summary["closest"]["body_gap"]["value"].is_f64(),
+        "{summary}"
+    );
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let mut lines = csv.lines();
     assert!(lines

@@ -68,6 +68,7 @@ fn check_paper_criteria(name: &str) -> Metrics {
             r.mse_ex,
             r.mse_ey
         );
+        // the world clamps η as a motor would: this guards the clamp, not the controller
         assert!(
             r.max_abs_wheel_speed <= s.wheel_limit,
             "{name}: {robot} wheel speed {} over the limit {}",
@@ -134,8 +135,10 @@ fn without_a_planner_followers_hit_the_obstacles() {
     }
 }
 
+/// The observer judged per robot and per axis on the excess MSE the disturbance adds over the
+/// undisturbed run: it cuts that excess at least tenfold (DESIGN §1's aim).
 #[test]
-fn disturbance_with_observer_stays_near_undisturbed() {
+fn disturbance_observer_cuts_the_excess_tenfold_per_robot_and_axis() {
     check_paper_criteria("disturbance");
     let s = load("disturbance");
     let with_dob = metrics(&s);
@@ -149,21 +152,19 @@ fn disturbance_with_observer_stays_near_undisturbed() {
             &undisturbed.robots[robot],
             &without_dob.robots[robot],
         );
-        for (a, b) in [(d.mse_ex, u.mse_ex), (d.mse_ey, u.mse_ey)] {
-            assert!((a - b).abs() < 1e-3, "{robot}: DOB {a} vs undisturbed {b}");
+        for (axis, on, off, clean) in [
+            ("e_x", d.mse_ex, n.mse_ex, u.mse_ex),
+            ("e_y", d.mse_ey, n.mse_ey, u.mse_ey),
+        ] {
+            let (excess_on, excess_off) = (on - clean, off - clean);
+            assert!(
+                excess_off >= 10.0 * excess_on,
+                "{robot} {axis}: the observer cuts the excess {excess_off} only to {excess_on}"
+            );
+            // the disturbance visibly hurts without the observer
+            assert!(excess_off > 10.0 * clean.max(1e-12), "{robot} {axis}");
         }
-        // the disturbance hurts without the observer, and the observer takes most of it away
-        let harm = |r: &services::record::RobotSummary| r.mse_ex + r.mse_ey;
-        assert!(
-            harm(n) > 1.2 * harm(d),
-            "{robot}: without DOB {} is not worse than with {}",
-            harm(n),
-            harm(d)
-        );
     }
-    let harm = |m: &Metrics| m.robots["RL"].mse_ex + m.robots["RL"].mse_ey;
-    assert!(harm(&without_dob) > 10.0 * harm(&with_dob));
-    assert!(harm(&without_dob) > 100.0 * harm(&undisturbed));
 }
 
 #[test]

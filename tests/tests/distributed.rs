@@ -44,6 +44,12 @@ fn obstacles_distributed_is_byte_identical() {
 }
 
 #[test]
+fn tangent_planner_distributed_is_byte_identical() {
+    let sb = Sandbox::new("tangent");
+    same_as_inproc(&sb, "tangent", &["obstacles-tangent"], &[]);
+}
+
+#[test]
 fn eight_followers_distributed_is_byte_identical() {
     let sb = Sandbox::new("eightf");
     let d = same_as_inproc(&sb, "f8", &["circle", "--followers", "8"], &[]);
