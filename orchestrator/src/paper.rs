@@ -18,32 +18,57 @@ pub fn values(scenario: &str, robot: &str) -> PaperRow {
     }
 }
 
-/// What the paper states of a test's set-up (section III), for the like-for-like table of
-/// docs/results.md; None for a scenario that is not one of its tests.
-pub fn setup(scenario: &str) -> Option<&'static str> {
-    Some(match scenario {
-        "eight" => {
+/// A test's set-up as the paper states it, what of ours matches it and what does not.
+pub struct Setup {
+    pub paper: &'static str,
+    pub matches: &'static str,
+    pub differs: &'static str,
+}
+
+/// The set-up of the paper's test behind `scenario` (section III), for the like-for-like table
+/// of docs/results.md; None for a scenario that is not one of its tests.
+pub fn setup(scenario: &str) -> Option<Setup> {
+    let (paper, matches, differs) = match scenario {
+        "eight" => (
             "8-shaped reference, formula not given; RL gains K=120 set; dt 0.01 s; ±100 rad/s; \
              duration, start state and initial errors not given (the peak error at t = 0.02 s, \
-             Fig. 8, points to a start from rest)"
-        }
-        "circle" => {
+             Fig. 8, points to a start from rest)",
+            "gains, dt, wheel limit; no initial error",
+            "the formula and the run length are ours; the start from rest is our reading of \
+             Fig. 8",
+        ),
+        "circle" => (
             "x = 4 sin(t/20), y = 4 sin(t/20) (a line: a typo for the circle); 45° initial \
-             heading error of RV1 and RV2; ±100 rad/s; duration and start state not given"
-        }
-        "obstacles" => {
+             heading error of RV1 and RV2; ±100 rad/s; duration and start state not given",
+            "radius 4 m at t/20, gains, 45° heading error of RV1 and RV2, wheel limit",
+            "cos for the first sin (the typo); run length and start from rest are ours",
+        ),
+        "obstacles" => (
             "8 obstacles, positions not given; 0.8 m sensor; semicircle planner (eq 14), r_ob \
              not given; 0.25 m initial position error of each RV and RF; ±100 rad/s; duration \
-             and start state not given"
-        }
-        "obstacles-halfsquare" => {
+             and start state not given",
+            "8 obstacles, 0.8 m sensor, eq 14's waypoints, 0.25 m initial errors, wheel limit",
+            "obstacle positions and radii, r_ob, the arc's end, run length and start from rest \
+             are ours",
+        ),
+        "obstacles-halfsquare" => (
             "as the obstacles test with the half square, of which one example condition is \
-             given"
-        }
-        "disturbance" => {
+             given",
+            "as obstacles",
+            "the half square is completed by us (docs/avoidance.md)",
+        ),
+        "disturbance" => (
             "obstacles with disturbances on RL and the followers (signal not given), observer \
-             on; ±35 rad/s; initial errors not stated"
-        }
+             on; ±35 rad/s; initial errors not stated",
+            "obstacles, disturbed RL and followers, observer on, ±35 rad/s",
+            "the signal and the observer gain are ours; the followers start on their virtual \
+             robots (below)",
+        ),
         _ => return None,
+    };
+    Some(Setup {
+        paper,
+        matches,
+        differs,
     })
 }

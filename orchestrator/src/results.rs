@@ -133,15 +133,20 @@ fn setup_table(out: &mut String, runs: &[Run]) {
          and no start state; every run below is shown started from rest (the shipped \
          `at_rest = true`) and started with the wheels turning at the speeds that keep the \
          error-free start on its reference (`at_rest = false`).\n\n\
-         | scenario | the paper | ours |\n|---|---|---|\n",
+         | scenario | the paper | ours | matches | differs |\n|---|---|---|---|---|\n",
     );
     for r in runs {
+        let setup = paper::setup(r.name);
         let _ = writeln!(
             out,
-            "| {} | {} | {} |",
+            "| {} | {} | {} | {} | {} |",
             r.name,
-            paper::setup(r.name).unwrap_or("not a test of the paper"),
-            our_setup(&r.scenario)
+            setup
+                .as_ref()
+                .map_or("not a test of the paper", |p| p.paper),
+            our_setup(&r.scenario),
+            setup.as_ref().map_or("–", |p| p.matches),
+            setup.as_ref().map_or("–", |p| p.differs),
         );
     }
 }
