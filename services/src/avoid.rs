@@ -13,6 +13,8 @@
 
 mod tangent;
 
+pub use tangent::lift_start;
+
 use ipc_types::ScanHit;
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};

@@ -17,6 +17,14 @@ const APPROACH: f64 = FRAC_PI_4;
 /// Width (m) over which a lift rises from zero and two lifts blend ([`smooth_max`]).
 const BLEND: f64 = 0.1;
 
+/// How far ahead of an obstacle's centre, along the path, the lift for an obstacle standing on
+/// the path begins to rise: the tangent in meets the path at ρ/sin α, and the smooth max starts
+/// [`BLEND`] earlier in lift, BLEND/tan α earlier along the path. The scan must see the
+/// obstacle by then, or the lift jumps when it does.
+pub fn lift_start(rho: f64) -> f64 {
+    rho / APPROACH.sin() + BLEND / APPROACH.tan()
+}
+
 /// A value and its rate of change.
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Rated {

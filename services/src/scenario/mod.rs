@@ -391,6 +391,86 @@ kr = 0.4
     }
 
     #[test]
+    fn footprint_that_overlaps_two_start_bodies_or_reaches_the_sensor_range_is_refused() {
+        // just over half the distance RL and RF1 start apart
+        let s = Scenario::parse(MINIMAL, "x.toml", "x").unwrap();
+        let (leader, _, followers) = crate::participants::team::initial_states(&s);
+        let apart = (leader.pose.position() - followers[0].pose.position()).norm();
+        let footprint = format!("{}", apart / 2.0 + 0.001);
+        let e = err(&(MINIMAL.to_string() + "\n[robot]\nfootprint = " + &footprint + "\n"));
+        assert!(
+            e.starts_with("configs/x.toml:27:")
+                && e.contains("robot.footprint")
+                && e.contains("RL and RF1")
+                && e.contains("overlap"),
+            "{e}"
+        );
+        for big in ["0.8", "2.0", "1e6"] {
+            let e = err(&(MINIMAL.to_string() + "\n[robot]\nfootprint = " + big + "\n"));
+            assert!(
+                e.starts_with("configs/x.toml:27:")
+                    && e.contains("robot.footprint")
+                    && e.contains("not below `sensor_range`"),
+                "{e}"
+            );
+        }
+        let footprint = format!("{}", apart / 2.0 - 0.001);
+        let text = MINIMAL.to_string() + "\n[robot]\nfootprint = " + &footprint + "\n";
+        assert!(Scenario::parse(&text, "x.toml", "x").is_ok());
+    }
+
+    #[test]
+    fn obstacle_on_a_start_body_is_refused_naming_it_and_the_robot() {
+        let s = Scenario::parse(MINIMAL, "x.toml", "x").unwrap();
+        let (_, _, followers) = crate::participants::team::initial_states(&s);
+        let at = followers[0].pose.position();
+        // 0.2 m from RF1's axle midpoint: 0.15 m obstacle, 0.15 m footprint
+        let obstacle = |dx: f64| {
+            format!(
+                "\n[[obstacles]]\nx = 0.0\ny = 0.0\nradius = 0.15\n\n[[obstacles]]\nx = {}\ny = {}\nradius = 0.15\n",
+                at.x + dx,
+                at.y
+            )
+        };
+        let e = err(&(MINIMAL.to_string() + &obstacle(0.2)));
+        assert!(
+            e.starts_with("configs/x.toml:31:")
+                && e.contains("obstacles[1]")
+                && e.contains("RF1's body")
+                && e.contains("0.100 m"),
+            "{e}"
+        );
+        // 0.31 m away it clears the body
+        assert!(Scenario::parse(&(MINIMAL.to_string() + &obstacle(0.31)), "x.toml", "x").is_ok());
+    }
+
+    #[test]
+    fn tangent_keep_out_past_the_sensor_range_is_refused_naming_margin_and_obstacle() {
+        let text = |margin: &str| {
+            MINIMAL.replace("kr = 0.4", "kr = 0.4\nplanner = \"tangent\"")
+                + "\n[planner]\nmargin = "
+                + margin
+                + "\n\n[[obstacles]]\nx = 0.0\ny = 0.0\nradius = 0.15\n"
+        };
+        for margin in ["0.4", "5.0"] {
+            let e = err(&text(margin));
+            assert!(
+                e.starts_with("configs/x.toml:28:")
+                    && e.contains("planner.margin")
+                    && e.contains("obstacles[0]")
+                    && e.contains("cannot start in time")
+                    && e.contains("at most 0.301 m"),
+                "{e}"
+            );
+        }
+        assert!(Scenario::parse(&text("0.3"), "x.toml", "x").is_ok());
+        // no margin fits a 0.9 m obstacle under a 0.8 m sensor
+        let big = text("0.1").replace("radius = 0.15", "radius = 0.9");
+        let e = err(&big);
+        assert!(e.contains("no margin ≥ 0.1 m fits"), "{e}");
+    }
+
+    #[test]
     fn bad_reference_kind_is_an_error() {
         let e = err(&MINIMAL.replace("kind = \"circle\"", "kind = \"square\""));
         assert!(e.contains(":6:") && e.contains("square"), "{e}");

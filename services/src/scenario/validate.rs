@@ -4,7 +4,7 @@
 
 use super::load::line_of;
 use super::{Policy, Reference, Scenario, StartError};
-use crate::avoid::{PlannerKind, MIN_TANGENT_MARGIN};
+use crate::avoid::{lift_start, PlannerKind, MIN_TANGENT_MARGIN};
 use crate::control::ctc::CtcGains;
 use crate::limits::{MAX_FOLLOWERS, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
 use ipc_types::RobotId;
@@ -261,7 +261,133 @@ impl Scenario {
             );
         }
         c.positive(&[k("planner"), k("turn_filter")], t.turn_filter);
+        // the geometry needs every number in range first (the start poses are computed)
+        if c.problems.is_empty() {
+            self.check_geometry(&mut c);
+        }
         c.problems
+    }
+
+    /// Where the robots' bodies (`[robot] footprint` discs around the axle midpoints) stand at
+    /// the start and what the tangent planner's keep-out asks of the sensor: no body overlaps
+    /// another or an obstacle at its start pose, the footprint is below the sensor range, and
+    /// the tangent detour around each obstacle begins inside the range the obstacle is seen
+    /// from.
+    fn check_geometry(&self, c: &mut Checker) {
+        let footprint = self.robot.footprint;
+        let fp = [k("robot"), k("footprint")];
+        if footprint >= self.sensor_range {
+            c.fail(
+                &fp,
+                format!(
+                    "`robot.footprint` = {} m is not below `sensor_range` = {} m: the body would \
+                     reach past what the range sensor sees",
+                    show(footprint),
+                    show(self.sensor_range)
+                ),
+            );
+            return;
+        }
+        let (leader, _, followers) = crate::participants::team::initial_states(self);
+        let bodies: Vec<(String, nalgebra::Vector2<f64>)> = std::iter::once(&leader)
+            .chain(&followers)
+            .enumerate()
+            .map(|(i, b)| {
+                let name = if i == 0 {
+                    "RL".to_string()
+                } else {
+                    format!("RF{i}")
+                };
+                (name, b.pose.position())
+            })
+            .collect();
+        // the closest two bodies at the start
+        let mut closest: Option<(f64, usize, usize)> = None;
+        for (i, (_, a)) in bodies.iter().enumerate() {
+            for (j, (_, b)) in bodies.iter().enumerate().skip(i + 1) {
+                let dist = (a - b).norm();
+                if closest.is_none_or(|(m, _, _)| dist < m) {
+                    closest = Some((dist, i, j));
+                }
+            }
+        }
+        if let Some((dist, i, j)) = closest.filter(|(dist, _, _)| dist - 2.0 * footprint <= 0.0) {
+            c.fail(
+                &fp,
+                format!(
+                    "`robot.footprint` = {} m: {} and {} start {:.3} m apart (axle midpoints), so \
+                     their bodies overlap at their start poses; it must be below half that, {:.3} m",
+                    show(footprint),
+                    bodies[i].0,
+                    bodies[j].0,
+                    dist,
+                    dist / 2.0
+                ),
+            );
+        }
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let centre = nalgebra::Vector2::new(o.x, o.y);
+            let hit = bodies
+                .iter()
+                .map(|(name, p)| (name, (p - centre).norm() - o.radius - footprint))
+                .min_by(|a, b| a.1.total_cmp(&b.1))
+                .filter(|(_, clear)| *clear <= 0.0);
+            if let Some((name, clear)) = hit {
+                c.fail(
+                    &[k("obstacles"), Seg::Index(i)],
+                    format!(
+                        "`obstacles[{i}]` (x = {}, y = {}, radius = {}) overlaps {name}'s body \
+                         (footprint {} m) at its start pose by {:.3} m: move it or the start",
+                        show(o.x),
+                        show(o.y),
+                        show(o.radius),
+                        show(footprint),
+                        -clear
+                    ),
+                );
+            }
+        }
+        if self
+            .followers
+            .iter()
+            .any(|f| f.planner == PlannerKind::Tangent)
+        {
+            let margin = self.planner.margin;
+            // lift_start is affine in ρ: the largest ρ whose lift starts inside `seen`
+            let (a, b) = (lift_start(1.0) - lift_start(0.0), lift_start(0.0));
+            for (i, o) in self.obstacles.iter().enumerate() {
+                let rho = o.radius + footprint + margin;
+                let start = lift_start(rho);
+                let seen = o.radius + self.sensor_range;
+                if start > seen {
+                    let max_margin = (seen - b) / a - o.radius - footprint;
+                    let fix = if max_margin >= MIN_TANGENT_MARGIN {
+                        format!("the margin must be at most {max_margin:.3} m")
+                    } else {
+                        format!(
+                            "no margin ≥ {MIN_TANGENT_MARGIN} m fits (at most {max_margin:.3} m \
+                             would): make the obstacle smaller or `sensor_range` longer"
+                        )
+                    };
+                    c.fail(
+                        &[k("planner"), k("margin")],
+                        format!(
+                            "`planner.margin` = {} m: the tangent planner keeps `obstacles[{i}]` \
+                             (radius {} m) ρ = radius + footprint + margin = {:.3} m away, so its \
+                             detour begins {:.3} m ahead of the obstacle's centre, but the sensor \
+                             sees it only from {:.3} m (radius + sensor_range): the detour cannot \
+                             start in time. With this obstacle and footprint {fix}",
+                            show(margin),
+                            show(o.radius),
+                            rho,
+                            start,
+                            seen,
+                        ),
+                    );
+                    break;
+                }
+            }
+        }
     }
 
     /// What is wrong with `policies`: a name that is no participant of this scenario, or a
