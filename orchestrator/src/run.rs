@@ -296,13 +296,77 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     )?;
     staging.commit()?;
     if !args.quiet {
-        print_table(&summary);
+        print_table(&summary, s.robot.footprint);
         crate::say!("wrote {}", out.display());
+    }
+    for line in safety_warnings(&s, &summary.metrics) {
+        eprintln!("{line}");
     }
     Ok(())
 }
 
-fn print_table(s: &Summary) {
+/// What a run's bodies did that nothing else would say: a warning for every physical robot
+/// whose body touched an obstacle or another robot's body (clearance or gap ≤ 0), with the
+/// tick of the deepest overlap and what it overlapped, and a note for every tangent follower
+/// whose body came more than a millimetre inside `planner.margin` without touching.
+pub fn safety_warnings(s: &Scenario, m: &Metrics) -> Vec<String> {
+    use services::avoid::PlannerKind;
+    let at = |tick: u64| format!("tick {tick} (t = {:.2} s)", tick as f64 * s.dt);
+    let mut lines = Vec::new();
+    let physical = std::iter::once(("RL".to_string(), None)).chain(
+        s.followers
+            .iter()
+            .enumerate()
+            .map(|(i, f)| (format!("RF{}", i + 1), Some(f.planner))),
+    );
+    for (name, planner) in physical {
+        let Some(r) = m.robots.get(&name) else {
+            continue;
+        };
+        if let Some(c) = &r.clearance {
+            let obstacle = s.obstacles.get(c.body_obstacle).map_or_else(
+                || format!("obstacles[{}]", c.body_obstacle),
+                |o| {
+                    format!(
+                        "obstacles[{}] (x = {}, y = {}, radius = {})",
+                        c.body_obstacle, o.x, o.y, o.radius
+                    )
+                },
+            );
+            let body = c.body.value;
+            if body <= 0.0 {
+                lines.push(format!(
+                    "warning: collision: {name}'s body (footprint {} m) overlapped {obstacle} by \
+                     {:.3} m at {}",
+                    s.robot.footprint,
+                    -body,
+                    at(c.body.tick)
+                ));
+            } else if planner == Some(PlannerKind::Tangent) && body < s.planner.margin - 1e-3 {
+                lines.push(format!(
+                    "note: {name}'s body came {:.3} m from {obstacle} at {}, {:.3} m inside \
+                     planner.margin = {} m (the tangent planner keeps the margin for the reference, \
+                     not for the body; docs/avoidance.md)",
+                    body,
+                    at(c.body.tick),
+                    s.planner.margin - body,
+                    s.planner.margin
+                ));
+            }
+        }
+        if let Some(g) = r.closest_robot.as_ref().filter(|g| g.body_gap.value <= 0.0) {
+            lines.push(format!(
+                "warning: collision: {name}'s body overlapped {}'s by {:.3} m at {}",
+                g.robot,
+                -g.body_gap.value,
+                at(g.body_gap.tick)
+            ));
+        }
+    }
+    lines
+}
+
+fn print_table(s: &Summary, footprint: f64) {
     crate::say!(
         "{} ({:?}, {} ticks of {} s, {:.3} s wall)",
         s.scenario,
@@ -329,26 +393,43 @@ fn print_table(s: &Summary) {
         );
     }
     crate::say!(
-        "{:<6} {:>11} {:>11} {:>11} {:>11} {:>9} {:>9}",
+        "{:<6} {:>11} {:>11} {:>11} {:>11} {:>9} {:>9} {:>8} {:>9}",
         "robot",
         "mse_ex",
         "mse_ey",
         "mse_ewr",
         "mse_ewl",
         "max|ω|",
-        "clear"
+        "body_clr",
+        "at_s",
+        "body_gap"
     );
     for (name, r) in &s.metrics.robots {
+        let (clear, at) = r.clearance.map_or(("-".to_string(), "-".to_string()), |c| {
+            (
+                format!("{:.3}", c.body.value),
+                format!("{:.2}", c.body.tick as f64 * s.dt),
+            )
+        });
         crate::say!(
-            "{:<6} {:>11.4e} {:>11.4e} {:>11.4e} {:>11.4e} {:>9.3} {:>9}",
+            "{:<6} {:>11.4e} {:>11.4e} {:>11.4e} {:>11.4e} {:>9.3} {:>9} {:>8} {:>9}",
             name,
             r.mse_ex,
             r.mse_ey,
             r.mse_ewr,
             r.mse_ewl,
             r.max_abs_wheel_speed,
-            r.min_obstacle_clearance
-                .map_or("-".to_string(), |c| format!("{c:.3}"))
+            clear,
+            at,
+            r.closest_robot
+                .as_ref()
+                .map_or("-".to_string(), |g| format!("{:.3}", g.body_gap.value))
         );
     }
+    crate::say!(
+        "body_clr: least distance (m) from the body (a {footprint} m footprint disc around the \
+         axle midpoint) to an obstacle's edge, at time at_s; body_gap: least gap (m) between its \
+         body and another robot's; ≤ 0 is a collision. RV are virtual: they drive through \
+         obstacles and have no body gap."
+    );
 }

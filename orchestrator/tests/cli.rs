@@ -101,3 +101,79 @@ fn bad_input_is_a_clear_error() {
         &["unknown scenario"],
     );
 }
+
+/// A run whose bodies touch an obstacle or each other says so on stderr at the end, and the
+/// printed table shows the body clearance; a tangent follower inside its margin gets a note.
+#[test]
+fn collisions_are_warned_and_the_table_shows_body_clearance() {
+    let sb = Sandbox::new("clicollide");
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../configs/obstacles-tangent.toml"
+    ))
+    .unwrap()
+    .replacen("duration = 126.0", "duration = 8.0", 1);
+    // one more obstacle on the leader's path (it does not avoid), 1 m ahead of its start
+    let on_path = sb.out.join("leadov.toml");
+    std::fs::write(
+        &on_path,
+        text.clone() + "\n[[obstacles]]\nx = 4.0\ny = 1.0\nradius = 0.15\n",
+    )
+    .unwrap();
+    let run = |file: &std::path::Path, out: &str| {
+        let out = sb
+            .formation()
+            .args(["run", file.to_str().unwrap(), "--mode", "inproc", "--out"])
+            .arg(sb.out.join(out))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{out:?}");
+        (
+            String::from_utf8_lossy(&out.stdout).into_owned(),
+            String::from_utf8_lossy(&out.stderr).into_owned(),
+        )
+    };
+    let (stdout, stderr) = run(&on_path, "leadov");
+    assert!(
+        stderr.contains("warning: collision: RL's body")
+            && stderr.contains("obstacles[8] (x = 4, y = 1, radius = 0.15)")
+            && stderr.contains("at tick"),
+        "{stderr}"
+    );
+    assert!(
+        stdout.contains("body_clr") && stdout.contains("body_gap"),
+        "{stdout}"
+    );
+    let rl = stdout.lines().find(|l| l.starts_with("RL ")).unwrap();
+    let body: f64 = rl.split_whitespace().nth(6).unwrap().parse().unwrap();
+    assert!(body < 0.0, "{rl}");
+    // two followers driven into each other: a 0.7 m obstacle between their paths
+    let apart = sb.out.join("squeeze.toml");
+    std::fs::write(
+        &apart,
+        text.replacen("duration = 8.0", "duration = 12.0", 1)
+            .replace("radius = 0.15", "radius = 0.7"),
+    )
+    .unwrap();
+    let (_, stderr) = run(&apart, "squeeze");
+    assert!(
+        stderr.contains("warning: collision: RF1's body overlapped RF2's")
+            && stderr.contains("warning: collision: RF2's body overlapped RF1's"),
+        "{stderr}"
+    );
+    // the shipped scenario collides with nothing
+    let (_, stderr) = run(
+        std::path::Path::new(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../configs/obstacles-tangent.toml"
+        )),
+        "tangent",
+    );
+    assert!(!stderr.contains("warning"), "{stderr}");
+    // but its bodies come 3 mm inside the margin (the planner keeps it for the point it lifts)
+    assert!(
+        stderr.contains("note: RF2's body came 0.097 m from obstacles[4]")
+            && stderr.contains("0.003 m inside planner.margin = 0.1 m"),
+        "{stderr}"
+    );
+}

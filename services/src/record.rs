@@ -343,7 +343,17 @@ impl MinAt {
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Clearance {
     pub body: MinAt,
+    /// The obstacle (0-based index into `[[obstacles]]`) nearest the body at `body.tick`.
+    pub body_obstacle: usize,
     pub point_p: MinAt,
+}
+
+/// The closest another physical robot came to this one: the gap between their bodies (centre
+/// distance − two footprints, m), with its tick and the other robot.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RobotGap {
+    pub body_gap: MinAt,
+    pub robot: String,
 }
 
 /// The closest two physical robots came: the gap between their bodies (centre distance − two
@@ -376,6 +386,9 @@ pub struct RobotSummary {
     pub min_obstacle_clearance: Option<f64>,
     /// Smallest clearance from the body and from P, with its tick; null without obstacles.
     pub clearance: Option<Clearance>,
+    /// For physical robots (RL, RFi): the closest another physical robot came to its body;
+    /// null for virtual robots and when it is alone.
+    pub closest_robot: Option<RobotGap>,
     /// For virtual robots and followers: the slot behind the leader at the last tick.
     pub slot: Option<SlotSummary>,
     /// For virtual robots and followers: the slot error over the run.
@@ -483,7 +496,12 @@ struct Accumulator {
     max_wheel: f64,
     min_clear: Option<f64>,
     min_body: Option<MinAt>,
+    /// The obstacle nearest the body at `min_body`'s tick.
+    min_body_obstacle: usize,
     min_p: Option<MinAt>,
+    /// Smallest body gap to another physical robot, with that robot (index into
+    /// `physical_names`).
+    min_gap: Option<(MinAt, usize)>,
     formation: Option<FormationAcc>,
     /// Sums of squares and largest |e_x − x_H|, |e_y − y_H| (followers only).
     virtual_se: [f64; 2],
@@ -495,6 +513,8 @@ struct Accumulator {
 struct Clear {
     axle: f64,
     body: f64,
+    /// The obstacle nearest the axle midpoint (and so the body).
+    obstacle: usize,
     point_p: f64,
 }
 
@@ -529,7 +549,13 @@ impl Accumulator {
         self.max_wheel = self.max_wheel.max(omega_r.abs()).max(omega_l.abs());
         if let Some(c) = clear {
             self.min_clear = Some(self.min_clear.map_or(c.axle, |m: f64| m.min(c.axle)));
-            MinAt::keep(&mut self.min_body, c.body, tick);
+            if self.min_body.is_none_or(|m| c.body < m.value) {
+                self.min_body = Some(MinAt {
+                    value: c.body,
+                    tick,
+                });
+                self.min_body_obstacle = c.obstacle;
+            }
             MinAt::keep(&mut self.min_p, c.point_p, tick);
         }
     }
@@ -543,7 +569,7 @@ impl Accumulator {
         }
     }
 
-    fn summary(&self, slot: Option<SlotSummary>, follower: bool) -> RobotSummary {
+    fn summary(&self, slot: Option<SlotSummary>, follower: bool, names: &[String]) -> RobotSummary {
         let mean = |m: &Mse| {
             let n = m.ticks.max(1) as f64;
             Mse {
@@ -570,7 +596,15 @@ impl Accumulator {
             clearance: self
                 .min_body
                 .zip(self.min_p)
-                .map(|(body, point_p)| Clearance { body, point_p }),
+                .map(|(body, point_p)| Clearance {
+                    body,
+                    body_obstacle: self.min_body_obstacle,
+                    point_p,
+                }),
+            closest_robot: self.min_gap.map(|(body_gap, j)| RobotGap {
+                body_gap,
+                robot: names[j].clone(),
+            }),
             slot,
             formation: self.formation.as_ref().map(FormationAcc::summary),
             against_virtual: follower.then(|| VirtualError {
@@ -675,11 +709,19 @@ impl<'w> Recorder<'w> {
 
     /// Clearances of a robot at pose (x, y, θ) from the nearest obstacle's edge.
     fn clearance(&self, x: f64, y: f64, theta: f64) -> Option<Clear> {
-        let axle = crate::avoid::clearance(Vector2::new(x, y), &self.obstacles)?;
+        let at = Vector2::new(x, y);
+        let axle = crate::avoid::clearance(at, &self.obstacles)?;
+        // the same distances as `clearance`'s, so the first of the nearest is the one it took
+        let obstacle = self
+            .obstacles
+            .iter()
+            .position(|(c, r)| (at - c).norm() - r == axle)
+            .unwrap_or(0);
         let p = Pose { x, y, theta }.point_p(self.d);
         Some(Clear {
             axle,
             body: axle - self.footprint,
+            obstacle,
             point_p: crate::avoid::clearance(p, &self.obstacles)?,
         })
     }
@@ -760,12 +802,14 @@ impl<'w> Recorder<'w> {
                     body_of(a).pose.point_p(self.d),
                     body_of(b).pose.point_p(self.d),
                 );
-                keep_pair(
-                    &mut self.min_body_gap,
-                    dist - 2.0 * self.footprint,
-                    tick,
-                    [i, j],
-                );
+                let gap = dist - 2.0 * self.footprint;
+                keep_pair(&mut self.min_body_gap, gap, tick, [i, j]);
+                for (me, other) in [(i, j), (j, i)] {
+                    let acc = &mut self.physical[me];
+                    if acc.min_gap.is_none_or(|(m, _)| gap < m.value) {
+                        acc.min_gap = Some((MinAt { value: gap, tick }, other));
+                    }
+                }
                 keep_pair(&mut self.min_p_distance, (pa - pb).norm(), tick, [i, j]);
             }
         }
@@ -807,20 +851,24 @@ impl<'w> Recorder<'w> {
             })
         };
         let mut robots = BTreeMap::new();
-        robots.insert("RL".to_string(), self.physical[0].summary(None, false));
+        let names = &self.physical_names;
+        robots.insert(
+            "RL".to_string(),
+            self.physical[0].summary(None, false, names),
+        );
         for (i, acc) in self.virtuals.iter().enumerate() {
             let slot = self
                 .last_virtuals
                 .get(i)
                 .and_then(|v| slot_of(i, v.x, v.y, v.theta));
-            robots.insert(format!("RV{}", i + 1), acc.summary(slot, false));
+            robots.insert(format!("RV{}", i + 1), acc.summary(slot, false, names));
         }
         for (i, acc) in self.physical.iter().enumerate().skip(1) {
             let slot = self
                 .last_states
                 .get(i)
                 .and_then(|s| slot_of(i - 1, s.x, s.y, s.theta));
-            robots.insert(format!("RF{i}"), acc.summary(slot, true));
+            robots.insert(format!("RF{i}"), acc.summary(slot, true, names));
         }
         let names = |[a, b]: [usize; 2]| {
             [

@@ -450,6 +450,18 @@ fn summary_figures_recomputed_from_trajectory_csv() {
             (Some(clear.body.tick), Some(clear.point_p.tick)),
             "{name}"
         );
+        // the obstacle nearest the body at that tick
+        let x = rs.iter().find(|x| x.tick == clear.body.tick).unwrap();
+        let nearest = (0..s.obstacles.len())
+            .min_by(|&a, &b| {
+                let at = |i: usize| {
+                    let o = &s.obstacles[i];
+                    (x.x - o.x).hypot(x.y - o.y) - o.radius
+                };
+                at(a).total_cmp(&at(b))
+            })
+            .unwrap();
+        assert_eq!(nearest, clear.body_obstacle, "{name}");
         if name == "RL" {
             continue;
         }
@@ -523,6 +535,8 @@ fn summary_figures_recomputed_from_trajectory_csv() {
     let physical = ["RL", "RF1", "RF2"].map(by_robot);
     let mut gap: Option<(f64, u64, [&str; 2])> = None;
     let mut pdist: Option<(f64, u64, [&str; 2])> = None;
+    // each robot's own closest: gap, tick, the other robot
+    let mut own: [Option<(f64, u64, &str)>; 3] = [None; 3];
     for tick in 0..leader.len() {
         let at: Vec<&Row> = physical.iter().map(|rows| rows[tick]).collect();
         for a in 0..3 {
@@ -535,11 +549,28 @@ fn summary_figures_recomputed_from_trajectory_csv() {
                 if gap.is_none_or(|(v, _, _)| g < v) {
                     gap = Some((g, ra.tick, names));
                 }
+                for (me, other) in [(a, names[1]), (b, names[0])] {
+                    if own[me].is_none_or(|(v, _, _)| g < v) {
+                        own[me] = Some((g, ra.tick, other));
+                    }
+                }
                 if pdist.is_none_or(|(v, _, _)| pd < v) {
                     pdist = Some((pd, ra.tick, names));
                 }
             }
         }
+    }
+    for (name, own) in ["RL", "RF1", "RF2"].into_iter().zip(own) {
+        let (g, tick, other) = own.unwrap();
+        let summary = m.robots[name].closest_robot.clone().unwrap();
+        assert_close(&format!("{name} own body gap"), g, summary.body_gap.value);
+        assert_eq!(
+            (tick, other),
+            (summary.body_gap.tick, summary.robot.as_str())
+        );
+    }
+    for name in ["RV1", "RV2"] {
+        assert!(m.robots[name].closest_robot.is_none(), "{name}: virtual");
     }
     let closest = m.closest.unwrap();
     let (g, gt, gn) = gap.unwrap();
