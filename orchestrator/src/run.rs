@@ -25,7 +25,8 @@ pub enum Mode {
 #[derive(Args, Debug)]
 pub struct RunArgs {
     /// Scenario file, or the name of one in ./configs (eight, circle, obstacles,
-    /// obstacles-halfsquare, disturbance, disturbance-nodob).
+    /// obstacles-halfsquare, obstacles-tangent, obstacles-tangent-pair, disturbance,
+    /// disturbance-nodob).
     #[arg(default_value = "eight")]
     pub scenario: String,
     /// How to run the participants.

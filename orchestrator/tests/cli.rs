@@ -177,3 +177,28 @@ fn collisions_are_warned_and_the_table_shows_body_clearance() {
         "{stderr}"
     );
 }
+
+/// `formation run --help` names every scenario in configs/ (and the README's table does).
+#[test]
+fn run_help_and_readme_list_every_config() {
+    let sb = Sandbox::new("clihelp");
+    let out = sb.formation().args(["run", "--help"]).output().unwrap();
+    let help = String::from_utf8_lossy(&out.stdout).replace(['\n', ' '], "");
+    let readme =
+        std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md")).unwrap();
+    for e in std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../configs")).unwrap() {
+        let path = e.unwrap().path();
+        if path.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let name = path.file_stem().unwrap().to_string_lossy().into_owned();
+        assert!(
+            help.contains(&format!("{name},")) || help.contains(&format!("{name})")),
+            "run --help lacks {name}"
+        );
+        assert!(
+            readme.contains(&format!("| `{name}` |")),
+            "README lacks {name}"
+        );
+    }
+}
