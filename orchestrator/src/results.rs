@@ -496,8 +496,11 @@ fn planners_section(out: &mut String, runs: &[PlannerRun], figure: &str) {
         "\nEach of these runs starts with a 0.25 m error of every RV and RF, which is where the \
          slot error outside avoidance is largest. The tangent planner keeps its reference \
          footprint + margin from the edge; the body, a disc around the axle midpoint, comes at \
-         worst {:.1} mm closer than the margin because on the arc the heading turns off P's \
-         path (by about atan(dω/v)), swinging the axle towards the obstacle.\n\n\
+         worst {:.1} mm closer than the margin on these two scenarios, because on the arc the \
+         heading turns off P's path (by about atan(dω/v)), swinging the axle towards the \
+         obstacle. That is measured here only: elsewhere the body comes far closer or collides \
+         (obstacles on alternating sides, on both sides of a path, larger radii; the planner \
+         ignores the other robots), see docs/avoidance.md, \"Where it fails\".\n\n\
          ![slot error of each planner]({figure})",
         1e3 * tangent_deficit(runs)
     );
