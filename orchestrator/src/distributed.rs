@@ -11,7 +11,7 @@ use crate::supervisor::Supervisor;
 use anyhow::{anyhow, Context, Result};
 use serde::Serialize;
 use services::record::{trajectory_writer, Metrics, Recorder};
-use services::runtime::iceoryx::{create_run_services, RunServices};
+use services::runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use services::runtime::ports::WaitStrategy;
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{RunDir, RunLock};
@@ -43,6 +43,8 @@ pub struct Options {
     pub faults: Vec<FaultSpec>,
     /// The wire between participants ([`TransportKind::Uds`] only in [`run_bare`]).
     pub transport: TransportKind,
+    /// Participants left to an external program (`--external`, [`crate::external`]).
+    pub external: Vec<Role>,
 }
 
 /// What a distributed run adds to the summary.
@@ -59,6 +61,9 @@ pub struct Outcome {
     #[serde(skip)]
     pub tick_cpu: Option<(Duration, u64)>,
 }
+
+/// The resolved scenario as JSON in the run's folder, for clients in other languages.
+pub const SCENARIO_JSON: &str = "scenario.json";
 
 /// Runs `s` as one process per participant; writes trajectory.csv into `out`.
 pub fn run(
@@ -147,11 +152,20 @@ fn launch(
     recorder: bool,
 ) -> Result<(Launcher, Supervisor, ParticipantArgs, Option<RunServices>)> {
     std::fs::write(dir.scenario_file(), s.to_bytes())?;
+    // the same scenario for clients in other languages (the Python client reads it)
+    std::fs::write(
+        dir.path.join(SCENARIO_JSON),
+        serde_json::to_string_pretty(s)?,
+    )?;
     let mut roster = Roster::new(s.followers.len());
     roster.recorder = recorder;
     // every service exists before any participant starts (see `create_run_services`)
     let services = match options.transport {
-        TransportKind::Iceoryx2 => Some(create_run_services(dir, &Graph::new(roster))?),
+        TransportKind::Iceoryx2 => Some(create_run_services(
+            dir,
+            &Graph::new(roster),
+            passive_buffer(s.dt),
+        )?),
         TransportKind::Uds => None,
     };
     let hash = s.hash();
@@ -182,8 +196,14 @@ fn launch(
         options.faults.clone(),
         s.dt,
         Duration::from_secs(options.give_up_s),
-    )?;
+    )?
+    .with_external(options.external.clone());
     let mut supervisor = Supervisor::default();
+    supervisor.externals = options
+        .external
+        .iter()
+        .map(|r| crate::external::External::new(dir, *r))
+        .collect();
     // the clock first: once it is ready its ack subscriber exists, and the others may start
     launcher.spawn(&mut supervisor, Role::Clock, None)?;
     let args = ParticipantArgs {

@@ -29,6 +29,9 @@ pub struct RunInfo {
     pub orchestrator: Identity,
     pub started_unix_s: u64,
     pub participants: Vec<ProcessInfo>,
+    /// Participants left to an external program (`--external`): started by nobody here.
+    #[serde(default)]
+    pub external: Vec<String>,
 }
 
 /// One participant process, as it was started: nobody signals the pid unless it is still this
@@ -56,6 +59,8 @@ pub struct Launcher {
     clock_start: Duration,
     /// Participants killed while they started, for the fault records.
     start_kills: std::cell::RefCell<Vec<Role>>,
+    /// Participants an external program plays: never started here.
+    external: Vec<Role>,
 }
 
 impl Launcher {
@@ -82,7 +87,14 @@ impl Launcher {
                 .unwrap_or(0),
             clock_start: CLOCK_START.max(give_up),
             start_kills: std::cell::RefCell::new(Vec::new()),
+            external: Vec::new(),
         })
+    }
+
+    /// Leaves `external` to an external program: [`Launcher::spawn`] starts none of them.
+    pub fn with_external(mut self, external: Vec<Role>) -> Self {
+        self.external = external;
+        self
     }
 
     /// Starts `role` (resuming from `resume` if given) and, for the clock, waits until its
@@ -96,6 +108,14 @@ impl Launcher {
         let Some(program) = role.binary() else {
             return Ok(());
         };
+        if self.external.contains(&role) {
+            // an external program attaches by itself (and resumes from the resume file)
+            tracing::info!(
+                "{} is external: waiting for a program to attach",
+                role.name()
+            );
+            return self.write_run_info(supervisor);
+        }
         let mut args = self.common.clone();
         match role {
             Role::Virtual(i) | Role::Follower(i) => {
@@ -169,6 +189,7 @@ impl Launcher {
                     identity: p.identity.clone(),
                 })
                 .collect(),
+            external: self.external.iter().map(|r| r.name()).collect(),
         };
         let tmp = self.dir.run_file().with_extension("json.tmp");
         std::fs::write(&tmp, serde_json::to_string_pretty(&info)?)?;

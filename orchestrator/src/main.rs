@@ -4,11 +4,13 @@
 mod bench;
 mod clean;
 mod distributed;
+mod external;
 mod fault_cmd;
 mod faults;
 mod graph_cmd;
 mod inject;
 mod launcher;
+mod layout_cmd;
 mod memory;
 mod output;
 mod paper;
@@ -79,6 +81,9 @@ enum Command {
     Fault(fault_cmd::FaultArgs),
     /// List the live runs and their participants.
     Ps(ps::PsArgs),
+    /// Print the wire types' layouts (name, iceoryx2 type name, size, alignment, every field's
+    /// offset and size) as JSON, the table other languages check their structs against.
+    Layout(layout_cmd::LayoutArgs),
     /// Remove what dead runs left behind (iceoryx2 files, run folders).
     Clean(clean::CleanArgs),
 }
@@ -97,7 +102,9 @@ fn check_runtime_dir(
         Command::Bench(_) => true,
         Command::BenchPeer(_) => true,
         Command::Ps(_) | Command::Fault(_) | Command::Clean(_) => false,
-        Command::Results(_) | Command::Report(_) | Command::Graph(_) => return Ok(()),
+        Command::Results(_) | Command::Report(_) | Command::Graph(_) | Command::Layout(_) => {
+            return Ok(())
+        }
     };
     if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
         return Ok(());
@@ -145,6 +152,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::main(args, &stop),
         Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
         Command::Graph(args) => graph_cmd::main(args),
+        Command::Layout(args) => layout_cmd::main(args),
         Command::Clean(args) => clean::main(args, &runtime_dir),
     };
     if interruptible && stop.load(Ordering::Relaxed) {

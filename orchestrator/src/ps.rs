@@ -30,6 +30,145 @@ pub struct RunRow {
     pub tick: Option<u64>,
     pub ticks: Option<u64>,
     pub participants: Vec<ParticipantRow>,
+    /// What a client in another program needs to attach (`docs/ipc.md`); `None` while the run
+    /// folder has no scenario yet.
+    #[serde(flatten)]
+    pub attach: Option<Attach>,
+}
+
+/// How to reach a run's services from another program (the Python client reads this).
+#[derive(Debug, Serialize)]
+pub struct Attach {
+    /// The run id as a number: `Header.run_id` of every message of the run.
+    pub run_id: u64,
+    pub runtime_dir: String,
+    /// The run's folder, holding `scenario.json` (the resolved scenario) among others.
+    pub run_dir: String,
+    /// iceoryx2 `global.root-path`, with its trailing `/`.
+    pub root_path: String,
+    /// iceoryx2 `global.prefix`.
+    pub prefix: String,
+    pub iceoryx2_version: &'static str,
+    /// iceoryx2 service type (`ipc::Service`; Python `ServiceType.Ipc`).
+    pub service_type: &'static str,
+    pub protocol_version: u32,
+    pub dt: f64,
+    pub followers: usize,
+    /// Every robot of the run in trajectory.csv's order: RL, RV1 … RVn, RF1 … RFn.
+    pub robots: Vec<String>,
+    /// Ack index of every participant that acks (`Ack.participant`).
+    pub ack_index: std::collections::BTreeMap<String, u32>,
+    /// Participants this run leaves to an external program (`formation run --external`).
+    pub external: Vec<String>,
+    /// Samples a passive subscriber may ask for on the services marked `passive`.
+    pub passive_buffer: usize,
+    pub services: Vec<ServiceRow>,
+}
+
+/// One iceoryx2 service of a run.
+#[derive(Debug, Serialize)]
+pub struct ServiceRow {
+    pub name: String,
+    /// Payload type (`Tick`, `RobotState`, …; `Snapshot` is a `[u8]` slice, type name `u8`,
+    /// with a `Header` user header).
+    pub payload: &'static str,
+    pub type_name: &'static str,
+    /// The robot it is about, if any.
+    pub robot: Option<String>,
+    pub publishers: Vec<String>,
+    pub consumers: Vec<ConsumerRow>,
+    /// Whether passive subscribers may buffer `passive_buffer` samples of it.
+    pub passive: bool,
+    /// The subscriber buffer the run's own consumers use.
+    pub buffer: usize,
+    /// Wake-up events its publisher notifies after each send.
+    pub notifies: Vec<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct ConsumerRow {
+    pub participant: String,
+    /// `k`: the message of tick k is an input of the consumer's tick k; `k-1`: of tick k + 1.
+    pub lag: &'static str,
+    /// Whether it waits for the message (or only drains what comes).
+    pub waits: bool,
+}
+
+/// The client's view of run `dir`, from its scenario and `run.json`.
+fn attach(dir: &RunDir, info: Option<&RunInfo>) -> Option<Attach> {
+    use services::runtime::graph::{Lag, Take};
+    use services::runtime::iceoryx::{is_watched, passive_buffer, ServiceLimits};
+    use services::runtime::{Graph, Roster};
+    let bytes = std::fs::read(dir.scenario_file()).ok()?;
+    let s = services::scenario::Scenario::from_bytes(&bytes).ok()?;
+    let graph = Graph::new(Roster::new(s.followers.len()));
+    let limits = ServiceLimits::of(&graph);
+    let type_name = |payload: ipc_types::Payload| -> &'static str {
+        if payload == ipc_types::Payload::Snapshot {
+            return "u8";
+        }
+        ipc_types::layouts()
+            .into_iter()
+            .find(|l| l.name == payload.name())
+            .map_or("?", |l| l.type_name)
+    };
+    let n = s.followers.len() as u32;
+    let mut robots = vec![ipc_types::RobotId::leader().name()];
+    robots.extend((1..=n).map(|i| ipc_types::RobotId::virtual_robot(i).name()));
+    robots.extend((1..=n).map(|i| ipc_types::RobotId::follower(i).name()));
+    Some(Attach {
+        run_id: dir.run_id,
+        runtime_dir: dir
+            .path
+            .parent()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default(),
+        run_dir: dir.path.display().to_string(),
+        root_path: format!("{}/", dir.iceoryx_root().display()),
+        prefix: dir.shm_prefix(),
+        iceoryx2_version: services::runtime::iceoryx::ICEORYX2_VERSION,
+        service_type: "ipc",
+        protocol_version: ipc_types::PROTOCOL_VERSION,
+        dt: s.dt,
+        followers: s.followers.len(),
+        robots,
+        ack_index: graph
+            .ackers()
+            .iter()
+            .filter_map(|r| Some((r.name(), graph.ack_index(*r)?)))
+            .collect(),
+        external: info.map(|i| i.external.clone()).unwrap_or_default(),
+        passive_buffer: passive_buffer(s.dt),
+        services: graph
+            .streams
+            .iter()
+            .map(|st| ServiceRow {
+                name: st.service(&dir.run),
+                payload: st.payload.name(),
+                type_name: type_name(st.payload),
+                robot: st.robot().map(|r| r.name()),
+                publishers: st.publishers.iter().map(|r| r.name()).collect(),
+                consumers: st
+                    .consumers
+                    .iter()
+                    .map(|c| ConsumerRow {
+                        participant: c.role.name(),
+                        lag: match c.lag {
+                            Lag::Same => "k",
+                            Lag::Previous => "k-1",
+                        },
+                        waits: c.take == Take::Wait,
+                    })
+                    .collect(),
+                passive: is_watched(st.payload),
+                buffer: limits.buffer(st.payload),
+                notifies: st
+                    .woken()
+                    .map(|r| ipc_types::names::wake(&dir.run, &r.name()))
+                    .collect(),
+            })
+            .collect(),
+    })
 }
 
 #[derive(Debug, Serialize)]
@@ -98,6 +237,7 @@ pub fn inspect(dir: &RunDir) -> RunRow {
         tick: status.as_ref().and_then(|s| s["tick"].as_u64()),
         ticks: status.as_ref().and_then(|s| s["ticks"].as_u64()),
         participants,
+        attach: attach(dir, info.as_ref()),
     }
 }
 

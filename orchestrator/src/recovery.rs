@@ -21,6 +21,7 @@ pub struct Recovery {
     records: Vec<FaultRecord>,
     /// Ack indices of the participants in lockstep (all but the recorder).
     lockstep: Vec<u32>,
+    graph: Graph,
 }
 
 impl Recovery {
@@ -36,7 +37,8 @@ impl Recovery {
             lockstep,
             scenario: scenario.clone(),
             injector: Injector::new(faults, &mut records),
-            restarts: Restarts::new(graph, scenario),
+            restarts: Restarts::new(graph.clone(), scenario),
+            graph,
             records,
         }
     }
@@ -82,7 +84,21 @@ impl Recovery {
             r.tick_recovered = Some(k);
             r.outcome = Outcome::Recovered;
         }
-        let crashed = supervisor.take_crashed();
+        let mut crashed: Vec<(Role, String)> = supervisor
+            .take_crashed()
+            .into_iter()
+            .map(|(r, status)| (r, status.to_string()))
+            .collect();
+        for role in supervisor.take_gone_externals() {
+            // an external program may leave once it has acked the last tick
+            let ix = self.graph.ack_index(role);
+            let last = self.scenario.ticks().saturating_sub(1);
+            if ix.is_some_and(|ix| memory.last_ack.get(&ix).is_some_and(|t| *t >= last)) {
+                tracing::info!("{} (external) left after the last tick", role.name());
+                continue;
+            }
+            crashed.push((role, "its external program is gone".to_string()));
+        }
         if !crashed.is_empty() {
             // their nodes' ports leave the services before anyone starts again
             let cleaned = session.transport.forget_dead();

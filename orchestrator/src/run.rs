@@ -69,6 +69,12 @@ pub struct RunArgs {
     /// existing file is replaced only if it is an MCAP recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Start every participant but this one (repeatable: RL, RVi, RFi or world) and wait for
+    /// an external program to take its place, such as the Python client's `Participant`
+    /// (clients/python). Its policy applies if it dies: `wait` waits for a new one to attach.
+    /// Distributed only.
+    #[arg(long = "external", value_name = "PARTICIPANT")]
+    pub external: Vec<String>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -145,6 +151,34 @@ fn apply_policies(s: &mut Scenario, policies: &[String]) -> Result<()> {
     Ok(())
 }
 
+/// The participants named by `--external`: each a participant program of the run (not the
+/// clock, which starts the run), once.
+fn external_roles(
+    names: &[String],
+    roster: &services::runtime::Roster,
+) -> Result<Vec<services::runtime::Role>> {
+    use services::runtime::Role;
+    let mut roles = Vec::new();
+    for name in names {
+        let role = Role::parse(name)
+            .filter(|r| roster.has(*r) && r.binary().is_some())
+            .with_context(|| {
+                format!(
+                    "--external {name}: no such participant of this run (world, RL, RV1…RV{n}, RF1…RF{n})",
+                    n = roster.followers
+                )
+            })?;
+        if role == Role::Clock {
+            bail!("--external clock: the clock starts the run and cannot be external");
+        }
+        if roles.contains(&role) {
+            bail!("--external {name}: given twice");
+        }
+        roles.push(role);
+    }
+    Ok(roles)
+}
+
 /// Bytes a row of trajectory.csv takes, about (290 measured on the paper's scenarios), and a
 /// robot's messages of one tick in a recording.
 const CSV_ROW_BYTES: u64 = 300;
@@ -184,6 +218,8 @@ pub struct Prepared {
     pub scenario: Scenario,
     pub path: PathBuf,
     pub faults: Vec<crate::faults::FaultSpec>,
+    /// Participants left to an external program.
+    pub external: Vec<services::runtime::Role>,
 }
 
 /// Loads and checks everything a run needs, refusing bad input before anything starts.
@@ -223,10 +259,21 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared> {
     if !faults.is_empty() && args.mode == Mode::Inproc {
         bail!("--fault needs processes to kill; it does not apply to --mode inproc");
     }
+    let external = external_roles(&args.external, &roster)?;
+    if !external.is_empty() && args.mode == Mode::Inproc {
+        bail!("--external leaves a process to another program; it does not apply to --mode inproc");
+    }
+    if let Some(f) = faults.iter().find(|f| external.contains(&f.target)) {
+        bail!(
+            "--fault on {}: it is --external, a program this run did not start",
+            f.target.name()
+        );
+    }
     Ok(Prepared {
         scenario: s,
         path,
         faults,
+        external,
     })
 }
 
@@ -235,6 +282,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         scenario: s,
         path,
         faults,
+        external,
     } = prepare(&args)?;
     let out = args
         .out
@@ -272,6 +320,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 quiet: args.quiet,
                 faults,
                 transport: Default::default(),
+                external,
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &dir, &options, stop)?;

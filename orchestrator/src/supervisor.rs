@@ -63,6 +63,8 @@ pub fn own_group_dying_with_us(cmd: &mut Command) {
 #[derive(Default)]
 pub struct Supervisor {
     pub children: Vec<Participant>,
+    /// Participants an external program plays (`--external`): watched, never signalled.
+    pub externals: Vec<crate::external::External>,
 }
 
 impl Supervisor {
@@ -138,6 +140,14 @@ impl Supervisor {
             }
         }
         crashed
+    }
+
+    /// External participants whose program has gone since the last call.
+    pub fn take_gone_externals(&mut self) -> Vec<Role> {
+        self.externals
+            .iter_mut()
+            .filter_map(|e| e.died().then_some(e.role))
+            .collect()
     }
 
     /// Once the clock has finished the run (every ack of the last tick is in), ends the

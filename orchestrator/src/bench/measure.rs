@@ -168,6 +168,7 @@ impl Distributed<'_> {
             quiet: true,
             faults: Vec::new(),
             transport,
+            external: Vec::new(),
         }
     }
 

@@ -31,6 +31,36 @@ pub const SUBSCRIBER_BUFFER: usize = 8 + RECORDER_WINDOW as usize;
 pub const EXTRA_SUBSCRIBERS: usize = 16;
 /// Samples the recorder holds of each snapshot service (it keeps only the latest).
 pub const SNAPSHOT_BUFFER: usize = 4;
+/// The iceoryx2 release this build speaks (`Cargo.lock`; checked by
+/// `iceoryx2_version_is_the_locked_one`): a client must use the same one.
+pub const ICEORYX2_VERSION: &str = "0.10.0";
+/// Seconds of ticks a passive subscriber (a logger, a plot, the Python client) may fall behind
+/// on the tick, state, virtual-state and command services before it loses a sample: the
+/// services allow its subscriber a buffer of that many ticks ([`passive_buffer`]). The run's
+/// own subscribers keep their [`ServiceLimits::buffer`].
+pub const PASSIVE_WINDOW_S: f64 = 2.5;
+/// The passive buffer of a run is at most this many samples (a run with a tiny `dt`).
+pub const MAX_PASSIVE_BUFFER: usize = 4096;
+
+/// Samples a passive subscriber may hold per publisher of a run ticking every `dt` seconds:
+/// [`PASSIVE_WINDOW_S`] of ticks, at least [`SUBSCRIBER_BUFFER`], at most [`MAX_PASSIVE_BUFFER`]
+/// (256 at dt = 10 ms).
+pub fn passive_buffer(dt: f64) -> usize {
+    let ticks = (PASSIVE_WINDOW_S / dt).ceil();
+    if ticks.is_finite() && ticks > 0.0 {
+        (ticks as usize).clamp(SUBSCRIBER_BUFFER, MAX_PASSIVE_BUFFER)
+    } else {
+        SUBSCRIBER_BUFFER
+    }
+}
+
+/// Whether passive subscribers read a service of `payload` (and so get [`passive_buffer`]).
+pub fn is_watched(payload: Payload) -> bool {
+    matches!(
+        payload,
+        Payload::Tick | Payload::RobotState | Payload::VirtualState | Payload::Command
+    )
+}
 
 /// Limits of every service of a run, from how many participants it has.
 #[derive(Debug, Clone, Copy)]
@@ -231,17 +261,23 @@ pub struct RunServices {
 }
 
 /// Makes every service of the run in `dir`: each stream of `graph` and each participant's
-/// wake-up event.
+/// wake-up event. The services a passive subscriber reads ([`is_watched`]) allow it
+/// `passive` samples per publisher ([`passive_buffer`]).
 pub fn create_run_services(
     dir: &super::RunDir,
     graph: &Graph,
+    passive: usize,
 ) -> Result<RunServices, RuntimeError> {
     let limits = ServiceLimits::of(graph);
     let node = node(dir, "formation", limits)?;
     let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
     for stream in &graph.streams {
         let name = stream.service(&dir.run);
-        let buffer = limits.buffer(stream.payload);
+        let buffer = if is_watched(stream.payload) {
+            limits.buffer(stream.payload).max(passive)
+        } else {
+            limits.buffer(stream.payload)
+        };
         let limits = limits.for_stream(stream);
         held.push(match stream.payload {
             Payload::Tick => Box::new(open_pubsub::<Tick>(&node, &name, limits, buffer)?),
@@ -549,5 +585,26 @@ impl Block for WakeWait<'_> {
             .try_wait(|_| {})
             .map_err(|e| RuntimeError::ipc("drain wake-up", e))?;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn iceoryx2_version_is_the_locked_one() {
+        let lock = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.lock"))
+            .expect("Cargo.lock");
+        let entry = format!("name = \"iceoryx2\"\nversion = \"{ICEORYX2_VERSION}\"");
+        assert!(lock.contains(&entry), "Cargo.lock has no {entry:?}");
+    }
+
+    #[test]
+    fn passive_subscribers_may_hold_two_seconds_of_ticks() {
+        assert!((250..=251).contains(&passive_buffer(0.01)));
+        assert!(passive_buffer(0.01) as f64 * 0.01 >= 2.0);
+        assert_eq!(passive_buffer(1.0), SUBSCRIBER_BUFFER);
+        assert_eq!(passive_buffer(1e-6), MAX_PASSIVE_BUFFER);
     }
 }
