@@ -1,13 +1,26 @@
 //! Participants left to an external program (`formation run --external RF2`): nobody here
-//! starts them. Such a program (the Python client's `Participant`) opens the run's services,
-//! writes its pid to `<run dir>/external-<name>.pid` and says READY; the run treats it as one
-//! of its own from then on. When that process is gone the participant has died, and the run
+//! starts them. Where a process would be started, the run writes `<run dir>/external-<name>.wanted`
+//! instead (empty, or naming the resume file to continue from); a program (the Python client's
+//! `Participant`) claims it by renaming it away, opens the run's services, writes its pid to
+//! `<run dir>/external-<name>.pid` and says READY; the run treats it as one of its own from
+//! then on. When that process is gone the participant has died, and the run
 //! applies its policy: under `wait` it waits for a new program to attach, which resumes from
-//! `resume-<name>.bin` (the last snapshot), as a restarted process would.
+//! `resume-<name>.bin` (the last snapshot), as a restarted process would. A program that is
+//! done (it has acked the run's last tick) writes `<pid> done` into its pid file before it
+//! leaves: that is no death.
 
 use services::runtime::identity::Identity;
 use services::runtime::{Role, RunDir};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+
+/// Says the run waits for a program to play `role`, resuming from `resume` if given.
+pub fn want(dir: &RunDir, role: Role, resume: Option<&Path>) -> std::io::Result<()> {
+    let path = dir.path.join(format!("external-{}.wanted", role.name()));
+    let tmp = path.with_extension("wanted.tmp");
+    let text = resume.map(|p| p.display().to_string()).unwrap_or_default();
+    std::fs::write(&tmp, text + "\n")?;
+    std::fs::rename(&tmp, &path)
+}
 
 /// The pid file an external participant `role` writes in run `dir`.
 pub fn pid_file(dir: &RunDir, role: Role) -> PathBuf {
@@ -34,19 +47,37 @@ impl External {
         }
     }
 
-    /// Looks at its pid file and process; true if the process attached before is gone.
+    /// The pid its pid file names, and whether that program said it is done.
+    fn read_pid_file(&self) -> Option<(u32, bool)> {
+        let text = std::fs::read_to_string(&self.pid_file).ok()?;
+        let mut words = text.split_whitespace();
+        let pid = words.next()?.parse::<u32>().ok()?;
+        Some((pid, words.next() == Some("done")))
+    }
+
+    /// Looks at its pid file and process; true if the process attached before is gone without
+    /// saying it was done.
     pub fn died(&mut self) -> bool {
         if let Some(id) = &self.attached {
             if id.is_alive() {
                 return false;
             }
-            self.dead = Some(id.pid);
+            let pid = id.pid;
+            self.dead = Some(pid);
             self.attached = None;
+            if self.read_pid_file() == Some((pid, true)) {
+                tracing::info!(
+                    "{} (external, pid {pid}) is done and left",
+                    self.role.name()
+                );
+                return false;
+            }
             return true;
         }
-        let pid = std::fs::read_to_string(&self.pid_file)
-            .ok()
-            .and_then(|t| t.trim().parse::<u32>().ok());
+        let pid = self
+            .read_pid_file()
+            .filter(|(_, done)| !done)
+            .map(|(p, _)| p);
         if let Some(pid) = pid.filter(|p| Some(*p) != self.dead) {
             match Identity::of(pid) {
                 Some(id) => {

@@ -114,6 +114,8 @@ impl Launcher {
                 "{} is external: waiting for a program to attach",
                 role.name()
             );
+            crate::external::want(&self.dir, role, resume)
+                .with_context(|| format!("asking for a program to play {}", role.name()))?;
             return self.write_run_info(supervisor);
         }
         let mut args = self.common.clone();

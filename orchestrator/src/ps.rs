@@ -30,8 +30,8 @@ pub struct RunRow {
     pub tick: Option<u64>,
     pub ticks: Option<u64>,
     pub participants: Vec<ParticipantRow>,
-    /// What a client in another program needs to attach (`docs/ipc.md`); `None` while the run
-    /// folder has no scenario yet.
+    /// What a client in another program needs to attach (`docs/ipc.md`); `None` until the
+    /// run's services exist (`run.json` is written once they do).
     #[serde(flatten)]
     pub attach: Option<Attach>,
 }
@@ -97,6 +97,7 @@ pub struct ConsumerRow {
 /// The client's view of run `dir`, from its scenario and `run.json`.
 fn attach(dir: &RunDir, info: Option<&RunInfo>) -> Option<Attach> {
     use services::runtime::graph::{Lag, Take};
+    let info = info?;
     use services::runtime::iceoryx::{is_watched, passive_buffer, ServiceLimits};
     use services::runtime::{Graph, Roster};
     let bytes = std::fs::read(dir.scenario_file()).ok()?;
@@ -137,7 +138,7 @@ fn attach(dir: &RunDir, info: Option<&RunInfo>) -> Option<Attach> {
             .iter()
             .filter_map(|r| Some((r.name(), graph.ack_index(*r)?)))
             .collect(),
-        external: info.map(|i| i.external.clone()).unwrap_or_default(),
+        external: info.external.clone(),
         passive_buffer: passive_buffer(s.dt),
         services: graph
             .streams

@@ -21,7 +21,6 @@ pub struct Recovery {
     records: Vec<FaultRecord>,
     /// Ack indices of the participants in lockstep (all but the recorder).
     lockstep: Vec<u32>,
-    graph: Graph,
 }
 
 impl Recovery {
@@ -37,8 +36,7 @@ impl Recovery {
             lockstep,
             scenario: scenario.clone(),
             injector: Injector::new(faults, &mut records),
-            restarts: Restarts::new(graph.clone(), scenario),
-            graph,
+            restarts: Restarts::new(graph, scenario),
             records,
         }
     }
@@ -90,13 +88,6 @@ impl Recovery {
             .map(|(r, status)| (r, status.to_string()))
             .collect();
         for role in supervisor.take_gone_externals() {
-            // an external program may leave once it has acked the last tick
-            let ix = self.graph.ack_index(role);
-            let last = self.scenario.ticks().saturating_sub(1);
-            if ix.is_some_and(|ix| memory.last_ack.get(&ix).is_some_and(|t| *t >= last)) {
-                tracing::info!("{} (external) left after the last tick", role.name());
-                continue;
-            }
             crashed.push((role, "its external program is gone".to_string()));
         }
         if !crashed.is_empty() {
