@@ -346,6 +346,9 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
         // a restarted clock finds everyone long since ready
         if session.resume.is_none() {
             wait_ready(waiter, &mut acks, &mut barrier, &m.names)?;
+            // before Tick{0}: a passive subscriber that finds no such file once it has
+            // subscribed is owed every tick from 0 (docs/ipc.md)
+            std::fs::write(session.dir.started_file(), b"")?;
         }
         // tick k's slot is t0 + k·period: a restarted clock's first tick is due now
         let first = session

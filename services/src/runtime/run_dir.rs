@@ -193,6 +193,11 @@ impl RunDir {
     pub fn status_file(&self) -> PathBuf {
         self.path.join("status.json")
     }
+    /// Made by the clock just before it publishes Tick{0}: a subscriber that did not find it
+    /// after subscribing receives every tick of the run.
+    pub fn started_file(&self) -> PathBuf {
+        self.path.join("started")
+    }
     /// Tick timing of the whole run (written by the clock at the end).
     pub fn clock_file(&self) -> PathBuf {
         self.path.join("clock.json")

@@ -1,4 +1,4 @@
-"""`python -m formation_client watch`: the formation drawn live with matplotlib: every robot's
+"""`python -m formation_client watch` (this module, so as not to shadow `formation_client.watch`): the formation drawn live with matplotlib: every robot's
 path so far and its pose now, the obstacles of the scenario. In a window where there is a
 display; with `--png DIR` (or no display) as PNG frames `frame-00000.png`, … in DIR, one every
 `--every` seconds of wall time and one at the end.

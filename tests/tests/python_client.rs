@@ -1,0 +1,391 @@
+//! The Python client (`clients/python`, package `formation-client`) against live runs: its
+//! layouts against ipc-types' table, `tail` bit-exact against trajectory.csv with nothing
+//! missed at real time, misses counted when it polls too slowly, `watch --png`, and the
+//! Python follower in RF2's place against the all-Rust run (also killed and replaced).
+//! `bash .ci/run` installs the package and its dependencies (iceoryx2 0.10.0, matplotlib);
+//! these tests run the working tree's copy (PYTHONPATH), with the installed dependencies.
+
+use formation_tests::{assert_success, bin_dir, repo, Sandbox};
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output};
+use std::time::Duration;
+
+/// A program a test started, its output going to files (a pipe nobody reads would stall it),
+/// killed if the test ends before it does.
+struct Py {
+    child: Option<Child>,
+    out: PathBuf,
+    err: PathBuf,
+}
+
+/// How a [`Py`] ended, and what it printed.
+struct Ended {
+    status: std::process::ExitStatus,
+    stdout: String,
+    stderr: String,
+}
+
+impl Ended {
+    fn output(&self) -> Output {
+        Output {
+            status: self.status,
+            stdout: self.stdout.clone().into_bytes(),
+            stderr: self.stderr.clone().into_bytes(),
+        }
+    }
+}
+
+impl Py {
+    fn wait(mut self, limit: Duration, what: &str) -> Ended {
+        let mut child = self.child.take().unwrap();
+        let end = std::time::Instant::now() + limit;
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if std::time::Instant::now() > end {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!(
+                    "{what} did not end within {limit:?}:\n{}",
+                    std::fs::read_to_string(&self.err).unwrap_or_default()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        Ended {
+            status,
+            stdout: std::fs::read_to_string(&self.out).unwrap_or_default(),
+            stderr: std::fs::read_to_string(&self.err).unwrap_or_default(),
+        }
+    }
+}
+
+impl Drop for Py {
+    fn drop(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn client_dir() -> PathBuf {
+    repo().join("clients/python")
+}
+
+fn python() -> Command {
+    let probe = Command::new("python3")
+        .args(["-c", "import iceoryx2, matplotlib"])
+        .output();
+    assert!(
+        probe.is_ok_and(|o| o.status.success()),
+        "python3 with iceoryx2 0.10.0 and matplotlib is needed: \
+         `python3 -m pip install './clients/python[watch]'` (bash .ci/run does)"
+    );
+    let mut c = Command::new("python3");
+    c.current_dir(repo()).env("PYTHONPATH", client_dir());
+    c
+}
+
+/// `python3 -m formation_client <args>` against the sandbox's runtime folder.
+fn client(sb: &Sandbox, args: &[&str]) -> Command {
+    let mut c = python();
+    c.args(["-m", "formation_client"])
+        .args(args)
+        .arg("--runtime-dir")
+        .arg(&sb.runtime)
+        .arg("--formation")
+        .arg(bin_dir().join("formation"));
+    c
+}
+
+fn spawn(sb: &Sandbox, name: &str, mut c: Command) -> Py {
+    let out = sb.out(&format!("{name}.stdout"));
+    let err = sb.out(&format!("{name}.stderr"));
+    let child = c
+        .stdout(std::fs::File::create(&out).unwrap())
+        .stderr(std::fs::File::create(&err).unwrap())
+        .spawn()
+        .unwrap();
+    Py {
+        child: Some(child),
+        out,
+        err,
+    }
+}
+
+/// `formation run <scenario> --quiet --out <out/name> <args>`, started.
+fn start_run(sb: &Sandbox, scenario: &Path, name: &str, args: &[&str]) -> Py {
+    let mut c = sb.formation();
+    c.arg("run")
+        .arg(scenario)
+        .args(args)
+        .args(["--quiet", "--out"])
+        .arg(sb.out(name));
+    spawn(sb, &format!("run-{name}"), c)
+}
+
+/// The circle, `seconds` long, written into the sandbox (with `extra` appended to RF2's table).
+fn circle(sb: &Sandbox, seconds: f64, rf2_extra: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo().join("configs/circle.toml")).unwrap();
+    assert!(text.contains("duration = 126.0"));
+    let mut text = text.replacen("duration = 126.0", &format!("duration = {seconds:?}"), 1);
+    if !rf2_extra.is_empty() {
+        // RF2's table is the file's last
+        text = format!("{}\n{rf2_extra}\n", text.trim_end());
+    }
+    let path = sb.out.join(format!("circle-{seconds}.toml"));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// x, y, θ, ω_R, ω_L by (tick, robot) of a CSV with trajectory.csv's first columns.
+fn states(csv: &str) -> HashMap<(u64, String), [f64; 5]> {
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap_or_default();
+    assert!(
+        header.starts_with("tick,t,robot,x,y,theta,omega_r,omega_l"),
+        "header {header:?}"
+    );
+    let mut out = HashMap::new();
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        let v = |i: usize| -> f64 {
+            f[i].parse()
+                .unwrap_or_else(|e| panic!("{line:?}: column {i}: {e}"))
+        };
+        let key = (f[0].parse().unwrap(), f[2].to_string());
+        let row = [v(3), v(4), v(5), v(6), v(7)];
+        assert!(out.insert(key, row).is_none(), "row twice: {line}");
+    }
+    out
+}
+
+#[test]
+fn python_layouts_match_the_ipc_types_table() {
+    let mut c = python();
+    c.arg(client_dir().join("tests/test_layout.py"))
+        .arg(bin_dir().join("formation"));
+    assert_success(&c.output().unwrap(), "test_layout.py");
+}
+
+#[test]
+fn tail_at_real_time_gets_every_state_bit_exact() {
+    let sb = Sandbox::new("pytail");
+    let scenario = circle(&sb, 6.0, "");
+    // the client waits for the run, and attaches before its first tick
+    let tail = spawn(&sb, "tail", client(&sb, &["tail", "--wait", "60"]));
+    std::thread::sleep(Duration::from_millis(300));
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "1"]);
+    let o = run.wait(Duration::from_secs(60), "formation run");
+    assert_success(&o.output(), "formation run --realtime 1");
+    let t = tail.wait(Duration::from_secs(30), "tail");
+    assert_success(&t.output(), "formation_client tail");
+    let report = &t.stderr;
+    eprintln!("{report}");
+    assert!(report.contains("missed 0,"), "{report}");
+    let got = states(&t.stdout);
+    let want = states(&std::fs::read_to_string(sb.out("run").join("trajectory.csv")).unwrap());
+    assert_eq!(want.len(), 600 * 5);
+    assert_eq!(got.len(), want.len(), "tail has {} rows", got.len());
+    for (key, w) in &want {
+        let g = got.get(key).unwrap_or_else(|| panic!("tail lacks {key:?}"));
+        for (a, b) in g.iter().zip(w) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{key:?}: {g:?} vs {w:?}");
+        }
+    }
+}
+
+#[test]
+fn tail_polling_too_slowly_says_what_it_missed() {
+    let sb = Sandbox::new("pymiss");
+    let scenario = circle(&sb, 6.0, "");
+    // a poll every 1.5 s at 4× real time: 600 ticks go by, the buffer holds 250
+    let tail = spawn(
+        &sb,
+        "tail",
+        client(&sb, &["tail", "--wait", "60", "--poll", "1.5"]),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "4"]);
+    assert_success(
+        &run.wait(Duration::from_secs(60), "formation run").output(),
+        "formation run",
+    );
+    let t = tail.wait(Duration::from_secs(30), "tail");
+    let report = &t.stderr;
+    eprintln!("{report}");
+    assert_eq!(
+        t.status.code(),
+        Some(2),
+        "tail should fail on a loss: {report}"
+    );
+    let rows = states(&t.stdout).len();
+    let missed: usize = report
+        .split("missed ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|n| n.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no count of misses in {report}"));
+    assert!(missed > 0 && rows < 3000, "{rows} rows, {missed} missed");
+    assert_eq!(
+        rows + missed,
+        3000,
+        "every state is either printed or counted as missed"
+    );
+}
+
+#[test]
+fn watch_writes_png_frames() {
+    let sb = Sandbox::new("pywatch");
+    let scenario = circle(&sb, 3.0, "");
+    let frames = sb.out("frames");
+    let watch = spawn(
+        &sb,
+        "watch",
+        client(
+            &sb,
+            &[
+                "watch",
+                "--wait",
+                "60",
+                "--every",
+                "0.2",
+                "--png",
+                frames.to_str().unwrap(),
+            ],
+        ),
+    );
+    std::thread::sleep(Duration::from_millis(300));
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "2"]);
+    assert_success(
+        &run.wait(Duration::from_secs(60), "formation run").output(),
+        "formation run",
+    );
+    let w = watch.wait(Duration::from_secs(60), "watch");
+    assert_success(&w.output(), "formation_client watch --png");
+    let pngs: Vec<PathBuf> = std::fs::read_dir(&frames)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    assert!(pngs.len() >= 2, "{} frames", pngs.len());
+    for p in &pngs {
+        let b = std::fs::read(p).unwrap();
+        assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{} is no PNG", p.display());
+    }
+}
+
+/// The largest |Δx|, |Δy| between the robots of two trajectories with the same rows.
+fn max_deviation(a: &Path, b: &Path) -> f64 {
+    let ta = states(&std::fs::read_to_string(a.join("trajectory.csv")).unwrap());
+    let tb = states(&std::fs::read_to_string(b.join("trajectory.csv")).unwrap());
+    assert_eq!(ta.len(), tb.len());
+    ta.iter()
+        .map(|(k, x)| {
+            let y = tb.get(k).unwrap_or_else(|| panic!("{k:?} missing"));
+            (x[0] - y[0]).abs().max((x[1] - y[1]).abs())
+        })
+        .fold(0.0, f64::max)
+}
+
+/// Waits until a run of the sandbox asks for a program to play `name`.
+fn wait_for_call(sb: &Sandbox, name: &str) {
+    let end = std::time::Instant::now() + Duration::from_secs(30);
+    while std::time::Instant::now() < end {
+        if sb
+            .runs()
+            .iter()
+            .any(|r| r.path.join(format!("external-{name}.wanted")).exists())
+        {
+            return;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    panic!("no run asked for {name} within 30 s");
+}
+
+fn follower_py(sb: &Sandbox) -> Command {
+    let mut c = python();
+    c.arg(client_dir().join("examples/follower.py"))
+        .arg("RF2")
+        .arg("--runtime-dir")
+        .arg(&sb.runtime)
+        .arg("--formation")
+        .arg(bin_dir().join("formation"));
+    c
+}
+
+#[test]
+fn python_rf2_agrees_with_the_rust_run() {
+    let sb = Sandbox::new("pyrf2");
+    let scenario = circle(&sb, 20.0, "");
+    let rust = sb.run("rust", &[scenario.to_str().unwrap()]);
+    let run = start_run(&sb, &scenario, "python", &["--external", "RF2"]);
+    // while the run waits for RF2: the client's view from ps --json and from the folder agree
+    wait_for_call(&sb, "RF2");
+    let mut check = python();
+    check
+        .arg(client_dir().join("tests/test_runs.py"))
+        .arg(&sb.runtime)
+        .arg(bin_dir().join("formation"));
+    assert_success(&check.output().unwrap(), "test_runs.py");
+    let rf2 = spawn(&sb, "rf2", follower_py(&sb));
+    let f = rf2.wait(Duration::from_secs(120), "follower.py");
+    assert_success(&f.output(), "follower.py RF2");
+    assert_success(
+        &run.wait(Duration::from_secs(60), "formation run --external RF2")
+            .output(),
+        "formation run --external RF2",
+    );
+    let dev = max_deviation(&rust, &sb.out("python"));
+    eprintln!("Python RF2 vs Rust: max |Δx|, |Δy| over 2000 ticks of every robot = {dev:e} m");
+    assert!(
+        dev <= 1e-9,
+        "the Python follower is {dev:e} m off the Rust one"
+    );
+}
+
+#[test]
+fn a_dead_python_rf2_is_waited_for_and_replaced() {
+    let sb = Sandbox::new("pyrf2k");
+    // the observer on, so its state goes through the snapshot too
+    let scenario = circle(&sb, 6.0, "dob = true");
+    let rust = sb.run("rust", &[scenario.to_str().unwrap()]);
+    let run = start_run(
+        &sb,
+        &scenario,
+        "python",
+        &["--external", "RF2", "--realtime", "2"],
+    );
+    let first = spawn(&sb, "rf2-first", follower_py(&sb));
+    sb.wait_for_tick(150, Duration::from_secs(30));
+    drop(first); // SIGKILL
+    std::thread::sleep(Duration::from_millis(300));
+    let second = spawn(&sb, "rf2-second", follower_py(&sb));
+    let f = second.wait(Duration::from_secs(60), "the second follower.py");
+    assert_success(&f.output(), "follower.py RF2 (the second)");
+    let said = &f.stderr;
+    let from: u64 = said
+        .split("from tick ")
+        .nth(1)
+        .and_then(|s| s.split_whitespace().next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("{said}"));
+    assert!(from > 100, "the successor resumed at tick {from}");
+    assert_success(
+        &run.wait(Duration::from_secs(60), "formation run --external RF2")
+            .output(),
+        "formation run --external RF2",
+    );
+    let dev = max_deviation(&rust, &sb.out("python"));
+    eprintln!("Python RF2 killed and replaced at tick {from}: max deviation {dev:e} m");
+    assert!(dev <= 1e-9, "{dev:e} m off the Rust run");
+    let summary = formation_tests::summary(&sb.out("python"));
+    let faults = summary["runtime"]["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 1, "{faults:?}");
+    assert_eq!(faults[0]["participant"], "RF2");
+    assert_eq!(faults[0]["outcome"], "recovered");
+}
