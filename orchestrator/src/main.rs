@@ -247,3 +247,52 @@ mod no_panic {
         }
     }
 }
+
+/// `--external` names a participant program of the run, once, and not the clock.
+#[cfg(test)]
+mod external_flag {
+    use super::*;
+
+    fn prepared(args: &[&str]) -> anyhow::Result<run::Prepared> {
+        let argv = ["formation", "run", "circle"].iter().chain(args);
+        match Cli::try_parse_from(argv) {
+            Ok(Cli {
+                command: Command::Run(a),
+                ..
+            }) => run::prepare(&a),
+            _ => panic!("{args:?} does not parse"),
+        }
+    }
+
+    #[test]
+    fn external_participants_are_checked() {
+        let p = prepared(&["--external", "RF2", "--external", "world"]).unwrap();
+        assert_eq!(
+            p.external,
+            vec![
+                services::runtime::Role::Follower(2),
+                services::runtime::Role::World
+            ]
+        );
+        for (args, says) in [
+            (&["--external", "RF3"][..], "no such participant"),
+            (&["--external", "clock"][..], "cannot be external"),
+            (&["--external", "recorder"][..], "no such participant"),
+            (
+                &["--external", "RF1", "--external", "RF1"][..],
+                "given twice",
+            ),
+            (
+                &["--external", "RF1", "--mode", "inproc"][..],
+                "does not apply",
+            ),
+            (
+                &["--external", "RF1", "--fault", "kill:RF1@1s"][..],
+                "is --external",
+            ),
+        ] {
+            let e = format!("{:#}", prepared(args).err().expect("refused"));
+            assert!(e.contains(says), "{args:?}: {e}");
+        }
+    }
+}

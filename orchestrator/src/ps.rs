@@ -53,6 +53,8 @@ pub struct Attach {
     pub service_type: &'static str,
     pub protocol_version: u32,
     pub dt: f64,
+    /// The run's last tick (ticks − 1): its `Tick` has `last` = 1.
+    pub last_tick: u64,
     pub followers: usize,
     /// Every robot of the run in trajectory.csv's order: RL, RV1 … RVn, RF1 … RFn.
     pub robots: Vec<String>,
@@ -131,6 +133,7 @@ fn attach(dir: &RunDir, info: Option<&RunInfo>) -> Option<Attach> {
         service_type: "ipc",
         protocol_version: ipc_types::PROTOCOL_VERSION,
         dt: s.dt,
+        last_tick: s.ticks().saturating_sub(1),
         followers: s.followers.len(),
         robots,
         ack_index: graph

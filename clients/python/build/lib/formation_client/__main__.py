@@ -44,9 +44,9 @@ def main(argv=None):
 
             return tail.main(args)
         if args.command == "watch":
-            from . import watch
+            from . import plot
 
-            return watch.main(args)
+            return plot.main(args)
     except RunError as e:
         print(f"formation_client: error: {e}", file=sys.stderr)
         return 1

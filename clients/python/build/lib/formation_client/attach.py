@@ -38,23 +38,14 @@ def run_config(info: RunInfo):
     expired-connection buffer, and no cleanup of dead nodes (the orchestrator does that, once,
     before it restarts a participant)."""
     cfg = iox.config.default()
-    g = cfg.global_cfg
-    g.prefix = iox.FileName.new(info.prefix)
-    g.root_path = iox.Path.new(info.root_path)
-    node = g.node
-    node.cleanup_dead_nodes_on_creation = False
-    node.cleanup_dead_nodes_on_destruction = False
-    g.node = node
-    service = g.service
-    service.cleanup_dead_nodes_on_open = False
-    g.service = service
-    cfg.global_cfg = g
+    # the binding hands out views into cfg: setting their fields sets cfg's
+    cfg.global_cfg.prefix = iox.FileName.new(info.prefix)
+    cfg.global_cfg.root_path = iox.Path.new(info.root_path)
+    cfg.global_cfg.node.cleanup_dead_nodes_on_creation = False
+    cfg.global_cfg.node.cleanup_dead_nodes_on_destruction = False
+    cfg.global_cfg.service.cleanup_dead_nodes_on_open = False
     participants = 4 + 2 * info.followers
-    d = cfg.defaults
-    ps = d.publish_subscribe
-    ps.subscriber_expired_connection_buffer = max(128, 2 * 2 * participants)
-    d.publish_subscribe = ps
-    cfg.defaults = d
+    cfg.defaults.publish_subscribe.subscriber_expired_connection_buffer = max(128, 2 * participants)
     return cfg
 
 
@@ -164,9 +155,11 @@ class Report:
     first: dict = None
     last: dict = None
     gaps: dict = None
+    # whether the watcher attached before the run's first tick
+    from_start: bool = False
 
     def summary(self):
-        late = {s: t for s, t in (self.first or {}).items() if t != 0}
+        late = {s: t for s, t in (self.first or {}).items() if t != 0 and not self.from_start}
         text = (
             f"received {self.received} samples of {len(self.first or {})} services, "
             f"missed {self.missed}"
@@ -213,6 +206,10 @@ class Watcher:
         except BaseException:
             self.att.close(quiet=not info.is_live())
             raise
+        # the clock makes `started` just before Tick{0}: if it is not there now that every
+        # subscriber exists, each is owed every tick from 0, and a later first tick is a loss
+        self.from_start = not os.path.exists(os.path.join(info.run_dir, "started"))
+        self.report.from_start = self.from_start
 
     def _drain(self, sub, struct_type):
         while True:
@@ -229,6 +226,9 @@ class Watcher:
         last = r.last.get(service)
         if last is None:
             r.first[service] = tick
+            if self.from_start and tick > 0:
+                r.missed += tick
+                r.gaps.setdefault(service, []).append((0, tick - 1))
         elif tick <= last:
             r.duplicates += 1
             return False
@@ -295,7 +295,10 @@ class Watcher:
         if final is not None:
             for s, *_ in self._subs:
                 last = r.last.get(s.name)
-                if last is not None and last < final:
+                if last is None and self.from_start:
+                    r.missed += final + 1
+                    r.gaps.setdefault(s.name, []).append((0, final))
+                elif last is not None and last < final:
                     r.missed += final - last
                     r.gaps.setdefault(s.name, []).append((last + 1, final))
         self.close()

@@ -56,8 +56,11 @@ class _Input:
         self.sub = sub
         self.struct_type = struct_type
         self.stash = {}
+        self.when = None
 
     def source_tick(self, k):
+        if self.when is not None and not self.when(k):
+            return None
         if self.lag == "k":
             return k
         return k - 1 if k > 0 else None
@@ -66,7 +69,11 @@ class _Input:
 class Participant:
     """Participant `name` of run `info`, played by this program (see the module's doc)."""
 
-    def __init__(self, info: RunInfo, name: str, give_up=GIVE_UP_S, attach_wait=30.0):
+    def __init__(self, info: RunInfo, name: str, give_up=GIVE_UP_S, attach_wait=30.0, extra=None):
+        """`extra`: services beyond the participant's own inputs, each with the ticks it is
+        waited for (`{"virtual/RV2": lambda k: k == 0}`: the virtual robot's start at tick 0);
+        at other ticks what comes on them is dropped."""
+        self.extra = dict(extra or {})
         if name not in info.external:
             raise RunError(
                 f"run {info.run} does not leave {name} to an external program "
@@ -121,6 +128,11 @@ class Participant:
             for c in s.consumers:
                 if c["participant"] == name and c["waits"]:
                     self.inputs.append(_Input(s, c["lag"], att.subscriber(s, s.buffer), layouts.PAYLOADS[s.payload]))
+        for short, when in self.extra.items():
+            s = info.service(short)
+            i = _Input(s, "k", att.subscriber(s, info.passive_buffer), layouts.PAYLOADS[s.payload])
+            i.when = when
+            self.inputs.append(i)
         self.outputs = {}
         self.snapshots = None
         self.acks = None
@@ -186,6 +198,10 @@ class Participant:
             for i in self.inputs:
                 need = i.source_tick(k)
                 if need is None:
+                    if i.when is not None:
+                        # an extra input not wanted at this tick: drop what came
+                        while (sample := i.sub.receive()) is not None:
+                            sample.delete()
                     continue
                 while need not in i.stash:
                     sample = i.sub.receive()

@@ -75,6 +75,7 @@ class RunInfo:
     services: list
     scenario: str = ""
     ticks: int = 0
+    last_tick: int = 0
     alive: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -105,6 +106,7 @@ class RunInfo:
             alive=row.get("alive", True),
         )
         info.ticks = info._scenario_ticks()
+        info.last_tick = row.get("last_tick", info.ticks - 1)
         return info
 
     @classmethod
@@ -147,6 +149,7 @@ class RunInfo:
             alive=run_is_live(run_dir),
         )
         info.ticks = round(scenario["duration"] / dt)
+        info.last_tick = info.ticks - 1
         return info
 
     def _scenario_ticks(self):
