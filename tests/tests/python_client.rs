@@ -172,6 +172,36 @@ fn python_layouts_match_the_ipc_types_table() {
 }
 
 #[test]
+fn the_package_installs_with_pip_and_its_copy_checks_out() {
+    let sb = Sandbox::new("pypip");
+    let target = sb.out("site");
+    python(); // says what is missing if python3 lacks the client's dependencies
+              // pip builds it as .ci/run does (setuptools from PyPI, in pip's isolated build environment)
+    let mut pip = Command::new("python3");
+    pip.args([
+        "-m",
+        "pip",
+        "install",
+        "--quiet",
+        "--disable-pip-version-check",
+    ])
+    .args(["--no-deps", "--target"])
+    .arg(&target)
+    .arg(client_dir());
+    assert_success(&pip.output().unwrap(), "pip install ./clients/python");
+    // the installed copy, not the working tree's
+    let mut c = Command::new("python3");
+    c.current_dir(&sb.out)
+        .env("PYTHONPATH", &target)
+        .arg(client_dir().join("tests/test_layout.py"))
+        .arg(bin_dir().join("formation"));
+    assert_success(
+        &c.output().unwrap(),
+        "test_layout.py on the installed package",
+    );
+}
+
+#[test]
 fn tail_at_real_time_gets_every_state_bit_exact() {
     let sb = Sandbox::new("pytail");
     let scenario = circle(&sb, 6.0, "");
