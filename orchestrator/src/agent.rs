@@ -10,7 +10,7 @@ use crate::launcher::write_run_info;
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
 use nix::sys::signal::Signal;
-use services::runtime::iceoryx::{create_run_services, RunServices};
+use services::runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use services::runtime::placement::{check_host_name, Placement};
 use services::runtime::ports::MAX_GIVE_UP_S;
 use services::runtime::run_dir::{checked_runtime_dir, RunDir, RunLock};
@@ -316,7 +316,7 @@ impl Agent {
         std::fs::write(dir.scenario_file(), s.to_bytes())?;
         let mut roster = Roster::new(s.followers.len());
         roster.recorder = !args.no_recorder;
-        let services = create_run_services(&dir, &Graph::new(roster))?;
+        let services = create_run_services(&dir, &Graph::new(roster), passive_buffer(s.dt))?;
         let alive = Arc::new(AtomicBool::new(true));
         let flag = Arc::clone(&alive);
         let watch = self
@@ -409,7 +409,7 @@ impl Agent {
             tracing::info!("run {run}: started {participant} (pid {})", p.pid());
             let identity = p.identity.clone();
             // `formation ps` on this host shows the run's participants here
-            write_run_info(&r.dir, &r.scenario, r.started, &r.supervisor)?;
+            write_run_info(&r.dir, &r.scenario, r.started, &r.supervisor, &[])?;
             Ok(Reply::Started { identity })
         })
     }

@@ -32,6 +32,9 @@ pub struct RunInfo {
     pub orchestrator: Identity,
     pub started_unix_s: u64,
     pub participants: Vec<ProcessInfo>,
+    /// Participants left to an external program (`--external`): started by nobody here.
+    #[serde(default)]
+    pub external: Vec<String>,
 }
 
 /// One participant process, as it was started: nobody signals the pid unless it is still this
@@ -65,6 +68,8 @@ pub struct Launcher {
     clock_start: Duration,
     /// Participants killed while they started, for the fault records.
     start_kills: std::cell::RefCell<Vec<Role>>,
+    /// Participants an external program plays: never started here.
+    external: Vec<Role>,
 }
 
 impl Launcher {
@@ -94,7 +99,14 @@ impl Launcher {
                 .unwrap_or(0),
             clock_start: CLOCK_START.max(give_up),
             start_kills: std::cell::RefCell::new(Vec::new()),
+            external: Vec::new(),
         })
+    }
+
+    /// Leaves `external` to an external program: [`Launcher::spawn`] starts none of them.
+    pub fn with_external(mut self, external: Vec<Role>) -> Self {
+        self.external = external;
+        self
     }
 
     /// The step delay the run's faults inject into `role`: ms, from tick, ticks.
@@ -117,6 +129,26 @@ impl Launcher {
         let Some(program) = role.binary() else {
             return Ok(());
         };
+        if self.external.contains(&role) {
+            // an external program attaches by itself, and resumes from the resume file
+            let path = match resume {
+                Some(resume) => {
+                    let path = self.dir.path.join(format!("resume-{}.bin", role.name()));
+                    resume
+                        .write(&path)
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    Some(path)
+                }
+                None => None,
+            };
+            tracing::info!(
+                "{} is external: waiting for a program to attach",
+                role.name()
+            );
+            crate::external::want(&self.dir, role, path.as_deref())
+                .with_context(|| format!("asking for a program to play {}", role.name()))?;
+            return self.write_run_info(supervisor);
+        }
         let delay = self.delay(role);
         if let Some(hosts) = self.hosts.as_ref().filter(|h| h.away(role).is_some()) {
             supervisor.spawn_away(role, hosts, delay, resume)?;
@@ -187,17 +219,25 @@ impl Launcher {
 
     /// Rewrites run.json with the processes now running.
     pub fn write_run_info(&self, supervisor: &Supervisor) -> Result<()> {
-        write_run_info(&self.dir, &self.scenario, self.started, supervisor)
+        write_run_info(
+            &self.dir,
+            &self.scenario,
+            self.started,
+            supervisor,
+            &self.external,
+        )
     }
 }
 
 /// Writes run.json of run `dir` (of scenario `scenario`, started at `started` Unix seconds):
-/// this process, and the processes of `supervisor` as they were started.
+/// this process, the processes of `supervisor` as they were started, and the participants
+/// `external` programs take the place of.
 pub fn write_run_info(
     dir: &RunDir,
     scenario: &str,
     started: u64,
     supervisor: &Supervisor,
+    external: &[Role],
 ) -> Result<()> {
     let info = RunInfo {
         run: dir.run.clone(),
@@ -215,6 +255,7 @@ pub fn write_run_info(
                 identity: p.identity.clone(),
             })
             .collect(),
+        external: external.iter().map(|r| r.name()).collect(),
     };
     let tmp = dir.run_file().with_extension("json.tmp");
     std::fs::write(&tmp, serde_json::to_string_pretty(&info)?)?;

@@ -6,12 +6,14 @@ mod agent_protocol;
 mod bench;
 mod clean;
 mod distributed;
+mod external;
 mod fault_cmd;
 mod faults;
 mod graph_cmd;
 mod hosts;
 mod inject;
 mod launcher;
+mod layout_cmd;
 mod memory;
 mod output;
 mod paper;
@@ -82,6 +84,9 @@ enum Command {
     Fault(fault_cmd::FaultArgs),
     /// List the live runs and their participants.
     Ps(ps::PsArgs),
+    /// Print the wire types' layouts (name, iceoryx2 type name, size, alignment, every field's
+    /// offset and size) as JSON, the table other languages check their structs against.
+    Layout(layout_cmd::LayoutArgs),
     /// Remove what dead runs left behind (iceoryx2 files, run folders).
     Clean(clean::CleanArgs),
     /// Lend this host to runs whose orchestrator is on another (`formation run --host …
@@ -104,7 +109,9 @@ fn check_runtime_dir(
         Command::Bench(_) => true,
         Command::BenchPeer(_) | Command::Agent(_) => true,
         Command::Ps(_) | Command::Fault(_) | Command::Clean(_) => false,
-        Command::Results(_) | Command::Report(_) | Command::Graph(_) => return Ok(()),
+        Command::Results(_) | Command::Report(_) | Command::Graph(_) | Command::Layout(_) => {
+            return Ok(())
+        }
     };
     if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
         return Ok(());
@@ -177,6 +184,7 @@ fn main() -> ExitCode {
         Command::Report(args) => report::main(args, &stop),
         Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
         Command::Graph(args) => graph_cmd::main(args),
+        Command::Layout(args) => layout_cmd::main(args),
         Command::Clean(args) => clean::main(args, &runtime_dir),
         Command::Agent(args) => agent::run(args, runtime_dir.clone(), Arc::clone(&stop)),
     };
@@ -269,6 +277,55 @@ mod no_panic {
             if let Ok(Cli { command: Command::Run(args), .. }) = Cli::try_parse_from(argv) {
                 let _ = run::prepare(&args);
             }
+        }
+    }
+}
+
+/// `--external` names a participant program of the run, once, and not the clock.
+#[cfg(test)]
+mod external_flag {
+    use super::*;
+
+    fn prepared(args: &[&str]) -> anyhow::Result<run::Prepared> {
+        let argv = ["formation", "run", "circle"].iter().chain(args);
+        match Cli::try_parse_from(argv) {
+            Ok(Cli {
+                command: Command::Run(a),
+                ..
+            }) => run::prepare(&a),
+            _ => panic!("{args:?} does not parse"),
+        }
+    }
+
+    #[test]
+    fn external_participants_are_checked() {
+        let p = prepared(&["--external", "RF2", "--external", "world"]).unwrap();
+        assert_eq!(
+            p.external,
+            vec![
+                services::runtime::Role::Follower(2),
+                services::runtime::Role::World
+            ]
+        );
+        for (args, says) in [
+            (&["--external", "RF3"][..], "no such participant"),
+            (&["--external", "clock"][..], "cannot be external"),
+            (&["--external", "recorder"][..], "no such participant"),
+            (
+                &["--external", "RF1", "--external", "RF1"][..],
+                "given twice",
+            ),
+            (
+                &["--external", "RF1", "--mode", "inproc"][..],
+                "does not apply",
+            ),
+            (
+                &["--external", "RF1", "--fault", "kill:RF1@1s"][..],
+                "is --external",
+            ),
+        ] {
+            let e = format!("{:#}", prepared(args).err().expect("refused"));
+            assert!(e.contains(says), "{args:?}: {e}");
         }
     }
 }

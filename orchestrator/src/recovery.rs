@@ -82,7 +82,14 @@ impl Recovery {
             r.tick_recovered = Some(k);
             r.outcome = Outcome::Recovered;
         }
-        let crashed = supervisor.take_crashed();
+        let mut crashed: Vec<(Role, String)> = supervisor
+            .take_crashed()
+            .into_iter()
+            .map(|(r, status)| (r, status.to_string()))
+            .collect();
+        for role in supervisor.take_gone_externals() {
+            crashed.push((role, "its external program is gone".to_string()));
+        }
         if !crashed.is_empty() {
             // their nodes' ports leave the services before anyone starts again
             let cleaned = session.transport.forget_dead();

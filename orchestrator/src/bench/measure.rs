@@ -174,6 +174,7 @@ impl Distributed<'_> {
             ),
             hosts: Default::default(),
             token: None,
+            external: Vec::new(),
         }
     }
 
