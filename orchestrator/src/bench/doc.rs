@@ -553,6 +553,9 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     if let Some(why) = reading(r) {
         let _ = writeln!(s, "\n## Reading the figures\n\n{why}");
     }
+    if let Some(across) = across_hosts(r) {
+        let _ = writeln!(s, "\n## Across hosts\n\n{across}");
+    }
     let _ = writeln!(s, "\n## Latency against followers\n");
     let rel = png
         .strip_prefix(dir)
@@ -564,6 +567,61 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     crate::run_folder::write_file(path, s.as_bytes())?;
     crate::run_folder::write_file(&json, serde_json::to_string_pretty(r)?.as_bytes())?;
     Ok(vec![path.to_path_buf(), json, png])
+}
+
+/// What a hop between hosts costs against a local one, when the run measured a split
+/// configuration (`--split-host`): each split row beside the same wait on one host, both with
+/// the recorder, and the Zenoh ping-pong beside iceoryx2's.
+fn across_hosts(r: &Report) -> Option<String> {
+    let split: Vec<&super::Config> = r
+        .configs
+        .iter()
+        .filter(|c| c.transport.starts_with("split"))
+        .collect();
+    if split.is_empty() {
+        return None;
+    }
+    let mut s = String::from(
+        "2 followers and their virtual robots on the other host (`--split-host`), with the \
+         recorder, against the same run on one host. A tick crosses between the hosts twice \
+         (the world's states to the followers, their acks back), and the recorder receives \
+         every stream published on the other host. CPU and context switches of the split rows \
+         count the orchestrator's host only.\n\n\
+         | wait | one host p50 µs | split p50 µs | × | one host ticks/s | split ticks/s |\n\
+         |---|---:|---:|---:|---:|---:|\n",
+    );
+    for c in split {
+        if let Some(local) = r.find("iceoryx2", &c.wait, c.followers, true) {
+            let _ = writeln!(
+                s,
+                "| {} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} |",
+                c.wait,
+                local.p50_ns as f64 / 1e3,
+                c.p50_ns as f64 / 1e3,
+                c.p50_ns as f64 / local.p50_ns.max(1) as f64,
+                local.ticks_per_s,
+                c.ticks_per_s
+            );
+        }
+    }
+    let pp = |t: &str| {
+        r.pingpong
+            .iter()
+            .filter(|p| p.transport == t)
+            .map(|p| p.p50_ns)
+            .min()
+    };
+    if let (Some(z), Some(i)) = (pp("zenoh"), pp("iceoryx2")) {
+        let _ = write!(
+            s,
+            "\nOne message and its answer through a Zenoh router on one host (the best wait): \
+             {:.1} µs, against {:.1} µs over iceoryx2 (× {:.0}).",
+            z as f64 / 1e3,
+            i as f64 / 1e3,
+            z as f64 / i.max(1) as f64
+        );
+    }
+    Some(s)
 }
 
 /// Refuses to replace an existing file that does not start with `head` (an earlier page or
