@@ -17,7 +17,7 @@ use services::runtime::placement::Placement;
 use services::runtime::ports::WaitStrategy;
 use services::runtime::report::ClockReport;
 use services::runtime::run_dir::{RunDir, RunLock};
-use services::runtime::split::Split;
+use services::runtime::split::{Remote, Split};
 use services::runtime::transport::{Transport, TransportKind};
 use services::runtime::Iceoryx;
 use services::runtime::{Graph, ParticipantArgs, Role, Roster, RuntimeError, Session};
@@ -284,61 +284,47 @@ fn run_in(
 ) -> Result<(Metrics, Outcome)> {
     let (launcher, mut supervisor, args, _services) = launch(s, options, dir, true)?;
     match launcher.hosts.clone() {
-        Some(hosts) => {
-            let session = Session::<Split>::join(
-                Role::Recorder,
-                dir.clone(),
-                s.clone(),
-                stop.clone(),
-                &args,
-                Some(hosts.remote()),
-            )?;
-            record(
-                s,
-                out,
-                options,
-                stop,
-                dir,
-                &launcher,
-                &mut supervisor,
-                &session,
-            )
-        }
-        None => {
-            let session = Session::<Iceoryx>::join(
-                Role::Recorder,
-                dir.clone(),
-                s.clone(),
-                stop.clone(),
-                &args,
-                None,
-            )?;
-            record(
-                s,
-                out,
-                options,
-                stop,
-                dir,
-                &launcher,
-                &mut supervisor,
-                &session,
-            )
-        }
+        Some(hosts) => record::<Split>(
+            s,
+            out,
+            options,
+            stop,
+            (dir, &args, Some(hosts.remote())),
+            &launcher,
+            &mut supervisor,
+        ),
+        None => record::<Iceoryx>(
+            s,
+            out,
+            options,
+            stop,
+            (dir, &args, None),
+            &launcher,
+            &mut supervisor,
+        ),
     }
 }
 
-/// Records the run as its recorder over `session` until its last tick, recovering from faults.
-#[allow(clippy::too_many_arguments)]
+/// Joins run `dir` as its recorder over transport `Tr` (with `remote`, for a run spread over
+/// hosts) and records it until its last tick, recovering from faults.
 fn record<Tr: Transport>(
     s: &Scenario,
     out: &Path,
     options: &Options,
     stop: Arc<AtomicBool>,
-    dir: &RunDir,
+    (dir, args, remote): (&RunDir, &ParticipantArgs, Option<Remote>),
     launcher: &Launcher,
     supervisor: &mut Supervisor,
-    session: &Session<Tr>,
 ) -> Result<(Metrics, Outcome)> {
+    let session = Session::<Tr>::join(
+        Role::Recorder,
+        dir.clone(),
+        s.clone(),
+        stop.clone(),
+        args,
+        remote,
+    )?;
+    let session = &session;
     let csv = if options.trajectory {
         Some(trajectory_writer(out)?)
     } else {

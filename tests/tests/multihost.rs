@@ -93,9 +93,9 @@ impl Hosts {
         ix
     }
 
-    /// `formation run <args> --host … --out <dir>/<name>` on host 0; its output and folder.
-    fn run(&mut self, name: &str, args: &[&str], token: &str) -> (Output, PathBuf) {
-        let out = self.dir.join(name);
+    /// `formation run <args> --host … --token-file <token> --out <out>` on host 0, from the
+    /// repository, its output not yet redirected.
+    fn run_command(&self, args: &[&str], token: &str, out: &Path) -> std::process::Command {
         let bins = bin_dir();
         let mut all: Vec<String> = vec!["run".into()];
         all.extend(args.iter().map(|a| a.to_string()));
@@ -108,20 +108,34 @@ impl Hosts {
         all.extend([
             "--token-file".into(),
             token.to_string(),
-            "--quiet".into(),
             "--out".into(),
             out.display().to_string(),
         ]);
-        let refs: Vec<&str> = all.iter().map(String::as_str).collect();
         let mut c = self.net.command(
             0,
             &bins.join("formation"),
-            &refs,
+            &strs(&all),
             &[("FORMATION_BIN_DIR", &bins.display().to_string())],
         );
         c.current_dir(formation_tests::repo());
-        let o = c.output().unwrap();
+        c
+    }
+
+    /// `formation run <args> --quiet` as [`Hosts::run_command`] into `<dir>/<name>`, to its
+    /// end; its output and folder.
+    fn run(&mut self, name: &str, args: &[&str], token: &str) -> (Output, PathBuf) {
+        let out = self.dir.join(name);
+        let mut all = args.to_vec();
+        all.push("--quiet");
+        let o = self.run_command(&all, token, &out).output().unwrap();
         (o, out)
+    }
+
+    /// Starts [`Hosts::run_command`] with its stderr piped; its index in the net.
+    fn start_run(&mut self, args: &[&str], out: &Path) -> usize {
+        let mut c = self.run_command(args, &self.token.clone(), out);
+        c.stdout(Stdio::null()).stderr(Stdio::piped());
+        self.net.spawn(c)
     }
 
     /// Whether host `i` has nothing running but its agent.
@@ -249,29 +263,8 @@ fn a_link_down_for_two_seconds_holds_the_tick_and_the_run_completes_identical() 
         &["circle", "--realtime", "4"],
         &places(&[("RV2", 1), ("RF2", 1)]),
     );
-    let tok = h.token.clone();
     let out = h.dir.join("link");
-    let bins = bin_dir();
-    let mut all: Vec<String> = vec!["run".into()];
-    all.extend(args);
-    all.extend([
-        "--host".into(),
-        format!("b={}", Hosts::endpoint(1)),
-        "--token-file".into(),
-        tok,
-        "--out".into(),
-        out.display().to_string(),
-    ]);
-    let mut c = h.net.command(
-        0,
-        &bins.join("formation"),
-        &strs(&all),
-        &[("FORMATION_BIN_DIR", &bins.display().to_string())],
-    );
-    c.current_dir(formation_tests::repo())
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped());
-    let ix = h.net.spawn(c);
+    let ix = h.start_run(&strs(&args), &out);
     // 12600 ticks at 4x real time take 31.5 s: the link goes down 8 s in, for 2 s
     std::thread::sleep(Duration::from_secs(8));
     h.net.link(1, false);
@@ -308,34 +301,10 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
         ),
     ] {
         let out = h.dir.join(name);
-        let bins = bin_dir();
-        let mut all: Vec<String> = vec![
-            "run".into(),
-            "circle".into(),
-            "--realtime".into(),
-            "4".into(),
-        ];
-        all.extend(policies.iter().map(|s| s.to_string()));
-        all.extend(away.iter().cloned());
-        all.extend([
-            "--host".into(),
-            format!("b={}", Hosts::endpoint(1)),
-            "--token-file".into(),
-            h.token.clone(),
-            "--quiet".into(),
-            "--out".into(),
-            out.display().to_string(),
-        ]);
-        let mut c = h.net.command(
-            0,
-            &bins.join("formation"),
-            &strs(&all),
-            &[("FORMATION_BIN_DIR", &bins.display().to_string())],
-        );
-        c.current_dir(formation_tests::repo())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped());
-        let ix = h.net.spawn(c);
+        let mut all = vec!["circle", "--realtime", "4", "--quiet"];
+        all.extend(policies.iter().copied());
+        all.extend(strs(&away));
+        let ix = h.start_run(&all, &out);
         std::thread::sleep(Duration::from_secs(5));
         let agent = h.agents[0];
         h.net.child(agent).kill().unwrap();
