@@ -1,7 +1,9 @@
 //! Hosts for multi-host tests on one machine: each a Linux network namespace of this test's
 //! own, host 0 joined to every other by a veth pair with an address on each end only (no route
 //! out, no loopback address in use), and every command run in a mount namespace of its own
-//! whose /dev/shm and /tmp are fresh tmpfs mounts, so nothing but the network joins two hosts.
+//! whose /dev/shm and temporary folder (`TMPDIR`, with the runtime folder in it) are fresh
+//! tmpfs mounts, so nothing but the network joins two hosts. (The temporary folder is one of
+//! the host's own, not /tmp itself: the programs under test may live under /tmp.)
 //! Dropping [`Net`] kills whatever runs in its namespaces and removes them, even when the test
 //! fails.
 
@@ -9,12 +11,12 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// The runtime folder every host's processes use (inside its private /tmp).
-pub const RUNTIME: &str = "/tmp/rt";
-
 pub struct Net {
     /// Namespace names, host 0 first.
     pub ns: Vec<String>,
+    /// Each host's temporary folder, a tmpfs of its own inside its mount namespace (an empty
+    /// folder outside).
+    tmp: Vec<std::path::PathBuf>,
     children: Vec<Child>,
 }
 
@@ -41,9 +43,17 @@ impl Net {
         let base = format!("f{}{tag}", std::process::id());
         let mut net = Net {
             ns: Vec::new(),
+            tmp: Vec::new(),
             children: Vec::new(),
         };
         for i in 0..hosts {
+            // short: the runtime folder in it is at most 30 bytes
+            let tmp = std::env::temp_dir().join(format!("{base}{i}"));
+            let _ = std::fs::remove_dir_all(&tmp);
+            if let Err(e) = std::fs::create_dir_all(&tmp) {
+                panic!("making {}: {e}", tmp.display());
+            }
+            net.tmp.push(tmp);
             let name = format!("{base}-{i}");
             if let Err(e) = ip(&["netns", "add", &name]) {
                 panic!(
@@ -120,8 +130,14 @@ impl Net {
         format!("10.77.{i}.2")
     }
 
-    /// `program args…` on host `i`, in a private mount namespace with fresh /dev/shm and /tmp
-    /// (and `RUNTIME` made, private); `env` is added to its environment.
+    /// The runtime folder of host `i`'s processes (in its private temporary folder).
+    pub fn runtime(&self, i: usize) -> std::path::PathBuf {
+        self.tmp[i].join("rt")
+    }
+
+    /// `program args…` on host `i`, in a private mount namespace with a fresh /dev/shm and
+    /// temporary folder (`TMPDIR`, and the runtime folder made in it, private); `env` is added
+    /// to its environment.
     pub fn command(
         &self,
         i: usize,
@@ -142,13 +158,14 @@ impl Net {
         .args([
             "sh",
             "-c",
-            "mount -t tmpfs -o mode=1777 tmpfs /dev/shm && mount -t tmpfs -o mode=1777 \
-                 tmpfs /tmp && mkdir -m 700 /tmp/rt && exec \"$@\"",
+            "mount -t tmpfs -o mode=1777 tmpfs /dev/shm && mount -t tmpfs -o mode=700 tmpfs \
+             \"$TMPDIR\" && mkdir -m 700 \"$FORMATION_RUNTIME_DIR\" && exec \"$@\"",
             "sh",
         ])
         .arg(program)
         .args(args)
-        .env("FORMATION_RUNTIME_DIR", RUNTIME)
+        .env("TMPDIR", &self.tmp[i])
+        .env("FORMATION_RUNTIME_DIR", self.runtime(i))
         .stdin(Stdio::null());
         for (k, v) in env {
             c.env(k, v);
@@ -227,6 +244,10 @@ impl Drop for Net {
         }
         for ns in &self.ns {
             let _ = ip(&["netns", "del", ns]);
+        }
+        for tmp in &self.tmp {
+            // empty outside the namespaces (their tmpfs went with them)
+            let _ = std::fs::remove_dir(tmp);
         }
     }
 }

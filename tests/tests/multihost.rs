@@ -1,5 +1,5 @@
 //! Runs spread over hosts. Each "host" is a network namespace of the test's own with a private
-//! /dev/shm and /tmp ([`Net`]); host 0 runs the orchestrator, the others `formation agent`.
+//! /dev/shm and temporary folder ([`Net`]); host 0 runs the orchestrator, the others `formation agent`.
 //! Every split run must give the in-process run's bytes; faults across hosts (a kill, a link
 //! down for 2 s, an agent killed) and a wrong token are each tested; no process may be left on
 //! any host.
@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::Duration;
 
-/// A folder every namespace sees (their /tmp is their own).
+/// A folder every namespace sees (their temporary folders are their own).
 fn shared(name: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mh{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
