@@ -17,6 +17,7 @@ use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
+use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 /// What a participant of a run spread over hosts knows of the others.
@@ -171,6 +172,7 @@ impl Transport for Split {
             local,
             remote,
             bytes: RefCell::new(Vec::new()),
+            matched: std::cell::Cell::new(false),
         }))
     }
 
@@ -235,12 +237,57 @@ struct SplitSink {
     local: Box<dyn Sink>,
     remote: Option<zenoh::pubsub::Publisher<'static>>,
     bytes: RefCell<Vec<u8>>,
+    /// Whether the publisher has known of a subscriber on another host.
+    matched: std::cell::Cell<bool>,
+}
+
+/// How long a publisher's first message waits for the session to know of a subscriber on
+/// another host, at most.
+const FIRST_MATCH: Duration = Duration::from_secs(10);
+
+impl SplitSink {
+    /// Waits, before the publisher's first message, until its session knows of a subscriber
+    /// on another host: a Zenoh client sends a message only where it knows one, and a
+    /// consumer's subscription can reach the publisher's session after the consumer's READY
+    /// has reached the clock (by another way through the routers), so the run's first messages
+    /// would be lost. Every consumer subscribes before it says READY; one that never comes
+    /// (gone under hold/brake/drop) is waited for `FIRST_MATCH` once.
+    fn first_match(&self, p: &zenoh::pubsub::Publisher<'static>) -> Result<(), RuntimeError> {
+        if self.matched.get() {
+            return Ok(());
+        }
+        let start = Instant::now();
+        loop {
+            let status = p.matching_status().wait().map_err(|e| {
+                RuntimeError::Other(format!(
+                    "zenoh: subscribers of {}: {}",
+                    p.key_expr(),
+                    super::zenoh_link::plain(e)
+                ))
+            })?;
+            if status.matching() {
+                break;
+            }
+            if start.elapsed() > FIRST_MATCH {
+                eprintln!(
+                    "warning: nobody on another host subscribed to {} within {FIRST_MATCH:?}; \
+                     sending anyway",
+                    p.key_expr()
+                );
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.matched.set(true);
+        Ok(())
+    }
 }
 
 impl Sink for SplitSink {
     fn send(&self, message: &Message) -> Result<(), RuntimeError> {
         self.local.send(message)?;
         if let Some(p) = &self.remote {
+            self.first_match(p)?;
             let mut bytes = self.bytes.borrow_mut();
             bytes.clear();
             message.write_bytes(&mut bytes);
