@@ -194,7 +194,10 @@ impl Measures {
         if done - sent > STALL {
             let holder = barrier.holder(sent, STALL);
             let ms = (done - sent).as_secs_f64() * 1e3;
-            eprintln!("clock: tick {k} held {ms:.0} ms by {}", self.names[holder]);
+            crate::runtime::say_line(format_args!(
+                "clock: tick {k} held {ms:.0} ms by {}",
+                self.names[holder]
+            ));
             self.per[holder].held_ticks += 1;
             self.per[holder].held_ms += ms;
             if self.report.stalls.len() < MAX_STALLS {

@@ -54,7 +54,7 @@ pub fn exit_code(name: &str, result: Result<(), RuntimeError>) -> std::process::
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(RuntimeError::Stopped) => std::process::ExitCode::from(130),
         Err(e) => {
-            eprintln!("{name}: error: {e}");
+            crate::runtime::say_line(format_args!("{name}: error: {e}"));
             std::process::ExitCode::FAILURE
         }
     }

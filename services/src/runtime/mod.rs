@@ -29,3 +29,13 @@ pub use ports::{Input, Waiter};
 pub use roster::{Role, Roster};
 pub use run_dir::RunDir;
 pub use session::{ParticipantArgs, Session};
+
+/// Writes one line to stderr in a single write: the participants of a run share their
+/// orchestrator's stderr, and a line written in pieces (as `eprintln!` does) can be cut by
+/// another process's line.
+pub fn say_line(args: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    let mut line = args.to_string();
+    line.push('\n');
+    let _ = std::io::stderr().lock().write_all(line.as_bytes());
+}

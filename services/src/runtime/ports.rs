@@ -244,12 +244,12 @@ impl<'a> Waiter<'a> {
                 });
             }
             if waited >= next_warning {
-                eprintln!(
+                crate::runtime::say_line(format_args!(
                     "{}: still waiting for {} after {:.1?}",
                     self.who,
                     what(),
                     waited
-                );
+                ));
                 next_warning += self.limits.warn_after;
             }
             let spin = may_spin

@@ -73,7 +73,9 @@ fn start_waker(
             // ends when the transport and its subscribers are gone
             while rx.recv().is_ok() {
                 if let Err(e) = notifier.notify() {
-                    eprintln!("warning: {me}: waking on a message from Zenoh: {e}");
+                    crate::runtime::say_line(format_args!(
+                        "warning: {me}: waking on a message from Zenoh: {e}"
+                    ));
                 }
             }
         })
@@ -269,11 +271,11 @@ impl SplitSink {
                 break;
             }
             if start.elapsed() > FIRST_MATCH {
-                eprintln!(
+                crate::runtime::say_line(format_args!(
                     "warning: nobody on another host subscribed to {} within {FIRST_MATCH:?}; \
                      sending anyway",
                     p.key_expr()
-                );
+                ));
                 break;
             }
             std::thread::sleep(Duration::from_millis(1));
