@@ -6,7 +6,7 @@
 //! parent-death signal), and a run whose orchestrator goes is ended here too.
 
 use crate::agent_protocol::{Body, Exit, Reply, Request};
-use crate::launcher::write_run_info;
+use crate::launcher::{command_line, write_run_info};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
 use nix::sys::signal::Signal;
@@ -385,23 +385,7 @@ impl Agent {
             if delay.0 > 60_000 {
                 anyhow::bail!("a delay of {} ms per step is over a minute", delay.0);
             }
-            let mut args = ParticipantArgs {
-                delay_ms: delay.0,
-                delay_from_tick: delay.1,
-                delay_ticks: delay.2,
-                ..r.args.clone()
-            };
-            if let Some(resume) = resume {
-                let path = r.dir.path.join(format!("resume-{participant}.bin"));
-                resume
-                    .write(&path)
-                    .with_context(|| format!("writing {}", path.display()))?;
-                args.resume = Some(path);
-            }
-            let mut line = args.to_args();
-            if let Role::Virtual(i) | Role::Follower(i) = role {
-                line.extend(["--index".to_string(), i.to_string()]);
-            }
+            let line = command_line(&r.dir, &r.args, role, delay, resume)?;
             // their stderr is ours: the agent's log says what they say
             let p = r
                 .supervisor

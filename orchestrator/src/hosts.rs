@@ -297,15 +297,6 @@ impl Hosts {
         })
     }
 
-    /// Hosts whose agent is gone.
-    pub fn gone(&self) -> Vec<String> {
-        self.links
-            .iter()
-            .filter(|(_, l)| !l.alive.load(Ordering::Relaxed))
-            .map(|(n, _)| n.clone())
-            .collect()
-    }
-
     /// Clears dead participants' ports on `host` before a restart there.
     pub fn forget_dead(&self, host: &str) -> Result<()> {
         self.ask(host, Body::ForgetDead).map(|_| ())

@@ -131,16 +131,9 @@ impl Launcher {
         };
         if self.external.contains(&role) {
             // an external program attaches by itself, and resumes from the resume file
-            let path = match resume {
-                Some(resume) => {
-                    let path = self.dir.path.join(format!("resume-{}.bin", role.name()));
-                    resume
-                        .write(&path)
-                        .with_context(|| format!("writing {}", path.display()))?;
-                    Some(path)
-                }
-                None => None,
-            };
+            let path = resume
+                .map(|r| write_resume(&self.dir, role, &r))
+                .transpose()?;
             tracing::info!(
                 "{} is external: waiting for a program to attach",
                 role.name()
@@ -154,40 +147,21 @@ impl Launcher {
             supervisor.spawn_away(role, hosts, delay, resume)?;
             return self.write_run_info(supervisor);
         }
-        let mut base = ParticipantArgs {
-            delay_ms: delay.0,
-            delay_from_tick: delay.1,
-            delay_ticks: delay.2,
-            ..self.base.clone()
-        };
-        if let Some(resume) = resume {
-            let path = self.dir.path.join(format!("resume-{}.bin", role.name()));
-            resume
-                .write(&path)
-                .with_context(|| format!("writing {}", path.display()))?;
-            base.resume = Some(path);
-        }
-        let mut args = base.to_args();
-        match role {
-            Role::Virtual(i) | Role::Follower(i) => {
-                args.extend(["--index".to_string(), i.to_string()])
+        let mut args = command_line(&self.dir, &self.base, role, delay, resume)?;
+        if role == Role::Clock {
+            if let Some(speedup) = self.realtime {
+                args.extend(["--realtime".to_string(), speedup.to_string()]);
             }
-            Role::Clock => {
-                if let Some(speedup) = self.realtime {
-                    args.extend(["--realtime".to_string(), speedup.to_string()]);
-                }
-                // the recorder injects a kill or stop between its tick and the one before
-                let sync: Vec<String> = self
-                    .faults
-                    .iter()
-                    .filter(|f| f.is_signal() && f.tick > 0)
-                    .map(|f| f.tick.to_string())
-                    .collect();
-                if !sync.is_empty() {
-                    args.extend(["--sync-at".to_string(), sync.join(",")]);
-                }
+            // the recorder injects a kill or stop between its tick and the one before
+            let sync: Vec<String> = self
+                .faults
+                .iter()
+                .filter(|f| f.is_signal() && f.tick > 0)
+                .map(|f| f.tick.to_string())
+                .collect();
+            if !sync.is_empty() {
+                args.extend(["--sync-at".to_string(), sync.join(",")]);
             }
-            _ => {}
         }
         if role != Role::Clock {
             supervisor.spawn(role, &self.bins.join(program), &args, Stdio::null())?;
@@ -227,6 +201,39 @@ impl Launcher {
             &self.external,
         )
     }
+}
+
+/// Writes `resume` into run `dir` for `role` to start from; the file's path.
+fn write_resume(dir: &RunDir, role: Role, resume: &Resume) -> Result<PathBuf> {
+    let path = dir.path.join(format!("resume-{}.bin", role.name()));
+    resume
+        .write(&path)
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
+
+/// The arguments `role` of run `dir` starts with (the clock's own come on top): the run's
+/// shared `base`, an injected step `delay` (ms, from tick, ticks), the snapshot to `resume`
+/// from (written into the run's folder), and its index.
+pub fn command_line(
+    dir: &RunDir,
+    base: &ParticipantArgs,
+    role: Role,
+    delay: (u64, u64, u64),
+    resume: Option<Resume>,
+) -> Result<Vec<String>> {
+    let args = ParticipantArgs {
+        delay_ms: delay.0,
+        delay_from_tick: delay.1,
+        delay_ticks: delay.2,
+        resume: resume.map(|r| write_resume(dir, role, &r)).transpose()?,
+        ..base.clone()
+    };
+    let mut line = args.to_args();
+    if let Role::Virtual(i) | Role::Follower(i) = role {
+        line.extend(["--index".to_string(), i.to_string()]);
+    }
+    Ok(line)
 }
 
 /// Writes run.json of run `dir` (of scenario `scenario`, started at `started` Unix seconds):

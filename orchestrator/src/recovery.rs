@@ -95,13 +95,15 @@ impl Recovery {
             let cleaned = session.transport.forget_dead();
             tracing::debug!("cleared {cleaned} dead participants from the transport");
             if let Some(hosts) = &launcher.hosts {
-                let mut away: Vec<&str> =
-                    crashed.iter().filter_map(|(r, _)| hosts.away(*r)).collect();
+                // on the other hosts still there
+                let mut away: Vec<&str> = crashed
+                    .iter()
+                    .filter(|(r, _)| hosts.lost(*r).is_none())
+                    .filter_map(|(r, _)| hosts.away(*r))
+                    .collect();
+                away.sort_unstable();
                 away.dedup();
-                for host in away
-                    .into_iter()
-                    .filter(|h| !hosts.gone().iter().any(|g| g == h))
-                {
+                for host in away {
                     hosts.forget_dead(host)?;
                 }
             }
@@ -109,13 +111,16 @@ impl Recovery {
         for (role, status) in crashed {
             self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);
-            let policy = Policy::of(&self.scenario.policies, &role.name());
-            if let Some(lost) = launcher.hosts.as_ref().and_then(|h| h.lost(role)) {
+            // not killed: gone with the host it ran on
+            let lost = launcher.hosts.as_ref().and_then(|h| h.lost(role));
+            if lost.is_some() {
                 self.records[record].lost_with_host = launcher
                     .hosts
                     .as_ref()
                     .and_then(|h| h.away(role).map(str::to_string));
-                if policy == Policy::Wait {
+            }
+            match (Policy::of(&self.scenario.policies, &role.name()), &lost) {
+                (Policy::Wait, Some(lost)) => {
                     anyhow::bail!(
                         "{lost}: the run cannot wait for {} there (at tick {k}; under \
                          --policy {}=hold, brake or drop it would go on without it)",
@@ -123,18 +128,7 @@ impl Recovery {
                         role.name()
                     );
                 }
-                tracing::warn!(
-                    "{} lost at tick {k} with {lost}; going on without it ({policy:?})",
-                    role.name()
-                );
-                let r = &mut self.records[record];
-                r.policy = policy;
-                r.outcome = Outcome::WentOnWithoutIt;
-                self.restarts.give_up_on(role, policy, record);
-                continue;
-            }
-            match policy {
-                Policy::Wait => {
+                (Policy::Wait, None) => {
                     tracing::warn!(
                         "{} died ({status}) at tick {k}; restarting it from its last snapshot",
                         role.name()
@@ -144,9 +138,13 @@ impl Recovery {
                         .restart(role, record, supervisor, launcher, memory)?;
                     self.records[record].ticks_lost = k.saturating_sub(resume) + 1;
                 }
-                policy => {
+                (policy, _) => {
+                    let how = match &lost {
+                        Some(lost) => format!("was lost with {lost}"),
+                        None => "died".to_string(),
+                    };
                     tracing::warn!(
-                        "{} died at tick {k}; going on without it ({policy:?})",
+                        "{} {how} at tick {k}; going on without it ({policy:?})",
                         role.name()
                     );
                     let r = &mut self.records[record];
