@@ -42,7 +42,7 @@ impl Replayer {
         );
         let sink = match self.sinks.entry(id) {
             std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-            std::collections::hash_map::Entry::Vacant(e) => e.insert(session.output(id)?),
+            std::collections::hash_map::Entry::Vacant(e) => e.insert(session.replay_output(id)?),
         };
         sink.send(m)
     }

@@ -216,6 +216,8 @@ def graph_services(run, n):
             )
         )
 
+    # consumers are (participant, lag, waits, woken): a consumer of the tick before (k-1) is
+    # not woken, since its message is in before the one of this tick that wakes it (docs/ipc.md)
     v = "formation.v2."
     add("tick", "Tick", v + "Tick", None, ["clock"], [("world", "k", True, True)])
     add("state/RL", "RobotState", v + "RobotState", "RL", ["world"],
@@ -224,11 +226,11 @@ def graph_services(run, n):
         add(f"state/RF{i}", "RobotState", v + "RobotState", f"RF{i}", ["world"], [(f"RF{i}", "k", True, True)])
         add(f"scan/RF{i}", "Scan", v + "Scan", f"RF{i}", ["world"], [(f"RF{i}", "k", True, True)])
     for i in range(1, n + 1):
-        add(f"next/RV{i}", "RobotState", v + "RobotState", f"RV{i}", [f"RV{i}"], [(f"RF{i}", "k-1", True, True)])
+        add(f"next/RV{i}", "RobotState", v + "RobotState", f"RV{i}", [f"RV{i}"], [(f"RF{i}", "k-1", True, False)])
         add(f"virtual/RV{i}", "VirtualState", v + "VirtualState", f"RV{i}", [f"RV{i}"], [])
-    add("command/RL", "Command", v + "Command", "RL", ["RL"], [("world", "k-1", True, True)])
+    add("command/RL", "Command", v + "Command", "RL", ["RL"], [("world", "k-1", True, False)])
     for i in range(1, n + 1):
-        add(f"command/RF{i}", "Command", v + "Command", f"RF{i}", [f"RF{i}"], [("world", "k-1", True, True)])
+        add(f"command/RF{i}", "Command", v + "Command", f"RF{i}", [f"RF{i}"], [("world", "k-1", True, False)])
     ackers = ["world", "RL"] + [f"RV{i}" for i in range(1, n + 1)] + [f"RF{i}" for i in range(1, n + 1)] + ["recorder"]
     add("ack", "Ack", v + "Ack", None, ackers, [("clock", "k", True, True)], drained=True)
     for p in ["clock"] + ackers[:-1]:

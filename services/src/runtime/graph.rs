@@ -57,9 +57,14 @@ impl Consumer {
             wake: true,
         }
     }
+    /// Waits for the message of the tick before, and is not woken by it: that message is
+    /// published before its publisher acks that tick, so before the clock starts this one,
+    /// and the consumer also waits for a message of this tick (the clock's or the world's),
+    /// which wakes it once both are there. Over Zenoh every arrival wakes its consumer anyway.
     fn waits_previous(role: Role) -> Self {
         Self {
             lag: Lag::Previous,
+            wake: false,
             ..Self::waits(role)
         }
     }
@@ -138,6 +143,18 @@ impl Stream {
     /// The consumers whoever publishes on it wakes after each send.
     pub fn woken(&self) -> impl Iterator<Item = Role> + '_ {
         self.consumers.iter().filter(|c| c.wake).map(|c| c.role)
+    }
+
+    /// The stream as a publisher outside the tick's order has it (the orchestrator handing a
+    /// restarted participant its inputs again, or standing in for one that is gone): its
+    /// message may be the last a participant waits for, so it wakes every participant that
+    /// waits for it, those of the tick before too (the recorder still looks on its own).
+    pub fn out_of_order(&self) -> Stream {
+        let mut s = self.clone();
+        for c in &mut s.consumers {
+            c.wake |= c.take == Take::Wait && c.role != Role::Recorder;
+        }
+        s
     }
 
     /// How `role` consumes it, if it does.
@@ -631,6 +648,38 @@ mod tests {
         assert_eq!(
             r.stream(Payload::Command, Some(RobotId::virtual_robot(1))),
             None
+        );
+    }
+
+    #[test]
+    fn a_participant_is_woken_only_by_its_inputs_of_the_tick_and_a_replay_by_all() {
+        let g = graph(3, true);
+        for role in g.roles() {
+            if role == Role::Recorder {
+                assert!(g.inputs(role).iter().all(|(_, c)| !c.wake));
+                continue;
+            }
+            let waits: Vec<Consumer> = g
+                .inputs(role)
+                .into_iter()
+                .map(|(_, c)| c)
+                .filter(|c| c.take == Take::Wait)
+                .collect();
+            for c in &waits {
+                assert_eq!(c.wake, c.lag == Lag::Same, "{role:?} {c:?}");
+            }
+            // what is not woken is there before what wakes it: one of this tick always comes
+            assert!(waits.iter().any(|c| c.wake), "{role:?} is never woken");
+        }
+        let next = g
+            .streams
+            .iter()
+            .find(|s| s.kind == StreamKind::Next(RobotId::virtual_robot(1)))
+            .expect("next/RV1");
+        assert_eq!(next.woken().count(), 0);
+        assert_eq!(
+            next.out_of_order().woken().collect::<Vec<_>>(),
+            [Role::Follower(1)]
         );
     }
 

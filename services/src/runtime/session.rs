@@ -457,6 +457,12 @@ impl<Tr: Transport> Session<Tr> {
         self.transport.sink(self.graph.stream(id))
     }
 
+    /// A publisher on stream `id` for messages sent outside the tick's order (replays and
+    /// stand-ins): it wakes every participant waiting for them ([`super::graph::Stream::out_of_order`]).
+    pub fn replay_output(&self, id: StreamId) -> Result<Box<dyn Sink>, RuntimeError> {
+        self.transport.sink(&self.graph.stream(id).out_of_order())
+    }
+
     /// Runs `f` with this participant's [`Waiter`].
     pub fn with_waiter<R>(
         &self,
