@@ -389,7 +389,7 @@ impl Agent {
             // their stderr is ours: the agent's log says what they say
             let p = r
                 .supervisor
-                .spawn(role, &bins.join(program), &line, Stdio::null())?;
+                .spawn(role, &bins.join(program), &line, Stdio::null(), None)?;
             tracing::info!("run {run}: started {participant} (pid {})", p.pid());
             let identity = p.identity.clone();
             // `formation ps` on this host shows the run's participants here

@@ -6,6 +6,7 @@
 use crate::faults::{FaultRecord, FaultSpec};
 use crate::hosts::Hosts;
 use crate::launcher::Launcher;
+use crate::pinning::CorePlan;
 use crate::recorder::RecorderRun;
 use crate::recovery::Recovery;
 use crate::supervisor::Supervisor;
@@ -56,6 +57,8 @@ pub struct Options {
     pub token: Option<String>,
     /// Participants left to an external program (`--external`, [`crate::external`]).
     pub external: Vec<Role>,
+    /// Each process here on one CPU ([`crate::pinning`]).
+    pub pin: bool,
 }
 
 impl Options {
@@ -238,6 +241,12 @@ fn launch(
         Duration::from_secs(options.give_up_s),
     )?
     .with_external(options.external.clone());
+    let launcher = if options.pin {
+        let plan = CorePlan::new(&graph.roster, &crate::pinning::allowed_cpus()?)?;
+        launcher.with_pinning(plan)?
+    } else {
+        launcher
+    };
     let mut supervisor = Supervisor::default();
     supervisor.externals = options
         .external

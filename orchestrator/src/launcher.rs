@@ -3,6 +3,7 @@
 
 use crate::faults::FaultSpec;
 use crate::hosts::Hosts;
+use crate::pinning::{CorePlan, PinnedHere};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -70,6 +71,9 @@ pub struct Launcher {
     start_kills: std::cell::RefCell<Vec<Role>>,
     /// Participants an external program plays: never started here.
     external: Vec<Role>,
+    /// Who runs on which CPU (`--pin`), and the orchestrator pinned to its own until the run
+    /// ends.
+    pinning: Option<(CorePlan, PinnedHere)>,
 }
 
 impl Launcher {
@@ -100,7 +104,23 @@ impl Launcher {
             clock_start: CLOCK_START.max(give_up),
             start_kills: std::cell::RefCell::new(Vec::new()),
             external: Vec::new(),
+            pinning: None,
         })
+    }
+
+    /// Pins every process this launcher starts here to its CPU in `plan`, and this thread (the
+    /// recorder, and the threads it starts) to the recorder's until the launcher is dropped.
+    pub fn with_pinning(mut self, plan: CorePlan) -> Result<Self> {
+        let here = plan
+            .cpu(Role::Recorder)
+            .context("the plan has no CPU for the recorder")?;
+        tracing::info!("pinned: {}", plan.describe());
+        self.pinning = Some((plan, PinnedHere::to(here)?));
+        Ok(self)
+    }
+
+    fn cpu(&self, role: Role) -> Option<usize> {
+        self.pinning.as_ref().and_then(|(plan, _)| plan.cpu(role))
     }
 
     /// Leaves `external` to an external program: [`Launcher::spawn`] starts none of them.
@@ -164,12 +184,24 @@ impl Launcher {
             }
         }
         if role != Role::Clock {
-            supervisor.spawn(role, &self.bins.join(program), &args, Stdio::null())?;
+            supervisor.spawn(
+                role,
+                &self.bins.join(program),
+                &args,
+                Stdio::null(),
+                self.cpu(role),
+            )?;
             return self.write_run_info(supervisor);
         }
         // the clock: started again if it is killed before it is ready
         for _ in 0..CLOCK_ATTEMPTS {
-            let p = supervisor.spawn(role, &self.bins.join(program), &args, Stdio::piped())?;
+            let p = supervisor.spawn(
+                role,
+                &self.bins.join(program),
+                &args,
+                Stdio::piped(),
+                self.cpu(role),
+            )?;
             let stdout = p.take_stdout().context("clock stdout")?;
             self.write_run_info(supervisor)?;
             match wait_for_ready(stdout, supervisor, self.clock_start)? {

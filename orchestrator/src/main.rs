@@ -17,6 +17,7 @@ mod layout_cmd;
 mod memory;
 mod output;
 mod paper;
+mod pinning;
 mod plot;
 mod progress;
 mod ps;
@@ -327,5 +328,17 @@ mod external_flag {
             let e = format!("{:#}", prepared(args).err().expect("refused"));
             assert!(e.contains(says), "{args:?}: {e}");
         }
+    }
+
+    #[test]
+    fn pinning_is_for_processes() {
+        assert!(prepared(&["--pin"]).is_ok());
+        let e = format!(
+            "{:#}",
+            prepared(&["--pin", "--mode", "inproc"])
+                .err()
+                .expect("refused")
+        );
+        assert!(e.contains("does not apply to --mode inproc"), "{e}");
     }
 }

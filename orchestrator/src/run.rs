@@ -99,6 +99,14 @@ pub struct RunArgs {
     /// hosts costs).
     #[arg(long, value_enum, default_value_t = Wire::Iceoryx2)]
     pub transport: Wire,
+    /// Pin each process of the run to one CPU of those this command may use, dealt out in the
+    /// order a tick passes through them (clock, world, RL, then each follower and its virtual
+    /// robot on different CPUs, the recorder last). With fewer cores than processes this keeps
+    /// a tick's hops from queueing on one core (docs/benchmarks.md has the figures); off by
+    /// default, since a pinned process cannot move off a core other work keeps busy. The
+    /// processes of other hosts are not pinned. Distributed only.
+    #[arg(long)]
+    pub pin: bool,
 }
 
 /// The wires a run with a recorder can use.
@@ -367,6 +375,9 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared> {
     if !faults.is_empty() && args.mode == Mode::Inproc {
         bail!("--fault needs processes to kill; it does not apply to --mode inproc");
     }
+    if args.pin && args.mode == Mode::Inproc {
+        bail!("--pin places the run's processes on CPUs; it does not apply to --mode inproc");
+    }
     let external = external_roles(&args.external, &roster)?;
     if !external.is_empty() && args.mode == Mode::Inproc {
         bail!("--external leaves a process to another program; it does not apply to --mode inproc");
@@ -459,6 +470,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 hosts,
                 token,
                 external,
+                pin: args.pin,
             };
             let start = Instant::now();
             let (m, outcome) = crate::distributed::run(&s, &dir, &options, stop)?;

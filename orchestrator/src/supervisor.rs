@@ -13,6 +13,8 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::rc::Rc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::OnceLock;
 use std::time::{Duration, Instant};
 
 /// Grace period after SIGINT, then after SIGTERM, before SIGKILL.
@@ -114,21 +116,46 @@ pub fn own_group_dying_with_us(cmd: &mut Command) {
     }
 }
 
+/// SIGCHLDs this process has had, counted once [`child_signals`] has been called.
+static CHILD_SIGNALS: AtomicU64 = AtomicU64::new(0);
+
+/// How many SIGCHLDs have come since the count began (its first call), or `None` if they
+/// cannot be counted here (every look must then ask every child).
+fn child_signals() -> Option<u64> {
+    static COUNTING: OnceLock<bool> = OnceLock::new();
+    let counting = *COUNTING.get_or_init(|| {
+        // SAFETY: the action only adds to an atomic, which is async-signal-safe
+        unsafe {
+            signal_hook::low_level::register(signal_hook::consts::SIGCHLD, || {
+                CHILD_SIGNALS.fetch_add(1, Ordering::Relaxed);
+            })
+        }
+        .is_ok()
+    });
+    counting.then(|| CHILD_SIGNALS.load(Ordering::Relaxed))
+}
+
 #[derive(Default)]
 pub struct Supervisor {
     pub children: Vec<Participant>,
     /// Participants an external program plays (`--external`): watched, never signalled.
     pub externals: Vec<crate::external::External>,
+    /// The SIGCHLD count when the local children were last asked how they are: the recorder
+    /// looks for deaths at every look it takes, and a wait4 per child each time cost it a fifth
+    /// of its time, so they are asked again only once a child has changed state.
+    asked_at: Option<u64>,
 }
 
 impl Supervisor {
-    /// Starts `program args…` for `role`, in its own process group, killed if we die.
+    /// Starts `program args…` for `role`, in its own process group, killed if we die; on `cpu`
+    /// alone if one is given (`--pin`).
     pub fn spawn(
         &mut self,
         role: Role,
         program: &Path,
         args: &[String],
         stdout: Stdio,
+        cpu: Option<usize>,
     ) -> Result<&mut Participant> {
         if !program.is_file() {
             bail!(
@@ -144,6 +171,18 @@ impl Supervisor {
         let mut cmd = Command::new(program);
         cmd.args(args).stdin(Stdio::null()).stdout(stdout);
         own_group_dying_with_us(&mut cmd);
+        if let Some(cpu) = cpu {
+            let only = crate::pinning::only(cpu)?;
+            // SAFETY: sched_setaffinity is a system call, async-signal-safe
+            unsafe {
+                cmd.pre_exec(move || {
+                    nix::sched::sched_setaffinity(Pid::from_raw(0), &only)
+                        .map_err(std::io::Error::from)
+                });
+            }
+        }
+        // SIGCHLDs are counted from before the first child can exit
+        let _ = child_signals();
         let child = cmd
             .spawn()
             .with_context(|| format!("starting {} ({})", role.name(), program.display()))?;
@@ -208,11 +247,15 @@ impl Supervisor {
     /// Children that died (killed, or exited with an error) since the last call; they are
     /// removed from the list, so each is reported once and can be started again.
     pub fn take_crashed(&mut self) -> Vec<(Role, ExitStatus)> {
+        // the count before the children are asked: one that exits meanwhile counts anew
+        let signals = child_signals();
+        let ask_local = signals.is_none() || signals != self.asked_at;
+        self.asked_at = signals;
         let mut crashed = Vec::new();
         let mut i = 0;
         while i < self.children.len() {
             let p = &mut self.children[i];
-            if p.exited.is_none() {
+            if p.exited.is_none() && (ask_local || matches!(p.proc, Proc::Away { .. })) {
                 p.exited = p.try_wait();
             }
             // whoever reaped it, a failed child still listed has not been reported yet

@@ -16,6 +16,7 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
             "1,2",
             "--pingpong-rounds",
             "200",
+            "--pin",
         ])
         .args(["--realtime-s", "0.3", "--json", "--doc"])
         .arg(&doc)
@@ -26,9 +27,9 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
     let configs = r["configs"].as_array().unwrap();
     assert_eq!(
         configs.len(),
-        2 * (1 + 3 * 3),
+        2 * (1 + 3 * 3 + 3 * 2),
         "in-process, then iceoryx2, UDS and iceoryx2 with the recorder for each of 3 waits, \
-         for 1 and 2 followers"
+         and iceoryx2 pinned without and with the recorder, for 1 and 2 followers"
     );
     for c in configs {
         for key in ["p50_ns", "p99_ns", "max_ns"] {
@@ -43,6 +44,9 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         ("iceoryx2", "block"),
         ("iceoryx2", "spin"),
         ("iceoryx2", "hybrid"),
+        ("iceoryx2 pinned", "block"),
+        ("iceoryx2 pinned", "spin"),
+        ("iceoryx2 pinned", "hybrid"),
         ("uds", "block"),
         ("uds", "spin"),
         ("uds", "hybrid"),
@@ -102,6 +106,8 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         "### Ping-pong",
         "### Real time",
         "bench-latency-vs-followers.png",
+        "`formation run --pin` as it runs",
+        "best iceoryx2 pinned tick",
     ] {
         assert!(md.contains(heading), "{heading} missing from benchmarks.md");
     }

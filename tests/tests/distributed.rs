@@ -79,3 +79,102 @@ fn realtime_run_reports_lateness_and_stays_identical() {
     // 150 ticks of 10 ms take at least 1.49 s of wall time
     assert!(clock["wall_time_s"].as_f64().unwrap() >= 1.49, "{clock}");
 }
+
+/// The CPUs in a `Cpus_allowed_list` of /proc/<pid>/status ("0-1", "0,2-3").
+fn cpu_list(pid: &str) -> Vec<usize> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    let list = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .unwrap_or_default()
+        .trim()
+        .to_string();
+    list.split(',')
+        .filter(|r| !r.is_empty())
+        .flat_map(|r| {
+            let (a, b) = r.split_once('-').unwrap_or((r, r));
+            a.parse::<usize>().unwrap()..=b.parse::<usize>().unwrap()
+        })
+        .collect()
+}
+
+/// Each participant's name, pid and the CPUs it may run on, from `formation ps --json` (the
+/// orchestrator as the recorder).
+fn pinned_now(sb: &Sandbox) -> Vec<(String, String, Vec<usize>)> {
+    let ps = sb.formation().args(["ps", "--json"]).output().unwrap();
+    formation_tests::assert_success(&ps, "formation ps --json");
+    let rows: serde_json::Value = serde_json::from_slice(&ps.stdout).unwrap();
+    let mut seen: Vec<(String, String, Vec<usize>)> = rows[0]["participants"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|p| {
+            (
+                p["name"].as_str().unwrap().to_string(),
+                p["pid"].to_string(),
+            )
+        })
+        .chain([("recorder".to_string(), rows[0]["pid"].to_string())])
+        .map(|(name, pid)| {
+            let cpus = cpu_list(&pid);
+            (name, pid, cpus)
+        })
+        .collect();
+    seen.sort();
+    seen
+}
+
+#[test]
+fn a_pinned_run_puts_each_process_on_its_cpu_also_after_a_restart_and_keeps_the_bits() {
+    let sb = Sandbox::new("pin");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.5");
+    let short = short.to_str().unwrap();
+    let mut child = sb
+        .formation()
+        .args(["run", short, "--realtime", "--pin", "--quiet"])
+        .args(["--fault", "kill:RF1@0.8s", "--out"])
+        .arg(sb.out("pinned"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // dealt round-robin over this process's CPUs in the order of the tick
+    let cpus = cpu_list("self");
+    let order = [
+        "clock", "world", "RL", "RF1", "RV1", "RF2", "RV2", "recorder",
+    ];
+    let mut want: Vec<(String, Vec<usize>)> = order
+        .iter()
+        .enumerate()
+        .map(|(i, r)| (r.to_string(), vec![cpus[i % cpus.len()]]))
+        .collect();
+    want.sort();
+    let cpus_of = |seen: &[(String, String, Vec<usize>)]| -> Vec<(String, Vec<usize>)> {
+        seen.iter()
+            .map(|(n, _, c)| (n.clone(), c.clone()))
+            .collect()
+    };
+    let pid_of = |seen: &[(String, String, Vec<usize>)], who: &str| {
+        seen.iter()
+            .find(|(n, _, _)| n == who)
+            .map(|(_, p, _)| p.clone())
+    };
+    sb.wait_for_tick(20, std::time::Duration::from_secs(30));
+    let before = pinned_now(&sb);
+    assert_eq!(cpus_of(&before), want, "CPUs {cpus:?}");
+    // RF1 is killed at tick 80 and started again: on the same CPU
+    sb.wait_for_tick(150, std::time::Duration::from_secs(30));
+    let after = pinned_now(&sb);
+    assert_ne!(
+        pid_of(&before, "RF1"),
+        pid_of(&after, "RF1"),
+        "RF1 was not restarted"
+    );
+    assert_eq!(cpus_of(&after), want, "after the restart");
+    let status = formation_tests::wait_timeout(&mut child, std::time::Duration::from_secs(60));
+    assert!(status.is_some_and(|s| s.success()), "{status:?}");
+    let d = sb.out("pinned");
+    let faults = &summary(&d)["runtime"]["faults"];
+    assert_eq!(faults[0]["outcome"], "recovered", "{faults}");
+    let inproc = sb.run("inproc", &[short, "--mode", "inproc"]);
+    assert_same_run(&d, &inproc);
+}

@@ -270,9 +270,22 @@ fn reading(r: &Report) -> Option<String> {
     }
     s += " What would bring the tick towards the transport's floor: as many cores as processes \
           on the tick's path (or processes pinned so that each hop crosses to a core that is \
-          not busy) and fewer processes per tick. The recorder is off the tick's path (the clock \
-          waits for its ack of a tick 128 back), but on 2 cores its work still takes core time \
-          from the participants: see *with recorder ÷ without*.";
+          not busy) and fewer processes per tick.";
+    if let Some(p) = r.best_of(ICEORYX2[1], n) {
+        s += &format!(
+            " Pinned (`formation run --pin` deals the processes out over the cores in the order of \
+             the tick; on 2 cores the clock, RL and the virtual robots share one, the world, the \
+             followers and the recorder the other), the best tick takes {} µs ({}) with {:.0} \
+             context switches: the robots of a hop step on both cores instead of queueing on \
+             one.",
+            us(p.p50_ns),
+            p.wait,
+            p.switches_per_tick
+        );
+    }
+    s += " The recorder is off the tick's path (the clock waits for its ack of a tick 128 back), \
+          and yields its core after each tick it records, but on 2 cores its work still takes \
+          core time from the participants: see *with recorder ÷ without*.";
     Some(s)
 }
 
@@ -287,21 +300,21 @@ fn over(a: u64, b: u64) -> f64 {
     a as f64 / b.max(1) as f64
 }
 
+/// The iceoryx2 runs as `formation run` has them, then pinned (`--pin`) if measured.
+const ICEORYX2: [&str; 2] = ["iceoryx2", super::measure::ICEORYX2_PINNED];
+
 fn targets(r: &Report) -> Vec<Target> {
     let mut t = Vec::new();
     // the recorder off the path: p50 and throughput, each wait, 2 and 8 followers
-    for n in [2, 8] {
+    for (n, tr) in [2, 8].into_iter().flat_map(|n| ICEORYX2.map(|tr| (n, tr))) {
         for w in ["block", "spin", "hybrid"] {
-            let (Some(bare), Some(rec)) = (
-                r.find("iceoryx2", w, n, false),
-                r.find("iceoryx2", w, n, true),
-            ) else {
+            let (Some(bare), Some(rec)) = (r.find(tr, w, n, false), r.find(tr, w, n, true)) else {
                 continue;
             };
             let p50 = over(rec.p50_ns, bare.p50_ns);
             let rate = bare.ticks_per_s / rec.ticks_per_s.max(1e-9);
             t.push(Target {
-                what: format!("with the recorder ÷ without ≤ 1.15 (iceoryx2 {w}, {n} followers)"),
+                what: format!("with the recorder ÷ without ≤ 1.15 ({tr} {w}, {n} followers)"),
                 figure: format!(
                     "p50 {} vs {} µs: × {p50:.2}; ticks/s {:.0} vs {:.0}: × {rate:.2} slower",
                     us(rec.p50_ns),
@@ -314,18 +327,23 @@ fn targets(r: &Report) -> Vec<Target> {
         }
     }
     let n = 2;
-    if let (Some(best), Some(inproc)) = (r.best_iceoryx2(n), r.find("inproc", "none", n, false)) {
-        let x = over(best.p50_ns, inproc.p50_ns);
-        t.push(Target {
-            what: format!("best iceoryx2 tick ÷ in-process tick ≤ 8 ({n} followers)"),
-            figure: format!(
-                "{} ({}) vs {} µs: × {x:.1}",
-                us(best.p50_ns),
-                best.wait,
-                us(inproc.p50_ns)
-            ),
-            met: Some(x <= 8.0),
-        });
+    if let Some(inproc) = r.find("inproc", "none", n, false) {
+        for (tr, best) in ICEORYX2.map(|tr| (tr, r.best_of(tr, n))) {
+            let Some(best) = best else { continue };
+            let x = over(best.p50_ns, inproc.p50_ns);
+            t.push(Target {
+                what: format!("best {tr} tick ÷ in-process tick ≤ 8 ({n} followers)"),
+                figure: format!(
+                    "{} ({}) vs {} µs: × {x:.1}",
+                    us(best.p50_ns),
+                    best.wait,
+                    us(inproc.p50_ns)
+                ),
+                met: Some(x <= 8.0),
+            });
+        }
+    }
+    if let Some(best) = r.best_iceoryx2(n) {
         let best_uds = ["block", "spin", "hybrid"]
             .iter()
             .filter_map(|w| r.find("uds", w, n, false))
@@ -367,18 +385,26 @@ fn targets(r: &Report) -> Vec<Target> {
             met: Some(rate >= 1e6),
         });
     }
-    if let Some(d) = r.find("iceoryx2", "hybrid", n, true) {
-        t.push(Target {
-            what: format!(
-                "`formation run` as it runs (hybrid, recorder) ≥ 20,000 ticks/s ({n} followers; reported, not tested)"
-            ),
-            figure: format!("{:.0} ticks/s", d.ticks_per_s),
-            met: Some(d.ticks_per_s >= 20_000.0),
-        });
+    for (tr, how) in ICEORYX2
+        .into_iter()
+        .zip(["`formation run`", "`formation run --pin`"])
+    {
+        if let Some(d) = r.find(tr, "hybrid", n, true) {
+            t.push(Target {
+                what: format!(
+                    "{how} as it runs (hybrid, recorder) ≥ 20,000 ticks/s ({n} followers; reported, not tested)"
+                ),
+                figure: format!("{:.0} ticks/s", d.ticks_per_s),
+                met: Some(d.ticks_per_s >= 20_000.0),
+            });
+        }
     }
-    for w in ["spin", "hybrid"] {
+    for (tr, w) in ICEORYX2
+        .into_iter()
+        .flat_map(|tr| ["spin", "hybrid"].map(|w| (tr, w)))
+    {
         for rec in [false, true] {
-            if let Some(c) = r.find("iceoryx2", w, n, rec) {
+            if let Some(c) = r.find(tr, w, n, rec) {
                 t.push(Target {
                     what: format!("p99 ≤ 2 × p50 ({}, {n} followers)", c.label()),
                     figure: format!(

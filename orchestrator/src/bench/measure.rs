@@ -18,6 +18,9 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+/// The transport of an iceoryx2 configuration measured pinned (`formation run --pin`).
+pub const ICEORYX2_PINNED: &str = "iceoryx2 pinned";
+
 /// One measured configuration.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Config {
@@ -175,6 +178,7 @@ impl Distributed<'_> {
             hosts: Default::default(),
             token: None,
             external: Vec::new(),
+            pin: false,
         }
     }
 
@@ -233,15 +237,27 @@ impl Distributed<'_> {
         Ok(c)
     }
 
-    /// One fast-mode configuration.
+    /// One fast-mode configuration; `pin`ned as `formation run --pin` runs it.
     pub fn measure(
         &self,
         s: &Scenario,
         transport: TransportKind,
         wait: WaitStrategy,
         recorder: bool,
+        pin: bool,
     ) -> Result<Config> {
-        self.config(s, &self.options(transport, wait), recorder)
+        if pin && transport != TransportKind::Iceoryx2 {
+            anyhow::bail!("only iceoryx2 runs are measured pinned");
+        }
+        let options = Options {
+            pin,
+            ..self.options(transport, wait)
+        };
+        let mut c = self.config(s, &options, recorder)?;
+        if pin {
+            c.transport = ICEORYX2_PINNED.into();
+        }
+        Ok(c)
     }
 
     /// One fast-mode configuration run with `options`.

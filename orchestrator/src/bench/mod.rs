@@ -53,6 +53,10 @@ pub struct BenchArgs {
     /// participants' own loop is then measured.
     #[arg(long)]
     pub no_recorder: bool,
+    /// Also measure every iceoryx2 configuration with each process pinned to a CPU, as
+    /// `formation run --pin` runs it (rows `iceoryx2 pinned`).
+    #[arg(long)]
+    pub pin: bool,
     /// Round trips of the two-process ping-pong per transport and wait (0: skip; at most
     /// 10^7).
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
@@ -197,12 +201,19 @@ fn whole_run(
 }
 
 impl Report {
-    /// The fastest iceoryx2 configuration (by tick p50) with `followers`, without the recorder.
-    pub fn best_iceoryx2(&self, followers: usize) -> Option<&Config> {
+    /// The fastest configuration of `transport` (by tick p50) with `followers`, without the
+    /// recorder.
+    pub fn best_of(&self, transport: &str, followers: usize) -> Option<&Config> {
         ["block", "spin", "hybrid"]
             .iter()
-            .filter_map(|w| self.find("iceoryx2", w, followers, false))
+            .filter_map(|w| self.find(transport, w, followers, false))
             .min_by_key(|c| c.p50_ns)
+    }
+
+    /// The fastest iceoryx2 configuration (by tick p50) with `followers`, without the recorder
+    /// (and unpinned).
+    pub fn best_iceoryx2(&self, followers: usize) -> Option<&Config> {
+        self.best_of("iceoryx2", followers)
     }
 
     pub fn find(
@@ -377,14 +388,28 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         for &wait in &args.wait {
             for &t in &args.transport {
                 say(&format!("{n} followers: {}, {}", t.name(), wait.name()));
-                configs.push(d.measure(&s, t, wait, false)?);
+                configs.push(d.measure(&s, t, wait, false, false)?);
             }
-            if !args.no_recorder && args.transport.contains(&TransportKind::Iceoryx2) {
+            let iceoryx2 = args.transport.contains(&TransportKind::Iceoryx2);
+            if !args.no_recorder && iceoryx2 {
                 say(&format!(
                     "{n} followers: iceoryx2, {}, with the recorder",
                     wait.name()
                 ));
-                configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, true)?);
+                configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, true, false)?);
+            }
+            if args.pin && iceoryx2 {
+                for recorder in [false, true]
+                    .into_iter()
+                    .filter(|r| !(*r && args.no_recorder))
+                {
+                    say(&format!(
+                        "{n} followers: iceoryx2, {}, pinned{}",
+                        wait.name(),
+                        if recorder { ", with the recorder" } else { "" }
+                    ));
+                    configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, recorder, true)?);
+                }
             }
             if interrupted() {
                 anyhow::bail!("interrupted");
