@@ -4,7 +4,7 @@
 
 use crate::hosts::Hosts;
 use anyhow::{bail, Context, Result};
-use nix::sys::signal::{killpg, Signal};
+use nix::sys::signal::{killpg, pthread_sigmask, SigSet, SigmaskHow, Signal};
 use nix::unistd::Pid;
 use services::runtime::identity::Identity;
 use services::runtime::session::Resume;
@@ -119,18 +119,25 @@ pub fn own_group_dying_with_us(cmd: &mut Command) {
 /// SIGCHLDs this process has had, counted once [`child_signals`] has been called.
 static CHILD_SIGNALS: AtomicU64 = AtomicU64::new(0);
 
+/// The local children are asked this often whatever the SIGCHLD count says (a signal that
+/// never comes, blocked in a thread started before the count began, costs at most this).
+const ASK_ANYWAY: Duration = Duration::from_millis(100);
+
 /// How many SIGCHLDs have come since the count began (its first call), or `None` if they
-/// cannot be counted here (every look must then ask every child).
+/// cannot be counted here (every look must then ask every child). The count begins with
+/// SIGCHLD unblocked in this thread: a parent's mask that blocks it is inherited through exec.
 fn child_signals() -> Option<u64> {
     static COUNTING: OnceLock<bool> = OnceLock::new();
     let counting = *COUNTING.get_or_init(|| {
         // SAFETY: the action only adds to an atomic, which is async-signal-safe
-        unsafe {
+        let registered = unsafe {
             signal_hook::low_level::register(signal_hook::consts::SIGCHLD, || {
                 CHILD_SIGNALS.fetch_add(1, Ordering::Relaxed);
             })
         }
-        .is_ok()
+        .is_ok();
+        let chld = SigSet::from(Signal::SIGCHLD);
+        registered && pthread_sigmask(SigmaskHow::SIG_UNBLOCK, Some(&chld), None).is_ok()
     });
     counting.then(|| CHILD_SIGNALS.load(Ordering::Relaxed))
 }
@@ -142,8 +149,9 @@ pub struct Supervisor {
     pub externals: Vec<crate::external::External>,
     /// The SIGCHLD count when the local children were last asked how they are: the recorder
     /// looks for deaths at every look it takes, and a wait4 per child each time cost it a fifth
-    /// of its time, so they are asked again only once a child has changed state.
-    asked_at: Option<u64>,
+    /// of its time, so they are asked again only once a child has changed state (or
+    /// [`ASK_ANYWAY`] after they were last asked).
+    asked_at: Option<(u64, Instant)>,
 }
 
 impl Supervisor {
@@ -249,8 +257,13 @@ impl Supervisor {
     pub fn take_crashed(&mut self) -> Vec<(Role, ExitStatus)> {
         // the count before the children are asked: one that exits meanwhile counts anew
         let signals = child_signals();
-        let ask_local = signals.is_none() || signals != self.asked_at;
-        self.asked_at = signals;
+        let ask_local = match (signals, self.asked_at) {
+            (Some(now), Some((then, when))) => now != then || when.elapsed() >= ASK_ANYWAY,
+            _ => true,
+        };
+        if ask_local {
+            self.asked_at = signals.map(|n| (n, Instant::now()));
+        }
         let mut crashed = Vec::new();
         let mut i = 0;
         while i < self.children.len() {

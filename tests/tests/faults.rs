@@ -5,7 +5,7 @@ use formation_tests::{
     assert_same_run, assert_success, participant_pids, scenario_variant, summary, wait_timeout,
     Sandbox,
 };
-use nix::sys::signal::{kill, Signal};
+use nix::sys::signal::{kill, sigprocmask, SigSet, SigmaskHow, Signal};
 use nix::unistd::Pid;
 use std::time::Duration;
 
@@ -404,4 +404,34 @@ fn hold_brake_and_drop_go_on_without_the_dead_follower() {
         .unwrap();
     assert!(!bad.status.success());
     assert!(String::from_utf8_lossy(&bad.stderr).contains("cannot go on without the world"));
+}
+
+#[test]
+fn a_death_is_seen_when_formation_was_started_with_sigchld_blocked() {
+    use std::os::unix::process::CommandExt;
+    let sb = Sandbox::new("chldmask");
+    let mut cmd = sb.formation();
+    cmd.args([
+        "run",
+        "obstacles",
+        "--quiet",
+        "--fault",
+        "kill:RF1@3s",
+        "--out",
+    ])
+    .arg(sb.out("run"));
+    // a parent that blocks SIGCHLD (one that reads it from a signalfd) passes the mask on
+    // SAFETY: only sigprocmask between fork and exec
+    unsafe {
+        cmd.pre_exec(|| {
+            let chld = SigSet::from(Signal::SIGCHLD);
+            sigprocmask(SigmaskHow::SIG_BLOCK, Some(&chld), None).map_err(std::io::Error::from)
+        });
+    }
+    let o = cmd.output().unwrap();
+    assert_success(&o, "formation run with SIGCHLD blocked");
+    let clean = sb.run("inproc", &["obstacles", "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let faults = &summary(&sb.out("run"))["runtime"]["faults"];
+    assert_eq!(faults[0]["outcome"], "recovered", "{faults}");
 }

@@ -343,25 +343,19 @@ fn targets(r: &Report) -> Vec<Target> {
             });
         }
     }
-    if let Some(best) = r.best_iceoryx2(n) {
-        let best_uds = ["block", "spin", "hybrid"]
-            .iter()
-            .filter_map(|w| r.find("uds", w, n, false))
-            .min_by_key(|c| c.p50_ns);
-        if let Some(u) = best_uds {
-            let x = over(best.p50_ns, u.p50_ns);
-            t.push(Target {
-                what: format!("best iceoryx2 tick ≤ 0.8 × best socket tick ({n} followers)"),
-                figure: format!(
-                    "{} ({}) vs {} µs ({}): × {x:.2}",
-                    us(best.p50_ns),
-                    best.wait,
-                    us(u.p50_ns),
-                    u.wait
-                ),
-                met: Some(x <= 0.8),
-            });
-        }
+    if let (Some(best), Some(u)) = (r.best_iceoryx2(n), r.best_of("uds", n)) {
+        let x = over(best.p50_ns, u.p50_ns);
+        t.push(Target {
+            what: format!("best iceoryx2 tick ≤ 0.8 × best socket tick ({n} followers)"),
+            figure: format!(
+                "{} ({}) vs {} µs ({}): × {x:.2}",
+                us(best.p50_ns),
+                best.wait,
+                us(u.p50_ns),
+                u.wait
+            ),
+            met: Some(x <= 0.8),
+        });
     }
     if let Some(w) = &r.whole_run {
         let rate = w.median_rate();
