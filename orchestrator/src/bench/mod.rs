@@ -390,26 +390,19 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
                 say(&format!("{n} followers: {}, {}", t.name(), wait.name()));
                 configs.push(d.measure(&s, t, wait, false, false)?);
             }
+            // iceoryx2 as `formation run` has it, then pinned as `formation run --pin`
             let iceoryx2 = args.transport.contains(&TransportKind::Iceoryx2);
-            if !args.no_recorder && iceoryx2 {
-                say(&format!(
-                    "{n} followers: iceoryx2, {}, with the recorder",
-                    wait.name()
-                ));
-                configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, true, false)?);
-            }
-            if args.pin && iceoryx2 {
-                for recorder in [false, true]
-                    .into_iter()
-                    .filter(|r| !(*r && args.no_recorder))
-                {
-                    say(&format!(
-                        "{n} followers: iceoryx2, {}, pinned{}",
-                        wait.name(),
-                        if recorder { ", with the recorder" } else { "" }
-                    ));
-                    configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, recorder, true)?);
+            for (recorder, pin) in [(true, false), (false, true), (true, true)] {
+                if !iceoryx2 || (recorder && args.no_recorder) || (pin && !args.pin) {
+                    continue;
                 }
+                say(&format!(
+                    "{n} followers: iceoryx2, {}{}{}",
+                    wait.name(),
+                    if pin { ", pinned" } else { "" },
+                    if recorder { ", with the recorder" } else { "" }
+                ));
+                configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, recorder, pin)?);
             }
             if interrupted() {
                 anyhow::bail!("interrupted");
