@@ -10,6 +10,7 @@ use crate::supervisor::Supervisor;
 use ipc_types::{Ack, Message};
 use services::record::{Frame, FrameLayout, Recorder};
 use services::runtime::graph::{StreamId, StreamKind, Take};
+use services::runtime::iceoryx::SNAPSHOT_BUFFER;
 use services::runtime::ports::rejected;
 use services::runtime::session::TickReport;
 use services::runtime::transport::Transport;
@@ -68,7 +69,7 @@ impl Feeds {
         self.slots.iter_mut().for_each(|s| *s = None);
     }
 
-    /// Takes in the acks and snapshots that have arrived.
+    /// Takes in the acks that have arrived.
     fn drain_acks(&mut self) -> Result<(), RuntimeError> {
         let memory = &mut self.memory;
         let new_acks = &mut self.new_acks;
@@ -77,20 +78,31 @@ impl Feeds {
                 memory.note_ack(a);
                 new_acks.push(a);
             }
-        })?;
+        })
+    }
+
+    /// Takes in the snapshots that have arrived, keeping each participant's latest.
+    fn drain_snapshots(&mut self) -> Result<(), RuntimeError> {
         for (role, input) in &mut self.snapshots {
+            let latest = &mut self.memory.snapshots;
             input.drain(|m| {
                 if let Message::Snapshot(s) = m {
-                    memory.snapshots.insert(*role, (s.header.tick, s.data));
+                    latest.insert(*role, (s.header.tick, s.data));
                 }
             })?;
         }
         Ok(())
     }
 
-    /// Takes in whatever has arrived; says whether all of tick `k` is there.
+    /// Takes in whatever has arrived; says whether all of tick `k` is there. Only a restart
+    /// reads a snapshot, so the snapshot streams are read once every [`SNAPSHOT_BUFFER`] ticks
+    /// (as many as their subscribers hold: the latest is there when a participant dies, and
+    /// [`RecorderRun::look_around`] reads them then).
     fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
         self.drain_acks()?;
+        if k.is_multiple_of(SNAPSHOT_BUFFER as u64) {
+            self.drain_snapshots()?;
+        }
         let mut all = true;
         self.memory.begin(k, self.slots.len());
         for (id, input) in &mut self.waits {
@@ -145,7 +157,7 @@ impl RecorderRun<'_> {
                 feeds.clear();
                 let wait = waiter.until(&|| format!("every message of tick {k}"), || {
                     let all = feeds.fill(k)?;
-                    self.look_around(k, &feeds.memory, session)?;
+                    self.look_around(k, &mut feeds, session)?;
                     Ok(all)
                 })?;
                 let start = Instant::now();
@@ -171,7 +183,7 @@ impl RecorderRun<'_> {
                         &|| format!("every ack of tick {k}, for the faults of {}", k + 1),
                         || {
                             feeds.drain_acks()?;
-                            self.look_around(k, &feeds.memory, session)?;
+                            self.look_around(k, &mut feeds, session)?;
                             Ok(!self.recovery.due(k + 1))
                         },
                     )?;
@@ -192,18 +204,31 @@ impl RecorderRun<'_> {
     }
 
     /// One look around while the recorder is at tick `k`: Ctrl-C, then faults to send, deaths,
-    /// restarts and stand-ins ([`Recovery::service`]).
+    /// restarts and stand-ins ([`Recovery::service`]). The last snapshots of those that died
+    /// are read before their ports leave the transport, and before a restart needs them.
     fn look_around<Tr: Transport>(
         &mut self,
         k: u64,
-        memory: &Memory,
+        feeds: &mut Feeds,
         session: &Session<Tr>,
     ) -> Result<(), RuntimeError> {
         if self.stop.load(Ordering::Relaxed) {
             return Err(RuntimeError::Stopped);
         }
+        let deaths = self
+            .recovery
+            .deaths(k, self.supervisor, self.launcher, &feeds.memory);
+        if deaths.any() {
+            feeds.drain_snapshots()?;
+        }
         self.recovery
-            .service(k, self.supervisor, self.launcher, memory, session)
+            .service(
+                deaths,
+                self.supervisor,
+                self.launcher,
+                &feeds.memory,
+                session,
+            )
             .map_err(|e| RuntimeError::Other(format!("{e:#}")))
     }
 
@@ -219,7 +244,7 @@ impl RecorderRun<'_> {
         let end = Instant::now() + FINISH;
         loop {
             let _ = feeds.fill(last)?;
-            self.look_around(last, &feeds.memory, session)?;
+            self.look_around(last, feeds, session)?;
             if self.recovery.idle()
                 && self.supervisor.end_run()
                 && self.supervisor.wait_all(Duration::ZERO)

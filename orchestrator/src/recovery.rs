@@ -14,6 +14,23 @@ use services::runtime::transport::Transport;
 use services::runtime::{Graph, Role, Session};
 use services::scenario::{Policy, Scenario};
 
+/// What the first half of a look found ([`Recovery::deaths`]).
+pub struct Deaths {
+    /// The tick the recorder gathers.
+    gathered: u64,
+    /// The tick the run is at.
+    at: u64,
+    /// Who died, and how.
+    crashed: Vec<(Role, String)>,
+}
+
+impl Deaths {
+    /// Whether anyone died.
+    pub fn any(&self) -> bool {
+        !self.crashed.is_empty()
+    }
+}
+
 pub struct Recovery {
     scenario: Scenario,
     injector: Injector,
@@ -56,16 +73,18 @@ impl Recovery {
         std::mem::take(&mut self.records)
     }
 
-    /// Called whenever the recorder looks around while gathering tick `k`. Faults go out, and
-    /// deaths are dated, at the tick the run is at (which the recorder may trail).
-    pub fn service<Tr: Transport>(
+    /// The first half of a look while the recorder gathers tick `k`: the faults whose tick
+    /// has come go out, and the participants that died since the last look are taken in (the
+    /// recorder reads their last snapshots before [`Recovery::service`] deals with them).
+    /// Faults go out, and deaths are dated, at the tick the run is at (which the recorder may
+    /// trail).
+    pub fn deaths(
         &mut self,
         k: u64,
         supervisor: &mut Supervisor,
         launcher: &Launcher,
         memory: &Memory,
-        session: &Session<Tr>,
-    ) -> Result<()> {
+    ) -> Deaths {
         let gathered = k;
         // a fault of tick k goes out once everyone has acked k − 1 (the recorder can be a
         // step ahead of that: it has a participant's last message before its ack)
@@ -90,6 +109,28 @@ impl Recovery {
         for role in supervisor.take_gone_externals() {
             crashed.push((role, "its external program is gone".to_string()));
         }
+        Deaths {
+            gathered,
+            at: k,
+            crashed,
+        }
+    }
+
+    /// The second half of the look: the participants of `deaths` are restarted or stood in
+    /// for, and those under way are brought along.
+    pub fn service<Tr: Transport>(
+        &mut self,
+        deaths: Deaths,
+        supervisor: &mut Supervisor,
+        launcher: &Launcher,
+        memory: &Memory,
+        session: &Session<Tr>,
+    ) -> Result<()> {
+        let Deaths {
+            gathered,
+            at: k,
+            crashed,
+        } = deaths;
         if !crashed.is_empty() {
             // their nodes' ports leave the services before anyone starts again
             let cleaned = session.transport.forget_dead();
