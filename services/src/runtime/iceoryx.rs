@@ -618,14 +618,32 @@ struct WakeWait<'a> {
     listener: &'a Listener<ipc::Service>,
 }
 
+impl WakeWait<'_> {
+    /// Takes in the wake-ups that have come; returns how many.
+    fn drain(&self) -> Result<u64, RuntimeError> {
+        self.listener
+            .try_wait(|_| {})
+            .map_err(|e| RuntimeError::ipc("drain wake-up", e))
+    }
+}
+
 impl Block for WakeWait<'_> {
+    /// Returns at once if a wake-up is already in, else waits for one (or `slice`). iceoryx2
+    /// 0.10 can leave a listener marked as notified with no datagram left on its socket (a
+    /// notifier that sent its datagram, was preempted, and marked the listener notified only
+    /// after the listener had drained and another notifier had begun): every later notifier
+    /// then sends nothing, and a wait on the socket alone sleeps the whole slice with the
+    /// wake-ups in (the clock held 20 ms about once every 10000 ticks with 4 followers,
+    /// block). The drain before the wait clears that mark, and what it takes in is looked at
+    /// by the caller before it waits again.
     fn block(&self, slice: Duration) -> Result<(), RuntimeError> {
+        if self.drain()? > 0 {
+            return Ok(());
+        }
         self.waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, slice)
             .map_err(|e| RuntimeError::ipc("wait", e))?;
-        self.listener
-            .try_wait(|_| {})
-            .map_err(|e| RuntimeError::ipc("drain wake-up", e))?;
+        self.drain()?;
         Ok(())
     }
 }
@@ -640,6 +658,88 @@ mod tests {
             .expect("Cargo.lock");
         let entry = format!("name = \"iceoryx2\"\nversion = \"{ICEORYX2_VERSION}\"");
         assert!(lock.contains(&entry), "Cargo.lock has no {entry:?}");
+    }
+
+    /// A run folder of a test, removed with its shared memory even when the test fails.
+    struct TestRun {
+        root: std::path::PathBuf,
+        dir: RunDir,
+    }
+
+    impl TestRun {
+        fn new(name: &str) -> Self {
+            use std::os::unix::fs::DirBuilderExt;
+            let root = std::env::temp_dir().join(format!("{name}{}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&root);
+            std::fs::DirBuilder::new()
+                .mode(0o700)
+                .create(&root)
+                .expect("runtime folder");
+            let (dir, _lock) = RunDir::create(&root).expect("run folder");
+            Self { root, dir }
+        }
+    }
+
+    impl Drop for TestRun {
+        fn drop(&mut self) {
+            let _ = self.dir.remove();
+            let _ = std::fs::remove_dir_all(&self.root);
+        }
+    }
+
+    #[test]
+    fn a_wait_returns_at_once_when_a_wake_up_is_in_without_its_datagram() {
+        let run = TestRun::new("fwake");
+        let limits = ServiceLimits::for_participants(2);
+        let node = node(&run.dir, "t", limits).expect("node");
+        let event = open_event(&node, "wake-test", limits).expect("event");
+        let listener = event.listener_builder().create().expect("listener");
+        let notifier = event.notifier_builder().create().expect("notifier");
+        let fd = unsafe { listener.file_descriptor().native_handle() };
+        let readable = || {
+            use std::os::fd::BorrowedFd;
+            let fd = unsafe { BorrowedFd::borrow_raw(fd) };
+            let mut fds = [nix::poll::PollFd::new(fd, nix::poll::PollFlags::POLLIN)];
+            nix::poll::poll(&mut fds, nix::poll::PollTimeout::ZERO).expect("poll") > 0
+        };
+        // the state a lost race leaves: marked notified, its datagram gone (here read off
+        // the socket by hand), so the next notifier sends none
+        notifier.notify().expect("notify");
+        let mut byte = [0u8; 32];
+        let got = nix::sys::socket::recv(fd, &mut byte, nix::sys::socket::MsgFlags::MSG_DONTWAIT)
+            .expect("the first notification's datagram");
+        assert_eq!(got, 1);
+        notifier.notify().expect("notify");
+        assert!(
+            !readable(),
+            "iceoryx2 sent a datagram for a listener marked notified: the race WakeWait::block \
+             works around may be gone"
+        );
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<ipc::Service>()
+            .expect("waitset");
+        let _guard = waitset.attach_notification(&listener).expect("attach");
+        let wait = WakeWait {
+            waitset: &waitset,
+            listener: &listener,
+        };
+        let start = std::time::Instant::now();
+        wait.block(Duration::from_secs(5)).expect("block");
+        let took = start.elapsed();
+        assert!(
+            took < Duration::from_secs(1),
+            "the wake-ups were in, yet it slept {took:?}"
+        );
+        // and the mark is cleared: the next notification wakes a wait again
+        notifier.notify().expect("notify");
+        assert!(
+            readable(),
+            "a notification after the drain sent no datagram"
+        );
+        let start = std::time::Instant::now();
+        wait.block(Duration::from_secs(5)).expect("block");
+        assert!(start.elapsed() < Duration::from_secs(1));
     }
 
     #[test]
