@@ -87,6 +87,7 @@ fn open<Tr: Transport>(
         snapshot_capacity: 0,
         notify: wait.notifies(),
         remote,
+        ticks: None,
     })
 }
 

@@ -399,6 +399,7 @@ impl<Tr: Transport> Session<Tr> {
             ),
             notify: args.wait.notifies(),
             remote: remote.as_ref(),
+            ticks: Some(scenario.ticks()),
         })?;
         let ack = transport.sink(graph.stream(stream_of(&graph, &StreamKind::Ack)?))?;
         let snapshot = match stream_of(&graph, &StreamKind::Snapshot(role)) {

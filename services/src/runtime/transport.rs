@@ -89,6 +89,9 @@ pub struct Endpoint<'a> {
     pub notify: bool,
     /// Where the others run, for a run spread over hosts ([`super::split::Split`]).
     pub remote: Option<&'a super::split::Remote>,
+    /// Ticks of the run (none for a benchmark's ping-pong): a message of its last tick for a
+    /// consumer of the tick before is never read.
+    pub ticks: Option<u64>,
 }
 
 /// One participant's connection to the others.

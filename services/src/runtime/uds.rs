@@ -7,7 +7,7 @@
 //! It has no recorder, no snapshots readers and no fault recovery: it exists so `formation
 //! bench` can compare iceoryx2 against the kernel's own socket path.
 
-use super::graph::Stream;
+use super::graph::{Lag, Stream};
 use super::transport::{check_snapshot, Block, Endpoint, Sink, Source, Transport};
 use super::RuntimeError;
 use ipc_types::{Message, Payload};
@@ -115,6 +115,7 @@ pub struct Uds {
     dir: super::RunDir,
     path: PathBuf,
     snapshot_capacity: usize,
+    ticks: Option<u64>,
 }
 
 impl Drop for Uds {
@@ -147,6 +148,7 @@ impl Transport for Uds {
             dir: at.dir.clone(),
             path,
             snapshot_capacity: at.snapshot_capacity,
+            ticks: at.ticks,
         })
     }
 
@@ -173,6 +175,11 @@ impl Transport for Uds {
                 .map(|c| Peer {
                     path: socket_path(&self.dir, &c.role.name()),
                     socket: RefCell::new(None),
+                    // it takes tick k at its tick k + 1: the last tick's is never read
+                    unread: match c.lag {
+                        Lag::Same => None,
+                        Lag::Previous => self.ticks.and_then(|n| n.checked_sub(1)),
+                    },
                 })
                 .collect(),
             buf: RefCell::new(head),
@@ -229,6 +236,11 @@ impl Source for UdsSource {
 struct Peer {
     path: PathBuf,
     socket: RefCell<Option<UnixDatagram>>,
+    /// The tick it is not sent: a consumer of the tick before never reads the run's last tick,
+    /// and a send blocks once 10 datagrams wait at its socket (`net.unix.max_dgram_qlen`), so
+    /// the world, lingering after the last tick, held every follower past the tenth in its
+    /// last send.
+    unread: Option<u64>,
 }
 
 impl Peer {
@@ -294,7 +306,8 @@ impl Sink for UdsSink {
         let mut buf = self.buf.borrow_mut();
         buf.truncate(8);
         message.write_bytes(&mut buf);
-        for p in &self.peers {
+        let tick = message.header().tick;
+        for p in self.peers.iter().filter(|p| p.unread != Some(tick)) {
             p.send(&buf)
                 .map_err(|e| RuntimeError::Other(format!("{}: {e}", self.service)))?;
         }
@@ -335,6 +348,7 @@ mod tests {
             snapshot_capacity: 64,
             notify: true,
             remote: None,
+            ticks: None,
         }
     }
 
@@ -401,6 +415,37 @@ mod tests {
         b.with_block(|w| w.block(Duration::from_millis(50)))
             .unwrap();
         assert!(start.elapsed() >= Duration::from_millis(40));
+    }
+
+    #[test]
+    fn the_last_tick_is_not_sent_to_a_consumer_of_the_tick_before() {
+        let tmp = run_dir("last");
+        let dir = tmp.0.clone();
+        // the world lingers after the last tick and reads nothing more
+        let world = Uds::open(&endpoint(&dir, "world")).unwrap();
+        let mut commands = world.source(&stream("cmd", &[Role::World])).unwrap();
+        let (done, finished) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let followers = Uds::open(&Endpoint {
+                ticks: Some(5),
+                ..endpoint(&dir, "RF1")
+            })
+            .unwrap();
+            let mut cmd = stream("cmd", &[Role::World]);
+            cmd.consumers[0].lag = Lag::Previous;
+            let out = followers.sink(&cmd).unwrap();
+            out.send(&tick(3)).unwrap();
+            // more than the 10 datagrams a socket holds: a send that went out would block
+            for _ in 0..30 {
+                out.send(&tick(4)).unwrap();
+            }
+            let _ = done.send(());
+        });
+        finished
+            .recv_timeout(Duration::from_secs(10))
+            .expect("a send of the last tick blocked on a consumer that will never read it");
+        assert_eq!(commands.next().unwrap(), Some(tick(3)));
+        assert_eq!(commands.next().unwrap(), None);
     }
 
     #[test]
