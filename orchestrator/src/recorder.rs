@@ -83,8 +83,8 @@ impl Feeds {
 
     /// Takes in the snapshots that have arrived, keeping each participant's latest.
     fn drain_snapshots(&mut self) -> Result<(), RuntimeError> {
+        let latest = &mut self.memory.snapshots;
         for (role, input) in &mut self.snapshots {
-            let latest = &mut self.memory.snapshots;
             input.drain(|m| {
                 if let Message::Snapshot(s) = m {
                     latest.insert(*role, (s.header.tick, s.data));

@@ -660,36 +660,9 @@ mod tests {
         assert!(lock.contains(&entry), "Cargo.lock has no {entry:?}");
     }
 
-    /// A run folder of a test, removed with its shared memory even when the test fails.
-    struct TestRun {
-        root: std::path::PathBuf,
-        dir: RunDir,
-    }
-
-    impl TestRun {
-        fn new(name: &str) -> Self {
-            use std::os::unix::fs::DirBuilderExt;
-            let root = std::env::temp_dir().join(format!("{name}{}", std::process::id()));
-            let _ = std::fs::remove_dir_all(&root);
-            std::fs::DirBuilder::new()
-                .mode(0o700)
-                .create(&root)
-                .expect("runtime folder");
-            let (dir, _lock) = RunDir::create(&root).expect("run folder");
-            Self { root, dir }
-        }
-    }
-
-    impl Drop for TestRun {
-        fn drop(&mut self) {
-            let _ = self.dir.remove();
-            let _ = std::fs::remove_dir_all(&self.root);
-        }
-    }
-
     #[test]
     fn a_wait_returns_at_once_when_a_wake_up_is_in_without_its_datagram() {
-        let run = TestRun::new("fwake");
+        let run = crate::runtime::run_dir::TestRun::new("wake");
         let limits = ServiceLimits::for_participants(2);
         let node = node(&run.dir, "t", limits).expect("node");
         let event = open_event(&node, "wake-test", limits).expect("event");

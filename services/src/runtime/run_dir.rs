@@ -363,6 +363,38 @@ pub fn new_run_id() -> u64 {
     h.finish()
 }
 
+/// A run folder of a test, in a runtime folder of its own, removed with the run's shared
+/// memory when the test ends, pass or fail.
+#[cfg(test)]
+pub struct TestRun {
+    root: PathBuf,
+    pub dir: RunDir,
+}
+
+#[cfg(test)]
+impl TestRun {
+    /// `name` tells the tests of one process apart (the runtime folder is
+    /// `<temp>/ft<pid><name>`, short for socket paths).
+    pub fn new(name: &str) -> Self {
+        let root = std::env::temp_dir().join(format!("ft{}{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        DirBuilder::new()
+            .mode(0o700)
+            .create(&root)
+            .expect("runtime folder");
+        let (dir, _lock) = RunDir::create(&root).expect("run folder");
+        Self { root, dir }
+    }
+}
+
+#[cfg(test)]
+impl Drop for TestRun {
+    fn drop(&mut self) {
+        let _ = self.dir.remove();
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -327,6 +327,7 @@ impl Block for InboxWait<'_> {
 mod tests {
     use super::*;
     use crate::runtime::graph::{Consumer, Lag, StreamKind, Take};
+    use crate::runtime::run_dir::TestRun;
     use crate::runtime::{Role, RunDir};
     use ipc_types::{Header, Tick};
     use std::time::Instant;
@@ -370,28 +371,14 @@ mod tests {
         }
     }
 
-    /// A run folder of its own, removed when the test ends, pass or fail.
-    struct TempRun(RunDir);
-
-    impl Drop for TempRun {
-        fn drop(&mut self) {
-            if let Some(base) = self.0.path.parent() {
-                let _ = std::fs::remove_dir_all(base);
-            }
-        }
-    }
-
-    fn run_dir(name: &str) -> TempRun {
-        let base = std::env::temp_dir().join(format!("fmu{}{name}", std::process::id()));
-        let dir = RunDir::new(&base, 1);
-        std::fs::create_dir_all(&dir.path).unwrap();
-        TempRun(dir)
+    fn run_dir(name: &str) -> TestRun {
+        TestRun::new(&format!("u{name}"))
     }
 
     #[test]
     fn messages_reach_their_own_source_and_a_filed_one_does_not_block_the_wait() {
         let tmp = run_dir("route");
-        let dir = &tmp.0;
+        let dir = &tmp.dir;
         let a = Uds::open(&endpoint(dir, "world")).unwrap();
         let b = Uds::open(&endpoint(dir, "RL")).unwrap();
         let mut one = b.source(&stream("one", &[Role::Leader])).unwrap();
@@ -420,7 +407,7 @@ mod tests {
     #[test]
     fn the_last_tick_is_not_sent_to_a_consumer_of_the_tick_before() {
         let tmp = run_dir("last");
-        let dir = tmp.0.clone();
+        let dir = tmp.dir.clone();
         // the world lingers after the last tick and reads nothing more
         let world = Uds::open(&endpoint(&dir, "world")).unwrap();
         let mut commands = world.source(&stream("cmd", &[Role::World])).unwrap();
@@ -451,7 +438,7 @@ mod tests {
     #[test]
     fn a_consumer_that_has_left_is_not_an_error() {
         let tmp = run_dir("gone");
-        let dir = &tmp.0;
+        let dir = &tmp.dir;
         let a = Uds::open(&endpoint(dir, "world")).unwrap();
         let b = Uds::open(&endpoint(dir, "RL")).unwrap();
         let out = a
