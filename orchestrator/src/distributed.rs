@@ -77,10 +77,10 @@ pub struct Outcome {
     pub rejected_messages: u64,
     /// Every fault injected or observed, with its detection and recovery.
     pub faults: Vec<FaultRecord>,
-    /// CPU time of every process from the end of its first tick to its last, and the ticks
-    /// that covers (start-up and shutdown left out).
+    /// CPU time of each process from the end of its first tick to its last, and the ticks
+    /// that covers (start-up and shutdown left out), by participant.
     #[serde(skip)]
-    pub tick_cpu: Option<(Duration, u64)>,
+    pub tick_cpu: BTreeMap<String, (Duration, u64)>,
 }
 
 /// The resolved scenario as JSON in the run's folder, for clients in other languages.

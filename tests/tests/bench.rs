@@ -39,6 +39,17 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         assert!(c["ticks_per_s"].as_f64().unwrap() > 0.0);
         assert!(c["cpu_ns_per_tick"].as_f64().unwrap() > 0.0);
         assert_eq!(c["ticks"], 300);
+        // the recorder's own CPU, a part of every process's, only where it took part
+        match c["recorder_cpu_ns_per_tick"].as_f64() {
+            Some(own) => {
+                assert_eq!(c["recorder"], true, "{c}");
+                assert!(
+                    own > 0.0 && own < c["cpu_ns_per_tick"].as_f64().unwrap(),
+                    "{c}"
+                );
+            }
+            None => assert_eq!(c["recorder"], false, "{c}"),
+        }
     }
     for (transport, wait) in [
         ("iceoryx2", "block"),
@@ -108,6 +119,9 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         "bench-latency-vs-followers.png",
         "`formation run --pin` as it runs",
         "best iceoryx2 pinned tick",
+        "## Behind the missed targets",
+        "### The recorder's core time",
+        "**Why the tail is long.**",
     ] {
         assert!(md.contains(heading), "{heading} missing from benchmarks.md");
     }

@@ -285,8 +285,85 @@ fn reading(r: &Report) -> Option<String> {
     }
     s += " The recorder is off the tick's path (the clock waits for its ack of a tick 128 back), \
           and yields its core after each tick it records, but on 2 cores its work still takes \
-          core time from the participants: see *with recorder ÷ without*.";
+          core time from the participants: see *with recorder ÷ without*, and *Behind the missed \
+          targets* for how much.";
     Some(s)
+}
+
+/// What the recorder costs, and why the tail is long: the measurements behind the targets the
+/// run misses.
+fn missed(r: &Report) -> Option<String> {
+    let cores = r.machine.cores.max(1) as f64;
+    let mut rows = Vec::new();
+    for (n, tr) in [2, 8].into_iter().flat_map(|n| ICEORYX2.map(|tr| (n, tr))) {
+        for w in ["block", "spin", "hybrid"] {
+            let (Some(bare), Some(rec)) = (r.find(tr, w, n, false), r.find(tr, w, n, true)) else {
+                continue;
+            };
+            let Some(own) = rec.recorder_cpu_ns_per_tick else {
+                continue;
+            };
+            let tick = 1e9 / bare.ticks_per_s.max(1e-9);
+            rows.push(vec![
+                format!("{tr} {w}"),
+                n.to_string(),
+                format!("{:.1}", tick / 1e3),
+                format!("{:.0} %", 100.0 * bare.cpu_ns_per_tick / (cores * tick)),
+                format!("{:.1}", 0.15 * tick / 1e3),
+                format!("{:.1}", own / 1e3),
+                format!("{:.2}", bare.ticks_per_s / rec.ticks_per_s.max(1e-9)),
+            ]);
+        }
+    }
+    let mut s = String::new();
+    if !rows.is_empty() {
+        s += &format!(
+            "**What the recorder costs.** The recorder's process (its tick loop and the CSV \
+             writer's thread) uses the CPU time below for each tick, on the same {cores} cores \
+             as the participants, which in fast mode keep them busy (*busy*: every process's \
+             CPU a tick without the recorder ÷ the cores' time; spinning counts as busy). A \
+             tick runs its hops one after another, so a µs in which the recorder holds a core \
+             that the next hop waits for adds a µs to the tick: within × 1.15, the recorder may \
+             take at most 15 % of a tick from the chain (*15 % of a tick*). Where its CPU a \
+             tick is above that, the target is met only as far as its work falls in the gaps \
+             between the hops.\n"
+        );
+        table(
+            &mut s,
+            "The recorder's core time",
+            &[
+                "<configuration",
+                "followers",
+                "tick without µs",
+                "busy without",
+                "15 % of a tick µs",
+                "recorder's CPU µs/tick",
+                "with ÷ without (ticks/s)",
+            ],
+            rows,
+        );
+    }
+    let pp = r
+        .pingpong
+        .iter()
+        .find(|p| p.transport == "iceoryx2" && p.wait == "spin");
+    let tick = r.find("iceoryx2", "spin", 2, false);
+    let inproc = r.find("inproc", "none", 2, false);
+    if let (Some(pp), Some(tick), Some(inproc)) = (pp, tick, inproc) {
+        s += &format!(
+            "\n**Why the tail is long.** Where each process has a core, the tail is short: one \
+             message and its answer between two processes (iceoryx2 spin) has p99 ÷ p50 = \
+             {:.1}, and the whole tick in one process {:.1}. The tick through {} processes on \
+             {cores} cores has {:.1} (iceoryx2 spin, 2 followers): a hop whose consumer is not \
+             on a core waits for the scheduler, and one tick in a hundred meets a turn that runs \
+             long.\n",
+            over(pp.p99_ns, pp.p50_ns),
+            over(inproc.p99_ns, inproc.p50_ns),
+            tick.processes - 1,
+            over(tick.p99_ns, tick.p50_ns),
+        );
+    }
+    (!s.is_empty()).then_some(s)
 }
 
 /// One goal of the loop-speed issue (#12) and whether the figures meet it.
@@ -572,6 +649,9 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     }
     if let Some(why) = reading(r) {
         let _ = writeln!(s, "\n## Reading the figures\n\n{why}");
+    }
+    if let Some(missed) = missed(r) {
+        let _ = writeln!(s, "\n## Behind the missed targets\n\n{missed}");
     }
     if let Some(across) = across_hosts(r) {
         let _ = writeln!(s, "\n## Across hosts\n\n{across}");

@@ -43,6 +43,9 @@ pub struct Config {
     /// CPU time (user + system) of every process per tick, while ticking (start-up and
     /// shutdown left out).
     pub cpu_ns_per_tick: f64,
+    /// Of that, the recorder's process (its thread and the CSV writer's), when it took part.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub recorder_cpu_ns_per_tick: Option<f64>,
     /// Context switches (voluntary and not, every process, start-up included) per tick: each
     /// hop of a tick that finds its consumer asleep or off-core costs at least one.
     pub switches_per_tick: f64,
@@ -62,6 +65,13 @@ impl Config {
             format!("{} {}", self.transport, self.wait)
         }
     }
+}
+
+/// CPU time per tick while ticking: of every process, and of the recorder's.
+#[derive(Debug, Clone, Copy)]
+pub struct TickCpu {
+    pub all: Duration,
+    pub recorder: Option<Duration>,
 }
 
 /// CPU time and context switches, of this process and every child it has reaped.
@@ -147,6 +157,7 @@ pub fn inproc(s: &Scenario, stop: &std::sync::atomic::AtomicBool) -> Result<Conf
         max_ns: p.max_ns,
         ticks_per_s: ticks as f64 / wall,
         cpu_ns_per_tick: u.cpu.as_nanos() as f64 / ticks as f64,
+        recorder_cpu_ns_per_tick: None,
         switches_per_tick: u.switches as f64 / ticks as f64,
         participants: BTreeMap::new(),
     })
@@ -183,25 +194,29 @@ impl Distributed<'_> {
     }
 
     /// The clock's report of one run of `s`, what every process used over the whole run, and
-    /// the CPU per tick while ticking. With `recorder`, as `formation run` runs it; without,
-    /// only the participant programs.
+    /// the CPU per tick while ticking, of every process and of the recorder's. With
+    /// `recorder`, as `formation run` runs it; without, only the participant programs.
     pub fn run(
         &self,
         s: &Scenario,
         options: &Options,
         recorder: bool,
-    ) -> Result<(ClockReport, Usage, Duration)> {
+    ) -> Result<(ClockReport, Usage, TickCpu)> {
         let u0 = usage();
         let outcome = if recorder {
             distributed::run(s, &PathBuf::from("."), options, Arc::clone(self.stop))?.1
         } else {
             distributed::run_bare(s, options, Arc::clone(self.stop))?
         };
-        let (cpu, ticks) = outcome
-            .tick_cpu
-            .context("no participant reported its CPU time")?;
-        let per_tick = cpu / u32::try_from(ticks.max(1)).unwrap_or(u32::MAX);
-        Ok((outcome.clock, usage() - u0, per_tick))
+        let by = &outcome.tick_cpu;
+        let ticks = by.values().map(|(_, t)| *t).max();
+        let ticks = ticks.context("no participant reported its CPU time")?;
+        let per_tick = |cpu: Duration| cpu / u32::try_from(ticks.max(1)).unwrap_or(u32::MAX);
+        let cpu = TickCpu {
+            all: per_tick(by.values().map(|(c, _)| *c).sum()),
+            recorder: by.get(&Role::Recorder.name()).map(|(c, _)| per_tick(*c)),
+        };
+        Ok((outcome.clock, usage() - u0, cpu))
     }
 
     /// One fast-mode configuration with the recorder whose followers and virtual robots run
@@ -262,7 +277,7 @@ impl Distributed<'_> {
 
     /// One fast-mode configuration run with `options`.
     fn config(&self, s: &Scenario, options: &Options, recorder: bool) -> Result<Config> {
-        let (c, u, cpu_per_tick) = self.run(s, options, recorder)?;
+        let (c, u, cpu) = self.run(s, options, recorder)?;
         let n = s.followers.len();
         Ok(Config {
             transport: options.transport.name().into(),
@@ -278,7 +293,8 @@ impl Distributed<'_> {
             p999_ns: c.tick_latency.p999_ns,
             max_ns: c.tick_latency.max_ns,
             ticks_per_s: c.ticks as f64 / c.wall_time_s.max(1e-9),
-            cpu_ns_per_tick: cpu_per_tick.as_nanos() as f64,
+            cpu_ns_per_tick: cpu.all.as_nanos() as f64,
+            recorder_cpu_ns_per_tick: cpu.recorder.map(|c| c.as_nanos() as f64),
             switches_per_tick: u.switches as f64 / c.ticks.max(1) as f64,
             participants: c.participants,
         })

@@ -508,6 +508,7 @@ mod tests {
             max_ns: p50,
             ticks_per_s: 1.0,
             cpu_ns_per_tick: 1.0,
+            recorder_cpu_ns_per_tick: None,
             switches_per_tick: 1.0,
             participants: Default::default(),
         }

@@ -222,26 +222,32 @@ impl RunDir {
     pub fn cpu_file(&self, participant: &str) -> PathBuf {
         self.path.join(format!("{participant}.cpu"))
     }
-    /// Every participant's CPU time while ticking and the ticks it covers, summed over the
-    /// files [`RunDir::cpu_file`] the participants left (none before they have finished).
-    pub fn tick_cpu(&self) -> Option<(std::time::Duration, u64)> {
-        let mut total = std::time::Duration::ZERO;
-        let mut ticks = 0;
-        let mut found = false;
-        for e in std::fs::read_dir(&self.path).ok()?.flatten() {
-            let p = e.path();
-            if p.extension().is_some_and(|x| x == "cpu") {
-                let text = std::fs::read_to_string(&p).ok()?;
-                let mut it = text.split_whitespace().map(|v| v.parse::<u64>().ok());
-                let (Some(Some(ns)), Some(Some(t))) = (it.next(), it.next()) else {
-                    continue;
-                };
-                total += std::time::Duration::from_nanos(ns);
-                ticks = ticks.max(t);
-                found = true;
+    /// Each participant's CPU time while ticking and the ticks it covers, from the files
+    /// [`RunDir::cpu_file`] the participants left (none before they have finished), by name.
+    pub fn tick_cpu(&self) -> std::collections::BTreeMap<String, (std::time::Duration, u64)> {
+        let mut by = std::collections::BTreeMap::new();
+        let Ok(entries) = std::fs::read_dir(&self.path) else {
+            return by;
+        };
+        for p in entries.flatten().map(|e| e.path()) {
+            let (Some(name), true) = (
+                p.file_stem().and_then(|n| n.to_str()),
+                p.extension().is_some_and(|x| x == "cpu"),
+            ) else {
+                continue;
+            };
+            let Ok(text) = std::fs::read_to_string(&p) else {
+                continue;
+            };
+            let mut it = text.split_whitespace().map(|v| v.parse::<u64>().ok());
+            if let (Some(Some(ns)), Some(Some(ticks))) = (it.next(), it.next()) {
+                by.insert(
+                    name.to_string(),
+                    (std::time::Duration::from_nanos(ns), ticks),
+                );
             }
         }
-        found.then_some((total, ticks))
+        by
     }
     /// iceoryx2's root path for this run: the run folder itself. iceoryx2 puts Unix sockets
     /// there, whose paths may not exceed 107 bytes, so the path is kept short.
