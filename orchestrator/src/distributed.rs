@@ -357,8 +357,10 @@ fn record<Tr: Transport>(
             RuntimeError::Stopped => anyhow!("interrupted"),
             e => anyhow!(e),
         })?;
+    let faults = recovery.finish();
+    crate::recording::write_faults(&mut recorder, &faults)?;
     let metrics = recorder.finish()?;
     supervisor.check()?;
-    let outcome = Outcome::read(dir, Some(recorder_rejected), recovery.finish())?;
+    let outcome = Outcome::read(dir, Some(recorder_rejected), faults)?;
     Ok((metrics, outcome))
 }

@@ -1,20 +1,41 @@
 //! `--record run.mcap`: every message of a run on its own channel, JSON-encoded with a JSON
 //! schema, readable by Foxglove and by the Python `mcap` package. Log and publish times are the
 //! simulated time t_k, so a recording of the same scenario is the same in process and
-//! distributed, except that only distributed runs have acks.
+//! distributed, except that only distributed runs have acks and faults (on `/faults`, one
+//! message per fault at the tick it was injected or, for a death nobody injected, detected).
 
+use crate::faults::FaultRecord;
 use anyhow::{Context, Result};
 use ipc_types::{
     Ack, Command, Diagnostics, Message, Payload, RobotState, Scan, Tick, VirtualState,
 };
 use mcap::records::MessageHeader;
 use serde_json::{json, Value};
-use services::record::{Frame, FrameSink};
+use services::record::{Frame, FrameSink, Recorder};
 use services::runtime::{Graph, Roster};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
+
+/// The channel of the run's faults.
+pub const FAULTS: &str = "/faults";
+
+/// Every fault of the run, on [`FAULTS`] of `recorder`'s recording if it makes one: each
+/// fault's record as the summary has it, with the tick it is logged at.
+pub fn write_faults(recorder: &mut Recorder<'_>, faults: &[FaultRecord]) -> Result<()> {
+    for f in faults {
+        let tick = f.tick_injected.or(f.tick_detected).unwrap_or(0);
+        let mut value = serde_json::to_value(f).context("a fault as JSON")?;
+        if let Value::Object(fields) = &mut value {
+            fields.insert("tick".into(), tick.into());
+        }
+        recorder
+            .event(FAULTS, tick, &value)
+            .context("recording a fault")?;
+    }
+    Ok(())
+}
 
 fn number() -> Value {
     json!({ "type": "number" })
@@ -184,6 +205,8 @@ impl McapSink {
                 ],
             ),
         )?;
+        let text = || json!({"type": "string"});
+        let maybe = |t: &str| json!({"type": [t, "null"]});
         let fault_s = schema(
             &mut writer,
             "formation.Fault",
@@ -191,8 +214,18 @@ impl McapSink {
                 "Fault",
                 &[
                     ("tick", integer()),
-                    ("kind", json!({"type": "string"})),
-                    ("participant", json!({"type": "string"})),
+                    ("kind", text()),
+                    ("participant", text()),
+                    ("policy", text()),
+                    ("injected", json!({"type": "boolean"})),
+                    ("tick_injected", maybe("integer")),
+                    ("tick_detected", maybe("integer")),
+                    ("tick_recovered", maybe("integer")),
+                    ("ticks_lost", integer()),
+                    ("detect_ms", maybe("number")),
+                    ("restart_ms", maybe("number")),
+                    ("outcome", text()),
+                    ("lost_with_host", text()),
                 ],
             ),
         )?;
@@ -224,7 +257,7 @@ impl McapSink {
             add(&mut writer, topic.clone(), schema)?;
             topics.push(Some(topic));
         }
-        add(&mut writer, "/faults".into(), fault_s)?;
+        add(&mut writer, FAULTS.into(), fault_s)?;
         Ok(Self {
             writer,
             dt,
@@ -292,6 +325,10 @@ fn tick_json(k: &Tick) -> Value {
 }
 
 impl FrameSink for McapSink {
+    fn event(&mut self, channel: &str, tick: u64, value: &Value) -> std::io::Result<()> {
+        self.write(channel, tick, value)
+    }
+
     fn frame(&mut self, f: &Frame<'_>) -> std::io::Result<()> {
         let k = f.tick;
         let t = self.t(k);

@@ -256,6 +256,16 @@ fn check_finite<'a>(
 /// Something else that wants every frame: a recording.
 pub trait FrameSink {
     fn frame(&mut self, frame: &Frame<'_>) -> std::io::Result<()>;
+    /// Something that happened to the run at `tick` and is no message of it (a fault), as
+    /// JSON on `channel`, for sinks that keep such things.
+    fn event(
+        &mut self,
+        _channel: &str,
+        _tick: u64,
+        _value: &serde_json::Value,
+    ) -> std::io::Result<()> {
+        Ok(())
+    }
     fn finish(&mut self) -> std::io::Result<()>;
 }
 
@@ -705,6 +715,19 @@ impl<'w> Recorder<'w> {
     pub fn with_sink(mut self, sink: Option<Box<dyn FrameSink + 'w>>) -> Self {
         self.sink = sink;
         self
+    }
+
+    /// Hands an event of the run to the sink ([`FrameSink::event`]), if there is one.
+    pub fn event(
+        &mut self,
+        channel: &str,
+        tick: u64,
+        value: &serde_json::Value,
+    ) -> std::io::Result<()> {
+        match self.sink.as_mut() {
+            Some(sink) => sink.event(channel, tick, value),
+            None => Ok(()),
+        }
     }
 
     /// Clearances of a robot at pose (x, y, θ) from the nearest obstacle's edge.

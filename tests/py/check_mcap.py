@@ -1,7 +1,9 @@
 """Reads a formation MCAP recording with the Python `mcap` package and checks it against the
 run's trajectory.csv: channels, one message per robot per tick, and states equal to the CSV.
 
-usage: check_mcap.py RECORDING.mcap trajectory.csv FOLLOWERS TICKS [--acks]
+usage: check_mcap.py RECORDING.mcap trajectory.csv FOLLOWERS TICKS [--acks] [--faults summary.json]
+
+With --faults, /faults holds each fault of the run's summary, at the tick it was injected.
 """
 import csv
 import json
@@ -13,9 +15,13 @@ from mcap.reader import make_reader
 def main() -> int:
     path, trajectory, followers, ticks = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     want_acks = "--acks" in sys.argv
+    faults = []
+    if "--faults" in sys.argv:
+        with open(sys.argv[sys.argv.index("--faults") + 1]) as f:
+            faults = json.load(f)["runtime"]["faults"]
     robots = ["RL"] + [f"RF{i}" for i in range(1, followers + 1)]
     virtuals = [f"RV{i}" for i in range(1, followers + 1)]
-    expected = {"/tick": ticks, "/faults": 0}
+    expected = {"/tick": ticks, "/faults": len(faults)}
     for r in robots:
         expected[f"/state/{r}"] = ticks
         expected[f"/command/{r}"] = ticks
@@ -43,8 +49,10 @@ def main() -> int:
         if want_acks:
             # every participant but the clock acks each tick; the recorder writes the acks that
             # reached it before it wrote the tick, so the last tick's come too late
+            # (a participant restarted says READY again and acks again the ticks it lost)
             ackers = 3 + 2 * followers
-            assert ackers * (ticks - 1) <= acks <= ackers * (ticks + 1), f"/ack: {acks} messages"
+            again = sum(f["ticks_lost"] + 1 for f in faults if f["outcome"] == "recovered")
+            assert ackers * (ticks - 1) <= acks <= ackers * (ticks + 1) + again, f"/ack: {acks} messages"
         else:
             assert acks == 0, f"/ack: {acks} messages in an in-process recording"
 
@@ -53,6 +61,16 @@ def main() -> int:
             m = json.loads(message.data)
             assert message.log_time == round(m["tick"] * 0.01 * 1e9), (channel.topic, message.log_time)
             states[(m["tick"], m["robot"])] = (m["x"], m["y"], m["theta"], m["omega_r"], m["omega_l"])
+
+        recorded = []
+        for _schema, _channel, message in reader.iter_messages(topics=["/faults"]):
+            m = json.loads(message.data)
+            tick = m.pop("tick")
+            assert message.log_time == round(tick * 0.01 * 1e9), (m, message.log_time)
+            assert tick == (m["tick_injected"] if m["tick_injected"] is not None else m["tick_detected"]), m
+            recorded.append(m)
+        key = lambda m: (m["tick_injected"] or -1, m["participant"], m["kind"])
+        assert sorted(recorded, key=key) == sorted(faults, key=key), f"/faults {recorded} != summary {faults}"
 
     rows = 0
     with open(trajectory, newline="") as f:
@@ -63,7 +81,7 @@ def main() -> int:
             assert got == want, f"{key}: recording {got} != trajectory.csv {want}"
             rows += 1
     assert rows == len(states), f"{rows} CSV rows, {len(states)} recorded states"
-    print(f"ok: {len(names)} channels, {rows} states equal to trajectory.csv, {acks} acks")
+    print(f"ok: {len(names)} channels, {rows} states equal to trajectory.csv, {acks} acks, {len(recorded)} faults")
     return 0
 
 

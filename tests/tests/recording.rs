@@ -3,7 +3,13 @@
 use formation_tests::{assert_success, repo, scenario_variant, Sandbox};
 use std::process::Command;
 
-fn python_check(recording: &std::path::Path, run: &std::path::Path, ticks: u64, acks: bool) {
+fn python_check(
+    recording: &std::path::Path,
+    run: &std::path::Path,
+    ticks: u64,
+    acks: bool,
+    faults: bool,
+) {
     let probe = Command::new("python3").args(["-c", "import mcap"]).output();
     assert!(
         probe.is_ok_and(|o| o.status.success()),
@@ -17,6 +23,9 @@ fn python_check(recording: &std::path::Path, run: &std::path::Path, ticks: u64, 
         .arg(ticks.to_string());
     if acks {
         c.arg("--acks");
+    }
+    if faults {
+        c.arg("--faults").arg(run.join("summary.json"));
     }
     assert_success(&c.output().unwrap(), "check_mcap.py");
 }
@@ -32,8 +41,36 @@ fn recordings_match_the_trajectory_in_both_modes() {
             mode,
             &[short, "--mode", mode, "--record", rec.to_str().unwrap()],
         );
-        python_check(&rec, &run, 2000, mode == "distributed");
+        python_check(&rec, &run, 2000, mode == "distributed", false);
     }
+}
+
+#[test]
+fn a_recording_holds_the_faults_of_its_run() {
+    let sb = Sandbox::new("mcapf");
+    let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 3.0");
+    let rec = sb.out("faults.mcap");
+    let run = sb.run(
+        "faults",
+        &[
+            short.to_str().unwrap(),
+            "--record",
+            rec.to_str().unwrap(),
+            "--fault",
+            "kill:RF1@1s",
+            "--fault",
+            "stop:RL@2s+0.05s",
+        ],
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        summary["runtime"]["faults"].as_array().unwrap().len(),
+        2,
+        "{summary}"
+    );
+    // each of them on /faults, as the summary has it, at the tick it was injected
+    python_check(&rec, &run, 300, true, true);
 }
 
 /// Width and height from a PNG's IHDR, after checking its signature.
