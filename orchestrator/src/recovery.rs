@@ -14,6 +14,34 @@ use services::runtime::transport::Transport;
 use services::runtime::{Graph, Role, Session};
 use services::scenario::{Policy, Scenario};
 
+/// Times in a row a participant may fail by itself at one tick, each time restarted, before
+/// the run stops: a failure that comes back at the same tick is the participant's, not a fault
+/// to ride out.
+pub const FAILURES_IN_A_ROW: u32 = 3;
+
+/// How a participant died.
+struct Death {
+    /// Its exit status, or what became of it, for the messages.
+    status: String,
+    /// Whether it ended by itself ([`failed_by_itself`]).
+    own: bool,
+}
+
+/// Whether `status` is a participant's own failure: an error exit (but 130, how it answers a
+/// SIGINT or SIGTERM), or a signal a process brings on itself (an abort, a bad memory access
+/// …), not one that someone sent it (SIGKILL, SIGTERM).
+fn failed_by_itself(status: std::process::ExitStatus) -> bool {
+    use nix::sys::signal::Signal::{SIGABRT, SIGBUS, SIGFPE, SIGILL, SIGSEGV, SIGSYS, SIGTRAP};
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(code), _) => code != 0 && code != 130,
+        (None, Some(signal)) => [SIGABRT, SIGBUS, SIGFPE, SIGILL, SIGSEGV, SIGSYS, SIGTRAP]
+            .iter()
+            .any(|s| *s as i32 == signal),
+        _ => false,
+    }
+}
+
 /// What the first half of a look found ([`Recovery::deaths`]).
 pub struct Deaths {
     /// The tick the recorder gathers.
@@ -21,7 +49,7 @@ pub struct Deaths {
     /// The tick the run is at.
     at: u64,
     /// Who died, and how.
-    crashed: Vec<(Role, String)>,
+    crashed: Vec<(Role, Death)>,
 }
 
 impl Deaths {
@@ -38,6 +66,8 @@ pub struct Recovery {
     records: Vec<FaultRecord>,
     /// Ack indices of the participants in lockstep (all but the recorder).
     lockstep: Vec<u32>,
+    /// Each participant's failures by itself in a row: the tick, and how many there.
+    failures: std::collections::HashMap<Role, (u64, u32)>,
 }
 
 impl Recovery {
@@ -55,6 +85,7 @@ impl Recovery {
             injector: Injector::new(faults, &mut records),
             restarts: Restarts::new(graph, scenario),
             records,
+            failures: Default::default(),
         }
     }
 
@@ -101,13 +132,18 @@ impl Recovery {
             r.tick_recovered = Some(k);
             r.outcome = Outcome::Recovered;
         }
-        let mut crashed: Vec<(Role, String)> = supervisor
+        let mut crashed: Vec<(Role, Death)> = supervisor
             .take_crashed()
             .into_iter()
-            .map(|(r, status)| (r, status.to_string()))
+            .map(|(r, status)| {
+                let own = failed_by_itself(status);
+                let status = status.to_string();
+                (r, Death { status, own })
+            })
             .collect();
         for role in supervisor.take_gone_externals() {
-            crashed.push((role, "its external program is gone".to_string()));
+            let status = "its external program is gone".to_string();
+            crashed.push((role, Death { status, own: false }));
         }
         Deaths {
             gathered,
@@ -149,7 +185,9 @@ impl Recovery {
                 }
             }
         }
-        for (role, status) in crashed {
+        for (role, death) in crashed {
+            self.give_up_on_failing(role, &death, k)?;
+            let status = death.status;
             self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);
             // not killed: gone with the host it ran on
@@ -198,6 +236,31 @@ impl Recovery {
         self.restarts.progress(session, memory, &mut self.records)?;
         self.restarts
             .stand_in(gathered, session, memory, &mut self.records)?;
+        Ok(())
+    }
+
+    /// Counts `role`'s failure by itself at tick `k`; an error once it has failed there
+    /// [`FAILURES_IN_A_ROW`] times in a row (a kill, or a failure at another tick, starts the
+    /// count again).
+    fn give_up_on_failing(&mut self, role: Role, death: &Death, k: u64) -> Result<()> {
+        if !death.own {
+            self.failures.remove(&role);
+            return Ok(());
+        }
+        let (at, n) = self.failures.entry(role).or_insert((k, 0));
+        if *at != k {
+            (*at, *n) = (k, 0);
+        }
+        *n += 1;
+        if *n >= FAILURES_IN_A_ROW {
+            anyhow::bail!(
+                "{} failed by itself ({}) at tick {k}, {n} times in a row: restarted from its \
+                 last snapshot, it fails there again, so the run stops (its own messages are \
+                 above; a participant killed by a signal someone sent is always restarted)",
+                role.name(),
+                death.status
+            );
+        }
         Ok(())
     }
 

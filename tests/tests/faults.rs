@@ -435,3 +435,53 @@ fn a_death_is_seen_when_formation_was_started_with_sigchld_blocked() {
     let faults = &summary(&sb.out("run"))["runtime"]["faults"];
     assert_eq!(faults[0]["outcome"], "recovered", "{faults}");
 }
+
+/// A participant that fails by itself at the same tick after every restart stops the run with
+/// an error that names it, after a few tries, instead of being restarted for ever.
+#[test]
+fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
+    use std::os::unix::fs::{symlink, PermissionsExt};
+    let sb = Sandbox::new("crashloop");
+    let bins = sb.out("bins");
+    std::fs::create_dir_all(&bins).unwrap();
+    let real = formation_tests::bin_dir();
+    for b in ["clock", "world", "leader", "virtual"] {
+        symlink(real.join(b), bins.join(b)).unwrap();
+    }
+    // a follower that runs as it should, but fails at once when restarted (told to resume)
+    let wrapper = bins.join("follower");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\ncase \" $* \" in *\" --resume \"*) echo 'failing on purpose' >&2; exit 3;; esac\nexec {} \"$@\"\n",
+            real.join("follower").display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 3.0");
+    let mut run = sb.formation();
+    run.env("FORMATION_BIN_DIR", &bins)
+        .args(["run", short.to_str().unwrap(), "--fault", "kill:RF1@1s"])
+        .arg("--out")
+        .arg(sb.out("run"));
+    let log = sb.out("stderr.txt");
+    let mut child = run
+        .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let status = wait_timeout(&mut child, Duration::from_secs(60));
+    let stderr = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        status.is_some_and(|s| !s.success()),
+        "the run did not fail: {stderr}"
+    );
+    assert!(
+        stderr.contains("RF1 failed by itself (exit status: 3) at tick 100, 3 times in a row"),
+        "{stderr}"
+    );
+    assert_eq!(stderr.matches("failing on purpose").count(), 3, "{stderr}");
+    assert!(!sb.out("run").exists(), "a failed run left its folder");
+    assert!(sb.runs().is_empty(), "the run left its live files");
+}
