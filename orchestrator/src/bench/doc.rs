@@ -283,10 +283,20 @@ fn reading(r: &Report) -> Option<String> {
             p.switches_per_tick
         );
     }
-    s += " The recorder is off the tick's path (the clock waits for its ack of a tick 128 back), \
-          and yields its core after each tick it records, but on 2 cores its work still takes \
-          core time from the participants: see *with recorder ÷ without*, and *Behind the missed \
-          targets* for how much.";
+    if r.configs.iter().any(|c| c.recorder) {
+        s += " The recorder is off the tick's path (the clock waits for its ack of a tick 128 \
+              back), and yields its core after each tick it records, but on 2 cores its work \
+              still takes core time from the participants: see *with recorder ÷ without*";
+        s += if r
+            .configs
+            .iter()
+            .any(|c| c.recorder_cpu_ns_per_tick.is_some())
+        {
+            ", and *Behind the missed targets* for how much."
+        } else {
+            "."
+        };
+    }
     Some(s)
 }
 
@@ -349,7 +359,21 @@ fn missed(r: &Report) -> Option<String> {
         .find(|p| p.transport == "iceoryx2" && p.wait == "spin");
     let tick = r.find("iceoryx2", "spin", 2, false);
     let inproc = r.find("inproc", "none", 2, false);
-    if let (Some(pp), Some(tick), Some(inproc)) = (pp, tick, inproc) {
+    let tails = pp.zip(tick).zip(inproc).map(|((pp, tick), inproc)| {
+        [
+            (pp.p99_ns, pp.p50_ns),
+            (inproc.p99_ns, inproc.p50_ns),
+            (tick.p99_ns, tick.p50_ns),
+        ]
+        .map(|(p99, p50)| over(p99, p50))
+    });
+    // said only where the figures show it: short tails on cores of their own, a long one shared
+    let shown = tails
+        .zip(tick)
+        .filter(|([pp_tail, inproc_tail, tick_tail], _)| {
+            *pp_tail <= 2.0 && *inproc_tail <= 2.0 && *tick_tail > 2.0
+        });
+    if let Some(([pp_tail, inproc_tail, tick_tail], tick)) = shown {
         s += &format!(
             "\n**Why the tail is long.** Where each process has a core, the tail is short: one \
              message and its answer between two processes (iceoryx2 spin) has p99 ÷ p50 = \
@@ -357,10 +381,10 @@ fn missed(r: &Report) -> Option<String> {
              {cores} cores has {:.1} (iceoryx2 spin, 2 followers): a hop whose consumer is not \
              on a core waits for the scheduler, and one tick in a hundred meets a turn that runs \
              long.\n",
-            over(pp.p99_ns, pp.p50_ns),
-            over(inproc.p99_ns, inproc.p50_ns),
+            pp_tail,
+            inproc_tail,
             tick.processes - 1,
-            over(tick.p99_ns, tick.p50_ns),
+            tick_tail,
         );
     }
     (!s.is_empty()).then_some(s)

@@ -366,9 +366,20 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
     Ok(())
 }
 
+/// Fewer ticks a configuration than this, and its start and end weigh on every figure.
+const FEW_TICKS: u64 = 1000;
+
 /// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::run::load(&args.scenario, None)?;
+    if args.ticks < FEW_TICKS {
+        eprintln!(
+            "formation bench: --ticks {} is short: a run's start and end weigh on its CPU, \
+             context switches and ticks/s (the ratios of a run with {FEW_TICKS} ticks or more \
+             are the ones to compare)",
+            args.ticks
+        );
+    }
     let d = Distributed {
         runtime_dir,
         stop,
