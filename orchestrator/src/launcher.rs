@@ -194,6 +194,7 @@ impl Launcher {
             return self.write_run_info(supervisor);
         }
         // the clock: started again if it is killed before it is ready
+        let mut last = None;
         for _ in 0..CLOCK_ATTEMPTS {
             let p = supervisor.spawn(
                 role,
@@ -212,10 +213,12 @@ impl Launcher {
                     );
                     supervisor.forget(role);
                     self.start_kills.borrow_mut().push(role);
+                    last = Some(status);
                 }
             }
         }
-        bail!("the clock was killed {CLOCK_ATTEMPTS} times while it started")
+        let last = last.map_or(String::new(), |s| format!(" (the last time: {s})"));
+        bail!("the clock was killed {CLOCK_ATTEMPTS} times while it started{last}")
     }
 
     /// Participants killed while they started, and started again, since the last call.
@@ -309,13 +312,18 @@ enum ClockStart {
     Killed(std::process::ExitStatus),
 }
 
-/// How the clock's exit while it started is taken: a signal is a kill to recover from, an
-/// exit code is the clock's own error.
+/// How the clock's exit while it started is taken: a signal someone sent is a kill to recover
+/// from, an exit code or a crash ([`crate::supervisor::failed_by_itself`]) the clock's own
+/// error.
 fn exited(status: std::process::ExitStatus) -> Result<ClockStart> {
-    use std::os::unix::process::ExitStatusExt;
-    match status.signal() {
-        Some(_) => Ok(ClockStart::Killed(status)),
-        None => Err(anyhow!("the clock exited with {status} while it started")),
+    if status.code().is_some() {
+        Err(anyhow!("the clock exited with {status} while it started"))
+    } else if crate::supervisor::failed_by_itself(status) {
+        Err(anyhow!(
+            "the clock failed by itself ({status}) while it started"
+        ))
+    } else {
+        Ok(ClockStart::Killed(status))
     }
 }
 

@@ -18,28 +18,16 @@ use services::scenario::{Policy, Scenario};
 /// the run stops: a failure that comes back at the same tick is the participant's, not a fault
 /// to ride out.
 pub const FAILURES_IN_A_ROW: u32 = 3;
+/// Times in a row a participant may die at one tick, whatever ended it (a kill by the kernel's
+/// OOM killer comes back as surely as a crash), each time restarted, before the run stops.
+pub const DEATHS_IN_A_ROW: u32 = 10;
 
 /// How a participant died.
 struct Death {
     /// Its exit status, or what became of it, for the messages.
     status: String,
-    /// Whether it ended by itself ([`failed_by_itself`]).
+    /// Whether it ended by itself ([`crate::supervisor::failed_by_itself`]).
     own: bool,
-}
-
-/// Whether `status` is a participant's own failure: an error exit (but 130, how it answers a
-/// SIGINT or SIGTERM), or a signal a process brings on itself (an abort, a bad memory access
-/// …), not one that someone sent it (SIGKILL, SIGTERM).
-fn failed_by_itself(status: std::process::ExitStatus) -> bool {
-    use nix::sys::signal::Signal::{SIGABRT, SIGBUS, SIGFPE, SIGILL, SIGSEGV, SIGSYS, SIGTRAP};
-    use std::os::unix::process::ExitStatusExt;
-    match (status.code(), status.signal()) {
-        (Some(code), _) => code != 0 && code != 130,
-        (None, Some(signal)) => [SIGABRT, SIGBUS, SIGFPE, SIGILL, SIGSEGV, SIGSYS, SIGTRAP]
-            .iter()
-            .any(|s| *s as i32 == signal),
-        _ => false,
-    }
 }
 
 /// What the first half of a look found ([`Recovery::deaths`]).
@@ -66,8 +54,9 @@ pub struct Recovery {
     records: Vec<FaultRecord>,
     /// Ack indices of the participants in lockstep (all but the recorder).
     lockstep: Vec<u32>,
-    /// Each participant's failures by itself in a row: the tick, and how many there.
-    failures: std::collections::HashMap<Role, (u64, u32)>,
+    /// Each participant's deaths in a row at one tick: the tick, how many, how many of them
+    /// failures by itself.
+    failures: std::collections::HashMap<Role, (u64, u32, u32)>,
 }
 
 impl Recovery {
@@ -97,6 +86,12 @@ impl Recovery {
     /// Whether nothing is under way: no restart waiting to catch up, no stop to end.
     pub fn idle(&self) -> bool {
         !self.restarts.catching_up() && !self.injector.stopping()
+    }
+
+    /// Whether the run needs nothing of the recorder's looks: nothing under way, and nobody
+    /// stood in for (a stand-in's messages go out at the looks).
+    pub fn at_rest(&self) -> bool {
+        self.idle() && !self.restarts.standing_in()
     }
 
     /// Every fault's record; those still under way when the run ended say `pending`.
@@ -136,7 +131,7 @@ impl Recovery {
             .take_crashed()
             .into_iter()
             .map(|(r, status)| {
-                let own = failed_by_itself(status);
+                let own = crate::supervisor::failed_by_itself(status);
                 let status = status.to_string();
                 (r, Death { status, own })
             })
@@ -239,26 +234,28 @@ impl Recovery {
         Ok(())
     }
 
-    /// Counts `role`'s failure by itself at tick `k`; an error once it has failed there
-    /// [`FAILURES_IN_A_ROW`] times in a row (a kill, or a failure at another tick, starts the
-    /// count again).
+    /// Counts `role`'s death at tick `k`; an error once it has failed by itself there
+    /// [`FAILURES_IN_A_ROW`] times, or died there [`DEATHS_IN_A_ROW`] times, in a row (a death
+    /// at another tick starts the counts again).
     fn give_up_on_failing(&mut self, role: Role, death: &Death, k: u64) -> Result<()> {
-        if !death.own {
-            self.failures.remove(&role);
-            return Ok(());
-        }
-        let (at, n) = self.failures.entry(role).or_insert((k, 0));
+        let (at, deaths, own) = self.failures.entry(role).or_insert((k, 0, 0));
         if *at != k {
-            (*at, *n) = (k, 0);
+            (*at, *deaths, *own) = (k, 0, 0);
         }
-        *n += 1;
-        if *n >= FAILURES_IN_A_ROW {
+        *deaths += 1;
+        *own += u32::from(death.own);
+        let (name, status) = (role.name(), &death.status);
+        if *own >= FAILURES_IN_A_ROW {
             anyhow::bail!(
-                "{} failed by itself ({}) at tick {k}, {n} times in a row: restarted from its \
-                 last snapshot, it fails there again, so the run stops (its own messages are \
-                 above; a participant killed by a signal someone sent is always restarted)",
-                role.name(),
-                death.status
+                "{name} failed by itself ({status}) at tick {k}, {own} times in a row, restarted \
+                 after each: it fails there again, so the run stops (its own messages are above)"
+            );
+        }
+        if *deaths >= DEATHS_IN_A_ROW {
+            anyhow::bail!(
+                "{name} died at tick {k} {deaths} times in a row, restarted after each (the last \
+                 time: {status}): something ends it there each time (the kernel's OOM killer? \
+                 see `dmesg`), so the run stops"
             );
         }
         Ok(())

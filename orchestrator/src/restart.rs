@@ -137,6 +137,11 @@ impl Restarts {
         !self.pending.is_empty()
     }
 
+    /// Whether the run goes on without someone, whose stand-in publishes at the looks.
+    pub fn standing_in(&self) -> bool {
+        !self.gone.is_empty()
+    }
+
     /// Starts `role` again from its last snapshot; returns the first tick it will step. Its
     /// fault record is `record`.
     pub fn restart(

@@ -123,6 +123,22 @@ static CHILD_SIGNALS: AtomicU64 = AtomicU64::new(0);
 /// never comes, blocked in a thread started before the count began, costs at most this).
 const ASK_ANYWAY: Duration = Duration::from_millis(100);
 
+/// Whether `status` is a participant's own failure: an error exit (but 130, how it answers a
+/// SIGINT or SIGTERM), or a signal a process brings on itself (an abort, a bad memory access
+/// …). The status cannot tell such a signal from one sent by someone else; SIGKILL, SIGTERM,
+/// SIGINT and the like are taken as sent.
+pub fn failed_by_itself(status: std::process::ExitStatus) -> bool {
+    use nix::sys::signal::Signal::{SIGABRT, SIGBUS, SIGFPE, SIGILL, SIGSEGV, SIGSYS, SIGTRAP};
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (Some(code), _) => code != 0 && code != 130,
+        (None, Some(signal)) => [SIGABRT, SIGBUS, SIGFPE, SIGILL, SIGSEGV, SIGSYS, SIGTRAP]
+            .iter()
+            .any(|s| *s as i32 == signal),
+        _ => false,
+    }
+}
+
 /// How many SIGCHLDs have come since the count began (its first call), or `None` if they
 /// cannot be counted here (every look must then ask every child). The count begins with
 /// SIGCHLD unblocked in this thread: a parent's mask that blocks it is inherited through exec.

@@ -436,10 +436,12 @@ fn a_death_is_seen_when_formation_was_started_with_sigchld_blocked() {
     assert_eq!(faults[0]["outcome"], "recovered", "{faults}");
 }
 
-/// A participant that fails by itself at the same tick after every restart stops the run with
-/// an error that names it, after a few tries, instead of being restarted for ever.
-#[test]
-fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
+/// Runs a short `obstacles` with RF1 killed at tick 100, whose follower program does `on_resume`
+/// (shell) when it is restarted; the exit status (none: still running after a minute) and the
+/// run's stderr.
+fn run_with_a_follower_that_on_resume(
+    on_resume: &str,
+) -> (Option<std::process::ExitStatus>, String) {
     use std::os::unix::fs::{symlink, PermissionsExt};
     let sb = Sandbox::new("crashloop");
     let bins = sb.out("bins");
@@ -448,31 +450,41 @@ fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
     for b in ["clock", "world", "leader", "virtual"] {
         symlink(real.join(b), bins.join(b)).unwrap();
     }
-    // a follower that runs as it should, but fails at once when restarted (told to resume)
     let wrapper = bins.join("follower");
     std::fs::write(
         &wrapper,
         format!(
-            "#!/bin/sh\ncase \" $* \" in *\" --resume \"*) echo 'failing on purpose' >&2; exit 3;; esac\nexec {} \"$@\"\n",
+            "#!/bin/sh\ncase \" $* \" in *\" --resume \"*) {on_resume};; esac\nexec {} \"$@\"\n",
             real.join("follower").display()
         ),
     )
     .unwrap();
     std::fs::set_permissions(&wrapper, std::fs::Permissions::from_mode(0o755)).unwrap();
     let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 3.0");
-    let mut run = sb.formation();
-    run.env("FORMATION_BIN_DIR", &bins)
+    let log = sb.out("stderr.txt");
+    let mut child = sb
+        .formation()
+        .env("FORMATION_BIN_DIR", &bins)
         .args(["run", short.to_str().unwrap(), "--fault", "kill:RF1@1s"])
         .arg("--out")
-        .arg(sb.out("run"));
-    let log = sb.out("stderr.txt");
-    let mut child = run
+        .arg(sb.out("run"))
         .stdout(std::process::Stdio::null())
         .stderr(std::fs::File::create(&log).unwrap())
         .spawn()
         .unwrap();
     let status = wait_timeout(&mut child, Duration::from_secs(60));
     let stderr = std::fs::read_to_string(&log).unwrap();
+    assert!(!sb.out("run").exists(), "a failed run left its folder");
+    assert!(sb.runs().is_empty(), "the run left its live files");
+    (status, stderr)
+}
+
+/// A participant that fails by itself at the same tick after every restart stops the run with
+/// an error that names it, after a few tries, instead of being restarted for ever.
+#[test]
+fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
+    let (status, stderr) =
+        run_with_a_follower_that_on_resume("echo 'failing on purpose' >&2; exit 3");
     assert!(
         status.is_some_and(|s| !s.success()),
         "the run did not fail: {stderr}"
@@ -482,6 +494,22 @@ fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
         "{stderr}"
     );
     assert_eq!(stderr.matches("failing on purpose").count(), 3, "{stderr}");
-    assert!(!sb.out("run").exists(), "a failed run left its folder");
-    assert!(sb.runs().is_empty(), "the run left its live files");
+}
+
+/// One killed at the same tick after every restart (as the kernel's OOM killer would) is
+/// restarted, but not for ever.
+#[test]
+fn a_participant_killed_again_after_each_restart_stops_the_run() {
+    let (status, stderr) =
+        run_with_a_follower_that_on_resume("echo 'killed on purpose' >&2; kill -KILL $$");
+    assert!(
+        status.is_some_and(|s| !s.success()),
+        "the run did not fail: {stderr}"
+    );
+    assert!(
+        stderr.contains("RF1 died at tick 100 10 times in a row, restarted after each"),
+        "{stderr}"
+    );
+    // the injected kill, then 9 restarts killed again
+    assert_eq!(stderr.matches("killed on purpose").count(), 9, "{stderr}");
 }
