@@ -348,6 +348,7 @@ fn record<Tr: Transport>(
         recovery: &mut recovery,
         stop,
         quiet: options.quiet,
+        paced: options.realtime.is_some(),
     };
     let recorder_rejected = run
         .record(s, session, &mut recorder, |sup| {

@@ -133,6 +133,8 @@ pub struct RecorderRun<'a> {
     pub recovery: &'a mut Recovery,
     pub stop: Arc<AtomicBool>,
     pub quiet: bool,
+    /// A run paced to the wall clock (`--realtime`): its next tick is due a period on.
+    pub paced: bool,
 }
 
 impl RecorderRun<'_> {
@@ -155,11 +157,15 @@ impl RecorderRun<'_> {
         session
             .run_ticks(|k, waiter| {
                 feeds.clear();
-                let wait = waiter.until(&|| format!("every message of tick {k}"), || {
-                    let all = feeds.fill(k)?;
-                    self.look_around(k, &mut feeds, session)?;
-                    Ok(all)
-                })?;
+                // in a paced run where nobody waits for the recorder's looks, it sleeps until
+                // the next tick is due
+                let due = self.paced && self.recovery.at_rest();
+                let wait =
+                    waiter.until_next(&|| format!("every message of tick {k}"), due, || {
+                        let all = feeds.fill(k)?;
+                        self.look_around(k, &mut feeds, session)?;
+                        Ok(all)
+                    })?;
                 let start = Instant::now();
                 let acks = std::mem::take(&mut feeds.new_acks);
                 let frame = Frame {

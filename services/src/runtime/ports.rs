@@ -24,7 +24,8 @@ pub const IDLE_BUDGETS: u32 = 10;
 pub const WAIT_SLICE: Duration = Duration::from_millis(20);
 /// How often the recorder looks at its inputs: nobody wakes it (it is off the tick's path), so
 /// it sleeps this long, short against its window of ticks in a fast run, and twice as long
-/// after each look that found it still waiting, up to [`RECORDER_POLL_MAX`] (a paced run).
+/// after each look that found it still waiting, up to [`RECORDER_POLL_MAX`]; in a paced run it
+/// first sleeps until the next tick is due ([`Waiter::until_next`]).
 pub const RECORDER_POLL: Duration = Duration::from_micros(500);
 pub const RECORDER_POLL_MAX: Duration = Duration::from_millis(16);
 
@@ -205,6 +206,15 @@ impl<'a> Waiter<'a> {
         }
     }
 
+    /// How long from `now` until inputs due one gap after the last ones (zero when they are
+    /// due, or nothing has come yet).
+    fn due_in(&self, now: Instant) -> Duration {
+        match (self.last_ready.get(), self.gap.get()) {
+            (Some(last), Some(gap)) => (last + gap).saturating_duration_since(now),
+            _ => Duration::ZERO,
+        }
+    }
+
     fn ready_at(&self, now: Instant) {
         if let Some(last) = self.last_ready.get() {
             self.gap.set(Some(now - last));
@@ -217,9 +227,33 @@ impl<'a> Waiter<'a> {
     pub fn until(
         &self,
         what: &dyn Fn() -> String,
+        ready: impl FnMut() -> Result<bool, RuntimeError>,
+    ) -> Result<Duration, RuntimeError> {
+        self.wait(what, ready, false)
+    }
+
+    /// [`Waiter::until`] for the inputs of the next tick: with `due`, a poller nobody wakes
+    /// (the recorder) first sleeps until they are due, one gap after the last ones came (a
+    /// paced run's next tick), instead of looking every [`RECORDER_POLL`] or so from now on.
+    /// Only for a poller that nobody waits for meanwhile (the recorder: while it stands in for
+    /// nobody and brings nobody back).
+    pub fn until_next(
+        &self,
+        what: &dyn Fn() -> String,
+        due: bool,
+        ready: impl FnMut() -> Result<bool, RuntimeError>,
+    ) -> Result<Duration, RuntimeError> {
+        self.wait(what, ready, due)
+    }
+
+    fn wait(
+        &self,
+        what: &dyn Fn() -> String,
         mut ready: impl FnMut() -> Result<bool, RuntimeError>,
+        next_tick: bool,
     ) -> Result<Duration, RuntimeError> {
         let start = Instant::now();
+        let mut due = next_tick;
         let mut next_warning = self.limits.warn_after;
         let mut slice = self.limits.slice;
         let may_spin = match self.limits.strategy {
@@ -260,12 +294,60 @@ impl<'a> Waiter<'a> {
             }
             if slice < WAIT_SLICE {
                 // a poller nobody wakes: a plain sleep (an event wait counts in whole
-                // milliseconds), longer each time nothing has come
-                std::thread::sleep(slice);
+                // milliseconds), longer each time nothing has come; for the next tick's
+                // inputs, at first until they are due
+                let nap = if std::mem::take(&mut due) {
+                    self.due_in(Instant::now()).clamp(slice, RECORDER_POLL_MAX)
+                } else {
+                    slice
+                };
+                std::thread::sleep(nap);
                 slice = (slice * 2).min(RECORDER_POLL_MAX);
             } else {
                 self.block.block(slice.min(self.limits.give_up - waited))?;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    struct NoWakeUps;
+
+    impl Block for NoWakeUps {
+        fn block(&self, _: Duration) -> Result<(), RuntimeError> {
+            panic!("a poller nobody wakes blocked on its event")
+        }
+    }
+
+    #[test]
+    fn a_poller_nobody_wakes_sleeps_until_the_next_tick_is_due() {
+        let stop = AtomicBool::new(false);
+        let limits = WaitLimits {
+            warn_after: Duration::from_secs(60),
+            give_up: Duration::from_secs(60),
+            strategy: WaitStrategy::Block,
+            spin_budget: Duration::ZERO,
+            slice: RECORDER_POLL,
+        };
+        let waiter = Waiter::new("recorder", &NoWakeUps, &stop, limits);
+        let gap = Duration::from_millis(12);
+        // two ticks one gap apart, as in a paced run
+        waiter.until(&String::new, || Ok(true)).unwrap();
+        std::thread::sleep(gap);
+        waiter.until(&String::new, || Ok(true)).unwrap();
+        let due = Instant::now() + gap - Duration::from_millis(1);
+        let mut looks = 0;
+        waiter
+            .until_next(&String::new, true, || {
+                looks += 1;
+                Ok(Instant::now() >= due)
+            })
+            .unwrap();
+        // it looked, slept until the tick was due, and looked again (every RECORDER_POLL,
+        // twice as long each time, it would have looked 5 times or more)
+        assert!(looks <= 3, "{looks} looks");
     }
 }
