@@ -121,7 +121,6 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         "best iceoryx2 pinned tick",
         "## Behind the missed targets",
         "### The recorder's core time",
-        "**Why the tail is long.**",
     ] {
         assert!(md.contains(heading), "{heading} missing from benchmarks.md");
     }

@@ -765,3 +765,59 @@ fn refuse_foreign(path: &Path, head: &str) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// A report of an in-process run, iceoryx2 spin without and with the recorder and a
+    /// ping-pong, each with the p50 and p99 given (ns).
+    fn report(inproc: (u64, u64), tick: (u64, u64), pingpong: (u64, u64)) -> Report {
+        let config = |transport: &str, wait: &str, recorder: bool, (p50, p99): (u64, u64)| {
+            json!({"transport": transport, "wait": wait, "followers": 2, "recorder": recorder,
+                   "processes": 8, "ticks": 3000, "p50_ns": p50, "p90_ns": p50, "p99_ns": p99,
+                   "p999_ns": p99, "max_ns": p99, "ticks_per_s": 1e9 / p50 as f64,
+                   "cpu_ns_per_tick": 2.0 * p50 as f64, "switches_per_tick": 20.0,
+                   "recorder_cpu_ns_per_tick": recorder.then_some(p50 as f64 / 4.0)})
+        };
+        serde_json::from_value(json!({
+            "machine": {"cores": 2, "cpu": "x", "kernel": "y", "date": "z"},
+            "scenario": "eight", "ticks": 3000, "ratios": [], "growth": [], "realtime": [],
+            "configs": [
+                config("inproc", "none", false, inproc),
+                config("iceoryx2", "spin", false, tick),
+                config("iceoryx2", "spin", true, (tick.0 * 3 / 2, tick.1 * 3 / 2)),
+            ],
+            "pingpong": [{"transport": "iceoryx2", "wait": "spin", "rounds": 100,
+                          "p50_ns": pingpong.0, "p99_ns": pingpong.1, "max_ns": pingpong.1}],
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn the_recorder_s_core_time_is_set_beside_15_percent_of_a_tick() {
+        let s = missed(&report((2500, 3000), (20_000, 80_000), (2300, 3400))).unwrap();
+        // without the recorder a tick of 20 µs using 40 µs of the 2 cores' 40; with it, 30 µs,
+        // of which the recorder 7.5, against 15 % of 20 µs
+        assert!(
+            s.contains("| iceoryx2 spin | 2 | 20.0 | 100 % | 3.0 | 7.5 | 1.50 |"),
+            "{s}"
+        );
+    }
+
+    #[test]
+    fn the_tail_is_explained_only_where_the_figures_show_it() {
+        let shown = missed(&report((2500, 3000), (20_000, 80_000), (2300, 3400))).unwrap();
+        assert!(shown.contains("p99 ÷ p50 = 1.5"), "{shown}");
+        assert!(shown.contains("2 cores has 4.0"), "{shown}");
+        // a long tail in process, or a short one on shared cores, is not what it explains
+        for (inproc, tick) in [
+            ((2500, 9000), (20_000, 80_000)),
+            ((2500, 3000), (20_000, 30_000)),
+        ] {
+            let s = missed(&report(inproc, tick, (2300, 3400))).unwrap();
+            assert!(!s.contains("Why the tail is long"), "{s}");
+        }
+    }
+}
