@@ -357,14 +357,14 @@ impl FrameSink for McapSink {
                 .get(a.participant as usize)
                 .cloned()
                 .unwrap_or_else(|| a.participant.to_string());
-            // READY is no tick: logged at t = 0, with no tick (its marker, u64::MAX, is past
-            // what a JavaScript reader such as Foxglove's holds exactly)
+            // READY is no tick: logged at the tick it came with, with no tick (its marker,
+            // u64::MAX, is past what a JavaScript reader such as Foxglove's holds exactly)
             let ready = a.header.tick == ipc_types::READY;
             let tick = (!ready).then_some(a.header.tick);
             let v = json!({ "tick": tick, "ready": ready, "participant": name,
                             "compute_ns": a.compute_ns, "wait_ns": a.wait_ns,
                             "rejected": a.rejected });
-            self.write("/ack", tick.unwrap_or(0), &v)?;
+            self.write("/ack", tick.unwrap_or(k), &v)?;
         }
         Ok(())
     }

@@ -28,6 +28,10 @@ struct Death {
     status: String,
     /// Whether it ended by itself ([`crate::supervisor::failed_by_itself`]).
     own: bool,
+    /// Its exit code, if it exited.
+    code: Option<i32>,
+    /// Whether SIGKILL ended it.
+    sigkill: bool,
 }
 
 /// What the first half of a look found ([`Recovery::deaths`]).
@@ -131,14 +135,24 @@ impl Recovery {
             .take_crashed()
             .into_iter()
             .map(|(r, status)| {
-                let own = crate::supervisor::failed_by_itself(status);
-                let status = status.to_string();
-                (r, Death { status, own })
+                use std::os::unix::process::ExitStatusExt;
+                let death = Death {
+                    own: crate::supervisor::failed_by_itself(status),
+                    code: status.code(),
+                    sigkill: status.signal() == Some(nix::sys::signal::Signal::SIGKILL as i32),
+                    status: status.to_string(),
+                };
+                (r, death)
             })
             .collect();
         for role in supervisor.take_gone_externals() {
-            let status = "its external program is gone".to_string();
-            crashed.push((role, Death { status, own: false }));
+            let death = Death {
+                status: "its external program is gone".to_string(),
+                own: false,
+                code: None,
+                sigkill: false,
+            };
+            crashed.push((role, death));
         }
         Deaths {
             gathered,
@@ -252,10 +266,16 @@ impl Recovery {
             );
         }
         if *deaths >= DEATHS_IN_A_ROW {
+            let who = match death.code {
+                Some(130) => "it answered a SIGINT or SIGTERM each time: someone stops it",
+                _ if death.sigkill => {
+                    "it was killed each time: by someone, or by the kernel's OOM killer (see `dmesg`)"
+                }
+                _ => "something ends it there each time",
+            };
             anyhow::bail!(
                 "{name} died at tick {k} {deaths} times in a row, restarted after each (the last \
-                 time: {status}): something ends it there each time (the kernel's OOM killer? \
-                 see `dmesg`), so the run stops"
+                 time: {status}); {who}, so the run stops"
             );
         }
         Ok(())

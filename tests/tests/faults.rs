@@ -507,7 +507,11 @@ fn a_participant_killed_again_after_each_restart_stops_the_run() {
         "the run did not fail: {stderr}"
     );
     assert!(
-        stderr.contains("RF1 died at tick 100 10 times in a row, restarted after each"),
+        stderr.contains(
+            "RF1 died at tick 100 10 times in a row, restarted after each (the last time: \
+             signal: 9 (SIGKILL)); it was killed each time: by someone, or by the kernel's OOM \
+             killer"
+        ),
         "{stderr}"
     );
     // the injected kill, then 9 restarts killed again
