@@ -225,7 +225,14 @@ impl RecorderRun<'_> {
             .recovery
             .deaths(k, self.supervisor, self.launcher, &feeds.memory);
         if deaths.any() {
+            // all the dead sent is taken in before their ports go: their last snapshots, and
+            // the messages of ticks the recorder has not reached (of a process that died before
+            // the recorder ever read from it they would be lost, and a restart replays them)
             feeds.drain_snapshots()?;
+            feeds.drain_acks()?;
+            for (_, input) in &mut feeds.waits {
+                input.take_in()?;
+            }
         }
         self.recovery
             .service(

@@ -76,6 +76,57 @@ fn kill_9_from_outside_is_handled_like_an_injected_kill() {
     assert!(faults[0]["tick_recovered"].is_u64());
 }
 
+/// Five participants killed together from outside, six times 50 ms apart: kills land while the
+/// restarts of the round before are under way, and a process may die before the recorder ever
+/// read from it. Every one comes back and the bytes are those of a run without faults.
+#[test]
+fn bursts_of_kills_from_outside_change_no_byte() {
+    let sb = Sandbox::new("bursts");
+    let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 5.0");
+    let mut child = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--realtime",
+            "--quiet",
+            "--out",
+        ])
+        .arg(sb.out("run"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = sb.wait_for_tick(100, Duration::from_secs(30));
+    for _ in 0..6 {
+        for name in ["RF1", "RF2", "RV1", "RV2", "RL"] {
+            // the pid run.json names now (a restart writes the new one), and only while it is
+            // still that process
+            let info: serde_json::Value =
+                serde_json::from_str(&std::fs::read_to_string(run.run_file()).unwrap()).unwrap();
+            let p = info["participants"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|p| p["name"] == name);
+            if let Some(p) = p {
+                let id: services::runtime::identity::Identity =
+                    serde_json::from_value(p.clone()).unwrap();
+                let _ = id.signal(nix::libc::SIGKILL);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let status = wait_timeout(&mut child, Duration::from_secs(90)).expect("run finishes");
+    assert!(status.success());
+    let clean = sb.run("inproc", &[short.to_str().unwrap(), "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let faults = &summary(&sb.out("run"))["runtime"]["faults"];
+    for f in faults.as_array().unwrap() {
+        assert_eq!(f["outcome"], "recovered", "{faults}");
+    }
+}
+
 #[test]
 fn a_stopped_leader_holds_the_run_and_is_named() {
     let sb = Sandbox::new("stop");

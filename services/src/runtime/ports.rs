@@ -103,6 +103,16 @@ impl Input {
         Ok(())
     }
 
+    /// Takes every message of this run waiting in the transport into this input, for their
+    /// ticks: what a publisher that died had sent is then kept, before its ports leave the
+    /// transport and with them the messages not yet taken.
+    pub fn take_in(&mut self) -> Result<(), RuntimeError> {
+        while let Some(m) = self.next_of_run()? {
+            self.early.push_back(m);
+        }
+        Ok(())
+    }
+
     /// The next message of this run from the transport; another run's are counted and dropped.
     fn next_of_run(&mut self) -> Result<Option<Message>, RuntimeError> {
         while let Some(m) = self.source.next()? {
