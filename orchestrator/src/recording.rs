@@ -43,6 +43,16 @@ fn number() -> Value {
 fn integer() -> Value {
     json!({ "type": "integer" })
 }
+fn text() -> Value {
+    json!({ "type": "string" })
+}
+fn boolean() -> Value {
+    json!({ "type": "boolean" })
+}
+/// A value of JSON type `t`, or null.
+fn or_null(t: &str) -> Value {
+    json!({ "type": [t, "null"] })
+}
 
 fn object(title: &str, fields: &[(&str, Value)]) -> Value {
     let props: serde_json::Map<String, Value> = fields
@@ -75,7 +85,7 @@ fn pose_fields() -> Vec<(&'static str, Value)> {
     vec![
         ("tick", integer()),
         ("t", number()),
-        ("robot", json!({ "type": "string" })),
+        ("robot", text()),
         ("x", number()),
         ("y", number()),
         ("theta", number()),
@@ -132,11 +142,7 @@ impl McapSink {
             "formation.Tick",
             object(
                 "Tick",
-                &[
-                    ("tick", integer()),
-                    ("t", number()),
-                    ("last", json!({"type": "boolean"})),
-                ],
+                &[("tick", integer()), ("t", number()), ("last", boolean())],
             ),
         )?;
         let state_s = schema(
@@ -171,7 +177,7 @@ impl McapSink {
                 &[
                     ("tick", integer()),
                     ("t", number()),
-                    ("robot", json!({"type": "string"})),
+                    ("robot", text()),
                     ("hits", json!({"type": "array", "items": hit})),
                 ],
             ),
@@ -184,7 +190,7 @@ impl McapSink {
                 &[
                     ("tick", integer()),
                     ("t", number()),
-                    ("robot", json!({"type": "string"})),
+                    ("robot", text()),
                     ("tau_r", number()),
                     ("tau_l", number()),
                     ("diag", diagnostics_schema()),
@@ -197,17 +203,15 @@ impl McapSink {
             object(
                 "Ack",
                 &[
-                    ("tick", json!({"type": ["integer", "null"]})),
-                    ("ready", json!({"type": "boolean"})),
-                    ("participant", json!({"type": "string"})),
+                    ("tick", or_null("integer")),
+                    ("ready", boolean()),
+                    ("participant", text()),
                     ("compute_ns", integer()),
                     ("wait_ns", integer()),
                     ("rejected", integer()),
                 ],
             ),
         )?;
-        let text = || json!({"type": "string"});
-        let maybe = |t: &str| json!({"type": [t, "null"]});
         let fault_s = schema(
             &mut writer,
             "formation.Fault",
@@ -218,13 +222,13 @@ impl McapSink {
                     ("kind", text()),
                     ("participant", text()),
                     ("policy", text()),
-                    ("injected", json!({"type": "boolean"})),
-                    ("tick_injected", maybe("integer")),
-                    ("tick_detected", maybe("integer")),
-                    ("tick_recovered", maybe("integer")),
+                    ("injected", boolean()),
+                    ("tick_injected", or_null("integer")),
+                    ("tick_detected", or_null("integer")),
+                    ("tick_recovered", or_null("integer")),
                     ("ticks_lost", integer()),
-                    ("detect_ms", maybe("number")),
-                    ("restart_ms", maybe("number")),
+                    ("detect_ms", or_null("number")),
+                    ("restart_ms", or_null("number")),
                     ("outcome", text()),
                     ("lost_with_host", text()),
                 ],

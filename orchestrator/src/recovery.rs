@@ -22,16 +22,31 @@ pub const FAILURES_IN_A_ROW: u32 = 3;
 /// OOM killer comes back as surely as a crash), each time restarted, before the run stops.
 pub const DEATHS_IN_A_ROW: u32 = 10;
 
-/// How a participant died.
-struct Death {
-    /// Its exit status, or what became of it, for the messages.
-    status: String,
+/// How a participant died: its exit status, or none when its external program is gone.
+struct Death(Option<std::process::ExitStatus>);
+
+impl Death {
     /// Whether it ended by itself ([`crate::supervisor::failed_by_itself`]).
-    own: bool,
-    /// Its exit code, if it exited.
-    code: Option<i32>,
-    /// Whether SIGKILL ended it.
-    sigkill: bool,
+    fn own(&self) -> bool {
+        self.0.is_some_and(crate::supervisor::failed_by_itself)
+    }
+
+    /// What ended it, for the messages, and a guess at who, when it keeps dying.
+    fn why(&self) -> (String, &'static str) {
+        use std::os::unix::process::ExitStatusExt;
+        let Some(status) = self.0 else {
+            let why = "its external program is gone";
+            return (why.to_string(), "something ends it there each time");
+        };
+        let who = match (status.code(), status.signal()) {
+            (Some(130), _) => "it answered a SIGINT or SIGTERM each time: someone stops it",
+            (_, Some(s)) if s == nix::sys::signal::Signal::SIGKILL as i32 => {
+                "it was killed each time: by someone, or by the kernel's OOM killer (see `dmesg`)"
+            }
+            _ => "something ends it there each time",
+        };
+        (status.to_string(), who)
+    }
 }
 
 /// What the first half of a look found ([`Recovery::deaths`]).
@@ -134,25 +149,10 @@ impl Recovery {
         let mut crashed: Vec<(Role, Death)> = supervisor
             .take_crashed()
             .into_iter()
-            .map(|(r, status)| {
-                use std::os::unix::process::ExitStatusExt;
-                let death = Death {
-                    own: crate::supervisor::failed_by_itself(status),
-                    code: status.code(),
-                    sigkill: status.signal() == Some(nix::sys::signal::Signal::SIGKILL as i32),
-                    status: status.to_string(),
-                };
-                (r, death)
-            })
+            .map(|(r, status)| (r, Death(Some(status))))
             .collect();
         for role in supervisor.take_gone_externals() {
-            let death = Death {
-                status: "its external program is gone".to_string(),
-                own: false,
-                code: None,
-                sigkill: false,
-            };
-            crashed.push((role, death));
+            crashed.push((role, Death(None)));
         }
         Deaths {
             gathered,
@@ -196,7 +196,7 @@ impl Recovery {
         }
         for (role, death) in crashed {
             self.give_up_on_failing(role, &death, k)?;
-            let status = death.status;
+            let (status, _) = death.why();
             self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);
             // not killed: gone with the host it ran on
@@ -257,8 +257,9 @@ impl Recovery {
             (*at, *deaths, *own) = (k, 0, 0);
         }
         *deaths += 1;
-        *own += u32::from(death.own);
-        let (name, status) = (role.name(), &death.status);
+        *own += u32::from(death.own());
+        let name = role.name();
+        let (status, who) = death.why();
         if *own >= FAILURES_IN_A_ROW {
             anyhow::bail!(
                 "{name} failed by itself ({status}) at tick {k}, {own} times in a row, restarted \
@@ -266,13 +267,6 @@ impl Recovery {
             );
         }
         if *deaths >= DEATHS_IN_A_ROW {
-            let who = match death.code {
-                Some(130) => "it answered a SIGINT or SIGTERM each time: someone stops it",
-                _ if death.sigkill => {
-                    "it was killed each time: by someone, or by the kernel's OOM killer (see `dmesg`)"
-                }
-                _ => "something ends it there each time",
-            };
             anyhow::bail!(
                 "{name} died at tick {k} {deaths} times in a row, restarted after each (the last \
                  time: {status}); {who}, so the run stops"

@@ -152,6 +152,17 @@ pub fn identities(r: &RunDir) -> Vec<Identity> {
     ids
 }
 
+/// The process run.json names for participant `name` now (a restart writes the new one).
+pub fn identity_of(r: &RunDir, name: &str) -> Option<Identity> {
+    let text = std::fs::read_to_string(r.run_file()).ok()?;
+    let v: serde_json::Value = serde_json::from_str(&text).ok()?;
+    let p = v["participants"]
+        .as_array()?
+        .iter()
+        .find(|p| p["name"] == name)?;
+    serde_json::from_value(p.clone()).ok()
+}
+
 /// The pids in a run's run.json (orchestrator first).
 pub fn participant_pids(r: &RunDir) -> Vec<u32> {
     identities(r).iter().map(|i| i.pid).collect()

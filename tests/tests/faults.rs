@@ -2,8 +2,8 @@
 //! one; under the `wait` policy the run completes with the bytes of a run without faults.
 
 use formation_tests::{
-    assert_same_run, assert_success, participant_pids, scenario_variant, summary, wait_timeout,
-    Sandbox,
+    assert_same_run, assert_success, identity_of, participant_pids, scenario_variant, summary,
+    wait_timeout, Sandbox,
 };
 use nix::sys::signal::{kill, sigprocmask, SigSet, SigmaskHow, Signal};
 use nix::unistd::Pid;
@@ -47,24 +47,12 @@ fn killing_every_role_mid_run_changes_no_byte() {
 fn kill_9_from_outside_is_handled_like_an_injected_kill() {
     let sb = Sandbox::new("kill9");
     let (mut child, run) = sb.start_circle("10", "run", 300);
-    let info: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.run_file()).unwrap()).unwrap();
-    let rf1 = info["participants"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["name"] == "RF1")
-        .unwrap()["pid"]
-        .as_u64()
-        .unwrap();
+    let rf1 = identity_of(&run, "RF1").expect("RF1 in run.json").pid;
     kill(Pid::from_raw(rf1 as i32), Signal::SIGKILL).unwrap();
     // the supervisor writes the new pid into run.json
     std::thread::sleep(Duration::from_secs(1));
     let pids = participant_pids(&run);
-    assert!(
-        !pids.contains(&(rf1 as u32)),
-        "RF1 still listed with its old pid"
-    );
+    assert!(!pids.contains(&rf1), "RF1 still listed with its old pid");
     let status = wait_timeout(&mut child, Duration::from_secs(60)).expect("run finishes");
     assert!(status.success());
     let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
@@ -99,18 +87,8 @@ fn bursts_of_kills_from_outside_change_no_byte() {
     let run = sb.wait_for_tick(100, Duration::from_secs(30));
     for _ in 0..6 {
         for name in ["RF1", "RF2", "RV1", "RV2", "RL"] {
-            // the pid run.json names now (a restart writes the new one), and only while it is
-            // still that process
-            let info: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(run.run_file()).unwrap()).unwrap();
-            let p = info["participants"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|p| p["name"] == name);
-            if let Some(p) = p {
-                let id: services::runtime::identity::Identity =
-                    serde_json::from_value(p.clone()).unwrap();
+            // only while it is still the process run.json names
+            if let Some(id) = identity_of(&run, name) {
                 let _ = id.signal(nix::libc::SIGKILL);
             }
             std::thread::sleep(Duration::from_millis(10));
@@ -488,11 +466,9 @@ fn a_death_is_seen_when_formation_was_started_with_sigchld_blocked() {
 }
 
 /// Runs a short `obstacles` with RF1 killed at tick 100, whose follower program does `on_resume`
-/// (shell) when it is restarted; the exit status (none: still running after a minute) and the
-/// run's stderr.
-fn run_with_a_follower_that_on_resume(
-    on_resume: &str,
-) -> (Option<std::process::ExitStatus>, String) {
+/// (shell) when it is restarted; checks that the run failed within a minute and left nothing
+/// behind, and returns its stderr.
+fn failed_run_with_a_follower_that_on_resume(on_resume: &str) -> String {
     use std::os::unix::fs::{symlink, PermissionsExt};
     let sb = Sandbox::new("crashloop");
     let bins = sb.out("bins");
@@ -525,21 +501,20 @@ fn run_with_a_follower_that_on_resume(
         .unwrap();
     let status = wait_timeout(&mut child, Duration::from_secs(60));
     let stderr = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        status.is_some_and(|s| !s.success()),
+        "the run did not fail: {stderr}"
+    );
     assert!(!sb.out("run").exists(), "a failed run left its folder");
     assert!(sb.runs().is_empty(), "the run left its live files");
-    (status, stderr)
+    stderr
 }
 
 /// A participant that fails by itself at the same tick after every restart stops the run with
 /// an error that names it, after a few tries, instead of being restarted for ever.
 #[test]
 fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
-    let (status, stderr) =
-        run_with_a_follower_that_on_resume("echo 'failing on purpose' >&2; exit 3");
-    assert!(
-        status.is_some_and(|s| !s.success()),
-        "the run did not fail: {stderr}"
-    );
+    let stderr = failed_run_with_a_follower_that_on_resume("echo 'failing on purpose' >&2; exit 3");
     assert!(
         stderr.contains("RF1 failed by itself (exit status: 3) at tick 100, 3 times in a row"),
         "{stderr}"
@@ -551,12 +526,8 @@ fn a_participant_that_fails_again_after_each_restart_stops_the_run() {
 /// restarted, but not for ever.
 #[test]
 fn a_participant_killed_again_after_each_restart_stops_the_run() {
-    let (status, stderr) =
-        run_with_a_follower_that_on_resume("echo 'killed on purpose' >&2; kill -KILL $$");
-    assert!(
-        status.is_some_and(|s| !s.success()),
-        "the run did not fail: {stderr}"
-    );
+    let stderr =
+        failed_run_with_a_follower_that_on_resume("echo 'killed on purpose' >&2; kill -KILL $$");
     assert!(
         stderr.contains(
             "RF1 died at tick 100 10 times in a row, restarted after each (the last time: \

@@ -2,7 +2,7 @@
 //! targets of issue #5 checked against the figures) and a PNG of tick latency against
 //! followers.
 
-use super::Report;
+use super::{Config, Report};
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -305,25 +305,20 @@ fn reading(r: &Report) -> Option<String> {
 fn missed(r: &Report) -> Option<String> {
     let cores = r.machine.cores.max(1) as f64;
     let mut rows = Vec::new();
-    for (n, tr) in [2, 8].into_iter().flat_map(|n| ICEORYX2.map(|tr| (n, tr))) {
-        for w in ["block", "spin", "hybrid"] {
-            let (Some(bare), Some(rec)) = (r.find(tr, w, n, false), r.find(tr, w, n, true)) else {
-                continue;
-            };
-            let Some(own) = rec.recorder_cpu_ns_per_tick else {
-                continue;
-            };
-            let tick = 1e9 / bare.ticks_per_s.max(1e-9);
-            rows.push(vec![
-                format!("{tr} {w}"),
-                n.to_string(),
-                format!("{:.1}", tick / 1e3),
-                format!("{:.0} %", 100.0 * bare.cpu_ns_per_tick / (cores * tick)),
-                format!("{:.1}", 0.15 * tick / 1e3),
-                format!("{:.1}", own / 1e3),
-                format!("{:.2}", bare.ticks_per_s / rec.ticks_per_s.max(1e-9)),
-            ]);
-        }
+    for (tr, w, n, bare, rec) in recorder_pairs(r) {
+        let Some(own) = rec.recorder_cpu_ns_per_tick else {
+            continue;
+        };
+        let tick = 1e9 / bare.ticks_per_s.max(1e-9);
+        rows.push(vec![
+            format!("{tr} {w}"),
+            n.to_string(),
+            format!("{:.1}", tick / 1e3),
+            format!("{:.0} %", 100.0 * bare.cpu_ns_per_tick / (cores * tick)),
+            format!("{:.1}", 0.15 * tick / 1e3),
+            format!("{:.1}", own / 1e3),
+            format!("{:.2}", bare.ticks_per_s / rec.ticks_per_s.max(1e-9)),
+        ]);
     }
     let mut s = String::new();
     if !rows.is_empty() {
@@ -359,33 +354,23 @@ fn missed(r: &Report) -> Option<String> {
         .find(|p| p.transport == "iceoryx2" && p.wait == "spin");
     let tick = r.find("iceoryx2", "spin", 2, false);
     let inproc = r.find("inproc", "none", 2, false);
-    let tails = pp.zip(tick).zip(inproc).map(|((pp, tick), inproc)| {
-        [
-            (pp.p99_ns, pp.p50_ns),
-            (inproc.p99_ns, inproc.p50_ns),
-            (tick.p99_ns, tick.p50_ns),
-        ]
-        .map(|(p99, p50)| over(p99, p50))
-    });
-    // said only where the figures show it: short tails on cores of their own, a long one shared
-    let shown = tails
-        .zip(tick)
-        .filter(|([pp_tail, inproc_tail, tick_tail], _)| {
-            *pp_tail <= 2.0 && *inproc_tail <= 2.0 && *tick_tail > 2.0
-        });
-    if let Some(([pp_tail, inproc_tail, tick_tail], tick)) = shown {
-        s += &format!(
-            "\n**Why the tail is long.** Where each process has a core, the tail is short: one \
-             message and its answer between two processes (iceoryx2 spin) has p99 ÷ p50 = \
-             {:.1}, and the whole tick in one process {:.1}. The tick through {} processes on \
-             {cores} cores has {:.1} (iceoryx2 spin, 2 followers): a hop whose consumer is not \
-             on a core waits for the scheduler, and one tick in a hundred meets a turn that runs \
-             long.\n",
-            pp_tail,
-            inproc_tail,
-            tick.processes - 1,
-            tick_tail,
-        );
+    if let (Some(pp), Some(tick), Some(inproc)) = (pp, tick, inproc) {
+        let pp_tail = over(pp.p99_ns, pp.p50_ns);
+        let inproc_tail = over(inproc.p99_ns, inproc.p50_ns);
+        let tick_tail = over(tick.p99_ns, tick.p50_ns);
+        // said only where the figures show it: short tails on cores of their own, a long one
+        // shared
+        if pp_tail <= 2.0 && inproc_tail <= 2.0 && tick_tail > 2.0 {
+            s += &format!(
+                "\n**Why the tail is long.** Where each process has a core, the tail is short: \
+                 one message and its answer between two processes (iceoryx2 spin) has p99 ÷ p50 \
+                 = {pp_tail:.1}, and the whole tick in one process {inproc_tail:.1}. The tick \
+                 through {} processes on {cores} cores has {tick_tail:.1} (iceoryx2 spin, 2 \
+                 followers): a hop whose consumer is not on a core waits for the scheduler, and \
+                 one tick in a hundred meets a turn that runs long.\n",
+                tick.processes - 1,
+            );
+        }
     }
     (!s.is_empty()).then_some(s)
 }
@@ -404,28 +389,37 @@ fn over(a: u64, b: u64) -> f64 {
 /// The iceoryx2 runs as `formation run` has them, then pinned (`--pin`) if measured.
 const ICEORYX2: [&str; 2] = ["iceoryx2", super::measure::ICEORYX2_PINNED];
 
+/// Each iceoryx2 configuration (unpinned and pinned, every wait, 2 and 8 followers) measured
+/// both without and with the recorder: its transport, wait and followers, and the two.
+fn recorder_pairs(
+    r: &Report,
+) -> impl Iterator<Item = (&'static str, &'static str, usize, &Config, &Config)> + '_ {
+    [2, 8]
+        .into_iter()
+        .flat_map(|n| ICEORYX2.map(|tr| (n, tr)))
+        .flat_map(|(n, tr)| ["block", "spin", "hybrid"].map(|w| (n, tr, w)))
+        .filter_map(|(n, tr, w)| {
+            Some((tr, w, n, r.find(tr, w, n, false)?, r.find(tr, w, n, true)?))
+        })
+}
+
 fn targets(r: &Report) -> Vec<Target> {
     let mut t = Vec::new();
     // the recorder off the path: p50 and throughput, each wait, 2 and 8 followers
-    for (n, tr) in [2, 8].into_iter().flat_map(|n| ICEORYX2.map(|tr| (n, tr))) {
-        for w in ["block", "spin", "hybrid"] {
-            let (Some(bare), Some(rec)) = (r.find(tr, w, n, false), r.find(tr, w, n, true)) else {
-                continue;
-            };
-            let p50 = over(rec.p50_ns, bare.p50_ns);
-            let rate = bare.ticks_per_s / rec.ticks_per_s.max(1e-9);
-            t.push(Target {
-                what: format!("with the recorder ÷ without ≤ 1.15 ({tr} {w}, {n} followers)"),
-                figure: format!(
-                    "p50 {} vs {} µs: × {p50:.2}; ticks/s {:.0} vs {:.0}: × {rate:.2} slower",
-                    us(rec.p50_ns),
-                    us(bare.p50_ns),
-                    rec.ticks_per_s,
-                    bare.ticks_per_s
-                ),
-                met: Some(p50 <= 1.15 && rate <= 1.15),
-            });
-        }
+    for (tr, w, n, bare, rec) in recorder_pairs(r) {
+        let p50 = over(rec.p50_ns, bare.p50_ns);
+        let rate = bare.ticks_per_s / rec.ticks_per_s.max(1e-9);
+        t.push(Target {
+            what: format!("with the recorder ÷ without ≤ 1.15 ({tr} {w}, {n} followers)"),
+            figure: format!(
+                "p50 {} vs {} µs: × {p50:.2}; ticks/s {:.0} vs {:.0}: × {rate:.2} slower",
+                us(rec.p50_ns),
+                us(bare.p50_ns),
+                rec.ticks_per_s,
+                bare.ticks_per_s
+            ),
+            met: Some(p50 <= 1.15 && rate <= 1.15),
+        });
     }
     let n = 2;
     if let Some(inproc) = r.find("inproc", "none", n, false) {

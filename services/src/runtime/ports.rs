@@ -260,10 +260,9 @@ impl<'a> Waiter<'a> {
         &self,
         what: &dyn Fn() -> String,
         mut ready: impl FnMut() -> Result<bool, RuntimeError>,
-        next_tick: bool,
+        mut due: bool,
     ) -> Result<Duration, RuntimeError> {
         let start = Instant::now();
-        let mut due = next_tick;
         let mut next_warning = self.limits.warn_after;
         let mut slice = self.limits.slice;
         let may_spin = match self.limits.strategy {
