@@ -129,6 +129,17 @@ impl Launcher {
         self
     }
 
+    /// The ticks of the run's kills and stops (after the first): each goes out between its
+    /// tick and the one before, so the clock starts it only once the recorder has acked the
+    /// tick before (`--sync-at`).
+    pub fn sync_ticks(&self) -> std::collections::BTreeSet<u64> {
+        self.faults
+            .iter()
+            .filter(|f| f.is_signal() && f.tick > 0)
+            .map(|f| f.tick)
+            .collect()
+    }
+
     /// The step delay the run's faults inject into `role`: ms, from tick, ticks.
     fn delay(&self, role: Role) -> (u64, u64, u64) {
         self.faults
@@ -173,12 +184,7 @@ impl Launcher {
                 args.extend(["--realtime".to_string(), speedup.to_string()]);
             }
             // the recorder injects a kill or stop between its tick and the one before
-            let sync: Vec<String> = self
-                .faults
-                .iter()
-                .filter(|f| f.is_signal() && f.tick > 0)
-                .map(|f| f.tick.to_string())
-                .collect();
+            let sync: Vec<String> = self.sync_ticks().iter().map(u64::to_string).collect();
             if !sync.is_empty() {
                 args.extend(["--sync-at".to_string(), sync.join(",")]);
             }

@@ -9,13 +9,13 @@ use crate::recovery::Recovery;
 use crate::supervisor::Supervisor;
 use ipc_types::{Ack, Message};
 use services::record::{Frame, FrameLayout, Recorder};
-use services::runtime::graph::{StreamId, StreamKind, Take};
-use services::runtime::iceoryx::SNAPSHOT_BUFFER;
+use services::runtime::graph::{StreamId, StreamKind, Take, RECORDER_ACK_EVERY};
 use services::runtime::ports::rejected;
 use services::runtime::session::TickReport;
 use services::runtime::transport::Transport;
 use services::runtime::{Input, Role, RuntimeError, Session};
 use services::scenario::Scenario;
+use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -94,15 +94,12 @@ impl Feeds {
         Ok(())
     }
 
-    /// Takes in whatever has arrived; says whether all of tick `k` is there. Only a restart
-    /// reads a snapshot, so the snapshot streams are read once every [`SNAPSHOT_BUFFER`] ticks
-    /// (as many as their subscribers hold: the latest is there when a participant dies, and
-    /// [`RecorderRun::look_around`] reads them then).
+    /// Takes in whatever has arrived; says whether all of tick `k` is there. Only the restart
+    /// of a participant that died reads its snapshot, so the snapshot streams are read only
+    /// when someone dies ([`RecorderRun::look_around`]): their subscribers hold the latest
+    /// [`SNAPSHOT_BUFFER`](services::runtime::iceoryx::SNAPSHOT_BUFFER), overwriting the oldest.
     fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
         self.drain_acks()?;
-        if k.is_multiple_of(SNAPSHOT_BUFFER as u64) {
-            self.drain_snapshots()?;
-        }
         let mut all = true;
         self.memory.begin(k, self.slots.len());
         for (id, input) in &mut self.waits {
@@ -124,6 +121,14 @@ impl Feeds {
     pub fn rejected(&self) -> u64 {
         rejected(self.waits.iter().map(|(_, i)| i)) + self.acks.rejected
     }
+}
+
+/// Whether the recorder acks tick `k` itself (the last tick it always does): every
+/// [`RECORDER_ACK_EVERY`] ticks, since the clock needs its ack only of a tick its window back,
+/// and the tick before a kill or stop of `sync`, which the clock starts only once the recorder
+/// has acked the tick before.
+fn recorder_acks(k: u64, sync: &BTreeSet<u64>) -> bool {
+    (k + 1).is_multiple_of(RECORDER_ACK_EVERY) || sync.contains(&(k + 1))
 }
 
 /// The recorder while the run ticks, with the processes it watches.
@@ -154,6 +159,7 @@ impl RecorderRun<'_> {
         start_others(self.supervisor).map_err(|e| RuntimeError::Other(format!("{e:#}")))?;
         let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), self.quiet);
         let mut failure = None;
+        let sync = self.launcher.sync_ticks();
         session
             .run_ticks(|k, waiter| {
                 feeds.clear();
@@ -179,9 +185,13 @@ impl RecorderRun<'_> {
                     return Err(RuntimeError::Other("recording the run failed".into()));
                 }
                 progress.set(k + 1);
-                // the recorder catches up on a dozen ticks at each look: between two it lets
-                // the participants that share its core have it, so no tick waits for the batch
-                std::thread::yield_now();
+                let ack = recorder_acks(k, &sync);
+                if ack {
+                    // it catches up on a dozen ticks or more at each look: now and then it
+                    // lets the participants that share its core have it, so no tick waits for
+                    // the whole batch
+                    std::thread::yield_now();
+                }
                 // a kill or stop of tick k + 1 goes out between the ticks: once everyone has
                 // acked k, and before this ack lets the clock start k + 1 (it waits for it)
                 if self.recovery.due(k + 1) {
@@ -199,6 +209,7 @@ impl RecorderRun<'_> {
                     compute: start.elapsed(),
                     rejected: feeds.rejected(),
                     state: Vec::new(),
+                    defer_ack: !ack,
                 })
             })
             .map_err(|e| match failure.take() {
@@ -271,5 +282,23 @@ impl RecorderRun<'_> {
             }
             std::thread::sleep(Duration::from_millis(1));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_recorder_acks_every_few_ticks_and_before_each_kill_or_stop() {
+        let sync = BTreeSet::from([5, 300]);
+        let acked: Vec<u64> = (0..320).filter(|k| recorder_acks(*k, &sync)).collect();
+        let every = RECORDER_ACK_EVERY;
+        let mut want: Vec<u64> = (1..=320 / every).map(|i| i * every - 1).collect();
+        want.extend([4, 299]);
+        want.sort();
+        assert_eq!(acked, want);
+        // the clock never waits for more than its window: an ack at least every few ticks
+        assert!(every < services::runtime::graph::RECORDER_WINDOW);
     }
 }

@@ -47,14 +47,16 @@ def main() -> int:
             assert counts.get(topic, 0) == n, f"{topic}: {counts.get(topic, 0)} messages, expected {n}"
         acks = counts.get("/ack", 0)
         if want_acks:
-            # every participant but the clock acks each tick; the recorder writes the acks that
-            # reached it before it wrote the tick, so the last tick's come too late
-            # (after a fault there are more: a restarted participant says READY again and acks
-            # again the ticks it lost, after a clock restart everyone does, and a stand-in acks
-            # for the one it stands in for)
-            ackers = 3 + 2 * followers
-            assert ackers * (ticks - 1) <= acks, f"/ack: {acks} messages"
-            assert faults or acks <= ackers * (ticks + 1), f"/ack: {acks} messages"
+            # every participant but the clock and the recorder acks each tick, the recorder
+            # every 8 ticks and the last; the recorder writes the acks that reached it before it
+            # wrote the tick, so the last tick's come too late (after a fault there are more: a
+            # restarted participant says READY again and acks again the ticks it lost, after a
+            # clock restart everyone does, and a stand-in acks for the one it stands in for; and
+            # the recorder acks the tick before each kill or stop)
+            ackers = 2 + 2 * followers
+            own = ticks // 8
+            assert ackers * (ticks - 1) + own - 1 <= acks, f"/ack: {acks} messages"
+            assert faults or acks <= ackers * (ticks + 1) + own + 2, f"/ack: {acks} messages"
         else:
             assert acks == 0, f"/ack: {acks} messages in an in-process recording"
 

@@ -168,6 +168,11 @@ impl Stream {
 /// pace only when the recorder is that far behind. Subscriber buffers hold as many more
 /// messages.
 pub const RECORDER_WINDOW: u64 = 128;
+/// The recorder acks every this many ticks (k with k + 1 a multiple of it), and the last tick
+/// and each tick before a kill or stop: the clock needs its ack only of a tick the window
+/// back (or of the tick before a fault), and each ack it sends costs it a publish and the
+/// others a receive. Its window is in effect `RECORDER_WINDOW` − `RECORDER_ACK_EVERY` + 1.
+pub const RECORDER_ACK_EVERY: u64 = 8;
 
 /// Index of a stream in [`Graph::streams`].
 pub type StreamId = usize;

@@ -178,8 +178,10 @@ fn recorder_window(g: &Graph) -> Option<String> {
     g.ack_index(Role::Recorder)?;
     Some(format!(
         "The clock starts Tick{{k+1}} once every participant has acked k and the recorder \
-         k − {}: the recorder is off the path unless it falls that far behind.",
-        g.ack_window(Role::Recorder)
+         k − {}: the recorder is off the path unless it falls that far behind. The recorder \
+         acks every {} ticks, and the last tick and each tick before a kill or stop.",
+        g.ack_window(Role::Recorder),
+        super::graph::RECORDER_ACK_EVERY
     ))
 }
 

@@ -244,6 +244,9 @@ pub struct TickReport {
     pub rejected: u64,
     /// The participant's resumable state after this tick ([`encode`]).
     pub state: Vec<u8>,
+    /// Leave this tick's ack to a later tick's, which then carries this one's wait and compute
+    /// time too (an acker with a window, the recorder; the last tick is always acked).
+    pub defer_ack: bool,
 }
 
 /// CPU time of this process from the end of its first tick on, so start-up (and, when
@@ -510,12 +513,22 @@ impl<Tr: Transport> Session<Tr> {
         self.send_ack(READY, TickReport::default())?;
         let mut cpu = CpuMeter::default();
         let mut last = 0;
+        // wait and compute time of the ticks whose acks were deferred
+        let mut owed = (Duration::ZERO, Duration::ZERO);
+        let ticks = self.scenario.ticks();
         self.with_waiter(|waiter| {
-            for k in self.first_tick()..self.scenario.ticks() {
+            for k in self.first_tick()..ticks {
                 let mut report = tick(k, waiter)?;
                 report.compute += self.injected_delay(k);
                 self.send_snapshot(k, &report.state)?;
-                self.send_ack(k, report)?;
+                if report.defer_ack && k + 1 < ticks {
+                    owed.0 += report.wait;
+                    owed.1 += report.compute;
+                } else {
+                    report.wait += std::mem::take(&mut owed.0);
+                    report.compute += std::mem::take(&mut owed.1);
+                    self.send_ack(k, report)?;
+                }
                 cpu.ticked(k);
                 last = k;
             }

@@ -121,6 +121,7 @@ pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), Runtime
             compute: start.elapsed(),
             rejected: rejected(&inputs),
             state: encode(task.state())?,
+            defer_ack: false,
         })
     })
 }
