@@ -77,7 +77,18 @@ fn realtime_run_reports_lateness_and_stays_identical() {
     assert!(clock["lateness"]["p99_ns"].is_u64(), "{clock}");
     assert!(clock["deadline_misses"].is_u64());
     // 150 ticks of 10 ms take at least 1.49 s of wall time
-    assert!(clock["wall_time_s"].as_f64().unwrap() >= 1.49, "{clock}");
+    let wall = clock["wall_time_s"].as_f64().unwrap();
+    assert!(wall >= 1.49, "{clock}");
+    // the recorder, which acks only every few ticks, waits most of them for the next tick to
+    // come: its acks carry the time of the ticks it did not ack, so its means cover the run
+    let recorder = &clock["participants"]["recorder"];
+    let per_tick =
+        recorder["wait_ns_mean"].as_f64().unwrap() + recorder["compute_ns_mean"].as_f64().unwrap();
+    let busy = per_tick * 150.0 / 1e9;
+    assert!(
+        (0.7 * wall..=1.3 * wall).contains(&busy),
+        "recorder {busy} s of {wall} s: {clock}"
+    );
 }
 
 /// The CPUs in a `Cpus_allowed_list` of /proc/<pid>/status ("0-1", "0,2-3").

@@ -285,7 +285,7 @@ fn reading(r: &Report) -> Option<String> {
     }
     if r.configs.iter().any(|c| c.recorder) {
         s += " The recorder is off the tick's path (the clock waits for its ack of a tick 128 \
-              back), and yields its core after each tick it records, but on 2 cores its work \
+              back; it acks every 8 ticks and yields its core then), but on 2 cores its work \
               still takes core time from the participants: see *with recorder ÷ without*";
         s += if r
             .configs
@@ -645,7 +645,7 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
          *iceoryx2* and *uds* run the same tick protocol, the same participants and the same \
          messages, over iceoryx2 zero-copy publish-subscribe or over Unix datagram sockets \
          (`services/src/runtime/uds.rs`), without the recorder; *+ recorder* is iceoryx2 as \
-         `formation run` runs it, with the orchestrator's recorder acking every tick. \
+         `formation run` runs it, with the orchestrator's recorder (which acks every 8 ticks). \
          *block* waits on events (iceoryx2) or a blocking `recv` (UDS); *spin* polls and yields; \
          *hybrid* polls for {budget} µs, then blocks, and blocks at once when its inputs are due \
          more than {idle} µs away (between the ticks of a paced run). *in-process* steps the \
