@@ -185,13 +185,10 @@ impl RecorderRun<'_> {
                     return Err(RuntimeError::Other("recording the run failed".into()));
                 }
                 progress.set(k + 1);
+                // the recorder catches up on a dozen ticks at each look: between two it lets
+                // the participants that share its core have it, so no tick waits for the batch
+                std::thread::yield_now();
                 let ack = recorder_acks(k, &sync);
-                if ack {
-                    // it catches up on a dozen ticks or more at each look: now and then it
-                    // lets the participants that share its core have it, so no tick waits for
-                    // the whole batch
-                    std::thread::yield_now();
-                }
                 // a kill or stop of tick k + 1 goes out between the ticks: once everyone has
                 // acked k, and before this ack lets the clock start k + 1 (it waits for it)
                 if self.recovery.due(k + 1) {
