@@ -285,9 +285,9 @@ fn reading(r: &Report) -> Option<String> {
     }
     if r.configs.iter().any(|c| c.recorder) {
         s += " The recorder is off the tick's path (the clock waits for its ack of a tick 128 \
-              back; it acks every 8 ticks), and yields its core after each tick it records, but on 2 \
-              cores its work \
-              still takes core time from the participants: see *with recorder ÷ without*";
+              back; it acks every 8 ticks), and yields its core after each tick it records, \
+              but on 2 cores its work still takes core time from the participants: see *with \
+              recorder ÷ without*";
         s += if r
             .configs
             .iter()
