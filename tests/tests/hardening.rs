@@ -677,18 +677,23 @@ fn a_clock_killed_while_it_starts_is_started_again() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    // kill the first two clocks as soon as they appear, before they can be ready
+    // kill the first six clocks before they can be ready: the first two as soon as they
+    // appear, the others once they have had 10 ms to open their ports (each left a listener
+    // of its wake-up event behind, and the fifth could not listen)
     let mut killed = Vec::new();
     let start = Instant::now();
-    while killed.len() < 2 && start.elapsed() < Duration::from_secs(10) {
+    while killed.len() < 6 && start.elapsed() < Duration::from_secs(20) {
         for pid in children_named(child.id(), "clock") {
             if !killed.contains(&pid) {
+                if killed.len() >= 2 {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
                 let _ = kill(Pid::from_raw(pid as i32), Signal::SIGKILL);
                 killed.push(pid);
             }
         }
     }
-    assert_eq!(killed.len(), 2, "no clock to kill");
+    assert_eq!(killed.len(), 6, "no clock to kill");
     let status = wait_timeout(&mut child, Duration::from_secs(60)).expect("the run ends");
     assert!(status.success(), "{status}");
     let clean = sb.run("inproc", &[short, "--mode", "inproc"]);
