@@ -668,7 +668,9 @@ fn children_named(parent: u32, program: &str) -> Vec<u32> {
 #[test]
 fn a_clock_killed_while_it_starts_is_started_again() {
     let sb = Sandbox::new("hclk");
-    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.0");
+    // long enough that the run is not over before the sixth clock appears, should a clock be
+    // ready within its 10 ms (its kill is then one of the run's, and it is restarted)
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 10.0");
     let short = short.to_str().unwrap();
     let mut child = sb
         .formation()
