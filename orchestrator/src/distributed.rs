@@ -173,12 +173,7 @@ fn launch(
     options: &Options,
     dir: &RunDir,
     recorder: bool,
-) -> Result<(
-    Launcher,
-    Supervisor,
-    ParticipantArgs,
-    Option<Rc<RunServices>>,
-)> {
+) -> Result<(Launcher, Supervisor, ParticipantArgs, Option<RunServices>)> {
     std::fs::write(dir.scenario_file(), s.to_bytes())?;
     // the same scenario for clients in other languages (the Python client reads it)
     std::fs::write(
@@ -190,11 +185,9 @@ fn launch(
     let graph = Graph::new(roster);
     // every service exists before any participant starts (see `create_run_services`)
     let services = match options.transport {
-        TransportKind::Iceoryx2 | TransportKind::Zenoh => Some(Rc::new(create_run_services(
-            dir,
-            &graph,
-            passive_buffer(s.dt),
-        )?)),
+        TransportKind::Iceoryx2 | TransportKind::Zenoh => {
+            Some(create_run_services(dir, &graph, passive_buffer(s.dt))?)
+        }
         TransportKind::Uds => None,
     };
     let mut args = ParticipantArgs {
@@ -247,8 +240,7 @@ fn launch(
         s.dt,
         Duration::from_secs(options.give_up_s),
     )?
-    .with_external(options.external.clone())
-    .with_services(services.clone());
+    .with_external(options.external.clone());
     let launcher = if options.pin {
         let plan = CorePlan::new(&graph.roster, &crate::pinning::allowed_cpus()?)?;
         launcher.with_pinning(plan)?

@@ -7,7 +7,6 @@ use crate::pinning::{CorePlan, PinnedHere};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
-use services::runtime::iceoryx::RunServices;
 use services::runtime::identity::Identity;
 use services::runtime::session::Resume;
 use services::runtime::{ParticipantArgs, Role, RunDir};
@@ -75,9 +74,6 @@ pub struct Launcher {
     /// Who runs on which CPU (`--pin`), and the orchestrator pinned to its own until the run
     /// ends.
     pinning: Option<(CorePlan, PinnedHere)>,
-    /// The run's services, from which a clock killed while it started is cleared before it
-    /// starts again (its wake-up event has room for only a few listeners).
-    services: Option<Rc<RunServices>>,
 }
 
 impl Launcher {
@@ -109,15 +105,7 @@ impl Launcher {
             start_kills: std::cell::RefCell::new(Vec::new()),
             external: Vec::new(),
             pinning: None,
-            services: None,
         })
-    }
-
-    /// Clears the ports of a clock killed while it started from `services` before starting it
-    /// again.
-    pub fn with_services(mut self, services: Option<Rc<RunServices>>) -> Self {
-        self.services = services;
-        self
     }
 
     /// Pins every process this launcher starts here to its CPU in `plan`, and this thread (the
@@ -230,12 +218,6 @@ impl Launcher {
                         "the clock was killed while it started ({status}); starting it again"
                     );
                     supervisor.forget(role);
-                    // its ports leave the services first: each attempt's listener of its
-                    // wake-up event would stay, and the fifth could not listen
-                    if let Some(services) = &self.services {
-                        let cleaned = services.forget_dead();
-                        tracing::debug!("cleared {cleaned} dead participants from the services");
-                    }
                     self.start_kills.borrow_mut().push(role);
                     last = Some(status);
                 }

@@ -29,6 +29,11 @@ use std::time::Duration;
 pub const SUBSCRIBER_BUFFER: usize = 8 + RECORDER_WINDOW as usize;
 /// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
 pub const EXTRA_SUBSCRIBERS: usize = 16;
+/// Listeners a participant's wake-up event has room for: its own, and those left by processes
+/// of its role killed while they started and started again at once (the clock, up to 10
+/// attempts), which stay until the next death clears the dead ports. (Clearing them before
+/// each attempt can block for seconds on a process killed while it made its node.)
+pub const WAKE_LISTENERS: usize = 16;
 /// Samples the recorder holds of each snapshot service (it keeps only the latest).
 pub const SNAPSHOT_BUFFER: usize = 4;
 /// The iceoryx2 release this build speaks (`Cargo.lock`; checked by
@@ -190,7 +195,7 @@ pub fn open_event(
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(limits.notifiers)
-        .max_listeners(4)
+        .max_listeners(WAKE_LISTENERS)
         .max_nodes(limits.nodes)
         .open_or_create()
         .map_err(|e| RuntimeError::ipc(format!("open event {name}"), e))
