@@ -23,6 +23,8 @@ pub struct Memory {
     pub last_ack: HashMap<u32, u64>,
     /// Latest snapshot (tick, state) by participant.
     pub snapshots: HashMap<Role, (u64, Vec<u8>)>,
+    /// The tables of acks of ticks no longer kept, for the next ticks.
+    spare: Vec<Vec<Ack>>,
 }
 
 impl Memory {
@@ -33,9 +35,19 @@ impl Memory {
         }
         let last = self.last_ack.entry(a.participant).or_insert(0);
         *last = (*last).max(a.header.tick);
-        self.acks.entry(a.header.tick).or_default().push(a);
+        match self.acks.get_mut(&a.header.tick) {
+            Some(acks) => acks.push(a),
+            None => {
+                let mut acks = self.spare.pop().unwrap_or_default();
+                acks.push(a);
+                self.acks.insert(a.header.tick, acks);
+            }
+        }
         while self.acks.len() > KEEP + 1 {
-            self.acks.pop_first();
+            if let Some((_, mut acks)) = self.acks.pop_first() {
+                acks.clear();
+                self.spare.push(acks);
+            }
         }
     }
 
@@ -55,14 +67,11 @@ impl Memory {
         self.ticks.push_back((k, table));
     }
 
-    /// Keeps the message of tick `k` (the one begun last) on stream `id`.
-    pub fn keep(&mut self, k: u64, id: StreamId, m: &Message) {
-        if let Some((t, table)) = self.ticks.back_mut() {
-            if *t == k {
-                if let Some(slot) = table.get_mut(id) {
-                    m.copy_into(slot);
-                }
-            }
+    /// The messages of tick `k` by stream, to be gathered into, if it is the one begun last.
+    pub fn gathering_mut(&mut self, k: u64) -> Option<&mut [Option<Message>]> {
+        match self.ticks.back_mut() {
+            Some((t, table)) if *t == k => Some(table.as_mut_slice()),
+            _ => None,
         }
     }
 

@@ -29,11 +29,14 @@ pub struct Feeds {
     waits: Vec<(StreamId, Input)>,
     acks: Input,
     snapshots: Vec<(Role, Input)>,
-    /// This tick's message of each stream.
-    slots: Vec<Option<Message>>,
+    /// Streams of the tick graph.
+    streams: usize,
     layout: FrameLayout,
     /// Acks received since the last frame, for the recording.
     new_acks: Vec<Ack>,
+    /// The tick gathered when the acks were last read.
+    acks_read_at: Option<u64>,
+    /// The messages of the last ticks (the tick gathered among them), what a restart needs.
     pub memory: Memory,
 }
 
@@ -58,15 +61,12 @@ impl Feeds {
             waits,
             acks,
             snapshots,
-            slots: vec![None; g.streams.len()],
+            streams: g.streams.len(),
             layout: FrameLayout::new(g),
             new_acks: Vec::new(),
+            acks_read_at: None,
             memory: Memory::default(),
         })
-    }
-
-    fn clear(&mut self) {
-        self.slots.iter_mut().for_each(|s| *s = None);
     }
 
     /// Takes in the acks that have arrived.
@@ -75,8 +75,8 @@ impl Feeds {
         let new_acks = &mut self.new_acks;
         self.acks.drain(|m| {
             if let Message::Ack(a) = m {
-                memory.note_ack(a);
-                new_acks.push(a);
+                memory.note_ack(*a);
+                new_acks.push(*a);
             }
         })
     }
@@ -87,32 +87,35 @@ impl Feeds {
         for (role, input) in &mut self.snapshots {
             input.drain(|m| {
                 if let Message::Snapshot(s) = m {
-                    latest.insert(*role, (s.header.tick, s.data));
+                    latest.insert(*role, (s.header.tick, s.data.clone()));
                 }
             })?;
         }
         Ok(())
     }
 
-    /// Takes in whatever has arrived; says whether all of tick `k` is there. Only the restart
-    /// of a participant that died reads its snapshot, so the snapshot streams are read only
-    /// when someone dies ([`RecorderRun::look_around`]): their subscribers hold the latest
-    /// [`SNAPSHOT_BUFFER`](services::runtime::iceoryx::SNAPSHOT_BUFFER), overwriting the oldest.
-    fn fill(&mut self, k: u64) -> Result<bool, RuntimeError> {
-        self.drain_acks()?;
+    /// Takes in whatever has arrived, straight into the memory's table of tick `k`; says
+    /// whether all of tick `k` is there.
+    ///
+    /// Only the restart of a participant that died reads its snapshot, so the snapshot streams
+    /// are read only when someone dies ([`RecorderRun::look_around`]): their subscribers hold
+    /// the latest [`SNAPSHOT_BUFFER`](services::runtime::iceoryx::SNAPSHOT_BUFFER), overwriting
+    /// the oldest. The acks are read at each look when `every_ack` (a recording logs them, or
+    /// a fault is under way), else every [`READ_ACKS_EVERY`] ticks: at rest, only a death or a
+    /// fault needs them, and both read them first.
+    fn fill(&mut self, k: u64, every_ack: bool) -> Result<bool, RuntimeError> {
+        if reads_acks(self.acks_read_at, k, every_ack) {
+            self.drain_acks()?;
+            self.acks_read_at = Some(k);
+        }
+        self.memory.begin(k, self.streams);
+        let Some(slots) = self.memory.gathering_mut(k) else {
+            return Ok(false);
+        };
         let mut all = true;
-        self.memory.begin(k, self.slots.len());
         for (id, input) in &mut self.waits {
-            let slot = &mut self.slots[*id];
-            if slot.is_some() {
-                continue;
-            }
-            if input.fill(slot, k)? {
-                if let Some(m) = slot.as_ref() {
-                    self.memory.keep(k, *id, m);
-                }
-            } else {
-                all = false;
+            if let Some(slot) = slots.get_mut(*id) {
+                all &= input.fill(slot, k)?;
             }
         }
         Ok(all)
@@ -121,6 +124,18 @@ impl Feeds {
     pub fn rejected(&self) -> u64 {
         rejected(self.waits.iter().map(|(_, i)| i)) + self.acks.rejected
     }
+}
+
+/// How many ticks the recorder gathers between two reads of the acks when nothing needs
+/// them sooner (as many as between its own acks, which `formation graph` says). Between two
+/// reads the run goes at most this and the recorder's window ahead, which the ack service's
+/// buffer holds ([`services::runtime::iceoryx::ServiceLimits::buffer`]).
+const READ_ACKS_EVERY: u64 = RECORDER_ACK_EVERY;
+
+/// Whether the recorder reads the acks at a look while it gathers tick `k`, having read them
+/// last at `read_at`.
+fn reads_acks(read_at: Option<u64>, k: u64, every_ack: bool) -> bool {
+    every_ack || read_at.is_none_or(|t| k >= t + READ_ACKS_EVERY)
 }
 
 /// Whether the recorder acks tick `k` itself (the last tick it always does): every
@@ -160,27 +175,29 @@ impl RecorderRun<'_> {
         let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), self.quiet);
         let mut failure = None;
         let sync = self.launcher.sync_ticks();
+        // a recording logs every ack as it comes
+        let every_ack = recorder.has_sink();
         session
             .run_ticks(|k, waiter| {
-                feeds.clear();
                 // in a paced run where nobody waits for the recorder's looks, it sleeps until
                 // the next tick is due
                 let due = self.paced && self.recovery.at_rest();
                 let wait =
                     waiter.until_next(&|| format!("every message of tick {k}"), due, || {
-                        let all = feeds.fill(k)?;
+                        let all = feeds.fill(k, every_ack || !self.recovery.at_rest())?;
                         self.look_around(k, &mut feeds, session)?;
                         Ok(all)
                     })?;
                 let start = Instant::now();
-                let acks = std::mem::take(&mut feeds.new_acks);
                 let frame = Frame {
                     tick: k,
                     layout: &feeds.layout,
-                    slots: &feeds.slots,
-                    acks: &acks,
+                    slots: feeds.memory.at(k).unwrap_or_default(),
+                    acks: &feeds.new_acks,
                 };
-                if let Err(e) = recorder.record(&frame) {
+                let recorded = recorder.record(&frame);
+                feeds.new_acks.clear();
+                if let Err(e) = recorded {
                     failure = Some(e);
                     return Err(RuntimeError::Other("recording the run failed".into()));
                 }
@@ -229,19 +246,21 @@ impl RecorderRun<'_> {
         if self.stop.load(Ordering::Relaxed) {
             return Err(RuntimeError::Stopped);
         }
-        let deaths = self
-            .recovery
-            .deaths(k, self.supervisor, self.launcher, &feeds.memory);
-        if deaths.any() {
+        let crashed = crate::recovery::dead(self.supervisor);
+        if !crashed.is_empty() {
             // all the dead sent is taken in before their ports go: their last snapshots, and
             // the messages of ticks the recorder has not reached (of a process that died before
-            // the recorder ever read from it they would be lost, and a restart replays them)
+            // the recorder ever read from it they would be lost, and a restart replays them);
+            // and every ack, so the deaths are dated at the tick the run is at
             feeds.drain_snapshots()?;
             feeds.drain_acks()?;
             for (_, input) in &mut feeds.waits {
                 input.take_in()?;
             }
         }
+        let deaths =
+            self.recovery
+                .deaths(k, crashed, self.supervisor, self.launcher, &feeds.memory);
         self.recovery
             .service(
                 deaths,
@@ -264,7 +283,7 @@ impl RecorderRun<'_> {
         let last = s.ticks().saturating_sub(1);
         let end = Instant::now() + FINISH;
         loop {
-            let _ = feeds.fill(last)?;
+            let _ = feeds.fill(last, true)?;
             self.look_around(last, feeds, session)?;
             if self.recovery.idle()
                 && self.supervisor.end_run()
@@ -297,5 +316,27 @@ mod tests {
         assert_eq!(acked, want);
         // the clock never waits for more than its window: an ack at least every few ticks
         assert!(every < services::runtime::graph::RECORDER_WINDOW);
+    }
+
+    #[test]
+    fn the_recorder_reads_the_acks_every_few_ticks_unless_it_needs_each() {
+        let mut read_at = None;
+        let mut reads = Vec::new();
+        for k in 0..40 {
+            // a few looks at each tick
+            for _ in 0..3 {
+                if reads_acks(read_at, k, false) {
+                    read_at = Some(k);
+                    reads.push(k);
+                }
+            }
+        }
+        let want: Vec<u64> = (0..40).step_by(READ_ACKS_EVERY as usize).collect();
+        assert_eq!(reads, want);
+        assert!((0..40).all(|k| reads_acks(Some(k), k, true)));
+        // the ack service's buffer holds what the run sends between two reads
+        let limits = services::runtime::iceoryx::ServiceLimits::for_participants(4);
+        let between = READ_ACKS_EVERY + services::runtime::graph::RECORDER_WINDOW;
+        assert!(limits.buffer(ipc_types::Payload::Ack) as u64 > between);
     }
 }

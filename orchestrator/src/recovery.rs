@@ -23,7 +23,7 @@ pub const FAILURES_IN_A_ROW: u32 = 3;
 pub const DEATHS_IN_A_ROW: u32 = 10;
 
 /// How a participant died: its exit status, or none when its external program is gone.
-struct Death(Option<std::process::ExitStatus>);
+pub struct Death(Option<std::process::ExitStatus>);
 
 impl Death {
     /// Whether it ended by itself ([`crate::supervisor::failed_by_itself`]).
@@ -49,6 +49,20 @@ impl Death {
     }
 }
 
+/// The participants that died since the last look, and how: those the supervisor started
+/// that failed, and the outside ones that are gone.
+pub fn dead(supervisor: &mut Supervisor) -> Vec<(Role, Death)> {
+    let mut crashed: Vec<(Role, Death)> = supervisor
+        .take_crashed()
+        .into_iter()
+        .map(|(r, status)| (r, Death(Some(status))))
+        .collect();
+    for role in supervisor.take_gone_externals() {
+        crashed.push((role, Death(None)));
+    }
+    crashed
+}
+
 /// What the first half of a look found ([`Recovery::deaths`]).
 pub struct Deaths {
     /// The tick the recorder gathers.
@@ -57,13 +71,6 @@ pub struct Deaths {
     at: u64,
     /// Who died, and how.
     crashed: Vec<(Role, Death)>,
-}
-
-impl Deaths {
-    /// Whether anyone died.
-    pub fn any(&self) -> bool {
-        !self.crashed.is_empty()
-    }
 }
 
 pub struct Recovery {
@@ -126,6 +133,7 @@ impl Recovery {
     pub fn deaths(
         &mut self,
         k: u64,
+        crashed: Vec<(Role, Death)>,
         supervisor: &mut Supervisor,
         launcher: &Launcher,
         memory: &Memory,
@@ -145,14 +153,6 @@ impl Recovery {
             let r = &mut self.records[record];
             r.tick_recovered = Some(k);
             r.outcome = Outcome::Recovered;
-        }
-        let mut crashed: Vec<(Role, Death)> = supervisor
-            .take_crashed()
-            .into_iter()
-            .map(|(r, status)| (r, Death(Some(status))))
-            .collect();
-        for role in supervisor.take_gone_externals() {
-            crashed.push((role, Death(None)));
         }
         Deaths {
             gathered,

@@ -717,6 +717,11 @@ impl<'w> Recorder<'w> {
         self
     }
 
+    /// Whether frames go to a sink too (a recording), which may want every ack.
+    pub fn has_sink(&self) -> bool {
+        self.sink.is_some()
+    }
+
     /// Hands an event of the run to the sink ([`FrameSink::event`]), if there is one.
     pub fn event(
         &mut self,

@@ -252,7 +252,7 @@ fn wait_ready(
         acks.drain(|msg| {
             if let Message::Ack(a) = msg {
                 if a.header.tick != READY {
-                    barrier.take(a, Instant::now());
+                    barrier.take(*a, Instant::now());
                 } else if let Some(r) = ready.get_mut(a.participant as usize) {
                     *r = true;
                 }
@@ -282,8 +282,8 @@ fn await_acks(
         let mut b = barrier.borrow_mut();
         acks.drain(|msg| {
             if let Message::Ack(a) = msg {
-                if b.take(a, Instant::now()) {
-                    taken.push(a);
+                if b.take(*a, Instant::now()) {
+                    taken.push(*a);
                 }
             }
         })?;

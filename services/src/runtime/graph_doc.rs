@@ -179,9 +179,11 @@ fn recorder_window(g: &Graph) -> Option<String> {
     Some(format!(
         "The clock starts Tick{{k+1}} once every participant has acked k and the recorder \
          k − {}: the recorder is off the path unless it falls that far behind. The recorder \
-         acks every {} ticks, and the last tick and each tick before a kill or stop.",
+         acks every {every} ticks, and the last tick and each tick before a kill or stop. It \
+         reads the others' acks every {every} ticks too, and at each look while a fault is \
+         under way, someone has died or a recording logs them.",
         g.ack_window(Role::Recorder),
-        super::graph::RECORDER_ACK_EVERY
+        every = super::graph::RECORDER_ACK_EVERY
     ))
 }
 

@@ -530,6 +530,22 @@ impl<T: Carried + Debug + ZeroCopySend + 'static> Source for Subscription<T> {
             .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
         Ok(sample.map(|s| s.payload().into_message()))
     }
+
+    fn next_into(&mut self, slot: &mut Option<Message>) -> Result<bool, RuntimeError> {
+        let sample = self
+            .subscriber
+            .receive()
+            .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
+        let Some(s) = sample else {
+            *slot = None;
+            return Ok(false);
+        };
+        match slot.as_mut().and_then(T::in_message) {
+            Some(payload) => *payload = *s.payload(),
+            None => *slot = Some(s.payload().into_message()),
+        }
+        Ok(true)
+    }
 }
 
 /// A publisher that notifies its consumers' wake-up events after each send.

@@ -93,12 +93,15 @@ impl Input {
 
     /// Every message of this run waiting in the queue, oldest first; another run's are counted
     /// and dropped.
-    pub fn drain(&mut self, mut each: impl FnMut(Message)) -> Result<(), RuntimeError> {
+    pub fn drain(&mut self, mut each: impl FnMut(&Message)) -> Result<(), RuntimeError> {
         while let Some(m) = self.early.pop_front() {
-            each(m);
+            each(&m);
         }
-        while let Some(m) = self.next_of_run()? {
-            each(m);
+        let mut m = None;
+        while self.next_of_run(&mut m)? {
+            if let Some(m) = &m {
+                each(m);
+            }
         }
         Ok(())
     }
@@ -107,51 +110,56 @@ impl Input {
     /// ticks: what a publisher that died had sent is then kept, before its ports leave the
     /// transport and with them the messages not yet taken.
     pub fn take_in(&mut self) -> Result<(), RuntimeError> {
-        while let Some(m) = self.next_of_run()? {
-            self.early.push_back(m);
+        let mut m = None;
+        while self.next_of_run(&mut m)? {
+            self.early.extend(m.take());
         }
         Ok(())
     }
 
-    /// The next message of this run from the transport; another run's are counted and dropped.
-    fn next_of_run(&mut self) -> Result<Option<Message>, RuntimeError> {
-        while let Some(m) = self.source.next()? {
-            if m.header().run_id == self.run_id {
-                return Ok(Some(m));
+    /// The next message of this run from the transport, into `slot` (`None` when there is
+    /// none); another run's are counted and dropped.
+    fn next_of_run(&mut self, slot: &mut Option<Message>) -> Result<bool, RuntimeError> {
+        while self.source.next_into(slot)? {
+            if slot
+                .as_ref()
+                .is_some_and(|m| m.header().run_id == self.run_id)
+            {
+                return Ok(true);
             }
             self.rejected += 1;
         }
-        Ok(None)
+        Ok(false)
     }
 
     /// Fills `slot` with the message for `tick` if it is still empty and the message has
-    /// arrived; says whether `slot` is filled.
-    pub fn fill(&mut self, slot: &mut Option<Message>, tick: u64) -> Result<bool, RuntimeError> {
-        if slot.is_none() {
-            *slot = self.poll(tick)?;
-        }
-        Ok(slot.is_some())
-    }
-
-    /// The message for `tick` if it has arrived. Older ticks are counted and dropped; later
+    /// arrived; says whether `slot` is filled. Older ticks are counted and dropped; later
     /// ones are kept for their turn. It reads no further than the message it looks for, so a
-    /// consumer that trails (the recorder) leaves the rest in the transport's buffer.
-    pub fn poll(&mut self, tick: u64) -> Result<Option<Message>, RuntimeError> {
+    /// consumer that trails (the recorder) leaves the rest in the transport's buffer. The
+    /// message is received straight into `slot`.
+    pub fn fill(&mut self, slot: &mut Option<Message>, tick: u64) -> Result<bool, RuntimeError> {
+        if slot.is_some() {
+            return Ok(true);
+        }
         if let Some(i) = self.early.iter().position(|m| m.header().tick == tick) {
-            return Ok(self.early.remove(i));
+            *slot = self.early.remove(i);
+            return Ok(slot.is_some());
         }
         let before = self.early.len();
         self.early.retain(|m| m.header().tick > tick);
         self.rejected += (before - self.early.len()) as u64;
-        while let Some(m) = self.next_of_run()? {
-            match m.header().tick.cmp(&tick) {
-                std::cmp::Ordering::Equal => return Ok(Some(m)),
+        while self.next_of_run(slot)? {
+            let Some(t) = slot.as_ref().map(|m| m.header().tick) else {
+                break;
+            };
+            match t.cmp(&tick) {
+                std::cmp::Ordering::Equal => return Ok(true),
                 std::cmp::Ordering::Less => self.rejected += 1,
                 // another publisher's (a stand-in's) may come first: read on
-                std::cmp::Ordering::Greater => self.early.push_back(m),
+                std::cmp::Ordering::Greater => self.early.extend(slot.take()),
             }
         }
-        Ok(None)
+        Ok(false)
     }
 }
 
@@ -322,6 +330,101 @@ impl<'a> Waiter<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use ipc_types::{Ack, Header};
+
+    /// Hands out its queue; `in_place` writes a payload over one of the same type in the slot,
+    /// as the iceoryx2 subscription does.
+    struct Queue {
+        queue: std::collections::VecDeque<Message>,
+        in_place: bool,
+    }
+
+    impl Source for Queue {
+        fn next(&mut self) -> Result<Option<Message>, RuntimeError> {
+            Ok(self.queue.pop_front())
+        }
+
+        fn next_into(&mut self, slot: &mut Option<Message>) -> Result<bool, RuntimeError> {
+            match (self.queue.pop_front(), self.in_place) {
+                (Some(m), true) => m.copy_into(slot),
+                (m, _) => *slot = m,
+            }
+            Ok(slot.is_some())
+        }
+    }
+
+    const RUN: u64 = 7;
+
+    fn ack(run_id: u64, tick: u64, participant: u32) -> Message {
+        Message::Ack(Ack {
+            header: Header::new(run_id, tick),
+            participant,
+            rejected: 0,
+            compute_ns: 0,
+            wait_ns: 0,
+        })
+    }
+
+    fn input(messages: Vec<Message>, in_place: bool) -> Input {
+        let queue = messages.into();
+        Input::new(Box::new(Queue { queue, in_place }), RUN)
+    }
+
+    fn who(slot: &Option<Message>) -> Option<(u64, u32)> {
+        match slot {
+            Some(Message::Ack(a)) => Some((a.header.tick, a.participant)),
+            _ => None,
+        }
+    }
+
+    #[test]
+    fn an_input_fills_a_slot_with_its_tick_only_and_keeps_later_ticks() {
+        for in_place in [false, true] {
+            let mut i = input(
+                vec![
+                    ack(RUN + 1, 5, 0),
+                    ack(RUN, 3, 1),
+                    ack(RUN, 6, 2),
+                    ack(RUN, 5, 3),
+                ],
+                in_place,
+            );
+            let mut slot = None;
+            assert!(i.fill(&mut slot, 5).unwrap());
+            assert_eq!(who(&slot), Some((5, 3)), "in place: {in_place}");
+            // another run's and tick 3's are thrown away
+            assert_eq!(i.rejected, 2);
+            // a filled slot is left as it is
+            assert!(i.fill(&mut slot, 6).unwrap());
+            assert_eq!(who(&slot), Some((5, 3)));
+            // tick 6 was kept for its turn
+            let mut slot = None;
+            assert!(i.fill(&mut slot, 6).unwrap());
+            assert_eq!(who(&slot), Some((6, 2)));
+            // nothing of tick 7 yet: the slot stays empty, whatever was read on the way
+            let mut i = input(vec![ack(RUN, 2, 0), ack(RUN + 1, 7, 1)], in_place);
+            let mut slot = None;
+            assert!(!i.fill(&mut slot, 7).unwrap());
+            assert_eq!(slot, None);
+            assert_eq!(i.rejected, 2);
+        }
+    }
+
+    #[test]
+    fn an_input_drains_what_it_took_in_first_then_the_transport() {
+        for in_place in [false, true] {
+            let mut i = input(vec![ack(RUN, 1, 0), ack(RUN + 1, 1, 1)], in_place);
+            i.take_in().unwrap();
+            assert_eq!(i.rejected, 1);
+            let mut i2 = input(vec![ack(RUN, 2, 2), ack(RUN, 3, 3)], in_place);
+            std::mem::swap(&mut i.source, &mut i2.source);
+            let mut seen = Vec::new();
+            i.drain(|m| seen.push(who(&Some(m.clone())))).unwrap();
+            assert_eq!(seen, [Some((1, 0)), Some((2, 2)), Some((3, 3))]);
+            let mut slot = None;
+            assert!(!i.fill(&mut slot, 1).unwrap());
+        }
+    }
 
     struct NoWakeUps;
 

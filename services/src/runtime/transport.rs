@@ -13,6 +13,15 @@ use std::time::Duration;
 pub trait Source {
     /// The next message waiting, without blocking.
     fn next(&mut self) -> Result<Option<Message>, RuntimeError>;
+
+    /// The next message waiting, without blocking, written into `slot` (`None` when nothing
+    /// waits); says whether one came. A source that can overwrites the payload in place: a
+    /// `Message` is as large as its largest payload (a scan), and moving a returned one from
+    /// layer to layer costs more than the receive.
+    fn next_into(&mut self, slot: &mut Option<Message>) -> Result<bool, RuntimeError> {
+        *slot = self.next()?;
+        Ok(slot.is_some())
+    }
 }
 
 /// Where a participant sends messages of one stream.
