@@ -7,6 +7,7 @@ use crate::pinning::{CorePlan, PinnedHere};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use services::runtime::iceoryx::CLOCK_START_ATTEMPTS;
 use services::runtime::identity::Identity;
 use services::runtime::session::Resume;
 use services::runtime::{ParticipantArgs, Role, RunDir};
@@ -20,8 +21,6 @@ use std::time::{Duration, Instant};
 /// How long the clock may take to open its ports, at least (a stopped clock is waited for as
 /// long as its peers wait, `--give-up`).
 const CLOCK_START: Duration = Duration::from_secs(10);
-/// How often the clock is started again when it is killed before it is ready.
-const CLOCK_ATTEMPTS: usize = 10;
 
 /// `run.json` in the run folder.
 #[derive(Debug, Serialize, Deserialize)]
@@ -201,7 +200,7 @@ impl Launcher {
         }
         // the clock: started again if it is killed before it is ready
         let mut last = None;
-        for _ in 0..CLOCK_ATTEMPTS {
+        for _ in 0..CLOCK_START_ATTEMPTS {
             let p = supervisor.spawn(
                 role,
                 &self.bins.join(program),
@@ -224,7 +223,7 @@ impl Launcher {
             }
         }
         let last = last.map_or(String::new(), |s| format!(" (the last time: {s})"));
-        bail!("the clock was killed {CLOCK_ATTEMPTS} times while it started{last}")
+        bail!("the clock was killed {CLOCK_START_ATTEMPTS} times while it started{last}")
     }
 
     /// Participants killed while they started, and started again, since the last call.

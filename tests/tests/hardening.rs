@@ -681,7 +681,8 @@ fn a_clock_killed_while_it_starts_is_started_again() {
         .unwrap();
     // kill the first six clocks before they can be ready: the first two as soon as they
     // appear, the others once they have had 10 ms to open their ports (each left a listener
-    // of its wake-up event behind, and the fifth could not listen)
+    // of its wake-up event and publishers on its streams behind: the fifth could not listen,
+    // and with room for the listeners, a later one could not publish its snapshots)
     let mut killed = Vec::new();
     let start = Instant::now();
     while killed.len() < 6 && start.elapsed() < Duration::from_secs(20) {

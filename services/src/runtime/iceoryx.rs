@@ -29,10 +29,14 @@ use std::time::Duration;
 pub const SUBSCRIBER_BUFFER: usize = 8 + RECORDER_WINDOW as usize;
 /// Headroom for subscribers beyond the run's own (recorders, `formation ps`, other languages).
 pub const EXTRA_SUBSCRIBERS: usize = 16;
+/// How often the orchestrator starts the clock, which is started again at once when it is
+/// killed before it is ready. An attempt killed after it opened its ports leaves them in the
+/// services until the next death clears the dead ports, so the services have room for them.
+/// (Clearing them before each attempt can block for seconds on a process killed while it made
+/// its node, and leaves the participants already running deaf to the next clock's ticks.)
+pub const CLOCK_START_ATTEMPTS: usize = 10;
 /// Listeners a participant's wake-up event has room for: its own, and those left by processes
-/// of its role killed while they started and started again at once (the clock, up to 10
-/// attempts), which stay until the next death clears the dead ports. (Clearing them before
-/// each attempt can block for seconds on a process killed while it made its node.)
+/// of its role killed while they started ([`CLOCK_START_ATTEMPTS`]).
 pub const WAKE_LISTENERS: usize = 16;
 /// Samples the recorder holds of each snapshot service (it keeps only the latest).
 pub const SNAPSHOT_BUFFER: usize = 4;
@@ -87,11 +91,18 @@ impl ServiceLimits {
 
     /// The limits of one stream's service: room for its publishers twice over (a restarted one
     /// beside the dead one) and the orchestrator's (replays, stand-ins), and for its consumers
-    /// twice over and passive subscribers. Every receive walks the service's publisher slots,
-    /// so they are as few as the stream needs, not one per participant.
+    /// twice over and passive subscribers; a stream of the clock's has room for the
+    /// publishers of every clock killed while it started too ([`CLOCK_START_ATTEMPTS`]). Every
+    /// receive walks the service's publisher slots, so they are as few as the stream needs,
+    /// not one per participant.
     pub fn for_stream(&self, stream: &Stream) -> Self {
+        let dead_clocks = if stream.publishers.contains(&super::Role::Clock) {
+            CLOCK_START_ATTEMPTS - 1
+        } else {
+            0
+        };
         Self {
-            publishers: 2 * stream.publishers.len() + 2,
+            publishers: 2 * stream.publishers.len() + 2 + dead_clocks,
             subscribers: 2 * stream.consumers.len() + EXTRA_SUBSCRIBERS,
             ..*self
         }
