@@ -147,6 +147,53 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
 }
 
 #[test]
+fn bench_rounds_give_the_median_round_of_each_configuration() {
+    let sb = Sandbox::new("benchr");
+    let o = sb
+        .formation()
+        .args([
+            "bench",
+            "--ticks",
+            "200",
+            "--followers",
+            "1",
+            "--wait",
+            "hybrid",
+        ])
+        .args([
+            "--transport",
+            "iceoryx2",
+            "--no-recorder",
+            "--pingpong-rounds",
+            "0",
+        ])
+        .args(["--rounds", "3", "--json"])
+        .output()
+        .unwrap();
+    assert_success(&o, "formation bench --rounds 3");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(r["rounds"], 3);
+    let configs = r["configs"].as_array().unwrap();
+    assert_eq!(
+        configs.len(),
+        2,
+        "in process and iceoryx2 hybrid: {configs:?}"
+    );
+    for c in configs {
+        let mut p50s: Vec<u64> = c["rounds_p50_ns"]
+            .as_array()
+            .unwrap_or_else(|| panic!("no rounds in {c}"))
+            .iter()
+            .map(|v| v.as_u64().unwrap())
+            .collect();
+        assert_eq!(p50s.len(), 3, "{c}");
+        p50s.sort();
+        assert_eq!(c["p50_ns"].as_u64(), Some(p50s[1]), "{c}");
+    }
+    assert!(sb.runs().is_empty(), "bench left a run folder behind");
+}
+
+#[test]
 fn every_wait_strategy_gives_the_same_bits() {
     let sb = Sandbox::new("waits");
     let inproc = sb.run("inproc", &["obstacles", "--mode", "inproc"]);

@@ -38,9 +38,18 @@ fn table(out: &mut String, title: &str, head: &[&str], rows: Vec<Vec<String>>) {
 /// The tables of every measurement.
 pub fn tables(r: &Report) -> String {
     let mut s = String::new();
+    let rounds = if r.rounds > 1 {
+        format!(
+            " (each row the round with the median p50 of {}, one round of every configuration \
+             of a follower count after another)",
+            r.rounds
+        )
+    } else {
+        String::new()
+    };
     let _ = writeln!(
         s,
-        "{} ticks of `{}` per fast-mode configuration; {} cores ({}), kernel {}, {}.",
+        "{} ticks of `{}` per fast-mode configuration{rounds}; {} cores ({}), kernel {}, {}.",
         r.ticks, r.scenario, r.machine.cores, r.machine.cpu, r.machine.kernel, r.machine.date
     );
     table(

@@ -29,8 +29,8 @@ pub struct Config {
     /// `block`, `spin`, `hybrid`, or `none` in process.
     pub wait: String,
     pub followers: usize,
-    /// Whether the orchestrator's recorder took part, as in `formation run` (it acks every
-    /// tick, so it sits on the critical path). The transport comparison runs without it.
+    /// Whether the orchestrator's recorder took part, as in `formation run` (off the tick's
+    /// path, but on the same cores). The transport comparison runs without it.
     pub recorder: bool,
     pub processes: usize,
     pub ticks: u64,
@@ -52,6 +52,22 @@ pub struct Config {
     /// Per participant: mean compute and wait time per tick.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub participants: BTreeMap<String, ParticipantReport>,
+    /// With `--rounds` above 1: the p50 of every round, in the order measured; the row's
+    /// figures are those of the round with the median p50 ([`median_round`]).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub rounds_p50_ns: Vec<u64>,
+}
+
+/// The round with the median p50 of `rounds` (the lower middle one of an even count), with
+/// every round's p50 noted in it; `None` for no rounds.
+pub fn median_round(mut rounds: Vec<Config>) -> Option<Config> {
+    let all: Vec<u64> = rounds.iter().map(|c| c.p50_ns).collect();
+    rounds.sort_by_key(|c| c.p50_ns);
+    let mut median = rounds.into_iter().nth((all.len().max(1) - 1) / 2)?;
+    if all.len() > 1 {
+        median.rounds_p50_ns = all;
+    }
+    Some(median)
 }
 
 impl Config {
@@ -160,6 +176,7 @@ pub fn inproc(s: &Scenario, stop: &std::sync::atomic::AtomicBool) -> Result<Conf
         recorder_cpu_ns_per_tick: None,
         switches_per_tick: u.switches as f64 / ticks as f64,
         participants: BTreeMap::new(),
+        rounds_p50_ns: Vec::new(),
     })
 }
 
@@ -297,6 +314,7 @@ impl Distributed<'_> {
             recorder_cpu_ns_per_tick: cpu.recorder.map(|c| c.as_nanos() as f64),
             switches_per_tick: u.switches as f64 / c.ticks.max(1) as f64,
             participants: c.participants,
+            rounds_p50_ns: Vec::new(),
         })
     }
 }

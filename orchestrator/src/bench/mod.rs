@@ -65,6 +65,12 @@ pub struct BenchArgs {
     /// most a day).
     #[arg(long, default_value_t = 0.0, value_parser = seconds_up_to_a_day)]
     pub realtime_s: f64,
+    /// Rounds of every fast-mode configuration: one round of each configuration of a follower
+    /// count in turn, then the next round, and each row is the round with the median p50. On a
+    /// shared machine one run's figures vary by tens of percent from run to run; the medians
+    /// of a few rounds are what to compare (at most 99).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=99))]
+    pub rounds: u32,
     /// With `--wait hybrid`: microseconds to poll before blocking (at most 1 s).
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub spin_budget_us: u64,
@@ -142,6 +148,9 @@ pub struct Report {
     pub machine: Machine,
     pub scenario: String,
     pub ticks: u64,
+    /// Rounds of each fast-mode configuration (`--rounds`), each row the median one.
+    #[serde(default = "one_round")]
+    pub rounds: u32,
     pub configs: Vec<Config>,
     pub ratios: Vec<Ratio>,
     pub growth: Vec<Growth>,
@@ -154,6 +163,10 @@ pub struct Report {
     /// The whole in-process run of the scenario, trajectory.csv included.
     #[serde(default)]
     pub whole_run: Option<WholeRun>,
+}
+
+fn one_round() -> u32 {
+    1
 }
 
 /// `formation run <scenario> --mode inproc` timed from start to end, trajectory.csv written.
@@ -370,6 +383,28 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
 const FEW_TICKS: u64 = 1000;
 
 /// Every measurement `args` asks for, in one run.
+/// One fast-mode configuration of a follower count.
+enum Plan {
+    InProcess,
+    /// Transport, wait, with the recorder, pinned.
+    Run(TransportKind, WaitStrategy, bool, bool),
+}
+
+impl Plan {
+    fn name(&self) -> String {
+        match *self {
+            Plan::InProcess => "in process".into(),
+            Plan::Run(t, wait, recorder, pin) => format!(
+                "{}, {}{}{}",
+                t.name(),
+                wait.name(),
+                if pin { ", pinned" } else { "" },
+                if recorder { ", with the recorder" } else { "" }
+            ),
+        }
+    }
+}
+
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::run::load(&args.scenario, None)?;
     if args.ticks < FEW_TICKS {
@@ -394,31 +429,41 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     let mut configs = Vec::new();
     for &n in &args.followers {
         let s = measure::shortened(&base, args.ticks, n)?;
-        say(&format!("{n} followers: in process"));
-        configs.push(measure::inproc(&s, stop)?);
+        // in process, then for each wait every transport, and iceoryx2 as `formation run` has
+        // it, then pinned as `formation run --pin`
+        let mut plans = vec![Plan::InProcess];
+        let iceoryx2 = args.transport.contains(&TransportKind::Iceoryx2);
         for &wait in &args.wait {
-            for &t in &args.transport {
-                say(&format!("{n} followers: {}, {}", t.name(), wait.name()));
-                configs.push(d.measure(&s, t, wait, false, false)?);
-            }
-            // iceoryx2 as `formation run` has it, then pinned as `formation run --pin`
-            let iceoryx2 = args.transport.contains(&TransportKind::Iceoryx2);
+            plans.extend(
+                args.transport
+                    .iter()
+                    .map(|&t| Plan::Run(t, wait, false, false)),
+            );
             for (recorder, pin) in [(true, false), (false, true), (true, true)] {
-                if !iceoryx2 || (recorder && args.no_recorder) || (pin && !args.pin) {
-                    continue;
+                if iceoryx2 && !(recorder && args.no_recorder) && (!pin || args.pin) {
+                    plans.push(Plan::Run(TransportKind::Iceoryx2, wait, recorder, pin));
                 }
-                say(&format!(
-                    "{n} followers: iceoryx2, {}{}{}",
-                    wait.name(),
-                    if pin { ", pinned" } else { "" },
-                    if recorder { ", with the recorder" } else { "" }
-                ));
-                configs.push(d.measure(&s, TransportKind::Iceoryx2, wait, recorder, pin)?);
-            }
-            if interrupted() {
-                anyhow::bail!("interrupted");
             }
         }
+        let mut rounds: Vec<Vec<Config>> = plans.iter().map(|_| Vec::new()).collect();
+        for round in 1..=args.rounds {
+            for (plan, runs) in plans.iter().zip(&mut rounds) {
+                let of = if args.rounds > 1 {
+                    format!(" (round {round} of {})", args.rounds)
+                } else {
+                    String::new()
+                };
+                say(&format!("{n} followers: {}{of}", plan.name()));
+                runs.push(match *plan {
+                    Plan::InProcess => measure::inproc(&s, stop)?,
+                    Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
+                });
+                if interrupted() {
+                    anyhow::bail!("interrupted");
+                }
+            }
+        }
+        configs.extend(rounds.into_iter().filter_map(measure::median_round));
     }
     if let Some(host) = &args.split_host {
         let s = measure::shortened(&base, args.ticks, 2)?;
@@ -427,13 +472,17 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             .as_deref()
             .map(crate::agent::read_token)
             .transpose()?;
-        for &wait in &args.wait {
-            say(&format!(
-                "2 followers on {host}: {}, with the recorder",
-                wait.name()
-            ));
-            configs.push(d.measure_split(&s, host, token.clone(), wait)?);
+        let mut rounds: Vec<Vec<Config>> = args.wait.iter().map(|_| Vec::new()).collect();
+        for _ in 0..args.rounds {
+            for (&wait, runs) in args.wait.iter().zip(&mut rounds) {
+                say(&format!(
+                    "2 followers on {host}: {}, with the recorder",
+                    wait.name()
+                ));
+                runs.push(d.measure_split(&s, host, token.clone(), wait)?);
+            }
         }
+        configs.extend(rounds.into_iter().filter_map(measure::median_round));
     }
     let mut pingpong = Vec::new();
     if args.pingpong_rounds > 0 {
@@ -472,6 +521,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         machine: machine(),
         scenario: base.name.clone(),
         ticks: args.ticks,
+        rounds: args.rounds,
         growth: growth(&configs),
         configs,
         ratios: Vec::new(),
@@ -522,7 +572,19 @@ mod tests {
             recorder_cpu_ns_per_tick: None,
             switches_per_tick: 1.0,
             participants: Default::default(),
+            rounds_p50_ns: Vec::new(),
         }
+    }
+
+    #[test]
+    fn a_row_is_the_round_with_the_median_p50() {
+        let rounds = |p50s: &[u64]| p50s.iter().map(|&p| config("spin", 2, p)).collect();
+        let m = measure::median_round(rounds(&[30, 10, 20])).unwrap();
+        assert_eq!((m.p50_ns, m.rounds_p50_ns.clone()), (20, vec![30, 10, 20]));
+        assert_eq!(measure::median_round(rounds(&[40, 10])).unwrap().p50_ns, 10);
+        let one = measure::median_round(rounds(&[7])).unwrap();
+        assert_eq!((one.p50_ns, one.rounds_p50_ns.len()), (7, 0));
+        assert!(measure::median_round(Vec::new()).is_none());
     }
 
     #[test]
