@@ -11,12 +11,31 @@ use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::Duration;
 
-/// A folder every namespace sees (their temporary folders are their own).
-fn shared(name: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mh{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+/// A folder every namespace sees (their temporary folders are their own), removed when the
+/// test ends, passed or failed.
+struct Shared(PathBuf);
+
+impl Shared {
+    fn new(name: &str) -> Self {
+        let d =
+            Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("mh{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        Shared(d)
+    }
+}
+
+impl std::ops::Deref for Shared {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Shared {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
 }
 
 /// A token file in `dir`.
@@ -30,8 +49,9 @@ const TOKEN: &str = "a-test-token-of-enough-length";
 
 /// A test's hosts: the network, an agent on each host but 0, and a shared folder.
 struct Hosts {
+    /// Dropped first: no process of the test is left when its folder goes.
     net: Net,
-    dir: PathBuf,
+    dir: Shared,
     token: String,
     /// Agent processes' indices in the net, by host.
     agents: Vec<usize>,
@@ -39,7 +59,7 @@ struct Hosts {
 
 impl Hosts {
     fn new(tag: &str, hosts: usize) -> Self {
-        let dir = shared(tag);
+        let dir = Shared::new(tag);
         let token = token(&dir, "token", TOKEN);
         let mut h = Hosts {
             net: Net::new(tag, hosts),
