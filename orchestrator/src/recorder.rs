@@ -94,8 +94,8 @@ impl Feeds {
         Ok(())
     }
 
-    /// Takes in whatever has arrived, straight into the memory's table of tick `k`; says
-    /// whether all of tick `k` is there.
+    /// Takes in whatever has arrived, straight into the memory's table of tick `k`; the first
+    /// stream whose message of tick `k` is not there yet, if any.
     ///
     /// Only the restart of a participant that died reads its snapshot, so the snapshot streams
     /// are read only when someone dies ([`RecorderRun::look_around`]): their subscribers hold
@@ -103,22 +103,24 @@ impl Feeds {
     /// the oldest. The acks are read at each look when `every_ack` (a recording logs them, or
     /// a fault is under way), else every [`READ_ACKS_EVERY`] ticks: at rest, only a death or a
     /// fault needs them, and both read them first.
-    fn fill(&mut self, k: u64, every_ack: bool) -> Result<bool, RuntimeError> {
+    fn fill(&mut self, k: u64, every_ack: bool) -> Result<Option<StreamId>, RuntimeError> {
         if reads_acks(self.acks_read_at, k, every_ack) {
             self.drain_acks()?;
             self.acks_read_at = Some(k);
         }
         self.memory.begin(k, self.streams);
         let Some(slots) = self.memory.gathering_mut(k) else {
-            return Ok(false);
+            return Ok(self.waits.first().map(|(id, _)| *id));
         };
-        let mut all = true;
+        let mut missing = None;
         for (id, input) in &mut self.waits {
             if let Some(slot) = slots.get_mut(*id) {
-                all &= input.fill(slot, k)?;
+                if !input.fill(slot, k)? && missing.is_none() {
+                    missing = Some(*id);
+                }
             }
         }
-        Ok(all)
+        Ok(missing)
     }
 
     pub fn rejected(&self) -> u64 {
@@ -177,17 +179,24 @@ impl RecorderRun<'_> {
         let sync = self.launcher.sync_ticks();
         // a recording logs every ack as it comes
         let every_ack = recorder.has_sink();
+        // what a long wait names
+        let missing = std::cell::Cell::new(None);
+        let name = |id: Option<StreamId>| {
+            id.map_or(String::new(), |id| {
+                format!(" ({} among them)", session.graph.stream(id).short_name())
+            })
+        };
         session
             .run_ticks(|k, waiter| {
                 // in a paced run where nobody waits for the recorder's looks, it sleeps until
                 // the next tick is due
                 let due = self.paced && self.recovery.at_rest();
-                let wait =
-                    waiter.until_next(&|| format!("every message of tick {k}"), due, || {
-                        let all = feeds.fill(k, every_ack || !self.recovery.at_rest())?;
-                        self.look_around(k, &mut feeds, session)?;
-                        Ok(all)
-                    })?;
+                let what = || format!("every message of tick {k}{}", name(missing.get()));
+                let wait = waiter.until_next(&what, due, || {
+                    missing.set(feeds.fill(k, every_ack || !self.recovery.at_rest())?);
+                    self.look_around(k, &mut feeds, session)?;
+                    Ok(missing.get().is_none())
+                })?;
                 let start = Instant::now();
                 let frame = Frame {
                     tick: k,
