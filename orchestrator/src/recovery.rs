@@ -126,10 +126,10 @@ impl Recovery {
     }
 
     /// The first half of a look while the recorder gathers tick `k`: the faults whose tick
-    /// has come go out, and the participants that died since the last look are taken in (the
-    /// recorder reads their last snapshots before [`Recovery::service`] deals with them).
-    /// Faults go out, and deaths are dated, at the tick the run is at (which the recorder may
-    /// trail).
+    /// has come go out, and `crashed`, those that died since the last look ([`dead`]), are
+    /// taken in (the recorder has read their last snapshots, and every ack, before it calls
+    /// this and [`Recovery::service`] deals with them). Faults go out, and deaths are dated, at
+    /// the tick the run is at (which the recorder may trail).
     pub fn deaths(
         &mut self,
         k: u64,

@@ -382,7 +382,6 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
 /// Fewer ticks a configuration than this, and its start and end weigh on every figure.
 const FEW_TICKS: u64 = 1000;
 
-/// Every measurement `args` asks for, in one run.
 /// One fast-mode configuration of a follower count.
 enum Plan {
     InProcess,
@@ -405,6 +404,7 @@ impl Plan {
     }
 }
 
+/// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::run::load(&args.scenario, None)?;
     if args.ticks < FEW_TICKS {
