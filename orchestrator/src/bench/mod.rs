@@ -404,6 +404,28 @@ impl Plan {
     }
 }
 
+/// Each of `plans` measured `rounds` times, one round of every plan after another (`measure`
+/// is told the round, as " (round 2 of 3)" when there are several), each plan's row the round
+/// with the median p50.
+fn in_rounds<P>(
+    plans: &[P],
+    rounds: u32,
+    mut measure: impl FnMut(&P, &str) -> Result<Config>,
+) -> Result<Vec<Config>> {
+    let mut runs: Vec<Vec<Config>> = plans.iter().map(|_| Vec::new()).collect();
+    for round in 1..=rounds {
+        let of = if rounds > 1 {
+            format!(" (round {round} of {rounds})")
+        } else {
+            String::new()
+        };
+        for (plan, runs) in plans.iter().zip(&mut runs) {
+            runs.push(measure(plan, &of)?);
+        }
+    }
+    Ok(runs.into_iter().filter_map(measure::median_round).collect())
+}
+
 /// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::run::load(&args.scenario, None)?;
@@ -445,25 +467,18 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
                 }
             }
         }
-        let mut rounds: Vec<Vec<Config>> = plans.iter().map(|_| Vec::new()).collect();
-        for round in 1..=args.rounds {
-            for (plan, runs) in plans.iter().zip(&mut rounds) {
-                let of = if args.rounds > 1 {
-                    format!(" (round {round} of {})", args.rounds)
-                } else {
-                    String::new()
-                };
-                say(&format!("{n} followers: {}{of}", plan.name()));
-                runs.push(match *plan {
-                    Plan::InProcess => measure::inproc(&s, stop)?,
-                    Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
-                });
-                if interrupted() {
-                    anyhow::bail!("interrupted");
-                }
+        let measured = in_rounds(&plans, args.rounds, |plan, of| {
+            say(&format!("{n} followers: {}{of}", plan.name()));
+            let c = match *plan {
+                Plan::InProcess => measure::inproc(&s, stop)?,
+                Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
+            };
+            if interrupted() {
+                anyhow::bail!("interrupted");
             }
-        }
-        configs.extend(rounds.into_iter().filter_map(measure::median_round));
+            Ok(c)
+        })?;
+        configs.extend(measured);
     }
     if let Some(host) = &args.split_host {
         let s = measure::shortened(&base, args.ticks, 2)?;
@@ -472,17 +487,14 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             .as_deref()
             .map(crate::agent::read_token)
             .transpose()?;
-        let mut rounds: Vec<Vec<Config>> = args.wait.iter().map(|_| Vec::new()).collect();
-        for _ in 0..args.rounds {
-            for (&wait, runs) in args.wait.iter().zip(&mut rounds) {
-                say(&format!(
-                    "2 followers on {host}: {}, with the recorder",
-                    wait.name()
-                ));
-                runs.push(d.measure_split(&s, host, token.clone(), wait)?);
-            }
-        }
-        configs.extend(rounds.into_iter().filter_map(measure::median_round));
+        let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
+            say(&format!(
+                "2 followers on {host}: {}, with the recorder{of}",
+                wait.name()
+            ));
+            d.measure_split(&s, host, token.clone(), wait)
+        })?;
+        configs.extend(measured);
     }
     let mut pingpong = Vec::new();
     if args.pingpong_rounds > 0 {

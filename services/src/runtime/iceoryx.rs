@@ -535,11 +535,9 @@ struct Subscription<T: Debug + ZeroCopySend + Copy + 'static> {
 
 impl<T: Carried + Debug + ZeroCopySend + 'static> Source for Subscription<T> {
     fn next(&mut self) -> Result<Option<Message>, RuntimeError> {
-        let sample = self
-            .subscriber
-            .receive()
-            .map_err(|e| RuntimeError::ipc(format!("receive from {}", self.service), e))?;
-        Ok(sample.map(|s| s.payload().into_message()))
+        let mut slot = None;
+        self.next_into(&mut slot)?;
+        Ok(slot)
     }
 
     fn next_into(&mut self, slot: &mut Option<Message>) -> Result<bool, RuntimeError> {
