@@ -13,6 +13,11 @@ pub const MAX_OBSTACLES: usize = 256;
 /// Points of a waypoint reference.
 pub const MAX_WAYPOINTS: usize = 10_000;
 
+/// The largest distance (m) a position, a length or a start error of a scenario may have: a
+/// world ten thousand kilometres across, so that every sum and square of the maths stays a
+/// finite number.
+pub const MAX_METRES: f64 = 1e7;
+
 /// Bytes of a scenario file.
 pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 

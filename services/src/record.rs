@@ -167,6 +167,17 @@ pub enum RecordError {
         quantity: &'static str,
         value: f64,
     },
+    /// A figure of the summary is not a finite number, though every state was (the squares of
+    /// errors of huge but finite values overflow).
+    #[error(
+        "{robot}'s {figure} over the run is {value}: the run's errors are too large to measure \
+         (is a start, an offset or a gain of the scenario absurdly large?)"
+    )]
+    NotFinite {
+        robot: String,
+        figure: &'static str,
+        value: f64,
+    },
     #[error("interrupted")]
     Interrupted,
 }
@@ -374,6 +385,30 @@ pub struct Closest {
     pub body_gap_robots: [String; 2],
     pub point_p: MinAt,
     pub point_p_robots: [String; 2],
+}
+
+impl RobotSummary {
+    /// The figures a summary table shows of the robot, by name.
+    fn figures(&self) -> [(&'static str, f64); 15] {
+        let (a, b) = (&self.mse_first_second, &self.mse_rest);
+        [
+            ("mse_ex", self.mse_ex),
+            ("mse_ey", self.mse_ey),
+            ("mse_ewr", self.mse_ewr),
+            ("mse_ewl", self.mse_ewl),
+            ("max_abs_ex", self.max_abs_ex),
+            ("max_abs_ey", self.max_abs_ey),
+            ("max_abs_wheel_speed", self.max_abs_wheel_speed),
+            ("mse_first_second.ex", a.ex),
+            ("mse_first_second.ey", a.ey),
+            ("mse_first_second.ewr", a.ewr),
+            ("mse_first_second.ewl", a.ewl),
+            ("mse_rest.ex", b.ex),
+            ("mse_rest.ey", b.ey),
+            ("mse_rest.ewr", b.ewr),
+            ("mse_rest.ewl", b.ewl),
+        ]
+    }
 }
 
 /// Per-robot figures of `summary.json`.
@@ -858,8 +893,23 @@ impl<'w> Recorder<'w> {
         Ok(())
     }
 
-    /// Flushes the CSV and returns the metrics.
-    pub fn finish(mut self) -> std::io::Result<Metrics> {
+    /// Flushes the CSV and returns the metrics; a figure that is not a finite number fails the
+    /// run ([`RecordError::NotFinite`]), as a state that is not does.
+    pub fn finish(self) -> Result<Metrics, RecordError> {
+        let metrics = self.summarise()?;
+        for (robot, r) in &metrics.robots {
+            if let Some((figure, value)) = first_non_finite(&r.figures()) {
+                return Err(RecordError::NotFinite {
+                    robot: robot.clone(),
+                    figure,
+                    value,
+                });
+            }
+        }
+        Ok(metrics)
+    }
+
+    fn summarise(mut self) -> std::io::Result<Metrics> {
         if let Some(w) = self.csv.as_mut() {
             w.finish()?;
         }

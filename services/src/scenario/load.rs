@@ -12,9 +12,9 @@ impl Scenario {
     pub fn load(path: &Path) -> Result<Scenario, ScenarioError> {
         use std::io::Read as _;
         let file = path.display().to_string();
-        let read = |source| ScenarioError::Read {
+        let read = |error| ScenarioError::Read {
             file: file.clone(),
-            source,
+            error,
         };
         let mut bytes = Vec::new();
         std::fs::File::open(path)
@@ -55,10 +55,23 @@ impl Scenario {
                 .filter(|_| !message.contains("expected"))
                 .map(|k| (k.to_string(), message.to_string()))
                 .or_else(|| {
-                    message
-                        .starts_with("missing field")
+                    // only a gain of a flattened table is reported missing for a stray key
+                    // beside it; a missing `dt` or `[reference]` is missing
+                    missing_key(message)
+                        .is_some_and(|m| FLATTENED_TABLE_KEYS.contains(&m))
                         .then(|| stray_key(text, start).map(|(k, _)| (k, message.to_string())))?
                 });
+            let message = match missing_key(message) {
+                Some(m) if flattened.is_none() => {
+                    if TOP_LEVEL_REQUIRED.contains(&m) {
+                        // the whole document lacks it: no line of it is at fault
+                        line = 1;
+                    }
+                    missing(m)
+                }
+                _ => message.to_string(),
+            };
+            let message = message.as_str();
             let message = match flattened {
                 Some((bad, message)) => {
                     line = key_line(text, start, &bad).unwrap_or(line);
@@ -78,11 +91,18 @@ impl Scenario {
         }
         let problems = scenario.problems();
         if let Some(p) = problems.into_iter().next() {
+            let (line, present) = locate(text, &p.path);
+            let key = path_string(&p.path);
+            let message = match present {
+                true => p.message,
+                // the value at fault is a default: say so, rather than point at another line
+                false => format!("{} (`{key}` is not in the file: its default)", p.message),
+            };
             return Err(ScenarioError::Invalid {
                 file: file.to_string(),
-                line: locate(text, &p.path),
-                key: path_string(&p.path),
-                message: p.message,
+                line,
+                key,
+                message,
             });
         }
         Ok(scenario)
@@ -115,6 +135,33 @@ fn with_suggestion(message: &str) -> String {
         .skip(1)
         .step_by(2);
     suggest(bad, expected, message)
+}
+
+/// The key of serde's "missing field `x`" message.
+fn missing_key(message: &str) -> Option<&str> {
+    message
+        .strip_prefix("missing field `")
+        .and_then(|rest| rest.split_once('`'))
+        .map(|(key, _)| key)
+}
+
+/// The keys and tables every scenario has at its top level.
+const TOP_LEVEL_REQUIRED: &[&str] = &["dt", "duration", "reference", "leader", "followers"];
+
+/// What a missing required key or table is, and what to write.
+fn missing(key: &str) -> String {
+    let what = match key {
+        "dt" => "`dt = 0.01` (the tick, s)",
+        "duration" => "`duration = 60.0` (the run's length, s)",
+        "reference" => "a `[reference]` table (kind = \"circle\", \"eight\" or \"waypoints\")",
+        "leader" => "a `[leader]` table (its gains k kp kd ki kr)",
+        "followers" => "at least one `[[followers]]` table (l phi k kp kd ki kr)",
+        _ => "",
+    };
+    match what {
+        "" => format!("missing key `{key}`"),
+        what => format!("missing key `{key}`: a scenario needs {what} (see configs/*.toml)"),
+    }
 }
 
 /// The key of serde's "unknown field `x`" message.
@@ -190,6 +237,18 @@ pub fn resolve(arg: &str) -> Result<PathBuf, ScenarioError> {
     let as_path = Path::new(arg);
     if as_path.is_file() {
         return Ok(as_path.to_path_buf());
+    }
+    if let Ok(meta) = std::fs::metadata(as_path) {
+        // a folder, a FIFO (reading it would wait for a writer), a device such as /dev/null
+        let what = if meta.is_dir() {
+            "a folder"
+        } else {
+            "not a regular file"
+        };
+        return Err(ScenarioError::Read {
+            file: arg.to_string(),
+            error: std::io::Error::other(format!("it is {what}: give a scenario's TOML file")),
+        });
     }
     let dirs = config_dirs();
     let file = format!("{}.toml", arg.trim_end_matches(".toml"));

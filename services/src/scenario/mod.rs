@@ -23,11 +23,8 @@ use serde::{Deserialize, Serialize};
 /// A bad scenario: what is wrong, where, and what to do.
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
-    #[error("{file}: cannot read the scenario: {source}")]
-    Read {
-        file: String,
-        source: std::io::Error,
-    },
+    #[error("{file}: cannot read the scenario: {error}")]
+    Read { file: String, error: std::io::Error },
     #[error("{file}:{line}: {message}")]
     Invalid {
         file: String,
@@ -367,6 +364,91 @@ kr = 0.4
             e.contains("followers[0].observer_gain") && e.contains(":26:"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_missing_required_key_or_table_is_named_as_missing() {
+        let without = |key: &str| -> String {
+            let mut out = String::new();
+            let mut skipping = false;
+            for line in MINIMAL.lines() {
+                if line.starts_with('[') {
+                    skipping = line == format!("[{key}]") || line == format!("[[{key}]]");
+                }
+                if !skipping && !line.starts_with(&format!("{key} =")) {
+                    out.push_str(line);
+                    out.push('\n');
+                }
+            }
+            format!("description = \"a valid key first\"\n{out}")
+        };
+        for key in ["dt", "duration", "reference", "leader", "followers"] {
+            let e = err(&without(key));
+            assert!(
+                e.starts_with("configs/x.toml:1: missing key `") && e.contains(key),
+                "{key}: {e}"
+            );
+            assert!(!e.contains("description"), "{key}: {e}");
+        }
+        // a misspelt gain beside the others is still reported as the misspelling
+        let e = err(&MINIMAL.replace("kp = 80.0", "kpp = 80.0"));
+        assert!(e.contains("unknown key 'kpp'"), "{e}");
+    }
+
+    #[test]
+    fn an_absurd_position_or_start_is_out_of_range_where_it_is_written() {
+        let text = MINIMAL.replace("rate = 0.05", "rate = 0.05\ncenter = [1e308, 1e308]");
+        let e = err(&text);
+        assert!(
+            e.starts_with("configs/x.toml:9:") && e.contains("reference.center"),
+            "{e}"
+        );
+        let text = MINIMAL.replace(
+            "kr = 0.4",
+            "kr = 0.4\nvirtual_initial_error = { x = 1e300 }",
+        );
+        let e = err(&text);
+        assert!(
+            e.contains("followers[0].virtual_initial_error.x") && e.contains(":25:"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_observer_gain_is_checked_only_where_an_observer_is_on() {
+        // the default gain 50 is unstable at dt = 0.05 (2/dt = 40), but nobody uses it
+        let text = MINIMAL.replace("dt = 0.01", "dt = 0.05");
+        assert!(Scenario::parse(&text, "x.toml", "x").is_ok());
+        let e = err(&text.replace("kr = 0.4", "kr = 0.4\ndob = true"));
+        assert!(
+            e.contains("followers[0].observer_gain") && e.contains("not in the file"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_default_at_fault_is_said_to_be_one() {
+        // a footprint that overlaps the start bodies, though the file sets none
+        let text = MINIMAL.replace("l = 0.7745", "l = 0.2");
+        let e = err(&text);
+        assert!(
+            e.contains("robot.footprint") && e.contains("not in the file"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_scenario_path_that_is_no_regular_file_is_refused_for_what_it_is() {
+        let e = super::resolve("/dev/null").unwrap_err().to_string();
+        assert!(
+            e.contains("/dev/null") && e.contains("not a regular file"),
+            "{e}"
+        );
+        let dir = std::env::temp_dir();
+        let e = super::resolve(dir.to_str().unwrap())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("a folder"), "{e}");
     }
 
     #[test]

@@ -6,7 +6,7 @@ use super::load::line_of;
 use super::{Policy, Reference, Scenario, StartError};
 use crate::avoid::{lift_start, PlannerKind, MIN_TANGENT_MARGIN};
 use crate::control::ctc::CtcGains;
-use crate::limits::{MAX_FOLLOWERS, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
+use crate::limits::{MAX_FOLLOWERS, MAX_METRES, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
 use ipc_types::RobotId;
 
 /// Where a problem is: a key path like `followers[1].phi`.
@@ -82,6 +82,30 @@ impl Checker {
     fn finite(&mut self, path: &[Seg], v: f64) {
         self.check(path, v, true, "");
     }
+    /// A position or offset in metres: finite, and within [`MAX_METRES`] of the origin.
+    fn metres(&mut self, path: &[Seg], v: f64) {
+        self.check(
+            path,
+            v,
+            v.abs() <= MAX_METRES,
+            &format!(
+                "a position or length is at most {} m (limits.rs)",
+                show(MAX_METRES)
+            ),
+        );
+    }
+    /// A length in metres: > 0 and at most [`MAX_METRES`].
+    fn length(&mut self, path: &[Seg], v: f64) {
+        self.check(
+            path,
+            v,
+            v > 0.0 && v <= MAX_METRES,
+            &format!(
+                "it must be > 0 and at most {} m (limits.rs)",
+                show(MAX_METRES)
+            ),
+        );
+    }
     fn fail(&mut self, path: &[Seg], message: String) {
         self.problems.push(Problem {
             path: path.to_vec(),
@@ -142,7 +166,7 @@ impl Scenario {
                 format!("`substeps` = {} is out of range: 1 to 1000", self.substeps),
             );
         }
-        c.positive(&[k("sensor_range")], self.sensor_range);
+        c.length(&[k("sensor_range")], self.sensor_range);
         let p = &self.robot;
         for (name, v) in [
             ("r", p.r),
@@ -161,10 +185,16 @@ impl Scenario {
         c.positive(&[k("sbc"), k("k2")], self.sbc.k2);
         self.check_reference(&mut c);
         let l = &self.leader;
-        self.check_gains(&mut c, &[k("leader")], l.k, &l.gains, l.observer_gain);
+        self.check_gains(
+            &mut c,
+            &[k("leader")],
+            l.k,
+            &l.gains,
+            l.dob.then_some(l.observer_gain),
+        );
         check_start(&mut c, &[k("leader"), k("initial_error")], &l.initial_error);
         if let Some(v) = &self.virtual_gains {
-            self.check_gains(&mut c, &[k("virtual")], 1.0, v, 1.0);
+            self.check_gains(&mut c, &[k("virtual")], 1.0, v, None);
         }
         if self.followers.is_empty() {
             c.fail(
@@ -183,9 +213,9 @@ impl Scenario {
         }
         for (i, f) in self.followers.iter().enumerate() {
             let at = [k("followers"), Seg::Index(i)];
-            c.positive(&[at[0].clone(), at[1].clone(), k("l")], f.l);
+            c.length(&[at[0].clone(), at[1].clone(), k("l")], f.l);
             c.finite(&[at[0].clone(), at[1].clone(), k("phi")], f.phi);
-            self.check_gains(&mut c, &at, f.k, &f.gains, f.observer_gain);
+            self.check_gains(&mut c, &at, f.k, &f.gains, f.dob.then_some(f.observer_gain));
             check_start(
                 &mut c,
                 &[at[0].clone(), at[1].clone(), k("initial_error")],
@@ -208,9 +238,9 @@ impl Scenario {
         }
         for (i, o) in self.obstacles.iter().enumerate() {
             let at = |key| [k("obstacles"), Seg::Index(i), k(key)];
-            c.finite(&at("x"), o.x);
-            c.finite(&at("y"), o.y);
-            c.positive(&at("radius"), o.radius);
+            c.metres(&at("x"), o.x);
+            c.metres(&at("y"), o.y);
+            c.length(&at("radius"), o.radius);
         }
         if let Some(d) = &self.disturbance {
             let at = |key| [k("disturbance"), k(key)];
@@ -443,10 +473,10 @@ impl Scenario {
                 rate,
                 center,
             } => {
-                c.positive(&at("radius"), *radius);
+                c.length(&at("radius"), *radius);
                 c.finite(&at("rate"), *rate);
-                c.finite(&at("center"), center[0]);
-                c.finite(&at("center"), center[1]);
+                c.metres(&at("center"), center[0]);
+                c.metres(&at("center"), center[1]);
             }
             Reference::Eight {
                 ax,
@@ -455,11 +485,12 @@ impl Scenario {
                 wy,
                 center,
             } => {
-                for (name, v) in [("ax", ax), ("ay", ay), ("wx", wx), ("wy", wy)] {
-                    c.finite(&at(name), *v);
-                }
-                c.finite(&at("center"), center[0]);
-                c.finite(&at("center"), center[1]);
+                c.metres(&at("ax"), *ax);
+                c.metres(&at("ay"), *ay);
+                c.finite(&at("wx"), *wx);
+                c.finite(&at("wy"), *wy);
+                c.metres(&at("center"), center[0]);
+                c.metres(&at("center"), center[1]);
             }
             Reference::Waypoints { points, speed } => {
                 c.positive(&at("speed"), *speed);
@@ -479,8 +510,8 @@ impl Scenario {
                     );
                 }
                 for p in points {
-                    c.finite(&at("points"), p[0]);
-                    c.finite(&at("points"), p[1]);
+                    c.metres(&at("points"), p[0]);
+                    c.metres(&at("points"), p[1]);
                 }
             }
         }
@@ -492,7 +523,7 @@ impl Scenario {
         at: &[Seg],
         kinematic: f64,
         gains: &CtcGains,
-        observer_gain: f64,
+        observer_gain: Option<f64>,
     ) {
         let key = |name| {
             let mut p = at.to_vec();
@@ -504,25 +535,31 @@ impl Scenario {
         c.non_negative(&key("kd"), gains.kd);
         c.non_negative(&key("ki"), gains.ki);
         c.non_negative(&key("kr"), gains.kr);
-        let ok = observer_gain > 0.0 && observer_gain * self.dt < 2.0;
-        c.check(
-            &key("observer_gain"),
-            observer_gain,
-            ok,
-            &format!(
-                "it must be > 0 and below 2/dt = {} for the explicit observer to be stable",
-                2.0 / self.dt
-            ),
-        );
+        // only an observer that is on must be stable (one that is off is never stepped)
+        if let Some(gain) = observer_gain {
+            c.check(
+                &key("observer_gain"),
+                gain,
+                gain > 0.0 && gain * self.dt < 2.0,
+                &format!(
+                    "it must be > 0 and below 2/dt = {} for the explicit observer (`dob = true`) \
+                     to be stable",
+                    show(2.0 / self.dt)
+                ),
+            );
+        }
     }
 }
 
 fn check_start(c: &mut Checker, at: &[Seg], s: &StartError) {
-    for (name, v) in [("x", s.x), ("y", s.y), ("theta", s.theta)] {
+    for (name, v) in [("x", s.x), ("y", s.y)] {
         let mut p = at.to_vec();
         p.push(k(name));
-        c.finite(&p, v);
+        c.metres(&p, v);
     }
+    let mut p = at.to_vec();
+    p.push(k("theta"));
+    c.finite(&p, s.theta);
 }
 
 /// Whether `name` can name a run folder: 1 to 64 of `[A-Za-z0-9._-]`, not starting with `.`.
@@ -552,10 +589,11 @@ pub(super) fn name_from_stem(stem: &str) -> String {
     }
     name
 }
-/// The line of the deepest part of `path` present in the document (1 if none is).
-pub(super) fn locate(text: &str, path: &[Seg]) -> usize {
+/// Where `path` is in the document: the line of its deepest part present (1 if none is), and
+/// whether all of it is (a key the file leaves out has its default).
+pub(super) fn locate(text: &str, path: &[Seg]) -> (usize, bool) {
     let Ok(doc) = toml_edit::Document::parse(text) else {
-        return 1;
+        return (1, false);
     };
     let mut item = doc.as_item();
     let mut line = 1;
@@ -564,7 +602,9 @@ pub(super) fn locate(text: &str, path: &[Seg]) -> usize {
             Seg::Key(key) => item.get(*key),
             Seg::Index(i) => item.get(*i),
         };
-        let Some(next) = next else { break };
+        let Some(next) = next else {
+            return (line, false);
+        };
         item = next;
         if let Some(span) = item.span() {
             line = line_of(text, span.start);
@@ -572,5 +612,5 @@ pub(super) fn locate(text: &str, path: &[Seg]) -> usize {
             line = line_of(text, span.start);
         }
     }
-    line
+    (line, true)
 }
