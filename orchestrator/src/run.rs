@@ -312,14 +312,14 @@ fn check_disk(s: &Scenario, out: &Path, record: bool) -> Result<()> {
     };
     let free = fs.blocks_available().saturating_mul(fs.fragment_size());
     if need > free {
-        let gb = |b: u64| b as f64 / 1e9;
+        use services::runtime::resources::bytes;
         bail!(
-            "this run's files would take about {:.1} GB ({rows} rows of trajectory{}), and {} has \
-             {:.1} GB free: shorten `duration`, use fewer followers, or choose another --out",
-            gb(need),
+            "this run's files would take about {} ({rows} rows of trajectory{}), and {} has {} \
+             free: shorten `duration`, use fewer followers, or choose another --out",
+            bytes(need),
             if record { " and a recording" } else { "" },
             at.display(),
-            gb(free)
+            bytes(free)
         );
     }
     Ok(())
@@ -499,7 +499,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         crate::say!("wrote {}", out.display());
     }
     for line in safety_warnings(&s, &summary.metrics) {
-        eprintln!("{line}");
+        services::runtime::say_note(format_args!("{line}"));
     }
     Ok(())
 }

@@ -71,6 +71,16 @@ pub fn is_watched(payload: Payload) -> bool {
     )
 }
 
+/// Samples each subscriber of `stream`'s service may hold per publisher, as the service is
+/// created: the run's own buffer, or a passive subscriber's where one may read it.
+pub fn service_buffer(stream: &Stream, limits: &ServiceLimits, passive: usize) -> usize {
+    let own = limits.buffer(stream.payload);
+    match is_watched(stream.payload) {
+        true => own.max(passive),
+        false => own,
+    }
+}
+
 /// Limits of every service of a run, from how many participants it has.
 #[derive(Debug, Clone, Copy)]
 pub struct ServiceLimits {
@@ -297,11 +307,7 @@ pub fn create_run_services(
     let mut held: Vec<Box<dyn std::any::Any>> = Vec::new();
     for stream in &graph.streams {
         let name = stream.service(&dir.run);
-        let buffer = if is_watched(stream.payload) {
-            limits.buffer(stream.payload).max(passive)
-        } else {
-            limits.buffer(stream.payload)
-        };
+        let buffer = service_buffer(stream, &limits, passive);
         let limits = limits.for_stream(stream);
         held.push(match stream.payload {
             Payload::Tick => Box::new(open_pubsub::<Tick>(&node, &name, limits, buffer)?),
