@@ -10,6 +10,7 @@ use crate::launcher::{command_line, write_run_info};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
 use nix::sys::signal::Signal;
+use services::runtime::delays::{slot_of, Delay, DelayTable};
 use services::runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use services::runtime::placement::{check_host_name, Placement};
 use services::runtime::ports::MAX_GIVE_UP_S;
@@ -39,6 +40,20 @@ pub struct AgentArgs {
     /// host (a warning says so).
     #[arg(long)]
     pub token_file: Option<PathBuf>,
+}
+
+/// Sets `participant`'s step delay in run `r`'s table on host `here`, where it must be placed.
+fn set_delay(r: &AgentRun, here: &str, participant: &str, delay: Delay) -> Result<()> {
+    let role = Role::parse(participant)
+        .filter(|role| r.placement.host(*role) == here)
+        .ok_or_else(|| anyhow!("{participant} is not placed on {here}"))?;
+    if delay.ms > 60_000 {
+        anyhow::bail!("a delay of {} ms per step is over a minute", delay.ms);
+    }
+    let (table, roles) = &r.delays;
+    let slot = slot_of(roles, role).ok_or_else(|| anyhow!("no participant {participant}"))?;
+    table.set(slot, delay);
+    Ok(())
 }
 
 /// Says on stderr when Zenoh refuses a session that did not prove it has this agent's token
@@ -98,6 +113,8 @@ struct AgentRun {
     dir: RunDir,
     _lock: RunLock,
     services: RunServices,
+    /// The run's step delays here, and every process of the run in slot order.
+    delays: (DelayTable, Vec<Role>),
     args: ParticipantArgs,
     placement: Placement,
     supervisor: Supervisor,
@@ -250,6 +267,7 @@ impl Agent {
                 delay,
                 resume,
             } => self.start(&run, &participant, delay, resume),
+            Body::Delay { participant, delay } => self.delay(&run, &participant, delay),
             Body::Signal {
                 participant,
                 pid,
@@ -316,7 +334,12 @@ impl Agent {
         std::fs::write(dir.scenario_file(), s.to_bytes())?;
         let mut roster = Roster::new(s.followers.len());
         roster.recorder = !args.no_recorder;
-        let services = create_run_services(&dir, &Graph::new(roster), passive_buffer(s.dt))?;
+        let graph = Graph::new(roster);
+        let services = create_run_services(&dir, &graph, passive_buffer(s.dt))?;
+        let delays = (
+            DelayTable::create(&dir, graph.roles().len())?,
+            graph.roles(),
+        );
         let alive = Arc::new(AtomicBool::new(true));
         let flag = Arc::clone(&alive);
         let watch = self
@@ -337,9 +360,6 @@ impl Agent {
             here: Some(self.name.clone()),
             zenoh_credentials: self.credentials.clone(),
             resume: None,
-            delay_ms: 0,
-            delay_from_tick: 0,
-            delay_ticks: 0,
             ..args
         };
         tracing::info!("run {run}: prepared ({})", s.name);
@@ -349,6 +369,7 @@ impl Agent {
                 dir,
                 _lock: lock,
                 services,
+                delays,
                 args,
                 placement,
                 supervisor: Supervisor::default(),
@@ -365,11 +386,20 @@ impl Agent {
         Ok(Reply::Done)
     }
 
+    /// Sets the step delay of `participant`, placed here, in run `run`'s table.
+    fn delay(&mut self, run: &str, participant: &str, delay: Delay) -> Result<Reply> {
+        let name = self.name.clone();
+        self.with_run(run, |r| {
+            set_delay(r, &name, participant, delay)?;
+            Ok(Reply::Done)
+        })
+    }
+
     fn start(
         &mut self,
         run: &str,
         participant: &str,
-        delay: (u64, u64, u64),
+        delay: Delay,
         resume: Option<services::runtime::session::Resume>,
     ) -> Result<Reply> {
         let name = self.name.clone();
@@ -382,10 +412,8 @@ impl Agent {
                 .binary()
                 .filter(|_| role != Role::Clock)
                 .ok_or_else(|| anyhow!("{participant} runs with the orchestrator"))?;
-            if delay.0 > 60_000 {
-                anyhow::bail!("a delay of {} ms per step is over a minute", delay.0);
-            }
-            let line = command_line(&r.dir, &r.args, role, delay, resume)?;
+            set_delay(r, &name, participant, delay)?;
+            let line = command_line(&r.dir, &r.args, role, resume)?;
             // their stderr is ours: the agent's log says what they say
             let p = r
                 .supervisor

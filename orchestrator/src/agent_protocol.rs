@@ -7,6 +7,7 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use services::runtime::delays::Delay;
 use services::runtime::identity::Identity;
 use services::runtime::session::Resume;
 use services::runtime::zenoh_link;
@@ -32,13 +33,16 @@ pub enum Body {
         scenario: Vec<u8>,
         args: Box<ParticipantArgs>,
     },
-    /// Start one participant placed on the agent's host, with an injected step delay
-    /// (ms, from tick, ticks) and from a snapshot when it is a restart.
+    /// Start one participant placed on the agent's host, with an injected step delay and from
+    /// a snapshot when it is a restart.
     Start {
         participant: String,
-        delay: (u64, u64, u64),
+        delay: Delay,
         resume: Option<Resume>,
     },
+    /// Delay each step of a participant placed on the agent's host from now on (a live
+    /// `delay` fault).
+    Delay { participant: String, delay: Delay },
     /// Send `signal` to the participant's process (to its process group if `group`).
     Signal {
         participant: String,

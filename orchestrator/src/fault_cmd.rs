@@ -1,10 +1,10 @@
-//! `formation fault <run> <kill|stop|cont> <participant>`: a fault against a live run. The
-//! run's orchestrator notices a killed participant and restarts it, as for `--fault`.
+//! `formation fault <run> <fault>`: a fault against a live run, now. The run's orchestrator
+//! injects it through its control socket ([`crate::control`]) at the tick the run is at, as it
+//! would a `--fault` of that tick: it is recorded in the run's summary, and a killed
+//! participant is restarted, the run's bytes unchanged. This command signals nothing itself.
 
-use crate::launcher::RunInfo;
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use nix::sys::signal::Signal;
 use services::runtime::run_dir::{list_runs, RunDir};
 use std::path::Path;
 
@@ -12,22 +12,45 @@ use std::path::Path;
 pub enum Action {
     /// SIGKILL: the supervisor restarts it from its last snapshot.
     Kill,
-    /// SIGSTOP: the run waits for it.
+    /// SIGSTOP until `cont`: the run waits for it (its peers give up after --give-up).
     Stop,
     /// SIGCONT after a stop.
     Cont,
 }
 
 #[derive(Args, Debug)]
+#[command(
+    after_help = "Examples:\n  formation fault 3f2a kill:RF1\n  formation fault 3f2a \
+                        stop:RL+2s\n  formation fault 3f2a delay:RV2+1s=30ms\n  formation fault \
+                        3f2a stop RL   (then: formation fault 3f2a cont RL)"
+)]
 pub struct FaultArgs {
     /// Run id (see `formation ps`); a unique prefix is enough.
     pub run: String,
-    pub action: Action,
-    /// clock, world, RL, RV1, RF1, …
-    pub participant: String,
+    /// The fault: `kill:RF1`, `stop:RL+2s`, `delay:RV2+1s=30ms`, `cont:RL` (the `--fault`
+    /// syntax without the time), or an action (kill, stop, cont) followed by the participant.
+    pub fault: String,
+    /// With an action: the participant (clock, world, RL, RV1, RF1, …).
+    pub participant: Option<String>,
+}
+
+/// The fault `args` ask for, in the `--fault` syntax without the time.
+fn spec(args: &FaultArgs) -> Result<String> {
+    match (&args.participant, Action::from_str(&args.fault, true)) {
+        (Some(who), Ok(action)) => {
+            let kind = format!("{action:?}").to_lowercase();
+            Ok(format!("{kind}:{who}"))
+        }
+        (Some(who), Err(_)) => bail!(
+            "`{} {who}`: an action is kill, stop or cont (or give one fault like kill:RF1)",
+            args.fault
+        ),
+        (None, _) => Ok(args.fault.clone()),
+    }
 }
 
 pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
+    let fault = spec(&args)?;
     let runs: Vec<RunDir> = list_runs(runtime_dir)
         .into_iter()
         .filter(|r| r.run.starts_with(&args.run))
@@ -52,45 +75,13 @@ pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
             dir.run
         );
     }
-    let info: RunInfo = serde_json::from_str(
-        &std::fs::read_to_string(dir.run_file())
-            .with_context(|| format!("reading {}", dir.run_file().display()))?,
-    )?;
-    let Some(p) = info
-        .participants
-        .iter()
-        .find(|p| p.name == args.participant)
-    else {
-        let names: Vec<&str> = info.participants.iter().map(|p| p.name.as_str()).collect();
-        bail!(
-            "run {} has no participant {} ({})",
-            dir.run,
-            args.participant,
-            names.join(", ")
-        );
+    let record = crate::control::request(dir, &fault)
+        .map_err(|e| anyhow::anyhow!("run {}: {e:#}", dir.run))?;
+    // a cont answers with the record of the stop it ended
+    let tick = match fault.starts_with("cont:") {
+        true => &record["tick_recovered"],
+        false => &record["tick_injected"],
     };
-    if let Some(host) = &p.host {
-        bail!(
-            "{} of run {} runs on host {host} (pid {} there): run this command on {host}, or \
-             give `--fault` when starting the run",
-            p.name,
-            dir.run,
-            p.identity.pid
-        );
-    }
-    let signal = match args.action {
-        Action::Kill => Signal::SIGKILL,
-        Action::Stop => Signal::SIGSTOP,
-        Action::Cont => Signal::SIGCONT,
-    };
-    p.identity
-        .signal(signal as i32)
-        .with_context(|| format!("signalling {} of run {}", p.name, dir.run))?;
-    crate::say!(
-        "sent {signal} to {} (pid {}) of run {}",
-        p.name,
-        p.identity.pid,
-        dir.run
-    );
+    crate::say!("{fault} went out at tick {tick} of run {}", dir.run);
     Ok(())
 }

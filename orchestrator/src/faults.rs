@@ -20,6 +20,62 @@ pub enum FaultKind {
     Delay,
 }
 
+/// A fault asked for while the run goes (`formation fault`, a viewer's fault service): the
+/// `--fault` syntax without the time, for now, or the end of a stop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LiveFault {
+    /// `kill:RF1`, `stop:RL+2s` (`stop:RL`: until `cont:RL`), `delay:RV2+1s=30ms`; its tick
+    /// is set when it goes out.
+    Now(FaultSpec),
+    /// `cont:RL`: ends a stop now.
+    Cont(Role),
+}
+
+impl LiveFault {
+    /// Parses `kind:PARTICIPANT[+LENGTH][=DELAY]` or `cont:PARTICIPANT`, checked against the
+    /// run's `roster` and its peers' `give_up_s`.
+    pub fn parse(text: &str, dt: f64, roster: &Roster, give_up_s: u64) -> Result<Self> {
+        let usage = "a fault is kind:PARTICIPANT, e.g. kill:RF1, stop:RL+2s (stop:RL, then \
+                     cont:RL), delay:RV2+1s=30ms";
+        let (kind, rest) = text
+            .split_once(':')
+            .with_context(|| format!("fault {text:?}: {usage}"))?;
+        let who_end = rest.find(['+', '=', '@']).unwrap_or(rest.len());
+        if rest[who_end..].starts_with('@') {
+            bail!("fault {text:?}: it goes out now, so it has no time (@…): {usage}");
+        }
+        let (who, tail) = rest.split_at(who_end);
+        let target = Role::parse(who)
+            .filter(|r| *r != Role::Recorder && roster.has(*r))
+            .with_context(|| {
+                let n = roster.followers;
+                format!(
+                    "fault {text:?}: this run has no participant '{who}' (clock, world, RL, RV1 \
+                     … RV{n}, RF1 … RF{n})"
+                )
+            })?;
+        if kind == "cont" {
+            if !tail.is_empty() {
+                bail!("fault {text:?}: a cont takes nothing but the participant");
+            }
+            return Ok(LiveFault::Cont(target));
+        }
+        // a stop without a length lasts until its cont (its peers give up meanwhile if it
+        // outlasts --give-up, as for any stop)
+        let open_stop = kind == "stop" && tail.is_empty();
+        let tail = match open_stop {
+            true => format!("+{MAX_STOP_S}s"),
+            false => tail.to_string(),
+        };
+        let spec = FaultSpec::parse(&format!("{kind}:{who}@0{tail}"), dt)
+            .map_err(|e| anyhow::anyhow!("{e:#}").context(format!("fault {text:?}")))?;
+        if !open_stop {
+            spec.check(text, roster, u64::MAX, give_up_s)?;
+        }
+        Ok(LiveFault::Now(spec))
+    }
+}
+
 /// One `--fault`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FaultSpec {
@@ -164,12 +220,14 @@ impl FaultSpec {
         self.kind != FaultKind::Delay
     }
 
-    /// The step delay a delayed participant applies: ms, from tick, ticks.
-    pub fn delay(&self, dt: f64) -> Option<(u64, u64, u64)> {
+    /// The step delay a delayed participant applies.
+    pub fn delay(&self, dt: f64) -> Option<services::runtime::delays::Delay> {
         match (self.kind, self.length_s, self.delay_ms) {
-            (FaultKind::Delay, Some(len), Some(ms)) => {
-                Some((ms, self.tick, (len / dt).round() as u64))
-            }
+            (FaultKind::Delay, Some(len), Some(ms)) => Some(services::runtime::delays::Delay {
+                ms,
+                from: self.tick,
+                ticks: (len / dt).round() as u64,
+            }),
             _ => None,
         }
     }
@@ -202,6 +260,10 @@ pub struct FaultRecord {
     /// the host or the link to it gone): that host's name.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub lost_with_host: Option<String>,
+    /// How the process ended, for a death: `signal: 9 (SIGKILL)`, `exit status: 130` (it
+    /// answered a SIGINT or SIGTERM), …; null for the others and when nobody can tell (an
+    /// external program that is gone, a process killed while it started).
+    pub exit: Option<String>,
 }
 
 /// What came of a fault.
@@ -234,6 +296,7 @@ impl FaultRecord {
             restart_ms: None,
             outcome: Outcome::Pending,
             lost_with_host: None,
+            exit: None,
         }
     }
 }
@@ -242,6 +305,49 @@ impl FaultRecord {
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn a_live_fault_is_the_fault_syntax_without_the_time() {
+        let roster = Roster::new(2);
+        let live = |t: &str| LiveFault::parse(t, 0.01, &roster, 30);
+        match live("kill:RF1").unwrap() {
+            LiveFault::Now(f) => {
+                assert_eq!((f.kind, f.target), (FaultKind::Kill, Role::Follower(1)))
+            }
+            c => panic!("{c:?}"),
+        }
+        match live("stop:RL+2s").unwrap() {
+            LiveFault::Now(f) => assert_eq!((f.kind, f.length_s), (FaultKind::Stop, Some(2.0))),
+            c => panic!("{c:?}"),
+        }
+        match live("stop:RL").unwrap() {
+            LiveFault::Now(f) => assert_eq!(f.length_s, Some(MAX_STOP_S)),
+            c => panic!("{c:?}"),
+        }
+        match live("delay:RV2+1s=30ms").unwrap() {
+            LiveFault::Now(f) => {
+                assert_eq!(f.delay(0.01).map(|d| (d.ms, d.ticks)), Some((30, 100)))
+            }
+            c => panic!("{c:?}"),
+        }
+        assert_eq!(live("cont:RL").unwrap(), LiveFault::Cont(Role::Leader));
+        for (bad, says) in [
+            ("kill:RF3", "no participant 'RF3'"),
+            ("kill:RF1@5s", "no time"),
+            ("kill:recorder", "no participant"),
+            ("nap:RF1", "unknown kind"),
+            ("stop:RL+40s", "outlasts"),
+            ("delay:RL+1s=31000ms", "outlasts"),
+            ("cont:RL+2s", "nothing but"),
+            ("RF1", "kind:PARTICIPANT"),
+        ] {
+            let e = format!(
+                "{:#}",
+                live(bad).err().unwrap_or_else(|| panic!("{bad} parsed"))
+            );
+            assert!(e.contains(says), "{bad}: {e}");
+        }
+    }
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(512))]
@@ -299,7 +405,7 @@ mod tests {
             (f.target, f.tick, f.delay_ms),
             (Role::Virtual(2), 300, Some(30))
         );
-        assert_eq!(f.delay(0.01).map(|d| d.2), Some(100));
+        assert_eq!(f.delay(0.01).map(|d| d.ticks), Some(100));
         let f = FaultSpec::parse("kill:world@1234", 0.01).unwrap();
         assert_eq!((f.target, f.tick), (Role::World, 1234));
     }

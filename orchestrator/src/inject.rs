@@ -82,6 +82,46 @@ impl Injector {
         }
     }
 
+    /// Sends `fault` now, at tick `k` (a live fault): a kill or stop as a `--fault` of tick `k`
+    /// would go out; a delay is handed back to its caller to set (ms, from `k`, ticks), with
+    /// its record. The index of its record.
+    pub fn inject_now(
+        &mut self,
+        mut fault: FaultSpec,
+        k: u64,
+        supervisor: &mut Supervisor,
+        records: &mut Vec<FaultRecord>,
+    ) -> usize {
+        fault.tick = k;
+        if fault.is_signal() {
+            self.faults.push((fault, false));
+            self.inject(k, supervisor, records);
+        } else {
+            let mut r = FaultRecord::new(FaultKind::Delay, fault.target, true, Some(k));
+            r.outcome = Outcome::Delayed;
+            records.push(r);
+        }
+        records.len() - 1
+    }
+
+    /// Ends `role`'s stop now, at tick `k`; the index of the stop's record, or `None` if it is
+    /// not stopped.
+    pub fn continue_now(
+        &mut self,
+        role: Role,
+        k: u64,
+        supervisor: &mut Supervisor,
+        records: &mut [FaultRecord],
+    ) -> Option<usize> {
+        let i = self.conts.iter().position(|(r, _, _)| *r == role)?;
+        let (_, _, record) = self.conts.remove(i);
+        supervisor.signal(role, Signal::SIGCONT);
+        records[record].tick_detected = Some(k);
+        records[record].tick_recovered = Some(k);
+        records[record].outcome = Outcome::Continued;
+        Some(record)
+    }
+
     /// Continues the stopped participants whose time has come. A stopped participant is slow,
     /// not dead: the run waited and goes on at the tick it stopped in (the clock's stalls say
     /// for how long).

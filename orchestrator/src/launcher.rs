@@ -7,6 +7,7 @@ use crate::pinning::{CorePlan, PinnedHere};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, bail, Context, Result};
 use serde::{Deserialize, Serialize};
+use services::runtime::delays::{slot_of, Delay, DelayTable};
 use services::runtime::iceoryx::CLOCK_START_ATTEMPTS;
 use services::runtime::identity::Identity;
 use services::runtime::session::Resume;
@@ -73,6 +74,8 @@ pub struct Launcher {
     /// Who runs on which CPU (`--pin`), and the orchestrator pinned to its own until the run
     /// ends.
     pinning: Option<(CorePlan, PinnedHere)>,
+    /// The run's step delays on this host, and every process of the run in slot order.
+    delays: Option<(DelayTable, Vec<Role>)>,
 }
 
 impl Launcher {
@@ -104,7 +107,44 @@ impl Launcher {
             start_kills: std::cell::RefCell::new(Vec::new()),
             external: Vec::new(),
             pinning: None,
+            delays: None,
         })
+    }
+
+    /// Keeps the run's step delays in `table` (slots in the order of `roles`), with the
+    /// delays of the run's `delay` faults for the participants on this host set now.
+    pub fn with_delays(mut self, table: DelayTable, roles: Vec<Role>) -> Self {
+        for role in &roles {
+            let d = self.delay(*role);
+            let home = self.hosts.as_ref().is_none_or(|h| h.away(*role).is_none());
+            if d.ms > 0 && home {
+                if let Some(slot) = slot_of(&roles, *role) {
+                    table.set(slot, d);
+                }
+            }
+        }
+        self.delays = Some((table, roles));
+        self
+    }
+
+    /// Delays each step of `role` from now on as `d` says (a live `delay` fault), on its host.
+    pub fn set_delay(&self, role: Role, d: Delay) -> Result<()> {
+        if let Some(hosts) = self.hosts.as_ref().filter(|h| h.away(role).is_some()) {
+            return hosts.delay(role, d);
+        }
+        let (table, roles) = self
+            .delays
+            .as_ref()
+            .context("this run has no table of delays")?;
+        let slot =
+            slot_of(roles, role).with_context(|| format!("no participant {}", role.name()))?;
+        table.set(slot, d);
+        Ok(())
+    }
+
+    /// Seconds a participant of the run waits for a silent peer (`--give-up`).
+    pub fn give_up_s(&self) -> u64 {
+        self.base.give_up_s
     }
 
     /// Pins every process this launcher starts here to its CPU in `plan`, and this thread (the
@@ -139,13 +179,13 @@ impl Launcher {
             .collect()
     }
 
-    /// The step delay the run's faults inject into `role`: ms, from tick, ticks.
-    fn delay(&self, role: Role) -> (u64, u64, u64) {
+    /// The step delay the run's faults inject into `role`.
+    fn delay(&self, role: Role) -> Delay {
         self.faults
             .iter()
             .filter(|f| f.target == role)
             .find_map(|f| f.delay(self.dt))
-            .unwrap_or((0, 0, 0))
+            .unwrap_or_default()
     }
 
     /// Starts `role` (resuming from `resume` if given) on its host and, for the clock, waits
@@ -172,12 +212,11 @@ impl Launcher {
                 .with_context(|| format!("asking for a program to play {}", role.name()))?;
             return self.write_run_info(supervisor);
         }
-        let delay = self.delay(role);
         if let Some(hosts) = self.hosts.as_ref().filter(|h| h.away(role).is_some()) {
-            supervisor.spawn_away(role, hosts, delay, resume)?;
+            supervisor.spawn_away(role, hosts, self.delay(role), resume)?;
             return self.write_run_info(supervisor);
         }
-        let mut args = command_line(&self.dir, &self.base, role, delay, resume)?;
+        let mut args = command_line(&self.dir, &self.base, role, resume)?;
         if role == Role::Clock {
             if let Some(speedup) = self.realtime {
                 args.extend(["--realtime".to_string(), speedup.to_string()]);
@@ -253,19 +292,14 @@ fn write_resume(dir: &RunDir, role: Role, resume: &Resume) -> Result<PathBuf> {
 }
 
 /// The arguments `role` of run `dir` starts with (the clock's own come on top): the run's
-/// shared `base`, an injected step `delay` (ms, from tick, ticks), the snapshot to `resume`
-/// from (written into the run's folder), and its index.
+/// shared `base`, the snapshot to `resume` from (written into the run's folder), and its index.
 pub fn command_line(
     dir: &RunDir,
     base: &ParticipantArgs,
     role: Role,
-    delay: (u64, u64, u64),
     resume: Option<Resume>,
 ) -> Result<Vec<String>> {
     let args = ParticipantArgs {
-        delay_ms: delay.0,
-        delay_from_tick: delay.1,
-        delay_ticks: delay.2,
         resume: resume.map(|r| write_resume(dir, role, &r)).transpose()?,
         ..base.clone()
     };

@@ -227,7 +227,7 @@ impl Supervisor {
         &mut self,
         role: Role,
         hosts: &Rc<Hosts>,
-        delay: (u64, u64, u64),
+        delay: services::runtime::delays::Delay,
         resume: Option<Resume>,
     ) -> Result<&mut Participant> {
         let host = hosts

@@ -1,0 +1,171 @@
+//! The control socket of a live run (`<run folder>/control.sock`): how `formation fault` (and a
+//! viewer, in process) asks the run's orchestrator for a fault now. A request is one JSON line,
+//! `{"fault": "kill:RF1"}`; the answer is one JSON line, `{"record": {…}}` (the fault's record
+//! as `summary.json` will list it, with the tick it went out at) or `{"error": "…"}`. The
+//! orchestrator injects it at its next look, through the same path as `--fault`, so it is
+//! recorded and recovered like any other; nothing here signals a process.
+//!
+//! The socket lives in the user's own runtime folder (mode 0700), so only the user reaches it.
+
+use anyhow::{anyhow, Context, Result};
+use serde::{Deserialize, Serialize};
+use services::runtime::RunDir;
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::Duration;
+
+/// How long a request waits for the run to answer: the recorder looks at least every tick.
+pub const ANSWER_WITHIN: Duration = Duration::from_secs(30);
+/// How long a connection may take to send its request.
+const READ_WITHIN: Duration = Duration::from_secs(5);
+/// The longest request line.
+const MAX_REQUEST: u64 = 4096;
+
+/// What a client sends.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Wire {
+    pub fault: String,
+}
+
+/// A request for a fault now, and where its answer goes.
+pub struct Request {
+    pub fault: String,
+    pub answer: mpsc::Sender<Result<serde_json::Value, String>>,
+}
+
+impl Request {
+    /// Asks the run behind `to` for `fault` and waits for the answer.
+    pub fn ask(to: &mpsc::Sender<Request>, fault: String) -> Result<serde_json::Value, String> {
+        let (answer, reply) = mpsc::channel();
+        to.send(Request { fault, answer })
+            .map_err(|_| "the run is over".to_string())?;
+        match reply.recv_timeout(ANSWER_WITHIN) {
+            Ok(result) => result,
+            Err(mpsc::RecvTimeoutError::Timeout) => {
+                Err(format!("the run did not answer within {ANSWER_WITHIN:?}"))
+            }
+            Err(mpsc::RecvTimeoutError::Disconnected) => Err("the run is over".into()),
+        }
+    }
+}
+
+/// The socket of run `dir`.
+pub fn socket_path(dir: &RunDir) -> PathBuf {
+    dir.path.join("control.sock")
+}
+
+/// The run's control socket, served by a thread of its own until dropped.
+pub struct Control {
+    /// Requests from the socket.
+    pub requests: mpsc::Receiver<Request>,
+    stop: Arc<AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Control {
+    /// Listens on run `dir`'s control socket.
+    pub fn serve(dir: &RunDir) -> Result<Self> {
+        let path = socket_path(dir);
+        let listener = UnixListener::bind(&path)
+            .with_context(|| format!("listening on {}", path.display()))?;
+        listener.set_nonblocking(true)?;
+        let (sender, requests) = mpsc::channel();
+        let stop = Arc::new(AtomicBool::new(false));
+        let thread = {
+            let (to, stop) = (sender, Arc::clone(&stop));
+            std::thread::Builder::new()
+                .name("control".into())
+                .spawn(move || accept(listener, to, stop))?
+        };
+        Ok(Self {
+            requests,
+            stop,
+            thread: Some(thread),
+        })
+    }
+}
+
+impl Drop for Control {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// Takes connections until `stop`, each answered in turn.
+fn accept(listener: UnixListener, to: mpsc::Sender<Request>, stop: Arc<AtomicBool>) {
+    use std::os::fd::AsFd;
+    while !stop.load(Ordering::Relaxed) {
+        let mut fds = [nix::poll::PollFd::new(
+            listener.as_fd(),
+            nix::poll::PollFlags::POLLIN,
+        )];
+        // wakes for a connection, or to look at `stop`
+        let _ = nix::poll::poll(&mut fds, nix::poll::PollTimeout::from(100u8));
+        while let Ok((stream, _)) = listener.accept() {
+            if let Err(e) = answer(stream, &to) {
+                tracing::debug!("control socket: {e:#}");
+            }
+        }
+    }
+}
+
+/// Reads one request from `stream`, hands it to the run and writes back its answer.
+fn answer(stream: UnixStream, to: &mpsc::Sender<Request>) -> Result<()> {
+    stream.set_nonblocking(false)?;
+    stream.set_read_timeout(Some(READ_WITHIN))?;
+    let mut line = String::new();
+    BufReader::new((&stream).take(MAX_REQUEST)).read_line(&mut line)?;
+    let reply = match serde_json::from_str::<Wire>(&line) {
+        Ok(w) => match Request::ask(to, w.fault) {
+            Ok(record) => serde_json::json!({ "record": record }),
+            Err(e) => serde_json::json!({ "error": e }),
+        },
+        Err(e) => {
+            serde_json::json!({ "error": format!("not a request ({e}): send {{\"fault\": \"kill:RF1\"}}") })
+        }
+    };
+    let mut out = &stream;
+    writeln!(out, "{reply}")?;
+    Ok(())
+}
+
+/// Asks the orchestrator of run `dir` for `fault` over its control socket: the fault's record,
+/// or why not.
+pub fn request(dir: &RunDir, fault: &str) -> Result<serde_json::Value> {
+    let path = socket_path(dir);
+    let stream = UnixStream::connect(&path).with_context(|| {
+        format!(
+            "run {} has no control socket at {} (its orchestrator is gone, or older than this \
+             formation)",
+            dir.run,
+            path.display()
+        )
+    })?;
+    stream.set_read_timeout(Some(ANSWER_WITHIN + READ_WITHIN))?;
+    let mut out = &stream;
+    writeln!(
+        out,
+        "{}",
+        serde_json::to_string(&Wire {
+            fault: fault.into()
+        })?
+    )?;
+    let mut line = String::new();
+    BufReader::new(&stream).read_line(&mut line)?;
+    let reply: serde_json::Value = serde_json::from_str(&line)
+        .with_context(|| format!("run {}: an answer that is not one of ours", dir.run))?;
+    match (reply.get("record"), reply.get("error")) {
+        (Some(record), _) => Ok(record.clone()),
+        (_, Some(e)) => Err(anyhow!("{}", e.as_str().unwrap_or("refused"))),
+        _ => Err(anyhow!(
+            "run {}: an answer with neither record nor error",
+            dir.run
+        )),
+    }
+}
