@@ -99,14 +99,38 @@ pub fn run(
             options.transport.name()
         ));
     }
+    check_this_host(s, options, true)?;
     let (dir, lock) = RunDir::create(&options.runtime_dir)?;
     in_run_dir(&dir, lock, || run_in(s, out, options, stop, &dir))
+}
+
+/// Refuses a run whose processes on this host would not fit in its limits (address space,
+/// open files, processes, shared memory), before anything is made: iceoryx2 does not survive
+/// every failed mapping.
+fn check_this_host(s: &Scenario, options: &Options, recorder: bool) -> Result<()> {
+    use services::runtime::resources::{Host, Needs};
+    if options.transport == TransportKind::Uds {
+        return Ok(());
+    }
+    let mut roster = Roster::new(s.followers.len());
+    roster.recorder = recorder;
+    let graph = Graph::new(roster);
+    let capacity = services::limits::snapshot_capacity(s.followers.len(), s.obstacles.len());
+    let away = &options.placement.away;
+    let needs = Needs::of(&graph, passive_buffer(s.dt), capacity, |r| {
+        !away.contains_key(&r.name())
+    });
+    match Host::here().refuse(&needs, s.followers.len(), "this host") {
+        Some(why) => Err(anyhow!(why)),
+        None => Ok(()),
+    }
 }
 
 /// Runs `s` as one process per participant without the recorder: the orchestrator only starts
 /// and watches the processes. Nothing is written but the clock's report; faults are not
 /// handled (a participant that dies fails the run). What `formation bench` measures.
 pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Result<Outcome> {
+    check_this_host(s, options, false)?;
     let (dir, lock) = RunDir::create(&options.runtime_dir)?;
     in_run_dir(&dir, lock, || {
         let (launcher, mut supervisor, _, _services) = launch(s, options, &dir, false)?;
@@ -198,9 +222,6 @@ fn launch(
         give_up_s: options.give_up_s,
         wait: options.wait,
         spin_budget_us: options.spin_budget_us,
-        delay_ms: 0,
-        delay_from_tick: 0,
-        delay_ticks: 0,
         resume: None,
         transport: options.transport,
         no_recorder: !recorder,
@@ -209,6 +230,7 @@ fn launch(
         zenoh_credentials: None,
         home: options.placement.home.clone(),
         placement: options.placement.to_arg(),
+        quiet: options.quiet,
     };
     let hosts = if options.spread() {
         let placement = match options.transport {
@@ -240,7 +262,11 @@ fn launch(
         s.dt,
         Duration::from_secs(options.give_up_s),
     )?
-    .with_external(options.external.clone());
+    .with_external(options.external.clone())
+    .with_delays(
+        services::runtime::delays::DelayTable::create(dir, graph.roles().len())?,
+        graph.roles(),
+    );
     let launcher = if options.pin {
         let plan = CorePlan::new(&graph.roster, &crate::pinning::allowed_cpus()?)?;
         launcher.with_pinning(plan)?
@@ -342,6 +368,7 @@ fn record<Tr: Transport>(
     let mut recorder =
         Recorder::new(s, csv)?.with_sink(crate::recording::open(options.record.as_deref(), s)?);
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
+    let control = crate::control::Control::serve(dir)?;
     let mut run = RecorderRun {
         supervisor,
         launcher,
@@ -349,6 +376,7 @@ fn record<Tr: Transport>(
         stop,
         quiet: options.quiet,
         paced: options.realtime.is_some(),
+        control: Some(&control),
     };
     let recorder_rejected = run
         .record(s, session, &mut recorder, |sup| {

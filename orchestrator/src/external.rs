@@ -55,6 +55,11 @@ impl External {
         Some((pid, words.next() == Some("done")))
     }
 
+    /// Whether a program plays it now (as of the last [`External::died`]).
+    pub fn attached(&self) -> bool {
+        self.attached.is_some()
+    }
+
     /// Looks at its pid file and process; true if the process attached before is gone without
     /// saying it was done.
     pub fn died(&mut self) -> bool {
@@ -93,4 +98,23 @@ impl External {
         }
         false
     }
+}
+
+/// Why a run that gave up waiting may have: the external participants no program plays, named
+/// with what to do, if there are any.
+pub fn unplayed(externals: &[External], give_up_s: u64) -> Option<String> {
+    let names: Vec<String> = externals
+        .iter()
+        .filter(|e| !e.attached())
+        .map(|e| e.role.name())
+        .collect();
+    let first = names.first()?;
+    Some(format!(
+        "{} {} --external, and no program took {} place within {give_up_s} s: start one (for \
+         a follower, `python3 clients/python/examples/follower.py {first}`; \
+         clients/python/README.md), or give it longer with --give-up",
+        names.join(", "),
+        if names.len() == 1 { "is" } else { "are" },
+        if names.len() == 1 { "its" } else { "their" },
+    ))
 }

@@ -24,23 +24,86 @@ const AGENT_WITHIN: Duration = Duration::from_secs(5);
 /// agent is gone counts as.
 const KILLED: i32 = 9;
 
+/// How an agent's side ended a session this orchestrator opened, as Zenoh tells it among its
+/// debug lines ([`EstablishmentWatch`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum TokenRefusal {
+    /// Its answer lacked the user-password exchange: the agent runs without a token.
+    AgentHasNone,
+    /// It closed the session after our proof: the tokens differ.
+    Differs,
+    /// It closed the session at our first message: it wants a token we did not give.
+    WantsOne,
+}
+
+/// The last refusal seen, by the endpoint that refused.
+static REFUSALS: std::sync::Mutex<BTreeMap<String, TokenRefusal>> =
+    std::sync::Mutex::new(BTreeMap::new());
+
+/// Notes why Zenoh could not open a session to a configured peer (an agent), for
+/// [`unreached`]: Zenoh says so only in a debug line of its own.
+pub struct EstablishmentWatch;
+
+/// The target of Zenoh's "Unable to connect to configured peer" lines.
+pub const ESTABLISHMENT_TARGET: &str = "zenoh::net::runtime::orchestrator";
+
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for EstablishmentWatch {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        struct Text(String);
+        impl tracing::field::Visit for Text {
+            fn record_debug(&mut self, _: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+                self.0.push_str(&format!("{value:?}"));
+            }
+        }
+        let mut text = Text(String::new());
+        event.record(&mut text);
+        let Some(rest) = text.0.split("Unable to connect to configured peer ").nth(1) else {
+            return;
+        };
+        let endpoint = rest.split('!').next().unwrap_or_default().to_string();
+        let refusal = if rest.contains("UsrPwd extension - Recv InitSyn") {
+            TokenRefusal::AgentHasNone
+        } else if rest.contains("in response to an OpenSyn") {
+            TokenRefusal::Differs
+        } else if rest.contains("in response to an InitSyn") {
+            TokenRefusal::WantsOne
+        } else {
+            return;
+        };
+        if let Ok(mut seen) = REFUSALS.lock() {
+            seen.insert(endpoint, refusal);
+        }
+    }
+}
+
 /// Why the router could not reach every agent: for each host, whether anything answers at its
-/// address at all (an agent that refuses our credentials closes the connection it accepted).
+/// address at all (an agent that refuses our credentials closes the connection it accepted),
+/// and if it does, how it refused.
 fn unreached(
     e: services::runtime::RuntimeError,
     endpoints: &BTreeMap<String, String>,
     token: bool,
 ) -> anyhow::Error {
     let mut why = Vec::new();
+    let refusals = REFUSALS.lock().map(|r| r.clone()).unwrap_or_default();
     for (name, endpoint) in endpoints {
         let answers = endpoint
             .strip_prefix("tcp/")
             .and_then(|a| a.parse::<std::net::SocketAddr>().ok())
             .map(|a| std::net::TcpStream::connect_timeout(&a, Duration::from_secs(2)).is_ok());
-        why.push(match answers {
-            Some(false) => format!(
+        why.push(match (answers, refusals.get(endpoint)) {
+            (Some(false), _) => format!(
                 "host {name} ({endpoint}): nothing answers there (is `formation agent --listen \
                  {endpoint}` running, and the address reachable?)"
+            ),
+            (_, Some(TokenRefusal::AgentHasNone)) => format!(
+                "host {name} ({endpoint}): its agent has no token (it was started without \
+                 --token-file) and this run gives one: start the agent with the same \
+                 --token-file, or run without"
+            ),
+            (_, Some(TokenRefusal::WantsOne)) if !token => format!(
+                "host {name} ({endpoint}): it answers but refused this orchestrator: its agent \
+                 wants a token (--token-file)"
             ),
             _ if token => format!(
                 "host {name} ({endpoint}): it answers but refused this orchestrator's \
@@ -179,11 +242,11 @@ impl Hosts {
 
     /// What a participant on this host needs to reach the others.
     pub fn remote(&self) -> Remote {
-        Remote {
-            placement: self.placement.clone(),
-            here: self.placement.home.clone(),
-            session: self.session.clone(),
-        }
+        Remote::new(
+            self.placement.clone(),
+            self.placement.home.clone(),
+            self.session.clone(),
+        )
     }
 
     /// The host whose agent runs `role`, if not this one (under `--transport zenoh` every
@@ -234,7 +297,7 @@ impl Hosts {
     pub fn start(
         &self,
         role: Role,
-        delay: (u64, u64, u64),
+        delay: services::runtime::delays::Delay,
         resume: Option<Resume>,
     ) -> Result<Identity> {
         let host = self
@@ -249,6 +312,23 @@ impl Hosts {
             },
         )? {
             Reply::Started { identity } => Ok(identity),
+            r => bail!("host {host}: unexpected answer {r:?}"),
+        }
+    }
+
+    /// Delays each step of `role`, on its host, as `delay` says from now on.
+    pub fn delay(&self, role: Role, delay: services::runtime::delays::Delay) -> Result<()> {
+        let host = self
+            .away(role)
+            .ok_or_else(|| anyhow!("{} runs here", role.name()))?;
+        match self.ask(
+            host,
+            Body::Delay {
+                participant: role.name(),
+                delay,
+            },
+        )? {
+            Reply::Done => Ok(()),
             r => bail!("host {host}: unexpected answer {r:?}"),
         }
     }

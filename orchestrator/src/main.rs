@@ -5,6 +5,7 @@ mod agent;
 mod agent_protocol;
 mod bench;
 mod clean;
+mod control;
 mod distributed;
 mod external;
 mod fault_cmd;
@@ -122,9 +123,15 @@ fn check_runtime_dir(
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let level = match cli.verbose {
-        0 => tracing::Level::WARN,
-        1 => tracing::Level::INFO,
+    // `run --quiet` prints nothing but errors, whatever this process or its participants meet
+    let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
+    if quiet {
+        services::runtime::be_quiet();
+    }
+    let level = match (quiet, cli.verbose) {
+        (true, _) => tracing::Level::ERROR,
+        (_, 0) => tracing::Level::WARN,
+        (_, 1) => tracing::Level::INFO,
         _ => tracing::Level::DEBUG,
     };
     // Zenoh's own log lines (with their source paths) only with -vv: what matters of them comes
@@ -141,6 +148,8 @@ fn main() -> ExitCode {
             .with(
                 tracing_subscriber::fmt::layer()
                     .with_writer(std::io::stderr)
+                    // colour only for a terminal, not into a file or a pipe
+                    .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
                     .with_target(false)
                     .with_filter(
                         Targets::new()
@@ -152,6 +161,9 @@ fn main() -> ExitCode {
                 "zenoh_transport::unicast::establishment",
                 tracing::Level::DEBUG,
             )))
+            .with(hosts::EstablishmentWatch.with_filter(
+                Targets::new().with_target(hosts::ESTABLISHMENT_TARGET, tracing::Level::DEBUG),
+            ))
             .init();
     }
     let runs_processes = matches!(
@@ -163,10 +175,14 @@ fn main() -> ExitCode {
     let runtime_dir = cli
         .runtime_dir
         .unwrap_or_else(services::runtime::run_dir::runtime_dir);
-    // Ctrl-C and SIGTERM set this flag; the run loop sees it, stops the participants
-    // SIGINT → SIGTERM → SIGKILL and removes the run's files
+    // Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set this flag; the run loop sees it,
+    // stops the participants SIGINT → SIGTERM → SIGKILL and removes the run's files
     let stop = Arc::new(AtomicBool::new(false));
-    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+    for signal in [
+        signal_hook::consts::SIGINT,
+        signal_hook::consts::SIGTERM,
+        signal_hook::consts::SIGHUP,
+    ] {
         if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
             eprintln!("formation: error: cannot catch signal {signal}: {e}");
             return ExitCode::FAILURE;

@@ -296,27 +296,38 @@ fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
             opt(r.ticks)
         );
         crate::say!(
-            "  {:<9} {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
+            "  {:<9} {:<9} {:<9} {:<6} {:>8} {:>6} {:>8} {:>11} {:>10} {:>5}",
             "name",
             "host",
             "role",
             "robot",
             "pid",
             "alive",
-            "tick"
+            "tick",
+            "compute_us",
+            "wait_us",
+            "late"
         );
+        let us = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.1}"));
         for p in &r.participants {
             crate::say!(
-                "  {:<9} {:<9} {:<9} {:<6} {:>8} {:>6} {:>8}",
+                "  {:<9} {:<9} {:<9} {:<6} {:>8} {:>6} {:>8} {:>11} {:>10} {:>5}",
                 p.name,
                 p.host,
                 p.role,
                 p.robot.as_deref().unwrap_or("-"),
                 p.pid,
                 if p.alive { "yes" } else { "no" },
-                opt(p.tick)
+                opt(p.tick),
+                us(p.compute_us),
+                us(p.wait_us),
+                opt(p.late_ticks)
             );
         }
+        crate::say!(
+            "  compute_us, wait_us: mean time a tick in its step and waiting for its inputs so \
+             far; late: paced ticks that missed their slot with it the last to ack"
+        );
     }
     Ok(())
 }

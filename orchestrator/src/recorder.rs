@@ -157,6 +157,8 @@ pub struct RecorderRun<'a> {
     pub quiet: bool,
     /// A run paced to the wall clock (`--realtime`): its next tick is due a period on.
     pub paced: bool,
+    /// Faults asked for while the run goes ([`crate::control`]).
+    pub control: Option<&'a crate::control::Control>,
 }
 
 impl RecorderRun<'_> {
@@ -192,11 +194,16 @@ impl RecorderRun<'_> {
                 // the next tick is due
                 let due = self.paced && self.recovery.at_rest();
                 let what = || format!("every message of tick {k}{}", name(missing.get()));
-                let wait = waiter.until_next(&what, due, || {
+                let ready = || {
                     missing.set(feeds.fill(k, every_ack || !self.recovery.at_rest())?);
                     self.look_around(k, &mut feeds, session)?;
                     Ok(missing.get().is_none())
-                })?;
+                };
+                // the first tick comes once everyone has started: no long wait to report
+                let wait = match k == 0 {
+                    true => waiter.until_started(&what, ready)?,
+                    false => waiter.until_next(&what, due, ready)?,
+                };
                 let start = Instant::now();
                 let frame = Frame {
                     tick: k,
@@ -235,9 +242,14 @@ impl RecorderRun<'_> {
                     defer_ack: !ack,
                 })
             })
-            .map_err(|e| match failure.take() {
-                Some(record) => RuntimeError::Other(record.to_string()),
-                None => e,
+            .map_err(|e| match (failure.take(), e) {
+                (Some(record), _) => RuntimeError::Other(record.to_string()),
+                // a wait that gave up may have waited for a program that never came
+                (None, e @ RuntimeError::Timeout { .. }) => {
+                    crate::external::unplayed(&self.supervisor.externals, self.launcher.give_up_s())
+                        .map_or(e, RuntimeError::Other)
+                }
+                (None, e) => e,
             })?;
         self.finish(s, session, &mut feeds)?;
         Ok(feeds.rejected())
@@ -254,6 +266,22 @@ impl RecorderRun<'_> {
     ) -> Result<(), RuntimeError> {
         if self.stop.load(Ordering::Relaxed) {
             return Err(RuntimeError::Stopped);
+        }
+        if let Some(control) = self.control {
+            // a fault asked for now goes out at the tick the run is at: the acks say which
+            let mut requests = control.requests.try_iter().peekable();
+            if requests.peek().is_some() {
+                feeds.drain_acks()?;
+            }
+            for request in requests {
+                let answer = self.recovery.live(
+                    &request.fault,
+                    self.supervisor,
+                    self.launcher,
+                    &feeds.memory,
+                );
+                let _ = request.answer.send(answer);
+            }
         }
         let crashed = crate::recovery::dead(self.supervisor);
         if !crashed.is_empty() {

@@ -3,7 +3,7 @@
 //! killed them) and restarts them or stands in for them ([`crate::restart`]), and keeps one
 //! record per fault for `summary.json`.
 
-use crate::faults::{FaultKind, FaultRecord, FaultSpec, Outcome};
+use crate::faults::{FaultKind, FaultRecord, FaultSpec, LiveFault, Outcome};
 use crate::inject::Injector;
 use crate::launcher::Launcher;
 use crate::memory::Memory;
@@ -120,6 +120,50 @@ impl Recovery {
         self.idle() && !self.restarts.standing_in()
     }
 
+    /// Sends `fault` now (`formation fault`, a viewer): at the tick the run is at, through the
+    /// same path as a `--fault` of that tick. Its record as it stands once it went out, as
+    /// JSON, or why it cannot go out.
+    pub fn live(
+        &mut self,
+        fault: &str,
+        supervisor: &mut Supervisor,
+        launcher: &Launcher,
+        memory: &Memory,
+    ) -> Result<serde_json::Value, String> {
+        let roster = services::runtime::Roster::new(self.scenario.followers.len());
+        let live = LiveFault::parse(fault, self.scenario.dt, &roster, launcher.give_up_s())
+            .map_err(|e| format!("{e:#}"))?;
+        let k = memory.frontier(&self.lockstep);
+        if k >= self.scenario.ticks() {
+            return Err(format!(
+                "the run is over (its last tick, {}, is done)",
+                k - 1
+            ));
+        }
+        let record = match live {
+            LiveFault::Cont(role) => self
+                .injector
+                .continue_now(role, k, supervisor, &mut self.records)
+                .ok_or_else(|| format!("{} is not stopped", role.name()))?,
+            LiveFault::Now(spec) => {
+                let delay = spec.delay(self.scenario.dt);
+                let target = spec.target;
+                let i = self
+                    .injector
+                    .inject_now(spec, k, supervisor, &mut self.records);
+                if let Some(d) = delay {
+                    let d = services::runtime::delays::Delay { from: k, ..d };
+                    launcher
+                        .set_delay(target, d)
+                        .map_err(|e| format!("{e:#}"))?;
+                }
+                i
+            }
+        };
+        tracing::info!("{fault} at tick {k}, as asked");
+        serde_json::to_value(&self.records[record]).map_err(|e| e.to_string())
+    }
+
     /// Every fault's record; those still under way when the run ended say `pending`.
     pub fn finish(&mut self) -> Vec<FaultRecord> {
         std::mem::take(&mut self.records)
@@ -176,6 +220,14 @@ impl Recovery {
             at: k,
             crashed,
         } = deaths;
+        if k == 0 && crashed.iter().any(|(_, d)| d.own()) {
+            // one that gave up waiting before the first tick, for a program that never came
+            if let Some(why) =
+                crate::external::unplayed(&supervisor.externals, launcher.give_up_s())
+            {
+                anyhow::bail!(why);
+            }
+        }
         if !crashed.is_empty() {
             // their nodes' ports leave the services before anyone starts again
             let cleaned = session.transport.forget_dead();
@@ -199,13 +251,19 @@ impl Recovery {
             let (status, _) = death.why();
             self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);
+            self.records[record].exit = death.0.map(|s| s.to_string());
             // not killed: gone with the host it ran on
             let lost = launcher.hosts.as_ref().and_then(|h| h.lost(role));
             if lost.is_some() {
-                self.records[record].lost_with_host = launcher
+                let host = launcher
                     .hosts
                     .as_ref()
                     .and_then(|h| h.away(role).map(str::to_string));
+                if let Some(host) = &host {
+                    // nothing goes there any more, and nobody there is waited for
+                    session.transport.lose_host(host);
+                }
+                self.records[record].lost_with_host = host;
             }
             match (Policy::of(&self.scenario.policies, &role.name()), &lost) {
                 (Policy::Wait, Some(lost)) => {

@@ -545,19 +545,66 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     Ok(report)
 }
 
-/// How this benchmark was started, for the document to say.
+/// How this benchmark was started, for the document to say, without the paths of the machine
+/// it ran on ([`portable`]).
 fn command_line() -> String {
-    let mut args = std::env::args();
-    let _ = args.next();
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let here = std::env::current_dir().unwrap_or_default();
     std::iter::once("formation".to_string())
-        .chain(args)
+        .chain(portable(&args, &here))
         .collect::<Vec<_>>()
         .join(" ")
+}
+
+/// `args` as a page may show them: a path inside `here` (the checkout) relative to it, any
+/// other absolute path as a placeholder named for its flag (`--token-file TOKEN_FILE`).
+fn portable(args: &[String], here: &std::path::Path) -> Vec<String> {
+    let mut out = Vec::with_capacity(args.len());
+    let mut flag: Option<&str> = None;
+    for arg in args {
+        let path = std::path::Path::new(arg);
+        if path.is_absolute() {
+            out.push(match path.strip_prefix(here) {
+                Ok(inside) => inside.display().to_string(),
+                Err(_) => flag
+                    .map(|f| f.trim_start_matches('-').replace('-', "_").to_uppercase())
+                    .unwrap_or_else(|| "PATH".into()),
+            });
+        } else {
+            out.push(arg.clone());
+        }
+        flag = arg.starts_with("--").then_some(arg.as_str());
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_command_line_names_no_path_of_the_machine() {
+        let args: Vec<String> = [
+            "bench",
+            "--token-file",
+            "/work/main/target/btok.txt",
+            "--doc",
+            "/work/main/docs/benchmarks.md",
+            "--followers",
+            "1,2",
+            "--json",
+            "/tmp/x.json",
+        ]
+        .map(String::from)
+        .to_vec();
+        let shown = portable(&args, std::path::Path::new("/work/main")).join(" ");
+        assert_eq!(
+            shown,
+            "bench --token-file target/btok.txt --doc docs/benchmarks.md --followers 1,2 --json JSON"
+        );
+        let outside = portable(&args[..3], std::path::Path::new("/elsewhere")).join(" ");
+        assert_eq!(outside, "bench --token-file TOKEN_FILE");
+    }
 
     #[test]
     fn civil_dates() {

@@ -105,11 +105,11 @@ fn zenoh_remote(dir: &RunDir, me: Role) -> Result<Remote, RuntimeError> {
     } else {
         zenoh_link::client(&endpoint, None)?
     };
-    Ok(Remote {
-        placement: Placement::apart(&[PING, PONG]),
-        here: me.name(),
+    Ok(Remote::new(
+        Placement::apart(&[PING, PONG]),
+        me.name(),
         session,
-    })
+    ))
 }
 
 /// Kills the peer if the measurement ends early.

@@ -166,6 +166,8 @@ struct Measures {
     report: ClockReport,
     per: Vec<ParticipantReport>,
     last_tick: Vec<Option<u64>>,
+    /// Where each stall is written as it happens ([`RunDir::stalls_file`](super::RunDir)).
+    stalls_file: Option<std::fs::File>,
 }
 
 impl Measures {
@@ -194,19 +196,23 @@ impl Measures {
         if done - sent > STALL {
             let holder = barrier.holder(sent, STALL);
             let ms = (done - sent).as_secs_f64() * 1e3;
-            crate::runtime::say_line(format_args!(
+            crate::runtime::say_note(format_args!(
                 "clock: tick {k} held {ms:.0} ms by {}",
                 self.names[holder]
             ));
-            self.per[holder].held_ticks += 1;
-            self.per[holder].held_ms += ms;
-            if self.report.stalls.len() < MAX_STALLS {
-                self.report.stalls.push(Stall {
-                    tick: k,
-                    participant: self.names[holder].clone(),
-                    ms,
-                });
+            let stall = Stall {
+                tick: k,
+                participant: self.names[holder].clone(),
+                ms,
+            };
+            if let Some(file) = &mut self.stalls_file {
+                // one line in one write; a clock restarted after this reads it back
+                if let Ok(mut line) = serde_json::to_string(&stall) {
+                    line.push('\n');
+                    let _ = file.write_all(line.as_bytes());
+                }
             }
+            self.stall(stall);
         }
         if let Some((slot, period)) = slot {
             if done > slot + period {
@@ -214,6 +220,34 @@ impl Measures {
                 self.per[last].late_ticks += 1;
             }
         }
+    }
+
+    /// Counts a stall against the participant that held it.
+    fn stall(&mut self, stall: Stall) {
+        if let Some(i) = self.names.iter().position(|n| *n == stall.participant) {
+            self.per[i].held_ticks += 1;
+            self.per[i].held_ms += stall.ms;
+        }
+        if self.report.stalls.len() < MAX_STALLS {
+            self.report.stalls.push(stall);
+        }
+    }
+
+    /// Takes in the stalls an earlier clock of this run wrote before it died, and from now on
+    /// writes each new one to `path` too.
+    fn keep_stalls_in(&mut self, path: &std::path::Path, resumed: bool) {
+        if resumed {
+            let earlier = std::fs::read_to_string(path).unwrap_or_default();
+            // a line cut short by the death is not a stall
+            for stall in earlier.lines().filter_map(|l| serde_json::from_str(l).ok()) {
+                self.stall(stall);
+            }
+        }
+        self.stalls_file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .ok();
     }
 
     fn finish(mut self, paced: bool) -> ClockReport {
@@ -336,7 +370,9 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
         per: vec![ParticipantReport::default(); ackers.len()],
         last_tick: vec![None; ackers.len()],
         names,
+        stalls_file: None,
     };
+    m.keep_stalls_in(&session.dir.stalls_file(), session.resume.is_some());
     let mut barrier = Barrier::new(
         ackers.iter().map(|r| graph.depth(*r)).collect(),
         ackers.iter().map(|r| graph.ack_window(*r)).collect(),

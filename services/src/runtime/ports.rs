@@ -247,7 +247,18 @@ impl<'a> Waiter<'a> {
         what: &dyn Fn() -> String,
         ready: impl FnMut() -> Result<bool, RuntimeError>,
     ) -> Result<Duration, RuntimeError> {
-        self.wait(what, ready, false)
+        self.wait(what, ready, false, true)
+    }
+
+    /// [`Waiter::until`] without the reports of a long wait, for the first tick of a run: it
+    /// comes once every participant has started, which takes a big team a while, and the clock
+    /// names whoever has not said READY. The give-up time still applies.
+    pub fn until_started(
+        &self,
+        what: &dyn Fn() -> String,
+        ready: impl FnMut() -> Result<bool, RuntimeError>,
+    ) -> Result<Duration, RuntimeError> {
+        self.wait(what, ready, false, false)
     }
 
     /// [`Waiter::until`] for the inputs of the next tick: with `due`, a poller nobody wakes
@@ -261,7 +272,7 @@ impl<'a> Waiter<'a> {
         due: bool,
         ready: impl FnMut() -> Result<bool, RuntimeError>,
     ) -> Result<Duration, RuntimeError> {
-        self.wait(what, ready, due)
+        self.wait(what, ready, due, true)
     }
 
     fn wait(
@@ -269,6 +280,7 @@ impl<'a> Waiter<'a> {
         what: &dyn Fn() -> String,
         mut ready: impl FnMut() -> Result<bool, RuntimeError>,
         mut due: bool,
+        warn: bool,
     ) -> Result<Duration, RuntimeError> {
         let start = Instant::now();
         let mut next_warning = self.limits.warn_after;
@@ -294,8 +306,8 @@ impl<'a> Waiter<'a> {
                     after: waited,
                 });
             }
-            if waited >= next_warning {
-                crate::runtime::say_line(format_args!(
+            if warn && waited >= next_warning {
+                crate::runtime::say_note(format_args!(
                     "{}: still waiting for {} after {:.1?}",
                     self.who,
                     what(),

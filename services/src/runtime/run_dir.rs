@@ -217,6 +217,15 @@ impl RunDir {
     pub fn clock_file(&self) -> PathBuf {
         self.path.join("clock.json")
     }
+    /// The step delays of the run's `delay` faults ([`super::delays`]).
+    pub fn delays_file(&self) -> PathBuf {
+        self.path.join("delays")
+    }
+    /// Every stalled tick so far, one JSON line each, written by the clock as they happen: a
+    /// restarted clock reads them back, so clock.json lists the stalls of the whole run.
+    pub fn stalls_file(&self) -> PathBuf {
+        self.path.join("stalls.jsonl")
+    }
     /// The CPU time `participant` used while it ticked (written by each at its end, read by
     /// `formation bench`): "<ns> <ticks>".
     pub fn cpu_file(&self, participant: &str) -> PathBuf {

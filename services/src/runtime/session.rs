@@ -56,14 +56,6 @@ pub struct ParticipantArgs {
     /// With `--wait hybrid`: microseconds to poll before blocking (at most 1 s).
     #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(0..=1_000_000))]
     pub spin_budget_us: u64,
-    /// Fault injection: add this many milliseconds to each step of the ticks given by
-    /// `--delay-from-tick` and `--delay-ticks`.
-    #[arg(long, default_value_t = 0)]
-    pub delay_ms: u64,
-    #[arg(long, default_value_t = 0)]
-    pub delay_from_tick: u64,
-    #[arg(long, default_value_t = 0)]
-    pub delay_ticks: u64,
     /// Resume from this snapshot file (written by the supervisor from the participant's last
     /// published state) instead of starting at tick 0.
     #[arg(long)]
@@ -85,6 +77,9 @@ pub struct ParticipantArgs {
     /// A run spread over hosts: the participants away from home, `RF1=b,RV1=b,…`.
     #[arg(long, default_value = "")]
     pub placement: String,
+    /// Print nothing but errors (no long waits, no stalled ticks).
+    #[arg(long)]
+    pub quiet: bool,
 }
 
 impl ParticipantArgs {
@@ -106,12 +101,6 @@ impl ParticipantArgs {
             self.transport.name().into(),
             "--spin-budget-us".into(),
             self.spin_budget_us.to_string(),
-            "--delay-ms".into(),
-            self.delay_ms.to_string(),
-            "--delay-from-tick".into(),
-            self.delay_from_tick.to_string(),
-            "--delay-ticks".into(),
-            self.delay_ticks.to_string(),
             "--home".into(),
             self.home.clone(),
             "--placement".into(),
@@ -122,6 +111,9 @@ impl ParticipantArgs {
         }
         if self.no_recorder {
             a.push("--no-recorder".into());
+        }
+        if self.quiet {
+            a.push("--quiet".into());
         }
         if let Some(r) = &self.resume {
             a.extend(["--resume".into(), r.display().to_string()]);
@@ -167,11 +159,8 @@ impl ParticipantArgs {
                 placement.host(role)
             )));
         }
-        Ok(Some(Remote {
-            placement,
-            here,
-            session: super::zenoh_link::client(endpoint, self.zenoh_credentials.as_deref())?,
-        }))
+        let session = super::zenoh_link::client(endpoint, self.zenoh_credentials.as_deref())?;
+        Ok(Some(Remote::new(placement, here, session)))
     }
 }
 
@@ -297,8 +286,8 @@ pub struct Session<Tr: Transport = Iceoryx> {
     ack_index: u32,
     /// Set when this process was restarted from a snapshot.
     pub resume: Option<Resume>,
-    /// Injected step latency and the ticks it applies to.
-    delay: (Duration, std::ops::Range<u64>),
+    /// The run's table of step delays (`delay` faults), and this participant's slot in it.
+    delays: Option<(super::delays::DelayTable, usize)>,
     /// Readable once SIGINT or SIGTERM has come (a process of its own only).
     signalled: Option<std::os::unix::net::UnixStream>,
     /// Where the others run, for a run spread over hosts.
@@ -340,6 +329,9 @@ impl<Tr: Transport> Session<Tr> {
                 args.run
             ))
         })?;
+        if args.quiet {
+            super::be_quiet();
+        }
         let runtime = args.runtime_dir.clone().unwrap_or_else(runtime_dir);
         super::run_dir::checked_runtime_dir(&runtime, false)?;
         let dir = RunDir::new(&runtime, run_id);
@@ -414,6 +406,8 @@ impl<Tr: Transport> Session<Tr> {
             None => None,
         };
         let ack_index = graph.ack_index(role).unwrap_or(u32::MAX);
+        let delays = super::delays::DelayTable::open(&dir)?
+            .zip(super::delays::slot_of(&graph.roles(), role));
         // one that may trail the run (the recorder) is woken by nobody and never spins: it
         // sleeps between looks (RECORDER_POLL and longer while nothing comes)
         let (strategy, slice) = if graph.ack_window(role) > 0 {
@@ -439,10 +433,7 @@ impl<Tr: Transport> Session<Tr> {
             snapshot,
             ack_index,
             resume,
-            delay: (
-                Duration::from_millis(args.delay_ms),
-                args.delay_from_tick..args.delay_from_tick.saturating_add(args.delay_ticks),
-            ),
+            delays,
             signalled: None,
             remote,
         })
@@ -467,14 +458,32 @@ impl<Tr: Transport> Session<Tr> {
         self.transport.sink(&self.graph.stream(id).out_of_order())
     }
 
-    /// Runs `f` with this participant's [`Waiter`].
+    /// Runs `f` with this participant's [`Waiter`]. A process of its own that a signal stops
+    /// meanwhile leaves at once ([`Session::leave_as_killed`]).
     pub fn with_waiter<R>(
         &self,
         f: impl FnOnce(&Waiter<'_>) -> Result<R, RuntimeError>,
     ) -> Result<R, RuntimeError> {
         let who = self.role.name();
-        self.transport
-            .with_block(|block| f(&Waiter::new(&who, block, &self.stop, self.wait_limits)))
+        let result = self
+            .transport
+            .with_block(|block| f(&Waiter::new(&who, block, &self.stop, self.wait_limits)));
+        if matches!(result, Err(RuntimeError::Stopped)) {
+            self.leave_as_killed(130);
+        }
+        result
+    }
+
+    /// Ends a participant process that a signal (SIGINT, SIGTERM) stopped without taking down
+    /// its ports, as a SIGKILL would: a publisher that closes takes with it what its consumers
+    /// have not read yet (its last snapshot, the messages of the ticks the recorder trails by),
+    /// and a participant stopped by someone other than the supervisor is restarted from them.
+    /// The run's folder and shared memory are removed by whoever made them, once the run ends.
+    /// Only for a process of its own (the orchestrator's recorder returns the error).
+    fn leave_as_killed(&self, code: i32) {
+        if self.signalled.is_some() {
+            std::process::exit(code);
+        }
     }
 
     fn send_ack(&self, tick: u64, report: TickReport) -> Result<(), RuntimeError> {
@@ -536,17 +545,23 @@ impl<Tr: Transport> Session<Tr> {
         })?;
         cpu.write(&self.dir, &self.role.name(), last);
         self.linger();
+        // whether the supervisor ended the run or someone else signalled it early, its last
+        // messages stay readable until the run's files are removed
+        self.leave_as_killed(0);
         Ok(())
     }
 
-    /// Sleeps for the delay injected into tick `k` (`--delay-ms`), if any; returns it.
+    /// Sleeps for the delay a `delay` fault injects into tick `k` ([`super::delays`]), if any;
+    /// returns it.
     pub fn injected_delay(&self, k: u64) -> Duration {
-        if self.delay.0 > Duration::ZERO && self.delay.1.contains(&k) {
-            std::thread::sleep(self.delay.0);
-            self.delay.0
-        } else {
-            Duration::ZERO
+        let delay = self
+            .delays
+            .as_ref()
+            .map_or(Duration::ZERO, |(table, slot)| table.get(*slot).at(k));
+        if delay > Duration::ZERO {
+            std::thread::sleep(delay);
         }
+        delay
     }
 
     /// After the last tick a participant stays until the supervisor ends the run (SIGTERM,
@@ -600,7 +615,7 @@ mod tests {
         args.zenoh_credentials = Some("/tmp/x/c".into());
         args.placement = "RF1=b".into();
         args.wait = WaitStrategy::Spin;
-        args.delay_ms = 5;
+        args.quiet = true;
         let back = Cli::parse_from(std::iter::once("p".to_string()).chain(args.to_args())).args;
         assert_eq!(back, args);
     }

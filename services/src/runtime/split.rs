@@ -28,6 +28,32 @@ pub struct Remote {
     pub here: String,
     /// Its session with its host's router.
     pub session: zenoh::Session,
+    /// Hosts the run has lost (their agent, the host or the link gone) and goes on without:
+    /// nothing is sent there any more, and nobody there is waited for.
+    pub lost: Arc<Mutex<std::collections::BTreeSet<String>>>,
+}
+
+impl Remote {
+    /// What a participant on `here` of a run placed by `placement` knows of the others.
+    pub fn new(placement: Placement, here: String, session: zenoh::Session) -> Self {
+        Self {
+            placement,
+            here,
+            session,
+            lost: Arc::default(),
+        }
+    }
+
+    /// Whether every consumer of `stream` on another host is on a lost one.
+    fn only_lost_elsewhere(&self, stream: &Stream) -> bool {
+        let lost = self.lost.lock().map(|l| l.clone()).unwrap_or_default();
+        stream
+            .consumers
+            .iter()
+            .map(|c| self.placement.host(c.role))
+            .filter(|h| *h != self.here)
+            .all(|h| lost.contains(h))
+    }
 }
 
 impl std::fmt::Debug for Remote {
@@ -73,7 +99,7 @@ fn start_waker(
             // ends when the transport and its subscribers are gone
             while rx.recv().is_ok() {
                 if let Err(e) = notifier.notify() {
-                    crate::runtime::say_line(format_args!(
+                    crate::runtime::say_note(format_args!(
                         "warning: {me}: waking on a message from Zenoh: {e}"
                     ));
                 }
@@ -156,7 +182,8 @@ impl Transport for Split {
 
     fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError> {
         let local = self.local.sink(stream)?;
-        let remote = if self.remote.placement.leaves(stream, &self.remote.here) {
+        let away = self.remote.placement.leaves(stream, &self.remote.here);
+        let remote = if away && !self.remote.only_lost_elsewhere(stream) {
             let key = data_key(&stream.service(&self.run), &self.remote.here);
             Some(
                 self.remote
@@ -175,11 +202,21 @@ impl Transport for Split {
             remote,
             bytes: RefCell::new(Vec::new()),
             matched: std::cell::Cell::new(false),
+            gone: {
+                let (remote, stream) = (self.remote.clone(), stream.clone());
+                Box::new(move || remote.only_lost_elsewhere(&stream))
+            },
         }))
     }
 
     fn forget_dead(&self) -> usize {
         self.local.forget_dead()
+    }
+
+    fn lose_host(&self, host: &str) {
+        if let Ok(mut lost) = self.remote.lost.lock() {
+            lost.insert(host.to_string());
+        }
     }
 
     fn with_block<R>(
@@ -241,6 +278,8 @@ struct SplitSink {
     bytes: RefCell<Vec<u8>>,
     /// Whether the publisher has known of a subscriber on another host.
     matched: std::cell::Cell<bool>,
+    /// Whether every consumer on another host is on a host the run has lost.
+    gone: Box<dyn Fn() -> bool>,
 }
 
 /// How long a publisher's first message waits for the session to know of a subscriber on
@@ -267,11 +306,12 @@ impl SplitSink {
                     super::zenoh_link::plain(e)
                 ))
             })?;
-            if status.matching() {
+            // nobody is left to wait for on a lost host
+            if status.matching() || (self.gone)() {
                 break;
             }
             if start.elapsed() > FIRST_MATCH {
-                crate::runtime::say_line(format_args!(
+                crate::runtime::say_note(format_args!(
                     "warning: nobody on another host subscribed to {} within {FIRST_MATCH:?}; \
                      sending anyway",
                     p.key_expr()

@@ -87,7 +87,7 @@ pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), Runtime
                 .collect();
             format!("{} of tick {k}", names.join(", "))
         };
-        let wait = waiter.until(&missing, || {
+        let ready = || {
             let mut slots = slots.borrow_mut();
             let mut all = true;
             for ((w, input), slot) in wanted.iter().zip(inputs.iter_mut()).zip(slots.iter_mut()) {
@@ -96,7 +96,11 @@ pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), Runtime
                 }
             }
             Ok(all)
-        })?;
+        };
+        let wait = match k == 0 {
+            true => waiter.until_started(&missing, ready)?,
+            false => waiter.until(&missing, ready)?,
+        };
         let start = Instant::now();
         out.clear();
         Inputs::of(&slots.borrow(), |inputs| task.step(k, inputs, &mut out));

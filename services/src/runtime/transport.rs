@@ -120,6 +120,10 @@ pub trait Transport: Sized {
         0
     }
 
+    /// The run goes on without `host` (its agent, the host or the link is gone): sends nothing
+    /// there from now on, and waits for nobody there (a run spread over hosts only).
+    fn lose_host(&self, _host: &str) {}
+
     /// Runs `f` with a [`Block`] that sleeps until this participant may have input.
     fn with_block<R>(
         &self,
