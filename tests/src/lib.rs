@@ -10,6 +10,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};
 
+/// How long a test waits for something that should take seconds before it calls it a hang:
+/// minutes, so that a busy machine (CI runs beside other work) never fails a test that would
+/// have passed; a deadline only stops a hang.
+pub const HANG: Duration = Duration::from_secs(300);
+
 /// The folder of the workspace's built programs (next to this test's `deps/`), or
 /// `$FORMATION_TEST_BIN_DIR` (to run these tests against another build, such as an older one).
 pub fn bin_dir() -> PathBuf {
@@ -93,7 +98,7 @@ impl Sandbox {
             .stdout(std::process::Stdio::null())
             .spawn()
             .unwrap();
-        let run = self.wait_for_tick(min_tick, Duration::from_secs(30));
+        let run = self.wait_for_tick(min_tick, HANG);
         (child, run)
     }
 

@@ -169,11 +169,11 @@ fn a_pinned_run_puts_each_process_on_its_cpu_also_after_a_restart_and_keeps_the_
             .find(|(n, _, _)| n == who)
             .map(|(_, p, _)| p.clone())
     };
-    sb.wait_for_tick(20, std::time::Duration::from_secs(30));
+    sb.wait_for_tick(20, formation_tests::HANG);
     let before = pinned_now(&sb);
     assert_eq!(cpus_of(&before), want, "CPUs {cpus:?}");
     // RF1 is killed at tick 80 and started again: on the same CPU
-    sb.wait_for_tick(150, std::time::Duration::from_secs(30));
+    sb.wait_for_tick(150, formation_tests::HANG);
     let after = pinned_now(&sb);
     assert_ne!(
         pid_of(&before, "RF1"),
@@ -181,7 +181,7 @@ fn a_pinned_run_puts_each_process_on_its_cpu_also_after_a_restart_and_keeps_the_
         "RF1 was not restarted"
     );
     assert_eq!(cpus_of(&after), want, "after the restart");
-    let status = formation_tests::wait_timeout(&mut child, std::time::Duration::from_secs(60));
+    let status = formation_tests::wait_timeout(&mut child, formation_tests::HANG);
     assert!(status.is_some_and(|s| s.success()), "{status:?}");
     let d = sb.out("pinned");
     let faults = &summary(&d)["runtime"]["faults"];

@@ -1,7 +1,7 @@
 //! Process lifecycle: two runs at once, Ctrl-C, SIGKILL of the orchestrator, `ps`, `clean`.
 
 use formation_tests::{
-    assert_same_run, assert_success, participant_pids, pid_alive, wait_timeout, Sandbox,
+    assert_same_run, assert_success, participant_pids, pid_alive, wait_timeout, Sandbox, HANG,
 };
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -52,7 +52,18 @@ fn start_long_run(sb: &Sandbox) -> (std::process::Child, services::runtime::RunD
 
 #[test]
 fn ctrl_c_stops_everything_and_removes_the_run() {
-    let sb = Sandbox::new("int");
+    stops_everything_and_removes_the_run(Signal::SIGINT, "int");
+}
+
+/// A closed terminal (SIGHUP) and a plain `kill` (SIGTERM) stop a run as Ctrl-C does.
+#[test]
+fn sighup_and_sigterm_stop_everything_and_remove_the_run() {
+    stops_everything_and_removes_the_run(Signal::SIGHUP, "hup");
+    stops_everything_and_removes_the_run(Signal::SIGTERM, "term");
+}
+
+fn stops_everything_and_removes_the_run(signal: Signal, name: &str) {
+    let sb = Sandbox::new(name);
     let (mut child, run, pids) = start_long_run(&sb);
 
     // formation ps sees it, with each participant's role, robot, pid and tick
@@ -69,10 +80,16 @@ fn ctrl_c_stops_everything_and_removes_the_run() {
     assert_eq!(rf2["robot"], "RF2");
     assert_eq!(rf2["alive"], true);
     assert!(rf2["tick"].as_u64().unwrap() >= 20);
+    // the table has the columns the README promises
+    let table = sb.formation().arg("ps").output().unwrap();
+    let table = String::from_utf8_lossy(&table.stdout);
+    for column in ["compute_us", "wait_us", "late"] {
+        assert!(table.contains(column), "no {column} in:\n{table}");
+    }
 
-    kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
-    let status = wait_timeout(&mut child, Duration::from_secs(10)).expect("formation exits");
-    assert_eq!(status.code(), Some(130));
+    kill(Pid::from_raw(child.id() as i32), signal).unwrap();
+    let status = wait_timeout(&mut child, HANG).expect("formation exits");
+    assert_eq!(status.code(), Some(130), "after {signal}");
     for pid in &pids {
         assert!(!pid_alive(*pid), "pid {pid} survived Ctrl-C");
     }
@@ -91,13 +108,16 @@ fn sigkill_of_formation_takes_every_participant_and_clean_removes_the_rest() {
     kill(Pid::from_raw(child.id() as i32), Signal::SIGKILL).unwrap();
     let _ = child.wait();
     let start = Instant::now();
-    while pids[1..].iter().any(|p| pid_alive(*p)) && start.elapsed() < Duration::from_secs(1) {
+    // the parent-death signal ends them at once; without it they would wait for their peers
+    // until they give up (30 s): well before that is at once, however busy the machine
+    let within = Duration::from_secs(20);
+    while pids[1..].iter().any(|p| pid_alive(*p)) && start.elapsed() < within {
         std::thread::sleep(Duration::from_millis(10));
     }
     for pid in &pids[1..] {
         assert!(
             !pid_alive(*pid),
-            "participant {pid} outlived formation by a second"
+            "participant {pid} outlived formation by {within:?}"
         );
     }
     // the dead run's files are still there until `formation clean`
@@ -127,18 +147,32 @@ fn ps_watch_refreshes_until_ctrl_c() {
         .stdout(Stdio::piped())
         .spawn()
         .unwrap();
-    std::thread::sleep(Duration::from_millis(1500));
+    // read as it refreshes, until it has twice (however long a busy machine makes that)
+    let mut stdout = child.stdout.take().unwrap();
+    let reader = std::thread::spawn(move || {
+        use std::io::Read;
+        let mut out = Vec::new();
+        let mut buf = [0u8; 4096];
+        while String::from_utf8_lossy(&out)
+            .matches("no live runs")
+            .count()
+            < 2
+        {
+            match stdout.read(&mut buf) {
+                Ok(0) | Err(_) => break,
+                Ok(n) => out.extend_from_slice(&buf[..n]),
+            }
+        }
+        String::from_utf8_lossy(&out).into_owned()
+    });
+    let start = Instant::now();
+    while !reader.is_finished() && start.elapsed() < HANG {
+        std::thread::sleep(Duration::from_millis(20));
+    }
     kill(Pid::from_raw(child.id() as i32), Signal::SIGINT).unwrap();
-    let status = wait_timeout(&mut child, Duration::from_secs(5)).expect("ps --watch stops");
+    let status = wait_timeout(&mut child, HANG).expect("ps --watch stops");
     assert!(status.success(), "{status}");
-    let mut out = String::new();
-    use std::io::Read;
-    child
-        .stdout
-        .take()
-        .unwrap()
-        .read_to_string(&mut out)
-        .unwrap();
+    let out = reader.join().unwrap();
     assert!(
         out.matches("no live runs").count() >= 2,
         "refreshed at least twice: {out:?}"

@@ -84,19 +84,20 @@ impl Hosts {
 
     /// Starts host `i`'s agent and waits until it listens.
     fn start_agent(&mut self, i: usize) -> usize {
+        let token = self.token.clone();
+        self.start_agent_with(i, &["--token-file", &token])
+    }
+
+    /// Starts host `i`'s agent with `extra` arguments and waits until it listens.
+    fn start_agent_with(&mut self, i: usize, extra: &[&str]) -> usize {
         let bins = bin_dir();
+        let (endpoint, name) = (Self::endpoint(i), Self::name(i));
+        let mut args = vec!["agent", "--listen", &endpoint, "--name", &name];
+        args.extend(extra);
         let mut c = self.net.command(
             i,
             &bins.join("formation"),
-            &[
-                "agent",
-                "--listen",
-                &Self::endpoint(i),
-                "--name",
-                &Self::name(i),
-                "--token-file",
-                &self.token,
-            ],
+            &args,
             &[("FORMATION_BIN_DIR", &bins.display().to_string())],
         );
         c.stdout(Stdio::piped()).stderr(Stdio::piped());
@@ -161,7 +162,7 @@ impl Hosts {
     /// Whether host `i` has nothing running but its agent.
     fn only_agent_left(&mut self, i: usize) -> bool {
         let agent = self.net.child(self.agents[i - 1]).id() as i32;
-        let end = std::time::Instant::now() + Duration::from_secs(10);
+        let end = std::time::Instant::now() + formation_tests::HANG;
         loop {
             let others: Vec<i32> = self
                 .net
@@ -233,7 +234,7 @@ fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
         assert!(h.only_agent_left(1), "the run left processes on host b");
     }
     assert!(
-        h.net.empties(0, Duration::from_secs(5)),
+        h.net.empties(0, formation_tests::HANG),
         "the orchestrator's host is not empty"
     );
 }
@@ -321,7 +322,8 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
         ),
     ] {
         let out = h.dir.join(name);
-        let mut all = vec!["circle", "--realtime", "4", "--quiet"];
+        // not quiet: what the run says while it goes on without host b is checked
+        let mut all = vec!["circle", "--realtime", "4"];
         all.extend(policies.iter().copied());
         all.extend(strs(&away));
         let ix = h.start_run(&all, &out);
@@ -331,7 +333,7 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
         h.net.child(agent).wait().unwrap();
         // its participants die with it
         assert!(
-            h.net.empties(1, Duration::from_secs(5)),
+            h.net.empties(1, formation_tests::HANG),
             "processes left on host b"
         );
         let child = h.net.child(ix);
@@ -352,6 +354,11 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
                 status.success(),
                 "the run did not go on without host b:\n{err}"
             );
+            // the stand-ins publish at home at once: nothing waits for a subscriber on b
+            assert!(
+                !err.contains("nobody on another host subscribed"),
+                "a stand-in waited for host b:\n{err}"
+            );
             let s = summary(&out);
             let faults = s["runtime"]["faults"].as_array().unwrap().clone();
             assert!(
@@ -362,7 +369,7 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
             );
         }
         assert!(
-            h.net.empties(0, Duration::from_secs(5)),
+            h.net.empties(0, formation_tests::HANG),
             "processes left on host a"
         );
         let a = h.start_agent(1);
@@ -392,5 +399,20 @@ fn a_wrong_token_is_refused_on_both_sides() {
     assert!(
         log.contains("refused a connection") && log.contains("token"),
         "the agent's log does not say it refused:\n{log}"
+    );
+    let _ = h.net.child(agent).wait();
+    // an agent without a token, against a run that gives one: it is told the agent has none
+    let a = h.start_agent_with(1, &[]);
+    h.agents[0] = a;
+    let tok = h.token.clone();
+    let (o, _) = h.run("none", &strs(&args), &tok);
+    assert!(
+        !o.status.success(),
+        "a run with a token used an agent without one"
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("host b") && err.contains("its agent has no token"),
+        "the orchestrator's error does not say the agent has no token:\n{err}"
     );
 }

@@ -5,7 +5,7 @@
 //! `bash .ci/run` installs the package and its dependencies (iceoryx2 0.10.0, matplotlib);
 //! these tests run the working tree's copy (PYTHONPATH), with the installed dependencies.
 
-use formation_tests::{assert_success, bin_dir, repo, Sandbox};
+use formation_tests::{assert_success, bin_dir, repo, Sandbox, HANG};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
@@ -206,12 +206,12 @@ fn tail_at_real_time_gets_every_state_bit_exact() {
     let sb = Sandbox::new("pytail");
     let scenario = circle(&sb, 6.0, "");
     // the client waits for the run, and attaches before its first tick
-    let tail = spawn(&sb, "tail", client(&sb, &["tail", "--wait", "60"]));
+    let tail = spawn(&sb, "tail", client(&sb, &["tail", "--wait", "300"]));
     std::thread::sleep(Duration::from_millis(300));
     let run = start_run(&sb, &scenario, "run", &["--realtime", "1"]);
-    let o = run.wait(Duration::from_secs(60), "formation run");
+    let o = run.wait(HANG, "formation run");
     assert_success(&o.output(), "formation run --realtime 1");
-    let t = tail.wait(Duration::from_secs(30), "tail");
+    let t = tail.wait(HANG, "tail");
     assert_success(&t.output(), "formation_client tail");
     let report = &t.stderr;
     eprintln!("{report}");
@@ -236,15 +236,12 @@ fn tail_polling_too_slowly_says_what_it_missed() {
     let tail = spawn(
         &sb,
         "tail",
-        client(&sb, &["tail", "--wait", "60", "--poll", "1.5"]),
+        client(&sb, &["tail", "--wait", "300", "--poll", "1.5"]),
     );
     std::thread::sleep(Duration::from_millis(300));
     let run = start_run(&sb, &scenario, "run", &["--realtime", "4"]);
-    assert_success(
-        &run.wait(Duration::from_secs(60), "formation run").output(),
-        "formation run",
-    );
-    let t = tail.wait(Duration::from_secs(30), "tail");
+    assert_success(&run.wait(HANG, "formation run").output(), "formation run");
+    let t = tail.wait(HANG, "tail");
     let report = &t.stderr;
     eprintln!("{report}");
     assert_eq!(
@@ -280,7 +277,7 @@ fn watch_writes_png_frames() {
             &[
                 "watch",
                 "--wait",
-                "60",
+                "300",
                 "--every",
                 "0.2",
                 "--png",
@@ -290,11 +287,8 @@ fn watch_writes_png_frames() {
     );
     std::thread::sleep(Duration::from_millis(300));
     let run = start_run(&sb, &scenario, "run", &["--realtime", "2"]);
-    assert_success(
-        &run.wait(Duration::from_secs(60), "formation run").output(),
-        "formation run",
-    );
-    let w = watch.wait(Duration::from_secs(60), "watch");
+    assert_success(&run.wait(HANG, "formation run").output(), "formation run");
+    let w = watch.wait(HANG, "watch");
     assert_success(&w.output(), "formation_client watch --png");
     let pngs: Vec<PathBuf> = std::fs::read_dir(&frames)
         .unwrap()
@@ -306,6 +300,55 @@ fn watch_writes_png_frames() {
         let b = std::fs::read(p).unwrap();
         assert_eq!(&b[..8], b"\x89PNG\r\n\x1a\n", "{} is no PNG", p.display());
     }
+}
+
+/// `watch` where matplotlib is missing (the `[watch]` extra not installed) says what to
+/// install, not a traceback.
+#[test]
+fn watch_without_matplotlib_says_what_to_install() {
+    let sb = Sandbox::new("pynompl");
+    // a matplotlib that cannot be imported, ahead of the real one
+    let shadow = sb.out("shadow");
+    std::fs::create_dir_all(shadow.join("matplotlib")).unwrap();
+    std::fs::write(
+        shadow.join("matplotlib/__init__.py"),
+        "raise ImportError('no matplotlib here')\n",
+    )
+    .unwrap();
+    let mut c = client(&sb, &["watch", "--png", sb.out("frames").to_str().unwrap()]);
+    c.env(
+        "PYTHONPATH",
+        format!("{}:{}", shadow.display(), client_dir().display()),
+    );
+    let o = c.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("matplotlib") && err.contains("[watch]") && !err.contains("Traceback"),
+        "{err}"
+    );
+}
+
+/// `tail` against a runtime folder `formation` refuses passes on formation's reason.
+#[test]
+fn tail_says_why_formation_refused_the_runtime_folder() {
+    use std::os::unix::fs::PermissionsExt;
+    let sb = Sandbox::new("pyrefuse");
+    let open = sb.out("open-rt");
+    std::fs::create_dir_all(&open).unwrap();
+    std::fs::set_permissions(&open, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let mut c = python();
+    c.args(["-m", "formation_client", "tail", "--runtime-dir"])
+        .arg(&open)
+        .arg("--formation")
+        .arg(bin_dir().join("formation"));
+    let o = c.output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(
+        err.contains("ps --json` failed") && err.contains("runtime folder"),
+        "{err}"
+    );
 }
 
 /// The largest |Δx|, |Δy| between the robots of two trajectories with the same rows.
@@ -323,7 +366,7 @@ fn max_deviation(a: &Path, b: &Path) -> f64 {
 
 /// Waits until a run of the sandbox asks for a program to play `name`.
 fn wait_for_call(sb: &Sandbox, name: &str) {
-    let end = std::time::Instant::now() + Duration::from_secs(30);
+    let end = std::time::Instant::now() + HANG;
     while std::time::Instant::now() < end {
         if sb
             .runs()
@@ -363,11 +406,10 @@ fn python_rf2_agrees_with_the_rust_run() {
         .arg(bin_dir().join("formation"));
     assert_success(&check.output().unwrap(), "test_runs.py");
     let rf2 = spawn(&sb, "rf2", follower_py(&sb));
-    let f = rf2.wait(Duration::from_secs(120), "follower.py");
+    let f = rf2.wait(HANG, "follower.py");
     assert_success(&f.output(), "follower.py RF2");
     assert_success(
-        &run.wait(Duration::from_secs(60), "formation run --external RF2")
-            .output(),
+        &run.wait(HANG, "formation run --external RF2").output(),
         "formation run --external RF2",
     );
     let dev = max_deviation(&rust, &sb.out("python"));
@@ -391,11 +433,11 @@ fn a_dead_python_rf2_is_waited_for_and_replaced() {
         &["--external", "RF2", "--realtime", "2"],
     );
     let first = spawn(&sb, "rf2-first", follower_py(&sb));
-    sb.wait_for_tick(150, Duration::from_secs(30));
+    sb.wait_for_tick(150, HANG);
     drop(first); // SIGKILL
     std::thread::sleep(Duration::from_millis(300));
     let second = spawn(&sb, "rf2-second", follower_py(&sb));
-    let f = second.wait(Duration::from_secs(60), "the second follower.py");
+    let f = second.wait(HANG, "the second follower.py");
     assert_success(&f.output(), "follower.py RF2 (the second)");
     let said = &f.stderr;
     let from: u64 = said
@@ -406,8 +448,7 @@ fn a_dead_python_rf2_is_waited_for_and_replaced() {
         .unwrap_or_else(|| panic!("{said}"));
     assert!(from > 100, "the successor resumed at tick {from}");
     assert_success(
-        &run.wait(Duration::from_secs(60), "formation run --external RF2")
-            .output(),
+        &run.wait(HANG, "formation run --external RF2").output(),
         "formation run --external RF2",
     );
     let dev = max_deviation(&rust, &sb.out("python"));

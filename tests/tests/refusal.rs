@@ -9,7 +9,6 @@ use services::runtime::run_dir::RunDir;
 use services::runtime::{Graph, Roster};
 use services::scenario::Scenario;
 use std::process::{Command, Stdio};
-use std::time::Duration;
 
 /// A run folder holding the circle scenario, as the orchestrator would write it.
 fn fake_run(sb: &Sandbox) -> (RunDir, Scenario) {
@@ -41,7 +40,7 @@ fn world_with(dir: &RunDir, hash: &str, extra: &[&str]) -> std::process::Output 
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    wait_timeout(&mut child, Duration::from_secs(10)).expect("world exits");
+    wait_timeout(&mut child, formation_tests::HANG).expect("world exits");
     child.wait_with_output().unwrap()
 }
 
@@ -129,7 +128,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
     publisher.send_copy(fake(run.run_id ^ 1, 60)).unwrap(); // another run
     publisher.send_copy(fake(run.run_id, 3)).unwrap(); // a tick long past
                                                        // the publisher stays until the run ends: samples of a dropped publisher are withdrawn
-    let status = wait_timeout(&mut child, Duration::from_secs(30)).expect("run finishes");
+    let status = wait_timeout(&mut child, formation_tests::HANG).expect("run finishes");
     drop(publisher);
     assert!(status.success());
     let s = formation_tests::summary(&sb.out("run"));

@@ -16,7 +16,15 @@ COLORS = {"RL": "black", "RV": "tab:gray", "RF": "tab:blue"}
 
 
 def main(args):
-    import matplotlib
+    try:
+        import matplotlib
+    except ImportError:
+        print(
+            "formation_client watch: error: it draws with matplotlib, which is not installed: "
+            "`python3 -m pip install 'formation-client[watch]'` (or `pip install matplotlib`)",
+            file=sys.stderr,
+        )
+        return 1
 
     headless = args.png is not None or not os.environ.get("DISPLAY")
     if headless:

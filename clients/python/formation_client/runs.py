@@ -275,12 +275,17 @@ def find_runs(runtime_dir=None, formation=None):
     exe = _formation(formation)
     if exe:
         try:
-            out = subprocess.run(
+            done = subprocess.run(
                 [exe, "--runtime-dir", runtime_dir, "ps", "--json"],
-                check=True, capture_output=True, text=True, timeout=30,
-            ).stdout
+                capture_output=True, text=True, timeout=30,
+            )
         except (OSError, subprocess.SubprocessError) as e:
             raise RunError(f"`{exe} ps --json` failed: {e}") from e
+        if done.returncode != 0:
+            # formation's own reason (a refused runtime folder, say) is its last line
+            reason = done.stderr.strip().splitlines()[-1:] or [f"exit status {done.returncode}"]
+            raise RunError(f"`{exe} ps --json` failed: {reason[0]}")
+        out = done.stdout
         rows = json.loads(out)
         return [RunInfo.from_ps(r) for r in rows if r.get("alive") and "run_id" in r]
     runs = []
