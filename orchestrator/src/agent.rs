@@ -9,15 +9,16 @@ use crate::agent_protocol::{Body, Exit, Reply, Request};
 use crate::launcher::{command_line, write_run_info};
 use crate::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
+use formation_runtime::delays::{slot_of, Delay, DelayTable};
+use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
+use formation_runtime::ports::MAX_GIVE_UP_S;
+use formation_runtime::run_dir::{checked_runtime_dir, RunDir, RunLock};
+use formation_runtime::transport::TransportKind;
+use formation_runtime::{zenoh_link, ParticipantArgs};
+use formation_tasks::placement::{check_host_name, Placement};
+use formation_tasks::scenario::Scenario;
+use formation_tasks::{Graph, Role, Roster};
 use nix::sys::signal::Signal;
-use services::runtime::delays::{slot_of, Delay, DelayTable};
-use services::runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
-use services::runtime::placement::{check_host_name, Placement};
-use services::runtime::ports::MAX_GIVE_UP_S;
-use services::runtime::run_dir::{checked_runtime_dir, RunDir, RunLock};
-use services::runtime::transport::TransportKind;
-use services::runtime::{zenoh_link, Graph, ParticipantArgs, Role, Roster};
-use services::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::os::unix::process::ExitStatusExt;
 use std::path::{Path, PathBuf};
@@ -400,7 +401,7 @@ impl Agent {
         run: &str,
         participant: &str,
         delay: Delay,
-        resume: Option<services::runtime::session::Resume>,
+        resume: Option<formation_runtime::session::Resume>,
     ) -> Result<Reply> {
         let name = self.name.clone();
         let bins = bin_dir()?;

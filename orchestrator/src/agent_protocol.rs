@@ -6,12 +6,12 @@
 //! proves it has the token (Zenoh's user-password challenge, [`zenoh_link::router`]).
 
 use anyhow::{anyhow, bail, Context, Result};
+use formation_runtime::delays::Delay;
+use formation_runtime::identity::Identity;
+use formation_runtime::session::Resume;
+use formation_runtime::zenoh_link;
+use formation_runtime::ParticipantArgs;
 use serde::{Deserialize, Serialize};
-use services::runtime::delays::Delay;
-use services::runtime::identity::Identity;
-use services::runtime::session::Resume;
-use services::runtime::zenoh_link;
-use services::runtime::ParticipantArgs;
 use std::time::Duration;
 use zenoh::Wait;
 

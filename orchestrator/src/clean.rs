@@ -8,7 +8,7 @@ use crate::ps::run_info;
 use crate::supervisor::bin_dir;
 use anyhow::{Context, Result};
 use clap::Args;
-use services::runtime::run_dir::{list_runs, stale_staging};
+use formation_runtime::run_dir::{list_runs, stale_staging};
 use std::path::Path;
 
 #[derive(Args, Debug)]

@@ -8,8 +8,8 @@
 //! The socket lives in the user's own runtime folder (mode 0700), so only the user reaches it.
 
 use anyhow::{anyhow, Context, Result};
+use formation_runtime::RunDir;
 use serde::{Deserialize, Serialize};
-use services::runtime::RunDir;
 use std::io::{BufRead, BufReader, Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::path::PathBuf;

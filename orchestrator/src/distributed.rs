@@ -11,18 +11,19 @@ use crate::recorder::RecorderRun;
 use crate::recovery::Recovery;
 use crate::supervisor::Supervisor;
 use anyhow::{anyhow, Context, Result};
+use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
+use formation_runtime::ports::WaitStrategy;
+use formation_runtime::report::ClockReport;
+use formation_runtime::run_dir::{RunDir, RunLock};
+use formation_runtime::split::{Remote, Split};
+use formation_runtime::transport::{Transport, TransportKind};
+use formation_runtime::Iceoryx;
+use formation_runtime::{ParticipantArgs, RuntimeError, Session};
+use formation_tasks::placement::Placement;
+use formation_tasks::record::{trajectory_writer, Metrics, Recorder};
+use formation_tasks::scenario::Scenario;
+use formation_tasks::{Graph, Role, Roster};
 use serde::Serialize;
-use services::record::{trajectory_writer, Metrics, Recorder};
-use services::runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
-use services::runtime::placement::Placement;
-use services::runtime::ports::WaitStrategy;
-use services::runtime::report::ClockReport;
-use services::runtime::run_dir::{RunDir, RunLock};
-use services::runtime::split::{Remote, Split};
-use services::runtime::transport::{Transport, TransportKind};
-use services::runtime::Iceoryx;
-use services::runtime::{Graph, ParticipantArgs, Role, Roster, RuntimeError, Session};
-use services::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::rc::Rc;
@@ -108,14 +109,14 @@ pub fn run(
 /// open files, processes, shared memory), before anything is made: iceoryx2 does not survive
 /// every failed mapping.
 fn check_this_host(s: &Scenario, options: &Options, recorder: bool) -> Result<()> {
-    use services::runtime::resources::{Host, Needs};
+    use formation_runtime::resources::{Host, Needs};
     if options.transport == TransportKind::Uds {
         return Ok(());
     }
     let mut roster = Roster::new(s.followers.len());
     roster.recorder = recorder;
     let graph = Graph::new(roster);
-    let capacity = services::limits::snapshot_capacity(s.followers.len(), s.obstacles.len());
+    let capacity = formation_tasks::limits::snapshot_capacity(s.followers.len(), s.obstacles.len());
     let away = &options.placement.away;
     let needs = Needs::of(&graph, passive_buffer(s.dt), capacity, |r| {
         !away.contains_key(&r.name())
@@ -218,7 +219,7 @@ fn launch(
         run: dir.run.clone(),
         runtime_dir: Some(options.runtime_dir.clone()),
         scenario_hash: s.hash(),
-        warn_ms: services::runtime::ports::WARN_MS,
+        warn_ms: formation_runtime::ports::WARN_MS,
         give_up_s: options.give_up_s,
         wait: options.wait,
         spin_budget_us: options.spin_budget_us,
@@ -264,7 +265,7 @@ fn launch(
     )?
     .with_external(options.external.clone())
     .with_delays(
-        services::runtime::delays::DelayTable::create(dir, graph.roles().len())?,
+        formation_runtime::delays::DelayTable::create(dir, graph.roles().len())?,
         graph.roles(),
     );
     let launcher = if options.pin {

@@ -9,8 +9,9 @@
 //! done (it has acked the run's last tick) writes `<pid> done` into its pid file before it
 //! leaves: that is no death.
 
-use services::runtime::identity::Identity;
-use services::runtime::{Role, RunDir};
+use formation_runtime::identity::Identity;
+use formation_runtime::RunDir;
+use formation_tasks::Role;
 use std::path::{Path, PathBuf};
 
 /// Says the run waits for a program to play `role`, resuming from `resume` if given.

@@ -5,7 +5,7 @@
 
 use anyhow::{bail, Result};
 use clap::{Args, ValueEnum};
-use services::runtime::run_dir::{list_runs, RunDir};
+use formation_runtime::run_dir::{list_runs, RunDir};
 use std::path::Path;
 
 #[derive(Debug, Clone, Copy, ValueEnum)]

@@ -3,8 +3,8 @@
 //! the summary says about each fault.
 
 use anyhow::{bail, Context, Result};
+use formation_tasks::{Role, Roster};
 use serde::Serialize;
-use services::runtime::{Role, Roster};
 
 /// The longest stop (wall seconds): a participant stopped for longer is better killed.
 pub const MAX_STOP_S: f64 = 3600.0;
@@ -221,9 +221,9 @@ impl FaultSpec {
     }
 
     /// The step delay a delayed participant applies.
-    pub fn delay(&self, dt: f64) -> Option<services::runtime::delays::Delay> {
+    pub fn delay(&self, dt: f64) -> Option<formation_runtime::delays::Delay> {
         match (self.kind, self.length_s, self.delay_ms) {
-            (FaultKind::Delay, Some(len), Some(ms)) => Some(services::runtime::delays::Delay {
+            (FaultKind::Delay, Some(len), Some(ms)) => Some(formation_runtime::delays::Delay {
                 ms,
                 from: self.tick,
                 ticks: (len / dt).round() as u64,
@@ -240,7 +240,7 @@ pub struct FaultRecord {
     pub kind: FaultKind,
     pub participant: String,
     /// What the run did about it.
-    pub policy: services::scenario::Policy,
+    pub policy: formation_tasks::scenario::Policy,
     pub injected: bool,
     pub tick_injected: Option<u64>,
     pub tick_detected: Option<u64>,
@@ -286,7 +286,7 @@ impl FaultRecord {
         Self {
             kind,
             participant: participant.name(),
-            policy: services::scenario::Policy::Wait,
+            policy: formation_tasks::scenario::Policy::Wait,
             injected,
             tick_injected: if injected { tick } else { None },
             tick_detected: None,

@@ -3,7 +3,7 @@
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};
-use services::runtime::{graph_doc, Graph, Roster};
+use formation_tasks::{graph_doc, Graph, Roster};
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
 pub enum Format {

@@ -5,11 +5,12 @@
 
 use crate::agent_protocol::{ask, Body, Exit, Reply, Request};
 use anyhow::{anyhow, bail, Result};
-use services::runtime::identity::Identity;
-use services::runtime::placement::Placement;
-use services::runtime::session::Resume;
-use services::runtime::split::Remote;
-use services::runtime::{zenoh_link, ParticipantArgs, Role, RunDir};
+use formation_runtime::identity::Identity;
+use formation_runtime::session::Resume;
+use formation_runtime::split::Remote;
+use formation_runtime::{zenoh_link, ParticipantArgs, RunDir};
+use formation_tasks::placement::Placement;
+use formation_tasks::Role;
 use std::collections::{BTreeMap, HashMap};
 use std::os::unix::process::ExitStatusExt;
 use std::process::ExitStatus;
@@ -80,7 +81,7 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for EstablishmentWatch
 /// address at all (an agent that refuses our credentials closes the connection it accepted),
 /// and if it does, how it refused.
 fn unreached(
-    e: services::runtime::RuntimeError,
+    e: formation_runtime::RuntimeError,
     endpoints: &BTreeMap<String, String>,
     token: bool,
 ) -> anyhow::Error {
@@ -297,7 +298,7 @@ impl Hosts {
     pub fn start(
         &self,
         role: Role,
-        delay: services::runtime::delays::Delay,
+        delay: formation_runtime::delays::Delay,
         resume: Option<Resume>,
     ) -> Result<Identity> {
         let host = self
@@ -317,7 +318,7 @@ impl Hosts {
     }
 
     /// Delays each step of `role`, on its host, as `delay` says from now on.
-    pub fn delay(&self, role: Role, delay: services::runtime::delays::Delay) -> Result<()> {
+    pub fn delay(&self, role: Role, delay: formation_runtime::delays::Delay) -> Result<()> {
         let host = self
             .away(role)
             .ok_or_else(|| anyhow!("{} runs here", role.name()))?;

@@ -3,8 +3,8 @@
 
 use crate::faults::{FaultKind, FaultRecord, FaultSpec, Outcome};
 use crate::supervisor::Supervisor;
+use formation_tasks::Role;
 use nix::sys::signal::Signal;
-use services::runtime::Role;
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 

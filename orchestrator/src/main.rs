@@ -102,8 +102,8 @@ enum Command {
 fn check_runtime_dir(
     command: &Command,
     runtime_dir: &std::path::Path,
-) -> Result<(), services::runtime::RuntimeError> {
-    use services::runtime::run_dir::checked_runtime_dir;
+) -> Result<(), formation_runtime::RuntimeError> {
+    use formation_runtime::run_dir::checked_runtime_dir;
     let create = match command {
         Command::Run(a) if a.mode == run::Mode::Inproc => return Ok(()),
         Command::Run(_) => true,
@@ -126,7 +126,7 @@ fn main() -> ExitCode {
     // `run --quiet` prints nothing but errors, whatever this process or its participants meet
     let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
     if quiet {
-        services::runtime::be_quiet();
+        formation_runtime::be_quiet();
     }
     let level = match (quiet, cli.verbose) {
         (true, _) => tracing::Level::ERROR,
@@ -174,7 +174,7 @@ fn main() -> ExitCode {
         runs_processes || matches!(cli.command, Command::Results(_) | Command::Report(_));
     let runtime_dir = cli
         .runtime_dir
-        .unwrap_or_else(services::runtime::run_dir::runtime_dir);
+        .unwrap_or_else(formation_runtime::run_dir::runtime_dir);
     // Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set this flag; the run loop sees it,
     // stops the participants SIGINT → SIGTERM → SIGKILL and removes the run's files
     let stop = Arc::new(AtomicBool::new(false));
@@ -320,8 +320,8 @@ mod external_flag {
         assert_eq!(
             p.external,
             vec![
-                services::runtime::Role::Follower(2),
-                services::runtime::Role::World
+                formation_tasks::Role::Follower(2),
+                formation_tasks::Role::World
             ]
         );
         for (args, says) in [

@@ -2,9 +2,9 @@
 //! ticks by stream of the tick graph, the acks of the last ticks, who said READY, who acked
 //! which tick last, and every participant's latest snapshot.
 
+use formation_tasks::graph::StreamId;
+use formation_tasks::Role;
 use ipc_types::{Ack, Message, READY};
-use services::runtime::graph::StreamId;
-use services::runtime::Role;
 use std::collections::{BTreeMap, HashMap, VecDeque};
 
 /// How many ticks of messages are kept for replay.

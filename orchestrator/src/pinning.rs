@@ -7,9 +7,9 @@
 //! cannot move away from a core that other work keeps busy.
 
 use anyhow::{bail, Context, Result};
+use formation_tasks::{Role, Roster};
 use nix::sched::{sched_getaffinity, sched_setaffinity, CpuSet};
 use nix::unistd::Pid;
-use services::runtime::{Role, Roster};
 use std::collections::BTreeMap;
 
 /// The CPUs this thread may run on, lowest first.

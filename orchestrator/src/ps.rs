@@ -3,9 +3,9 @@
 use crate::launcher::RunInfo;
 use anyhow::Result;
 use clap::Args;
+use formation_runtime::run_dir::{list_runs, RunDir};
+use formation_tasks::placement::HOME;
 use serde::Serialize;
-use services::runtime::placement::HOME;
-use services::runtime::run_dir::{list_runs, RunDir};
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -99,12 +99,12 @@ pub struct ConsumerRow {
 
 /// The client's view of run `dir`, from its scenario and `run.json`.
 fn attach(dir: &RunDir, info: Option<&RunInfo>) -> Option<Attach> {
-    use services::runtime::graph::{Lag, Take};
+    use formation_tasks::graph::{Lag, Take};
     let info = info?;
-    use services::runtime::iceoryx::{is_watched, passive_buffer, ServiceLimits};
-    use services::runtime::{Graph, Roster};
+    use formation_runtime::iceoryx::{is_watched, passive_buffer, ServiceLimits};
+    use formation_tasks::{Graph, Roster};
     let bytes = std::fs::read(dir.scenario_file()).ok()?;
-    let s = services::scenario::Scenario::from_bytes(&bytes).ok()?;
+    let s = formation_tasks::scenario::Scenario::from_bytes(&bytes).ok()?;
     let graph = Graph::new(Roster::new(s.followers.len()));
     let limits = ServiceLimits::of(&graph);
     let type_name = |payload: ipc_types::Payload| -> &'static str {
@@ -130,7 +130,7 @@ fn attach(dir: &RunDir, info: Option<&RunInfo>) -> Option<Attach> {
         run_dir: dir.path.display().to_string(),
         root_path: format!("{}/", dir.iceoryx_root().display()),
         prefix: dir.shm_prefix(),
-        iceoryx2_version: services::runtime::iceoryx::ICEORYX2_VERSION,
+        iceoryx2_version: formation_runtime::iceoryx::ICEORYX2_VERSION,
         service_type: "ipc",
         protocol_version: ipc_types::PROTOCOL_VERSION,
         dt: s.dt,

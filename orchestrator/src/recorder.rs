@@ -7,14 +7,15 @@ use crate::launcher::Launcher;
 use crate::memory::Memory;
 use crate::recovery::Recovery;
 use crate::supervisor::Supervisor;
+use formation_runtime::ports::rejected;
+use formation_runtime::session::TickReport;
+use formation_runtime::transport::Transport;
+use formation_runtime::{Input, RuntimeError, Session};
+use formation_tasks::graph::{StreamId, StreamKind, Take, RECORDER_ACK_EVERY};
+use formation_tasks::record::{Frame, FrameLayout, Recorder};
+use formation_tasks::scenario::Scenario;
+use formation_tasks::Role;
 use ipc_types::{Ack, Message};
-use services::record::{Frame, FrameLayout, Recorder};
-use services::runtime::graph::{StreamId, StreamKind, Take, RECORDER_ACK_EVERY};
-use services::runtime::ports::rejected;
-use services::runtime::session::TickReport;
-use services::runtime::transport::Transport;
-use services::runtime::{Input, Role, RuntimeError, Session};
-use services::scenario::Scenario;
 use std::collections::BTreeSet;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -99,7 +100,7 @@ impl Feeds {
     ///
     /// Only the restart of a participant that died reads its snapshot, so the snapshot streams
     /// are read only when someone dies ([`RecorderRun::look_around`]): their subscribers hold
-    /// the latest [`SNAPSHOT_BUFFER`](services::runtime::iceoryx::SNAPSHOT_BUFFER), overwriting
+    /// the latest [`SNAPSHOT_BUFFER`](formation_runtime::iceoryx::SNAPSHOT_BUFFER), overwriting
     /// the oldest. The acks are read at each look when `every_ack` (a recording logs them, or
     /// a fault is under way), else every [`READ_ACKS_EVERY`] ticks: at rest, only a death or a
     /// fault needs them, and both read them first.
@@ -131,7 +132,7 @@ impl Feeds {
 /// How many ticks the recorder gathers between two reads of the acks when nothing needs
 /// them sooner (as many as between its own acks, which `formation graph` says). Between two
 /// reads the run goes at most this and the recorder's window ahead, which the ack service's
-/// buffer holds ([`services::runtime::iceoryx::ServiceLimits::buffer`]).
+/// buffer holds ([`formation_runtime::iceoryx::ServiceLimits::buffer`]).
 const READ_ACKS_EVERY: u64 = RECORDER_ACK_EVERY;
 
 /// Whether the recorder reads the acks at a look while it gathers tick `k`, having read them
@@ -352,7 +353,7 @@ mod tests {
         want.sort();
         assert_eq!(acked, want);
         // the clock never waits for more than its window: an ack at least every few ticks
-        assert!(every < services::runtime::graph::RECORDER_WINDOW);
+        assert!(every < formation_tasks::graph::RECORDER_WINDOW);
     }
 
     #[test]
@@ -372,8 +373,8 @@ mod tests {
         assert_eq!(reads, want);
         assert!((0..40).all(|k| reads_acks(Some(k), k, true)));
         // the ack service's buffer holds what the run sends between two reads
-        let limits = services::runtime::iceoryx::ServiceLimits::for_participants(4);
-        let between = READ_ACKS_EVERY + services::runtime::graph::RECORDER_WINDOW;
+        let limits = formation_runtime::iceoryx::ServiceLimits::for_participants(4);
+        let between = READ_ACKS_EVERY + formation_tasks::graph::RECORDER_WINDOW;
         assert!(limits.buffer(ipc_types::Payload::Ack) as u64 > between);
     }
 }

@@ -6,13 +6,13 @@
 
 use crate::faults::FaultRecord;
 use anyhow::{Context, Result};
+use formation_tasks::record::{Frame, FrameSink, Recorder};
+use formation_tasks::{Graph, Roster};
 use ipc_types::{
     Ack, Command, Diagnostics, Message, Payload, RobotState, Scan, Tick, VirtualState,
 };
 use mcap::records::MessageHeader;
 use serde_json::{json, Value};
-use services::record::{Frame, FrameSink, Recorder};
-use services::runtime::{Graph, Roster};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -106,7 +106,7 @@ fn diag(d: &Diagnostics) -> Value {
 /// The MCAP recording of a run of `s` at `path`, if one was asked for.
 pub fn open(
     path: Option<&Path>,
-    s: &services::scenario::Scenario,
+    s: &formation_tasks::scenario::Scenario,
 ) -> Result<Option<Box<dyn FrameSink>>> {
     Ok(match path {
         Some(p) => Some(Box::new(McapSink::create(p, s.dt, s.followers.len())?)),

@@ -10,9 +10,10 @@ use crate::memory::Memory;
 use crate::restart::Restarts;
 use crate::supervisor::Supervisor;
 use anyhow::Result;
-use services::runtime::transport::Transport;
-use services::runtime::{Graph, Role, Session};
-use services::scenario::{Policy, Scenario};
+use formation_runtime::transport::Transport;
+use formation_runtime::Session;
+use formation_tasks::scenario::{Policy, Scenario};
+use formation_tasks::{Graph, Role};
 
 /// Times in a row a participant may fail by itself at one tick, each time restarted, before
 /// the run stops: a failure that comes back at the same tick is the participant's, not a fault
@@ -130,7 +131,7 @@ impl Recovery {
         launcher: &Launcher,
         memory: &Memory,
     ) -> Result<serde_json::Value, String> {
-        let roster = services::runtime::Roster::new(self.scenario.followers.len());
+        let roster = formation_tasks::Roster::new(self.scenario.followers.len());
         let live = LiveFault::parse(fault, self.scenario.dt, &roster, launcher.give_up_s())
             .map_err(|e| format!("{e:#}"))?;
         let k = memory.frontier(&self.lockstep);
@@ -152,7 +153,7 @@ impl Recovery {
                     .injector
                     .inject_now(spec, k, supervisor, &mut self.records);
                 if let Some(d) = delay {
-                    let d = services::runtime::delays::Delay { from: k, ..d };
+                    let d = formation_runtime::delays::Delay { from: k, ..d };
                     launcher
                         .set_delay(target, d)
                         .map_err(|e| format!("{e:#}"))?;

@@ -6,11 +6,11 @@ use crate::paper;
 use crate::run_folder::{read_text, write_file, write_with};
 use anyhow::{bail, Context, Result};
 use clap::Args;
+use formation_maths::control::sbc;
+use formation_maths::model::Pose;
+use formation_tasks::participants::team::slot;
+use formation_tasks::scenario::Scenario;
 use plotters::prelude::*;
-use services::control::sbc;
-use services::model::Pose;
-use services::participants::team::slot;
-use services::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -435,7 +435,7 @@ fn formation_series(
                 .push((robot.point_p(d) - sbc::slot_point(&leader, target)).norm());
             fs.dl.push(m.l - target.l);
             fs.dphi
-                .push(services::control::wrap_angle(m.phi - target.phi));
+                .push(formation_maths::control::wrap_angle(m.phi - target.phi));
         }
         out.insert(name.clone(), fs);
     }

@@ -8,10 +8,10 @@ use crate::paper;
 use crate::run::{load, run_inproc, run_inproc_recorded};
 use anyhow::{Context, Result};
 use clap::Args;
-use services::control::ctc::DerivativeForm;
-use services::record::{Frame, FrameSink, Metrics, Mse, RobotSummary};
-use services::reference::Reference;
-use services::scenario::{Scenario, StartError};
+use formation_maths::control::ctc::DerivativeForm;
+use formation_maths::reference::Reference;
+use formation_tasks::record::{Frame, FrameSink, Metrics, Mse, RobotSummary};
+use formation_tasks::scenario::{Scenario, StartError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -366,7 +366,7 @@ const SLOT_GOAL: f64 = 0.45;
 /// Each follower's distance from its slot point at every tick, for the planners' figure.
 #[derive(Clone, Default)]
 struct SlotTrace {
-    slots: Vec<services::control::sbc::Separation>,
+    slots: Vec<formation_maths::control::sbc::Separation>,
     d: f64,
     /// Per follower.
     distance: Arc<Mutex<Vec<Vec<f64>>>>,
@@ -378,12 +378,14 @@ impl FrameSink for SlotTrace {
         let Some(leader) = states.first() else {
             return Ok(());
         };
-        let leader = services::participants::body_of(leader).pose;
+        let leader = formation_tasks::participants::body_of(leader).pose;
         let mut distance = self.distance.lock().unwrap_or_else(|e| e.into_inner());
         distance.resize(self.slots.len(), Vec::new());
         for ((slot, out), f) in self.slots.iter().zip(distance.iter_mut()).zip(&states[1..]) {
-            let p = services::participants::body_of(f).pose.point_p(self.d);
-            out.push((p - services::control::sbc::slot_point(&leader, *slot)).norm());
+            let p = formation_tasks::participants::body_of(f)
+                .pose
+                .point_p(self.d);
+            out.push((p - formation_maths::control::sbc::slot_point(&leader, *slot)).norm());
         }
         Ok(())
     }
@@ -408,7 +410,7 @@ fn planner_runs(stop: &AtomicBool) -> Result<Vec<PlannerRun>> {
         eprintln!("running {name} …");
         let trace = SlotTrace {
             slots: (0..s.followers.len())
-                .map(|i| services::participants::team::slot(&s, i))
+                .map(|i| formation_tasks::participants::team::slot(&s, i))
                 .collect(),
             d: s.robot.d,
             distance: Arc::default(),

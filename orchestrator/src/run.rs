@@ -4,13 +4,13 @@ use crate::progress::Progress;
 use crate::run_folder::{write_file, Staging};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
+use formation_runtime::ports::{self, WaitStrategy};
+use formation_runtime::transport::TransportKind;
+use formation_runtime::zenoh_link;
+use formation_tasks::placement::{check_host_name, Placement, HOME};
+use formation_tasks::record::{Metrics, Recorder};
+use formation_tasks::scenario::{self, Scenario};
 use serde::Serialize;
-use services::record::{Metrics, Recorder};
-use services::runtime::placement::{check_host_name, Placement, HOME};
-use services::runtime::ports::{self, WaitStrategy};
-use services::runtime::transport::TransportKind;
-use services::runtime::zenoh_link;
-use services::scenario::{self, Scenario};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -162,16 +162,16 @@ pub fn placement(
              a run placed over hosts (which uses Zenoh between hosts anyway)"
         );
     }
-    let roster = services::runtime::Roster::new(s.followers.len());
+    let roster = formation_tasks::Roster::new(s.followers.len());
     for (p, host) in &placement.away {
-        let role = services::runtime::Role::parse(p)
+        let role = formation_tasks::Role::parse(p)
             .filter(|r| roster.has(*r))
             .with_context(|| {
                 format!("--place {p}={host}: {p} is no participant of this scenario")
             })?;
         if matches!(
             role,
-            services::runtime::Role::Clock | services::runtime::Role::Recorder
+            formation_tasks::Role::Clock | formation_tasks::Role::Recorder
         ) {
             bail!("--place {p}={host}: the {p} runs with the orchestrator");
         }
@@ -233,18 +233,18 @@ pub fn run_inproc(s: &Scenario, out: Option<&Path>, stop: &AtomicBool) -> Result
 pub fn run_inproc_recorded(
     s: &Scenario,
     out: Option<&Path>,
-    sink: Option<Box<dyn services::record::FrameSink>>,
+    sink: Option<Box<dyn formation_tasks::record::FrameSink>>,
     quiet: bool,
     stop: &AtomicBool,
 ) -> Result<(Metrics, f64)> {
     let csv = match out {
-        Some(dir) => Some(services::record::trajectory_writer(dir)?),
+        Some(dir) => Some(formation_tasks::record::trajectory_writer(dir)?),
         None => None,
     };
     let start = Instant::now();
     let mut recorder = Recorder::new(s, csv)?.with_sink(sink);
     let mut progress = Progress::new(&s.name, s.ticks(), quiet);
-    services::inproc::run(s, 0, &mut recorder, stop, 100, &mut |k, _| progress.set(k))?;
+    formation_tasks::inproc::run(s, 0, &mut recorder, stop, 100, &mut |k, _| progress.set(k))?;
     progress.finish();
     let metrics = recorder.finish()?;
     Ok((metrics, start.elapsed().as_secs_f64()))
@@ -256,7 +256,7 @@ fn apply_policies(s: &mut Scenario, policies: &[String]) -> Result<()> {
         let (who, what) = p
             .split_once('=')
             .with_context(|| format!("--policy {p}: write PARTICIPANT=POLICY, e.g. RF1=brake"))?;
-        let policy = services::scenario::Policy::parse(what).with_context(|| {
+        let policy = formation_tasks::scenario::Policy::parse(what).with_context(|| {
             format!("--policy {p}: '{what}' is none of wait, hold, brake, drop")
         })?;
         s.policies.insert(who.to_string(), policy);
@@ -271,9 +271,9 @@ fn apply_policies(s: &mut Scenario, policies: &[String]) -> Result<()> {
 /// clock, which starts the run), once.
 fn external_roles(
     names: &[String],
-    roster: &services::runtime::Roster,
-) -> Result<Vec<services::runtime::Role>> {
-    use services::runtime::Role;
+    roster: &formation_tasks::Roster,
+) -> Result<Vec<formation_tasks::Role>> {
+    use formation_tasks::Role;
     let mut roles = Vec::new();
     for name in names {
         let role = Role::parse(name)
@@ -312,7 +312,7 @@ fn check_disk(s: &Scenario, out: &Path, record: bool) -> Result<()> {
     };
     let free = fs.blocks_available().saturating_mul(fs.fragment_size());
     if need > free {
-        use services::runtime::resources::bytes;
+        use formation_runtime::resources::bytes;
         bail!(
             "this run's files would take about {} ({rows} rows of trajectory{}), and {} has {} \
              free: shorten `duration`, use fewer followers, or choose another --out",
@@ -335,7 +335,7 @@ pub struct Prepared {
     pub path: PathBuf,
     pub faults: Vec<crate::faults::FaultSpec>,
     /// Participants left to an external program.
-    pub external: Vec<services::runtime::Role>,
+    pub external: Vec<formation_tasks::Role>,
 }
 
 /// Loads and checks everything a run needs, refusing bad input before anything starts.
@@ -350,7 +350,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared> {
             bail!("--realtime paces the distributed clock; it does not apply to --mode inproc");
         }
     }
-    let roster = services::runtime::Roster::new(s.followers.len());
+    let roster = formation_tasks::Roster::new(s.followers.len());
     let faults = args
         .faults
         .iter()
@@ -499,7 +499,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         crate::say!("wrote {}", out.display());
     }
     for line in safety_warnings(&s, &summary.metrics) {
-        services::runtime::say_note(format_args!("{line}"));
+        formation_runtime::say_note(format_args!("{line}"));
     }
     Ok(())
 }
@@ -509,7 +509,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
 /// tick of the deepest overlap and what it overlapped, and a note for every tangent follower
 /// whose body came more than a millimetre inside `planner.margin` without touching.
 pub fn safety_warnings(s: &Scenario, m: &Metrics) -> Vec<String> {
-    use services::avoid::PlannerKind;
+    use formation_maths::avoid::PlannerKind;
     let at = |tick: u64| format!("tick {tick} (t = {:.2} s)", tick as f64 * s.dt);
     let mut lines = Vec::new();
     let physical = std::iter::once(("RL".to_string(), None)).chain(

@@ -4,11 +4,11 @@
 
 use crate::hosts::Hosts;
 use anyhow::{bail, Context, Result};
+use formation_runtime::identity::Identity;
+use formation_runtime::session::Resume;
+use formation_tasks::Role;
 use nix::sys::signal::{killpg, pthread_sigmask, SigSet, SigmaskHow, Signal};
 use nix::unistd::Pid;
-use services::runtime::identity::Identity;
-use services::runtime::session::Resume;
-use services::runtime::Role;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -227,7 +227,7 @@ impl Supervisor {
         &mut self,
         role: Role,
         hosts: &Rc<Hosts>,
-        delay: services::runtime::delays::Delay,
+        delay: formation_runtime::delays::Delay,
         resume: Option<Resume>,
     ) -> Result<&mut Participant> {
         let host = hosts

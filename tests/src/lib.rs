@@ -4,8 +4,8 @@
 
 pub mod netns;
 
-use services::runtime::identity::Identity;
-use services::runtime::run_dir::{list_runs, RunDir};
+use formation_runtime::identity::Identity;
+use formation_runtime::run_dir::{list_runs, RunDir};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};

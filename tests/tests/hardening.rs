@@ -175,7 +175,7 @@ impl ShortDir {
 }
 impl Drop for ShortDir {
     fn drop(&mut self) {
-        for r in services::runtime::run_dir::list_runs(&self.0.join("formation")) {
+        for r in formation_runtime::run_dir::list_runs(&self.0.join("formation")) {
             let _ = r.remove();
         }
         let _ = std::fs::remove_dir_all(&self.0);
@@ -380,7 +380,7 @@ fn the_maximum_follower_count_completes_distributed() {
     let sb = Sandbox::new("hmax");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 2.0");
     let short = short.to_str().unwrap();
-    let max = services::limits::MAX_FOLLOWERS.to_string();
+    let max = formation_tasks::limits::MAX_FOLLOWERS.to_string();
     let i = sb.run("i", &[short, "--followers", &max, "--mode", "inproc"]);
     for n in 0..4 {
         let d = sb.run(&format!("d{n}"), &[short, "--followers", &max]);

@@ -38,7 +38,7 @@ fn two_runs_at_once_do_not_cross() {
 }
 
 /// Starts a real-time circle run (126 s) and waits until it ticks.
-fn start_long_run(sb: &Sandbox) -> (std::process::Child, services::runtime::RunDir, Vec<u32>) {
+fn start_long_run(sb: &Sandbox) -> (std::process::Child, formation_runtime::RunDir, Vec<u32>) {
     let (child, run) = sb.start_circle("1", "long", 20);
     let pids = participant_pids(&run);
     assert_eq!(

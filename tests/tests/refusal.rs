@@ -1,13 +1,13 @@
 //! A participant refuses to join a run it does not belong to, and messages of another run or an
 //! old tick are rejected and counted.
 
+use formation_runtime::iceoryx::{open_pubsub, ServiceLimits};
+use formation_runtime::run_dir::RunDir;
+use formation_tasks::scenario::Scenario;
+use formation_tasks::{Graph, Roster};
 use formation_tests::{assert_same_run, bin_dir, repo, wait_timeout, Sandbox};
 use iceoryx2::prelude::*;
 use ipc_types::{names, Header, RobotId, RobotState};
-use services::runtime::iceoryx::{open_pubsub, ServiceLimits};
-use services::runtime::run_dir::RunDir;
-use services::runtime::{Graph, Roster};
-use services::scenario::Scenario;
 use std::process::{Command, Stdio};
 
 /// A run folder holding the circle scenario, as the orchestrator would write it.
@@ -75,7 +75,7 @@ fn a_mismatched_message_type_refuses_to_join() {
     let (dir, s) = fake_run(&sb);
     // someone holds the run's tick service with another payload type
     let node = NodeBuilder::new()
-        .config(&services::runtime::iceoryx::config(&dir, 128).unwrap())
+        .config(&formation_runtime::iceoryx::config(&dir, 128).unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();
@@ -98,7 +98,7 @@ fn foreign_and_stale_messages_are_rejected_and_counted() {
     let sb = Sandbox::new("foreign");
     let (mut child, run) = sb.start_circle("20", "run", 50);
     let node = NodeBuilder::new()
-        .config(&services::runtime::iceoryx::config(&run, 128).unwrap())
+        .config(&formation_runtime::iceoryx::config(&run, 128).unwrap())
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<ipc::Service>()
         .unwrap();

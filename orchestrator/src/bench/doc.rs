@@ -662,7 +662,7 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
          same participants in one process. CPU is user + system time of every process from the \
          end of its first tick to its last; context switches are counted over the whole run.\n",
         budget = r.spin_budget_us,
-        idle = r.spin_budget_us * u64::from(services::runtime::ports::IDLE_BUDGETS),
+        idle = r.spin_budget_us * u64::from(formation_runtime::ports::IDLE_BUDGETS),
     );
     let _ = writeln!(s, "## Targets\n");
     let _ = writeln!(s, "| target | measured | met |");

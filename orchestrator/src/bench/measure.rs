@@ -3,15 +3,15 @@
 
 use crate::distributed::{self, Options};
 use anyhow::{Context, Result};
+use formation_runtime::ports::WaitStrategy;
+use formation_runtime::report::{ClockReport, ParticipantReport, Percentiles};
+use formation_runtime::transport::TransportKind;
+use formation_tasks::record::Recorder;
+use formation_tasks::scenario::Scenario;
+use formation_tasks::Role;
 use hdrhistogram::Histogram;
 use nix::sys::resource::{getrusage, UsageWho};
 use serde::{Deserialize, Serialize};
-use services::record::Recorder;
-use services::runtime::ports::WaitStrategy;
-use services::runtime::report::{ClockReport, ParticipantReport, Percentiles};
-use services::runtime::transport::TransportKind;
-use services::runtime::Role;
-use services::scenario::Scenario;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::AtomicBool;
@@ -148,7 +148,7 @@ pub fn inproc(s: &Scenario, stop: &std::sync::atomic::AtomicBool) -> Result<Conf
     let u0 = usage();
     let start = Instant::now();
     let mut last = start;
-    services::inproc::run(s, 0, &mut rec, stop, 1, &mut |k, ticks| {
+    formation_tasks::inproc::run(s, 0, &mut rec, stop, 1, &mut |k, ticks| {
         if k < ticks {
             let now = Instant::now();
             let _ = h.record((now - last).as_nanos() as u64);
@@ -200,8 +200,8 @@ impl Distributed<'_> {
             quiet: true,
             faults: Vec::new(),
             transport,
-            placement: services::runtime::placement::Placement::at_home(
-                services::runtime::placement::HOME,
+            placement: formation_tasks::placement::Placement::at_home(
+                formation_tasks::placement::HOME,
             ),
             hosts: Default::default(),
             token: None,
@@ -248,17 +248,17 @@ impl Distributed<'_> {
         let (name, endpoint) = host
             .split_once('=')
             .with_context(|| format!("--split-host {host}: write NAME=tcp/ADDRESS:PORT"))?;
-        services::runtime::placement::check_host_name(name)?;
-        services::runtime::zenoh_link::check_endpoint(endpoint)?;
+        formation_tasks::placement::check_host_name(name)?;
+        formation_runtime::zenoh_link::check_endpoint(endpoint)?;
         let mut options = self.options(TransportKind::Iceoryx2, wait);
-        let away: Vec<String> = services::runtime::Roster::new(s.followers.len())
+        let away: Vec<String> = formation_tasks::Roster::new(s.followers.len())
             .processes()
             .into_iter()
             .filter(|r| matches!(r, Role::Virtual(_) | Role::Follower(_)))
             .map(|r| format!("{}={name}", r.name()))
             .collect();
-        options.placement = services::runtime::placement::Placement::from_arg(
-            services::runtime::placement::HOME,
+        options.placement = formation_tasks::placement::Placement::from_arg(
+            formation_tasks::placement::HOME,
             &away.join(","),
         )?;
         options.hosts = [(name.to_string(), endpoint.to_string())].into();

@@ -14,12 +14,12 @@ pub use pingpong::{peer_main, PeerArgs};
 
 use anyhow::{Context, Result};
 use clap::Args;
+use formation_runtime::ports::WaitStrategy;
+use formation_runtime::transport::TransportKind;
 use measure::{Config, Distributed};
 use pingpong::PingPong;
 use realtime::Realtime;
 use serde::{Deserialize, Serialize};
-use services::runtime::ports::WaitStrategy;
-use services::runtime::transport::TransportKind;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -30,7 +30,7 @@ pub struct BenchArgs {
     #[arg(default_value = "eight")]
     pub scenario: String,
     /// Ticks per fast-mode configuration.
-    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=services::limits::MAX_TICKS))]
+    #[arg(long, default_value_t = 3000, value_parser = clap::value_parser!(u64).range(1..=formation_tasks::limits::MAX_TICKS))]
     pub ticks: u64,
     /// Follower counts to sweep, comma-separated (a run has 2 processes per follower).
     #[arg(long, value_delimiter = ',', default_value = "1,2,4,8,16,32")]
@@ -191,7 +191,7 @@ impl WholeRun {
 
 /// Runs `s` in process `runs` times, each into a fresh folder of `scratch`.
 fn whole_run(
-    s: &services::scenario::Scenario,
+    s: &formation_tasks::scenario::Scenario,
     scratch: &Path,
     runs: usize,
     stop: &AtomicBool,

@@ -4,20 +4,21 @@
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
+use formation_runtime::iceoryx::Iceoryx;
+use formation_runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
+use formation_runtime::report::Percentiles;
+use formation_runtime::run_dir::RunDir;
+use formation_runtime::split::{Remote, Split};
+use formation_runtime::transport::{Block, Endpoint, Transport, TransportKind};
+use formation_runtime::uds::Uds;
+use formation_runtime::zenoh_link;
+use formation_runtime::RuntimeError;
+use formation_tasks::graph::Stream;
+use formation_tasks::placement::Placement;
+use formation_tasks::Role;
 use hdrhistogram::Histogram;
 use ipc_types::{Ack, Header, Message, Payload, Tick, READY};
 use serde::{Deserialize, Serialize};
-use services::runtime::graph::Stream;
-use services::runtime::iceoryx::Iceoryx;
-use services::runtime::placement::Placement;
-use services::runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
-use services::runtime::report::Percentiles;
-use services::runtime::run_dir::RunDir;
-use services::runtime::split::{Remote, Split};
-use services::runtime::transport::{Block, Endpoint, Transport, TransportKind};
-use services::runtime::uds::Uds;
-use services::runtime::zenoh_link;
-use services::runtime::{Role, RuntimeError};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Stdio};
 use std::sync::atomic::AtomicBool;
@@ -66,11 +67,11 @@ fn pong_stream() -> Stream {
 
 fn limits(wait: WaitStrategy, spin_budget_us: u64) -> WaitLimits {
     WaitLimits {
-        warn_after: Duration::from_millis(services::runtime::ports::WARN_MS),
+        warn_after: Duration::from_millis(formation_runtime::ports::WARN_MS),
         give_up: Duration::from_secs(10),
         strategy: wait,
         spin_budget: Duration::from_micros(spin_budget_us),
-        slice: services::runtime::ports::WAIT_SLICE,
+        slice: formation_runtime::ports::WAIT_SLICE,
     }
 }
 

@@ -4,10 +4,10 @@
 
 use super::measure::Distributed;
 use anyhow::Result;
+use formation_runtime::ports::WaitStrategy;
+use formation_runtime::transport::TransportKind;
+use formation_tasks::scenario::Scenario;
 use serde::{Deserialize, Serialize};
-use services::runtime::ports::WaitStrategy;
-use services::runtime::transport::TransportKind;
-use services::scenario::Scenario;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Realtime {

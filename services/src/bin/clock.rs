@@ -2,10 +2,11 @@
 //! mode paces ticks to the wall clock. Writes clock.json (tick timing) at the end.
 
 use clap::Parser;
-use services::runtime::clock_loop::{self, Pacing};
-use services::runtime::session::{serve, Program};
-use services::runtime::transport::Transport;
-use services::runtime::{exit_code, ParticipantArgs, Role, RuntimeError, Session};
+use formation_runtime::clock_loop::{self, Pacing};
+use formation_runtime::session::{serve, Program};
+use formation_runtime::transport::Transport;
+use formation_runtime::{exit_code, ParticipantArgs, RuntimeError, Session};
+use formation_tasks::Role;
 use std::time::Duration;
 
 #[derive(Parser)]

@@ -1,10 +1,10 @@
 //! A follower process RFi: its state, its virtual robot's state and its scan in, torques out.
 
 use clap::Parser;
-use services::participants::Follower;
-use services::runtime::session::IndexedArgs;
-use services::runtime::task_loop::program;
-use services::runtime::Role;
+use formation_runtime::session::IndexedArgs;
+use formation_runtime::task_loop::program;
+use formation_tasks::participants::Follower;
+use formation_tasks::Role;
 
 #[derive(Parser)]
 #[command(

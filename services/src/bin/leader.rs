@@ -1,9 +1,10 @@
 //! The leader process RL: its state in, its wheel torques out.
 
 use clap::Parser;
-use services::participants::Leader;
-use services::runtime::task_loop::program;
-use services::runtime::{ParticipantArgs, Role};
+use formation_runtime::task_loop::program;
+use formation_runtime::ParticipantArgs;
+use formation_tasks::participants::Leader;
+use formation_tasks::Role;
 
 #[derive(Parser)]
 #[command(about = "formation leader: RL's IOL + CTC controller (started by `formation run`)")]

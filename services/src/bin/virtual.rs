@@ -1,10 +1,10 @@
 //! A virtual robot process RVi: the leader's state in, its own state out.
 
 use clap::Parser;
-use services::participants::VirtualRobot;
-use services::runtime::session::IndexedArgs;
-use services::runtime::task_loop::program;
-use services::runtime::Role;
+use formation_runtime::session::IndexedArgs;
+use formation_runtime::task_loop::program;
+use formation_tasks::participants::VirtualRobot;
+use formation_tasks::Role;
 
 #[derive(Parser)]
 #[command(

@@ -1,9 +1,10 @@
 //! The world process: integrates every physical robot, publishes states and scans each tick.
 
 use clap::Parser;
-use services::participants::World;
-use services::runtime::task_loop::program;
-use services::runtime::{ParticipantArgs, Role};
+use formation_runtime::task_loop::program;
+use formation_runtime::ParticipantArgs;
+use formation_tasks::participants::World;
+use formation_tasks::Role;
 
 #[derive(Parser)]
 #[command(

@@ -1,0 +1,571 @@
+//! The clock's side of the lockstep: it publishes Tick{k}, waits at a [`Barrier`] until every
+//! participant has acked k, and in real-time mode paces ticks to the wall clock. The barrier
+//! also says who held a stalled tick: of those still missing when it stalled, the one furthest
+//! upstream in the tick graph ([`formation_tasks::graph::Graph::depth`]), since the others waited for it.
+
+use super::ports::{Input, Waiter};
+use super::report::{ClockReport, ParticipantReport, Percentiles, Stall};
+use super::session::CpuMeter;
+use super::transport::Transport;
+use super::{RuntimeError, Session};
+use formation_tasks::participants::Clock;
+use formation_tasks::state::{decode, encode};
+use formation_tasks::Role;
+use hdrhistogram::Histogram;
+use ipc_types::{Ack, Header, Message, Payload, Tick, READY};
+use std::io::Write;
+use std::time::{Duration, Instant};
+
+/// A tick slower than this is a stall: the clock logs which participant held it.
+pub const STALL: Duration = Duration::from_millis(50);
+/// How many stalls clock.json lists one by one.
+const MAX_STALLS: usize = 1000;
+/// How often status.json is written for `formation ps`.
+const STATUS_EVERY: Duration = Duration::from_millis(250);
+
+/// The acks the clock waits for before the next tick: who has acked how far, when the ack that
+/// counts for this tick came, and who came last. An acker with a window (the recorder) need
+/// only have acked that many ticks before.
+#[derive(Debug)]
+pub struct Barrier {
+    /// Depth of each acker in the tick graph, by ack index.
+    depth: Vec<u32>,
+    /// Ticks each acker may be behind.
+    window: Vec<u64>,
+    /// The tick each acker must have acked (none: nothing yet).
+    need: Vec<Option<u64>>,
+    /// The last tick each acker acked.
+    acked: Vec<Option<u64>>,
+    arrived: Vec<Option<Instant>>,
+    last: usize,
+}
+
+impl Barrier {
+    /// A barrier for ackers of these depths and windows.
+    pub fn new(depth: Vec<u32>, window: Vec<u64>) -> Self {
+        let n = depth.len();
+        Self {
+            depth,
+            window,
+            need: vec![None; n],
+            acked: vec![None; n],
+            arrived: vec![None; n],
+            last: 0,
+        }
+    }
+
+    fn satisfied(&self, i: usize) -> bool {
+        match self.need[i] {
+            None => true,
+            Some(t) => self.acked[i].is_some_and(|a| a >= t),
+        }
+    }
+
+    /// Waits, from now on, until every acker has acked `tick` less its window.
+    pub fn begin(&mut self, tick: u64) {
+        for i in 0..self.need.len() {
+            let w = self.window.get(i).copied().unwrap_or(0);
+            self.need[i] = tick.checked_sub(w);
+        }
+        self.reset();
+    }
+
+    /// Waits until every acker has acked `tick`, the recorder too (before a tick it must be
+    /// in step for, and after the last).
+    pub fn begin_all(&mut self, tick: u64) {
+        self.need.iter_mut().for_each(|n| *n = Some(tick));
+        self.reset();
+    }
+
+    fn reset(&mut self) {
+        let now = Instant::now();
+        for i in 0..self.arrived.len() {
+            // who is already far enough counts as there from the start
+            self.arrived[i] = self.satisfied(i).then_some(now);
+        }
+    }
+
+    /// Takes an ack that arrived `at`; says whether it is new (a tick its participant had not
+    /// acked yet). Acks come in tick order from each participant.
+    pub fn take(&mut self, a: Ack, at: Instant) -> bool {
+        let i = a.participant as usize;
+        let k = a.header.tick;
+        if k == READY || i >= self.acked.len() || self.acked[i].is_some_and(|t| t >= k) {
+            return false;
+        }
+        self.acked[i] = Some(k);
+        if self.arrived[i].is_none() && self.satisfied(i) {
+            self.arrived[i] = Some(at);
+            self.last = i;
+        }
+        true
+    }
+
+    pub fn complete(&self) -> bool {
+        self.arrived.iter().all(Option::is_some)
+    }
+
+    /// Ack indices still missing.
+    pub fn missing(&self) -> impl Iterator<Item = usize> + '_ {
+        self.arrived
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| a.is_none())
+            .map(|(i, _)| i)
+    }
+
+    /// The ack index that came last.
+    pub fn last(&self) -> usize {
+        self.last
+    }
+
+    /// Who held a tick published at `sent` that took longer than `stall`: of the acks that
+    /// came after the stall began, the one furthest upstream (then the earliest); the last to
+    /// ack if none did.
+    pub fn holder(&self, sent: Instant, stall: Duration) -> usize {
+        self.arrived
+            .iter()
+            .enumerate()
+            .filter_map(|(i, a)| {
+                a.filter(|t| *t >= sent + stall)
+                    .map(|t| (self.depth.get(i).copied().unwrap_or(u32::MAX), t, i))
+            })
+            .min()
+            .map_or(self.last, |(_, _, i)| i)
+    }
+}
+
+/// Sleeps to shortly before `slot`, then yields until it.
+fn pace_to(slot: Instant, spin: Duration) {
+    let now = Instant::now();
+    if slot > now + spin {
+        std::thread::sleep(slot - now - spin);
+    }
+    while Instant::now() < slot {
+        std::thread::yield_now();
+    }
+}
+
+fn histogram() -> Result<Histogram<u64>, RuntimeError> {
+    Histogram::new(3).map_err(|e| RuntimeError::Other(format!("histogram: {e}")))
+}
+
+/// How the clock paces: as fast as the chain allows, or `speedup` times real time spinning
+/// the last `spin` before each slot.
+#[derive(Debug, Clone)]
+pub struct Pacing {
+    pub speedup: Option<f64>,
+    pub spin: Duration,
+    /// Ticks that start only once every acker, the recorder too, has acked the tick before.
+    pub sync_at: std::collections::BTreeSet<u64>,
+}
+
+/// What the clock measures over the run, per participant and per tick.
+struct Measures {
+    names: Vec<String>,
+    latency: Histogram<u64>,
+    lateness: Histogram<u64>,
+    report: ClockReport,
+    per: Vec<ParticipantReport>,
+    last_tick: Vec<Option<u64>>,
+    /// Where each stall is written as it happens ([`RunDir::stalls_file`](super::RunDir)).
+    stalls_file: Option<std::fs::File>,
+}
+
+impl Measures {
+    fn ack(&mut self, a: &Ack) {
+        let i = a.participant as usize;
+        if let Some(p) = self.per.get_mut(i) {
+            p.compute_ns_mean += a.compute_ns as f64;
+            p.wait_ns_mean += a.wait_ns as f64;
+            p.rejected = u64::from(a.rejected);
+            self.last_tick[i] = Some(a.header.tick);
+        }
+    }
+
+    /// A tick complete `done` after it was `sent`, `slot` its real-time slot.
+    fn tick(
+        &mut self,
+        k: u64,
+        barrier: &Barrier,
+        sent: Instant,
+        done: Instant,
+        slot: Option<(Instant, Duration)>,
+    ) {
+        let _ = self.latency.record((done - sent).as_nanos() as u64);
+        let last = barrier.last();
+        self.per[last].last_to_ack += 1;
+        if done - sent > STALL {
+            let holder = barrier.holder(sent, STALL);
+            let ms = (done - sent).as_secs_f64() * 1e3;
+            crate::say_note(format_args!(
+                "clock: tick {k} held {ms:.0} ms by {}",
+                self.names[holder]
+            ));
+            let stall = Stall {
+                tick: k,
+                participant: self.names[holder].clone(),
+                ms,
+            };
+            if let Some(file) = &mut self.stalls_file {
+                // one line in one write; a clock restarted after this reads it back
+                if let Ok(mut line) = serde_json::to_string(&stall) {
+                    line.push('\n');
+                    let _ = file.write_all(line.as_bytes());
+                }
+            }
+            self.stall(stall);
+        }
+        if let Some((slot, period)) = slot {
+            if done > slot + period {
+                self.report.deadline_misses += 1;
+                self.per[last].late_ticks += 1;
+            }
+        }
+    }
+
+    /// Counts a stall against the participant that held it.
+    fn stall(&mut self, stall: Stall) {
+        if let Some(i) = self.names.iter().position(|n| *n == stall.participant) {
+            self.per[i].held_ticks += 1;
+            self.per[i].held_ms += stall.ms;
+        }
+        if self.report.stalls.len() < MAX_STALLS {
+            self.report.stalls.push(stall);
+        }
+    }
+
+    /// Takes in the stalls an earlier clock of this run wrote before it died, and from now on
+    /// writes each new one to `path` too.
+    fn keep_stalls_in(&mut self, path: &std::path::Path, resumed: bool) {
+        if resumed {
+            let earlier = std::fs::read_to_string(path).unwrap_or_default();
+            // a line cut short by the death is not a stall
+            for stall in earlier.lines().filter_map(|l| serde_json::from_str(l).ok()) {
+                self.stall(stall);
+            }
+        }
+        self.stalls_file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+            .ok();
+    }
+
+    fn finish(mut self, paced: bool) -> ClockReport {
+        let ticks = self.report.ticks.max(1) as f64;
+        for (name, mut p) in self.names.iter().zip(self.per) {
+            p.compute_ns_mean /= ticks;
+            p.wait_ns_mean /= ticks;
+            self.report.participants.insert(name.clone(), p);
+        }
+        self.report.tick_latency = Percentiles::of(&self.latency);
+        self.report.lateness = paced.then(|| Percentiles::of(&self.lateness));
+        self.report
+    }
+}
+
+/// Waits until every acker has said READY (an ack of a tick already goes to the barrier).
+fn wait_ready(
+    waiter: &Waiter<'_>,
+    acks: &mut Input,
+    barrier: &mut Barrier,
+    names: &[String],
+) -> Result<(), RuntimeError> {
+    let ready = std::cell::RefCell::new(vec![false; names.len()]);
+    let missing = || {
+        let ready = ready.borrow();
+        let who: Vec<&str> = names
+            .iter()
+            .zip(ready.iter())
+            .filter(|(_, r)| !**r)
+            .map(|(n, _)| n.as_str())
+            .collect();
+        format!("READY from {}", who.join(", "))
+    };
+    waiter.until(&missing, || {
+        let mut ready = ready.borrow_mut();
+        acks.drain(|msg| {
+            if let Message::Ack(a) = msg {
+                if a.header.tick != READY {
+                    barrier.take(*a, Instant::now());
+                } else if let Some(r) = ready.get_mut(a.participant as usize) {
+                    *r = true;
+                }
+            }
+        })?;
+        Ok(ready.iter().all(|r| *r))
+    })?;
+    Ok(())
+}
+
+/// Waits at the barrier (begun for tick `k`) until it opens; returns the new acks.
+fn await_acks(
+    waiter: &Waiter<'_>,
+    acks: &mut Input,
+    barrier: &mut Barrier,
+    names: &[String],
+    k: u64,
+) -> Result<Vec<Ack>, RuntimeError> {
+    let barrier = std::cell::RefCell::new(barrier);
+    let mut taken = Vec::new();
+    let missing = || {
+        let b = barrier.borrow();
+        let who: Vec<&str> = b.missing().map(|i| names[i].as_str()).collect();
+        format!("the acks of tick {k} from {}", who.join(", "))
+    };
+    waiter.until(&missing, || {
+        let mut b = barrier.borrow_mut();
+        acks.drain(|msg| {
+            if let Message::Ack(a) = msg {
+                if b.take(*a, Instant::now()) {
+                    taken.push(*a);
+                }
+            }
+        })?;
+        Ok(b.complete())
+    })?;
+    Ok(taken)
+}
+
+/// The clock of the session's run: every tick, then clock.json.
+pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), RuntimeError> {
+    let graph = &session.graph;
+    let ackers = graph.ackers().to_vec();
+    let names: Vec<String> = ackers.iter().map(Role::name).collect();
+    let ack_stream = graph
+        .find(Payload::Ack, None)
+        .ok_or_else(|| RuntimeError::Other("the run has no ack stream".into()))?;
+    let tick_stream = graph
+        .find(Payload::Tick, None)
+        .ok_or_else(|| RuntimeError::Other("the run has no tick stream".into()))?;
+    let mut acks = session.input(ack_stream)?;
+    let tick_out = session.output(tick_stream)?;
+    let mut clock = Clock::new(
+        session.dir.run_id,
+        session.scenario.dt,
+        session.scenario.ticks(),
+    );
+    // restarted: continue with the tick after the last one completed
+    if let Some(r) = &session.resume {
+        clock.resume(decode(&r.state)?);
+    }
+    // the orchestrator starts the others once this line is out: our subscriber now exists
+    println!("ready");
+    let _ = std::io::stdout().flush();
+    let period = pacing
+        .speedup
+        .map(|speedup| Duration::from_secs_f64(session.scenario.dt / speedup.max(1e-6)));
+    if period.is_some() {
+        // the default slack of 50 µs would make every sleep overshoot by as much
+        let _ = nix::sys::prctl::set_timerslack(1);
+    }
+    let mut m = Measures {
+        latency: histogram()?,
+        lateness: histogram()?,
+        report: ClockReport {
+            ticks: clock.ticks(),
+            pacing: if period.is_some() { "realtime" } else { "fast" }.into(),
+            speedup: pacing.speedup,
+            ..Default::default()
+        },
+        per: vec![ParticipantReport::default(); ackers.len()],
+        last_tick: vec![None; ackers.len()],
+        names,
+        stalls_file: None,
+    };
+    m.keep_stalls_in(&session.dir.stalls_file(), session.resume.is_some());
+    let mut barrier = Barrier::new(
+        ackers.iter().map(|r| graph.depth(*r)).collect(),
+        ackers.iter().map(|r| graph.ack_window(*r)).collect(),
+    );
+    let mut last_status = Instant::now();
+    let mut cpu = CpuMeter::default();
+    let mut last_k = 0;
+    let mut stepped = false;
+    session.with_waiter(|waiter| {
+        // a restarted clock finds everyone long since ready
+        if session.resume.is_none() {
+            wait_ready(waiter, &mut acks, &mut barrier, &m.names)?;
+            // before Tick{0}: a passive subscriber that finds no such file once it has
+            // subscribed is owed every tick from 0 (docs/ipc.md)
+            std::fs::write(session.dir.started_file(), b"")?;
+        }
+        // tick k's slot is t0 + k·period: a restarted clock's first tick is due now
+        let first = session
+            .resume
+            .as_ref()
+            .map_or(0, |r| r.tick.saturating_add(1));
+        let now = Instant::now();
+        let t0 = period
+            .and_then(|p| now.checked_sub(p.mul_f64(first as f64)))
+            .unwrap_or(now);
+        while let Some(tick) = clock.step() {
+            let k = tick.header.tick;
+            let _ = session.injected_delay(k);
+            let slot = period.map(|p| t0 + p.mul_f64(k as f64));
+            if let Some(slot) = slot {
+                pace_to(slot, pacing.spin);
+                let late = Instant::now().saturating_duration_since(slot);
+                let _ = m.lateness.record(late.as_nanos() as u64);
+            }
+            let sent = Instant::now();
+            tick_out.send(&Message::Tick(Tick {
+                header: Header::new(session.dir.run_id, k),
+                ..tick
+            }))?;
+            if pacing.sync_at.contains(&(k + 1)) {
+                barrier.begin_all(k);
+            } else {
+                barrier.begin(k);
+            }
+            for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, k)? {
+                m.ack(a);
+            }
+            session.send_snapshot(k, &encode(clock.state())?)?;
+            let done = Instant::now();
+            m.tick(k, &barrier, sent, done, slot.zip(period));
+            if last_status.elapsed() > STATUS_EVERY || tick.last == 1 {
+                last_status = Instant::now();
+                write_status(&session, &m, k);
+            }
+            cpu.ticked(k);
+            last_k = k;
+            stepped = true;
+        }
+        m.report.wall_time_s = t0.elapsed().as_secs_f64();
+        // the recorder's last acks, for its figures in clock.json (a clock restarted after
+        // the last tick has none to wait for)
+        if stepped {
+            barrier.begin_all(last_k);
+            for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, last_k)? {
+                m.ack(a);
+            }
+        }
+        Ok(())
+    })?;
+    cpu.write(&session.dir, "clock", last_k);
+    let report = m.finish(period.is_some());
+    let json =
+        serde_json::to_string_pretty(&report).map_err(|e| RuntimeError::Other(e.to_string()))?;
+    std::fs::write(session.dir.clock_file(), json)?;
+    Ok(())
+}
+
+/// status.json: each participant's last acked tick, mean compute and wait time so far, and
+/// late ticks, for `formation ps`.
+fn write_status<Tr: Transport>(session: &Session<Tr>, m: &Measures, tick: u64) {
+    let n = (tick + 1) as f64;
+    let participants: serde_json::Map<String, serde_json::Value> = m
+        .names
+        .iter()
+        .zip(&m.last_tick)
+        .zip(&m.per)
+        .map(|((name, t), p)| {
+            let v = serde_json::json!({
+                "tick": t,
+                "compute_ns_mean": p.compute_ns_mean / n,
+                "wait_ns_mean": p.wait_ns_mean / n,
+                "late_ticks": p.late_ticks,
+                "rejected": p.rejected,
+            });
+            (name.clone(), v)
+        })
+        .collect();
+    let status = serde_json::json!({
+        "tick": tick,
+        "ticks": session.scenario.ticks(),
+        "participants": participants,
+    });
+    let path = session.dir.status_file();
+    let tmp = path.with_extension("json.tmp");
+    if std::fs::write(&tmp, status.to_string()).is_ok() {
+        let _ = std::fs::rename(&tmp, &path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ack(participant: u32, tick: u64) -> Ack {
+        Ack {
+            header: Header::new(1, tick),
+            participant,
+            rejected: 0,
+            compute_ns: 0,
+            wait_ns: 0,
+        }
+    }
+
+    #[test]
+    fn a_barrier_opens_when_every_ack_of_its_tick_is_in() {
+        let mut b = Barrier::new(vec![1, 2, 3], vec![0, 0, 0]);
+        b.begin(5);
+        let now = Instant::now();
+        assert!(b.take(ack(0, 5), now));
+        assert!(!b.take(ack(0, 5), now), "twice");
+        assert!(b.take(ack(1, 4), now), "a tick past is new, but not enough");
+        assert!(!b.take(ack(1, 3), now), "older than one already in");
+        // an ack of a later tick counts for this one (a participant acks in order)
+        assert!(b.take(ack(2, 6), now));
+        assert!(!b.complete());
+        assert_eq!(b.missing().collect::<Vec<_>>(), [1]);
+        assert!(b.take(ack(1, 5), now));
+        assert!(b.complete());
+        assert_eq!(b.last(), 1);
+        b.begin(6);
+        assert_eq!(
+            b.missing().collect::<Vec<_>>(),
+            [0, 1],
+            "tick 6 keeps participant 2's early ack"
+        );
+    }
+
+    #[test]
+    fn the_recorder_may_be_its_window_behind() {
+        // world and RL ack every tick; the recorder (window 8) tick k − 8
+        let mut b = Barrier::new(vec![1, 2, 3], vec![0, 0, 8]);
+        let now = Instant::now();
+        for k in 0..8 {
+            b.begin(k);
+            assert!(b.take(ack(0, k), now) && b.take(ack(1, k), now));
+            assert!(b.complete(), "tick {k} needs nothing of the recorder yet");
+        }
+        b.begin(8);
+        b.take(ack(0, 8), now);
+        b.take(ack(1, 8), now);
+        assert_eq!(
+            b.missing().collect::<Vec<_>>(),
+            [2],
+            "tick 8 needs its ack of 0"
+        );
+        b.take(ack(2, 0), now);
+        assert!(b.complete());
+        b.begin(12);
+        b.take(ack(0, 12), now);
+        b.take(ack(1, 12), now);
+        b.take(ack(2, 3), now);
+        assert!(!b.complete());
+        b.take(ack(2, 4), now);
+        assert!(b.complete());
+        // at the end everyone, the recorder too, must have acked the last tick
+        b.begin_all(12);
+        assert_eq!(b.missing().collect::<Vec<_>>(), [2]);
+        b.take(ack(2, 12), now);
+        assert!(b.complete());
+    }
+
+    #[test]
+    fn the_holder_of_a_stall_is_the_missing_one_furthest_upstream() {
+        // world (depth 1), RL (2), RF1 (3): RL was stopped; RF1, waiting for it, came after
+        let mut b = Barrier::new(vec![1, 2, 3], vec![0, 0, 0]);
+        b.begin(0);
+        let sent = Instant::now();
+        b.take(ack(0, 0), sent);
+        b.take(ack(1, 0), sent + Duration::from_millis(2000));
+        b.take(ack(2, 0), sent + Duration::from_millis(2001));
+        assert_eq!(b.last(), 2);
+        assert_eq!(b.holder(sent, STALL), 1);
+    }
+}

@@ -1,0 +1,171 @@
+//! The in-process runner: every participant's task stepped in the tick graph's order
+//! ([`Graph::step_order`]) over one table holding the last message of each stream, with no IPC
+//! in between. A distributed run goes through the same tasks and the same graph, so both give
+//! the same bytes.
+
+use crate::graph::{Graph, Lag, Router, StreamId, Take};
+use crate::participants::{build, Inputs, Outputs, Stepper};
+use crate::record::{Frame, FrameLayout, RecordError, Recorder};
+use crate::scenario::Scenario;
+use crate::{Role, Roster};
+use ipc_types::{Message, Payload};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// Runs `s` to the end, feeding every tick to `recorder`, unless `stop` is set (then it ends
+/// with [`RecordError::Interrupted`]); `progress(k, ticks)` is called every `progress_every`
+/// ticks.
+pub fn run(
+    s: &Scenario,
+    run_id: u64,
+    recorder: &mut Recorder<'_>,
+    stop: &AtomicBool,
+    progress_every: u64,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<(), RecordError> {
+    let mut runner = Runner::new(s, run_id);
+    let ticks = runner.ticks();
+    while let Some(k) = runner.step() {
+        if stop.load(Ordering::Relaxed) {
+            return Err(RecordError::Interrupted);
+        }
+        recorder.record(&runner.frame(k))?;
+        if progress_every > 0 && k % progress_every == 0 {
+            progress(k, ticks);
+        }
+    }
+    progress(ticks, ticks);
+    Ok(())
+}
+
+/// One participant, the streams it waits for, and what it published last (its own buffer, so
+/// each message is overwritten in place from tick to tick).
+#[derive(Clone)]
+struct Wired {
+    task: Box<dyn Stepper>,
+    inputs: Vec<(StreamId, Lag)>,
+    out: Outputs,
+}
+
+/// Every participant of a run in one process, and the messages of the tick last stepped.
+#[derive(Clone)]
+pub struct Runner {
+    graph: Graph,
+    layout: FrameLayout,
+    clock: crate::participants::Clock,
+    /// In the graph's order of steps.
+    tasks: Vec<Wired>,
+    router: Router,
+    tick_stream: StreamId,
+    /// The last message of each stream: while a tick is stepped, this tick's for the streams
+    /// whose publisher has stepped (`fresh`), the tick before's for the others.
+    table: Vec<Option<Message>>,
+    fresh: Vec<bool>,
+}
+
+impl Runner {
+    /// The participants of `s` for run `run_id`, before tick 0.
+    pub fn new(s: &Scenario, run_id: u64) -> Self {
+        let mut roster = Roster::new(s.followers.len());
+        roster.recorder = false;
+        let graph = Graph::new(roster);
+        let team = build(s, run_id);
+        let clock = team.clock.clone();
+        let mut by_role: HashMap<Role, Box<dyn Stepper>> = team.into_steppers();
+        let tasks: Vec<Wired> = graph
+            .step_order()
+            .into_iter()
+            .filter_map(|role| {
+                let task = by_role.remove(&role)?;
+                let inputs = graph
+                    .inputs(role)
+                    .into_iter()
+                    .filter(|(_, c)| c.take == Take::Wait)
+                    .map(|(id, c)| (id, c.lag))
+                    .collect();
+                Some(Wired {
+                    task,
+                    inputs,
+                    out: Outputs::default(),
+                })
+            })
+            .collect();
+        let n = graph.streams.len();
+        Self {
+            layout: FrameLayout::new(&graph),
+            router: graph.router(),
+            tick_stream: graph.find(Payload::Tick, None).unwrap_or(0),
+            graph,
+            clock,
+            tasks,
+            table: vec![None; n],
+            fresh: vec![false; n],
+        }
+    }
+
+    pub fn ticks(&self) -> u64 {
+        self.clock.ticks()
+    }
+
+    pub fn graph(&self) -> &Graph {
+        &self.graph
+    }
+
+    /// Steps the next tick; returns it, or `None` when the run is complete.
+    pub fn step(&mut self) -> Option<u64> {
+        let tick = self.clock.step()?;
+        let k = tick.header.tick;
+        self.fresh.iter_mut().for_each(|f| *f = false);
+        Message::Tick(tick).copy_into(&mut self.table[self.tick_stream]);
+        self.fresh[self.tick_stream] = true;
+        for task in &mut self.tasks {
+            // an input of this tick is there once its publisher has stepped; one of the tick
+            // before until then (the graph's order steps a consumer of k − 1 first)
+            let find = |(id, lag): &(StreamId, Lag)| {
+                let due = match lag {
+                    Lag::Same => self.fresh[*id],
+                    Lag::Previous => !self.fresh[*id],
+                };
+                self.table[*id].as_ref().filter(|_| due)
+            };
+            task.out.clear();
+            let (inputs, out) = (&task.inputs, &mut task.out);
+            Inputs::gather(
+                inputs.len(),
+                |i| find(&inputs[i]),
+                |inputs| task.task.step(k, inputs, out),
+            );
+            for m in task.out.messages() {
+                if let Some(id) = self.router.stream(m.payload(), m.robot()) {
+                    m.copy_into(&mut self.table[id]);
+                    self.fresh[id] = true;
+                }
+            }
+        }
+        // what was not published this tick is not in its frame
+        for (slot, fresh) in self.table.iter_mut().zip(&self.fresh) {
+            if !fresh {
+                *slot = None;
+            }
+        }
+        Some(k)
+    }
+
+    /// The messages of tick `k`, the one last stepped.
+    pub fn frame(&self, k: u64) -> Frame<'_> {
+        Frame {
+            tick: k,
+            layout: &self.layout,
+            slots: &self.table,
+            acks: &[],
+        }
+    }
+
+    /// The task of `role`.
+    pub fn task(&self, role: Role) -> Option<&dyn Stepper> {
+        self.tasks
+            .iter()
+            .find(|w| w.task.role() == role)
+            .map(|w| w.task.as_ref())
+    }
+}
