@@ -7,12 +7,13 @@ use crate::faults::{FaultRecord, FaultSpec};
 use crate::hosts::Hosts;
 use crate::launcher::Launcher;
 use crate::pinning::CorePlan;
-use crate::recorder::RecorderRun;
+use crate::recorder::Supervision;
 use crate::recovery::Recovery;
 use crate::supervisor::Supervisor;
 use anyhow::{anyhow, Context, Result};
 use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use formation_runtime::ports::WaitStrategy;
+use formation_runtime::record_loop::RecordLoop;
 use formation_runtime::report::ClockReport;
 use formation_runtime::run_dir::{RunDir, RunLock};
 use formation_runtime::split::{Remote, Split};
@@ -370,23 +371,29 @@ fn record<Tr: Transport>(
         Recorder::new(s, csv)?.with_sink(crate::recording::open(options.record.as_deref(), s)?);
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
     let control = crate::control::Control::serve(dir)?;
-    let mut run = RecorderRun {
-        supervisor,
-        launcher,
-        recovery: &mut recovery,
-        stop,
-        quiet: options.quiet,
-        paced: options.realtime.is_some(),
-        control: Some(&control),
-    };
-    let recorder_rejected = run
-        .record(s, session, &mut recorder, |sup| {
-            start_participants(s, launcher, sup)
-        })
-        .map_err(|e| match e {
-            RuntimeError::Stopped => anyhow!("interrupted"),
-            e => anyhow!(e),
-        })?;
+    // subscribed to everything before the others start
+    let record_loop = RecordLoop::open(session)?;
+    start_participants(s, launcher, supervisor)?;
+    let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), options.quiet);
+    let mut watch = Supervision::new(supervisor, launcher, &mut recovery, Some(&control), stop);
+    let recorded = record_loop.run(
+        session,
+        &mut recorder,
+        &mut watch,
+        options.realtime.is_some(),
+        &mut |k| progress.set(k),
+    );
+    let recorder_rejected = recorded.map_err(|e| match e {
+        RuntimeError::Stopped => anyhow!("interrupted"),
+        // a wait that gave up may have waited for a program that never came
+        e @ RuntimeError::Timeout { .. } => {
+            match crate::external::unplayed(&watch.supervisor.externals, launcher.give_up_s()) {
+                Some(why) => anyhow!(why),
+                None => anyhow!(e),
+            }
+        }
+        e => anyhow!(e),
+    })?;
     let faults = recovery.finish();
     crate::recording::write_faults(&mut recorder, &faults)?;
     let metrics = recorder.finish()?;

@@ -15,7 +15,6 @@ mod hosts;
 mod inject;
 mod launcher;
 mod layout_cmd;
-mod memory;
 mod output;
 mod paper;
 mod pinning;

@@ -6,10 +6,10 @@
 use crate::faults::{FaultKind, FaultRecord, FaultSpec, LiveFault, Outcome};
 use crate::inject::Injector;
 use crate::launcher::Launcher;
-use crate::memory::Memory;
 use crate::restart::Restarts;
 use crate::supervisor::Supervisor;
 use anyhow::Result;
+use formation_runtime::memory::Memory;
 use formation_runtime::transport::Transport;
 use formation_runtime::Session;
 use formation_tasks::scenario::{Policy, Scenario};

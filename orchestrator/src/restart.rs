@@ -6,9 +6,9 @@
 
 use crate::faults::{FaultRecord, Outcome};
 use crate::launcher::Launcher;
-use crate::memory::Memory;
 use crate::supervisor::Supervisor;
 use anyhow::Result;
+use formation_runtime::memory::Memory;
 use formation_runtime::session::Resume;
 use formation_runtime::transport::{Sink, Transport};
 use formation_runtime::{RuntimeError, Session};

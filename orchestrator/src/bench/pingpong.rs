@@ -5,7 +5,7 @@
 use anyhow::{anyhow, bail, Context, Result};
 use clap::Args;
 use formation_runtime::iceoryx::Iceoryx;
-use formation_runtime::ports::{Input, WaitLimits, WaitStrategy, Waiter};
+use formation_runtime::ports::{Input, Until, WaitLimits, WaitStrategy, Waiter};
 use formation_runtime::report::Percentiles;
 use formation_runtime::run_dir::RunDir;
 use formation_runtime::split::{Remote, Split};
@@ -157,8 +157,9 @@ fn ping<Tr: Transport>(
     tr.with_block(|block: &dyn Block| {
         let waiter = Waiter::new("ping", block, stop, limits(wait, spin_budget_us));
         let mut ready = None;
-        waiter.until(&|| "the peer's READY".into(), || {
-            answers.fill(&mut ready, READY)
+        waiter.until(&mut Until {
+            what: || "the peer's READY".into(),
+            ready: || answers.fill(&mut ready, READY),
         })?;
         for k in 0..WARM_UP.saturating_add(rounds) {
             let sent = Instant::now();
@@ -169,8 +170,9 @@ fn ping<Tr: Transport>(
                 _pad: 0,
             }))?;
             let mut answer = None;
-            waiter.until(&|| format!("the answer to ping {k}"), || {
-                answers.fill(&mut answer, k)
+            waiter.until(&mut Until {
+                what: || format!("the answer to ping {k}"),
+                ready: || answers.fill(&mut answer, k),
             })?;
             if k >= WARM_UP {
                 let _ = h.record(sent.elapsed().as_nanos() as u64);
@@ -214,7 +216,10 @@ fn pong<Tr: Transport>(
         );
         for k in 0..WARM_UP.saturating_add(args.rounds) {
             let mut p = None;
-            waiter.until(&|| format!("ping {k}"), || pings.fill(&mut p, k))?;
+            waiter.until(&mut Until {
+                what: || format!("ping {k}"),
+                ready: || pings.fill(&mut p, k),
+            })?;
             out.send(&answer(k))?;
         }
         Ok(())

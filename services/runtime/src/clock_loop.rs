@@ -3,7 +3,7 @@
 //! also says who held a stalled tick: of those still missing when it stalled, the one furthest
 //! upstream in the tick graph ([`formation_tasks::graph::Graph::depth`]), since the others waited for it.
 
-use super::ports::{Input, Waiter};
+use super::ports::{Awaited, Input, Waiter};
 use super::report::{ClockReport, ParticipantReport, Percentiles, Stall};
 use super::session::CpuMeter;
 use super::transport::Transport;
@@ -265,27 +265,18 @@ impl Measures {
     }
 }
 
-/// Waits until every acker has said READY (an ack of a tick already goes to the barrier).
-fn wait_ready(
-    waiter: &Waiter<'_>,
-    acks: &mut Input,
-    barrier: &mut Barrier,
-    names: &[String],
-) -> Result<(), RuntimeError> {
-    let ready = std::cell::RefCell::new(vec![false; names.len()]);
-    let missing = || {
-        let ready = ready.borrow();
-        let who: Vec<&str> = names
-            .iter()
-            .zip(ready.iter())
-            .filter(|(_, r)| !**r)
-            .map(|(n, _)| n.as_str())
-            .collect();
-        format!("READY from {}", who.join(", "))
-    };
-    waiter.until(&missing, || {
-        let mut ready = ready.borrow_mut();
-        acks.drain(|msg| {
+/// Every acker's READY, as they come (an ack of a tick goes to the barrier).
+struct Readies<'a> {
+    acks: &'a mut Input,
+    barrier: &'a mut Barrier,
+    names: &'a [String],
+    ready: Vec<bool>,
+}
+
+impl Awaited for Readies<'_> {
+    fn ready(&mut self) -> Result<bool, RuntimeError> {
+        let (barrier, ready) = (&mut *self.barrier, &mut self.ready);
+        self.acks.drain(|msg| {
             if let Message::Ack(a) = msg {
                 if a.header.tick != READY {
                     barrier.take(*a, Instant::now());
@@ -295,6 +286,65 @@ fn wait_ready(
             }
         })?;
         Ok(ready.iter().all(|r| *r))
+    }
+
+    fn missing(&self) -> String {
+        let who: Vec<&str> = self
+            .names
+            .iter()
+            .zip(&self.ready)
+            .filter(|(_, r)| !**r)
+            .map(|(n, _)| n.as_str())
+            .collect();
+        format!("READY from {}", who.join(", "))
+    }
+}
+
+/// The acks of tick `k` at the barrier, as they come, and those that were new.
+struct TickAcks<'a> {
+    acks: &'a mut Input,
+    barrier: &'a mut Barrier,
+    names: &'a [String],
+    k: u64,
+    taken: Vec<Ack>,
+}
+
+impl Awaited for TickAcks<'_> {
+    fn ready(&mut self) -> Result<bool, RuntimeError> {
+        let (barrier, taken) = (&mut *self.barrier, &mut self.taken);
+        self.acks.drain(|msg| {
+            if let Message::Ack(a) = msg {
+                if barrier.take(*a, Instant::now()) {
+                    taken.push(*a);
+                }
+            }
+        })?;
+        Ok(barrier.complete())
+    }
+
+    fn missing(&self) -> String {
+        let who: Vec<&str> = self
+            .barrier
+            .missing()
+            .map(|i| self.names[i].as_str())
+            .collect();
+        format!("the acks of tick {} from {}", self.k, who.join(", "))
+    }
+}
+
+/// Waits until every acker has said READY (an ack of a tick already goes to the barrier).
+fn wait_ready(
+    waiter: &Waiter<'_>,
+    acks: &mut Input,
+    barrier: &mut Barrier,
+    names: &[String],
+) -> Result<(), RuntimeError> {
+    let ready = vec![false; names.len()];
+    waiter.until(&mut Readies {
+        acks,
+        barrier,
+        names,
+        ready,
     })?;
     Ok(())
 }
@@ -307,25 +357,15 @@ fn await_acks(
     names: &[String],
     k: u64,
 ) -> Result<Vec<Ack>, RuntimeError> {
-    let barrier = std::cell::RefCell::new(barrier);
-    let mut taken = Vec::new();
-    let missing = || {
-        let b = barrier.borrow();
-        let who: Vec<&str> = b.missing().map(|i| names[i].as_str()).collect();
-        format!("the acks of tick {k} from {}", who.join(", "))
+    let mut awaited = TickAcks {
+        acks,
+        barrier,
+        names,
+        k,
+        taken: Vec::new(),
     };
-    waiter.until(&missing, || {
-        let mut b = barrier.borrow_mut();
-        acks.drain(|msg| {
-            if let Message::Ack(a) = msg {
-                if b.take(*a, Instant::now()) {
-                    taken.push(*a);
-                }
-            }
-        })?;
-        Ok(b.complete())
-    })?;
-    Ok(taken)
+    waiter.until(&mut awaited)?;
+    Ok(awaited.taken)
 }
 
 /// The clock of the session's run: every tick, then clock.json.

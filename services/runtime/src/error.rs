@@ -37,6 +37,23 @@ pub enum RuntimeError {
     Timeout { what: String, after: Duration },
     #[error("stopped by a signal")]
     Stopped,
+    #[error("{role} made a {payload} of {robot:?}, which it does not publish")]
+    NotPublished {
+        role: String,
+        payload: &'static str,
+        robot: Option<String>,
+    },
+    #[error("{role}: the run has {followers} followers")]
+    NotInRun { role: String, followers: u32 },
+    #[error(transparent)]
+    Record(#[from] formation_tasks::record::RecordError),
+    #[error("the run has no ack stream")]
+    NoAckStream,
+    #[error("participants still running {after:?} after the last tick")]
+    StillRunning { after: Duration },
+    /// What the run's supervision (the orchestrator, [`crate::record_loop::Watch`]) met.
+    #[error(transparent)]
+    Watch(Box<dyn std::error::Error + Send + Sync>),
     #[error("{0}")]
     Io(#[from] std::io::Error),
     #[error("{0}")]

@@ -168,6 +168,30 @@ pub fn rejected<'a>(inputs: impl IntoIterator<Item = &'a Input>) -> u64 {
     inputs.into_iter().map(|i| i.rejected).sum()
 }
 
+/// What a wait waits for: looked at until it is ready, and named in the reports of a long wait.
+pub trait Awaited {
+    /// Takes in what has arrived; whether all that is waited for is there.
+    fn ready(&mut self) -> Result<bool, RuntimeError>;
+    /// What is still missing, for the messages.
+    fn missing(&self) -> String;
+}
+
+/// A wait for `ready` to say yes, with what it waits for said by `what` (for waits whose
+/// description needs nothing of what `ready` changes).
+pub struct Until<W, R> {
+    pub what: W,
+    pub ready: R,
+}
+
+impl<W: Fn() -> String, R: FnMut() -> Result<bool, RuntimeError>> Awaited for Until<W, R> {
+    fn ready(&mut self) -> Result<bool, RuntimeError> {
+        (self.ready)()
+    }
+    fn missing(&self) -> String {
+        (self.what)()
+    }
+}
+
 /// How long a wait may last.
 #[derive(Debug, Clone, Copy)]
 pub struct WaitLimits {
@@ -240,25 +264,17 @@ impl<'a> Waiter<'a> {
         self.last_ready.set(Some(now));
     }
 
-    /// Calls `ready` until it says yes, blocking on the wake-up event in between. Returns how
-    /// long it waited. `what` names what is awaited, for the messages.
-    pub fn until(
-        &self,
-        what: &dyn Fn() -> String,
-        ready: impl FnMut() -> Result<bool, RuntimeError>,
-    ) -> Result<Duration, RuntimeError> {
-        self.wait(what, ready, false, true)
+    /// Looks at `awaited` until it is ready, blocking on the wake-up event in between. Returns
+    /// how long it waited.
+    pub fn until(&self, awaited: &mut dyn Awaited) -> Result<Duration, RuntimeError> {
+        self.wait(awaited, false, true)
     }
 
     /// [`Waiter::until`] without the reports of a long wait, for the first tick of a run: it
     /// comes once every participant has started, which takes a big team a while, and the clock
     /// names whoever has not said READY. The give-up time still applies.
-    pub fn until_started(
-        &self,
-        what: &dyn Fn() -> String,
-        ready: impl FnMut() -> Result<bool, RuntimeError>,
-    ) -> Result<Duration, RuntimeError> {
-        self.wait(what, ready, false, false)
+    pub fn until_started(&self, awaited: &mut dyn Awaited) -> Result<Duration, RuntimeError> {
+        self.wait(awaited, false, false)
     }
 
     /// [`Waiter::until`] for the inputs of the next tick: with `due`, a poller nobody wakes
@@ -268,17 +284,15 @@ impl<'a> Waiter<'a> {
     /// nobody and brings nobody back).
     pub fn until_next(
         &self,
-        what: &dyn Fn() -> String,
+        awaited: &mut dyn Awaited,
         due: bool,
-        ready: impl FnMut() -> Result<bool, RuntimeError>,
     ) -> Result<Duration, RuntimeError> {
-        self.wait(what, ready, due, true)
+        self.wait(awaited, due, true)
     }
 
     fn wait(
         &self,
-        what: &dyn Fn() -> String,
-        mut ready: impl FnMut() -> Result<bool, RuntimeError>,
+        awaited: &mut dyn Awaited,
         mut due: bool,
         warn: bool,
     ) -> Result<Duration, RuntimeError> {
@@ -291,7 +305,7 @@ impl<'a> Waiter<'a> {
             WaitStrategy::Block => false,
         };
         loop {
-            if ready()? {
+            if awaited.ready()? {
                 let now = Instant::now();
                 self.ready_at(now);
                 return Ok(now - start);
@@ -302,7 +316,7 @@ impl<'a> Waiter<'a> {
             let waited = start.elapsed();
             if waited >= self.limits.give_up {
                 return Err(RuntimeError::Timeout {
-                    what: what(),
+                    what: awaited.missing(),
                     after: waited,
                 });
             }
@@ -310,7 +324,7 @@ impl<'a> Waiter<'a> {
                 crate::say_note(format_args!(
                     "{}: still waiting for {} after {:.1?}",
                     self.who,
-                    what(),
+                    awaited.missing(),
                     waited
                 ));
                 next_warning += self.limits.warn_after;
@@ -459,17 +473,23 @@ mod tests {
         let waiter = Waiter::new("recorder", &NoWakeUps, &stop, limits);
         let gap = Duration::from_millis(12);
         // two ticks one gap apart, as in a paced run
-        waiter.until(&String::new, || Ok(true)).unwrap();
+        let now = || Until {
+            what: String::new,
+            ready: || Ok(true),
+        };
+        waiter.until(&mut now()).unwrap();
         std::thread::sleep(gap);
-        waiter.until(&String::new, || Ok(true)).unwrap();
+        waiter.until(&mut now()).unwrap();
         let due = Instant::now() + gap - Duration::from_millis(1);
         let mut looks = 0;
-        waiter
-            .until_next(&String::new, true, || {
+        let mut at_due = Until {
+            what: String::new,
+            ready: || {
                 looks += 1;
                 Ok(Instant::now() >= due)
-            })
-            .unwrap();
+            },
+        };
+        waiter.until_next(&mut at_due, true).unwrap();
         // it looked, slept until the tick was due, and looked again (every RECORDER_POLL,
         // twice as long each time, it would have looked 5 times or more)
         assert!(looks <= 3, "{looks} looks");

@@ -281,6 +281,48 @@ pub struct Session<Tr: Transport = Iceoryx> {
     pub remote: Option<Remote>,
 }
 
+/// The ticks of a participant's run, as its loop steps them: `for k in ticks.range() { wait
+/// for the inputs with ticks.waiter; step; ticks.done(k, report) }`.
+pub struct Ticks<'a, Tr: Transport> {
+    session: &'a Session<Tr>,
+    waiter: &'a Waiter<'a>,
+    cpu: CpuMeter,
+    /// Wait and compute time of the ticks whose acks were deferred.
+    owed: (Duration, Duration),
+    last: &'a mut Option<u64>,
+}
+
+impl<Tr: Transport> Ticks<'_, Tr> {
+    /// The ticks to step: from the first ([`Session::first_tick`]) to the run's last.
+    pub fn range(&self) -> std::ops::Range<u64> {
+        self.session.first_tick()..self.session.scenario.ticks()
+    }
+
+    /// What the participant waits with.
+    pub fn waiter(&self) -> &Waiter<'_> {
+        self.waiter
+    }
+
+    /// Tick `k` is stepped: the delay a fault injects into it, then its snapshot, then its ack
+    /// (or, deferred, with a later one's).
+    pub fn done(&mut self, k: u64, mut report: TickReport) -> Result<(), RuntimeError> {
+        let s = self.session;
+        report.compute += s.injected_delay(k);
+        s.send_snapshot(k, &report.state)?;
+        if report.defer_ack && k + 1 < s.scenario.ticks() {
+            self.owed.0 += report.wait;
+            self.owed.1 += report.compute;
+        } else {
+            report.wait += std::mem::take(&mut self.owed.0);
+            report.compute += std::mem::take(&mut self.owed.1);
+            s.send_ack(k, report)?;
+        }
+        self.cpu.ticked(k);
+        *self.last = Some(k);
+        Ok(())
+    }
+}
+
 /// What a participant process runs once joined, over whichever transport the run names.
 pub trait Program {
     fn serve<Tr: Transport>(self, session: Session<Tr>) -> Result<(), RuntimeError>;
@@ -500,37 +542,26 @@ impl<Tr: Transport> Session<Tr> {
         self.resume.as_ref().map_or(0, |r| r.tick + 1)
     }
 
-    /// Says READY, then for every tick of the run (from [`Session::first_tick`]) calls
-    /// `tick(k, waiter)`, publishes the state it reports and acks.
-    pub fn run_ticks(
+    /// Says READY, then runs `body` with the run's [`Ticks`]: it steps each of them and says
+    /// it is done. Then stays until the run ends ([`Session::linger`]).
+    pub fn run(
         &self,
-        mut tick: impl FnMut(u64, &Waiter<'_>) -> Result<TickReport, RuntimeError>,
+        body: impl FnOnce(&mut Ticks<'_, Tr>) -> Result<(), RuntimeError>,
     ) -> Result<(), RuntimeError> {
         self.send_ack(READY, TickReport::default())?;
-        let mut cpu = CpuMeter::default();
-        let mut last = 0;
-        // wait and compute time of the ticks whose acks were deferred
-        let mut owed = (Duration::ZERO, Duration::ZERO);
-        let ticks = self.scenario.ticks();
-        self.with_waiter(|waiter| {
-            for k in self.first_tick()..ticks {
-                let mut report = tick(k, waiter)?;
-                report.compute += self.injected_delay(k);
-                self.send_snapshot(k, &report.state)?;
-                if report.defer_ack && k + 1 < ticks {
-                    owed.0 += report.wait;
-                    owed.1 += report.compute;
-                } else {
-                    report.wait += std::mem::take(&mut owed.0);
-                    report.compute += std::mem::take(&mut owed.1);
-                    self.send_ack(k, report)?;
-                }
-                cpu.ticked(k);
-                last = k;
-            }
-            Ok(())
+        let mut last = None;
+        let cpu = self.with_waiter(|waiter| {
+            let mut ticks = Ticks {
+                session: self,
+                waiter,
+                cpu: CpuMeter::default(),
+                owed: (Duration::ZERO, Duration::ZERO),
+                last: &mut last,
+            };
+            body(&mut ticks)?;
+            Ok(ticks.cpu)
         })?;
-        cpu.write(&self.dir, &self.role.name(), last);
+        cpu.write(&self.dir, &self.role.name(), last.unwrap_or(0));
         self.linger();
         // whether the supervisor ended the run or someone else signalled it early, its last
         // messages stay readable until the run's files are removed
