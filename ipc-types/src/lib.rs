@@ -429,6 +429,8 @@ pub trait Carried: Plain + Stamped {
     const PAYLOAD: Payload;
     fn into_message(self) -> Message;
     fn from_message(m: &Message) -> Option<Self>;
+    /// The payload of `m` where it lies, if `m` is one of this type.
+    fn of(m: &Message) -> Option<&Self>;
     /// The payload of `m` to overwrite in place, if `m` is one of this type.
     fn in_message(m: &mut Message) -> Option<&mut Self>;
 }
@@ -445,6 +447,13 @@ macro_rules! carried {
             fn from_message(m: &Message) -> Option<Self> {
                 match m {
                     Message::$variant(x) => Some(*x),
+                    _ => None,
+                }
+            }
+            #[inline]
+            fn of(m: &Message) -> Option<&Self> {
+                match m {
+                    Message::$variant(x) => Some(x),
                     _ => None,
                 }
             }

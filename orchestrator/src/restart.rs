@@ -16,7 +16,9 @@ use formation_tasks::graph::{Graph, StreamId, Take};
 use formation_tasks::participants::{team, Inputs, Outputs, StandIn, Stepper};
 use formation_tasks::scenario::{Policy, Scenario};
 use formation_tasks::Role;
-use ipc_types::{Ack, Header, Message, Payload, READY};
+use ipc_types::{
+    Ack, Carried, Command, Header, Message, Payload, RobotId, RobotState, VirtualState, READY,
+};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -204,35 +206,36 @@ impl Restarts {
 
     /// The stand-in for `role` from what it published last that the memory holds.
     fn make_stand_in(&self, role: Role, policy: Policy, memory: &Memory, run_id: u64) -> StandIn {
-        let latest = |p: Payload, r| self.graph.find(p, r).and_then(|id| memory.latest(id));
-        let (last_command, last_virtual) = match (role, role.robot()) {
+        fn latest<'m, T: Carried>(g: &Graph, m: &'m Memory, r: Option<RobotId>) -> Option<&'m T> {
+            T::of(memory_latest(g, m, T::PAYLOAD, r)?)
+        }
+        fn memory_latest<'m>(
+            g: &Graph,
+            m: &'m Memory,
+            p: Payload,
+            r: Option<RobotId>,
+        ) -> Option<&'m Message> {
+            g.find(p, r).and_then(|id| m.latest(id))
+        }
+        let (g, r) = (&self.graph, role.robot());
+        let (last_command, last_virtual) = match role {
             // it stands still where it said it would be next (its record of the tick before
             // is a tick behind that)
-            (Role::Virtual(_), r) => (
-                None,
-                match (
-                    latest(Payload::VirtualState, r),
-                    latest(Payload::RobotState, r),
-                ) {
-                    (Some(Message::Virtual(v)), Some(Message::State(next))) => {
-                        Some(ipc_types::VirtualState {
-                            x: next.x,
-                            y: next.y,
-                            theta: next.theta,
-                            ..*v
-                        })
-                    }
-                    (Some(Message::Virtual(v)), _) => Some(*v),
-                    _ => None,
-                },
-            ),
-            (_, r) => (
-                match latest(Payload::Command, r) {
-                    Some(Message::Command(c)) => Some(*c),
-                    _ => None,
-                },
-                None,
-            ),
+            Role::Virtual(_) => {
+                let v = latest::<VirtualState>(g, memory, r).copied();
+                let next = latest::<RobotState>(g, memory, r);
+                let at_next = v.map(|v| match next {
+                    Some(n) => VirtualState {
+                        x: n.x,
+                        y: n.y,
+                        theta: n.theta,
+                        ..v
+                    },
+                    None => v,
+                });
+                (None, at_next)
+            }
+            _ => (latest::<Command>(g, memory, r).copied(), None),
         };
         team::stand_in(
             &self.scenario,

@@ -20,9 +20,7 @@ pub mod placement;
 pub mod record;
 pub mod roster;
 pub mod scenario;
-pub mod shortest;
 pub mod state;
-pub mod trajectory_csv;
 
 pub use error::TaskError;
 pub use graph::Graph;

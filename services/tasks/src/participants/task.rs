@@ -65,54 +65,43 @@ impl<'a> Inputs<'a> {
         *self.slots.get(i)?
     }
 
-    /// The first input `pick` finds something in.
+    /// The first input that is a `T`, and about `robot` if one is given.
     #[inline]
-    fn find<T: ?Sized + 'a>(&self, pick: impl Fn(&'a Message) -> Option<&'a T>) -> Option<&'a T> {
-        self.slots.iter().flatten().find_map(|m| pick(m))
+    fn find<T: Carried>(&self, robot: Option<RobotId>) -> Option<&'a T> {
+        self.slots
+            .iter()
+            .flatten()
+            .filter(|m| robot.is_none_or(|r| m.robot() == Some(r)))
+            .find_map(|m| T::of(m))
     }
 
     #[inline]
     pub fn tick(&self) -> Option<&'a Tick> {
-        self.find(|m| match m {
-            Message::Tick(t) => Some(t),
-            _ => None,
-        })
+        self.find(None)
     }
 
     /// The state of physical robot `robot`.
     #[inline]
     pub fn state(&self, robot: RobotId) -> Option<&'a RobotState> {
-        self.find(|m| match m {
-            Message::State(s) if s.robot == robot => Some(s),
-            _ => None,
-        })
+        self.find(Some(robot))
     }
 
     /// The state of virtual robot `robot`.
     #[inline]
     pub fn virtual_state(&self, robot: RobotId) -> Option<&'a VirtualState> {
-        self.find(|m| match m {
-            Message::Virtual(v) if v.robot == robot => Some(v),
-            _ => None,
-        })
+        self.find(Some(robot))
     }
 
     /// The scan of follower `robot`.
     #[inline]
     pub fn scan(&self, robot: RobotId) -> Option<&'a Scan> {
-        self.find(|m| match m {
-            Message::Scan(s) if s.robot == robot => Some(s),
-            _ => None,
-        })
+        self.find(Some(robot))
     }
 
     /// The command of robot `robot`.
     #[inline]
     pub fn command(&self, robot: RobotId) -> Option<&'a Command> {
-        self.find(|m| match m {
-            Message::Command(c) if c.robot == robot => Some(c),
-            _ => None,
-        })
+        self.find(Some(robot))
     }
 }
 

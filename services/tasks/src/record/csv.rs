@@ -1,5 +1,5 @@
 //! `trajectory.csv` written off the simulation's thread: the recorder hands over each row's
-//! numbers in batches and a writer thread turns them into text ([`crate::shortest`], the bytes
+//! numbers in batches and a writer thread turns them into text ([`super::shortest`], the bytes
 //! of `{:?}`) and writes them. The simulation waits only when the writer is a few batches
 //! behind.
 
@@ -149,7 +149,7 @@ impl Drop for CsvWriter {
 fn format_row(line: &mut Vec<u8>, row: &Row, names: &[String], dt: f64) {
     line.clear();
     let _ = write!(line, "{},", row.tick);
-    crate::shortest::push_f64(line, row.tick as f64 * dt);
+    super::shortest::push_f64(line, row.tick as f64 * dt);
     line.push(b',');
     line.extend_from_slice(
         names
@@ -159,7 +159,7 @@ fn format_row(line: &mut Vec<u8>, row: &Row, names: &[String], dt: f64) {
     );
     for v in row.values {
         line.push(b',');
-        crate::shortest::push_f64(line, v);
+        super::shortest::push_f64(line, v);
     }
     line.push(b'\n');
 }
