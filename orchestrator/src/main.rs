@@ -1,35 +1,13 @@
 //! `formation`: run the paper's scenarios in one process or as one process per robot, and
 //! report them against the paper.
 
-mod agent;
-mod agent_protocol;
 mod bench;
-mod clean;
-mod control;
-mod distributed;
-mod external;
-mod fault_cmd;
-mod faults;
-mod graph_cmd;
+mod commands;
 mod hosts;
-mod inject;
-mod launcher;
-mod layout_cmd;
 mod output;
-mod paper;
-mod pinning;
-mod plot;
+mod pages;
 mod progress;
-mod ps;
-mod recorder;
-mod recording;
-mod recovery;
-mod report;
-mod restart;
-mod results;
 mod run;
-mod run_folder;
-mod supervisor;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -65,7 +43,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     /// Run one scenario and write summary.json and trajectory.csv.
-    Run(run::RunArgs),
+    Run(commands::run::RunArgs),
     /// Measure the lockstep loop: tick latency, ticks/s and CPU per tick over iceoryx2 and a
     /// Unix-socket baseline, for each wait strategy and follower count, against the in-process
     /// baseline; a two-process ping-pong; optionally real-time runs and docs/benchmarks.md.
@@ -74,26 +52,26 @@ enum Command {
     #[command(hide = true)]
     BenchPeer(bench::PeerArgs),
     /// Run every paper scenario in process and write docs/results.md (ours beside the paper's).
-    Results(results::ResultsArgs),
+    Results(pages::results::ResultsArgs),
     /// Draw the paper's figures (paths, kinematic and wheel errors, formation) as PNG from a
     /// run folder, with report.md beside the paper's values.
-    Report(report::ReportArgs),
+    Report(pages::report::ReportArgs),
     /// Print the tick graph: who publishes what, who consumes it at which tick, the critical
     /// path (text, markdown, dot, mermaid or json).
-    Graph(graph_cmd::GraphArgs),
+    Graph(commands::graph::GraphArgs),
     /// Kill, stop or continue a participant of a live run.
-    Fault(fault_cmd::FaultArgs),
+    Fault(commands::fault::FaultArgs),
     /// List the live runs and their participants.
-    Ps(ps::PsArgs),
+    Ps(commands::ps::PsArgs),
     /// Print the wire types' layouts (name, iceoryx2 type name, size, alignment, every field's
     /// offset and size) as JSON, the table other languages check their structs against.
-    Layout(layout_cmd::LayoutArgs),
+    Layout(commands::layout::LayoutArgs),
     /// Remove what dead runs left behind (iceoryx2 files, run folders).
-    Clean(clean::CleanArgs),
+    Clean(commands::clean::CleanArgs),
     /// Lend this host to runs whose orchestrator is on another (`formation run --host …
     /// --place …`): starts this installation's participant programs on request, for an
     /// orchestrator that presents the token (docs/multihost.md). Runs until Ctrl-C.
-    Agent(agent::AgentArgs),
+    Agent(hosts::agent::AgentArgs),
 }
 
 /// Refuses a runtime folder that is not the user's own before a command uses it: commands that
@@ -104,7 +82,7 @@ fn check_runtime_dir(
 ) -> Result<(), formation_runtime::RuntimeError> {
     use formation_runtime::run_dir::checked_runtime_dir;
     let create = match command {
-        Command::Run(a) if a.mode == run::Mode::Inproc => return Ok(()),
+        Command::Run(a) if a.mode == commands::run::Mode::Inproc => return Ok(()),
         Command::Run(_) => true,
         Command::Bench(a) if a.from_json.is_some() => return Ok(()),
         Command::Bench(_) => true,
@@ -156,10 +134,12 @@ fn main() -> ExitCode {
                             .with_target("zenoh", zenoh_level),
                     ),
             )
-            .with(agent::RefusalWatch.with_filter(Targets::new().with_target(
-                "zenoh_transport::unicast::establishment",
-                tracing::Level::DEBUG,
-            )))
+            .with(
+                hosts::agent::RefusalWatch.with_filter(Targets::new().with_target(
+                    "zenoh_transport::unicast::establishment",
+                    tracing::Level::DEBUG,
+                )),
+            )
             .with(hosts::EstablishmentWatch.with_filter(
                 Targets::new().with_target(hosts::ESTABLISHMENT_TARGET, tracing::Level::DEBUG),
             ))
@@ -192,17 +172,17 @@ fn main() -> ExitCode {
         return ExitCode::FAILURE;
     }
     let result = match cli.command {
-        Command::Run(args) => run::main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::Results(args) => results::main(args, &stop),
+        Command::Run(args) => commands::run::main(args, &runtime_dir, Arc::clone(&stop)),
+        Command::Results(args) => pages::results::main(args, &stop),
         Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
         Command::BenchPeer(args) => bench::peer_main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::Ps(args) => ps::main(args, &runtime_dir, &stop),
-        Command::Report(args) => report::main(args, &stop),
-        Command::Fault(args) => fault_cmd::main(args, &runtime_dir),
-        Command::Graph(args) => graph_cmd::main(args),
-        Command::Layout(args) => layout_cmd::main(args),
-        Command::Clean(args) => clean::main(args, &runtime_dir),
-        Command::Agent(args) => agent::run(args, runtime_dir.clone(), Arc::clone(&stop)),
+        Command::Ps(args) => commands::ps::main(args, &runtime_dir, &stop),
+        Command::Report(args) => pages::report::main(args, &stop),
+        Command::Fault(args) => commands::fault::main(args, &runtime_dir),
+        Command::Graph(args) => commands::graph::main(args),
+        Command::Layout(args) => commands::layout::main(args),
+        Command::Clean(args) => commands::clean::main(args, &runtime_dir),
+        Command::Agent(args) => hosts::agent::run(args, runtime_dir.clone(), Arc::clone(&stop)),
     };
     if interruptible && stop.load(Ordering::Relaxed) {
         if runs_processes {
@@ -291,7 +271,7 @@ mod no_panic {
         fn any_command_line_parses_or_is_refused(words in proptest::collection::vec(word(), 0..8)) {
             let argv = std::iter::once("formation".to_string()).chain(words);
             if let Ok(Cli { command: Command::Run(args), .. }) = Cli::try_parse_from(argv) {
-                let _ = run::prepare(&args);
+                let _ = commands::run::prepare(&args);
             }
         }
     }
@@ -302,13 +282,13 @@ mod no_panic {
 mod external_flag {
     use super::*;
 
-    fn prepared(args: &[&str]) -> anyhow::Result<run::Prepared> {
+    fn prepared(args: &[&str]) -> anyhow::Result<commands::run::Prepared> {
         let argv = ["formation", "run", "circle"].iter().chain(args);
         match Cli::try_parse_from(argv) {
             Ok(Cli {
                 command: Command::Run(a),
                 ..
-            }) => run::prepare(&a),
+            }) => commands::run::prepare(&a),
             _ => panic!("{args:?} does not parse"),
         }
     }

@@ -1,7 +1,7 @@
 //! The measured configurations of `formation bench`: the in-process runner (no IPC), and the
 //! real participant programs over iceoryx2 or the Unix-socket baseline, each in fast mode.
 
-use crate::distributed::{self, Options};
+use crate::run::distributed::{self, Options};
 use anyhow::{Context, Result};
 use formation_runtime::ports::WaitStrategy;
 use formation_runtime::report::{ClockReport, ParticipantReport, Percentiles};

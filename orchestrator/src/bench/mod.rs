@@ -5,10 +5,10 @@
 //! is measured in one invocation, so the ratios hold on a noisy machine.
 
 mod criterion;
-mod doc;
-mod measure;
+pub mod measure;
 mod pingpong;
 mod realtime;
+pub mod report;
 
 pub use pingpong::{peer_main, PeerArgs};
 
@@ -16,10 +16,9 @@ use anyhow::{Context, Result};
 use clap::Args;
 use formation_runtime::ports::WaitStrategy;
 use formation_runtime::transport::TransportKind;
-use measure::{Config, Distributed};
-use pingpong::PingPong;
-use realtime::Realtime;
-use serde::{Deserialize, Serialize};
+pub use measure::Config;
+use measure::Distributed;
+pub use report::{Growth, Machine, Ratio, Report, WholeRun};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -103,92 +102,6 @@ fn seconds_up_to_a_day(text: &str) -> Result<f64, String> {
     }
 }
 
-#[derive(Debug, Serialize, Deserialize)]
-pub struct Ratio {
-    pub wait: String,
-    pub followers: usize,
-    /// iceoryx2 tick p50 ÷ UDS tick p50, same wait, both without the recorder.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub iceoryx2_over_uds_p50: Option<f64>,
-    /// iceoryx2 tick p50 ÷ blocking UDS tick p50.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub iceoryx2_over_uds_block_p50: Option<f64>,
-    /// iceoryx2 tick p50 (without the recorder) ÷ in-process tick p50.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub iceoryx2_over_inproc_p50: Option<f64>,
-    /// iceoryx2 tick p50 with the recorder ÷ without.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub recorder_over_bare_p50: Option<f64>,
-}
-
-/// How tick latency grows with followers: p50 ∝ followers^exponent, fitted over the sweep.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct Growth {
-    pub label: String,
-    pub exponent: f64,
-}
-
-#[derive(Debug, Serialize, Deserialize)]
-pub struct Machine {
-    pub cores: usize,
-    pub cpu: String,
-    pub kernel: String,
-    /// UTC, ISO 8601.
-    pub date: String,
-}
-
-#[derive(Debug, Serialize, Deserialize)]
-pub struct Report {
-    /// The command that measured these figures.
-    #[serde(default)]
-    pub command: String,
-    /// The hybrid wait's spin budget (µs).
-    #[serde(default)]
-    pub spin_budget_us: u64,
-    pub machine: Machine,
-    pub scenario: String,
-    pub ticks: u64,
-    /// Rounds of each fast-mode configuration (`--rounds`), each row the median one.
-    #[serde(default = "one_round")]
-    pub rounds: u32,
-    pub configs: Vec<Config>,
-    pub ratios: Vec<Ratio>,
-    pub growth: Vec<Growth>,
-    pub pingpong: Vec<PingPong>,
-    pub realtime: Vec<Realtime>,
-    /// The last criterion results of each participant's `step`, if `cargo bench -p services
-    /// --bench steps` has been run.
-    #[serde(default)]
-    pub micro: Vec<criterion::Micro>,
-    /// The whole in-process run of the scenario, trajectory.csv included.
-    #[serde(default)]
-    pub whole_run: Option<WholeRun>,
-}
-
-fn one_round() -> u32 {
-    1
-}
-
-/// `formation run <scenario> --mode inproc` timed from start to end, trajectory.csv written.
-#[derive(Debug, Serialize, Deserialize)]
-pub struct WholeRun {
-    pub scenario: String,
-    /// Ticks × robots (RL, RV1 … RVn, RF1 … RFn).
-    pub robot_steps: u64,
-    /// Wall time of each run (s), in the order measured.
-    pub wall_s: Vec<f64>,
-}
-
-impl WholeRun {
-    /// Robot-steps per second at the median wall time.
-    pub fn median_rate(&self) -> f64 {
-        let mut w = self.wall_s.clone();
-        w.sort_by(f64::total_cmp);
-        w.get(w.len() / 2)
-            .map_or(0.0, |t| self.robot_steps as f64 / t.max(1e-9))
-    }
-}
-
 /// Runs `s` in process `runs` times, each into a fresh folder of `scratch`.
 fn whole_run(
     s: &formation_tasks::scenario::Scenario,
@@ -201,7 +114,7 @@ fn whole_run(
         let out = scratch.join(format!("whole-{}-{i}", std::process::id()));
         std::fs::create_dir(&out).with_context(|| format!("creating {}", out.display()))?;
         let start = std::time::Instant::now();
-        let result = crate::run::run_inproc(s, Some(&out), stop);
+        let result = crate::commands::run::run_inproc(s, Some(&out), stop);
         wall_s.push(start.elapsed().as_secs_f64());
         let _ = std::fs::remove_dir_all(&out);
         result?;
@@ -211,38 +124,6 @@ fn whole_run(
         robot_steps: s.ticks() * (1 + 2 * s.followers.len() as u64),
         wall_s,
     })
-}
-
-impl Report {
-    /// The fastest configuration of `transport` (by tick p50) with `followers`, without the
-    /// recorder.
-    pub fn best_of(&self, transport: &str, followers: usize) -> Option<&Config> {
-        ["block", "spin", "hybrid"]
-            .iter()
-            .filter_map(|w| self.find(transport, w, followers, false))
-            .min_by_key(|c| c.p50_ns)
-    }
-
-    /// The fastest iceoryx2 configuration (by tick p50) with `followers`, without the recorder
-    /// (and unpinned).
-    pub fn best_iceoryx2(&self, followers: usize) -> Option<&Config> {
-        self.best_of("iceoryx2", followers)
-    }
-
-    pub fn find(
-        &self,
-        transport: &str,
-        wait: &str,
-        followers: usize,
-        recorder: bool,
-    ) -> Option<&Config> {
-        self.configs.iter().find(|c| {
-            c.transport == transport
-                && c.wait == wait
-                && c.followers == followers
-                && c.recorder == recorder
-        })
-    }
 }
 
 /// Civil date of a Unix day (Howard Hinnant's algorithm).
@@ -364,7 +245,7 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
         report.micro = micro;
     }
     if let Some(path) = &args.doc {
-        let written = doc::write(&report, path)?;
+        let written = crate::pages::benchmarks::write(&report, path)?;
         if !args.json {
             for p in written {
                 eprintln!("wrote {}", p.display());
@@ -374,7 +255,7 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
     if args.json {
         crate::say!("{}", serde_json::to_string_pretty(&report)?);
     } else {
-        crate::say_part!("{}", doc::tables(&report));
+        crate::say_part!("{}", crate::pages::benchmarks::tables(&report));
     }
     Ok(())
 }
@@ -428,7 +309,7 @@ fn in_rounds<P>(
 
 /// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
-    let (base, _) = crate::run::load(&args.scenario, None)?;
+    let (base, _) = crate::commands::run::load(&args.scenario, None)?;
     if args.ticks < FEW_TICKS {
         eprintln!(
             "formation bench: --ticks {} is short: a run's start and end weigh on its CPU, \
@@ -485,7 +366,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         let token = args
             .token_file
             .as_deref()
-            .map(crate::agent::read_token)
+            .map(crate::hosts::agent::read_token)
             .transpose()?;
         let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
             say(&format!(

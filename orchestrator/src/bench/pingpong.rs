@@ -133,7 +133,7 @@ fn spawn_peer(runtime_dir: &Path, run: &str, args: &[String]) -> Result<PeerProc
         .args(["bench-peer", "--run", run])
         .args(args)
         .stdin(Stdio::null());
-    crate::supervisor::own_group_dying_with_us(&mut cmd);
+    crate::run::supervisor::own_group_dying_with_us(&mut cmd);
     Ok(PeerProcess(
         cmd.spawn().context("starting formation bench-peer")?,
     ))

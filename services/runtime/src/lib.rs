@@ -14,6 +14,7 @@ pub mod identity;
 pub mod memory;
 pub mod ports;
 pub mod record_loop;
+pub mod remote;
 pub mod report;
 pub mod resources;
 pub mod run_dir;

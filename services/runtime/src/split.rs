@@ -7,11 +7,11 @@
 //! the consumer's own wake-up event, and the tick loop is unchanged.
 
 use super::iceoryx::{Iceoryx, ServiceLimits};
+pub use super::remote::Remote;
 use super::transport::{Block, Endpoint, Sink, Source, Transport};
 use super::zenoh_link::data_key;
 use super::{RunDir, RuntimeError};
 use formation_tasks::graph::Stream;
-use formation_tasks::placement::Placement;
 use ipc_types::Message;
 use std::cell::RefCell;
 use std::collections::VecDeque;
@@ -19,51 +19,6 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
-
-/// What a participant of a run spread over hosts knows of the others.
-#[derive(Clone)]
-pub struct Remote {
-    pub placement: Placement,
-    /// The host this participant runs on.
-    pub here: String,
-    /// Its session with its host's router.
-    pub session: zenoh::Session,
-    /// Hosts the run has lost (their agent, the host or the link gone) and goes on without:
-    /// nothing is sent there any more, and nobody there is waited for.
-    pub lost: Arc<Mutex<std::collections::BTreeSet<String>>>,
-}
-
-impl Remote {
-    /// What a participant on `here` of a run placed by `placement` knows of the others.
-    pub fn new(placement: Placement, here: String, session: zenoh::Session) -> Self {
-        Self {
-            placement,
-            here,
-            session,
-            lost: Arc::default(),
-        }
-    }
-
-    /// Whether every consumer of `stream` on another host is on a lost one.
-    fn only_lost_elsewhere(&self, stream: &Stream) -> bool {
-        let lost = self.lost.lock().map(|l| l.clone()).unwrap_or_default();
-        stream
-            .consumers
-            .iter()
-            .map(|c| self.placement.host(c.role))
-            .filter(|h| *h != self.here)
-            .all(|h| lost.contains(h))
-    }
-}
-
-impl std::fmt::Debug for Remote {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Remote")
-            .field("placement", &self.placement)
-            .field("here", &self.here)
-            .finish()
-    }
-}
 
 pub struct Split {
     local: Iceoryx,

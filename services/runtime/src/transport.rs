@@ -97,7 +97,7 @@ pub struct Endpoint<'a> {
     /// Whether senders must wake blocked consumers (false when every participant spins).
     pub notify: bool,
     /// Where the others run, for a run spread over hosts ([`super::split::Split`]).
-    pub remote: Option<&'a super::split::Remote>,
+    pub remote: Option<&'a super::remote::Remote>,
     /// Ticks of the run (none for a benchmark's ping-pong): a message of its last tick for a
     /// consumer of the tick before is never read.
     pub ticks: Option<u64>,

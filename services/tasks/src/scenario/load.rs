@@ -2,7 +2,7 @@
 //! for unknown keys, the range checks of [`super::validate`] with the line of the key, and
 //! where a bare name like `circle` is looked up.
 
-use super::validate::{locate, name_from_stem, path_string};
+use super::validate::{name_from_stem, path_string, Seg};
 use super::{Scenario, ScenarioError};
 use crate::limits::MAX_SCENARIO_BYTES;
 use std::path::{Path, PathBuf};
@@ -109,6 +109,32 @@ impl Scenario {
     }
 }
 
+/// Where `path` is in the document: the line of its deepest part present (1 if none is), and
+/// whether all of it is (a key the file leaves out has its default).
+fn locate(text: &str, path: &[Seg]) -> (usize, bool) {
+    let Ok(doc) = toml_edit::Document::parse(text) else {
+        return (1, false);
+    };
+    let mut item = doc.as_item();
+    let mut line = 1;
+    for seg in path {
+        let next = match seg {
+            Seg::Key(key) => item.get(*key),
+            Seg::Index(i) => item.get(*i),
+        };
+        let Some(next) = next else {
+            return (line, false);
+        };
+        item = next;
+        if let Some(span) = item.span() {
+            line = line_of(text, span.start);
+        } else if let Some(span) = item.as_table().and_then(|t| t.span()) {
+            line = line_of(text, span.start);
+        }
+    }
+    (line, true)
+}
+
 /// 1-based line of a byte offset in bytes that may not be UTF-8.
 fn line_of_bytes(bytes: &[u8], offset: usize) -> usize {
     bytes[..offset.min(bytes.len())]
@@ -119,7 +145,7 @@ fn line_of_bytes(bytes: &[u8], offset: usize) -> usize {
 }
 
 /// 1-based line of a byte offset.
-pub(super) fn line_of(text: &str, offset: usize) -> usize {
+fn line_of(text: &str, offset: usize) -> usize {
     text[..offset.min(text.len())].matches('\n').count() + 1
 }
 /// Adds "did you mean" to serde's "unknown field `x`, expected one of `a`, `b`" messages.

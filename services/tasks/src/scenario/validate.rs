@@ -2,7 +2,6 @@
 //! `limits.rs`, at least one tick, known robots in the disturbance and the policies, a name fit
 //! for a folder. Each problem carries the key path it is about, for the error's line.
 
-use super::load::line_of;
 use super::{Policy, Reference, Scenario, StartError};
 use crate::limits::{MAX_FOLLOWERS, MAX_METRES, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
 use formation_maths::avoid::{lift_start, PlannerKind, MIN_TANGENT_MARGIN};
@@ -589,29 +588,4 @@ pub(super) fn name_from_stem(stem: &str) -> String {
         name.replace_range(..1, "_");
     }
     name
-}
-/// Where `path` is in the document: the line of its deepest part present (1 if none is), and
-/// whether all of it is (a key the file leaves out has its default).
-pub(super) fn locate(text: &str, path: &[Seg]) -> (usize, bool) {
-    let Ok(doc) = toml_edit::Document::parse(text) else {
-        return (1, false);
-    };
-    let mut item = doc.as_item();
-    let mut line = 1;
-    for seg in path {
-        let next = match seg {
-            Seg::Key(key) => item.get(*key),
-            Seg::Index(i) => item.get(*i),
-        };
-        let Some(next) = next else {
-            return (line, false);
-        };
-        item = next;
-        if let Some(span) = item.span() {
-            line = line_of(text, span.start);
-        } else if let Some(span) = item.as_table().and_then(|t| t.span()) {
-            line = line_of(text, span.start);
-        }
-    }
-    (line, true)
 }

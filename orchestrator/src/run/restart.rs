@@ -4,9 +4,9 @@
 //! deterministic, so the run's bytes are those of a run without faults. Under `hold`, `brake`
 //! or `drop` a stand-in task takes its place for the rest of the run.
 
-use crate::faults::{FaultRecord, Outcome};
-use crate::launcher::Launcher;
-use crate::supervisor::Supervisor;
+use crate::run::faults::{FaultRecord, Outcome};
+use crate::run::launcher::Launcher;
+use crate::run::supervisor::Supervisor;
 use anyhow::Result;
 use formation_runtime::memory::Memory;
 use formation_runtime::session::Resume;

@@ -1,15 +1,15 @@
 //! A distributed run: every participant its own process, exchanging state over iceoryx2 in
 //! lockstep ticks. The orchestrator writes the run's folder, starts the clock and then the
 //! others, and takes part itself as the recorder that writes trajectory.csv; while it gathers
-//! each tick it injects faults and restarts participants that die ([`crate::recovery`]).
+//! each tick it injects faults and restarts participants that die ([`crate::run::recovery`]).
 
-use crate::faults::{FaultRecord, FaultSpec};
 use crate::hosts::Hosts;
-use crate::launcher::Launcher;
-use crate::pinning::CorePlan;
-use crate::recorder::Supervision;
-use crate::recovery::Recovery;
-use crate::supervisor::Supervisor;
+use crate::run::faults::{FaultRecord, FaultSpec};
+use crate::run::launcher::Launcher;
+use crate::run::pinning::CorePlan;
+use crate::run::recovery::Recovery;
+use crate::run::supervision::Supervision;
+use crate::run::supervisor::Supervisor;
 use anyhow::{anyhow, Context, Result};
 use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use formation_runtime::ports::WaitStrategy;
@@ -57,9 +57,9 @@ pub struct Options {
     pub hosts: BTreeMap<String, String>,
     /// The token the agents want (`--token-file`).
     pub token: Option<String>,
-    /// Participants left to an external program (`--external`, [`crate::external`]).
+    /// Participants left to an external program (`--external`, [`crate::run::external`]).
     pub external: Vec<Role>,
-    /// Each process here on one CPU ([`crate::pinning`]).
+    /// Each process here on one CPU ([`crate::run::pinning`]).
     pub pin: bool,
 }
 
@@ -270,7 +270,7 @@ fn launch(
         graph.roles(),
     );
     let launcher = if options.pin {
-        let plan = CorePlan::new(&graph.roster, &crate::pinning::allowed_cpus()?)?;
+        let plan = CorePlan::new(&graph.roster, &crate::run::pinning::allowed_cpus()?)?;
         launcher.with_pinning(plan)?
     } else {
         launcher
@@ -279,7 +279,7 @@ fn launch(
     supervisor.externals = options
         .external
         .iter()
-        .map(|r| crate::external::External::new(dir, *r))
+        .map(|r| crate::run::external::External::new(dir, *r))
         .collect();
     // the clock first: once it is ready its ack subscriber exists, and the others may start
     launcher.spawn(&mut supervisor, Role::Clock, None)?;
@@ -367,10 +367,10 @@ fn record<Tr: Transport>(
     } else {
         None
     };
-    let mut recorder =
-        Recorder::new(s, csv)?.with_sink(crate::recording::open(options.record.as_deref(), s)?);
+    let mut recorder = Recorder::new(s, csv)?
+        .with_sink(crate::run::recording::open(options.record.as_deref(), s)?);
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
-    let control = crate::control::Control::serve(dir)?;
+    let control = crate::run::control::Control::serve(dir)?;
     // subscribed to everything before the others start
     let record_loop = RecordLoop::open(session)?;
     start_participants(s, launcher, supervisor)?;
@@ -387,7 +387,8 @@ fn record<Tr: Transport>(
         RuntimeError::Stopped => anyhow!("interrupted"),
         // a wait that gave up may have waited for a program that never came
         e @ RuntimeError::Timeout { .. } => {
-            match crate::external::unplayed(&watch.supervisor.externals, launcher.give_up_s()) {
+            match crate::run::external::unplayed(&watch.supervisor.externals, launcher.give_up_s())
+            {
                 Some(why) => anyhow!(why),
                 None => anyhow!(e),
             }
@@ -395,7 +396,7 @@ fn record<Tr: Transport>(
         e => anyhow!(e),
     })?;
     let faults = recovery.finish();
-    crate::recording::write_faults(&mut recorder, &faults)?;
+    crate::run::recording::write_faults(&mut recorder, &faults)?;
     let metrics = recorder.finish()?;
     supervisor.check()?;
     let outcome = Outcome::read(dir, Some(recorder_rejected), faults)?;

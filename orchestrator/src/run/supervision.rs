@@ -1,12 +1,12 @@
 //! The orchestrator's part in the recorder's loop (`formation_runtime::record_loop`): its
 //! supervision of the run, looked at between the recorder's looks at its inputs. It answers the
-//! faults asked for now ([`crate::control`]), injects the `--fault`s whose tick has come, and
-//! deals with participants that died ([`crate::recovery`]); at the end it ends the run.
+//! faults asked for now ([`crate::run::control`]), injects the `--fault`s whose tick has come, and
+//! deals with participants that died ([`crate::run::recovery`]); at the end it ends the run.
 
-use crate::control::Control;
-use crate::launcher::Launcher;
-use crate::recovery::{Death, Recovery};
-use crate::supervisor::Supervisor;
+use crate::run::control::Control;
+use crate::run::launcher::Launcher;
+use crate::run::recovery::{Death, Recovery};
+use crate::run::supervisor::Supervisor;
 use formation_runtime::memory::Memory;
 use formation_runtime::record_loop::Watch;
 use formation_runtime::transport::Transport;
@@ -29,7 +29,7 @@ pub struct Supervision<'a> {
     /// Who died since the last look, and how.
     crashed: Vec<(Role, Death)>,
     /// Faults asked for since the last look.
-    requests: Vec<crate::control::Request>,
+    requests: Vec<crate::run::control::Request>,
 }
 
 impl<'a> Supervision<'a> {
@@ -59,7 +59,7 @@ fn watch_error(e: anyhow::Error) -> RuntimeError {
 
 impl<Tr: Transport> Watch<Tr> for Supervision<'_> {
     fn someone_died(&mut self) -> bool {
-        self.crashed = crate::recovery::dead(self.supervisor);
+        self.crashed = crate::run::recovery::dead(self.supervisor);
         !self.crashed.is_empty()
     }
 

@@ -4,7 +4,7 @@
 //! distributed, except that only distributed runs have acks and faults (on `/faults`, one
 //! message per fault at the tick it was injected or, for a death nobody injected, detected).
 
-use crate::faults::FaultRecord;
+use crate::run::faults::FaultRecord;
 use anyhow::{Context, Result};
 use formation_tasks::record::{Frame, FrameSink, Recorder};
 use formation_tasks::{Graph, Roster};

@@ -1,7 +1,7 @@
 //! `formation run`: one scenario, one run folder.
 
 use crate::progress::Progress;
-use crate::run_folder::{write_file, Staging};
+use crate::run::folder::{write_file, Staging};
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use formation_runtime::ports::{self, WaitStrategy};
@@ -191,7 +191,7 @@ pub fn placement(
     let token = args
         .token_file
         .as_deref()
-        .map(crate::agent::read_token)
+        .map(crate::hosts::agent::read_token)
         .transpose()?;
     Ok((placement, hosts, token))
 }
@@ -211,7 +211,7 @@ pub struct Summary {
     pub metrics: Metrics,
     /// Distributed runs: the run id, tick timing and rejected messages.
     #[serde(skip_serializing_if = "Option::is_none")]
-    pub runtime: Option<crate::distributed::Outcome>,
+    pub runtime: Option<crate::run::distributed::Outcome>,
 }
 
 /// Loads a scenario by name or path and applies the command-line overrides.
@@ -333,7 +333,7 @@ const MCAP_MAGIC: &[u8] = b"\x89MCAP0\r\n";
 pub struct Prepared {
     pub scenario: Scenario,
     pub path: PathBuf,
-    pub faults: Vec<crate::faults::FaultSpec>,
+    pub faults: Vec<crate::run::faults::FaultSpec>,
     /// Participants left to an external program.
     pub external: Vec<formation_tasks::Role>,
 }
@@ -355,7 +355,7 @@ pub fn prepare(args: &RunArgs) -> Result<Prepared> {
         .faults
         .iter()
         .map(|f| {
-            let spec = crate::faults::FaultSpec::parse(f, s.dt)?;
+            let spec = crate::run::faults::FaultSpec::parse(f, s.dt)?;
             spec.check(f, &roster, s.ticks(), args.give_up)?;
             Ok(spec)
         })
@@ -445,14 +445,14 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             let (m, wall) = run_inproc_recorded(
                 &s,
                 Some(&dir),
-                crate::recording::open(record.as_deref(), &s)?,
+                crate::run::recording::open(record.as_deref(), &s)?,
                 args.quiet,
                 &stop,
             )?;
             (m, wall, None)
         }
         Mode::Distributed => {
-            let options = crate::distributed::Options {
+            let options = crate::run::distributed::Options {
                 runtime_dir: runtime_dir.to_path_buf(),
                 realtime: args.realtime,
                 give_up_s: args.give_up,
@@ -473,7 +473,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 pin: args.pin,
             };
             let start = Instant::now();
-            let (m, outcome) = crate::distributed::run(&s, &dir, &options, stop)?;
+            let (m, outcome) = crate::run::distributed::run(&s, &dir, &options, stop)?;
             (m, start.elapsed().as_secs_f64(), Some(outcome))
         }
     };

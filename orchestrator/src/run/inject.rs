@@ -1,8 +1,8 @@
 //! Fault injection: the `--fault`s of a run go out when the recorder reaches their tick, and
 //! a stopped participant is continued when its stop has lasted as long as asked.
 
-use crate::faults::{FaultKind, FaultRecord, FaultSpec, Outcome};
-use crate::supervisor::Supervisor;
+use crate::run::faults::{FaultKind, FaultRecord, FaultSpec, Outcome};
+use crate::run::supervisor::Supervisor;
 use formation_tasks::Role;
 use nix::sys::signal::Signal;
 use std::collections::HashMap;

@@ -162,7 +162,7 @@ fn child_signals() -> Option<u64> {
 pub struct Supervisor {
     pub children: Vec<Participant>,
     /// Participants an external program plays (`--external`): watched, never signalled.
-    pub externals: Vec<crate::external::External>,
+    pub externals: Vec<crate::run::external::External>,
     /// The SIGCHLD count when the local children were last asked how they are: the recorder
     /// looks for deaths at every look it takes, and a wait4 per child each time cost it a fifth
     /// of its time, so they are asked again only once a child has changed state (or
@@ -196,7 +196,7 @@ impl Supervisor {
         cmd.args(args).stdin(Stdio::null()).stdout(stdout);
         own_group_dying_with_us(&mut cmd);
         if let Some(cpu) = cpu {
-            let only = crate::pinning::only(cpu)?;
+            let only = crate::run::pinning::only(cpu)?;
             // SAFETY: sched_setaffinity is a system call, async-signal-safe
             unsafe {
                 cmd.pre_exec(move || {

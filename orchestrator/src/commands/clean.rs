@@ -4,8 +4,8 @@
 //! them. A live or starting run is never touched, and a process is signalled only if it is
 //! provably a participant this installation started for that run.
 
-use crate::ps::run_info;
-use crate::supervisor::bin_dir;
+use crate::commands::ps::run_info;
+use crate::run::supervisor::bin_dir;
 use anyhow::{Context, Result};
 use clap::Args;
 use formation_runtime::run_dir::{list_runs, stale_staging};

@@ -4,7 +4,7 @@
 use plotters::coord::CoordTranslate;
 use plotters::prelude::*;
 
-const FONT: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../assets/DejaVuSans.ttf");
 
 /// The ten colours of matplotlib's "tab10", in its order.
 pub const TAB10: [RGBColor; 10] = [

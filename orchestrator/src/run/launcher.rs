@@ -1,10 +1,10 @@
 //! Starts a run's participant programs with the right arguments, at the beginning or again
 //! after a crash (with `--resume`), and keeps `run.json` (who runs, with pids) up to date.
 
-use crate::faults::FaultSpec;
 use crate::hosts::Hosts;
-use crate::pinning::{CorePlan, PinnedHere};
-use crate::supervisor::{bin_dir, Supervisor};
+use crate::run::faults::FaultSpec;
+use crate::run::pinning::{CorePlan, PinnedHere};
+use crate::run::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, bail, Context, Result};
 use formation_runtime::delays::{slot_of, Delay, DelayTable};
 use formation_runtime::iceoryx::CLOCK_START_ATTEMPTS;
@@ -209,7 +209,7 @@ impl Launcher {
                 "{} is external: waiting for a program to attach",
                 role.name()
             );
-            crate::external::want(&self.dir, role, path.as_deref())
+            crate::run::external::want(&self.dir, role, path.as_deref())
                 .with_context(|| format!("asking for a program to play {}", role.name()))?;
             return self.write_run_info(supervisor);
         }
@@ -353,12 +353,12 @@ enum ClockStart {
 }
 
 /// How the clock's exit while it started is taken: a signal someone sent is a kill to recover
-/// from, an exit code or a crash ([`crate::supervisor::failed_by_itself`]) the clock's own
+/// from, an exit code or a crash ([`crate::run::supervisor::failed_by_itself`]) the clock's own
 /// error.
 fn exited(status: std::process::ExitStatus) -> Result<ClockStart> {
     if status.code().is_some() {
         Err(anyhow!("the clock exited with {status} while it started"))
-    } else if crate::supervisor::failed_by_itself(status) {
+    } else if crate::run::supervisor::failed_by_itself(status) {
         Err(anyhow!(
             "the clock failed by itself ({status}) while it started"
         ))

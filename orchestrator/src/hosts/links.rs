@@ -3,7 +3,7 @@
 //! host), its liveliness for the run (agents end the run's processes when it goes), and one
 //! link per agent that starts, signals and hears of the exits of the participants placed there.
 
-use crate::agent_protocol::{ask, Body, Exit, Reply, Request};
+use crate::hosts::protocol::{ask, Body, Exit, Reply, Request};
 use anyhow::{anyhow, bail, Result};
 use formation_runtime::identity::Identity;
 use formation_runtime::session::Resume;

@@ -35,7 +35,7 @@ pub struct GraphArgs {
 }
 
 pub fn main(args: GraphArgs) -> Result<()> {
-    let (s, _) = crate::run::load(&args.scenario, args.followers)?;
+    let (s, _) = crate::commands::run::load(&args.scenario, args.followers)?;
     let mut roster = Roster::new(s.followers.len());
     roster.recorder = !args.no_recorder;
     let g = Graph::new(roster);

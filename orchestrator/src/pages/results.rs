@@ -4,8 +4,8 @@
 //! planners side by side (table and `figures/planners.png`), the stability check of the literal
 //! eq 2, and the choices made where the paper is silent. Nothing in it is typed by hand.
 
-use crate::paper;
-use crate::run::{load, run_inproc, run_inproc_recorded};
+use crate::commands::run::{load, run_inproc, run_inproc_recorded};
+use crate::pages::paper;
 use anyhow::{Context, Result};
 use clap::Args;
 use formation_maths::control::ctc::DerivativeForm;
@@ -526,7 +526,7 @@ fn tangent_deficit(runs: &[PlannerRun]) -> f64 {
 
 /// planners.png: each follower's slot distance over time under each planner of `runs`
 /// (the paper's two and the tangent on `obstacles`).
-fn planners_figure(file: &Path, runs: &[PlannerRun]) -> crate::plot::DrawResult {
+fn planners_figure(file: &Path, runs: &[PlannerRun]) -> crate::pages::plot::DrawResult {
     use plotters::prelude::*;
     let runs: Vec<&PlannerRun> = runs.iter().take(3).collect();
     let followers = runs.first().map_or(0, |r| r.distance.len());
@@ -559,7 +559,7 @@ fn planners_figure(file: &Path, runs: &[PlannerRun]) -> crate::plot::DrawResult 
             .light_line_style(WHITE)
             .draw()?;
         for (j, run) in runs.iter().enumerate() {
-            let c = crate::plot::TAB10[j];
+            let c = crate::pages::plot::TAB10[j];
             let dt = run.scenario.dt;
             if let Some(d) = run.distance.get(i) {
                 chart
@@ -568,7 +568,7 @@ fn planners_figure(file: &Path, runs: &[PlannerRun]) -> crate::plot::DrawResult 
                         c.stroke_width(1),
                     ))?
                     .label(run.label)
-                    .legend(crate::plot::line_mark(c));
+                    .legend(crate::pages::plot::line_mark(c));
             }
         }
         let grey = RGBColor(90, 90, 90);
@@ -580,8 +580,8 @@ fn planners_figure(file: &Path, runs: &[PlannerRun]) -> crate::plot::DrawResult 
                 grey.stroke_width(1),
             ))?
             .label("tangent goal 0.45 m")
-            .legend(crate::plot::line_mark(grey));
-        crate::plot::legend(&mut chart, 14, false)?;
+            .legend(crate::pages::plot::line_mark(grey));
+        crate::pages::plot::legend(&mut chart, 14, false)?;
     }
     root.present()?;
     Ok(())
@@ -669,12 +669,12 @@ pub fn main(args: ResultsArgs, stop: &AtomicBool) -> Result<()> {
     out.push_str(CHOICES);
     let dir = args.out.parent().unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir.join("figures"))?;
-    crate::plot::register_font();
+    crate::pages::plot::register_font();
     let figure_file = dir.join(figure);
-    crate::run_folder::write_with(&figure_file, |tmp| {
+    crate::run::folder::write_with(&figure_file, |tmp| {
         planners_figure(tmp, &planners).map_err(|e| anyhow::anyhow!("drawing: {e}"))
     })?;
-    crate::run_folder::write_file(&args.out, out.as_bytes())?;
+    crate::run::folder::write_file(&args.out, out.as_bytes())?;
     crate::say!("wrote {} and {}", args.out.display(), figure_file.display());
     Ok(())
 }

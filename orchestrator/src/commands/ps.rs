@@ -1,6 +1,6 @@
 //! `formation ps`: the live runs, each participant's role, robot, pid and last acked tick.
 
-use crate::launcher::RunInfo;
+use crate::run::launcher::RunInfo;
 use anyhow::Result;
 use clap::Args;
 use formation_runtime::run_dir::{list_runs, RunDir};

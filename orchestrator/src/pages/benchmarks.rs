@@ -2,7 +2,8 @@
 //! targets of issue #5 checked against the figures) and a PNG of tick latency against
 //! followers.
 
-use super::{Config, Report};
+use crate::bench::measure::Config;
+use crate::bench::report::Report;
 use anyhow::{Context, Result};
 use plotters::prelude::*;
 use std::fmt::Write as _;
@@ -397,7 +398,7 @@ fn over(a: u64, b: u64) -> f64 {
 }
 
 /// The iceoryx2 runs as `formation run` has them, then pinned (`--pin`) if measured.
-const ICEORYX2: [&str; 2] = ["iceoryx2", super::measure::ICEORYX2_PINNED];
+const ICEORYX2: [&str; 2] = ["iceoryx2", crate::bench::measure::ICEORYX2_PINNED];
 
 /// Each iceoryx2 configuration (unpinned and pinned, every wait, 2 and 8 followers) measured
 /// both without and with the recorder: its transport, wait and followers, and the two.
@@ -544,7 +545,7 @@ fn targets(r: &Report) -> Vec<Target> {
     t
 }
 
-use crate::plot::{legend, line_mark, DrawResult, TAB10};
+use crate::pages::plot::{legend, line_mark, DrawResult, TAB10};
 
 fn color(i: usize) -> RGBColor {
     TAB10[i % TAB10.len()]
@@ -552,7 +553,7 @@ fn color(i: usize) -> RGBColor {
 
 /// Tick p50 (solid) and p99 (dashed) against followers, log-log, one colour per configuration.
 fn plot(r: &Report, file: &Path) -> DrawResult {
-    crate::plot::register_font();
+    crate::pages::plot::register_font();
     let mut labels: Vec<String> = r.configs.iter().map(|c| c.label()).collect();
     labels.sort();
     labels.dedup();
@@ -629,7 +630,7 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     let figures = dir.join("figures");
     std::fs::create_dir_all(&figures).with_context(|| format!("creating {}", figures.display()))?;
     let png = figures.join("bench-latency-vs-followers.png");
-    crate::run_folder::write_with(&png, |tmp| {
+    crate::run::folder::write_with(&png, |tmp| {
         plot(r, tmp).map_err(|e| anyhow::anyhow!("drawing {}: {e}", png.display()))
     })?;
     let mut s = String::new();
@@ -692,8 +693,8 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     let _ = writeln!(s, "![tick latency against followers]({rel})\n");
     let _ = writeln!(s, "## Figures\n");
     s.push_str(&tables(r));
-    crate::run_folder::write_file(path, s.as_bytes())?;
-    crate::run_folder::write_file(&json, serde_json::to_string_pretty(r)?.as_bytes())?;
+    crate::run::folder::write_file(path, s.as_bytes())?;
+    crate::run::folder::write_file(&json, serde_json::to_string_pretty(r)?.as_bytes())?;
     Ok(vec![path.to_path_buf(), json, png])
 }
 
@@ -701,7 +702,7 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
 /// configuration (`--split-host`): each split row beside the same wait on one host, both with
 /// the recorder, and the Zenoh ping-pong beside iceoryx2's.
 fn across_hosts(r: &Report) -> Option<String> {
-    let split: Vec<&super::Config> = r
+    let split: Vec<&Config> = r
         .configs
         .iter()
         .filter(|c| c.transport.starts_with("split"))
@@ -758,7 +759,7 @@ fn refuse_foreign(path: &Path, head: &str) -> Result<()> {
     if std::fs::symlink_metadata(path).is_err() {
         return Ok(());
     }
-    let start = crate::run_folder::read_text(path).unwrap_or_default();
+    let start = crate::run::folder::read_text(path).unwrap_or_default();
     let ours =
         start.trim_start().starts_with(head) && (head != "{" || start.contains("\"configs\""));
     if !ours {

@@ -1,13 +1,13 @@
 //! Keeps a run going through faults: each time the recorder looks around it injects the
-//! `--fault`s whose tick has come ([`crate::inject`]), notices participants that died (whoever
-//! killed them) and restarts them or stands in for them ([`crate::restart`]), and keeps one
+//! `--fault`s whose tick has come ([`crate::run::inject`]), notices participants that died (whoever
+//! killed them) and restarts them or stands in for them ([`crate::run::restart`]), and keeps one
 //! record per fault for `summary.json`.
 
-use crate::faults::{FaultKind, FaultRecord, FaultSpec, LiveFault, Outcome};
-use crate::inject::Injector;
-use crate::launcher::Launcher;
-use crate::restart::Restarts;
-use crate::supervisor::Supervisor;
+use crate::run::faults::{FaultKind, FaultRecord, FaultSpec, LiveFault, Outcome};
+use crate::run::inject::Injector;
+use crate::run::launcher::Launcher;
+use crate::run::restart::Restarts;
+use crate::run::supervisor::Supervisor;
 use anyhow::Result;
 use formation_runtime::memory::Memory;
 use formation_runtime::transport::Transport;
@@ -27,9 +27,9 @@ pub const DEATHS_IN_A_ROW: u32 = 10;
 pub struct Death(Option<std::process::ExitStatus>);
 
 impl Death {
-    /// Whether it ended by itself ([`crate::supervisor::failed_by_itself`]).
+    /// Whether it ended by itself ([`crate::run::supervisor::failed_by_itself`]).
     fn own(&self) -> bool {
-        self.0.is_some_and(crate::supervisor::failed_by_itself)
+        self.0.is_some_and(crate::run::supervisor::failed_by_itself)
     }
 
     /// What ended it, for the messages, and a guess at who, when it keeps dying.
@@ -224,7 +224,7 @@ impl Recovery {
         if k == 0 && crashed.iter().any(|(_, d)| d.own()) {
             // one that gave up waiting before the first tick, for a program that never came
             if let Some(why) =
-                crate::external::unplayed(&supervisor.externals, launcher.give_up_s())
+                crate::run::external::unplayed(&supervisor.externals, launcher.give_up_s())
             {
                 anyhow::bail!(why);
             }

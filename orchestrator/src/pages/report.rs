@@ -2,8 +2,8 @@
 //! a `report.md` with the MSE table beside the paper's values. The font is bundled: nothing is
 //! looked up on the system.
 
-use crate::paper;
-use crate::run_folder::{read_text, write_file, write_with};
+use crate::pages::paper;
+use crate::run::folder::{read_text, write_file, write_with};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use formation_maths::control::sbc;
@@ -161,7 +161,7 @@ fn read_tracks(
 
 fn color(name: &str) -> RGBColor {
     let index: usize = name.get(2..).and_then(|n| n.parse().ok()).unwrap_or(0);
-    let palette = [0, 3, 2, 4, 1, 9, 5, 6].map(|i| crate::plot::TAB10[i]);
+    let palette = [0, 3, 2, 4, 1, 9, 5, 6].map(|i| crate::pages::plot::TAB10[i]);
     if name == "RL" {
         BLACK
     } else {
@@ -190,7 +190,7 @@ fn range(values: impl Iterator<Item = f64>) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-use crate::plot::{legend, line_mark, DrawResult};
+use crate::pages::plot::{legend, line_mark, DrawResult};
 
 fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
     (0..=72)
@@ -345,7 +345,7 @@ fn panels<'a>(
                 .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], grey));
         }
         for (i, (name, data)) in series.iter().enumerate() {
-            let c = crate::plot::TAB10[[0, 3, 2, 1][i % 4]];
+            let c = crate::pages::plot::TAB10[[0, 3, 2, 1][i % 4]];
             chart
                 .draw_series(LineSeries::new(
                     t.iter().copied().zip(data.iter().copied()),
@@ -444,7 +444,7 @@ fn formation_series(
 
 /// Writes every figure and report.md; returns the files written.
 pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBuf>> {
-    crate::plot::register_font();
+    crate::pages::plot::register_font();
     let scenario_file = run_dir.join("scenario.toml");
     let text = read_text(&scenario_file)
         .with_context(|| format!("{} is written by `formation run`", scenario_file.display()))?;

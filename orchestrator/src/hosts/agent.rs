@@ -5,9 +5,9 @@
 //! itself, signals them, and reports their exits. Its participants die with it (process group,
 //! parent-death signal), and a run whose orchestrator goes is ended here too.
 
-use crate::agent_protocol::{Body, Exit, Reply, Request};
-use crate::launcher::{command_line, write_run_info};
-use crate::supervisor::{bin_dir, Supervisor};
+use crate::hosts::protocol::{Body, Exit, Reply, Request};
+use crate::run::launcher::{command_line, write_run_info};
+use crate::run::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
 use formation_runtime::delays::{slot_of, Delay, DelayTable};
 use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};

@@ -1,5 +1,5 @@
 //! `formation fault <run> <fault>`: a fault against a live run, now. The run's orchestrator
-//! injects it through its control socket ([`crate::control`]) at the tick the run is at, as it
+//! injects it through its control socket ([`crate::run::control`]) at the tick the run is at, as it
 //! would a `--fault` of that tick: it is recorded in the run's summary, and a killed
 //! participant is restarted, the run's bytes unchanged. This command signals nothing itself.
 
@@ -75,7 +75,7 @@ pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
             dir.run
         );
     }
-    let record = crate::control::request(dir, &fault)
+    let record = crate::run::control::request(dir, &fault)
         .map_err(|e| anyhow::anyhow!("run {}: {e:#}", dir.run))?;
     // a cont answers with the record of the stop it ended
     let tick = match fault.starts_with("cont:") {

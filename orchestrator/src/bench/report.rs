@@ -1,0 +1,126 @@
+//! What `formation bench` measured, as `docs/benchmarks.json` keeps it and the page
+//! (`crate::pages::benchmarks`) draws it.
+
+use super::criterion::Micro;
+use super::measure::Config;
+use super::pingpong::PingPong;
+use super::realtime::Realtime;
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Ratio {
+    pub wait: String,
+    pub followers: usize,
+    /// iceoryx2 tick p50 ÷ UDS tick p50, same wait, both without the recorder.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_over_uds_p50: Option<f64>,
+    /// iceoryx2 tick p50 ÷ blocking UDS tick p50.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_over_uds_block_p50: Option<f64>,
+    /// iceoryx2 tick p50 (without the recorder) ÷ in-process tick p50.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub iceoryx2_over_inproc_p50: Option<f64>,
+    /// iceoryx2 tick p50 with the recorder ÷ without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub recorder_over_bare_p50: Option<f64>,
+}
+
+/// How tick latency grows with followers: p50 ∝ followers^exponent, fitted over the sweep.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Growth {
+    pub label: String,
+    pub exponent: f64,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Machine {
+    pub cores: usize,
+    pub cpu: String,
+    pub kernel: String,
+    /// UTC, ISO 8601.
+    pub date: String,
+}
+
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Report {
+    /// The command that measured these figures.
+    #[serde(default)]
+    pub command: String,
+    /// The hybrid wait's spin budget (µs).
+    #[serde(default)]
+    pub spin_budget_us: u64,
+    pub machine: Machine,
+    pub scenario: String,
+    pub ticks: u64,
+    /// Rounds of each fast-mode configuration (`--rounds`), each row the median one.
+    #[serde(default = "one_round")]
+    pub rounds: u32,
+    pub configs: Vec<Config>,
+    pub ratios: Vec<Ratio>,
+    pub growth: Vec<Growth>,
+    pub pingpong: Vec<PingPong>,
+    pub realtime: Vec<Realtime>,
+    /// The last criterion results of each participant's `step`, if `cargo bench -p services
+    /// --bench steps` has been run.
+    #[serde(default)]
+    pub micro: Vec<Micro>,
+    /// The whole in-process run of the scenario, trajectory.csv included.
+    #[serde(default)]
+    pub whole_run: Option<WholeRun>,
+}
+
+fn one_round() -> u32 {
+    1
+}
+
+/// `formation run <scenario> --mode inproc` timed from start to end, trajectory.csv written.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct WholeRun {
+    pub scenario: String,
+    /// Ticks × robots (RL, RV1 … RVn, RF1 … RFn).
+    pub robot_steps: u64,
+    /// Wall time of each run (s), in the order measured.
+    pub wall_s: Vec<f64>,
+}
+
+impl WholeRun {
+    /// Robot-steps per second at the median wall time.
+    pub fn median_rate(&self) -> f64 {
+        let mut w = self.wall_s.clone();
+        w.sort_by(f64::total_cmp);
+        w.get(w.len() / 2)
+            .map_or(0.0, |t| self.robot_steps as f64 / t.max(1e-9))
+    }
+}
+
+impl Report {
+    /// The fastest configuration of `transport` (by tick p50) with `followers`, without the
+    /// recorder.
+    pub fn best_of(&self, transport: &str, followers: usize) -> Option<&Config> {
+        ["block", "spin", "hybrid"]
+            .iter()
+            .filter_map(|w| self.find(transport, w, followers, false))
+            .min_by_key(|c| c.p50_ns)
+    }
+
+    /// The fastest iceoryx2 configuration (by tick p50) with `followers`, without the recorder
+    /// (and unpinned).
+    pub fn best_iceoryx2(&self, followers: usize) -> Option<&Config> {
+        self.best_of("iceoryx2", followers)
+    }
+
+    pub fn find(
+        &self,
+        transport: &str,
+        wait: &str,
+        followers: usize,
+        recorder: bool,
+    ) -> Option<&Config> {
+        self.configs.iter().find(|c| {
+            c.transport == transport
+                && c.wait == wait
+                && c.followers == followers
+                && c.recorder == recorder
+        })
+    }
+}

@@ -1,0 +1,9 @@
+//! One module per `formation` command that is neither a page nor a measurement: `run`,
+//! `fault`, `ps`, `clean`, `graph`, `layout`.
+
+pub mod clean;
+pub mod fault;
+pub mod graph;
+pub mod layout;
+pub mod ps;
+pub mod run;
