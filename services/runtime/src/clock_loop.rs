@@ -147,7 +147,7 @@ fn pace_to(slot: Instant, spin: Duration) {
 }
 
 fn histogram() -> Result<Histogram<u64>, RuntimeError> {
-    Histogram::new(3).map_err(|e| RuntimeError::Other(format!("histogram: {e}")))
+    Histogram::new(3).map_err(|e| RuntimeError::Report(format!("histogram: {e}")))
 }
 
 /// How the clock paces: as fast as the chain allows, or `speedup` times real time spinning
@@ -375,10 +375,10 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
     let names: Vec<String> = ackers.iter().map(Role::name).collect();
     let ack_stream = graph
         .find(Payload::Ack, None)
-        .ok_or_else(|| RuntimeError::Other("the run has no ack stream".into()))?;
+        .ok_or_else(|| RuntimeError::NoStream("ack".into()))?;
     let tick_stream = graph
         .find(Payload::Tick, None)
-        .ok_or_else(|| RuntimeError::Other("the run has no tick stream".into()))?;
+        .ok_or_else(|| RuntimeError::NoStream("tick".into()))?;
     let mut acks = session.input(ack_stream)?;
     let tick_out = session.output(tick_stream)?;
     let mut clock = Clock::new(
@@ -487,7 +487,7 @@ pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), 
     cpu.write(&session.dir, "clock", last_k);
     let report = m.finish(period.is_some());
     let json =
-        serde_json::to_string_pretty(&report).map_err(|e| RuntimeError::Other(e.to_string()))?;
+        serde_json::to_string_pretty(&report).map_err(|e| RuntimeError::Report(e.to_string()))?;
     std::fs::write(session.dir.clock_file(), json)?;
     Ok(())
 }

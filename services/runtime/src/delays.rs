@@ -77,10 +77,10 @@ impl DelayTable {
         };
         let len = file.metadata().map_err(|e| io(&path, "reading", e))?.len() as usize;
         if len == 0 || !len.is_multiple_of(WORDS * 8) {
-            return Err(RuntimeError::Other(format!(
-                "{}: {len} bytes is no table of delays",
-                path.display()
-            )));
+            return Err(RuntimeError::File {
+                path: path.display().to_string(),
+                problem: format!("{len} bytes is no table of delays"),
+            });
         }
         Self::map(&file, len / (WORDS * 8), len, &path).map(Some)
     }
@@ -159,10 +159,10 @@ impl Drop for DelayTable {
 }
 
 fn io(path: &std::path::Path, what: &str, e: std::io::Error) -> RuntimeError {
-    RuntimeError::Other(format!(
-        "{what} the table of delays {}: {e}",
-        path.display()
-    ))
+    RuntimeError::File {
+        path: path.display().to_string(),
+        problem: format!("{what} the table of delays: {e}"),
+    }
 }
 
 #[cfg(test)]

@@ -47,8 +47,6 @@ pub enum RuntimeError {
     NotInRun { role: String, followers: u32 },
     #[error(transparent)]
     Record(#[from] formation_tasks::record::RecordError),
-    #[error("the run has no ack stream")]
-    NoAckStream,
     #[error("participants still running {after:?} after the last tick")]
     StillRunning { after: Duration },
     /// What the run's supervision (the orchestrator, [`crate::record_loop::Watch`]) met.
@@ -56,8 +54,35 @@ pub enum RuntimeError {
     Watch(Box<dyn std::error::Error + Send + Sync>),
     #[error("{0}")]
     Io(#[from] std::io::Error),
+    /// Zenoh, between the hosts of a run, refused or failed.
+    #[error("zenoh: {0}")]
+    Zenoh(String),
+    /// The benchmark's socket baseline failed.
+    #[error("uds: {0}")]
+    Uds(String),
+    /// A file of the run could not be made, read or mapped.
+    #[error("{path}: {problem}")]
+    File { path: String, problem: String },
+    /// An argument of the participant's command line that cannot be.
     #[error("{0}")]
-    Other(String),
+    Argument(String),
+    /// A message sent on a service of another payload.
+    #[error("{service}: a {payload} sent on a service of {carries}")]
+    WrongPayload {
+        service: String,
+        payload: &'static str,
+        carries: String,
+    },
+    #[error("{service}: a snapshot of {bytes} bytes exceeds the run's {capacity} (limits.rs)")]
+    SnapshotTooLarge {
+        service: String,
+        bytes: usize,
+        capacity: usize,
+    },
+    #[error("the run has no {0} stream")]
+    NoStream(String),
+    #[error("writing the clock's report: {0}")]
+    Report(String),
 }
 
 impl RuntimeError {

@@ -244,15 +244,18 @@ pub fn config(dir: &RunDir, expired_connections: usize) -> Result<Config, Runtim
     // iceoryx2 names an event socket <root><prefix><up to 39 digits>.event
     let longest = root.len() + prefix.len() + 39 + ".event".len();
     if longest > SOCKET_PATH_MAX {
-        return Err(RuntimeError::Other(format!(
-            "the runtime folder {} is too long: this run's socket paths would reach {longest} \
-             bytes, over the {SOCKET_PATH_MAX} a Unix socket allows; set \
-             FORMATION_RUNTIME_DIR (or --runtime-dir) to a shorter folder",
-            dir.path
+        return Err(RuntimeError::File {
+            path: dir
+                .path
                 .parent()
                 .map(|p| p.display().to_string())
-                .unwrap_or_default()
-        )));
+                .unwrap_or_default(),
+            problem: format!(
+                "the runtime folder is too long: this run's socket paths would reach {longest} \
+                 bytes, over the {SOCKET_PATH_MAX} a Unix socket allows; set \
+                 FORMATION_RUNTIME_DIR (or --runtime-dir) to a shorter folder"
+            ),
+        });
     }
     let root_path = IoxPath::new(root.as_bytes())
         .map_err(|e| RuntimeError::ipc(format!("root path {root}"), e))?;
@@ -574,12 +577,11 @@ impl<T: Carried + Debug + ZeroCopySend + 'static> Sink for Output<T> {
     /// Writes the message into shared memory, sends it and wakes the consumers.
     fn send(&self, message: &Message) -> Result<(), RuntimeError> {
         let Some(m) = T::from_message(message) else {
-            return Err(RuntimeError::Other(format!(
-                "{}: a {} sent on a service of {}",
-                self.service,
-                message.payload().name(),
-                T::PAYLOAD.name()
-            )));
+            return Err(RuntimeError::WrongPayload {
+                service: self.service.clone(),
+                payload: message.payload().name(),
+                carries: T::PAYLOAD.name().into(),
+            });
         };
         let sample = self
             .publisher
@@ -628,11 +630,11 @@ struct SnapshotOutput {
 impl Sink for SnapshotOutput {
     fn send(&self, message: &Message) -> Result<(), RuntimeError> {
         let Message::Snapshot(snapshot) = message else {
-            return Err(RuntimeError::Other(format!(
-                "{}: a {} sent on a snapshot service",
-                self.service,
-                message.payload().name()
-            )));
+            return Err(RuntimeError::WrongPayload {
+                service: self.service.clone(),
+                payload: message.payload().name(),
+                carries: "Snapshot".into(),
+            });
         };
         check_snapshot(&self.service, message, self.capacity)?;
         let mut sample = self

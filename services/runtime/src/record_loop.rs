@@ -87,7 +87,7 @@ impl Feeds {
         }
         Ok(Self {
             waits,
-            acks: acks.ok_or(RuntimeError::NoAckStream)?,
+            acks: acks.ok_or_else(|| RuntimeError::NoStream("ack".into()))?,
             snapshots,
             streams: g.streams.len(),
             layout: FrameLayout::new(g),

@@ -140,16 +140,16 @@ impl RunDir {
     ) -> Result<(RunDir, RunLock), RuntimeError> {
         let dir = RunDir::new(runtime_dir, run_id);
         if dir.path.exists() {
-            return Err(RuntimeError::Other(format!(
-                "{}: this run has a folder here already",
-                dir.path.display()
-            )));
+            return Err(RuntimeError::File {
+                path: dir.path.display().to_string(),
+                problem: "this run has a folder here already".into(),
+            });
         }
         let staging = runtime_dir.join(format!(".{}.new", dir.run));
         DirBuilder::new()
             .mode(0o700)
             .create(&staging)
-            .map_err(|e| RuntimeError::Other(format!("creating {}: {e}", staging.display())))?;
+            .map_err(|e| file_error(&staging, "creating it", e))?;
         let file = OpenOptions::new()
             .write(true)
             .create_new(true)
@@ -157,10 +157,9 @@ impl RunDir {
             .custom_flags(nix::libc::O_NOFOLLOW)
             .open(staging.join(LOCK_FILE))?;
         let lock = Flock::lock(file, FlockArg::LockExclusiveNonblock)
-            .map_err(|(_, e)| RuntimeError::Other(format!("locking the run folder: {e}")))?;
-        std::fs::rename(&staging, &dir.path).map_err(|e| {
-            RuntimeError::Other(format!("naming the run folder {}: {e}", dir.path.display()))
-        })?;
+            .map_err(|(_, e)| file_error(&staging, "locking the run folder", e))?;
+        std::fs::rename(&staging, &dir.path)
+            .map_err(|e| file_error(&dir.path, "naming the run folder", e))?;
         Ok((dir, RunLock { _lock: Some(lock) }))
     }
 
@@ -302,6 +301,14 @@ fn remove_shm(prefix: &str) -> std::io::Result<()> {
         }
     }
     Ok(())
+}
+
+/// What went wrong with file `path` while `what`.
+fn file_error(path: &Path, what: &str, e: impl std::fmt::Display) -> RuntimeError {
+    RuntimeError::File {
+        path: path.display().to_string(),
+        problem: format!("{what}: {e}"),
+    }
 }
 
 /// Every run folder under `runtime_dir`: folders (not symbolic links) named by a run id and

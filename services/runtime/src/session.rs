@@ -86,48 +86,7 @@ impl ParticipantArgs {
     /// The command line that parses back into these arguments (how the orchestrator and an
     /// agent start a participant: from typed fields, never from a command line they were sent).
     pub fn to_args(&self) -> Vec<String> {
-        let mut a: Vec<String> = vec![
-            "--run".into(),
-            self.run.clone(),
-            "--scenario-hash".into(),
-            self.scenario_hash.clone(),
-            "--warn-ms".into(),
-            self.warn_ms.to_string(),
-            "--give-up-s".into(),
-            self.give_up_s.to_string(),
-            "--wait".into(),
-            self.wait.name().into(),
-            "--transport".into(),
-            self.transport.name().into(),
-            "--spin-budget-us".into(),
-            self.spin_budget_us.to_string(),
-            "--home".into(),
-            self.home.clone(),
-            "--placement".into(),
-            self.placement.clone(),
-        ];
-        if let Some(d) = &self.runtime_dir {
-            a.extend(["--runtime-dir".into(), d.display().to_string()]);
-        }
-        if self.no_recorder {
-            a.push("--no-recorder".into());
-        }
-        if self.quiet {
-            a.push("--quiet".into());
-        }
-        if let Some(r) = &self.resume {
-            a.extend(["--resume".into(), r.display().to_string()]);
-        }
-        if let Some(z) = &self.zenoh {
-            a.extend(["--zenoh".into(), z.clone()]);
-        }
-        if let Some(h) = &self.here {
-            a.extend(["--here".into(), h.clone()]);
-        }
-        if let Some(c) = &self.zenoh_credentials {
-            a.extend(["--zenoh-credentials".into(), c.display().to_string()]);
-        }
-        a
+        command_line_of(self)
     }
 
     /// Where the others run, and this process's Zenoh session, for a run spread over hosts
@@ -135,7 +94,7 @@ impl ParticipantArgs {
     pub fn remote(&self, role: Role, roles: &[Role]) -> Result<Option<Remote>, RuntimeError> {
         let Some(endpoint) = &self.zenoh else {
             if self.transport == TransportKind::Zenoh {
-                return Err(RuntimeError::Other(
+                return Err(RuntimeError::Argument(
                     "--transport zenoh needs --zenoh (the orchestrator's router)".into(),
                 ));
             }
@@ -153,7 +112,7 @@ impl ParticipantArgs {
         };
         formation_tasks::placement::check_host_name(&here)?;
         if placement.host(role) != here {
-            return Err(RuntimeError::Other(format!(
+            return Err(RuntimeError::Argument(format!(
                 "{} is placed on host {}, not on {here}",
                 role.name(),
                 placement.host(role)
@@ -162,6 +121,29 @@ impl ParticipantArgs {
         let session = super::zenoh_link::client(endpoint, self.zenoh_credentials.as_deref())?;
         Ok(Some(Remote::new(placement, here, session)))
     }
+}
+
+/// The command line that parses back into `args`: each flag as clap defines it (its long name
+/// and whether it takes a value), with the value serde gives its field, so that the flags are
+/// said once, in the struct. A flag whose value is `None` or `false` is left out.
+pub fn command_line_of<A: clap::Args + serde::Serialize>(args: &A) -> Vec<String> {
+    use serde_json::Value;
+    let command = A::augment_args(clap::Command::new("participant"));
+    let values = serde_json::to_value(args).unwrap_or(Value::Null);
+    let mut line = Vec::new();
+    for arg in command.get_arguments() {
+        let Some(long) = arg.get_long() else {
+            continue;
+        };
+        let flag = format!("--{long}");
+        match values.get(arg.get_id().as_str()) {
+            None | Some(Value::Null) | Some(Value::Bool(false)) => {}
+            Some(Value::Bool(true)) => line.push(flag),
+            Some(Value::String(text)) => line.extend([flag, text.clone()]),
+            Some(other) => line.extend([flag, other.to_string()]),
+        }
+    }
+    line
 }
 
 /// The arguments of a participant that is one of several (a virtual robot, a follower).
@@ -190,17 +172,15 @@ impl Resume {
     }
 
     pub fn read(path: &std::path::Path) -> Result<Self, RuntimeError> {
-        let bytes = std::fs::read(path).map_err(|e| {
-            RuntimeError::Other(format!(
-                "{}: cannot read the resume file: {e}",
-                path.display()
-            ))
+        let bytes = std::fs::read(path).map_err(|e| RuntimeError::File {
+            path: path.display().to_string(),
+            problem: format!("cannot read the resume file: {e}"),
         })?;
         if bytes.len() < 8 {
-            return Err(RuntimeError::Other(format!(
-                "{}: a resume file starts with an 8-byte tick",
-                path.display()
-            )));
+            return Err(RuntimeError::File {
+                path: path.display().to_string(),
+                problem: "a resume file starts with an 8-byte tick".into(),
+            });
         }
         let mut tick = [0u8; 8];
         tick.copy_from_slice(&bytes[..8]);
@@ -346,14 +326,14 @@ fn stream_of(graph: &Graph, kind: &StreamKind) -> Result<StreamId, RuntimeError>
         .streams
         .iter()
         .position(|s| s.kind == *kind)
-        .ok_or_else(|| RuntimeError::Other(format!("the run has no stream {kind:?}")))
+        .ok_or_else(|| RuntimeError::NoStream(format!("{kind:?}")))
 }
 
 impl<Tr: Transport> Session<Tr> {
     /// Joins the run named in `args` as `role`.
     pub fn start(role: Role, args: &ParticipantArgs) -> Result<Self, RuntimeError> {
         let run_id = RunDir::parse_run(&args.run).ok_or_else(|| {
-            RuntimeError::Other(format!(
+            RuntimeError::Argument(format!(
                 "--run {}: a run id is 16 hex digits (see `formation ps`)",
                 args.run
             ))
@@ -365,11 +345,9 @@ impl<Tr: Transport> Session<Tr> {
         super::run_dir::checked_runtime_dir(&runtime, false)?;
         let dir = RunDir::new(&runtime, run_id);
         let file = dir.scenario_file();
-        let bytes = std::fs::read(&file).map_err(|e| {
-            RuntimeError::Other(format!(
-                "{}: cannot read the run's scenario: {e}",
-                file.display()
-            ))
+        let bytes = std::fs::read(&file).map_err(|e| RuntimeError::File {
+            path: file.display().to_string(),
+            problem: format!("cannot read the run's scenario: {e}"),
         })?;
         let scenario = Scenario::from_bytes(&bytes)?;
         let found = scenario.hash();
@@ -407,7 +385,7 @@ impl<Tr: Transport> Session<Tr> {
         let mut roster = Roster::new(scenario.followers.len());
         roster.recorder = !args.no_recorder;
         if args.transport == TransportKind::Uds && roster.recorder {
-            return Err(RuntimeError::Other(
+            return Err(RuntimeError::Argument(
                 "--transport uds is a benchmark baseline without a recorder: add --no-recorder"
                     .into(),
             ));

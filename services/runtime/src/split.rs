@@ -60,10 +60,10 @@ fn start_waker(
                 }
             }
         })
-        .map_err(|e| RuntimeError::Other(format!("starting the Zenoh waker: {e}")))?;
+        .map_err(|e| RuntimeError::Zenoh(format!("starting the waker: {e}")))?;
     ready_rx
         .recv()
-        .map_err(|_| RuntimeError::Other("the Zenoh waker did not start".into()))??;
+        .map_err(|_| RuntimeError::Zenoh("the waker did not start".into()))??;
     Ok(tx)
 }
 
@@ -89,8 +89,8 @@ impl Transport for Split {
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
         match at.remote {
             Some(r) => Self::open_remote(at, r.clone()),
-            None => Err(RuntimeError::Other(
-                "a run over several hosts needs a placement and a Zenoh session".into(),
+            None => Err(RuntimeError::Zenoh(
+                "a run over several hosts needs a placement and a session".into(),
             )),
         }
     }
@@ -124,7 +124,7 @@ impl Transport for Split {
                     }
                 })
                 .wait()
-                .map_err(|e| RuntimeError::Other(format!("zenoh: subscribing to {key}: {e}")))?;
+                .map_err(|e| RuntimeError::Zenoh(format!("subscribing to {key}: {e}")))?;
             subscribers.push(sub);
         }
         Ok(Box::new(SplitSource {
@@ -147,7 +147,7 @@ impl Transport for Split {
                     .congestion_control(zenoh::qos::CongestionControl::Block)
                     .express(true)
                     .wait()
-                    .map_err(|e| RuntimeError::Other(format!("zenoh: publishing on {key}: {e}")))?,
+                    .map_err(|e| RuntimeError::Zenoh(format!("publishing on {key}: {e}")))?,
             )
         } else {
             None
@@ -212,7 +212,7 @@ impl Source for SplitSource {
         }
         let bad = self.inbox.bad.load(Ordering::Relaxed);
         if bad > 0 {
-            return Err(RuntimeError::Other(format!(
+            return Err(RuntimeError::Zenoh(format!(
                 "{}: {bad} messages from another host were not of this service's type (a \
                  different version of formation there?)",
                 self.service
@@ -222,7 +222,7 @@ impl Source for SplitSource {
             .inbox
             .queue
             .lock()
-            .map_err(|_| RuntimeError::Other(format!("{}: inbox poisoned", self.service)))?
+            .map_err(|_| RuntimeError::Zenoh(format!("{}: inbox poisoned", self.service)))?
             .pop_front())
     }
 }
@@ -255,8 +255,8 @@ impl SplitSink {
         let start = Instant::now();
         loop {
             let status = p.matching_status().wait().map_err(|e| {
-                RuntimeError::Other(format!(
-                    "zenoh: subscribers of {}: {}",
+                RuntimeError::Zenoh(format!(
+                    "subscribers of {}: {}",
                     p.key_expr(),
                     super::zenoh_link::plain(e)
                 ))
@@ -288,9 +288,9 @@ impl Sink for SplitSink {
             let mut bytes = self.bytes.borrow_mut();
             bytes.clear();
             message.write_bytes(&mut bytes);
-            p.put(bytes.as_slice()).wait().map_err(|e| {
-                RuntimeError::Other(format!("zenoh: sending on {}: {e}", p.key_expr()))
-            })?;
+            p.put(bytes.as_slice())
+                .wait()
+                .map_err(|e| RuntimeError::Zenoh(format!("sending on {}: {e}", p.key_expr())))?;
         }
         Ok(())
     }

@@ -36,10 +36,11 @@ pub fn check_snapshot(
     capacity: usize,
 ) -> Result<(), RuntimeError> {
     match message {
-        Message::Snapshot(s) if s.data.len() > capacity => Err(RuntimeError::Other(format!(
-            "{service}: a snapshot of {} bytes exceeds the run's {capacity} (limits.rs)",
-            s.data.len()
-        ))),
+        Message::Snapshot(s) if s.data.len() > capacity => Err(RuntimeError::SnapshotTooLarge {
+            service: service.to_string(),
+            bytes: s.data.len(),
+            capacity,
+        }),
         _ => Ok(()),
     }
 }

@@ -77,7 +77,7 @@ impl Inbox {
                 Ok(n) => self.file(n),
                 Err(nix::errno::Errno::EAGAIN) => return Ok(()),
                 Err(nix::errno::Errno::EINTR) => continue,
-                Err(e) => return Err(RuntimeError::Other(format!("uds: receive: {e}"))),
+                Err(e) => return Err(RuntimeError::Uds(format!("receive: {e}"))),
             }
         }
     }
@@ -107,7 +107,7 @@ impl Inbox {
             {
                 Ok(())
             }
-            Err(e) => Err(RuntimeError::Other(format!("uds: receive: {e}"))),
+            Err(e) => Err(RuntimeError::Uds(format!("receive: {e}"))),
         }
     }
 }
@@ -131,15 +131,17 @@ impl Transport for Uds {
     fn open(at: &Endpoint<'_>) -> Result<Self, RuntimeError> {
         let path = socket_path(at.dir, at.me);
         if path.as_os_str().len() > super::run_dir::SOCKET_PATH_MAX {
-            return Err(RuntimeError::Other(format!(
-                "{}: too long for a Unix socket; set FORMATION_RUNTIME_DIR to a shorter folder",
-                path.display()
-            )));
+            return Err(RuntimeError::File {
+                path: path.display().to_string(),
+                problem: "too long for a Unix socket; set FORMATION_RUNTIME_DIR to a shorter \
+                          folder"
+                    .into(),
+            });
         }
         // a socket left by a killed predecessor of the same name
         let _ = std::fs::remove_file(&path);
         let socket = UnixDatagram::bind(&path)
-            .map_err(|e| RuntimeError::Other(format!("uds: bind {}: {e}", path.display())))?;
+            .map_err(|e| RuntimeError::Uds(format!("bind {}: {e}", path.display())))?;
         Ok(Self {
             inbox: Rc::new(RefCell::new(Inbox {
                 socket,
@@ -224,8 +226,8 @@ impl Source for UdsSource {
         Message::from_bytes(self.payload, &bytes)
             .map(Some)
             .ok_or_else(|| {
-                RuntimeError::Other(format!(
-                    "uds: a datagram of {} bytes on {}, which carries {}",
+                RuntimeError::Uds(format!(
+                    "a datagram of {} bytes on {}, which carries {}",
                     bytes.len(),
                     self.service,
                     self.payload.name()
@@ -254,8 +256,8 @@ impl Peer {
                 Ok(s) => *socket = Some(s),
                 Err(e) if gone(&e) => return Ok(()),
                 Err(e) => {
-                    return Err(RuntimeError::Other(format!(
-                        "uds: connect to {}: {e}",
+                    return Err(RuntimeError::Uds(format!(
+                        "connect to {}: {e}",
                         self.path.display()
                     )))
                 }
@@ -270,8 +272,8 @@ impl Peer {
                 *socket = None;
                 Ok(())
             }
-            Err(e) => Err(RuntimeError::Other(format!(
-                "uds: send to {}: {e}",
+            Err(e) => Err(RuntimeError::Uds(format!(
+                "send to {}: {e}",
                 self.path.display()
             ))),
         }
@@ -312,7 +314,7 @@ impl Sink for UdsSink {
         let tick = message.header().tick;
         for p in self.peers.iter().filter(|p| p.unread != Some(tick)) {
             p.send(&buf)
-                .map_err(|e| RuntimeError::Other(format!("{}: {e}", self.service)))?;
+                .map_err(|e| RuntimeError::Uds(format!("{}: {e}", self.service)))?;
         }
         Ok(())
     }

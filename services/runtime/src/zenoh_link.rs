@@ -8,7 +8,7 @@ use super::RuntimeError;
 use zenoh::Wait;
 
 fn zerr(what: impl std::fmt::Display, e: impl std::fmt::Display) -> RuntimeError {
-    RuntimeError::Other(format!("zenoh: {what}: {}", plain(e)))
+    RuntimeError::Zenoh(format!("{what}: {}", plain(e)))
 }
 
 /// How long a silent link stays open, in ms.
@@ -64,8 +64,9 @@ fn authenticate(c: &mut zenoh::Config, path: &std::path::Path) -> Result<(), Run
         .lines()
         .next()
         .and_then(|l| l.strip_prefix(&format!("{USER}:")))
-        .ok_or_else(|| {
-            RuntimeError::Other(format!("{}: not a credentials file", path.display()))
+        .ok_or_else(|| RuntimeError::File {
+            path: path.display().to_string(),
+            problem: "not a credentials file".into(),
         })?;
     for (key, value) in [
         ("transport/auth/usrpwd/user", serde_json::to_string(USER)),
@@ -191,7 +192,7 @@ pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
     if ok {
         Ok(())
     } else {
-        Err(RuntimeError::Other(format!(
+        Err(RuntimeError::Argument(format!(
             "endpoint {e:?}: write tcp/ADDRESS:PORT (e.g. tcp/192.168.1.20:7447)"
         )))
     }
