@@ -98,14 +98,13 @@ fn check_runtime_dir(
     checked_runtime_dir(runtime_dir, create)
 }
 
-fn main() -> ExitCode {
-    let cli = Cli::parse();
-    // `run --quiet` prints nothing but errors, whatever this process or its participants meet
-    let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
-    if quiet {
-        formation_runtime::be_quiet();
-    }
-    let level = match (quiet, cli.verbose) {
+/// Logs on stderr at the level `-v` asks for (errors only for `run --quiet`), colour only for a
+/// terminal, and the watches that turn Zenoh's debug lines about refused sessions into our
+/// messages.
+fn start_logging(quiet: bool, verbose: u8) {
+    use tracing_subscriber::filter::Targets;
+    use tracing_subscriber::prelude::*;
+    let level = match (quiet, verbose) {
         (true, _) => tracing::Level::ERROR,
         (_, 0) => tracing::Level::WARN,
         (_, 1) => tracing::Level::INFO,
@@ -113,38 +112,54 @@ fn main() -> ExitCode {
     };
     // Zenoh's own log lines (with their source paths) only with -vv: what matters of them comes
     // back as our errors, said plainly
-    let zenoh_level = if cli.verbose >= 2 {
-        tracing::level_filters::LevelFilter::from_level(level)
-    } else {
-        tracing::level_filters::LevelFilter::OFF
+    let zenoh_level = match verbose >= 2 {
+        true => tracing::level_filters::LevelFilter::from_level(level),
+        false => tracing::level_filters::LevelFilter::OFF,
     };
-    {
-        use tracing_subscriber::filter::Targets;
-        use tracing_subscriber::prelude::*;
-        tracing_subscriber::registry()
-            .with(
-                tracing_subscriber::fmt::layer()
-                    .with_writer(std::io::stderr)
-                    // colour only for a terminal, not into a file or a pipe
-                    .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-                    .with_target(false)
-                    .with_filter(
-                        Targets::new()
-                            .with_default(level)
-                            .with_target("zenoh", zenoh_level),
-                    ),
-            )
-            .with(
-                hosts::agent::RefusalWatch.with_filter(Targets::new().with_target(
-                    "zenoh_transport::unicast::establishment",
-                    tracing::Level::DEBUG,
-                )),
-            )
-            .with(hosts::EstablishmentWatch.with_filter(
-                Targets::new().with_target(hosts::ESTABLISHMENT_TARGET, tracing::Level::DEBUG),
-            ))
-            .init();
+    let establishment = "zenoh_transport::unicast::establishment";
+    tracing_subscriber::registry()
+        .with(
+            tracing_subscriber::fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
+                .with_target(false)
+                .with_filter(
+                    Targets::new()
+                        .with_default(level)
+                        .with_target("zenoh", zenoh_level),
+                ),
+        )
+        .with(
+            hosts::agent::RefusalWatch
+                .with_filter(Targets::new().with_target(establishment, tracing::Level::DEBUG)),
+        )
+        .with(hosts::EstablishmentWatch.with_filter(
+            Targets::new().with_target(hosts::ESTABLISHMENT_TARGET, tracing::Level::DEBUG),
+        ))
+        .init();
+}
+
+/// The signals that stop `formation` as Ctrl-C does: they set the flag the run loop looks at,
+/// which stops the participants SIGINT → SIGTERM → SIGKILL and removes the run's files.
+const STOPPING: [i32; 7] = [
+    signal_hook::consts::SIGINT,
+    signal_hook::consts::SIGTERM,
+    // the terminal closed
+    signal_hook::consts::SIGHUP,
+    signal_hook::consts::SIGQUIT,
+    signal_hook::consts::SIGUSR1,
+    signal_hook::consts::SIGUSR2,
+    signal_hook::consts::SIGALRM,
+];
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // `run --quiet` prints nothing but errors, whatever this process or its participants meet
+    let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
+    if quiet {
+        formation_runtime::be_quiet();
     }
+    start_logging(quiet, cli.verbose);
     let runs_processes = matches!(
         cli.command,
         Command::Run(_) | Command::Bench(_) | Command::Agent(_)
@@ -154,14 +169,8 @@ fn main() -> ExitCode {
     let runtime_dir = cli
         .runtime_dir
         .unwrap_or_else(formation_runtime::run_dir::runtime_dir);
-    // Ctrl-C, SIGTERM and SIGHUP (the terminal closed) set this flag; the run loop sees it,
-    // stops the participants SIGINT → SIGTERM → SIGKILL and removes the run's files
     let stop = Arc::new(AtomicBool::new(false));
-    for signal in [
-        signal_hook::consts::SIGINT,
-        signal_hook::consts::SIGTERM,
-        signal_hook::consts::SIGHUP,
-    ] {
+    for signal in STOPPING {
         if let Err(e) = signal_hook::flag::register(signal, Arc::clone(&stop)) {
             eprintln!("formation: error: cannot catch signal {signal}: {e}");
             return ExitCode::FAILURE;
@@ -171,26 +180,13 @@ fn main() -> ExitCode {
         eprintln!("formation: error: {e}");
         return ExitCode::FAILURE;
     }
-    let result = match cli.command {
-        Command::Run(args) => commands::run::main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::Results(args) => pages::results::main(args, &stop),
-        Command::Bench(args) => bench::main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::BenchPeer(args) => bench::peer_main(args, &runtime_dir, Arc::clone(&stop)),
-        Command::Ps(args) => commands::ps::main(args, &runtime_dir, &stop),
-        Command::Report(args) => pages::report::main(args, &stop),
-        Command::Fault(args) => commands::fault::main(args, &runtime_dir),
-        Command::Graph(args) => commands::graph::main(args),
-        Command::Layout(args) => commands::layout::main(args),
-        Command::Clean(args) => commands::clean::main(args, &runtime_dir),
-        Command::Agent(args) => hosts::agent::run(args, runtime_dir.clone(), Arc::clone(&stop)),
-    };
+    let result = dispatch(cli.command, &runtime_dir, &stop);
     if interruptible && stop.load(Ordering::Relaxed) {
-        if runs_processes {
-            eprintln!(
+        match runs_processes {
+            true => eprintln!(
                 "formation: interrupted; every participant stopped and the run's files removed"
-            );
-        } else {
-            eprintln!("formation: interrupted");
+            ),
+            false => eprintln!("formation: interrupted"),
         }
         return ExitCode::from(130);
     }
@@ -199,6 +195,29 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("formation: error: {e:#}");
             ExitCode::FAILURE
+        }
+    }
+}
+
+/// Runs `command`.
+fn dispatch(
+    command: Command,
+    runtime_dir: &std::path::Path,
+    stop: &Arc<AtomicBool>,
+) -> anyhow::Result<()> {
+    match command {
+        Command::Run(args) => commands::run::main(args, runtime_dir, Arc::clone(stop)),
+        Command::Results(args) => pages::results::main(args, stop),
+        Command::Bench(args) => bench::main(args, runtime_dir, Arc::clone(stop)),
+        Command::BenchPeer(args) => bench::peer_main(args, runtime_dir, Arc::clone(stop)),
+        Command::Ps(args) => commands::ps::main(args, runtime_dir, stop),
+        Command::Report(args) => pages::report::main(args, stop),
+        Command::Fault(args) => commands::fault::main(args, runtime_dir),
+        Command::Graph(args) => commands::graph::main(args),
+        Command::Layout(args) => commands::layout::main(args),
+        Command::Clean(args) => commands::clean::main(args, runtime_dir),
+        Command::Agent(args) => {
+            hosts::agent::run(args, runtime_dir.to_path_buf(), Arc::clone(stop))
         }
     }
 }

@@ -18,6 +18,7 @@ use formation_runtime::ports::WaitStrategy;
 use formation_runtime::transport::TransportKind;
 pub use measure::Config;
 use measure::Distributed;
+use pingpong::PingPong;
 pub use report::{Growth, Machine, Ratio, Report, WholeRun};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -307,6 +308,75 @@ fn in_rounds<P>(
     Ok(runs.into_iter().filter_map(measure::median_round).collect())
 }
 
+/// Every fast-mode configuration `args` asks for, of each follower count: in process, then
+/// for each wait every transport, and iceoryx2 as `formation run` has it (with the recorder),
+/// then pinned as `formation run --pin`.
+fn fast_configs(
+    args: &BenchArgs,
+    base: &formation_tasks::scenario::Scenario,
+    d: &Distributed<'_>,
+    say: &dyn Fn(&str),
+) -> Result<Vec<Config>> {
+    let interrupted = || d.stop.load(Ordering::Relaxed);
+    let mut configs = Vec::new();
+    for &n in &args.followers {
+        let s = measure::shortened(base, args.ticks, n)?;
+        let mut plans = vec![Plan::InProcess];
+        let iceoryx2 = args.transport.contains(&TransportKind::Iceoryx2);
+        for &wait in &args.wait {
+            plans.extend(
+                args.transport
+                    .iter()
+                    .map(|&t| Plan::Run(t, wait, false, false)),
+            );
+            for (recorder, pin) in [(true, false), (false, true), (true, true)] {
+                if iceoryx2 && !(recorder && args.no_recorder) && (!pin || args.pin) {
+                    plans.push(Plan::Run(TransportKind::Iceoryx2, wait, recorder, pin));
+                }
+            }
+        }
+        let measured = in_rounds(&plans, args.rounds, |plan, of| {
+            say(&format!("{n} followers: {}{of}", plan.name()));
+            let c = match *plan {
+                Plan::InProcess => measure::inproc(&s, d.stop)?,
+                Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
+            };
+            if interrupted() {
+                anyhow::bail!("interrupted");
+            }
+            Ok(c)
+        })?;
+        configs.extend(measured);
+    }
+    Ok(configs)
+}
+
+/// A ping-pong of each transport and wait `args` asks for.
+fn pingpongs(
+    args: &BenchArgs,
+    runtime_dir: &Path,
+    stop: &Arc<AtomicBool>,
+    say: &dyn Fn(&str),
+) -> Result<Vec<PingPong>> {
+    let mut pingpong = Vec::new();
+    if args.pingpong_rounds > 0 {
+        for &t in &args.transport {
+            for &wait in &args.wait {
+                say(&format!("ping-pong: {}, {}", t.name(), wait.name()));
+                pingpong.push(pingpong::measure(
+                    runtime_dir,
+                    t,
+                    wait,
+                    args.spin_budget_us,
+                    args.pingpong_rounds,
+                    stop,
+                )?);
+            }
+        }
+    }
+    Ok(pingpong)
+}
+
 /// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::commands::run::load(&args.scenario, None)?;
@@ -328,39 +398,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             eprintln!("{what} …");
         }
     };
-    let interrupted = || stop.load(Ordering::Relaxed);
-    let mut configs = Vec::new();
-    for &n in &args.followers {
-        let s = measure::shortened(&base, args.ticks, n)?;
-        // in process, then for each wait every transport, and iceoryx2 as `formation run` has
-        // it, then pinned as `formation run --pin`
-        let mut plans = vec![Plan::InProcess];
-        let iceoryx2 = args.transport.contains(&TransportKind::Iceoryx2);
-        for &wait in &args.wait {
-            plans.extend(
-                args.transport
-                    .iter()
-                    .map(|&t| Plan::Run(t, wait, false, false)),
-            );
-            for (recorder, pin) in [(true, false), (false, true), (true, true)] {
-                if iceoryx2 && !(recorder && args.no_recorder) && (!pin || args.pin) {
-                    plans.push(Plan::Run(TransportKind::Iceoryx2, wait, recorder, pin));
-                }
-            }
-        }
-        let measured = in_rounds(&plans, args.rounds, |plan, of| {
-            say(&format!("{n} followers: {}{of}", plan.name()));
-            let c = match *plan {
-                Plan::InProcess => measure::inproc(&s, stop)?,
-                Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
-            };
-            if interrupted() {
-                anyhow::bail!("interrupted");
-            }
-            Ok(c)
-        })?;
-        configs.extend(measured);
-    }
+    let mut configs = fast_configs(args, &base, &d, &say)?;
     if let Some(host) = &args.split_host {
         let s = measure::shortened(&base, args.ticks, 2)?;
         let token = args
@@ -377,22 +415,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         })?;
         configs.extend(measured);
     }
-    let mut pingpong = Vec::new();
-    if args.pingpong_rounds > 0 {
-        for &t in &args.transport {
-            for &wait in &args.wait {
-                say(&format!("ping-pong: {}, {}", t.name(), wait.name()));
-                pingpong.push(pingpong::measure(
-                    runtime_dir,
-                    t,
-                    wait,
-                    args.spin_budget_us,
-                    args.pingpong_rounds,
-                    stop,
-                )?);
-            }
-        }
-    }
+    let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
     let mut paced = Vec::new();
     if args.realtime_s > 0.0 {
         let s = base.with_followers(2)?;

@@ -403,29 +403,20 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         faults,
         external,
     } = prepare(&args)?;
-    let inproc = args.mode == Mode::Inproc;
-    if inproc
+    let options = match args.mode {
+        Mode::Inproc => None,
+        Mode::Distributed => Some(distributed_options(
+            &args,
+            &s,
+            runtime_dir,
+            faults,
+            external,
+        )?),
+    };
+    if args.mode == Mode::Inproc
         && (!args.place.is_empty() || !args.hosts.is_empty() || args.transport != Wire::Iceoryx2)
     {
         bail!("--place, --host and --transport are for a distributed run (not --mode inproc)");
-    }
-    // an in-process run ignores the scenario's [placement]
-    let (placement, hosts, token) = match inproc {
-        true => (Placement::at_home(HOME), BTreeMap::new(), None),
-        false => placement(&args, &s)?,
-    };
-    // an external program attaches to this host's iceoryx2 services
-    if let Some(r) = external
-        .iter()
-        .find(|r| placement.away.contains_key(&r.name()))
-    {
-        bail!(
-            "--external {0} and --place {0}=…: an external participant attaches on this host",
-            r.name()
-        );
-    }
-    if !external.is_empty() && args.transport != Wire::Iceoryx2 {
-        bail!("--external needs --transport iceoryx2: its program attaches over iceoryx2");
     }
     let out = args
         .out
@@ -440,41 +431,17 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     let dir = staging.path().to_path_buf();
     // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
     write_file(&dir.join("scenario.toml"), toml::to_string(&s)?.as_bytes())?;
-    let (metrics, wall, runtime) = match args.mode {
-        Mode::Inproc => {
-            let (m, wall) = run_inproc_recorded(
-                &s,
-                Some(&dir),
-                crate::run::recording::open(record.as_deref(), &s)?,
-                args.quiet,
-                &stop,
-            )?;
-            (m, wall, None)
+    let start = Instant::now();
+    let (metrics, runtime) = match options {
+        None => {
+            let sink = crate::run::recording::open(record.as_deref(), &s)?;
+            let (m, _) = run_inproc_recorded(&s, Some(&dir), sink, args.quiet, &stop)?;
+            (m, None)
         }
-        Mode::Distributed => {
-            let options = crate::run::distributed::Options {
-                runtime_dir: runtime_dir.to_path_buf(),
-                realtime: args.realtime,
-                give_up_s: args.give_up,
-                wait: args.wait,
-                spin_budget_us: args.spin_budget_us,
-                trajectory: true,
-                record: record.clone(),
-                quiet: args.quiet,
-                faults,
-                transport: match args.transport {
-                    Wire::Iceoryx2 => TransportKind::Iceoryx2,
-                    Wire::Zenoh => TransportKind::Zenoh,
-                },
-                placement,
-                hosts,
-                token,
-                external,
-                pin: args.pin,
-            };
-            let start = Instant::now();
+        Some(options) => {
+            let options = crate::run::distributed::Options { record, ..options };
             let (m, outcome) = crate::run::distributed::run(&s, &dir, &options, stop)?;
-            (m, start.elapsed().as_secs_f64(), Some(outcome))
+            (m, Some(outcome))
         }
     };
     let summary = Summary {
@@ -485,7 +452,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         dt: s.dt,
         duration: s.duration,
         followers: s.followers.len(),
-        wall_time_s: wall,
+        wall_time_s: start.elapsed().as_secs_f64(),
         metrics,
         runtime,
     };
@@ -502,6 +469,51 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         formation_runtime::say_note(format_args!("{line}"));
     }
     Ok(())
+}
+
+/// The settings of a distributed run of `s` as `args` ask for it, checked against each other:
+/// the hosts and placement, the external participants, the wire.
+fn distributed_options(
+    args: &RunArgs,
+    s: &Scenario,
+    runtime_dir: &Path,
+    faults: Vec<crate::run::faults::FaultSpec>,
+    external: Vec<formation_tasks::Role>,
+) -> Result<crate::run::distributed::Options> {
+    let (placement, hosts, token) = placement(args, s)?;
+    // an external program attaches to this host's iceoryx2 services
+    if let Some(r) = external
+        .iter()
+        .find(|r| placement.away.contains_key(&r.name()))
+    {
+        bail!(
+            "--external {0} and --place {0}=…: an external participant attaches on this host",
+            r.name()
+        );
+    }
+    if !external.is_empty() && args.transport != Wire::Iceoryx2 {
+        bail!("--external needs --transport iceoryx2: its program attaches over iceoryx2");
+    }
+    Ok(crate::run::distributed::Options {
+        runtime_dir: runtime_dir.to_path_buf(),
+        realtime: args.realtime,
+        give_up_s: args.give_up,
+        wait: args.wait,
+        spin_budget_us: args.spin_budget_us,
+        trajectory: true,
+        record: None,
+        quiet: args.quiet,
+        faults,
+        transport: match args.transport {
+            Wire::Iceoryx2 => TransportKind::Iceoryx2,
+            Wire::Zenoh => TransportKind::Zenoh,
+        },
+        placement,
+        hosts,
+        token,
+        external,
+        pin: args.pin,
+    })
 }
 
 /// What a run's bodies did that nothing else would say: a warning for every physical robot

@@ -53,8 +53,20 @@ pub fn tables(r: &Report) -> String {
         "{} ticks of `{}` per fast-mode configuration{rounds}; {} cores ({}), kernel {}, {}.",
         r.ticks, r.scenario, r.machine.cores, r.machine.cpu, r.machine.kernel, r.machine.date
     );
+    fast_table(&mut s, r);
+    per_participant_table(&mut s, r);
+    ratios_table(&mut s, r);
+    growth_table(&mut s, r);
+    pingpong_table(&mut s, r);
+    micro_table(&mut s, r);
+    realtime_table(&mut s, r);
+    s
+}
+
+/// The fast-mode tick of every configuration.
+fn fast_table(s: &mut String, r: &Report) {
     table(
-        &mut s,
+        s,
         "Fast mode: Tick{k} published → last Ack{k} received",
         &[
             "followers",
@@ -88,6 +100,10 @@ pub fn tables(r: &Report) -> String {
             })
             .collect(),
     );
+}
+
+/// Each participant's compute and wait time, at 2 followers.
+fn per_participant_table(s: &mut String, r: &Report) {
     let per: Vec<_> = r
         .configs
         .iter()
@@ -98,7 +114,7 @@ pub fn tables(r: &Report) -> String {
         let mut head = vec!["<configuration"];
         head.extend(names.iter().map(|n| n.as_str()));
         table(
-            &mut s,
+            s,
             "Per participant, 2 followers: mean µs per tick in `step` / waiting for inputs",
             &head,
             per.iter()
@@ -117,8 +133,12 @@ pub fn tables(r: &Report) -> String {
                 .collect(),
         );
     }
+}
+
+/// The ratios of tick p50 within the run.
+fn ratios_table(s: &mut String, r: &Report) {
     table(
-        &mut s,
+        s,
         "Ratios of tick p50 (same run)",
         &[
             "followers",
@@ -142,8 +162,12 @@ pub fn tables(r: &Report) -> String {
             })
             .collect(),
     );
+}
+
+/// How the tick grows with followers.
+fn growth_table(s: &mut String, r: &Report) {
     table(
-        &mut s,
+        s,
         "Growth with followers (p50 ∝ followers^exponent, least squares)",
         &["<configuration", "exponent"],
         r.growth
@@ -151,8 +175,12 @@ pub fn tables(r: &Report) -> String {
             .map(|g| vec![g.label.clone(), format!("{:.3}", g.exponent)])
             .collect(),
     );
+}
+
+/// The ping-pongs.
+fn pingpong_table(s: &mut String, r: &Report) {
     table(
-        &mut s,
+        s,
         "Ping-pong: one message to a second process and back (round trip)",
         &[
             "<transport",
@@ -176,8 +204,12 @@ pub fn tables(r: &Report) -> String {
             })
             .collect(),
     );
+}
+
+/// The criterion micro-benchmarks.
+fn micro_table(s: &mut String, r: &Report) {
     table(
-        &mut s,
+        s,
         "Computing alone: criterion, `cargo bench -p services --bench steps` (obstacles, mid-run)",
         &["<benchmark", "mean µs", "95 % interval µs"],
         r.micro
@@ -191,8 +223,12 @@ pub fn tables(r: &Report) -> String {
             })
             .collect(),
     );
+}
+
+/// The paced runs.
+fn realtime_table(s: &mut String, r: &Report) {
     table(
-        &mut s,
+        s,
         "Real time: 10 ms ticks, iceoryx2 with the recorder, as `formation run --realtime`",
         &[
             "<wait",
@@ -228,7 +264,6 @@ pub fn tables(r: &Report) -> String {
             })
             .collect(),
     );
-    s
 }
 
 /// Where the time of a tick goes, from the figures of 2 followers.
@@ -416,6 +451,16 @@ fn recorder_pairs(
 
 fn targets(r: &Report) -> Vec<Target> {
     let mut t = Vec::new();
+    recorder_targets(r, &mut t);
+    tick_targets(r, &mut t);
+    whole_run_target(r, &mut t);
+    rate_and_tail_targets(r, &mut t);
+    growth_and_realtime_targets(r, &mut t);
+    t
+}
+
+/// The recorder off the tick's path: p50 and throughput, each wait, 2 and 8 followers.
+fn recorder_targets(r: &Report, t: &mut Vec<Target>) {
     // the recorder off the path: p50 and throughput, each wait, 2 and 8 followers
     for (tr, w, n, bare, rec) in recorder_pairs(r) {
         let p50 = over(rec.p50_ns, bare.p50_ns);
@@ -432,6 +477,10 @@ fn targets(r: &Report) -> Vec<Target> {
             met: Some(p50 <= 1.15 && rate <= 1.15),
         });
     }
+}
+
+/// The tick of the best iceoryx2 run against the in-process one and the socket baseline.
+fn tick_targets(r: &Report, t: &mut Vec<Target>) {
     let n = 2;
     if let Some(inproc) = r.find("inproc", "none", n, false) {
         for (tr, best) in ICEORYX2.map(|tr| (tr, r.best_of(tr, n))) {
@@ -463,6 +512,11 @@ fn targets(r: &Report) -> Vec<Target> {
             met: Some(x <= 0.8),
         });
     }
+}
+
+/// The whole in-process command.
+fn whole_run_target(r: &Report, t: &mut Vec<Target>) {
+    let n = 2;
     if let Some(w) = &r.whole_run {
         let rate = w.median_rate();
         let best = w.wall_s.iter().copied().fold(f64::INFINITY, f64::min);
@@ -485,6 +539,11 @@ fn targets(r: &Report) -> Vec<Target> {
             met: Some(rate >= 1e6),
         });
     }
+}
+
+/// Ticks per second as a run goes, and the tail of the tick.
+fn rate_and_tail_targets(r: &Report, t: &mut Vec<Target>) {
+    let n = 2;
     for (tr, how) in ICEORYX2
         .into_iter()
         .zip(["`formation run`", "`formation run --pin`"])
@@ -518,6 +577,10 @@ fn targets(r: &Report) -> Vec<Target> {
             }
         }
     }
+}
+
+/// Growth with followers, and the paced runs.
+fn growth_and_realtime_targets(r: &Report, t: &mut Vec<Target>) {
     for g in &r.growth {
         t.push(Target {
             what: format!("growth with followers no worse than linear ({})", g.label),
@@ -542,7 +605,6 @@ fn targets(r: &Report) -> Vec<Target> {
             met: Some(h.waiting_cpu_pct_of_core < 10.0),
         });
     }
-    t
 }
 
 use crate::pages::plot::{legend, line_mark, DrawResult, TAB10};

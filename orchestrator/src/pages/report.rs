@@ -53,6 +53,43 @@ fn row_order(s: &Scenario) -> Vec<String> {
         .collect()
 }
 
+/// Where each column the report reads lies in a trajectory.csv header.
+struct Columns {
+    tick: usize,
+    t: usize,
+    robot: usize,
+    pose: [usize; 3],
+    e: [usize; 2],
+    /// ω_R, ω_L, η_r,R, η_r,L.
+    wheels: [usize; 4],
+    offset: [usize; 2],
+}
+
+impl Columns {
+    fn of(header: &[&str], path: &Path) -> Result<Self> {
+        let col = |name: &str| {
+            header
+                .iter()
+                .position(|h| *h == name)
+                .with_context(|| format!("{}: no column {name}", path.display()))
+        };
+        Ok(Self {
+            tick: col("tick")?,
+            t: col("t")?,
+            robot: col("robot")?,
+            pose: [col("x")?, col("y")?, col("theta")?],
+            e: [col("e_x")?, col("e_y")?],
+            wheels: [
+                col("omega_r")?,
+                col("omega_l")?,
+                col("eta_ref_r")?,
+                col("eta_ref_l")?,
+            ],
+            offset: [col("offset_x")?, col("offset_y")?],
+        })
+    }
+}
+
 /// Every robot's rows of trajectory.csv, checked against the run's scenario: each tick has a
 /// row per robot in order, with its tick and its time, and `ticks` ticks in all.
 fn read_tracks(
@@ -69,81 +106,35 @@ fn read_tracks(
         .context("empty trajectory.csv")?
         .split(',')
         .collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .with_context(|| format!("{}: no column {name}", path.display()))
-    };
-    let (ck, ct, cr, cx, cy, cth) = (
-        col("tick")?,
-        col("t")?,
-        col("robot")?,
-        col("x")?,
-        col("y")?,
-        col("theta")?,
-    );
-    let (cex, cey) = (col("e_x")?, col("e_y")?);
-    let (cwr, cwl, crr, crl) = (
-        col("omega_r")?,
-        col("omega_l")?,
-        col("eta_ref_r")?,
-        col("eta_ref_l")?,
-    );
-    let (chx, chy) = (col("offset_x")?, col("offset_y")?);
+    let c = Columns::of(&header, path)?;
     let mut tracks: BTreeMap<String, Track> = BTreeMap::new();
     let mut rows = 0usize;
     for (n, line) in lines.enumerate() {
         if n % 4096 == 0 && stop.load(Ordering::Relaxed) {
             bail!("interrupted");
         }
-        let f: Vec<&str> = line.split(',').collect();
-        let num = |i: usize| -> Result<f64> {
-            let v: f64 = f.get(i).and_then(|v| v.parse().ok()).with_context(|| {
-                format!(
-                    "{}:{}: bad number in column {}",
-                    path.display(),
-                    n + 2,
-                    header[i]
-                )
-            })?;
-            if !v.is_finite() {
-                bail!(
-                    "{}:{}: column {} is {v}: the run diverged, there is nothing to draw",
-                    path.display(),
-                    n + 2,
-                    header[i]
-                );
-            }
-            Ok(v)
-        };
-        let robot = f
-            .get(cr)
-            .with_context(|| format!("{}:{}: no robot", path.display(), n + 2))?;
         // row n is robot n mod R of tick n / R, at t = tick·dt
         let (tick, expected) = (n / order.len(), &order[n % order.len()]);
-        let line_tick: Option<u64> = f.get(ck).and_then(|v| v.parse().ok());
-        let t = num(ct)?;
-        if *robot != expected || line_tick != Some(tick as u64) || t != tick as f64 * s.dt {
-            bail!(
-                "{}:{}: expected {expected}'s row of tick {tick} (t = {}), found {line:?}: the \
-                 file is not this run's trajectory",
-                path.display(),
-                n + 2,
-                tick as f64 * s.dt
-            );
-        }
-        let tr = tracks.entry(robot.to_string()).or_default();
-        tr.t.push(t);
-        tr.x.push(num(cx)?);
-        tr.y.push(num(cy)?);
-        tr.theta.push(num(cth)?);
-        tr.e_x.push(num(cex)?);
-        tr.e_y.push(num(cey)?);
-        tr.e_wr.push(num(crr)? - num(cwr)?);
-        tr.e_wl.push(num(crl)? - num(cwl)?);
-        tr.h_x.push(num(chx)?);
-        tr.h_y.push(num(chy)?);
+        let row = Row {
+            path,
+            header: &header,
+            line,
+            number: n + 2,
+            fields: line.split(',').collect(),
+        };
+        row.check_place(&c, expected, tick as u64, s.dt)?;
+        let tr = tracks.entry(expected.to_string()).or_default();
+        let num = |i| row.number(i);
+        tr.t.push(num(c.t)?);
+        tr.x.push(num(c.pose[0])?);
+        tr.y.push(num(c.pose[1])?);
+        tr.theta.push(num(c.pose[2])?);
+        tr.e_x.push(num(c.e[0])?);
+        tr.e_y.push(num(c.e[1])?);
+        tr.e_wr.push(num(c.wheels[2])? - num(c.wheels[0])?);
+        tr.e_wl.push(num(c.wheels[3])? - num(c.wheels[1])?);
+        tr.h_x.push(num(c.offset[0])?);
+        tr.h_y.push(num(c.offset[1])?);
         rows += 1;
     }
     let want = ticks.map(|t| t as usize * order.len());
@@ -157,6 +148,52 @@ fn read_tracks(
         );
     }
     Ok(tracks)
+}
+
+/// One row of a trajectory.csv, for the messages.
+struct Row<'a> {
+    path: &'a Path,
+    header: &'a [&'a str],
+    line: &'a str,
+    /// 1-based line of the file.
+    number: usize,
+    fields: Vec<&'a str>,
+}
+
+impl Row<'_> {
+    /// The finite number in column `i`.
+    fn number(&self, i: usize) -> Result<f64> {
+        let (path, n, column) = (self.path.display(), self.number, self.header[i]);
+        let v: f64 = self
+            .fields
+            .get(i)
+            .and_then(|v| v.parse().ok())
+            .with_context(|| format!("{path}:{n}: bad number in column {column}"))?;
+        if !v.is_finite() {
+            bail!("{path}:{n}: column {column} is {v}: the run diverged, there is nothing to draw");
+        }
+        Ok(v)
+    }
+
+    /// That the row is `expected`'s of `tick`, at t = tick·dt.
+    fn check_place(&self, c: &Columns, expected: &str, tick: u64, dt: f64) -> Result<()> {
+        let (path, n) = (self.path.display(), self.number);
+        let robot = self
+            .fields
+            .get(c.robot)
+            .with_context(|| format!("{path}:{n}: no robot"))?;
+        let line_tick: Option<u64> = self.fields.get(c.tick).and_then(|v| v.parse().ok());
+        let t = self.number(c.t)?;
+        if *robot != expected || line_tick != Some(tick) || t != tick as f64 * dt {
+            bail!(
+                "{path}:{n}: expected {expected}'s row of tick {tick} (t = {}), found {:?}: the \
+                 file is not this run's trajectory",
+                tick as f64 * dt,
+                self.line
+            );
+        }
+        Ok(())
+    }
 }
 
 fn color(name: &str) -> RGBColor {
@@ -442,27 +479,53 @@ fn formation_series(
     out
 }
 
+/// What a run folder holds that the report draws: the scenario that ran, its summary and each
+/// robot's tracks.
+struct RunData {
+    s: Scenario,
+    summary: serde_json::Value,
+    tracks: BTreeMap<String, Track>,
+}
+
+impl RunData {
+    fn read(run_dir: &Path, stop: &AtomicBool) -> Result<Self> {
+        let scenario_file = run_dir.join("scenario.toml");
+        let text = read_text(&scenario_file).with_context(|| {
+            format!("{} is written by `formation run`", scenario_file.display())
+        })?;
+        let s = Scenario::parse(&text, &scenario_file.display().to_string(), "run")?;
+        let summary: serde_json::Value =
+            serde_json::from_str(&read_text(&run_dir.join("summary.json"))?)?;
+        let tracks = read_tracks(
+            &run_dir.join("trajectory.csv"),
+            &s,
+            summary["ticks"].as_u64(),
+            stop,
+        )?;
+        if !tracks.contains_key("RL") {
+            bail!("{}: trajectory.csv has no RL rows", run_dir.display());
+        }
+        Ok(Self { s, summary, tracks })
+    }
+}
+
 /// Writes every figure and report.md; returns the files written.
 pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBuf>> {
     crate::pages::plot::register_font();
-    let scenario_file = run_dir.join("scenario.toml");
-    let text = read_text(&scenario_file)
-        .with_context(|| format!("{} is written by `formation run`", scenario_file.display()))?;
-    let s = Scenario::parse(&text, &scenario_file.display().to_string(), "run")?;
-    let summary: serde_json::Value =
-        serde_json::from_str(&read_text(&run_dir.join("summary.json"))?)?;
-    let tracks = read_tracks(
-        &run_dir.join("trajectory.csv"),
-        &s,
-        summary["ticks"].as_u64(),
-        stop,
-    )?;
-    if !tracks.contains_key("RL") {
-        bail!("{}: trajectory.csv has no RL rows", run_dir.display());
-    }
+    let run = RunData::read(run_dir, stop)?;
     std::fs::create_dir_all(out)?;
+    let mut written = draw_figures(&run, out, stop)?;
+    let report = out.join("report.md");
+    write_file(&report, report_md(&run).as_bytes())?;
+    written.push(report);
+    Ok(written)
+}
+
+/// Draws each figure of `run` into `out`, between checks of Ctrl-C; the files drawn.
+fn draw_figures(run: &RunData, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBuf>> {
+    let (s, tracks) = (&run.s, &run.tracks);
     let mut physical = vec!["RL".to_string()];
-    physical.extend(ordered(&tracks, "RF"));
+    physical.extend(ordered(tracks, "RF"));
     let files = [
         out.join("paths.png"),
         out.join("kinematic_errors.png"),
@@ -478,88 +541,65 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
         }
         write_with(file, |tmp| f(tmp).map_err(err))
     };
-    draw(&files[0], &|p| paths(p, &s, &tracks))?;
+    draw(&files[0], &|p| paths(p, s, tracks))?;
     draw(&files[1], &|p| {
-        panels(
-            p,
-            &format!("{}: kinematic error (reference point − P)", s.name),
-            "m",
-            &physical,
-            &|r| {
-                tracks.get(r).map(|t| {
-                    Panel::new(
-                        &t.t,
-                        vec![("e_x", t.e_x.as_slice()), ("e_y", t.e_y.as_slice())],
-                    )
-                })
-            },
-        )
+        let title = format!("{}: kinematic error (reference point − P)", s.name);
+        panels(p, &title, "m", &physical, &|r| {
+            let t = tracks.get(r)?;
+            Some(Panel::new(&t.t, vec![("e_x", &t.e_x), ("e_y", &t.e_y)]))
+        })
     })?;
     draw(&files[2], &|p| {
-        panels(
-            p,
-            &format!("{}: wheel-speed error (η_r − η)", s.name),
-            "rad/s",
-            &physical,
-            &|r| {
-                tracks.get(r).map(|t| {
-                    Panel::new(
-                        &t.t,
-                        vec![("e_ωR", t.e_wr.as_slice()), ("e_ωL", t.e_wl.as_slice())],
-                    )
-                })
-            },
-        )
+        let title = format!("{}: wheel-speed error (η_r − η)", s.name);
+        panels(p, &title, "rad/s", &physical, &|r| {
+            let t = tracks.get(r)?;
+            Some(Panel::new(&t.t, vec![("e_ωR", &t.e_wr), ("e_ωL", &t.e_wl)]))
+        })
     })?;
-    let formation = formation_series(&s, &tracks);
+    let formation = formation_series(s, tracks);
     let followers: Vec<String> = formation.keys().cloned().collect();
     draw(&files[3], &|p| {
-        panels(
-            p,
-            &format!(
-                "{}: formation slot error behind RL (eqs 5–6; shaded: avoiding)",
-                s.name
-            ),
-            "m / rad",
-            &followers,
-            &|r| {
-                formation.get(r).map(|f| Panel {
-                    t: &f.t,
-                    series: vec![
-                        ("|P − slot point| (m)", f.distance.as_slice()),
-                        ("l − l^r (m)", f.dl.as_slice()),
-                        ("φ − φ^r (rad)", f.dphi.as_slice()),
-                    ],
-                    shade: Some(&f.avoiding),
-                })
-            },
-        )
+        let title = format!(
+            "{}: formation slot error behind RL (eqs 5–6; shaded: avoiding)",
+            s.name
+        );
+        panels(p, &title, "m / rad", &followers, &|r| {
+            formation.get(r).map(|f| Panel {
+                t: &f.t,
+                series: vec![
+                    ("|P − slot point| (m)", f.distance.as_slice()),
+                    ("l − l^r (m)", f.dl.as_slice()),
+                    ("φ − φ^r (rad)", f.dphi.as_slice()),
+                ],
+                shade: Some(&f.avoiding),
+            })
+        })
     })?;
     draw(&files[4], &|p| {
-        panels(
-            p,
-            &format!(
-                "{}: kinematic error against the detour (e) and against the virtual robot (e − H)",
-                s.name
-            ),
-            "m",
-            &followers,
-            &|r| {
-                let (t, f) = (tracks.get(r)?, formation.get(r)?);
-                Some(Panel {
-                    t: &f.t,
-                    series: vec![
-                        ("e_x", t.e_x.as_slice()),
-                        ("e_y", t.e_y.as_slice()),
-                        ("e_x − x_H", f.ev_x.as_slice()),
-                        ("e_y − y_H", f.ev_y.as_slice()),
-                    ],
-                    shade: Some(&f.avoiding),
-                })
-            },
-        )
+        let title = format!(
+            "{}: kinematic error against the detour (e) and against the virtual robot (e − H)",
+            s.name
+        );
+        panels(p, &title, "m", &followers, &|r| {
+            let (t, f) = (tracks.get(r)?, formation.get(r)?);
+            Some(Panel {
+                t: &f.t,
+                series: vec![
+                    ("e_x", t.e_x.as_slice()),
+                    ("e_y", t.e_y.as_slice()),
+                    ("e_x − x_H", f.ev_x.as_slice()),
+                    ("e_y − y_H", f.ev_y.as_slice()),
+                ],
+                shade: Some(&f.avoiding),
+            })
+        })
     })?;
+    Ok(files.to_vec())
+}
 
+/// report.md of `run`: its MSE beside the paper's, the formation table, the figures.
+fn report_md(run: &RunData) -> String {
+    let (s, summary, tracks) = (&run.s, &run.summary, &run.tracks);
     let mut md = String::new();
     let _ = writeln!(md, "# Report: {}\n\n{}\n", s.name, s.description);
     let _ = writeln!(
@@ -571,8 +611,8 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
     );
     md.push_str("| robot | MSE e_x | MSE e_y | MSE e_ωR | MSE e_ωL | max abs wheel speed | min obstacle clearance (axle midpoint) |\n|---|---|---|---|---|---|---|\n");
     let mut robots: Vec<String> = vec!["RL".into()];
-    robots.extend(ordered(&tracks, "RV"));
-    robots.extend(ordered(&tracks, "RF"));
+    robots.extend(ordered(tracks, "RV"));
+    robots.extend(ordered(tracks, "RF"));
     for r in &robots {
         let v = &summary["robots"][r];
         let p = paper::values(&s.name, r);
@@ -598,13 +638,9 @@ pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBu
                 .map_or("–".into(), |x| format!("{x:.3} m"))
         );
     }
-    formation_table(&mut md, &summary, &ordered(&tracks, "RF"));
+    formation_table(&mut md, summary, &ordered(tracks, "RF"));
     md.push_str("\n![paths](paths.png)\n\n![kinematic errors](kinematic_errors.png)\n\n![wheel errors](wheel_errors.png)\n\n![formation](formation.png)\n\n![against the virtual robot](against_virtual.png)\n");
-    let report = out.join("report.md");
-    write_file(&report, md.as_bytes())?;
-    let mut written = files.to_vec();
-    written.push(report);
-    Ok(written)
+    md
 }
 
 /// The followers' formation figures of summary.json: slot error while avoiding and otherwise,

@@ -114,6 +114,98 @@ pub fn open(
     })
 }
 
+/// The JSON schema of every channel a recording has, by name.
+fn schemas() -> Vec<(&'static str, Value)> {
+    let mut state = pose_fields();
+    let robot_state = object("RobotState", &state);
+    state.extend([
+        ("tau_r", number()),
+        ("tau_l", number()),
+        ("diag", diagnostics_schema()),
+    ]);
+    let hit = object(
+        "ScanHit",
+        &[
+            ("obstacle", integer()),
+            ("range", number()),
+            ("bearing", number()),
+            ("radius", number()),
+        ],
+    );
+    fn stamped(fields: &[(&'static str, Value)]) -> Vec<(&'static str, Value)> {
+        let mut all = vec![("tick", integer()), ("t", number()), ("robot", text())];
+        all.extend(fields.iter().cloned());
+        all
+    }
+    vec![
+        (
+            "formation.Tick",
+            object(
+                "Tick",
+                &[("tick", integer()), ("t", number()), ("last", boolean())],
+            ),
+        ),
+        ("formation.RobotState", robot_state),
+        ("formation.VirtualState", object("VirtualState", &state)),
+        (
+            "formation.Scan",
+            object(
+                "Scan",
+                &stamped(&[("hits", json!({"type": "array", "items": hit}))]),
+            ),
+        ),
+        (
+            "formation.Command",
+            object(
+                "Command",
+                &stamped(&[
+                    ("tau_r", number()),
+                    ("tau_l", number()),
+                    ("diag", diagnostics_schema()),
+                ]),
+            ),
+        ),
+        (
+            "formation.Ack",
+            object(
+                "Ack",
+                &[
+                    ("tick", or_null("integer")),
+                    ("ready", boolean()),
+                    ("participant", text()),
+                    ("compute_ns", integer()),
+                    ("wait_ns", integer()),
+                    ("rejected", integer()),
+                ],
+            ),
+        ),
+        ("formation.Fault", fault_schema()),
+    ]
+}
+
+/// A fault's record as `summary.json` has it, with the tick it is logged at.
+fn fault_schema() -> Value {
+    object(
+        "Fault",
+        &[
+            ("tick", integer()),
+            ("kind", text()),
+            ("participant", text()),
+            ("policy", text()),
+            ("injected", boolean()),
+            ("tick_injected", or_null("integer")),
+            ("tick_detected", or_null("integer")),
+            ("tick_recovered", or_null("integer")),
+            ("ticks_lost", integer()),
+            ("detect_ms", or_null("number")),
+            ("restart_ms", or_null("number")),
+            ("outcome", text()),
+            ("lost_with_host", text()),
+            ("exit", or_null("string")),
+        ],
+    )
+}
+
 /// An MCAP file being written.
 pub struct McapSink {
     writer: mcap::Writer<BufWriter<File>>,
@@ -133,107 +225,21 @@ impl McapSink {
             .profile("")
             .create(BufWriter::new(file))
             .context("starting the MCAP file")?;
-        let schema = |w: &mut mcap::Writer<BufWriter<File>>, name: &str, s: Value| -> Result<u16> {
-            Ok(w.add_schema(name, "jsonschema", s.to_string().as_bytes())?)
-        };
-        let mut state = pose_fields();
-        let tick_s = schema(
-            &mut writer,
-            "formation.Tick",
-            object(
-                "Tick",
-                &[("tick", integer()), ("t", number()), ("last", boolean())],
-            ),
-        )?;
-        let state_s = schema(
-            &mut writer,
-            "formation.RobotState",
-            object("RobotState", &state),
-        )?;
-        state.extend([
-            ("tau_r", number()),
-            ("tau_l", number()),
-            ("diag", diagnostics_schema()),
-        ]);
-        let virtual_s = schema(
-            &mut writer,
-            "formation.VirtualState",
-            object("VirtualState", &state),
-        )?;
-        let hit = object(
-            "ScanHit",
-            &[
-                ("obstacle", integer()),
-                ("range", number()),
-                ("bearing", number()),
-                ("radius", number()),
-            ],
+        let mut ids = BTreeMap::new();
+        for (name, schema) in schemas() {
+            let id = writer.add_schema(name, "jsonschema", schema.to_string().as_bytes())?;
+            ids.insert(name, id);
+        }
+        let id = |name: &str| ids.get(name).copied().unwrap_or_default();
+        let (tick_s, state_s, virtual_s, scan_s, command_s, ack_s, fault_s) = (
+            id("formation.Tick"),
+            id("formation.RobotState"),
+            id("formation.VirtualState"),
+            id("formation.Scan"),
+            id("formation.Command"),
+            id("formation.Ack"),
+            id("formation.Fault"),
         );
-        let scan_s = schema(
-            &mut writer,
-            "formation.Scan",
-            object(
-                "Scan",
-                &[
-                    ("tick", integer()),
-                    ("t", number()),
-                    ("robot", text()),
-                    ("hits", json!({"type": "array", "items": hit})),
-                ],
-            ),
-        )?;
-        let command_s = schema(
-            &mut writer,
-            "formation.Command",
-            object(
-                "Command",
-                &[
-                    ("tick", integer()),
-                    ("t", number()),
-                    ("robot", text()),
-                    ("tau_r", number()),
-                    ("tau_l", number()),
-                    ("diag", diagnostics_schema()),
-                ],
-            ),
-        )?;
-        let ack_s = schema(
-            &mut writer,
-            "formation.Ack",
-            object(
-                "Ack",
-                &[
-                    ("tick", or_null("integer")),
-                    ("ready", boolean()),
-                    ("participant", text()),
-                    ("compute_ns", integer()),
-                    ("wait_ns", integer()),
-                    ("rejected", integer()),
-                ],
-            ),
-        )?;
-        let fault_s = schema(
-            &mut writer,
-            "formation.Fault",
-            object(
-                "Fault",
-                &[
-                    ("tick", integer()),
-                    ("kind", text()),
-                    ("participant", text()),
-                    ("policy", text()),
-                    ("injected", boolean()),
-                    ("tick_injected", or_null("integer")),
-                    ("tick_detected", or_null("integer")),
-                    ("tick_recovered", or_null("integer")),
-                    ("ticks_lost", integer()),
-                    ("detect_ms", or_null("number")),
-                    ("restart_ms", or_null("number")),
-                    ("outcome", text()),
-                    ("lost_with_host", text()),
-                ],
-            ),
-        )?;
         let mut channels = BTreeMap::new();
         let mut add =
             |w: &mut mcap::Writer<BufWriter<File>>, topic: String, schema: u16| -> Result<()> {

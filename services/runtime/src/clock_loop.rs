@@ -370,126 +370,169 @@ fn await_acks(
 
 /// The clock of the session's run: every tick, then clock.json.
 pub fn serve<Tr: Transport>(session: Session<Tr>, pacing: Pacing) -> Result<(), RuntimeError> {
-    let graph = &session.graph;
-    let ackers = graph.ackers().to_vec();
-    let names: Vec<String> = ackers.iter().map(Role::name).collect();
-    let ack_stream = graph
-        .find(Payload::Ack, None)
-        .ok_or_else(|| RuntimeError::NoStream("ack".into()))?;
-    let tick_stream = graph
-        .find(Payload::Tick, None)
-        .ok_or_else(|| RuntimeError::NoStream("tick".into()))?;
-    let mut acks = session.input(ack_stream)?;
-    let tick_out = session.output(tick_stream)?;
-    let mut clock = Clock::new(
-        session.dir.run_id,
-        session.scenario.dt,
-        session.scenario.ticks(),
-    );
-    // restarted: continue with the tick after the last one completed
-    if let Some(r) = &session.resume {
-        clock.resume(decode(&r.state)?);
-    }
+    let mut run = ClockRun::open(&session, pacing)?;
     // the orchestrator starts the others once this line is out: our subscriber now exists
-    println!("ready");
-    let _ = std::io::stdout().flush();
-    let period = pacing
-        .speedup
-        .map(|speedup| Duration::from_secs_f64(session.scenario.dt / speedup.max(1e-6)));
-    if period.is_some() {
-        // the default slack of 50 µs would make every sleep overshoot by as much
-        let _ = nix::sys::prctl::set_timerslack(1);
-    }
-    let mut m = Measures {
-        latency: histogram()?,
-        lateness: histogram()?,
-        report: ClockReport {
-            ticks: clock.ticks(),
-            pacing: if period.is_some() { "realtime" } else { "fast" }.into(),
-            speedup: pacing.speedup,
-            ..Default::default()
-        },
-        per: vec![ParticipantReport::default(); ackers.len()],
-        last_tick: vec![None; ackers.len()],
-        names,
-        stalls_file: None,
-    };
-    m.keep_stalls_in(&session.dir.stalls_file(), session.resume.is_some());
-    let mut barrier = Barrier::new(
-        ackers.iter().map(|r| graph.depth(*r)).collect(),
-        ackers.iter().map(|r| graph.ack_window(*r)).collect(),
-    );
-    let mut last_status = Instant::now();
+    // (an orchestrator that is gone has nobody to start)
+    let mut stdout = std::io::stdout();
+    let _ = writeln!(stdout, "ready").and_then(|_| stdout.flush());
     let mut cpu = CpuMeter::default();
-    let mut last_k = 0;
-    let mut stepped = false;
-    session.with_waiter(|waiter| {
+    session.with_waiter(|waiter| run.all_ticks(waiter, &mut cpu))?;
+    cpu.write(&session.dir, "clock", run.last.unwrap_or(0));
+    let report = run.measures.finish(run.period.is_some());
+    let json =
+        serde_json::to_string_pretty(&report).map_err(|e| RuntimeError::Report(e.to_string()))?;
+    std::fs::write(session.dir.clock_file(), json)?;
+    Ok(())
+}
+
+/// The clock as it ticks: its task, its ports, its barrier and what it measures.
+struct ClockRun<'s, Tr: Transport> {
+    session: &'s Session<Tr>,
+    clock: Clock,
+    acks: Input,
+    tick_out: Box<dyn super::transport::Sink>,
+    barrier: Barrier,
+    measures: Measures,
+    pacing: Pacing,
+    /// The wall time between two ticks, in a paced run.
+    period: Option<Duration>,
+    last_status: Instant,
+    /// The last tick it completed.
+    last: Option<u64>,
+}
+
+impl<'s, Tr: Transport> ClockRun<'s, Tr> {
+    fn open(session: &'s Session<Tr>, pacing: Pacing) -> Result<Self, RuntimeError> {
+        let graph = &session.graph;
+        let ackers = graph.ackers().to_vec();
+        let stream = |p, what: &str| {
+            graph
+                .find(p, None)
+                .ok_or_else(|| RuntimeError::NoStream(what.into()))
+        };
+        let acks = session.input(stream(Payload::Ack, "ack")?)?;
+        let tick_out = session.output(stream(Payload::Tick, "tick")?)?;
+        let s = &session.scenario;
+        let mut clock = Clock::new(session.dir.run_id, s.dt, s.ticks());
+        // restarted: continue with the tick after the last one completed
+        if let Some(r) = &session.resume {
+            clock.resume(decode(&r.state)?);
+        }
+        let period = pacing
+            .speedup
+            .map(|speedup| Duration::from_secs_f64(s.dt / speedup.max(1e-6)));
+        if period.is_some() {
+            // the default slack of 50 µs would make every sleep overshoot by as much
+            let _ = nix::sys::prctl::set_timerslack(1);
+        }
+        let mut measures = Measures {
+            latency: histogram()?,
+            lateness: histogram()?,
+            report: ClockReport {
+                ticks: clock.ticks(),
+                pacing: if period.is_some() { "realtime" } else { "fast" }.into(),
+                speedup: pacing.speedup,
+                ..Default::default()
+            },
+            per: vec![ParticipantReport::default(); ackers.len()],
+            last_tick: vec![None; ackers.len()],
+            names: ackers.iter().map(Role::name).collect(),
+            stalls_file: None,
+        };
+        measures.keep_stalls_in(&session.dir.stalls_file(), session.resume.is_some());
+        let barrier = Barrier::new(
+            ackers.iter().map(|r| graph.depth(*r)).collect(),
+            ackers.iter().map(|r| graph.ack_window(*r)).collect(),
+        );
+        Ok(Self {
+            session,
+            clock,
+            acks,
+            tick_out,
+            barrier,
+            measures,
+            pacing,
+            period,
+            last_status: Instant::now(),
+            last: None,
+        })
+    }
+
+    /// Every tick of the run (from the one after a restart's snapshot), then the recorder's
+    /// last acks.
+    fn all_ticks(&mut self, waiter: &Waiter<'_>, cpu: &mut CpuMeter) -> Result<(), RuntimeError> {
+        let session = self.session;
         // a restarted clock finds everyone long since ready
         if session.resume.is_none() {
-            wait_ready(waiter, &mut acks, &mut barrier, &m.names)?;
+            let names = &self.measures.names;
+            wait_ready(waiter, &mut self.acks, &mut self.barrier, names)?;
             // before Tick{0}: a passive subscriber that finds no such file once it has
             // subscribed is owed every tick from 0 (docs/ipc.md)
             std::fs::write(session.dir.started_file(), b"")?;
         }
         // tick k's slot is t0 + k·period: a restarted clock's first tick is due now
-        let first = session
-            .resume
-            .as_ref()
-            .map_or(0, |r| r.tick.saturating_add(1));
+        let first = session.first_tick();
         let now = Instant::now();
-        let t0 = period
+        let t0 = self
+            .period
             .and_then(|p| now.checked_sub(p.mul_f64(first as f64)))
             .unwrap_or(now);
-        while let Some(tick) = clock.step() {
-            let k = tick.header.tick;
-            let _ = session.injected_delay(k);
-            let slot = period.map(|p| t0 + p.mul_f64(k as f64));
-            if let Some(slot) = slot {
-                pace_to(slot, pacing.spin);
-                let late = Instant::now().saturating_duration_since(slot);
-                let _ = m.lateness.record(late.as_nanos() as u64);
-            }
-            let sent = Instant::now();
-            tick_out.send(&Message::Tick(Tick {
-                header: Header::new(session.dir.run_id, k),
-                ..tick
-            }))?;
-            if pacing.sync_at.contains(&(k + 1)) {
-                barrier.begin_all(k);
-            } else {
-                barrier.begin(k);
-            }
-            for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, k)? {
-                m.ack(a);
-            }
-            session.send_snapshot(k, &encode(clock.state())?)?;
-            let done = Instant::now();
-            m.tick(k, &barrier, sent, done, slot.zip(period));
-            if last_status.elapsed() > STATUS_EVERY || tick.last == 1 {
-                last_status = Instant::now();
-                write_status(&session, &m, k);
-            }
-            cpu.ticked(k);
-            last_k = k;
-            stepped = true;
+        while let Some(tick) = self.clock.step() {
+            self.tick(waiter, tick, t0)?;
+            cpu.ticked(tick.header.tick);
         }
-        m.report.wall_time_s = t0.elapsed().as_secs_f64();
+        self.measures.report.wall_time_s = t0.elapsed().as_secs_f64();
         // the recorder's last acks, for its figures in clock.json (a clock restarted after
         // the last tick has none to wait for)
-        if stepped {
-            barrier.begin_all(last_k);
-            for a in &await_acks(waiter, &mut acks, &mut barrier, &m.names, last_k)? {
-                m.ack(a);
-            }
+        if let Some(last) = self.last {
+            self.barrier.begin_all(last);
+            self.await_acks(waiter, last)?;
         }
         Ok(())
-    })?;
-    cpu.write(&session.dir, "clock", last_k);
-    let report = m.finish(period.is_some());
-    let json =
-        serde_json::to_string_pretty(&report).map_err(|e| RuntimeError::Report(e.to_string()))?;
-    std::fs::write(session.dir.clock_file(), json)?;
-    Ok(())
+    }
+
+    /// Tick `tick`: paced to its slot, published, every ack of it awaited, measured.
+    fn tick(&mut self, waiter: &Waiter<'_>, tick: Tick, t0: Instant) -> Result<(), RuntimeError> {
+        let session = self.session;
+        let k = tick.header.tick;
+        let _ = session.injected_delay(k);
+        let slot = self.period.map(|p| t0 + p.mul_f64(k as f64));
+        if let Some(slot) = slot {
+            pace_to(slot, self.pacing.spin);
+            let late = Instant::now().saturating_duration_since(slot);
+            let _ = self.measures.lateness.record(late.as_nanos() as u64);
+        }
+        let sent = Instant::now();
+        self.tick_out.send(&Message::Tick(Tick {
+            header: Header::new(session.dir.run_id, k),
+            ..tick
+        }))?;
+        if self.pacing.sync_at.contains(&(k + 1)) {
+            self.barrier.begin_all(k);
+        } else {
+            self.barrier.begin(k);
+        }
+        self.await_acks(waiter, k)?;
+        session.send_snapshot(k, &encode(self.clock.state())?)?;
+        let done = Instant::now();
+        let paced = slot.zip(self.period);
+        self.measures.tick(k, &self.barrier, sent, done, paced);
+        if self.last_status.elapsed() > STATUS_EVERY || tick.last == 1 {
+            self.last_status = Instant::now();
+            write_status(session, &self.measures, k);
+        }
+        self.last = Some(k);
+        Ok(())
+    }
+
+    /// Waits at the barrier (begun for tick `k`) and counts the acks that were new.
+    fn await_acks(&mut self, waiter: &Waiter<'_>, k: u64) -> Result<(), RuntimeError> {
+        let names = &self.measures.names;
+        for a in &await_acks(waiter, &mut self.acks, &mut self.barrier, names, k)? {
+            self.measures.ack(a);
+        }
+        Ok(())
+    }
 }
 
 /// status.json: each participant's last acked tick, mean compute and wait time so far, and

@@ -1,5 +1,5 @@
 //! The tick graph: who publishes what, who consumes it and at which tick, for a run with N
-//! followers. It is the one description of the tick protocol (DESIGN §2): the services a run
+//! followers. It is the one description of the tick protocol (`docs/design.md`): the services a run
 //! makes and their sizes, which events wake whom, what each participant waits for, what the
 //! recorder subscribes to, who holds a stalled tick, what a restarted participant is handed
 //! again, and the order the in-process runner steps in are all read from it. A protocol change
@@ -221,6 +221,140 @@ impl Router {
     }
 }
 
+/// How the recorder takes a stream it records: it waits for the message of its tick, or it
+/// reads whatever comes (acks, snapshots). Nobody wakes it: it trails the run by up to its
+/// window and looks on its own.
+const RECORDED: Option<Take> = Some(Take::Wait);
+const DRAINED: Option<Take> = Some(Take::Drain);
+
+/// The streams of a graph as it is made, one step of the tick after the other.
+struct Builder {
+    recorder: bool,
+    streams: Vec<Stream>,
+}
+
+impl Builder {
+    fn add(
+        &mut self,
+        kind: StreamKind,
+        payload: Payload,
+        publishers: Vec<Role>,
+        mut consumers: Vec<Consumer>,
+        record: Option<Take>,
+    ) {
+        if let (true, Some(take)) = (self.recorder, record) {
+            consumers.push(Consumer {
+                role: Role::Recorder,
+                lag: Lag::Same,
+                take,
+                wake: false,
+            });
+        }
+        self.streams.push(Stream {
+            kind,
+            payload,
+            publishers,
+            consumers,
+        });
+    }
+
+    /// Steps 1 and 2 of a tick: the clock starts tick k; the world publishes every physical
+    /// robot's state at t_k and each follower's scan.
+    fn tick_and_world(&mut self, n: u32) {
+        self.add(
+            StreamKind::Tick,
+            Payload::Tick,
+            vec![Role::Clock],
+            vec![Consumer::waits(Role::World)],
+            RECORDED,
+        );
+        let mut leader_readers = vec![Consumer::waits(Role::Leader)];
+        leader_readers.extend((1..=n).map(|i| Consumer::waits(Role::Virtual(i))));
+        self.add(
+            StreamKind::State(RobotId::leader()),
+            Payload::RobotState,
+            vec![Role::World],
+            leader_readers,
+            RECORDED,
+        );
+        for i in 1..=n {
+            let rf = RobotId::follower(i);
+            for (kind, payload) in [
+                (StreamKind::State(rf), Payload::RobotState),
+                (StreamKind::Scan(rf), Payload::Scan),
+            ] {
+                self.add(
+                    kind,
+                    payload,
+                    vec![Role::World],
+                    vec![Consumer::waits(Role::Follower(i))],
+                    RECORDED,
+                );
+            }
+        }
+    }
+
+    /// Step 3: each virtual robot publishes, for its follower's next tick, its state at
+    /// t_{k+1} (which it knows once it has stepped tick k: the follower waits only for the
+    /// world), then its state, control and diagnostics at t_k for the record.
+    fn virtual_robots(&mut self, n: u32) {
+        for i in 1..=n {
+            let rv = RobotId::virtual_robot(i);
+            self.add(
+                StreamKind::Next(rv),
+                Payload::RobotState,
+                vec![Role::Virtual(i)],
+                vec![Consumer::waits_previous(Role::Follower(i))],
+                RECORDED,
+            );
+            self.add(
+                StreamKind::Virtual(rv),
+                Payload::VirtualState,
+                vec![Role::Virtual(i)],
+                vec![],
+                RECORDED,
+            );
+        }
+    }
+
+    /// Step 4: the leader and each follower command their wheels; the world applies the
+    /// commands of tick k over [t_k, t_k+1], so it takes them at tick k + 1.
+    fn commands(&mut self, n: u32) {
+        let leader = std::iter::once((RobotId::leader(), Role::Leader));
+        let followers = (1..=n).map(|i| (RobotId::follower(i), Role::Follower(i)));
+        for (robot, role) in leader.chain(followers) {
+            self.add(
+                StreamKind::Command(robot),
+                Payload::Command,
+                vec![role],
+                vec![Consumer::waits_previous(Role::World)],
+                RECORDED,
+            );
+        }
+    }
+
+    /// Step 5: everyone acks k, and the clock starts k + 1 once all acks are in; every process
+    /// publishes its resumable state after each tick, for a restart.
+    fn acks_and_snapshots(&mut self, roster: &Roster) {
+        self.add(
+            StreamKind::Ack,
+            Payload::Ack,
+            roster.ackers(),
+            vec![Consumer::waits(Role::Clock)],
+            DRAINED,
+        );
+        for p in roster.processes() {
+            self.add(
+                StreamKind::Snapshot(p),
+                Payload::Snapshot,
+                vec![p],
+                vec![],
+                DRAINED,
+            );
+        }
+    }
+}
+
 /// The tick graph of one run.
 #[derive(Debug, Clone)]
 pub struct Graph {
@@ -229,126 +363,21 @@ pub struct Graph {
 }
 
 impl Graph {
-    /// The graph of a run with `roster`'s participants (DESIGN §2, "The lockstep tick").
+    /// The graph of a run with `roster`'s participants (`docs/design.md`, "The lockstep
+    /// tick"): each step of a tick adds its streams.
     pub fn new(roster: Roster) -> Self {
-        let n = roster.followers;
-        let recorder = roster.recorder;
-        let mut streams = Vec::new();
-        // how the recorder takes a stream, if it records it: nobody wakes it (it trails the
-        // run by up to its window and looks on its own, every RECORDER_POLL or so)
-        let (recorded, drained) = (Some((Take::Wait, false)), Some((Take::Drain, false)));
-        let mut add = |kind: StreamKind,
-                       payload,
-                       publishers: Vec<Role>,
-                       mut consumers: Vec<Consumer>,
-                       record: Option<(Take, bool)>| {
-            if let (true, Some((take, wake))) = (recorder, record) {
-                consumers.push(Consumer {
-                    role: Role::Recorder,
-                    lag: Lag::Same,
-                    take,
-                    wake,
-                });
-            }
-            streams.push(Stream {
-                kind,
-                payload,
-                publishers,
-                consumers,
-            });
+        let mut b = Builder {
+            recorder: roster.recorder,
+            streams: Vec::new(),
         };
-        // 1. the clock starts tick k
-        add(
-            StreamKind::Tick,
-            Payload::Tick,
-            vec![Role::Clock],
-            vec![Consumer::waits(Role::World)],
-            recorded,
-        );
-        // 2. the world publishes every physical robot's state at t_k and each follower's scan
-        let mut leader_readers = vec![Consumer::waits(Role::Leader)];
-        leader_readers.extend((1..=n).map(|i| Consumer::waits(Role::Virtual(i))));
-        add(
-            StreamKind::State(RobotId::leader()),
-            Payload::RobotState,
-            vec![Role::World],
-            leader_readers,
-            recorded,
-        );
-        for i in 1..=n {
-            let rf = RobotId::follower(i);
-            add(
-                StreamKind::State(rf),
-                Payload::RobotState,
-                vec![Role::World],
-                vec![Consumer::waits(Role::Follower(i))],
-                recorded,
-            );
-            add(
-                StreamKind::Scan(rf),
-                Payload::Scan,
-                vec![Role::World],
-                vec![Consumer::waits(Role::Follower(i))],
-                recorded,
-            );
+        b.tick_and_world(roster.followers);
+        b.virtual_robots(roster.followers);
+        b.commands(roster.followers);
+        b.acks_and_snapshots(&roster);
+        Graph {
+            roster,
+            streams: b.streams,
         }
-        // 3. each virtual robot publishes, for its follower's next tick, its state at t_{k+1}
-        //    (which it knows once it has stepped tick k: the follower waits only for the world),
-        //    then its state, control and diagnostics at t_k for the record
-        for i in 1..=n {
-            let rv = RobotId::virtual_robot(i);
-            add(
-                StreamKind::Next(rv),
-                Payload::RobotState,
-                vec![Role::Virtual(i)],
-                vec![Consumer::waits_previous(Role::Follower(i))],
-                recorded,
-            );
-            add(
-                StreamKind::Virtual(rv),
-                Payload::VirtualState,
-                vec![Role::Virtual(i)],
-                vec![],
-                recorded,
-            );
-        }
-        // 4. the leader and each follower command their wheels; the world applies the commands
-        //    of tick k over [t_k, t_k+1], so it takes them at tick k + 1
-        add(
-            StreamKind::Command(RobotId::leader()),
-            Payload::Command,
-            vec![Role::Leader],
-            vec![Consumer::waits_previous(Role::World)],
-            recorded,
-        );
-        for i in 1..=n {
-            add(
-                StreamKind::Command(RobotId::follower(i)),
-                Payload::Command,
-                vec![Role::Follower(i)],
-                vec![Consumer::waits_previous(Role::World)],
-                recorded,
-            );
-        }
-        // 5. everyone acks k; the clock starts k + 1 once all acks are in
-        add(
-            StreamKind::Ack,
-            Payload::Ack,
-            roster.ackers(),
-            vec![Consumer::waits(Role::Clock)],
-            drained,
-        );
-        // every process publishes its resumable state after each tick, for a restart
-        for p in roster.processes() {
-            add(
-                StreamKind::Snapshot(p),
-                Payload::Snapshot,
-                vec![p],
-                vec![],
-                drained,
-            );
-        }
-        Graph { roster, streams }
     }
 
     pub fn stream(&self, id: StreamId) -> &Stream {

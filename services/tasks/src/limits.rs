@@ -18,6 +18,10 @@ pub const MAX_WAYPOINTS: usize = 10_000;
 /// finite number.
 pub const MAX_METRES: f64 = 1e7;
 
+/// The largest gain, mass, inertia, wheel limit or disturbance a scenario may give: far beyond
+/// any robot (the paper's largest gain is 1100), small enough that the maths stays finite.
+pub const MAX_MAGNITUDE: f64 = 1e9;
+
 /// Bytes of a scenario file.
 pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 

@@ -3,7 +3,9 @@
 //! for a folder. Each problem carries the key path it is about, for the error's line.
 
 use super::{Policy, Reference, Scenario, StartError};
-use crate::limits::{MAX_FOLLOWERS, MAX_METRES, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS};
+use crate::limits::{
+    MAX_FOLLOWERS, MAX_MAGNITUDE, MAX_METRES, MAX_OBSTACLES, MAX_TICKS, MAX_WAYPOINTS,
+};
 use formation_maths::avoid::{lift_start, PlannerKind, MIN_TANGENT_MARGIN};
 use formation_maths::control::ctc::CtcGains;
 use ipc_types::RobotId;
@@ -81,6 +83,15 @@ impl Checker {
     fn finite(&mut self, path: &[Seg], v: f64) {
         self.check(path, v, true, "");
     }
+    /// A number > 0 and at most `max`.
+    fn bounded(&mut self, path: &[Seg], v: f64, max: f64) {
+        self.check(
+            path,
+            v,
+            v > 0.0 && v <= max,
+            &format!("it must be > 0 and at most {}", show(max)),
+        );
+    }
     /// A position or offset in metres: finite, and within [`MAX_METRES`] of the origin.
     fn metres(&mut self, path: &[Seg], v: f64) {
         self.check(
@@ -123,6 +134,26 @@ impl Scenario {
         let mut c = Checker {
             problems: Vec::new(),
         };
+        self.check_run(&mut c);
+        self.check_robot(&mut c);
+        self.check_reference(&mut c);
+        self.check_team(&mut c);
+        self.check_obstacles(&mut c);
+        self.check_disturbance(&mut c);
+        for message in self.policy_problems() {
+            c.fail(&[k("policies")], message);
+        }
+        self.check_placement(&mut c);
+        self.check_planner(&mut c);
+        // the geometry needs every number in range first (the start poses are computed)
+        if c.problems.is_empty() {
+            self.check_geometry(&mut c);
+        }
+        c.problems
+    }
+
+    /// The run's name, tick, length and wheel limit.
+    fn check_run(&self, c: &mut Checker) {
         if !valid_name(&self.name) {
             c.fail(
                 &[k("name")],
@@ -151,14 +182,15 @@ impl Scenario {
                 c.fail(
                     &[k("duration")],
                     format!(
-                        "`duration` = {} is {ticks} ticks of dt = {}: more than {MAX_TICKS}",
+                        "`duration` = {} is {} ticks of dt = {}: more than {MAX_TICKS}",
                         show(self.duration),
+                        show(ticks),
                         show(self.dt)
                     ),
                 );
             }
         }
-        c.positive(&[k("wheel_limit")], self.wheel_limit);
+        c.bounded(&[k("wheel_limit")], self.wheel_limit, MAX_MAGNITUDE);
         if !(1..=1000).contains(&self.substeps) {
             c.fail(
                 &[k("substeps")],
@@ -166,34 +198,48 @@ impl Scenario {
             );
         }
         c.length(&[k("sensor_range")], self.sensor_range);
+    }
+
+    /// The robot's dimensions, masses and inertias (eq 1), and the SBC gains (eq 10).
+    fn check_robot(&self, c: &mut Checker) {
         let p = &self.robot;
         for (name, v) in [
             ("r", p.r),
             ("b", p.b),
             ("d", p.d),
-            ("m_c", p.m_c),
-            ("i_c", p.i_c),
-            ("i_w", p.i_w),
             ("footprint", p.footprint),
         ] {
-            c.positive(&[k("robot"), k(name)], v);
+            c.length(&[k("robot"), k(name)], v);
         }
-        c.non_negative(&[k("robot"), k("m_w")], p.m_w);
-        c.non_negative(&[k("robot"), k("i_m")], p.i_m);
-        c.positive(&[k("sbc"), k("k1")], self.sbc.k1);
-        c.positive(&[k("sbc"), k("k2")], self.sbc.k2);
-        self.check_reference(&mut c);
+        for (name, v) in [("m_c", p.m_c), ("i_c", p.i_c), ("i_w", p.i_w)] {
+            c.bounded(&[k("robot"), k(name)], v, MAX_MAGNITUDE);
+        }
+        for (name, v) in [("m_w", p.m_w), ("i_m", p.i_m)] {
+            c.non_negative(&[k("robot"), k(name)], v);
+            c.check(
+                &[k("robot"), k(name)],
+                v,
+                v <= MAX_MAGNITUDE,
+                "it is at most 1e9",
+            );
+        }
+        c.bounded(&[k("sbc"), k("k1")], self.sbc.k1, MAX_MAGNITUDE);
+        c.bounded(&[k("sbc"), k("k2")], self.sbc.k2, MAX_MAGNITUDE);
+    }
+
+    /// The leader's, the virtual robots' and each follower's gains, slots and starts.
+    fn check_team(&self, c: &mut Checker) {
         let l = &self.leader;
         self.check_gains(
-            &mut c,
+            c,
             &[k("leader")],
             l.k,
             &l.gains,
             l.dob.then_some(l.observer_gain),
         );
-        check_start(&mut c, &[k("leader"), k("initial_error")], &l.initial_error);
+        check_start(c, &[k("leader"), k("initial_error")], &l.initial_error);
         if let Some(v) = &self.virtual_gains {
-            self.check_gains(&mut c, &[k("virtual")], 1.0, v, None);
+            self.check_gains(c, &[k("virtual")], 1.0, v, None);
         }
         if self.followers.is_empty() {
             c.fail(
@@ -211,21 +257,17 @@ impl Scenario {
             );
         }
         for (i, f) in self.followers.iter().enumerate() {
-            let at = [k("followers"), Seg::Index(i)];
-            c.length(&[at[0].clone(), at[1].clone(), k("l")], f.l);
-            c.finite(&[at[0].clone(), at[1].clone(), k("phi")], f.phi);
-            self.check_gains(&mut c, &at, f.k, &f.gains, f.dob.then_some(f.observer_gain));
-            check_start(
-                &mut c,
-                &[at[0].clone(), at[1].clone(), k("initial_error")],
-                &f.initial_error,
-            );
-            check_start(
-                &mut c,
-                &[at[0].clone(), at[1].clone(), k("virtual_initial_error")],
-                &f.virtual_initial_error,
-            );
+            let at = |key| [k("followers"), Seg::Index(i), k(key)];
+            c.length(&at("l"), f.l);
+            c.finite(&at("phi"), f.phi);
+            let gains = [k("followers"), Seg::Index(i)];
+            self.check_gains(c, &gains, f.k, &f.gains, f.dob.then_some(f.observer_gain));
+            check_start(c, &at("initial_error"), &f.initial_error);
+            check_start(c, &at("virtual_initial_error"), &f.virtual_initial_error);
         }
+    }
+
+    fn check_obstacles(&self, c: &mut Checker) {
         if self.obstacles.len() > MAX_OBSTACLES {
             c.fail(
                 &[k("obstacles")],
@@ -241,33 +283,44 @@ impl Scenario {
             c.metres(&at("y"), o.y);
             c.length(&at("radius"), o.radius);
         }
-        if let Some(d) = &self.disturbance {
-            let at = |key| [k("disturbance"), k(key)];
-            c.finite(&at("amplitude"), d.amplitude);
-            c.non_negative(&at("frequency"), d.frequency);
-            c.finite(&at("step"), d.step);
-            c.non_negative(&at("step_time"), d.step_time);
-            for name in &d.robots {
-                let known = RobotId::parse(name).is_some_and(|id| match id.role {
-                    RobotId::LEADER => true,
-                    RobotId::FOLLOWER => (id.index as usize) <= self.followers.len(),
-                    _ => false,
-                });
-                if !known {
-                    c.fail(
-                        &at("robots"),
-                        format!(
-                            "`disturbance.robots` names '{name}', which is not a physical robot of \
-                             this scenario (RL, RF1 … RF{})",
-                            self.followers.len()
-                        ),
-                    );
-                }
+    }
+
+    fn check_disturbance(&self, c: &mut Checker) {
+        let Some(d) = &self.disturbance else {
+            return;
+        };
+        let at = |key| [k("disturbance"), k(key)];
+        for (key, v) in [("amplitude", d.amplitude), ("step", d.step)] {
+            c.check(
+                &at(key),
+                v,
+                v.abs() <= MAX_MAGNITUDE,
+                "a torque is at most 1e9 N·m in size",
+            );
+        }
+        c.non_negative(&at("frequency"), d.frequency);
+        c.non_negative(&at("step_time"), d.step_time);
+        for name in &d.robots {
+            let known = RobotId::parse(name).is_some_and(|id| match id.role {
+                RobotId::LEADER => true,
+                RobotId::FOLLOWER => (id.index as usize) <= self.followers.len(),
+                _ => false,
+            });
+            if !known {
+                c.fail(
+                    &at("robots"),
+                    format!(
+                        "`disturbance.robots` names '{name}', which is not a physical robot of \
+                         this scenario (RL, RF1 … RF{})",
+                        self.followers.len()
+                    ),
+                );
             }
         }
-        for message in self.policy_problems() {
-            c.fail(&[k("policies")], message);
-        }
+    }
+
+    /// Which host each participant placed away from home runs on.
+    fn check_placement(&self, c: &mut Checker) {
         for (name, host) in &self.placement {
             let participant = crate::Role::parse(name)
                 .filter(|r| crate::Roster::new(self.followers.len()).has(*r));
@@ -289,6 +342,10 @@ impl Scenario {
                 c.fail(&[k("placement")], m);
             }
         }
+    }
+
+    /// The planners' timing and margin.
+    fn check_planner(&self, c: &mut Checker) {
         let t = &self.planner;
         c.positive(&[k("planner"), k("blend_in")], t.blend_in);
         c.positive(&[k("planner"), k("blend_out")], t.blend_out);
@@ -311,11 +368,6 @@ impl Scenario {
             );
         }
         c.positive(&[k("planner"), k("turn_filter")], t.turn_filter);
-        // the geometry needs every number in range first (the start poses are computed)
-        if c.problems.is_empty() {
-            self.check_geometry(&mut c);
-        }
-        c.problems
     }
 
     /// Where the robots' bodies (`[robot] footprint` discs around the axle midpoints) stand at
@@ -338,6 +390,14 @@ impl Scenario {
             );
             return;
         }
+        self.check_start_bodies(c);
+        self.check_tangent_reach(c);
+    }
+
+    /// No body overlaps another or an obstacle at its start pose.
+    fn check_start_bodies(&self, c: &mut Checker) {
+        let footprint = self.robot.footprint;
+        let fp = [k("robot"), k("footprint")];
         let (leader, _, followers) = crate::participants::team::initial_states(self);
         let bodies: Vec<(String, nalgebra::Vector2<f64>)> = std::iter::once(&leader)
             .chain(&followers)
@@ -397,6 +457,11 @@ impl Scenario {
                 );
             }
         }
+    }
+
+    /// The tangent detour around each obstacle begins inside the range it is seen from.
+    fn check_tangent_reach(&self, c: &mut Checker) {
+        let footprint = self.robot.footprint;
         if self
             .followers
             .iter()
@@ -530,11 +595,16 @@ impl Scenario {
             p.push(k(name));
             p
         };
-        c.positive(&key("k"), kinematic);
-        c.non_negative(&key("kp"), gains.kp);
-        c.non_negative(&key("kd"), gains.kd);
-        c.non_negative(&key("ki"), gains.ki);
-        c.non_negative(&key("kr"), gains.kr);
+        c.bounded(&key("k"), kinematic, MAX_MAGNITUDE);
+        for (name, v) in [
+            ("kp", gains.kp),
+            ("kd", gains.kd),
+            ("ki", gains.ki),
+            ("kr", gains.kr),
+        ] {
+            c.non_negative(&key(name), v);
+            c.check(&key(name), v, v <= MAX_MAGNITUDE, "a gain is at most 1e9");
+        }
         // only an observer that is on must be stable (one that is off is never stepped)
         if let Some(gain) = observer_gain {
             c.check(
