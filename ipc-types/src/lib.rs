@@ -118,7 +118,7 @@ pub struct Tick {
     pub _pad: u32,
 }
 
-/// Pose and wheel speeds of a robot at t_k (axle midpoint, DESIGN §1).
+/// Pose and wheel speeds of a robot at t_k (axle midpoint, `docs/design.md` §1).
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("formation.v2.RobotState")]

@@ -4,11 +4,11 @@
     python examples/follower.py RF2
 
 Follower RFi tracks its virtual robot RVi's point P with input-output linearisation (eq 12,
-DESIGN §1: P_ref = P_V, feed-forward Ṗ_V from RVi's wheel speeds) and drives its wheels with
-the computed-torque PID loop (eq 2, the derivative term resolved as DESIGN §1 says; eq 3 with
+`docs/design.md` §1: P_ref = P_V, feed-forward Ṗ_V from RVi's wheel speeds) and drives its wheels with
+the computed-torque PID loop (eq 2, the derivative term resolved as `docs/design.md` §1 says; eq 3 with
 the disturbance observer of eq 4 when the scenario turns it on). It has no obstacle planner:
 a follower whose scenario gives it one is refused. Every operation is the Rust one in the same
-order (services/src/control/, services/src/participants/follower.rs), so the run's bytes come
+order (services/maths/src/control/, services/tasks/src/participants/follower.rs), so the run's bytes come
 out as those of the all-Rust run.
 """
 
@@ -22,7 +22,7 @@ from formation_client.layouts import robot_id
 
 
 class Params:
-    """The robot of eq 1 (services/src/model.rs)."""
+    """The robot of eq 1 (services/maths/src/model.rs)."""
 
     def __init__(self, p):
         self.r, self.b, self.d = p["r"], p["b"], p["d"]
@@ -88,7 +88,7 @@ class Follower:
         self.started, self.dob_started = bool(v[8]), bool(v[9])
 
     def drive(self, v, omega, wr, wl):
-        """The wheel loop (services/src/control/drive.rs): τ, η_r, τ_es."""
+        """The wheel loop (services/maths/src/control/drive.rs): τ, η_r, τ_es."""
         p, dt = self.params, self.dt
         er, el = (min(max(w, -self.limit), self.limit) for w in p.wheel_speeds(v, omega))
         _, theta_dot = p.body_velocity(wr, wl)
@@ -102,7 +102,7 @@ class Follower:
             tau_es = (self.alpha[0] + beta[0], self.alpha[1] + beta[1])
         else:
             tau_es = (0.0, 0.0)
-        # eq 2, ė resolved (services/src/control/ctc.rs)
+        # eq 2, ė resolved (services/maths/src/control/ctc.rs)
         if self.started:
             dr, dl = (er - self.eta_ref_prev[0]) / dt, (el - self.eta_ref_prev[1]) / dt
         else:

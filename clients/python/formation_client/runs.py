@@ -195,7 +195,7 @@ def passive_buffer(dt):
 
 def graph_services(run, n):
     """The services of a run with `n` followers, as the tick graph makes them
-    (`services/src/runtime/graph.rs`; the test `test_runs.py` checks it against `ps --json`)."""
+    (`services/tasks/src/graph.rs`; the test `test_runs.py` checks it against `ps --json`)."""
     out = []
     base = f"formation/{run}"
     buffer = {"Ack": 3 + 2 * n + 1 + SUBSCRIBER_BUFFER, "Snapshot": 4}

@@ -1,4 +1,4 @@
-//! The criterion micro-benchmarks of each participant's `step` (`cargo bench -p services
+//! The criterion micro-benchmarks of each participant's `step` (`cargo bench -p formation-tasks
 //! --bench steps`), read from criterion's own files so the benchmark page can set the tick
 //! figures beside what the computing costs.
 

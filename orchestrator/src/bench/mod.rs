@@ -85,7 +85,7 @@ pub struct BenchArgs {
     /// (to write `--doc` again).
     #[arg(long)]
     pub from_json: Option<PathBuf>,
-    /// criterion's folder, where the last `cargo bench -p services --bench steps` left its
+    /// criterion's folder, where the last `cargo bench -p formation-tasks --bench steps` left its
     /// results (shown beside the tick figures when present).
     #[arg(long, default_value = "target/criterion")]
     pub criterion: PathBuf,

@@ -60,7 +60,7 @@ pub struct Report {
     pub growth: Vec<Growth>,
     pub pingpong: Vec<PingPong>,
     pub realtime: Vec<Realtime>,
-    /// The last criterion results of each participant's `step`, if `cargo bench -p services
+    /// The last criterion results of each participant's `step`, if `cargo bench -p formation-tasks
     /// --bench steps` has been run.
     #[serde(default)]
     pub micro: Vec<Micro>,

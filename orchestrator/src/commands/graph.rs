@@ -1,5 +1,5 @@
 //! `formation graph`: the tick graph of a scenario, read off the same table every program
-//! runs by (`services/src/runtime/graph.rs`).
+//! runs by (`services/tasks/src/graph.rs`).
 
 use anyhow::Result;
 use clap::{Args, ValueEnum};

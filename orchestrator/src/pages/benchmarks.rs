@@ -210,7 +210,7 @@ fn pingpong_table(s: &mut String, r: &Report) {
 fn micro_table(s: &mut String, r: &Report) {
     table(
         s,
-        "Computing alone: criterion, `cargo bench -p services --bench steps` (obstacles, mid-run)",
+        "Computing alone: criterion, `cargo bench -p formation-tasks --bench steps` (obstacles, mid-run)",
         &["<benchmark", "mean µs", "95 % interval µs"],
         r.micro
             .iter()
@@ -717,7 +717,7 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
          the last one is acked). The participants are the real programs of `formation run`. \
          *iceoryx2* and *uds* run the same tick protocol, the same participants and the same \
          messages, over iceoryx2 zero-copy publish-subscribe or over Unix datagram sockets \
-         (`services/src/runtime/uds.rs`), without the recorder; *+ recorder* is iceoryx2 as \
+         (`services/runtime/src/uds.rs`), without the recorder; *+ recorder* is iceoryx2 as \
          `formation run` runs it, with the orchestrator's recorder (which acks every 8 ticks). \
          *block* waits on events (iceoryx2) or a blocking `recv` (UDS); *spin* polls and yields; \
          *hybrid* polls for {budget} µs, then blocks, and blocks at once when its inputs are due \

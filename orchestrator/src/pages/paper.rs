@@ -1,4 +1,4 @@
-//! The paper's published MSE values (DESIGN §1 table), by scenario and robot.
+//! The paper's published MSE values (`docs/design.md` §1), by scenario and robot.
 
 /// The paper's figures for one robot: e_x, e_y, e_ωR, e_ωL (None where it gives none).
 pub type PaperRow = [Option<f64>; 4];

@@ -593,7 +593,7 @@ fn literal_eq2_section(out: &mut String, runs: &[Run], stop: &AtomicBool) -> Res
         "\n## The paper's gains under a 10 ms zero-order hold\n\n\
          With ė taken as a backward difference of e (the literal eq 2), the wheel loop's \
          characteristic is z² − (1 − K_p·dt − K_d) z − K_d, unstable once K_d > 1 − K_p·dt/2. \
-         Our CTC resolves ė = η̇_r − η̇ in closed form instead (DESIGN §1, `control/ctc.rs`), \
+         Our CTC resolves ė = η̇_r − η̇ in closed form instead (`docs/design.md` §1, `control/ctc.rs`), \
          with which every paper gain set above is stable and no other set is needed. The same \
          scenarios with the literal form, from rest:\n\n\
          | scenario | robot | K_p | K_d | 1 − K_p·dt/2 | MSE e_x (resolved) | MSE e_x (backward difference) | MSE e_ωR (backward difference) |\n\

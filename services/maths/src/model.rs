@@ -1,4 +1,4 @@
-//! The differential-drive robot of eq 1, made explicit in DESIGN §1 (Fukao 2000; Dhaouadi &
+//! The differential-drive robot of eq 1, made explicit in `docs/design.md` §1 (Fukao 2000; Dhaouadi &
 //! Hatab 2013), and the fixed-step RK4 plant that integrates it.
 
 use nalgebra::{Matrix2, Vector2};

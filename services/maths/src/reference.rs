@@ -3,7 +3,7 @@
 use nalgebra::Vector2;
 use serde::{Deserialize, Serialize};
 
-/// A reference trajectory. The paper gives the circle (with a typo, DESIGN §1) and no formula
+/// A reference trajectory. The paper gives the circle (with a typo, `docs/design.md` §1) and no formula
 /// for the eight; the waypoint kind is for users' own cases.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]

@@ -13,6 +13,7 @@
 pub mod error;
 pub mod graph;
 pub mod graph_doc;
+pub mod harness;
 pub mod inproc;
 pub mod limits;
 pub mod participants;

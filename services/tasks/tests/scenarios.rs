@@ -1,4 +1,4 @@
-//! Every shipped scenario, run in process: the paper's criteria (DESIGN §1) hold.
+//! Every shipped scenario, run in process: the paper's criteria (`docs/design.md` §1) hold.
 
 use formation_maths::control::sbc;
 use formation_maths::control::wrap_angle;
@@ -136,7 +136,7 @@ fn without_a_planner_followers_hit_the_obstacles() {
 }
 
 /// The observer judged per robot and per axis on the excess MSE the disturbance adds over the
-/// undisturbed run: it cuts that excess at least tenfold (DESIGN §1's aim).
+/// undisturbed run: it cuts that excess at least tenfold (`docs/design.md` §1's aim).
 #[test]
 fn disturbance_observer_cuts_the_excess_tenfold_per_robot_and_axis() {
     check_paper_criteria("disturbance");

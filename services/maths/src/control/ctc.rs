@@ -18,7 +18,7 @@ pub struct CtcGains {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum DerivativeForm {
-    /// ė = η̇_r − η̇ with η̇ the commanded acceleration, solved for in closed form (DESIGN §1).
+    /// ė = η̇_r − η̇ with η̇ the commanded acceleration, solved for in closed form (`docs/design.md` §1).
     #[default]
     Resolved,
     /// ė as a backward difference of e over one tick: the literal discretisation of eq 2, kept
@@ -39,7 +39,7 @@ pub struct CtcState {
     pub started: bool,
 }
 
-/// eq 2 with the algebraic loop of ė resolved as in the continuous design (DESIGN §1):
+/// eq 2 with the algebraic loop of ė resolved as in the continuous design (`docs/design.md` §1):
 /// τ = B̄⁻¹(M̄ [((K_r + K_d) η̇_r + K_p e + K_i ∫e)/(1 + K_d)] + V̄η − τ_es), e = η_r − η,
 /// B̄ = I. η̇_r is a backward difference over one tick; `tau_es` is zero without the observer
 /// (eq 2) and the observer's estimate with it (eq 3).

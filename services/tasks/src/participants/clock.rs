@@ -54,3 +54,24 @@ impl Clock {
         self.state = state;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The clock numbers the ticks from 0, each at t = k·dt, marks the last, then stops; a
+    /// clock resumed from another's state goes on from where that one was.
+    #[test]
+    fn the_clock_numbers_the_ticks_and_marks_the_last() {
+        let mut clock = Clock::new(9, 0.01, 3);
+        let ticks: Vec<(u64, f64, u32)> = std::iter::from_fn(|| clock.step())
+            .map(|t| (t.header.tick, t.t, t.last))
+            .collect();
+        assert_eq!(ticks, [(0, 0.0, 0), (1, 0.01, 0), (2, 0.02, 1)]);
+        let mut resumed = Clock::new(9, 0.01, 3);
+        resumed.resume(ClockState { next_tick: 2 });
+        let t = resumed.step().expect("tick 2");
+        assert_eq!((t.header.tick, t.last), (2, 1));
+        assert!(resumed.step().is_none());
+    }
+}

@@ -142,3 +142,58 @@ impl Task for Follower {
         self.state = state;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::harness::{straight, Harness};
+    use crate::participants::{robot_state, team};
+    use crate::Role;
+    use ipc_types::{Command, Header, RobotId, Scan, ScanHit, MAX_SCAN_HITS};
+
+    fn empty_scan(robot: RobotId) -> Scan {
+        Scan {
+            header: Header::new(0, 0),
+            robot,
+            count: 0,
+            _pad: 0,
+            hits: [ScanHit::default(); MAX_SCAN_HITS],
+        }
+    }
+
+    /// On its virtual robot's point, with its heading and wheel speeds, and nothing in sight
+    /// (eq 12): P_ref = P_V, the feed-forward Ṗ_V = 0.2 m/s along x, so v = 0.2, ω = 0:
+    /// η_r = 8 rad/s on both wheels, no offset, no torque. At tick 0 its virtual robot's state
+    /// is the start it was built with.
+    #[test]
+    fn on_its_virtual_robot_with_nothing_in_sight_it_follows_at_its_speed() {
+        let s = straight();
+        let rf = team::initial_states(&s).2;
+        let mut rf1 = Harness::build(&s, 0, Role::Follower(1)).unwrap();
+        rf1.give(robot_state(Header::new(0, 0), RobotId::follower(1), &rf[0]))
+            .unwrap()
+            .give(empty_scan(RobotId::follower(1)))
+            .unwrap();
+        let c = *Harness::first::<Command>(rf1.step(0)).expect("a command");
+        assert_eq!(c.robot, RobotId::follower(1));
+        assert!((c.diag.eta_ref_r - 8.0).abs() < 1e-9, "{c:?}");
+        assert!((c.diag.eta_ref_l - 8.0).abs() < 1e-9, "{c:?}");
+        assert_eq!((c.diag.offset_x, c.diag.offset_y), (0.0, 0.0));
+        assert!(c.tau_r.abs() < 1e-9 && c.tau_l.abs() < 1e-9, "{c:?}");
+    }
+
+    /// From tick 1 on it steps on its virtual robot's state of the tick before (`next/RV1`):
+    /// without it, it publishes nothing.
+    #[test]
+    fn from_tick_1_it_waits_for_its_virtual_robot() {
+        let s = straight();
+        let rf = team::initial_states(&s).2;
+        let mut rf1 = Harness::build(&s, 0, Role::Follower(1)).unwrap();
+        assert_eq!(rf1.takes(), ["state/RF1", "scan/RF1", "next/RV1"]);
+        assert!(rf1.takes_previous(2) && !rf1.takes_previous(0));
+        rf1.give(robot_state(Header::new(0, 1), RobotId::follower(1), &rf[0]))
+            .unwrap()
+            .give(empty_scan(RobotId::follower(1)))
+            .unwrap();
+        assert!(rf1.step(1).is_empty());
+    }
+}

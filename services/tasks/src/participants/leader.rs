@@ -83,3 +83,51 @@ impl Task for Leader {
         self.state = state;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::harness::{straight, Harness};
+    use crate::participants::{robot_state, team};
+    use crate::Role;
+    use ipc_types::{Command, Header, RobotId};
+
+    fn rl_command(dx: f64) -> Command {
+        let s = straight();
+        let mut rl = Harness::build(&s, 7, Role::Leader).unwrap();
+        let mut start = team::initial_states(&s).0;
+        start.pose.x += dx;
+        rl.give(robot_state(Header::new(7, 0), RobotId::leader(), &start))
+            .unwrap();
+        *Harness::first::<Command>(rl.step(0)).expect("a command")
+    }
+
+    /// On its reference, heading along it, wheels at its speed: no kinematic error, η_r = v/r
+    /// on both wheels (0.2 / 0.025 = 8 rad/s), and no torque (e = 0, ∫e = 0, no feed-forward
+    /// on the first tick, and V̄η = 0 driving straight).
+    #[test]
+    fn on_its_reference_the_leader_asks_for_its_speed_and_no_torque() {
+        let c = rl_command(0.0);
+        assert_eq!((c.header, c.robot), (Header::new(7, 0), RobotId::leader()));
+        assert!(
+            c.diag.e_x.abs() < 1e-12 && c.diag.e_y.abs() < 1e-12,
+            "{c:?}"
+        );
+        assert!((c.diag.eta_ref_r - 8.0).abs() < 1e-9, "{c:?}");
+        assert!((c.diag.eta_ref_l - 8.0).abs() < 1e-9, "{c:?}");
+        assert!(c.tau_r.abs() < 1e-12 && c.tau_l.abs() < 1e-12, "{c:?}");
+    }
+
+    /// Half a metre behind its reference point it speeds up (eq 11): e = (0.5, 0), and
+    /// v = v_ref + k·0.5 = 0.2 + 10·0.5 = 5.2 m/s, ω = 0, so η_r = 5.2 / 0.025 = 208 rad/s on
+    /// both wheels, saturated at the wheel limit of 100.
+    #[test]
+    fn behind_its_reference_the_leader_asks_for_more_up_to_the_wheel_limit() {
+        let c = rl_command(-0.5);
+        assert!(
+            (c.diag.e_x - 0.5).abs() < 1e-12 && c.diag.e_y.abs() < 1e-12,
+            "{c:?}"
+        );
+        assert_eq!((c.diag.eta_ref_r, c.diag.eta_ref_l), (100.0, 100.0));
+        assert!(c.tau_r > 0.0 && (c.tau_r - c.tau_l).abs() < 1e-12, "{c:?}");
+    }
+}

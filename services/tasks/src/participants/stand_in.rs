@@ -190,3 +190,55 @@ impl Task for StandIn {
 
     fn resume(&mut self, _: ()) {}
 }
+
+#[cfg(test)]
+mod tests {
+    use super::StandIn;
+    use crate::harness::{straight, Harness};
+    use crate::participants::robot_state;
+    use crate::scenario::Policy;
+    use crate::Role;
+    use formation_maths::model::{BodyState, Pose};
+    use ipc_types::{Command, Header, RobotId};
+    use nalgebra::Vector2;
+
+    /// The leader's stand-in at wheel speeds (1, 1) rad/s, driving straight (θ̇ = 0, V̄ = 0),
+    /// under each policy. `brake` asks for η̇ = −η/dt: τ = M̄(−η/dt) = −(M̄11 + M̄12)/dt on each
+    /// wheel = −0.00144375 / 0.01 = −0.144375 N·m; `hold` repeats the last command; `drop`
+    /// applies nothing.
+    #[test]
+    fn each_policy_applies_its_torque_as_worked_by_hand() {
+        let s = straight();
+        let last = Command {
+            header: Header::new(0, 41),
+            robot: RobotId::leader(),
+            tau_r: 0.3,
+            tau_l: -0.2,
+            diag: Default::default(),
+        };
+        let body = BodyState {
+            pose: Pose {
+                x: 1.0,
+                y: 0.0,
+                theta: 0.0,
+            },
+            eta: Vector2::new(1.0, 1.0),
+        };
+        let torque = |policy| {
+            let stand_in = StandIn::new(&s, 0, Role::Leader, policy, Some(last), None);
+            let mut h = Harness::of(Box::new(stand_in), s.followers.len());
+            h.give(robot_state(Header::new(0, 42), RobotId::leader(), &body))
+                .unwrap();
+            let c = *Harness::first::<Command>(h.step(42)).expect("a command");
+            assert_eq!(c.header.tick, 42);
+            (c.tau_r, c.tau_l)
+        };
+        let (r, l) = torque(Policy::Brake);
+        assert!(
+            (r + 0.144375).abs() < 1e-12 && (l + 0.144375).abs() < 1e-12,
+            "{r} {l}"
+        );
+        assert_eq!(torque(Policy::Hold), (0.3, -0.2));
+        assert_eq!(torque(Policy::Drop), (0.0, 0.0));
+    }
+}

@@ -138,3 +138,48 @@ impl Task for VirtualRobot {
         self.state = state;
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::harness::{straight, Harness};
+    use crate::participants::{robot_state, team};
+    use crate::Role;
+    use ipc_types::{Header, RobotId, RobotState, VirtualState};
+
+    /// In its slot exactly, with the leader driving straight at v_L = 0.2 m/s (eqs 5–10):
+    /// l = l^r and φ = φ^r, so u1 = v_L cos φ and q = −v_L sin φ; with γ = φ, v_V =
+    /// v_L (cos²φ + sin²φ) = v_L and d ω_V = v_L (cos φ sin φ − sin φ cos φ) = 0. The virtual
+    /// robot asks for 8 rad/s on both wheels, needs no torque, and its state for its follower's
+    /// next tick is 2 mm further along x.
+    #[test]
+    fn in_its_slot_behind_a_straight_leader_it_drives_as_the_leader_does() {
+        let s = straight();
+        let (rl, rv, _) = team::initial_states(&s);
+        let mut rv1 = Harness::build(&s, 0, Role::Virtual(1)).unwrap();
+        rv1.give(robot_state(Header::new(0, 0), RobotId::leader(), &rl))
+            .unwrap();
+        let out = rv1.step(0).to_vec();
+        let record = *Harness::first::<VirtualState>(&out).expect("its record");
+        let next = *Harness::first::<RobotState>(&out).expect("its next state");
+        assert!((record.diag.eta_ref_r - 8.0).abs() < 1e-9, "{record:?}");
+        assert!((record.diag.eta_ref_l - 8.0).abs() < 1e-9, "{record:?}");
+        assert!(
+            record.tau_r.abs() < 1e-9 && record.tau_l.abs() < 1e-9,
+            "{record:?}"
+        );
+        assert!(record.diag.e_x.abs() < 1e-9 && record.diag.e_y.abs() < 1e-9);
+        assert!((next.x - rv[0].pose.x - 0.002).abs() < 1e-12, "{next:?}");
+        assert!((next.y - rv[0].pose.y).abs() < 1e-12, "{next:?}");
+        // the record is of t_0, where it was
+        assert_eq!((record.x, record.y), (rv[0].pose.x, rv[0].pose.y));
+    }
+
+    /// Without the leader's state it has nothing to step on, and publishes nothing.
+    #[test]
+    fn without_the_leader_it_publishes_nothing() {
+        let s = straight();
+        let mut rv2 = Harness::build(&s, 0, Role::Virtual(2)).unwrap();
+        assert_eq!(rv2.takes(), ["state/RL"]);
+        assert!(rv2.step(0).is_empty());
+    }
+}

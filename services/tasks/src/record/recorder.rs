@@ -338,3 +338,39 @@ impl<'w> Recorder<'w> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::inproc::Runner;
+    use ipc_types::Message;
+
+    /// Every state finite, but an error so large its square overflows: the figure is not a
+    /// finite number, and the run fails naming the robot and the figure, as a diverged one does.
+    #[test]
+    fn a_figure_that_is_not_a_finite_number_fails_the_run() {
+        let s = crate::harness::straight();
+        let mut runner = Runner::new(&s, 0);
+        let mut recorder = Recorder::new(&s, None).unwrap();
+        let k = runner.step().expect("tick 0");
+        let frame = runner.frame(k);
+        let mut slots = frame.slots.to_vec();
+        for slot in slots.iter_mut().flatten() {
+            if let Message::Command(c) = slot {
+                if c.robot == ipc_types::RobotId::leader() {
+                    c.diag.e_x = 1e200;
+                }
+            }
+        }
+        let bad = Frame {
+            slots: &slots,
+            ..frame
+        };
+        recorder.record(&bad).expect("finite values are recorded");
+        let e = recorder.finish().err().expect("refused");
+        assert!(
+            matches!(&e, RecordError::NotFinite { robot, figure, .. } if robot == "RL" && *figure == "mse_ex"),
+            "{e}"
+        );
+    }
+}
