@@ -367,7 +367,7 @@ mod tests {
             ..frame
         };
         recorder.record(&bad).expect("finite values are recorded");
-        let e = recorder.finish().err().expect("refused");
+        let e = recorder.finish().expect_err("refused");
         assert!(
             matches!(&e, RecordError::NotFinite { robot, figure, .. } if robot == "RL" && *figure == "mse_ex"),
             "{e}"
