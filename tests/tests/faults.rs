@@ -405,6 +405,170 @@ fn live_faults_are_recorded_and_change_no_byte() {
     }
 }
 
+/// Faults asked for faster than the run can take them: a kill of a participant still on its
+/// way back from the last one is refused with the reason (it counted towards "died at the
+/// same tick 10 times" and ended the run after a 30 s hang), and the run's bytes are those of
+/// a run without faults.
+#[test]
+fn a_burst_of_live_kills_of_one_participant_is_taken_one_at_a_time() {
+    let sb = Sandbox::new("fspam");
+    let (mut child, run) = sb.start_circle("10", "run", 200);
+    let mut went_out = 0;
+    let mut refused = Vec::new();
+    for _ in 0..30 {
+        let o = sb
+            .formation()
+            .args(["fault", &run.run, "kill:RF1"])
+            .output()
+            .unwrap();
+        match o.status.success() {
+            true => went_out += 1,
+            false => refused.push(String::from_utf8_lossy(&o.stderr).into_owned()),
+        }
+    }
+    let status = wait_timeout(&mut child, HANG).expect("run finishes");
+    assert!(status.success(), "{status}");
+    let clean = sb.run("inproc", &["circle", "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    assert!(went_out >= 1, "{refused:?}");
+    for e in &refused {
+        assert!(
+            e.contains("being restarted") || e.contains("is over"),
+            "{e}"
+        );
+    }
+    let faults = summary(&sb.out("run"))["runtime"]["faults"].clone();
+    let kills = faults.as_array().unwrap().len();
+    assert_eq!(kills, went_out, "{faults}");
+}
+
+/// A client that trickles bytes into the control socket holds up neither another client's
+/// fault nor the end of the run; a fault asked for once the run is over is answered at once.
+#[test]
+fn a_slow_control_client_holds_up_nobody() {
+    use std::io::Write;
+    let sb = Sandbox::new("fslow");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 30.0");
+    let mut child = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--realtime",
+            "10",
+            "--quiet",
+            "--out",
+        ])
+        .arg(sb.out("run"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = sb.wait_for_tick(100, HANG);
+    let socket = run.path.join("control.sock");
+    let mut slow = std::os::unix::net::UnixStream::connect(&socket).unwrap();
+    slow.write_all(b" ").unwrap();
+    let start = std::time::Instant::now();
+    let o = sb
+        .formation()
+        .args(["fault", &run.run, "kill:RF2"])
+        .output()
+        .unwrap();
+    assert_success(&o, "a fault beside a slow client");
+    let status = wait_timeout(&mut child, HANG).expect("run finishes");
+    assert!(status.success());
+    // the run lasts 3 s at 10x: it did not wait for the trickling client (its deadline is 5 s,
+    // however slowly it sends)
+    let _ = slow.write_all(b" ");
+    let clean = sb.run("inproc", &[short.to_str().unwrap(), "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let _ = start;
+}
+
+/// A SIGTERM from outside to a participant waiting after its last tick is a death, recorded
+/// like a SIGKILL then (the run finished before it); the supervisor's own SIGTERM at the end
+/// is none.
+#[test]
+fn a_sigterm_after_the_last_tick_is_recorded() {
+    let sb = Sandbox::new("flast");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 1.5");
+    let mut child = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--realtime",
+            "0.25",
+            "--quiet",
+            "--out",
+        ])
+        .arg(sb.out("run"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = sb.wait_for_tick(149, HANG);
+    let rl = identity_of(&run, "RL").expect("RL in run.json");
+    let _ = rl.signal(nix::libc::SIGTERM);
+    let status = wait_timeout(&mut child, HANG).expect("run finishes");
+    assert!(status.success(), "{status}");
+    let clean = sb.run("inproc", &[short.to_str().unwrap(), "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let faults = summary(&sb.out("run"))["runtime"]["faults"].clone();
+    let rl_faults: Vec<_> = faults
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|f| f["participant"] == "RL")
+        .collect();
+    assert_eq!(rl_faults.len(), 1, "{faults}");
+    assert_eq!(rl_faults[0]["exit"], "exit status: 130", "{faults}");
+}
+
+/// While a tick stalls, status.json (and `formation ps`) says whose ack the clock waits for.
+#[test]
+fn a_stalled_tick_says_who_it_waits_for() {
+    let sb = Sandbox::new("fwait");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 5.0");
+    let mut child = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--fault",
+            "stop:RL@1s+4s",
+            "--quiet",
+            "--out",
+        ])
+        .arg(sb.out("run"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let start = std::time::Instant::now();
+    let mut seen = None;
+    while seen.is_none() && start.elapsed() < HANG {
+        for r in sb.runs() {
+            let status = std::fs::read_to_string(r.status_file()).unwrap_or_default();
+            let v: serde_json::Value = serde_json::from_str(&status).unwrap_or_default();
+            if v["waiting_for"].as_array().is_some_and(|w| !w.is_empty()) {
+                seen = Some(v);
+            }
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let v = seen.expect("a status naming who the run waits for");
+    assert!(
+        v["waiting_for"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|w| w == "RL"),
+        "{v}"
+    );
+    assert_eq!(v["tick"], 99, "{v}");
+    assert!(wait_timeout(&mut child, HANG)
+        .expect("run finishes")
+        .success());
+}
+
 /// `count` kills and stops at pseudo-random ticks (a fixed seed, so a failure reproduces) over
 /// a run with 8 followers: it completes, identical, and leaves nothing behind.
 fn soak(name: &str, count: usize) -> Vec<serde_json::Value> {

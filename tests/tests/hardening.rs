@@ -921,3 +921,45 @@ fn a_run_the_address_space_limit_cannot_hold_is_refused_and_leaves_nothing() {
     let o = limited("2", "small");
     assert_success(&o, "a run that fits under the limit");
 }
+
+/// The open files a run needs: a hard limit (`ulimit -n`) too low for the run is refused before
+/// anything starts; a low soft limit under a high hard one is raised, and the run goes.
+#[test]
+fn the_open_files_limit_is_raised_to_its_hard_limit_or_the_run_refused() {
+    use std::os::unix::process::CommandExt;
+    let sb = Sandbox::new("nofile");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 0.5");
+    let limited = |soft: u64, hard: u64, followers: &str, out: &str| {
+        let mut c = sb.formation();
+        c.args([
+            "run",
+            short.to_str().unwrap(),
+            "--quiet",
+            "--followers",
+            followers,
+            "--out",
+        ])
+        .arg(sb.out(out));
+        // SAFETY: setrlimit is a system call, async-signal-safe
+        unsafe {
+            c.pre_exec(move || {
+                nix::sys::resource::setrlimit(
+                    nix::sys::resource::Resource::RLIMIT_NOFILE,
+                    soft,
+                    hard,
+                )
+                .map_err(std::io::Error::from)
+            });
+        }
+        c.output().unwrap()
+    };
+    let o = limited(179, 179, "2", "low");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("ulimit -n"), "{err}");
+    assert!(sb.runs().is_empty());
+    let o = limited(256, 8192, "10", "raised");
+    assert_success(
+        &o,
+        "a run whose soft limit of open files is raised to the hard one",
+    );
+}

@@ -329,6 +329,39 @@ fn watch_without_matplotlib_says_what_to_install() {
     );
 }
 
+/// `tail` into a reader that goes away (`| head`) ends quietly, and `watch --png` at a path
+/// that cannot be a folder says so: no tracebacks.
+#[test]
+fn the_client_ends_quietly_when_its_reader_goes_and_refuses_a_bad_png_folder() {
+    let sb = Sandbox::new("pypipe");
+    let scenario = circle(&sb, 3.0, "");
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "2"]);
+    let mut c = client(&sb, &["tail", "--wait", "300"]);
+    c.stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut tail = c.spawn().unwrap();
+    {
+        use std::io::{BufRead, BufReader};
+        let mut lines = BufReader::new(tail.stdout.take().unwrap()).lines();
+        for _ in 0..3 {
+            lines.next();
+        }
+        // the reader goes
+    }
+    let o = tail.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!err.contains("Traceback"), "{err}");
+    assert_success(&run.wait(HANG, "formation run").output(), "formation run");
+    let file = sb.out("not-a-folder");
+    std::fs::write(&file, "x").unwrap();
+    let o = client(&sb, &["watch", "--png", file.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("--png") && !err.contains("Traceback"), "{err}");
+}
+
 /// `tail` against a runtime folder `formation` refuses passes on formation's reason.
 #[test]
 fn tail_says_why_formation_refused_the_runtime_folder() {

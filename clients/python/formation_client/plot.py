@@ -32,8 +32,24 @@ def main(args):
         if args.png is None:
             print("formation_client watch: no display; give --png DIR for frames", file=sys.stderr)
             return 1
-        os.makedirs(args.png, exist_ok=True)
-    import matplotlib.pyplot as plt
+        try:
+            os.makedirs(args.png, exist_ok=True)
+        except OSError as e:
+            print(f"formation_client watch: error: --png {args.png}: {e.strerror}", file=sys.stderr)
+            return 1
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        import matplotlib.pyplot as plt
+    if not headless and matplotlib.get_backend().lower() == "agg":
+        # DISPLAY names a display matplotlib could not open: it would draw nowhere
+        print(
+            f"formation_client watch: error: no display at DISPLAY={os.environ.get('DISPLAY')}; "
+            "give --png DIR for frames",
+            file=sys.stderr,
+        )
+        return 1
 
     info = find_run(args.run, args.runtime_dir, args.formation, wait=args.wait)
     scenario = info.scenario_config()

@@ -285,8 +285,10 @@ def find_runs(runtime_dir=None, formation=None):
             # formation's own reason (a refused runtime folder, say) is its last line
             reason = done.stderr.strip().splitlines()[-1:] or [f"exit status {done.returncode}"]
             raise RunError(f"`{exe} ps --json` failed: {reason[0]}")
-        out = done.stdout
-        rows = json.loads(out)
+        try:
+            rows = json.loads(done.stdout)
+        except json.JSONDecodeError:
+            raise RunError(f"`{exe} ps --json` printed no JSON: is {exe} the formation program?") from None
         return [RunInfo.from_ps(r) for r in rows if r.get("alive") and "run_id" in r]
     runs = []
     try:

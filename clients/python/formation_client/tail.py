@@ -27,15 +27,20 @@ def main(args):
     info = find_run(args.run, args.runtime_dir, args.formation, wait=args.wait)
     watcher = Watcher(info, kinds=("state", "virtual"), poll=args.poll)
     out = sys.stdout
-    out.write(HEADER + "\n")
     try:
+        out.write(HEADER + "\n")
         for s in watcher.samples():
             out.write(row(s, info.dt) + "\n")
             if args.flush:
                 out.flush()
+        out.flush()
     except KeyboardInterrupt:
         watcher.close()
-    out.flush()
+    except BrokenPipeError:
+        # the reader went away (`| head`): nothing more to print, and not an error
+        watcher.close()
+        sys.stdout = None
+        return 0
     print(f"formation_client tail: run {info.run}: {watcher.report.summary()}", file=sys.stderr)
     for service, gaps in sorted(watcher.report.gaps.items()):
         print(f"  missed on {service}: ticks {gaps}", file=sys.stderr)

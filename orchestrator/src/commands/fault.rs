@@ -50,6 +50,9 @@ fn spec(args: &FaultArgs) -> Result<String> {
 }
 
 pub fn main(args: FaultArgs, runtime_dir: &Path) -> Result<()> {
+    if args.run.is_empty() {
+        bail!("give the run's id (or a unique prefix of it): `formation ps` lists them");
+    }
     let fault = spec(&args)?;
     let runs: Vec<RunDir> = list_runs(runtime_dir)
         .into_iter()

@@ -30,6 +30,8 @@ pub struct RunRow {
     pub alive: bool,
     pub tick: Option<u64>,
     pub ticks: Option<u64>,
+    /// While a tick stalls: the participants whose acks the clock waits for.
+    pub waiting_for: Vec<String>,
     pub participants: Vec<ParticipantRow>,
     /// What a client in another program needs to attach (`docs/ipc.md`); `None` until the
     /// run's services exist (`run.json` is written once they do).
@@ -249,6 +251,13 @@ pub fn inspect(dir: &RunDir) -> RunRow {
         alive: dir.is_live(),
         tick: status.as_ref().and_then(|s| s["tick"].as_u64()),
         ticks: status.as_ref().and_then(|s| s["ticks"].as_u64()),
+        waiting_for: status
+            .as_ref()
+            .and_then(|s| s["waiting_for"].as_array().cloned())
+            .unwrap_or_default()
+            .iter()
+            .filter_map(|v| v.as_str().map(str::to_string))
+            .collect(),
         participants,
         attach: attach(dir, info.as_ref()),
     }
@@ -286,8 +295,12 @@ fn show(args: &PsArgs, runtime_dir: &Path) -> Result<()> {
     }
     let opt = |t: Option<u64>| t.map_or("-".to_string(), |t| t.to_string());
     for r in &rows {
+        let waiting = match r.waiting_for.is_empty() {
+            true => String::new(),
+            false => format!("  (waiting for {})", r.waiting_for.join(", ")),
+        };
         crate::say!(
-            "run {}  {}  pid {}  {}  tick {}/{}",
+            "run {}  {}  pid {}  {}  tick {}/{}{waiting}",
             r.run,
             r.scenario.as_deref().unwrap_or("?"),
             opt(r.pid.map(u64::from)),

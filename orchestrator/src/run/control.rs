@@ -57,10 +57,14 @@ pub fn socket_path(dir: &RunDir) -> PathBuf {
     dir.path.join("control.sock")
 }
 
-/// The run's control socket, served by a thread of its own until dropped.
+/// Connections answered at once, at most: a client beyond them is told the run is busy.
+const MAX_CLIENTS: usize = 16;
+
+/// The run's control socket, served by a thread of its own until dropped; each connection is
+/// answered by a thread of its own, so no client holds up another, the run or its end.
 pub struct Control {
-    /// Requests from the socket.
-    pub requests: mpsc::Receiver<Request>,
+    /// Requests from the socket (none once the run is over).
+    requests: Option<mpsc::Receiver<Request>>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -75,21 +79,31 @@ impl Control {
         let (sender, requests) = mpsc::channel();
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
-            let (to, stop) = (sender, Arc::clone(&stop));
+            let stop = Arc::clone(&stop);
             std::thread::Builder::new()
                 .name("control".into())
-                .spawn(move || accept(listener, to, stop))?
+                .spawn(move || accept(listener, sender, stop))?
         };
         Ok(Self {
-            requests,
+            requests: Some(requests),
             stop,
             thread: Some(thread),
         })
+    }
+
+    /// The requests that came since the last call.
+    pub fn take_requests(&self) -> Vec<Request> {
+        self.requests
+            .as_ref()
+            .map(|r| r.try_iter().collect())
+            .unwrap_or_default()
     }
 }
 
 impl Drop for Control {
     fn drop(&mut self) {
+        // the requests still queued are answered "the run is over" as they are dropped
+        self.requests = None;
         self.stop.store(true, Ordering::Relaxed);
         if let Some(t) = self.thread.take() {
             let _ = t.join();
@@ -97,9 +111,10 @@ impl Drop for Control {
     }
 }
 
-/// Takes connections until `stop`, each answered in turn.
+/// Takes connections until `stop`, each answered by a thread of its own.
 fn accept(listener: UnixListener, to: mpsc::Sender<Request>, stop: Arc<AtomicBool>) {
     use std::os::fd::AsFd;
+    let clients = Arc::new(std::sync::atomic::AtomicUsize::new(0));
     while !stop.load(Ordering::Relaxed) {
         let mut fds = [nix::poll::PollFd::new(
             listener.as_fd(),
@@ -108,30 +123,72 @@ fn accept(listener: UnixListener, to: mpsc::Sender<Request>, stop: Arc<AtomicBoo
         // wakes for a connection, or to look at `stop`
         let _ = nix::poll::poll(&mut fds, nix::poll::PollTimeout::from(100u8));
         while let Ok((stream, _)) = listener.accept() {
-            if let Err(e) = answer(stream, &to) {
-                tracing::debug!("control socket: {e:#}");
+            if clients.load(Ordering::Relaxed) >= MAX_CLIENTS {
+                let _ = reply(
+                    &stream,
+                    &serde_json::json!({ "error": "the run is busy: ask again" }),
+                );
+                continue;
+            }
+            clients.fetch_add(1, Ordering::Relaxed);
+            let (to, count) = (to.clone(), Arc::clone(&clients));
+            let spawned = std::thread::Builder::new()
+                .name("control-client".into())
+                .spawn(move || {
+                    if let Err(e) = answer(stream, &to) {
+                        tracing::debug!("control socket: {e:#}");
+                    }
+                    count.fetch_sub(1, Ordering::Relaxed);
+                });
+            if spawned.is_err() {
+                clients.fetch_sub(1, Ordering::Relaxed);
             }
         }
     }
 }
 
+/// Reads one request line from `stream` within [`READ_WITHIN`] in all, however slowly it
+/// comes: what came, as text.
+fn read_request(stream: &UnixStream) -> Result<String> {
+    let end = std::time::Instant::now() + READ_WITHIN;
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 512];
+    while !bytes.contains(&b'\n') && (bytes.len() as u64) < MAX_REQUEST {
+        let left = end.saturating_duration_since(std::time::Instant::now());
+        if left.is_zero() {
+            anyhow::bail!("no request within {READ_WITHIN:?}");
+        }
+        stream.set_read_timeout(Some(left))?;
+        match (&*stream).read(&mut buf)? {
+            0 => break,
+            n => bytes.extend_from_slice(&buf[..n]),
+        }
+    }
+    Ok(String::from_utf8_lossy(&bytes).into_owned())
+}
+
 /// Reads one request from `stream`, hands it to the run and writes back its answer.
 fn answer(stream: UnixStream, to: &mpsc::Sender<Request>) -> Result<()> {
     stream.set_nonblocking(false)?;
-    stream.set_read_timeout(Some(READ_WITHIN))?;
-    let mut line = String::new();
-    BufReader::new((&stream).take(MAX_REQUEST)).read_line(&mut line)?;
-    let reply = match serde_json::from_str::<Wire>(&line) {
-        Ok(w) => match Request::ask(to, w.fault) {
-            Ok(record) => serde_json::json!({ "record": record }),
-            Err(e) => serde_json::json!({ "error": e }),
+    let reply_of = match read_request(&stream) {
+        Err(e) => serde_json::json!({ "error": format!("{e:#}") }),
+        Ok(line) => match serde_json::from_str::<Wire>(line.trim()) {
+            Ok(w) => match Request::ask(to, w.fault) {
+                Ok(record) => serde_json::json!({ "record": record }),
+                Err(e) => serde_json::json!({ "error": e }),
+            },
+            Err(e) => serde_json::json!({
+                "error": format!("not a request ({e}): send {{\"fault\": \"kill:RF1\"}}")
+            }),
         },
-        Err(e) => {
-            serde_json::json!({ "error": format!("not a request ({e}): send {{\"fault\": \"kill:RF1\"}}") })
-        }
     };
-    let mut out = &stream;
-    writeln!(out, "{reply}")?;
+    reply(&stream, &reply_of)
+}
+
+fn reply(stream: &UnixStream, value: &serde_json::Value) -> Result<()> {
+    let mut out = stream;
+    out.set_write_timeout(Some(READ_WITHIN))?;
+    writeln!(out, "{value}")?;
     Ok(())
 }
 

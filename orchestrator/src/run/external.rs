@@ -109,11 +109,17 @@ pub fn unplayed(externals: &[External], give_up_s: u64) -> Option<String> {
         .filter(|e| !e.attached())
         .map(|e| e.role.name())
         .collect();
-    let first = names.first()?;
+    let first = externals.iter().find(|e| !e.attached())?.role;
+    let example = match first {
+        Role::Follower(_) => format!(
+            "for a follower, `python3 clients/python/examples/follower.py {}`; ",
+            first.name()
+        ),
+        _ => String::new(),
+    };
     Some(format!(
-        "{} {} --external, and no program took {} place within {give_up_s} s: start one (for \
-         a follower, `python3 clients/python/examples/follower.py {first}`; \
-         clients/python/README.md), or give it longer with --give-up",
+        "{} {} --external, and no program took {} place within {give_up_s} s: start one \
+         ({example}clients/python/README.md), or give it longer with --give-up",
         names.join(", "),
         if names.len() == 1 { "is" } else { "are" },
         if names.len() == 1 { "its" } else { "their" },

@@ -67,8 +67,7 @@ impl LiveFault {
             true => format!("+{MAX_STOP_S}s"),
             false => tail.to_string(),
         };
-        let spec = FaultSpec::parse(&format!("{kind}:{who}@0{tail}"), dt)
-            .map_err(|e| anyhow::anyhow!("{e:#}").context(format!("fault {text:?}")))?;
+        let spec = FaultSpec::parse_as(&format!("{kind}:{who}@0{tail}"), &format!("{text:?}"), dt)?;
         if !open_stop {
             spec.check(text, roster, u64::MAX, give_up_s)?;
         }
@@ -92,11 +91,14 @@ pub struct FaultSpec {
 }
 
 fn seconds(text: &str) -> Result<f64> {
-    let v: f64 = text
-        .strip_suffix('s')
-        .unwrap_or(text)
-        .parse()
-        .with_context(|| format!("'{text}' is not a time in seconds (like 12s or 0.5s)"))?;
+    let (number, scale) = match text.strip_suffix("ms") {
+        Some(ms) => (ms, 1e-3),
+        None => (text.strip_suffix('s').unwrap_or(text), 1.0),
+    };
+    let v: f64 = number
+        .parse::<f64>()
+        .map(|v| v * scale)
+        .with_context(|| format!("'{text}' is not a time (like 12s, 0.5s or 500ms)"))?;
     if !(v.is_finite() && v >= 0.0) {
         bail!("'{text}': a time must be a finite number ≥ 0");
     }
@@ -106,65 +108,66 @@ fn seconds(text: &str) -> Result<f64> {
 impl FaultSpec {
     /// Parses `kind:PARTICIPANT@WHEN[+LENGTH][=DELAY]`.
     pub fn parse(text: &str, dt: f64) -> Result<Self> {
+        Self::parse_as(text, &format!("--fault {text}"), dt)
+    }
+
+    /// [`FaultSpec::parse`], its errors naming the fault as `shown`.
+    fn parse_as(text: &str, shown: &str, dt: f64) -> Result<Self> {
         let usage = "a fault is kind:PARTICIPANT@TIME, e.g. kill:RF1@12s, stop:RL@5s+2s, \
                      delay:RV2@3s+1s=30ms or kill:world@1200 (ticks)";
         let (kind, rest) = text
             .split_once(':')
-            .with_context(|| format!("--fault {text}: {usage}"))?;
+            .with_context(|| format!("{shown}: {usage}"))?;
         let kind = match kind {
             "kill" => FaultKind::Kill,
             "stop" => FaultKind::Stop,
             "delay" => FaultKind::Delay,
-            other => bail!("--fault {text}: unknown kind '{other}' (kill, stop or delay)"),
+            other => bail!("{shown}: unknown kind '{other}' (kill, stop or delay)"),
         };
         let (who, when) = rest
             .split_once('@')
-            .with_context(|| format!("--fault {text}: {usage}"))?;
+            .with_context(|| format!("{shown}: {usage}"))?;
         let target = Role::parse(who)
             .filter(|r| *r != Role::Recorder)
             .with_context(|| {
-                format!("--fault {text}: '{who}' is no participant (clock, world, RL, RV1, RF1, …)")
+                format!("{shown}: '{who}' is no participant (clock, world, RL, RV1, RF1, …)")
             })?;
         let (when, delay) = match when.split_once('=') {
             Some((w, d)) => (w, Some(d)),
             None => (when, None),
         };
         let (at, length) = match when.split_once('+') {
-            Some((a, l)) => (
-                a,
-                Some(seconds(l).with_context(|| format!("--fault {text}"))?),
-            ),
+            Some((a, l)) => (a, Some(seconds(l).with_context(|| format!("{shown}"))?)),
             None => (when, None),
         };
         let tick = if at.ends_with('s') {
             // saturates for absurd times, which `check` then refuses as past the run
-            (seconds(at).with_context(|| format!("--fault {text}"))? / dt).round() as u64
+            (seconds(at).with_context(|| format!("{shown}"))? / dt).round() as u64
         } else {
-            at.parse().with_context(|| {
-                format!("--fault {text}: '{at}' is neither seconds (12s) nor a tick")
-            })?
+            at.parse()
+                .with_context(|| format!("{shown}: '{at}' is neither seconds (12s) nor a tick"))?
         };
         let delay_ms = match delay {
             Some(d) => Some(
                 d.strip_suffix("ms")
                     .unwrap_or(d)
                     .parse::<u64>()
-                    .with_context(|| format!("--fault {text}: '{d}' is not a delay like 30ms"))?,
+                    .with_context(|| format!("{shown}: '{d}' is not a delay like 30ms"))?,
             ),
             None => None,
         };
         match kind {
             FaultKind::Stop if length.is_none() => {
-                bail!("--fault {text}: a stop needs its length, e.g. stop:RL@5s+2s")
+                bail!("{shown}: a stop needs its length, e.g. stop:RL@5s+2s")
             }
             FaultKind::Delay if length.is_none() || delay_ms.is_none() => {
-                bail!("--fault {text}: a delay needs its length and step delay, e.g. delay:RV2@3s+1s=30ms")
+                bail!("{shown}: a delay needs its length and step delay, e.g. delay:RV2@3s+1s=30ms")
             }
             FaultKind::Kill if length.is_some() || delay_ms.is_some() => {
-                bail!("--fault {text}: a kill takes no length")
+                bail!("{shown}: a kill takes no length")
             }
             FaultKind::Stop if length.is_some_and(|l| l > MAX_STOP_S) => {
-                bail!("--fault {text}: a stop lasts at most {MAX_STOP_S} s")
+                bail!("{shown}: a stop lasts at most {MAX_STOP_S} s")
             }
             _ => {}
         }
@@ -341,6 +344,11 @@ mod tests {
             ("cont:RL+2s", "nothing but"),
             ("RF1", "kind:PARTICIPANT"),
         ] {
+            // the error names the fault as it was written, not as it is parsed
+            if bad.starts_with("nap") {
+                let e = format!("{:#}", live(bad).err().unwrap_or_else(|| panic!("{bad}")));
+                assert!(!e.contains("@0"), "{e}");
+            }
             let e = format!(
                 "{:#}",
                 live(bad).err().unwrap_or_else(|| panic!("{bad} parsed"))
@@ -408,6 +416,9 @@ mod tests {
         assert_eq!(f.delay(0.01).map(|d| d.ticks), Some(100));
         let f = FaultSpec::parse("kill:world@1234", 0.01).unwrap();
         assert_eq!((f.target, f.tick), (Role::World, 1234));
+        // a length in milliseconds, as a delay's step is
+        let f = FaultSpec::parse("stop:RL@1s+500ms", 0.01).unwrap();
+        assert_eq!((f.tick, f.length_s), (100, Some(0.5)));
     }
 
     #[test]

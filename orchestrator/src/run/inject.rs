@@ -157,6 +157,16 @@ impl Injector {
         });
     }
 
+    /// Whether a kill of `role` this injector sent has not been seen to land yet.
+    pub fn killing(&self, role: Role) -> bool {
+        self.kills.contains_key(&role)
+    }
+
+    /// Whether `role` is stopped by a stop this injector sent.
+    pub fn stopped(&self, role: Role) -> bool {
+        self.conts.iter().any(|(r, _, _)| *r == role)
+    }
+
     /// The record of a kill of `role` this injector sent, with how long ago it went out.
     pub fn take_kill(&mut self, role: Role) -> Option<(Duration, usize)> {
         self.kills

@@ -69,7 +69,7 @@ pub struct Launcher {
     /// How long the clock may take to be ready.
     clock_start: Duration,
     /// Participants killed while they started, for the fault records.
-    start_kills: std::cell::RefCell<Vec<Role>>,
+    start_kills: std::cell::RefCell<Vec<(Role, std::process::ExitStatus)>>,
     /// Participants an external program plays: never started here.
     external: Vec<Role>,
     /// Who runs on which CPU (`--pin`), and the orchestrator pinned to its own until the run
@@ -257,7 +257,7 @@ impl Launcher {
                         "the clock was killed while it started ({status}); starting it again"
                     );
                     supervisor.forget(role);
-                    self.start_kills.borrow_mut().push(role);
+                    self.start_kills.borrow_mut().push((role, status));
                     last = Some(status);
                 }
             }
@@ -267,7 +267,7 @@ impl Launcher {
     }
 
     /// Participants killed while they started, and started again, since the last call.
-    pub fn take_start_kills(&self) -> Vec<Role> {
+    pub fn take_start_kills(&self) -> Vec<(Role, std::process::ExitStatus)> {
         std::mem::take(&mut self.start_kills.borrow_mut())
     }
 
@@ -374,11 +374,14 @@ fn wait_for_ready(
     limit: Duration,
 ) -> Result<ClockStart> {
     let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut line = String::new();
-        let _ = BufReader::new(stdout).read_line(&mut line);
-        let _ = tx.send(line);
-    });
+    std::thread::Builder::new()
+        .name("clock-ready".into())
+        .spawn(move || {
+            let mut line = String::new();
+            let _ = BufReader::new(stdout).read_line(&mut line);
+            let _ = tx.send(line);
+        })
+        .context("starting a thread to read the clock's output (the user's process limit?)")?;
     let start = Instant::now();
     loop {
         match rx.recv_timeout(Duration::from_millis(20)) {

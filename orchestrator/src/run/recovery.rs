@@ -141,6 +141,9 @@ impl Recovery {
                 k - 1
             ));
         }
+        if let Some(why) = self.busy(&live) {
+            return Err(why);
+        }
         let record = match live {
             LiveFault::Cont(role) => self
                 .injector
@@ -163,6 +166,30 @@ impl Recovery {
         };
         tracing::info!("{fault} at tick {k}, as asked");
         serde_json::to_value(&self.records[record]).map_err(|e| e.to_string())
+    }
+
+    /// Why `live` cannot go out now, if it cannot: its participant is on its way back from a
+    /// kill, gone for good, or (for a stop) stopped already.
+    fn busy(&self, live: &LiveFault) -> Option<String> {
+        let (role, stop) = match live {
+            LiveFault::Now(f) => (f.target, f.kind == FaultKind::Stop),
+            LiveFault::Cont(_) => return None,
+        };
+        let name = role.name();
+        if self.injector.killing(role) || self.restarts.restarting(role) {
+            Some(format!(
+                "{name} is being restarted after a kill: ask again once it is back \
+                 (`formation ps` shows it acking)"
+            ))
+        } else if self.restarts.gone(role) {
+            Some(format!("{name} is gone: the run goes on without it"))
+        } else if stop && self.injector.stopped(role) {
+            Some(format!(
+                "{name} is stopped already: cont:{name} ends the stop"
+            ))
+        } else {
+            None
+        }
     }
 
     /// Every fault's record; those still under way when the run ended say `pending`.
@@ -193,11 +220,12 @@ impl Recovery {
         self.injector
             .continue_stopped(k, supervisor, &mut self.records);
         // killed while they started, and started again already
-        for role in launcher.take_start_kills() {
+        for (role, status) in launcher.take_start_kills() {
             let record = self.record_death(k, role);
             let r = &mut self.records[record];
             r.tick_recovered = Some(k);
             r.outcome = Outcome::Recovered;
+            r.exit = Some(status.to_string());
         }
         Deaths {
             gathered,
@@ -248,7 +276,10 @@ impl Recovery {
             }
         }
         for (role, death) in crashed {
-            self.give_up_on_failing(role, &death, k)?;
+            // a kill this run sent is no failure of the participant's, however often it comes
+            if !self.injector.killing(role) {
+                self.give_up_on_failing(role, &death, k)?;
+            }
             let (status, _) = death.why();
             self.injector.died(role, k, &mut self.records);
             let record = self.record_death(k, role);

@@ -135,6 +135,16 @@ impl Restarts {
         }
     }
 
+    /// Whether `role` was restarted and is not back yet.
+    pub fn restarting(&self, role: Role) -> bool {
+        self.pending.iter().any(|p| p.role == role)
+    }
+
+    /// Whether the run goes on without `role` (a stand-in publishes in its place).
+    pub fn gone(&self, role: Role) -> bool {
+        self.gone.iter().any(|g| g.role == role)
+    }
+
     /// Whether a restarted participant is still catching up.
     pub fn catching_up(&self) -> bool {
         !self.pending.is_empty()

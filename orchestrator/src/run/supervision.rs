@@ -65,7 +65,7 @@ impl<Tr: Transport> Watch<Tr> for Supervision<'_> {
 
     fn wants_acks(&mut self) -> bool {
         if let Some(control) = self.control {
-            self.requests.extend(control.requests.try_iter());
+            self.requests.extend(control.take_requests());
         }
         !self.requests.is_empty()
     }

@@ -307,6 +307,10 @@ struct TickAcks<'a> {
     names: &'a [String],
     k: u64,
     taken: Vec<Ack>,
+    /// Called while the barrier stays shut, every [`STATUS_EVERY`] (status.json says who the
+    /// run waits for).
+    slow: Option<&'a mut dyn FnMut(&Barrier)>,
+    since: Instant,
 }
 
 impl Awaited for TickAcks<'_> {
@@ -319,7 +323,14 @@ impl Awaited for TickAcks<'_> {
                 }
             }
         })?;
-        Ok(barrier.complete())
+        let complete = barrier.complete();
+        if let (false, Some(slow)) = (complete, self.slow.as_mut()) {
+            if self.since.elapsed() > STATUS_EVERY {
+                self.since = Instant::now();
+                slow(barrier);
+            }
+        }
+        Ok(complete)
     }
 
     fn missing(&self) -> String {
@@ -349,13 +360,15 @@ fn wait_ready(
     Ok(())
 }
 
-/// Waits at the barrier (begun for tick `k`) until it opens; returns the new acks.
-fn await_acks(
+/// Waits at the barrier (begun for tick `k`) until it opens, calling `slow` now and then while
+/// it stays shut; returns the new acks.
+fn await_acks<'a>(
     waiter: &Waiter<'_>,
-    acks: &mut Input,
-    barrier: &mut Barrier,
-    names: &[String],
+    acks: &'a mut Input,
+    barrier: &'a mut Barrier,
+    names: &'a [String],
     k: u64,
+    slow: Option<&'a mut dyn FnMut(&Barrier)>,
 ) -> Result<Vec<Ack>, RuntimeError> {
     let mut awaited = TickAcks {
         acks,
@@ -363,6 +376,8 @@ fn await_acks(
         names,
         k,
         taken: Vec::new(),
+        slow,
+        since: Instant::now(),
     };
     waiter.until(&mut awaited)?;
     Ok(awaited.taken)
@@ -519,16 +534,30 @@ impl<'s, Tr: Transport> ClockRun<'s, Tr> {
         self.measures.tick(k, &self.barrier, sent, done, paced);
         if self.last_status.elapsed() > STATUS_EVERY || tick.last == 1 {
             self.last_status = Instant::now();
-            write_status(session, &self.measures, k);
+            write_status(session, &self.measures, k, &[]);
         }
         self.last = Some(k);
         Ok(())
     }
 
-    /// Waits at the barrier (begun for tick `k`) and counts the acks that were new.
+    /// Waits at the barrier (begun for tick `k`) and counts the acks that were new; while it
+    /// stays shut, status.json says who the run waits for.
     fn await_acks(&mut self, waiter: &Waiter<'_>, k: u64) -> Result<(), RuntimeError> {
+        let (session, measures) = (self.session, &self.measures);
+        let mut slow = |b: &Barrier| {
+            let waiting: Vec<&str> = b.missing().map(|i| measures.names[i].as_str()).collect();
+            write_status(session, measures, k.saturating_sub(1), &waiting);
+        };
         let names = &self.measures.names;
-        for a in &await_acks(waiter, &mut self.acks, &mut self.barrier, names, k)? {
+        let taken = await_acks(
+            waiter,
+            &mut self.acks,
+            &mut self.barrier,
+            names,
+            k,
+            Some(&mut slow),
+        )?;
+        for a in &taken {
             self.measures.ack(a);
         }
         Ok(())
@@ -536,8 +565,8 @@ impl<'s, Tr: Transport> ClockRun<'s, Tr> {
 }
 
 /// status.json: each participant's last acked tick, mean compute and wait time so far, and
-/// late ticks, for `formation ps`.
-fn write_status<Tr: Transport>(session: &Session<Tr>, m: &Measures, tick: u64) {
+/// late ticks, for `formation ps`; and while a tick stalls, whose acks it waits for.
+fn write_status<Tr: Transport>(session: &Session<Tr>, m: &Measures, tick: u64, waiting: &[&str]) {
     let n = (tick + 1) as f64;
     let participants: serde_json::Map<String, serde_json::Value> = m
         .names
@@ -559,6 +588,7 @@ fn write_status<Tr: Transport>(session: &Session<Tr>, m: &Measures, tick: u64) {
         "tick": tick,
         "ticks": session.scenario.ticks(),
         "participants": participants,
+        "waiting_for": waiting,
     });
     let path = session.dir.status_file();
     let tmp = path.with_extension("json.tmp");

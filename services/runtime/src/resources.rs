@@ -25,10 +25,18 @@ const ORCHESTRATOR_BASE: u64 = 192 << 20;
 /// (iceoryx2 keeps a slot of about this size for each; measured from the mappings of a run
 /// with 100 followers).
 const CONNECTION_SLOT: u64 = 3584;
-/// File descriptors a process holds before any service, and per service and connection.
-const BASE_FILES: u64 = 64;
-const FILES_PER_SERVICE: u64 = 3;
-const FILES_PER_CONNECTION: u64 = 2;
+/// File descriptors a process holds: a base, and per service of the run (iceoryx2 keeps every
+/// service's static configuration and port tags open in every process of the run), more for
+/// the world and the recorder, which open most of them. Measured (`/proc/<pid>/fd` of a run of
+/// 2 and of 30 followers: 21 and 217 services; the recorder held 199 and 1683, the world 198
+/// and 1626, the others at most 142 and 786), with room to spare.
+const BASE_FILES: u64 = 100;
+const FILES_PER_SERVICE: u64 = 4;
+const BUSY_BASE_FILES: u64 = 64;
+const BUSY_FILES_PER_SERVICE: u64 = 8;
+/// Threads the orchestrator runs beside its participants (the recorder's, the CSV writer, the
+/// control socket, a restart's reader of the clock), with room to spare.
+const ORCHESTRATOR_THREADS: u64 = 8;
 
 const fn round8(n: usize) -> usize {
     n.div_ceil(8) * 8
@@ -98,7 +106,11 @@ impl Needs {
                 Role::Recorder => ORCHESTRATOR_BASE,
                 _ => PARTICIPANT_BASE,
             };
-            let mut files = BASE_FILES;
+            let services = graph.streams.len() as u64 + graph.roles().len() as u64;
+            let files = match role {
+                Role::World | Role::Recorder => BUSY_BASE_FILES + BUSY_FILES_PER_SERVICE * services,
+                _ => BASE_FILES + FILES_PER_SERVICE * services,
+            };
             for s in &graph.streams {
                 let publishes = s.publishers.contains(&role);
                 let reads = s.consumer(role).is_some();
@@ -111,10 +123,6 @@ impl Needs {
                     address_space += others * segment(s);
                     let slots = limits.for_stream(s).publishers + limits.expired_connections();
                     address_space += slots as u64 * CONNECTION_SLOT;
-                    files += others * FILES_PER_CONNECTION;
-                }
-                if publishes || reads {
-                    files += FILES_PER_SERVICE;
                 }
             }
             processes.push(ProcessNeeds {
@@ -163,9 +171,16 @@ pub fn bytes(n: u64) -> String {
 }
 
 impl Host {
-    /// This host as this process sees it.
+    /// This host as this process sees it, with this process's soft limit of open files raised
+    /// to its hard limit first (as many programs do at start: the soft limit is often 1024, and
+    /// a run of many followers holds more; the participants inherit it).
     pub fn here() -> Self {
-        use nix::sys::resource::{getrlimit, Resource, RLIM_INFINITY};
+        use nix::sys::resource::{getrlimit, setrlimit, Resource, RLIM_INFINITY};
+        if let Ok((soft, hard)) = getrlimit(Resource::RLIMIT_NOFILE) {
+            if soft < hard {
+                let _ = setrlimit(Resource::RLIMIT_NOFILE, hard, hard);
+            }
+        }
         let soft = |r: Resource| {
             getrlimit(r)
                 .ok()
@@ -215,11 +230,12 @@ impl Host {
             }
         }
         if let Some((limit, used)) = self.processes {
-            let want = needs.processes.len() as u64;
+            let want = needs.processes.len() as u64 + ORCHESTRATOR_THREADS;
             if used + want > limit {
                 return Some(format!(
                     "{name}: this user may run {limit} processes and threads (`ulimit -u`) and \
-                     runs {used}; the run starts {want} more: raise the limit, or {fewer}"
+                     runs {used}; the run needs {want} more (its processes and the \
+                     orchestrator's threads): raise the limit, or {fewer}"
                 ));
             }
         }

@@ -303,6 +303,9 @@ impl<Tr: Transport> Ticks<'_, Tr> {
     }
 }
 
+/// The process that sent this participant its last SIGINT or SIGTERM (0: none yet).
+static SIGNALLED_BY: std::sync::atomic::AtomicI32 = std::sync::atomic::AtomicI32::new(0);
+
 /// What a participant process runs once joined, over whichever transport the run names.
 pub trait Program {
     fn serve<Tr: Transport>(self, session: Session<Tr>) -> Result<(), RuntimeError>;
@@ -363,6 +366,13 @@ impl<Tr: Transport> Session<Tr> {
         for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
             signal_hook::flag::register(signal, Arc::clone(&stop))?;
             signal_hook::low_level::pipe::register(signal, wake.try_clone()?)?;
+            // SAFETY: the action reads the signal's sender and stores it in an atomic, both
+            // async-signal-safe
+            unsafe {
+                signal_hook_registry::register_sigaction(signal, |info| {
+                    SIGNALLED_BY.store(info.si_pid(), std::sync::atomic::Ordering::Relaxed)
+                })
+            }?;
         }
         let mut roster = Roster::new(scenario.followers.len());
         roster.recorder = !args.no_recorder;
@@ -541,9 +551,13 @@ impl<Tr: Transport> Session<Tr> {
         })?;
         cpu.write(&self.dir, &self.role.name(), last.unwrap_or(0));
         self.linger();
-        // whether the supervisor ended the run or someone else signalled it early, its last
-        // messages stay readable until the run's files are removed
-        self.leave_as_killed(0);
+        // its last messages stay readable until the run's files are removed; ended by its
+        // supervisor (its parent: the orchestrator, or the agent of its host) it is done, ended
+        // by someone else before its supervisor did it died, as a participant stopped by a
+        // signal mid-run does
+        let by = SIGNALLED_BY.load(std::sync::atomic::Ordering::Relaxed);
+        let by_supervisor = by == 0 || by == nix::unistd::getppid().as_raw();
+        self.leave_as_killed(if by_supervisor { 0 } else { 130 });
         Ok(())
     }
 
