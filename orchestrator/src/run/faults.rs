@@ -137,12 +137,12 @@ impl FaultSpec {
             None => (when, None),
         };
         let (at, length) = match when.split_once('+') {
-            Some((a, l)) => (a, Some(seconds(l).with_context(|| format!("{shown}"))?)),
+            Some((a, l)) => (a, Some(seconds(l).with_context(|| shown.to_string())?)),
             None => (when, None),
         };
         let tick = if at.ends_with('s') {
             // saturates for absurd times, which `check` then refuses as past the run
-            (seconds(at).with_context(|| format!("{shown}"))? / dt).round() as u64
+            (seconds(at).with_context(|| shown.to_string())? / dt).round() as u64
         } else {
             at.parse()
                 .with_context(|| format!("{shown}: '{at}' is neither seconds (12s) nor a tick"))?
