@@ -485,8 +485,9 @@ fn a_slow_control_client_holds_up_nobody() {
 }
 
 /// A SIGTERM from outside to a participant waiting after its last tick is a death, recorded
-/// like a SIGKILL then (the run finished before it); the supervisor's own SIGTERM at the end
-/// is none.
+/// like a SIGKILL then; the supervisor's own SIGTERM at the end is none. RF2's last step is
+/// delayed 2 s, so that RL, done, waits that long for the run's end and the outside SIGTERM
+/// lands well before the supervisor's.
 #[test]
 fn a_sigterm_after_the_last_tick_is_recorded() {
     let sb = Sandbox::new("flast");
@@ -496,8 +497,8 @@ fn a_sigterm_after_the_last_tick_is_recorded() {
         .args([
             "run",
             short.to_str().unwrap(),
-            "--realtime",
-            "0.25",
+            "--fault",
+            "delay:RF2@149+0.01s=2000ms",
             "--quiet",
             "--out",
         ])
@@ -505,7 +506,9 @@ fn a_sigterm_after_the_last_tick_is_recorded() {
         .stdout(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    let run = sb.wait_for_tick(149, HANG);
+    let run = sb.wait_for_tick(148, HANG);
+    // RL steps tick 149 as soon as the clock sends it; RF2 is still asleep in it
+    std::thread::sleep(Duration::from_millis(500));
     let rl = identity_of(&run, "RL").expect("RL in run.json");
     let _ = rl.signal(nix::libc::SIGTERM);
     let status = wait_timeout(&mut child, HANG).expect("run finishes");
@@ -859,6 +862,7 @@ fn a_participant_killed_again_after_each_restart_stops_the_run() {
         ),
         "{stderr}"
     );
-    // the injected kill, then 9 restarts killed again
-    assert_eq!(stderr.matches("killed on purpose").count(), 9, "{stderr}");
+    // the injected kill (which the run sent, so it does not count), then 10 restarts each
+    // killed again by itself
+    assert_eq!(stderr.matches("killed on purpose").count(), 10, "{stderr}");
 }

@@ -388,10 +388,19 @@ fn the_maximum_follower_count_completes_distributed() {
     }
 }
 
+/// A gain so large it would make the run diverge is refused before anything starts, naming
+/// the file, the key and its line, in either mode (a value that stops being finite during a
+/// run is refused by the recorder: its unit test, `record::recorder`).
 #[test]
-fn a_diverging_run_stops_and_names_the_robot_the_tick_and_the_quantity() {
+fn an_absurd_gain_is_refused_at_load_naming_key_and_line() {
     let sb = Sandbox::new("hnan");
     let huge = scenario_variant(&sb.out, "circle", "kp = 30.0", "kp = 1e300");
+    let line = std::fs::read_to_string(&huge)
+        .unwrap()
+        .lines()
+        .position(|l| l.contains("kp = 1e300"))
+        .unwrap()
+        + 1;
     for mode in ["inproc", "distributed"] {
         let o = sb
             .formation()
@@ -407,14 +416,14 @@ fn a_diverging_run_stops_and_names_the_robot_the_tick_and_the_quantity() {
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
-        assert!(!o.status.success(), "{mode}: a diverged run exited 0");
+        assert!(!o.status.success(), "{mode}: an absurd gain ran");
         assert!(
-            err.contains("RL diverged at tick") && err.contains(" is NaN"),
+            err.contains(&format!("{}:{line}", huge.display())) && err.contains("kp"),
             "{mode}: {err}"
         );
         assert!(
             !sb.out(mode).exists(),
-            "{mode}: a run folder for a failed run"
+            "{mode}: a run folder for a refused run"
         );
     }
     assert!(sb.runs().is_empty());

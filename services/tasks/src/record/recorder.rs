@@ -345,20 +345,18 @@ mod tests {
     use crate::inproc::Runner;
     use ipc_types::Message;
 
-    /// Every state finite, but an error so large its square overflows: the figure is not a
-    /// finite number, and the run fails naming the robot and the figure, as a diverged one does.
-    #[test]
-    fn a_figure_that_is_not_a_finite_number_fails_the_run() {
+    /// Tick 0 of the straight scenario with the leader's command changed by `edit`.
+    fn record_tick_0_with(edit: impl Fn(&mut ipc_types::Command)) -> Result<(), RecordError> {
         let s = crate::harness::straight();
         let mut runner = Runner::new(&s, 0);
-        let mut recorder = Recorder::new(&s, None).unwrap();
+        let mut recorder = Recorder::new(&s, None)?;
         let k = runner.step().expect("tick 0");
         let frame = runner.frame(k);
         let mut slots = frame.slots.to_vec();
         for slot in slots.iter_mut().flatten() {
             if let Message::Command(c) = slot {
                 if c.robot == ipc_types::RobotId::leader() {
-                    c.diag.e_x = 1e200;
+                    edit(c);
                 }
             }
         }
@@ -366,8 +364,34 @@ mod tests {
             slots: &slots,
             ..frame
         };
-        recorder.record(&bad).expect("finite values are recorded");
-        let e = recorder.finish().expect_err("refused");
+        recorder.record(&bad)?;
+        recorder.finish().map(|_| ())
+    }
+
+    /// A value that is not a finite number stops the run, naming the robot, the tick and the
+    /// quantity (no scenario within the bounds of its checks makes one: the torques are
+    /// clamped; this is the guard for the day one does).
+    #[test]
+    fn a_value_that_is_not_finite_is_refused_naming_robot_tick_and_quantity() {
+        let e = record_tick_0_with(|c| c.tau_l = f64::NAN).expect_err("refused");
+        assert!(
+            matches!(&e, RecordError::Diverged { robot, tick: 0, quantity, value, .. }
+                if robot == "RL" && *quantity == "torque τ_L" && value.is_nan()),
+            "{e}"
+        );
+        let shown = e.to_string();
+        assert!(
+            shown.starts_with("RL diverged at tick 0 (t = 0 s): its torque τ_L is NaN"),
+            "{shown}"
+        );
+        record_tick_0_with(|_| {}).expect("the same tick, untouched, is recorded");
+    }
+
+    /// Every state finite, but an error so large its square overflows: the figure is not a
+    /// finite number, and the run fails naming the robot and the figure, as a diverged one does.
+    #[test]
+    fn a_figure_that_is_not_a_finite_number_fails_the_run() {
+        let e = record_tick_0_with(|c| c.diag.e_x = 1e200).expect_err("refused");
         assert!(
             matches!(&e, RecordError::NotFinite { robot, figure, .. } if robot == "RL" && *figure == "mse_ex"),
             "{e}"
