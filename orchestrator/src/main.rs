@@ -8,6 +8,7 @@ mod output;
 mod pages;
 mod progress;
 mod run;
+mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -136,6 +137,15 @@ fn start_logging(quiet: bool, verbose: u8) {
         .with(hosts::EstablishmentWatch.with_filter(
             Targets::new().with_target(hosts::ESTABLISHMENT_TARGET, tracing::Level::DEBUG),
         ))
+        // what the run says, to a live view's log too
+        .with(
+            view::tap::Tap.with_filter(
+                Targets::new()
+                    .with_target("orchestrator", tracing::Level::INFO)
+                    .with_target("formation", tracing::Level::INFO)
+                    .with_target("formation_runtime", tracing::Level::INFO),
+            ),
+        )
         .init();
 }
 

@@ -102,6 +102,22 @@ impl Sandbox {
         (child, run)
     }
 
+    /// Starts `c`, its output going to out/`name`.stdout and .stderr.
+    pub fn spawn(&self, name: &str, mut c: Command) -> Started {
+        let out = self.out(&format!("{name}.stdout"));
+        let err = self.out(&format!("{name}.stderr"));
+        let child = c
+            .stdout(std::fs::File::create(&out).unwrap())
+            .stderr(std::fs::File::create(&err).unwrap())
+            .spawn()
+            .unwrap();
+        Started {
+            child: Some(child),
+            out,
+            err,
+        }
+    }
+
     /// The run folders currently in the runtime folder.
     pub fn runs(&self) -> Vec<RunDir> {
         list_runs(&self.runtime)
@@ -136,6 +152,74 @@ impl Drop for Sandbox {
             let _ = r.remove();
         }
         let _ = std::fs::remove_dir_all(self.runtime.parent().unwrap_or(&self.runtime));
+    }
+}
+
+/// A program a test started, its output going to files (a pipe nobody reads would stall it),
+/// killed if the test ends before it does.
+pub struct Started {
+    child: Option<Child>,
+    pub out: PathBuf,
+    pub err: PathBuf,
+}
+
+/// How a [`Started`] program ended, and what it printed.
+pub struct Ended {
+    pub status: std::process::ExitStatus,
+    pub stdout: String,
+    pub stderr: String,
+}
+
+impl Ended {
+    pub fn output(&self) -> Output {
+        Output {
+            status: self.status,
+            stdout: self.stdout.clone().into_bytes(),
+            stderr: self.stderr.clone().into_bytes(),
+        }
+    }
+}
+
+impl Started {
+    /// Waits up to `limit` for it to end; kills it and fails the test if it does not.
+    pub fn wait(mut self, limit: Duration, what: &str) -> Ended {
+        let Some(mut child) = self.child.take() else {
+            panic!("{what} was waited for twice");
+        };
+        let end = Instant::now() + limit;
+        let status = loop {
+            if let Some(s) = child.try_wait().unwrap() {
+                break s;
+            }
+            if Instant::now() > end {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!(
+                    "{what} did not end within {limit:?}:\n{}",
+                    std::fs::read_to_string(&self.err).unwrap_or_default()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        };
+        Ended {
+            status,
+            stdout: std::fs::read_to_string(&self.out).unwrap_or_default(),
+            stderr: std::fs::read_to_string(&self.err).unwrap_or_default(),
+        }
+    }
+
+    /// What it has written to stderr so far.
+    pub fn stderr_so_far(&self) -> String {
+        std::fs::read_to_string(&self.err).unwrap_or_default()
+    }
+}
+
+impl Drop for Started {
+    fn drop(&mut self) {
+        if let Some(c) = self.child.as_mut() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
     }
 }
 

@@ -5,71 +5,11 @@
 //! `bash .ci/run` installs the package and its dependencies (iceoryx2 0.10.0, matplotlib);
 //! these tests run the working tree's copy (PYTHONPATH), with the installed dependencies.
 
-use formation_tests::{assert_success, bin_dir, repo, Sandbox, HANG};
+use formation_tests::{assert_success, bin_dir, repo, Sandbox, Started, HANG};
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output};
+use std::process::Command;
 use std::time::Duration;
-
-/// A program a test started, its output going to files (a pipe nobody reads would stall it),
-/// killed if the test ends before it does.
-struct Py {
-    child: Option<Child>,
-    out: PathBuf,
-    err: PathBuf,
-}
-
-/// How a [`Py`] ended, and what it printed.
-struct Ended {
-    status: std::process::ExitStatus,
-    stdout: String,
-    stderr: String,
-}
-
-impl Ended {
-    fn output(&self) -> Output {
-        Output {
-            status: self.status,
-            stdout: self.stdout.clone().into_bytes(),
-            stderr: self.stderr.clone().into_bytes(),
-        }
-    }
-}
-
-impl Py {
-    fn wait(mut self, limit: Duration, what: &str) -> Ended {
-        let mut child = self.child.take().unwrap();
-        let end = std::time::Instant::now() + limit;
-        let status = loop {
-            if let Some(s) = child.try_wait().unwrap() {
-                break s;
-            }
-            if std::time::Instant::now() > end {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!(
-                    "{what} did not end within {limit:?}:\n{}",
-                    std::fs::read_to_string(&self.err).unwrap_or_default()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(20));
-        };
-        Ended {
-            status,
-            stdout: std::fs::read_to_string(&self.out).unwrap_or_default(),
-            stderr: std::fs::read_to_string(&self.err).unwrap_or_default(),
-        }
-    }
-}
-
-impl Drop for Py {
-    fn drop(&mut self) {
-        if let Some(c) = self.child.as_mut() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 fn client_dir() -> PathBuf {
     repo().join("clients/python")
@@ -101,30 +41,15 @@ fn client(sb: &Sandbox, args: &[&str]) -> Command {
     c
 }
 
-fn spawn(sb: &Sandbox, name: &str, mut c: Command) -> Py {
-    let out = sb.out(&format!("{name}.stdout"));
-    let err = sb.out(&format!("{name}.stderr"));
-    let child = c
-        .stdout(std::fs::File::create(&out).unwrap())
-        .stderr(std::fs::File::create(&err).unwrap())
-        .spawn()
-        .unwrap();
-    Py {
-        child: Some(child),
-        out,
-        err,
-    }
-}
-
 /// `formation run <scenario> --quiet --out <out/name> <args>`, started.
-fn start_run(sb: &Sandbox, scenario: &Path, name: &str, args: &[&str]) -> Py {
+fn start_run(sb: &Sandbox, scenario: &Path, name: &str, args: &[&str]) -> Started {
     let mut c = sb.formation();
     c.arg("run")
         .arg(scenario)
         .args(args)
         .args(["--quiet", "--out"])
         .arg(sb.out(name));
-    spawn(sb, &format!("run-{name}"), c)
+    sb.spawn(&format!("run-{name}"), c)
 }
 
 /// The circle, `seconds` long, written into the sandbox (with `extra` appended to RF2's table).
@@ -206,7 +131,7 @@ fn tail_at_real_time_gets_every_state_bit_exact() {
     let sb = Sandbox::new("pytail");
     let scenario = circle(&sb, 6.0, "");
     // the client waits for the run, and attaches before its first tick
-    let tail = spawn(&sb, "tail", client(&sb, &["tail", "--wait", "300"]));
+    let tail = sb.spawn("tail", client(&sb, &["tail", "--wait", "300"]));
     std::thread::sleep(Duration::from_millis(300));
     let run = start_run(&sb, &scenario, "run", &["--realtime", "1"]);
     let o = run.wait(HANG, "formation run");
@@ -229,12 +154,46 @@ fn tail_at_real_time_gets_every_state_bit_exact() {
 }
 
 #[test]
+fn tail_attached_while_the_run_goes_gets_it_from_the_services_history() {
+    let sb = Sandbox::new("pylate");
+    let scenario = circle(&sb, 6.0, "");
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "1"]);
+    // a second into the run: its services still hold every tick (they keep 2.5 s of them)
+    sb.wait_for_tick(100, HANG);
+    let tail = sb.spawn("tail", client(&sb, &["tail", "--wait", "300"]));
+    assert_success(&run.wait(HANG, "formation run").output(), "formation run");
+    let t = tail.wait(HANG, "tail");
+    assert_success(&t.output(), "formation_client tail");
+    let got = states(&t.stdout);
+    let want = states(&std::fs::read_to_string(sb.out("run").join("trajectory.csv")).unwrap());
+    let first = got.keys().map(|(tick, _)| *tick).min();
+    assert_eq!(
+        first,
+        Some(0),
+        "tail began at tick {first:?}:\n{}",
+        t.stderr
+    );
+    assert_eq!(
+        got.len(),
+        want.len(),
+        "tail has {} rows:\n{}",
+        got.len(),
+        t.stderr
+    );
+    for (key, w) in &want {
+        let g = got.get(key).unwrap_or_else(|| panic!("tail lacks {key:?}"));
+        for (a, b) in g.iter().zip(w) {
+            assert_eq!(a.to_bits(), b.to_bits(), "{key:?}: {g:?} vs {w:?}");
+        }
+    }
+}
+
+#[test]
 fn tail_polling_too_slowly_says_what_it_missed() {
     let sb = Sandbox::new("pymiss");
     let scenario = circle(&sb, 6.0, "");
     // a poll every 1.5 s at 4× real time: 600 ticks go by, the buffer holds 250
-    let tail = spawn(
-        &sb,
+    let tail = sb.spawn(
         "tail",
         client(&sb, &["tail", "--wait", "300", "--poll", "1.5"]),
     );
@@ -269,8 +228,7 @@ fn watch_writes_png_frames() {
     let sb = Sandbox::new("pywatch");
     let scenario = circle(&sb, 3.0, "");
     let frames = sb.out("frames");
-    let watch = spawn(
-        &sb,
+    let watch = sb.spawn(
         "watch",
         client(
             &sb,
@@ -438,7 +396,7 @@ fn python_rf2_agrees_with_the_rust_run() {
         .arg(&sb.runtime)
         .arg(bin_dir().join("formation"));
     assert_success(&check.output().unwrap(), "test_runs.py");
-    let rf2 = spawn(&sb, "rf2", follower_py(&sb));
+    let rf2 = sb.spawn("rf2", follower_py(&sb));
     let f = rf2.wait(HANG, "follower.py");
     assert_success(&f.output(), "follower.py RF2");
     assert_success(
@@ -465,11 +423,11 @@ fn a_dead_python_rf2_is_waited_for_and_replaced() {
         "python",
         &["--external", "RF2", "--realtime", "2"],
     );
-    let first = spawn(&sb, "rf2-first", follower_py(&sb));
+    let first = sb.spawn("rf2-first", follower_py(&sb));
     sb.wait_for_tick(150, HANG);
     drop(first); // SIGKILL
     std::thread::sleep(Duration::from_millis(300));
-    let second = spawn(&sb, "rf2-second", follower_py(&sb));
+    let second = sb.spawn("rf2-second", follower_py(&sb));
     let f = second.wait(HANG, "the second follower.py");
     assert_success(&f.output(), "follower.py RF2 (the second)");
     let said = &f.stderr;

@@ -10,10 +10,13 @@ fn python_check(
     acks: bool,
     faults: bool,
 ) {
-    let probe = Command::new("python3").args(["-c", "import mcap"]).output();
+    let probe = Command::new("python3")
+        .args(["-c", "import mcap, google.protobuf"])
+        .output();
     assert!(
         probe.is_ok_and(|o| o.status.success()),
-        "the Python mcap package is missing: `python3 -m pip install mcap` (bash .ci/run does)"
+        "the Python mcap and protobuf packages are missing: `python3 -m pip install mcap \
+         protobuf` (bash .ci/run does)"
     );
     let mut c = Command::new("python3");
     c.arg(repo().join("tests/py/check_mcap.py"))
@@ -25,7 +28,7 @@ fn python_check(
         c.arg("--acks");
     }
     if faults {
-        c.arg("--faults").arg(run.join("summary.json"));
+        c.arg("--faults");
     }
     assert_success(&c.output().unwrap(), "check_mcap.py");
 }

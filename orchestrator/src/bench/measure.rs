@@ -197,6 +197,7 @@ impl Distributed<'_> {
             spin_budget_us: self.spin_budget_us,
             trajectory: false,
             record: None,
+            viewer: None,
             quiet: true,
             faults: Vec::new(),
             transport,

@@ -74,6 +74,14 @@ pub struct RunArgs {
     /// existing file is replaced only if it is an MCAP recording.
     #[arg(long, value_name = "FILE.mcap")]
     pub record: Option<PathBuf>,
+    /// Serve the run live to Foxglove (or Lichtblick) over the Foxglove WebSocket protocol, at
+    /// ADDR (default 127.0.0.1:8765; port 0: any free one): the robots, their paths, slots and
+    /// obstacles in 3D, their errors to plot, a log of faults and stalls, the scenario as
+    /// read-only parameters, and a service (/formation/fault) that injects a fault now. It never
+    /// slows or changes the run: a viewer that does not keep up loses messages, and a fast run
+    /// is shown at its latest tick (docs/foxglove.md).
+    #[arg(long, num_args = 0..=1, default_missing_value = crate::view::live::DEFAULT_ADDRESS, value_name = "ADDR")]
+    pub foxglove: Option<String>,
     /// Start every participant but this one (repeatable: RL, RVi, RFi or world) and wait for
     /// an external program to take its place, such as the Python client's `Participant`
     /// (clients/python). Its policy applies if it dies: `wait` waits for a new one to attach.
@@ -226,14 +234,14 @@ pub fn load(arg: &str, followers: Option<usize>) -> Result<(Scenario, PathBuf)> 
 
 /// Runs `s` in this process; with `out`, writes trajectory.csv there.
 pub fn run_inproc(s: &Scenario, out: Option<&Path>, stop: &AtomicBool) -> Result<(Metrics, f64)> {
-    run_inproc_recorded(s, out, None, true, stop)
+    run_inproc_recorded(s, out, Vec::new(), true, stop)
 }
 
-/// [`run_inproc`], also handing every frame to `sink`.
+/// [`run_inproc`], also handing every frame to each of `sinks`.
 pub fn run_inproc_recorded(
     s: &Scenario,
     out: Option<&Path>,
-    sink: Option<Box<dyn formation_tasks::record::FrameSink>>,
+    sinks: Vec<Box<dyn formation_tasks::record::FrameSink>>,
     quiet: bool,
     stop: &AtomicBool,
 ) -> Result<(Metrics, f64)> {
@@ -242,7 +250,9 @@ pub fn run_inproc_recorded(
         None => None,
     };
     let start = Instant::now();
-    let mut recorder = Recorder::new(s, csv)?.with_sink(sink);
+    let mut recorder = sinks
+        .into_iter()
+        .fold(Recorder::new(s, csv)?, |r, sink| r.with_sink(Some(sink)));
     let mut progress = Progress::new(&s.name, s.ticks(), quiet);
     formation_tasks::inproc::run(s, 0, &mut recorder, stop, 100, &mut |k, _| progress.set(k))?;
     progress.finish();
@@ -431,19 +441,43 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     let dir = staging.path().to_path_buf();
     // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
     write_file(&dir.join("scenario.toml"), toml::to_string(&s)?.as_bytes())?;
+    let live = match &args.foxglove {
+        Some(address) => {
+            let live = crate::view::live::LiveView::start(address, &s)?;
+            // said even with --quiet: with port 0 nothing else tells where the run is
+            formation_runtime::say_line(format_args!(
+                "foxglove: serving the run at {} (in Foxglove: Open connection, Foxglove \
+                 WebSocket)",
+                live.url
+            ));
+            Some(live)
+        }
+        None => None,
+    };
+    let viewer = live.as_ref().map(|l| l.viewer());
     let start = Instant::now();
     let (metrics, runtime) = match options {
         None => {
-            let sink = crate::run::recording::open(record.as_deref(), &s)?;
-            let (m, _) = run_inproc_recorded(&s, Some(&dir), sink, args.quiet, &stop)?;
+            let sinks = crate::run::recording::open(record.as_deref(), &s)?
+                .into_iter()
+                .chain(viewer.map(|v| v.sink()))
+                .collect();
+            let (m, _) = run_inproc_recorded(&s, Some(&dir), sinks, args.quiet, &stop)?;
             (m, None)
         }
         Some(options) => {
-            let options = crate::run::distributed::Options { record, ..options };
+            let options = crate::run::distributed::Options {
+                record,
+                viewer,
+                ..options
+            };
             let (m, outcome) = crate::run::distributed::run(&s, &dir, &options, stop)?;
             (m, Some(outcome))
         }
     };
+    if let Some(live) = live {
+        live.finish();
+    }
     let summary = Summary {
         scenario: s.name.clone(),
         scenario_file: path.display().to_string(),
@@ -502,6 +536,7 @@ fn distributed_options(
         spin_budget_us: args.spin_budget_us,
         trajectory: true,
         record: None,
+        viewer: None,
         quiet: args.quiet,
         faults,
         transport: match args.transport {

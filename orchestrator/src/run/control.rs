@@ -63,8 +63,10 @@ const MAX_CLIENTS: usize = 16;
 /// The run's control socket, served by a thread of its own until dropped; each connection is
 /// answered by a thread of its own, so no client holds up another, the run or its end.
 pub struct Control {
-    /// Requests from the socket (none once the run is over).
+    /// Requests from the socket and from a viewer (none once the run is over).
     requests: Option<mpsc::Receiver<Request>>,
+    /// Where a request in process goes (a viewer's, [`crate::view::steer`]).
+    sender: mpsc::Sender<Request>,
     stop: Arc<AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -80,15 +82,22 @@ impl Control {
         let stop = Arc::new(AtomicBool::new(false));
         let thread = {
             let stop = Arc::clone(&stop);
+            let sender = sender.clone();
             std::thread::Builder::new()
                 .name("control".into())
                 .spawn(move || accept(listener, sender, stop))?
         };
         Ok(Self {
             requests: Some(requests),
+            sender,
             stop,
             thread: Some(thread),
         })
+    }
+
+    /// Where requests from this process go, answered as the socket's are.
+    pub fn sender(&self) -> mpsc::Sender<Request> {
+        self.sender.clone()
     }
 
     /// The requests that came since the last call.

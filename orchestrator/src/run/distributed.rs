@@ -14,7 +14,7 @@ use anyhow::{anyhow, Context, Result};
 use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use formation_runtime::ports::WaitStrategy;
 use formation_runtime::record_loop::RecordLoop;
-use formation_runtime::report::ClockReport;
+use formation_runtime::report::{ClockReport, Stall};
 use formation_runtime::run_dir::{RunDir, RunLock};
 use formation_runtime::split::{Remote, Split};
 use formation_runtime::transport::{Transport, TransportKind};
@@ -46,6 +46,8 @@ pub struct Options {
     pub trajectory: bool,
     /// Record every message to this MCAP file.
     pub record: Option<PathBuf>,
+    /// Serve the run live (`--foxglove`).
+    pub viewer: Option<crate::view::live::Viewer>,
     /// No progress bar.
     pub quiet: bool,
     /// Faults to inject.
@@ -368,9 +370,14 @@ fn record<Tr: Transport>(
         None
     };
     let mut recorder = Recorder::new(s, csv)?
-        .with_sink(crate::run::recording::open(options.record.as_deref(), s)?);
+        .with_sink(crate::run::recording::open(options.record.as_deref(), s)?)
+        .with_sink(options.viewer.as_ref().map(|v| v.sink()));
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
     let control = crate::run::control::Control::serve(dir)?;
+    if let Some(v) = &options.viewer {
+        v.faults().open(control.sender());
+        v.watch_stalls(dir.stalls_file());
+    }
     // subscribed to everything before the others start
     let record_loop = RecordLoop::open(session)?;
     start_participants(s, launcher, supervisor)?;
@@ -397,6 +404,8 @@ fn record<Tr: Transport>(
     })?;
     let faults = recovery.finish();
     crate::run::recording::write_faults(&mut recorder, &faults)?;
+    let stalls = std::fs::read_to_string(dir.stalls_file()).unwrap_or_default();
+    crate::run::recording::write_stalls(&mut recorder, &Stall::parse_lines(&stalls))?;
     let metrics = recorder.finish()?;
     supervisor.check()?;
     let outcome = Outcome::read(dir, Some(recorder_rejected), faults)?;

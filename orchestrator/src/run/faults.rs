@@ -302,6 +302,53 @@ impl FaultRecord {
             exit: None,
         }
     }
+
+    /// What happened at each of its ticks, as lines of the run's log: (tick, whether it is a
+    /// warning, text).
+    pub fn log_lines(&self) -> Vec<(u64, bool, String)> {
+        let (kind, outcome) = (serde_name(&self.kind), serde_name(&self.outcome));
+        let p = &self.participant;
+        let mut lines = Vec::new();
+        if let Some(k) = self.tick_injected {
+            lines.push((
+                k,
+                true,
+                format!("fault: {kind} of {p} injected at tick {k}"),
+            ));
+        }
+        if let Some(k) = self.tick_detected {
+            let how = match (&self.exit, &self.lost_with_host) {
+                (_, Some(host)) => format!(" (lost with host {host})"),
+                (Some(exit), None) => format!(" ({exit})"),
+                (None, None) => String::new(),
+            };
+            lines.push((
+                k,
+                true,
+                format!("fault: {p} {kind} detected at tick {k}{how}"),
+            ));
+        }
+        let end = self
+            .tick_recovered
+            .or(self.tick_detected)
+            .or(self.tick_injected);
+        if let Some(k) = end {
+            let lost = match self.ticks_lost {
+                0 => String::new(),
+                n => format!(", {n} ticks stepped again"),
+            };
+            lines.push((k, false, format!("fault: {p} {outcome} at tick {k}{lost}")));
+        }
+        lines
+    }
+}
+
+/// The name `summary.json` gives a fault's kind or outcome, in words.
+fn serde_name(v: &impl Serialize) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s.replace('_', " "),
+        _ => String::new(),
+    }
 }
 
 #[cfg(test)]

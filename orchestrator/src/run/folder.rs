@@ -185,6 +185,15 @@ impl Staging {
         if *target == self.out {
             bail!("{} is the run's own folder", target.display());
         }
+        // inside the run's folder: written in the staging folder, it moves in with the rest
+        if let Ok(inside) = target.strip_prefix(&self.out) {
+            let path = self.staging.join(inside);
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)
+                    .with_context(|| format!("creating {}", parent.display()))?;
+            }
+            return Ok(path);
+        }
         // nobody else writes there meanwhile (another run's folder or recording)
         self.locks.push(lock_beside(target)?);
         match std::fs::symlink_metadata(target) {
@@ -395,6 +404,35 @@ mod tests {
             .collect();
         assert!(left.is_empty(), "{left:?}");
         assert!(!out.join(STAGING_MARKER).exists());
+    }
+
+    #[test]
+    fn a_recording_inside_the_run_folder_moves_in_with_it() {
+        let base = temp("inside");
+        let _g = Gone(base.clone());
+        let out = base.join("run");
+        let mut s = Staging::begin(&out).unwrap();
+        let partial = s
+            .file_beside(&out.join("rec/run.mcap"), b"\x89MCAP0\r\n")
+            .unwrap();
+        assert!(partial.starts_with(s.path()), "{}", partial.display());
+        std::fs::write(&partial, "recording").unwrap();
+        for m in RUN_MARKERS {
+            std::fs::write(s.path().join(m), "new").unwrap();
+        }
+        s.commit().unwrap();
+        assert_eq!(
+            std::fs::read_to_string(out.join("rec/run.mcap")).unwrap(),
+            "recording"
+        );
+        // nothing of the run's own machinery is left in the folder, so the next run may replace it
+        let names: Vec<_> = std::fs::read_dir(&out)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
+        Staging::begin(&out).unwrap();
     }
 
     #[test]

@@ -197,16 +197,12 @@ impl Measures {
         self.per[last].last_to_ack += 1;
         if done - sent > STALL {
             let holder = barrier.holder(sent, STALL);
-            let ms = (done - sent).as_secs_f64() * 1e3;
-            crate::say_note(format_args!(
-                "clock: tick {k} held {ms:.0} ms by {}",
-                self.names[holder]
-            ));
             let stall = Stall {
                 tick: k,
                 participant: self.names[holder].clone(),
-                ms,
+                ms: (done - sent).as_secs_f64() * 1e3,
             };
+            crate::say_note(format_args!("clock: {stall}"));
             if let Some(file) = &mut self.stalls_file {
                 // one line in one write; a clock restarted after this reads it back
                 if let Ok(mut line) = serde_json::to_string(&stall) {
@@ -240,8 +236,7 @@ impl Measures {
     fn keep_stalls_in(&mut self, path: &std::path::Path, resumed: bool) {
         if resumed {
             let earlier = std::fs::read_to_string(path).unwrap_or_default();
-            // a line cut short by the death is not a stall
-            for stall in earlier.lines().filter_map(|l| serde_json::from_str(l).ok()) {
+            for stall in Stall::parse_lines(&earlier) {
                 self.stall(stall);
             }
         }

@@ -168,6 +168,18 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
     limits: ServiceLimits,
     buffer: usize,
 ) -> Result<PubSub<T>, RuntimeError> {
+    open_pubsub_with_history(node, name, limits, buffer, 0)
+}
+
+/// [`open_pubsub`], and a service created here hands each new subscriber the last `history`
+/// samples of each publisher (opening asks for no history, and so takes any).
+fn open_pubsub_with_history<T: Debug + ZeroCopySend + Copy + 'static>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    limits: ServiceLimits,
+    buffer: usize,
+    history: usize,
+) -> Result<PubSub<T>, RuntimeError> {
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError as O;
     use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError as E;
     node.service_builder(&service_name(name)?)
@@ -176,7 +188,7 @@ pub fn open_pubsub<T: Debug + ZeroCopySend + Copy + 'static>(
         .max_subscribers(limits.subscribers)
         .max_nodes(limits.nodes)
         .subscriber_max_buffer_size(buffer)
-        .history_size(0)
+        .history_size(history)
         .enable_safe_overflow(true)
         .open_or_create()
         .map_err(|e| match e {
@@ -299,7 +311,9 @@ impl RunServices {
 
 /// Makes every service of the run in `dir`: each stream of `graph` and each participant's
 /// wake-up event. The services a passive subscriber reads ([`is_watched`]) allow it
-/// `passive` samples per publisher ([`passive_buffer`]).
+/// `passive` samples per publisher ([`passive_buffer`]) and keep that many as history, so a
+/// viewer that subscribes while the run goes gets the last `passive` ticks (the run's own
+/// inputs drop what is older than the tick they wait for).
 pub fn create_run_services(
     dir: &super::RunDir,
     graph: &Graph,
@@ -311,18 +325,26 @@ pub fn create_run_services(
     for stream in &graph.streams {
         let name = stream.service(&dir.run);
         let buffer = service_buffer(stream, &limits, passive);
+        let history = if is_watched(stream.payload) {
+            passive
+        } else {
+            0
+        };
         let limits = limits.for_stream(stream);
+        let (n, b, h) = (&node, buffer, history);
         held.push(match stream.payload {
-            Payload::Tick => Box::new(open_pubsub::<Tick>(&node, &name, limits, buffer)?),
-            Payload::RobotState => {
-                Box::new(open_pubsub::<RobotState>(&node, &name, limits, buffer)?)
+            Payload::Tick => Box::new(open_pubsub_with_history::<Tick>(n, &name, limits, b, h)?),
+            Payload::RobotState => Box::new(open_pubsub_with_history::<RobotState>(
+                n, &name, limits, b, h,
+            )?),
+            Payload::VirtualState => Box::new(open_pubsub_with_history::<VirtualState>(
+                n, &name, limits, b, h,
+            )?),
+            Payload::Scan => Box::new(open_pubsub::<Scan>(n, &name, limits, b)?),
+            Payload::Command => {
+                Box::new(open_pubsub_with_history::<Command>(n, &name, limits, b, h)?)
             }
-            Payload::VirtualState => {
-                Box::new(open_pubsub::<VirtualState>(&node, &name, limits, buffer)?)
-            }
-            Payload::Scan => Box::new(open_pubsub::<Scan>(&node, &name, limits, buffer)?),
-            Payload::Command => Box::new(open_pubsub::<Command>(&node, &name, limits, buffer)?),
-            Payload::Ack => Box::new(open_pubsub::<Ack>(&node, &name, limits, buffer)?),
+            Payload::Ack => Box::new(open_pubsub::<Ack>(n, &name, limits, b)?),
             Payload::Snapshot => Box::new(open_snapshots(&node, &name, limits)?),
         });
     }

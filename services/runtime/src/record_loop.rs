@@ -266,7 +266,7 @@ impl RecordLoop {
     ) -> Result<u64, RuntimeError> {
         let sync = watch.sync_ticks();
         // a recording logs every ack as it comes
-        let every_ack = recorder.has_sink();
+        let every_ack = recorder.wants_acks();
         let feeds = &mut self.feeds;
         session.run(|ticks| {
             for k in ticks.range() {

@@ -56,6 +56,26 @@ pub struct Stall {
     pub ms: f64,
 }
 
+impl Stall {
+    /// The stalls of a stalls file, one JSON object a line ([`crate::RunDir::stalls_file`]); a
+    /// line cut short by a death is not a stall.
+    pub fn parse_lines(text: &str) -> Vec<Stall> {
+        text.lines()
+            .filter_map(|l| serde_json::from_str(l).ok())
+            .collect()
+    }
+}
+
+impl std::fmt::Display for Stall {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "tick {} held {:.0} ms by {}",
+            self.tick, self.ms, self.participant
+        )
+    }
+}
+
 /// `clock.json`.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ClockReport {

@@ -1,16 +1,27 @@
-//! `--record run.mcap`: every message of a run on its own channel, JSON-encoded with a JSON
-//! schema, readable by Foxglove and by the Python `mcap` package. Log and publish times are the
-//! simulated time t_k, so a recording of the same scenario is the same in process and
-//! distributed, except that only distributed runs have acks and faults (on `/faults`, one
-//! message per fault at the tick it was injected or, for a death nobody injected, detected).
+//! `--record run.mcap`: a run as Foxglove draws it and every message of it as it was sent.
+//!
+//! - The Foxglove channels ([`foxglove`]): `/tf`, `/scene`, `/paths`, `/errors/<robot>` and
+//!   `/log`, on Foxglove's protobuf schemas, drawn as the live view (`--foxglove`) draws them,
+//!   so the recording opens in Foxglove with the layout of docs/foxglove.
+//! - The run's own channels ([`json`]): every message of every stream of the tick graph as it
+//!   was sent, JSON with a JSON schema (readable without protobuf, by Python's `mcap`), and
+//!   `/faults`, one message per fault at the tick it was injected or, for a death nobody
+//!   injected, detected. They are what a replay of the run reads, so they stay beside the
+//!   drawing, which holds only what a viewer needs.
+//!
+//! Chunks are lz4-compressed. Log and publish times are the simulated time t_k from 0, so a
+//! recording of the same scenario is the same in process and distributed, except that only
+//! distributed runs have acks, faults and stalls.
+
+mod foxglove;
+mod json;
 
 use crate::run::faults::FaultRecord;
 use anyhow::{Context, Result};
 use formation_tasks::record::{Frame, FrameSink, Recorder};
 use formation_tasks::{Graph, Roster};
-use ipc_types::{
-    Ack, Command, Diagnostics, Message, Payload, RobotState, Scan, Tick, VirtualState,
-};
+use ipc_types::{Ack, Message, Payload};
+use json::*;
 use mcap::records::MessageHeader;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -22,7 +33,8 @@ use std::path::Path;
 pub const FAULTS: &str = "/faults";
 
 /// Every fault of the run, on [`FAULTS`] of `recorder`'s recording if it makes one: each
-/// fault's record as the summary has it, with the tick it is logged at.
+/// fault's record as the summary has it, with the tick it is logged at; and on the log, what
+/// happened at each of its ticks.
 pub fn write_faults(recorder: &mut Recorder<'_>, faults: &[FaultRecord]) -> Result<()> {
     for f in faults {
         let tick = f.tick_injected.or(f.tick_detected).unwrap_or(0);
@@ -33,74 +45,31 @@ pub fn write_faults(recorder: &mut Recorder<'_>, faults: &[FaultRecord]) -> Resu
         recorder
             .event(FAULTS, tick, &value)
             .context("recording a fault")?;
+        for (tick, warning, text) in f.log_lines() {
+            recorder
+                .note(tick, warning, &text)
+                .context("recording a fault")?;
+        }
     }
     Ok(())
 }
 
-fn number() -> Value {
-    json!({ "type": "number" })
-}
-fn integer() -> Value {
-    json!({ "type": "integer" })
-}
-fn text() -> Value {
-    json!({ "type": "string" })
-}
-fn boolean() -> Value {
-    json!({ "type": "boolean" })
-}
-/// A value of JSON type `t`, or null.
-fn or_null(t: &str) -> Value {
-    json!({ "type": [t, "null"] })
-}
-
-fn object(title: &str, fields: &[(&str, Value)]) -> Value {
-    let props: serde_json::Map<String, Value> = fields
-        .iter()
-        .map(|(k, v)| (k.to_string(), v.clone()))
-        .collect();
-    json!({ "title": title, "type": "object", "properties": props })
-}
-
-fn diagnostics_schema() -> Value {
-    let fields: Vec<(&str, Value)> = [
-        "ref_x",
-        "ref_y",
-        "e_x",
-        "e_y",
-        "eta_ref_r",
-        "eta_ref_l",
-        "offset_x",
-        "offset_y",
-        "tau_es_r",
-        "tau_es_l",
-    ]
-    .iter()
-    .map(|k| (*k, number()))
-    .collect();
-    object("Diagnostics", &fields)
-}
-
-fn pose_fields() -> Vec<(&'static str, Value)> {
-    vec![
-        ("tick", integer()),
-        ("t", number()),
-        ("robot", text()),
-        ("x", number()),
-        ("y", number()),
-        ("theta", number()),
-        ("omega_r", number()),
-        ("omega_l", number()),
-    ]
-}
-
-fn diag(d: &Diagnostics) -> Value {
-    json!({
-        "ref_x": d.ref_x, "ref_y": d.ref_y, "e_x": d.e_x, "e_y": d.e_y,
-        "eta_ref_r": d.eta_ref_r, "eta_ref_l": d.eta_ref_l,
-        "offset_x": d.offset_x, "offset_y": d.offset_y,
-        "tau_es_r": d.tau_es_r, "tau_es_l": d.tau_es_l,
-    })
+/// Every stall of the run, on the log of `recorder`'s recording if it makes one.
+pub fn write_stalls(
+    recorder: &mut Recorder<'_>,
+    stalls: &[formation_runtime::report::Stall],
+) -> Result<()> {
+    for s in stalls {
+        let note = crate::view::track::Note::of_stall(s);
+        recorder
+            .note(
+                note.tick,
+                note.level == crate::view::track::Level::Warning,
+                &note.text,
+            )
+            .context("recording a stall")?;
+    }
+    Ok(())
 }
 
 /// The MCAP recording of a run of `s` at `path`, if one was asked for.
@@ -109,101 +78,9 @@ pub fn open(
     s: &formation_tasks::scenario::Scenario,
 ) -> Result<Option<Box<dyn FrameSink>>> {
     Ok(match path {
-        Some(p) => Some(Box::new(McapSink::create(p, s.dt, s.followers.len())?)),
+        Some(p) => Some(Box::new(McapSink::create(p, s)?)),
         None => None,
     })
-}
-
-/// The JSON schema of every channel a recording has, by name.
-fn schemas() -> Vec<(&'static str, Value)> {
-    let mut state = pose_fields();
-    let robot_state = object("RobotState", &state);
-    state.extend([
-        ("tau_r", number()),
-        ("tau_l", number()),
-        ("diag", diagnostics_schema()),
-    ]);
-    let hit = object(
-        "ScanHit",
-        &[
-            ("obstacle", integer()),
-            ("range", number()),
-            ("bearing", number()),
-            ("radius", number()),
-        ],
-    );
-    fn stamped(fields: &[(&'static str, Value)]) -> Vec<(&'static str, Value)> {
-        let mut all = vec![("tick", integer()), ("t", number()), ("robot", text())];
-        all.extend(fields.iter().cloned());
-        all
-    }
-    vec![
-        (
-            "formation.Tick",
-            object(
-                "Tick",
-                &[("tick", integer()), ("t", number()), ("last", boolean())],
-            ),
-        ),
-        ("formation.RobotState", robot_state),
-        ("formation.VirtualState", object("VirtualState", &state)),
-        (
-            "formation.Scan",
-            object(
-                "Scan",
-                &stamped(&[("hits", json!({"type": "array", "items": hit}))]),
-            ),
-        ),
-        (
-            "formation.Command",
-            object(
-                "Command",
-                &stamped(&[
-                    ("tau_r", number()),
-                    ("tau_l", number()),
-                    ("diag", diagnostics_schema()),
-                ]),
-            ),
-        ),
-        (
-            "formation.Ack",
-            object(
-                "Ack",
-                &[
-                    ("tick", or_null("integer")),
-                    ("ready", boolean()),
-                    ("participant", text()),
-                    ("compute_ns", integer()),
-                    ("wait_ns", integer()),
-                    ("rejected", integer()),
-                ],
-            ),
-        ),
-        ("formation.Fault", fault_schema()),
-    ]
-}
-
-/// A fault's record as `summary.json` has it, with the tick it is logged at.
-fn fault_schema() -> Value {
-    object(
-        "Fault",
-        &[
-            ("tick", integer()),
-            ("kind", text()),
-            ("participant", text()),
-            ("policy", text()),
-            ("injected", boolean()),
-            ("tick_injected", or_null("integer")),
-            ("tick_detected", or_null("integer")),
-            ("tick_recovered", or_null("integer")),
-            ("ticks_lost", integer()),
-            ("detect_ms", or_null("number")),
-            ("restart_ms", or_null("number")),
-            ("outcome", text()),
-            ("lost_with_host", text()),
-            ("exit", or_null("string")),
-        ],
-    )
 }
 
 /// An MCAP file being written.
@@ -215,13 +92,15 @@ pub struct McapSink {
     topics: Vec<Option<String>>,
     sequence: BTreeMap<u16, u32>,
     ack_names: Vec<String>,
+    views: foxglove::Views,
 }
 
 impl McapSink {
-    pub fn create(path: &Path, dt: f64, followers: usize) -> Result<Self> {
+    pub fn create(path: &Path, s: &formation_tasks::scenario::Scenario) -> Result<Self> {
+        let followers = s.followers.len();
         let file = File::create(path).with_context(|| format!("creating {}", path.display()))?;
         let mut writer = mcap::WriteOptions::new()
-            .compression(None)
+            .compression(Some(mcap::Compression::Lz4))
             .profile("")
             .create(BufWriter::new(file))
             .context("starting the MCAP file")?;
@@ -269,9 +148,18 @@ impl McapSink {
             topics.push(Some(topic));
         }
         add(&mut writer, FAULTS.into(), fault_s)?;
+        for (topic, schema) in foxglove::Views::channels(followers) {
+            let schema = match schema {
+                Some(sc) => writer.add_schema(&sc.name, &sc.encoding, &sc.data)?,
+                None => 0,
+            };
+            let id = writer.add_channel(schema, &topic, "protobuf", &BTreeMap::new())?;
+            channels.insert(topic, id);
+        }
         Ok(Self {
             writer,
-            dt,
+            dt: s.dt,
+            views: foxglove::Views::new(s),
             channels,
             topics,
             sequence: BTreeMap::new(),
@@ -280,6 +168,10 @@ impl McapSink {
     }
 
     fn write(&mut self, topic: &str, tick: u64, value: &Value) -> std::io::Result<()> {
+        self.write_bytes(topic, tick, value.to_string().as_bytes())
+    }
+
+    fn write_bytes(&mut self, topic: &str, tick: u64, bytes: &[u8]) -> std::io::Result<()> {
         let Some(&channel_id) = self.channels.get(topic) else {
             return Err(std::io::Error::other(format!(
                 "recording: no channel {topic} (a stream the recording was not made for)"
@@ -287,7 +179,7 @@ impl McapSink {
         };
         let seq = self.sequence.entry(channel_id).or_insert(0);
         *seq += 1;
-        let time = (tick as f64 * self.dt * 1e9).round() as u64;
+        let time = crate::view::draw::sim_ns(tick, self.dt);
         self.writer
             .write_to_known_channel(
                 &MessageHeader {
@@ -296,7 +188,7 @@ impl McapSink {
                     log_time: time,
                     publish_time: time,
                 },
-                value.to_string().as_bytes(),
+                bytes,
             )
             .map_err(std::io::Error::other)
     }
@@ -306,38 +198,14 @@ impl McapSink {
     }
 }
 
-fn state_json(s: &RobotState, t: f64) -> Value {
-    json!({ "tick": s.header.tick, "t": t, "robot": s.robot.name(), "x": s.x, "y": s.y,
-            "theta": s.theta, "omega_r": s.omega_r, "omega_l": s.omega_l })
-}
-
-fn virtual_json(v: &VirtualState, t: f64) -> Value {
-    json!({ "tick": v.header.tick, "t": t, "robot": v.robot.name(), "x": v.x, "y": v.y,
-            "theta": v.theta, "omega_r": v.omega_r, "omega_l": v.omega_l,
-            "tau_r": v.tau_r, "tau_l": v.tau_l, "diag": diag(&v.diag) })
-}
-
-fn command_json(c: &Command, t: f64) -> Value {
-    json!({ "tick": c.header.tick, "t": t, "robot": c.robot.name(), "tau_r": c.tau_r,
-            "tau_l": c.tau_l, "diag": diag(&c.diag) })
-}
-
-fn scan_json(s: &Scan, t: f64) -> Value {
-    let hits: Vec<Value> = s
-        .hits()
-        .iter()
-        .map(|h| json!({ "obstacle": h.obstacle, "range": h.range, "bearing": h.bearing, "radius": h.radius }))
-        .collect();
-    json!({ "tick": s.header.tick, "t": t, "robot": s.robot.name(), "hits": hits })
-}
-
-fn tick_json(k: &Tick) -> Value {
-    json!({ "tick": k.header.tick, "t": k.t, "last": k.last == 1 })
-}
-
 impl FrameSink for McapSink {
     fn event(&mut self, channel: &str, tick: u64, value: &Value) -> std::io::Result<()> {
         self.write(channel, tick, value)
+    }
+
+    fn note(&mut self, tick: u64, warning: bool, text: &str) -> std::io::Result<()> {
+        let d = self.views.line(tick, warning, text)?;
+        self.write_bytes(&d.topic, d.tick, &d.bytes)
     }
 
     fn frame(&mut self, f: &Frame<'_>) -> std::io::Result<()> {
@@ -375,6 +243,9 @@ impl FrameSink for McapSink {
                             "compute_ns": a.compute_ns, "wait_ns": a.wait_ns,
                             "rejected": a.rejected });
             self.write("/ack", tick.unwrap_or(k), &v)?;
+        }
+        for d in self.views.draw(f)? {
+            self.write_bytes(&d.topic, d.tick, &d.bytes)?;
         }
         Ok(())
     }

@@ -34,6 +34,17 @@ pub fn slot_point(leader: &Pose, slot: Separation) -> nalgebra::Vector2<f64> {
     nalgebra::Vector2::new(leader.x + slot.l * a.cos(), leader.y + slot.l * a.sin())
 }
 
+/// How far `robot` is from `slot` behind `leader`: |P − slot point|, |l − l^r| and
+/// |φ − φ^r| wrapped to [0, π], with l and φ measured by eqs 5–6.
+pub fn slot_error(leader: &Pose, robot: &Pose, slot: Separation, d: f64) -> [f64; 3] {
+    let m = measure(leader, robot, d);
+    [
+        (robot.point_p(d) - slot_point(leader, slot)).norm(),
+        (m.l - slot.l).abs(),
+        wrap_angle(m.phi - slot.phi).abs(),
+    ]
+}
+
 /// Gains k1 (separation) and k2 (bearing) of eq 10.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -93,6 +93,17 @@ impl FormationAcc {
     }
 }
 
+/// A robot's errors at one tick, as `summary.json` adds them up: kinematic e_x, e_y (its
+/// `ex`, `ey`) and wheel e_ωR = η_r,R − ω_R, e_ωL (its `ewr`, `ewl`).
+pub fn tracking_errors(diag: &Diagnostics, omega_r: f64, omega_l: f64) -> [f64; 4] {
+    [
+        diag.e_x,
+        diag.e_y,
+        diag.eta_ref_r - omega_r,
+        diag.eta_ref_l - omega_l,
+    ]
+}
+
 #[derive(Debug, Clone, Default)]
 pub(super) struct Accumulator {
     /// Sums of squared errors e_x, e_y, e_ωR, e_ωL: over the run, over the first second and
@@ -134,12 +145,7 @@ impl Accumulator {
         omega_l: f64,
         clear: Option<Clear>,
     ) {
-        let e = [
-            diag.e_x,
-            diag.e_y,
-            diag.eta_ref_r - omega_r,
-            diag.eta_ref_l - omega_l,
-        ];
+        let e = tracking_errors(diag, omega_r, omega_l);
         for part in [0, if first_second { 1 } else { 2 }] {
             let part = &mut self.se[part];
             part.ticks += 1;

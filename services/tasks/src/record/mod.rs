@@ -14,6 +14,7 @@ pub mod recorder;
 pub mod shortest;
 pub mod summary;
 
+pub use accumulate::tracking_errors;
 pub use csv::CSV_HEADER;
 pub use finite::RecordError;
 pub use frame::{Frame, FrameLayout};

@@ -10,7 +10,6 @@ use crate::participants::body_of;
 use crate::participants::team::slot;
 use crate::scenario::Scenario;
 use formation_maths::control::sbc::{self, Separation};
-use formation_maths::control::wrap_angle;
 use formation_maths::model::Pose;
 use ipc_types::{RobotState, VirtualState};
 use nalgebra::Vector2;
@@ -25,9 +24,14 @@ pub fn trajectory_writer(dir: &std::path::Path) -> std::io::Result<Box<dyn Write
     Ok(Box::new(std::io::BufWriter::with_capacity(1 << 20, f)))
 }
 
-/// Something else that wants every frame: a recording.
+/// Something else that wants every frame: a recording, a viewer.
 pub trait FrameSink {
     fn frame(&mut self, frame: &Frame<'_>) -> std::io::Result<()>;
+    /// Whether it wants every ack as it comes in [`Frame::acks`] (a recording logs them; a
+    /// distributed recorder then reads them at each look).
+    fn wants_acks(&self) -> bool {
+        true
+    }
     /// Something that happened to the run at `tick` and is no message of it (a fault), as
     /// JSON on `channel`, for sinks that keep such things.
     fn event(
@@ -36,6 +40,10 @@ pub trait FrameSink {
         _tick: u64,
         _value: &serde_json::Value,
     ) -> std::io::Result<()> {
+        Ok(())
+    }
+    /// A line of the run's log at `tick` (a fault, a stall), for sinks that keep one.
+    fn note(&mut self, _tick: u64, _warning: bool, _text: &str) -> std::io::Result<()> {
         Ok(())
     }
     fn finish(&mut self) -> std::io::Result<()>;
@@ -70,7 +78,7 @@ pub struct Recorder<'w> {
     min_p_distance: Option<(MinAt, [usize; 2])>,
     ticks: u64,
     csv: Option<CsvWriter>,
-    sink: Option<Box<dyn FrameSink + 'w>>,
+    sinks: Vec<Box<dyn FrameSink + 'w>>,
 }
 
 impl<'w> Recorder<'w> {
@@ -110,32 +118,38 @@ impl<'w> Recorder<'w> {
             min_p_distance: None,
             ticks: 0,
             csv,
-            sink: None,
+            sinks: Vec::new(),
         })
     }
 
-    /// Also hands every frame to `sink`.
+    /// Also hands every frame to `sink`, if there is one (after the sinks given before).
     pub fn with_sink(mut self, sink: Option<Box<dyn FrameSink + 'w>>) -> Self {
-        self.sink = sink;
+        self.sinks.extend(sink);
         self
     }
 
-    /// Whether frames go to a sink too (a recording), which may want every ack.
-    pub fn has_sink(&self) -> bool {
-        self.sink.is_some()
+    /// Whether a sink wants every ack as it comes (a recording).
+    pub fn wants_acks(&self) -> bool {
+        self.sinks.iter().any(|s| s.wants_acks())
     }
 
-    /// Hands an event of the run to the sink ([`FrameSink::event`]), if there is one.
+    /// Hands an event of the run to every sink ([`FrameSink::event`]).
     pub fn event(
         &mut self,
         channel: &str,
         tick: u64,
         value: &serde_json::Value,
     ) -> std::io::Result<()> {
-        match self.sink.as_mut() {
-            Some(sink) => sink.event(channel, tick, value),
-            None => Ok(()),
-        }
+        self.sinks
+            .iter_mut()
+            .try_for_each(|sink| sink.event(channel, tick, value))
+    }
+
+    /// Hands a line of the run's log to every sink ([`FrameSink::note`]).
+    pub fn note(&mut self, tick: u64, warning: bool, text: &str) -> std::io::Result<()> {
+        self.sinks
+            .iter_mut()
+            .try_for_each(|sink| sink.note(tick, warning, text))
     }
 
     /// Clearances of a robot at pose (x, y, θ) from the nearest obstacle's edge.
@@ -159,14 +173,7 @@ impl<'w> Recorder<'w> {
 
     /// The slot error of a robot at pose (x, y, θ) in slot `i` behind `leader`.
     fn slot_error(&self, leader: &Pose, i: usize, x: f64, y: f64, theta: f64) -> [f64; 3] {
-        let robot = Pose { x, y, theta };
-        let target = self.slots[i];
-        let m = sbc::measure(leader, &robot, self.d);
-        [
-            (robot.point_p(self.d) - sbc::slot_point(leader, target)).norm(),
-            (m.l - target.l).abs(),
-            wrap_angle(m.phi - target.phi).abs(),
-        ]
+        sbc::slot_error(leader, &Pose { x, y, theta }, self.slots[i], self.d)
     }
 
     /// Adds one tick. Rows go RL, RV1 … RVn, RF1 … RFn. A frame with a value that is not
@@ -185,7 +192,7 @@ impl<'w> Recorder<'w> {
             &self.last_virtuals,
             frame.commands(),
         )?;
-        if let Some(sink) = self.sink.as_mut() {
+        for sink in &mut self.sinks {
             sink.frame(frame)?;
         }
         self.ticks += 1;
@@ -281,7 +288,7 @@ impl<'w> Recorder<'w> {
         if let Some(w) = self.csv.as_mut() {
             w.finish()?;
         }
-        if let Some(sink) = self.sink.as_mut() {
+        for sink in &mut self.sinks {
             sink.finish()?;
         }
         let leader_pose = self.last_states.first().map(|s| body_of(s).pose);
