@@ -20,6 +20,8 @@ use std::time::{Duration, Instant};
 
 /// The transport of an iceoryx2 configuration measured pinned (`formation run --pin`).
 pub const ICEORYX2_PINNED: &str = "iceoryx2 pinned";
+/// The transport column of a run with the recorder and a Foxglove viewer attached.
+pub const ICEORYX2_VIEWED: &str = "iceoryx2 + Foxglove viewer";
 
 /// One measured configuration.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -290,6 +292,31 @@ impl Distributed<'_> {
         if pin {
             c.transport = ICEORYX2_PINNED.into();
         }
+        Ok(c)
+    }
+
+    /// One fast-mode configuration with the recorder and the live Foxglove view, which one
+    /// viewer reads throughout (subscribed to every channel before the first tick), as
+    /// `formation run --foxglove` runs with the app attached.
+    pub fn measure_viewed(&self, s: &Scenario, wait: WaitStrategy) -> Result<Config> {
+        let live = crate::view::live::LiveView::start("127.0.0.1:0", s)?;
+        let viewer = super::viewer::Attached::connect(&live.url)?;
+        let options = Options {
+            viewer: Some(live.viewer()),
+            ..self.options(TransportKind::Iceoryx2, wait)
+        };
+        let measured = self.config(s, &options, true);
+        live.finish();
+        let seen = viewer.finish()?;
+        let mut c = measured?;
+        if seen.messages < c.ticks.min(100) {
+            anyhow::bail!(
+                "the benchmark's viewer read {} messages of a run of {} ticks",
+                seen.messages,
+                c.ticks
+            );
+        }
+        c.transport = ICEORYX2_VIEWED.into();
         Ok(c)
     }
 

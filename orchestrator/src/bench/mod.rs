@@ -9,6 +9,7 @@ pub mod measure;
 mod pingpong;
 mod realtime;
 pub mod report;
+mod viewer;
 
 pub use pingpong::{peer_main, PeerArgs};
 
@@ -53,6 +54,10 @@ pub struct BenchArgs {
     /// participants' own loop is then measured.
     #[arg(long)]
     pub no_recorder: bool,
+    /// Skip the iceoryx2 runs with the recorder and a Foxglove viewer attached (`formation run
+    /// --foxglove` with the app reading every channel; rows `iceoryx2 + Foxglove viewer`).
+    #[arg(long)]
+    pub no_viewer: bool,
     /// Also measure every iceoryx2 configuration with each process pinned to a CPU, as
     /// `formation run --pin` runs it (rows `iceoryx2 pinned`).
     #[arg(long)]
@@ -188,6 +193,10 @@ fn ratios(r: &Report, followers: &[usize], waits: &[WaitStrategy]) -> Vec<Ratio>
                 iceoryx2_over_uds_block_p50: over(ice, uds_block),
                 iceoryx2_over_inproc_p50: over(ice, inproc),
                 recorder_over_bare_p50: over(p50(r.find("iceoryx2", w.name(), n, true)), ice),
+                viewer_over_recorder_p50: over(
+                    p50(r.find(measure::ICEORYX2_VIEWED, w.name(), n, true)),
+                    p50(r.find("iceoryx2", w.name(), n, true)),
+                ),
             };
             if ice.is_some() {
                 out.push(ratio);
@@ -269,6 +278,8 @@ enum Plan {
     InProcess,
     /// Transport, wait, with the recorder, pinned.
     Run(TransportKind, WaitStrategy, bool, bool),
+    /// iceoryx2 with the recorder and a Foxglove viewer attached.
+    Viewed(WaitStrategy),
 }
 
 impl Plan {
@@ -281,6 +292,10 @@ impl Plan {
                 wait.name(),
                 if pin { ", pinned" } else { "" },
                 if recorder { ", with the recorder" } else { "" }
+            ),
+            Plan::Viewed(wait) => format!(
+                "iceoryx2, {}, with the recorder and a Foxglove viewer",
+                wait.name()
             ),
         }
     }
@@ -334,12 +349,16 @@ fn fast_configs(
                     plans.push(Plan::Run(TransportKind::Iceoryx2, wait, recorder, pin));
                 }
             }
+            if iceoryx2 && !args.no_recorder && !args.no_viewer {
+                plans.push(Plan::Viewed(wait));
+            }
         }
         let measured = in_rounds(&plans, args.rounds, |plan, of| {
             say(&format!("{n} followers: {}{of}", plan.name()));
             let c = match *plan {
                 Plan::InProcess => measure::inproc(&s, d.stop)?,
                 Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
+                Plan::Viewed(wait) => d.measure_viewed(&s, wait)?,
             };
             if interrupted() {
                 anyhow::bail!("interrupted");

@@ -23,6 +23,9 @@ pub struct Ratio {
     /// iceoryx2 tick p50 with the recorder ÷ without.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub recorder_over_bare_p50: Option<f64>,
+    /// iceoryx2 tick p50 with the recorder and a Foxglove viewer ÷ with the recorder only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub viewer_over_recorder_p50: Option<f64>,
 }
 
 /// How tick latency grows with followers: p50 ∝ followers^exponent, fitted over the sweep.

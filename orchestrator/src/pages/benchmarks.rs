@@ -147,6 +147,7 @@ fn ratios_table(s: &mut String, r: &Report) {
             "iceoryx2 ÷ UDS block",
             "iceoryx2 ÷ in-process",
             "with recorder ÷ without",
+            "with a Foxglove viewer ÷ recorder only",
         ],
         r.ratios
             .iter()
@@ -158,6 +159,7 @@ fn ratios_table(s: &mut String, r: &Report) {
                     ratio(x.iceoryx2_over_uds_block_p50),
                     ratio(x.iceoryx2_over_inproc_p50),
                     ratio(x.recorder_over_bare_p50),
+                    ratio(x.viewer_over_recorder_p50),
                 ]
             })
             .collect(),
@@ -452,6 +454,7 @@ fn recorder_pairs(
 fn targets(r: &Report) -> Vec<Target> {
     let mut t = Vec::new();
     recorder_targets(r, &mut t);
+    viewer_targets(r, &mut t);
     tick_targets(r, &mut t);
     whole_run_target(r, &mut t);
     rate_and_tail_targets(r, &mut t);
@@ -475,6 +478,35 @@ fn recorder_targets(r: &Report, t: &mut Vec<Target>) {
                 bare.ticks_per_s
             ),
             met: Some(p50 <= 1.15 && rate <= 1.15),
+        });
+    }
+}
+
+/// The Foxglove view with a viewer reading it, against the same run with the recorder only:
+/// p50 and throughput, each wait, 2 followers (#27: at most 5 % of the tick).
+fn viewer_targets(r: &Report, t: &mut Vec<Target>) {
+    let n = 2;
+    for w in ["block", "spin", "hybrid"] {
+        let (Some(rec), Some(viewed)) = (
+            r.find("iceoryx2", w, n, true),
+            r.find(crate::bench::measure::ICEORYX2_VIEWED, w, n, true),
+        ) else {
+            continue;
+        };
+        let p50 = over(viewed.p50_ns, rec.p50_ns);
+        let rate = rec.ticks_per_s / viewed.ticks_per_s.max(1e-9);
+        t.push(Target {
+            what: format!(
+                "with a Foxglove viewer ÷ recorder only ≤ 1.05 (iceoryx2 {w}, {n} followers)"
+            ),
+            figure: format!(
+                "p50 {} vs {} µs: × {p50:.2}; ticks/s {:.0} vs {:.0}: × {rate:.2} slower",
+                us(viewed.p50_ns),
+                us(rec.p50_ns),
+                viewed.ticks_per_s,
+                rec.ticks_per_s
+            ),
+            met: Some(p50 <= 1.05 && rate <= 1.05),
         });
     }
 }

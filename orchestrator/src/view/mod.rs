@@ -37,3 +37,72 @@ pub fn log_of(n: &track::Note, dt: f64) -> Log {
         ..Default::default()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::run::recording::foxglove::Views;
+    use foxglove::Encode;
+
+    /// Every string value under `v`, with the key it is under.
+    fn strings<'a>(key: &str, v: &'a serde_json::Value, out: &mut Vec<(String, &'a str)>) {
+        match v {
+            serde_json::Value::String(s) => out.push((key.to_string(), s)),
+            serde_json::Value::Array(a) => a.iter().for_each(|v| strings(key, v, out)),
+            serde_json::Value::Object(m) => m.iter().for_each(|(k, v)| strings(k, v, out)),
+            _ => {}
+        }
+    }
+
+    #[test]
+    fn the_shipped_layout_names_only_channels_and_fields_a_run_has() {
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../docs/foxglove/formation.json"
+        );
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let channels: Vec<String> = Views::channels(2).into_iter().map(|(t, _)| t).collect();
+        let schema = super::errors::RobotErrors::get_schema().unwrap();
+        // a field's name in the descriptor: tag 1 of FieldDescriptorProto, length, bytes
+        let has_field = |name: &str| {
+            let mut want = vec![0x0a, name.len() as u8];
+            want.extend_from_slice(name.as_bytes());
+            schema
+                .data
+                .windows(want.len())
+                .any(|w| w == want.as_slice())
+        };
+        let mut values = Vec::new();
+        strings("", &layout["configById"], &mut values);
+        let mut plotted = 0;
+        for (key, value) in values {
+            if key == "value" {
+                let (topic, field) = value.split_once('.').unwrap();
+                assert!(
+                    channels.iter().any(|c| c == topic),
+                    "{value}: no channel {topic}"
+                );
+                assert!(
+                    has_field(field),
+                    "{value}: RobotErrors has no field {field}"
+                );
+                plotted += 1;
+            } else if key == "topicToRender" {
+                assert_eq!(value, super::LOG);
+            }
+        }
+        for topic in layout["configById"]["3D!formation"]["topics"]
+            .as_object()
+            .unwrap()
+            .keys()
+        {
+            assert!(
+                channels.contains(topic),
+                "the 3D panel shows {topic}, which no run has"
+            );
+        }
+        assert!(plotted >= 8, "{plotted} plotted fields");
+        // and the check can fail
+        assert!(!has_field("no_such_field"));
+    }
+}

@@ -13,7 +13,7 @@
 //! recording of the same scenario is the same in process and distributed, except that only
 //! distributed runs have acks, faults and stalls.
 
-mod foxglove;
+pub mod foxglove;
 mod json;
 
 use crate::run::faults::FaultRecord;
