@@ -27,9 +27,10 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
     let configs = r["configs"].as_array().unwrap();
     assert_eq!(
         configs.len(),
-        2 * (1 + 3 * 3 + 3 * 2),
+        2 * (1 + 3 * 3 + 3 * 2 + 3),
         "in-process, then iceoryx2, UDS and iceoryx2 with the recorder for each of 3 waits, \
-         and iceoryx2 pinned without and with the recorder, for 1 and 2 followers"
+         iceoryx2 pinned without and with the recorder, and iceoryx2 with the recorder and a \
+         Foxglove viewer, for 1 and 2 followers"
     );
     for c in configs {
         for key in ["p50_ns", "p99_ns", "max_ns"] {
@@ -58,6 +59,9 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         ("iceoryx2 pinned", "block"),
         ("iceoryx2 pinned", "spin"),
         ("iceoryx2 pinned", "hybrid"),
+        ("iceoryx2 + Foxglove viewer", "block"),
+        ("iceoryx2 + Foxglove viewer", "spin"),
+        ("iceoryx2 + Foxglove viewer", "hybrid"),
         ("uds", "block"),
         ("uds", "spin"),
         ("uds", "hybrid"),
@@ -92,6 +96,7 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
             "iceoryx2_over_uds_block_p50",
             "iceoryx2_over_inproc_p50",
             "recorder_over_bare_p50",
+            "viewer_over_recorder_p50",
         ] {
             assert!(x[key].as_f64().unwrap() > 0.0, "{key} in {x}");
         }
@@ -121,6 +126,7 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         "best iceoryx2 pinned tick",
         "## Behind the missed targets",
         "### The recorder's core time",
+        "with a Foxglove viewer ÷ recorder only",
     ] {
         assert!(md.contains(heading), "{heading} missing from benchmarks.md");
     }
