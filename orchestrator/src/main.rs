@@ -60,6 +60,9 @@ enum Command {
     /// Print the tick graph: who publishes what, who consumes it at which tick, the critical
     /// path (text, markdown, dot, mermaid or json).
     Graph(commands::graph::GraphArgs),
+    /// Compare two runs: identical to the bit, or the first tick, robot and quantities where
+    /// they part and each robot's largest deviation after (exit 0 identical, 1 not, 2 error).
+    Diff(commands::diff::DiffArgs),
     /// Kill, stop or continue a participant of a live run.
     Fault(commands::fault::FaultArgs),
     /// List the live runs and their participants.
@@ -89,9 +92,11 @@ fn check_runtime_dir(
         Command::Bench(_) => true,
         Command::BenchPeer(_) | Command::Agent(_) => true,
         Command::Ps(_) | Command::Fault(_) | Command::Clean(_) => false,
-        Command::Results(_) | Command::Report(_) | Command::Graph(_) | Command::Layout(_) => {
-            return Ok(())
-        }
+        Command::Results(_)
+        | Command::Report(_)
+        | Command::Graph(_)
+        | Command::Layout(_)
+        | Command::Diff(_) => return Ok(()),
     };
     if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
         return Ok(());
@@ -164,6 +169,10 @@ const STOPPING: [i32; 7] = [
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
+    // its own exit status: 0 identical, 1 different, 2 unreadable
+    if let Command::Diff(args) = cli.command {
+        return commands::diff::main(args);
+    }
     // `run --quiet` prints nothing but errors, whatever this process or its participants meet
     let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
     if quiet {
@@ -225,6 +234,7 @@ fn dispatch(
         Command::Fault(args) => commands::fault::main(args, runtime_dir),
         Command::Graph(args) => commands::graph::main(args),
         Command::Layout(args) => commands::layout::main(args),
+        Command::Diff(_) => anyhow::bail!("formation diff is not dispatched"),
         Command::Clean(args) => commands::clean::main(args, runtime_dir),
         Command::Agent(args) => {
             hosts::agent::run(args, runtime_dir.to_path_buf(), Arc::clone(stop))

@@ -2,6 +2,7 @@
 //! `fault`, `ps`, `clean`, `graph`, `layout`.
 
 pub mod clean;
+pub mod diff;
 pub mod fault;
 pub mod graph;
 pub mod layout;
