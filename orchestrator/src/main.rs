@@ -63,6 +63,10 @@ enum Command {
     /// Compare two runs: identical to the bit, or the first tick, robot and quantities where
     /// they part and each robot's largest deviation after (exit 0 identical, 1 not, 2 error).
     Diff(commands::diff::DiffArgs),
+    /// Re-run one participant on the inputs a recording holds for it and compare every message
+    /// it publishes with the recorded one: identical, or the first tick, stream and field where
+    /// they part (exit 0 identical, 1 not, 2 error); --scenario for a what-if.
+    Replay(commands::replay::ReplayArgs),
     /// Kill, stop or continue a participant of a live run.
     Fault(commands::fault::FaultArgs),
     /// List the live runs and their participants.
@@ -96,7 +100,8 @@ fn check_runtime_dir(
         | Command::Report(_)
         | Command::Graph(_)
         | Command::Layout(_)
-        | Command::Diff(_) => return Ok(()),
+        | Command::Diff(_)
+        | Command::Replay(_) => return Ok(()),
     };
     if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
         return Ok(());
@@ -170,8 +175,10 @@ const STOPPING: [i32; 7] = [
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // its own exit status: 0 identical, 1 different, 2 unreadable
-    if let Command::Diff(args) = cli.command {
-        return commands::diff::main(args);
+    match cli.command {
+        Command::Diff(args) => return commands::diff::main(args),
+        Command::Replay(args) => return commands::replay::main(args),
+        _ => {}
     }
     // `run --quiet` prints nothing but errors, whatever this process or its participants meet
     let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
@@ -234,7 +241,8 @@ fn dispatch(
         Command::Fault(args) => commands::fault::main(args, runtime_dir),
         Command::Graph(args) => commands::graph::main(args),
         Command::Layout(args) => commands::layout::main(args),
-        Command::Diff(_) => anyhow::bail!("formation diff is not dispatched"),
+        // their own exit status (0 identical, 1 different, 2 error): answered in main
+        Command::Diff(_) | Command::Replay(_) => anyhow::bail!("answered before dispatch"),
         Command::Clean(args) => commands::clean::main(args, runtime_dir),
         Command::Agent(args) => {
             hosts::agent::run(args, runtime_dir.to_path_buf(), Arc::clone(stop))

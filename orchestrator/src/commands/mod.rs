@@ -7,4 +7,5 @@ pub mod fault;
 pub mod graph;
 pub mod layout;
 pub mod ps;
+pub mod replay;
 pub mod run;

@@ -433,14 +433,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
     check_disk(&s, &out, args.record.is_some())?;
-    let mut staging = Staging::begin(&out)?;
-    let record = match &args.record {
-        Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),
-        None => None,
-    };
-    let dir = staging.path().to_path_buf();
-    // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
-    write_file(&dir.join("scenario.toml"), toml::to_string(&s)?.as_bytes())?;
+    // bound before the folder is claimed: an address refused leaves nothing behind
     let live = match &args.foxglove {
         Some(address) => {
             let live = crate::view::live::LiveView::start(address, &s)?;
@@ -454,6 +447,14 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         }
         None => None,
     };
+    let mut staging = Staging::begin(&out)?;
+    let record = match &args.record {
+        Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),
+        None => None,
+    };
+    let dir = staging.path().to_path_buf();
+    // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
+    write_file(&dir.join("scenario.toml"), toml::to_string(&s)?.as_bytes())?;
     let viewer = live.as_ref().map(|l| l.viewer());
     let start = Instant::now();
     let (metrics, runtime) = match options {

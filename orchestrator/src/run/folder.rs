@@ -15,6 +15,9 @@ use std::path::{Path, PathBuf};
 /// The files that make a folder a run folder (`formation run` writes both).
 const RUN_MARKERS: [&str; 2] = ["summary.json", "scenario.toml"];
 
+/// Every file `formation run` writes into its folder: no recording may take their names.
+const RUN_FILES: [&str; 3] = ["summary.json", "scenario.toml", "trajectory.csv"];
+
 /// The file that marks a staging folder as a run's own: only such a folder is ever removed.
 const STAGING_MARKER: &str = ".formation-staging";
 
@@ -187,6 +190,12 @@ impl Staging {
         }
         // inside the run's folder: written in the staging folder, it moves in with the rest
         if let Ok(inside) = target.strip_prefix(&self.out) {
+            if RUN_FILES.iter().any(|f| inside == Path::new(f)) {
+                bail!(
+                    "{} is a file the run writes itself: record to another name (run.mcap)",
+                    target.display()
+                );
+            }
             let path = self.staging.join(inside);
             if let Some(parent) = path.parent() {
                 std::fs::create_dir_all(parent)
@@ -433,6 +442,17 @@ mod tests {
             .collect();
         assert!(names.iter().all(|n| !n.starts_with('.')), "{names:?}");
         Staging::begin(&out).unwrap();
+        // but not in place of a file the run writes itself
+        let mut s = Staging::begin(&base.join("other")).unwrap();
+        for name in RUN_FILES {
+            let e = s
+                .file_beside(&base.join("other").join(name), b"x")
+                .unwrap_err();
+            assert!(
+                e.to_string().contains("a file the run writes itself"),
+                "{e}"
+            );
+        }
     }
 
     #[test]

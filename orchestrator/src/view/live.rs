@@ -38,6 +38,8 @@ pub const MIN_PERIOD: Duration = Duration::from_millis(4);
 const PATHS_EVERY: Duration = Duration::from_millis(100);
 /// How often the stalls the clock writes are looked for.
 const STALLS_EVERY: Duration = Duration::from_millis(200);
+/// How long the end of a run waits for its viewers to be told it is over, at most.
+const CLOSE_GRACE: Duration = Duration::from_secs(1);
 /// Messages queued per viewer, at most (the oldest are dropped first).
 pub const BACKLOG: usize = 1 << 16;
 /// A robot's errors kept for late viewers, at most (thinned to every other beyond).
@@ -166,12 +168,15 @@ pub struct LiveView {
 fn parse_address(address: &str) -> Result<(String, u16)> {
     let form = || {
         format!(
-            "--foxglove {address}: write HOST:PORT, e.g. {DEFAULT_ADDRESS} (port 0: any free one)"
+            "--foxglove {address}: write HOST:PORT, e.g. {DEFAULT_ADDRESS} or [::1]:8765 \
+             (port 0: any free one)"
         )
     };
     let (host, port) = address.rsplit_once(':').with_context(form)?;
     let port: u16 = port.parse().ok().with_context(form)?;
-    if host.is_empty() {
+    // an IPv6 address is written in brackets, so that its colons are not the port's
+    let bracketed = host.starts_with('[') && host.ends_with(']');
+    if host.is_empty() || (host.contains(':') && !bracketed) {
         bail!(form());
     }
     Ok((host.to_string(), port))
@@ -201,13 +206,25 @@ impl LiveView {
             .message_backlog_size(BACKLOG)
             .start_blocking()
             .map_err(|e| match e {
+                foxglove::FoxgloveError::Bind(e) if e.kind() == std::io::ErrorKind::AddrInUse => {
+                    anyhow::anyhow!(
+                        "--foxglove {address}: cannot listen there: {e} (another run or a \
+                         Foxglove bridge is on it: pick another port, or port 0 for any free one)"
+                    )
+                }
                 foxglove::FoxgloveError::Bind(e) => anyhow::anyhow!(
-                    "--foxglove {address}: cannot listen there: {e} (is another run or a \
-                     Foxglove bridge on it? pick another port, or port 0 for any free one)"
+                    "--foxglove {address}: cannot listen there: {e} (give an address of this \
+                     host: 127.0.0.1, 0.0.0.0 for every interface, [::1])"
                 ),
                 e => anyhow::anyhow!("--foxglove {address}: {e}"),
             })?;
-        let url = format!("ws://{host}:{}", server.port());
+        // listening on every interface, it is reached on this host through loopback
+        let reach = match host.as_str() {
+            "0.0.0.0" => "127.0.0.1",
+            "[::]" => "[::1]",
+            h => h,
+        };
+        let url = format!("ws://{reach}:{}", server.port());
         let server = Arc::new(server);
         let publisher = {
             let (shared, server) = (Arc::clone(&shared), Arc::clone(&server));
@@ -244,7 +261,20 @@ impl LiveView {
             let _ = p.join();
         }
         if let Some(server) = self.server.take().and_then(|s| Arc::try_unwrap(s).ok()) {
-            server.stop().wait_blocking();
+            // every viewer is sent a close; one that reads nothing would hold the wait until
+            // its socket gives up (tens of seconds): the run's end waits CLOSE_GRACE at most,
+            // and such a viewer is cut off when the process ends
+            let stopped = server.stop();
+            let (done, wait) = std::sync::mpsc::channel();
+            let waiter = std::thread::Builder::new()
+                .name("foxglove-stop".into())
+                .spawn(move || {
+                    stopped.wait_blocking();
+                    let _ = done.send(());
+                });
+            if waiter.is_ok() {
+                let _ = wait.recv_timeout(CLOSE_GRACE);
+            }
         }
     }
 }
@@ -467,7 +497,15 @@ mod tests {
             ("127.0.0.1".into(), 8765)
         );
         assert_eq!(parse_address("[::1]:0").unwrap(), ("[::1]".into(), 0));
-        for bad in ["8765", ":8765", "localhost:", "localhost:99999", "h:x"] {
+        for bad in [
+            "8765",
+            ":8765",
+            "localhost:",
+            "localhost:99999",
+            "h:x",
+            "::1",
+            "fe80::1:0",
+        ] {
             let e = parse_address(bad).unwrap_err().to_string();
             assert!(e.contains("HOST:PORT"), "{bad}: {e}");
         }

@@ -95,6 +95,38 @@ impl Harness {
             .collect()
     }
 
+    /// What the task waits for to step tick `k`: each input's stream name and the tick its
+    /// message belongs to (none before the first tick, for an input of the tick before).
+    pub fn wants(&self, k: u64) -> Vec<(String, Option<u64>)> {
+        self.inputs
+            .iter()
+            .map(|(id, lag)| {
+                let tick = match lag {
+                    Lag::Previous => k.checked_sub(1),
+                    _ => Some(k),
+                };
+                (self.graph.stream(*id).short_name(), tick)
+            })
+            .collect()
+    }
+
+    /// The names of the streams the task publishes on (`command/RF1`, …).
+    pub fn publishes(&self) -> Vec<String> {
+        let me = self.task.role();
+        self.graph
+            .streams
+            .iter()
+            .filter(|s| s.publishers.contains(&me))
+            .map(|s| s.short_name())
+            .collect()
+    }
+
+    /// The name of the stream `m` goes on, if the graph has one.
+    pub fn stream_of(&self, m: &Message) -> Option<String> {
+        let id = self.router.stream(m.payload(), m.robot())?;
+        Some(self.graph.stream(id).short_name())
+    }
+
     /// The input of the stream `m` goes on, if the task takes that stream.
     fn input_of(&self, m: &Message) -> Result<usize, GiveError> {
         let stream = self.router.stream(m.payload(), m.robot());

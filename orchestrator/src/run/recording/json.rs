@@ -1,7 +1,10 @@
 //! The recording's JSON channels: every message of the run as it was sent, one channel per
 //! stream of the tick graph, each with its JSON schema.
 
-use ipc_types::{Command, Diagnostics, RobotState, Scan, Tick, VirtualState};
+use ipc_types::{
+    Command, Diagnostics, Header, Message, Payload, RobotId, RobotState, Scan, ScanHit, Tick,
+    VirtualState, MAX_SCAN_HITS,
+};
 use serde_json::{json, Value};
 
 fn number() -> Value {
@@ -189,4 +192,156 @@ pub(super) fn scan_json(s: &Scan, t: f64) -> Value {
 
 pub(super) fn tick_json(k: &Tick) -> Value {
     json!({ "tick": k.header.tick, "t": k.t, "last": k.last == 1 })
+}
+
+/// The JSON of a message of the tick graph at time `t`, as the recording writes it (none for
+/// acks and snapshots, which have channels of their own or none).
+pub fn message_json(m: &Message, t: f64) -> Option<Value> {
+    Some(match m {
+        Message::Tick(tick) => tick_json(tick),
+        Message::State(s) => state_json(s, t),
+        Message::Virtual(v) => virtual_json(v, t),
+        Message::Scan(s) => scan_json(s, t),
+        Message::Command(c) => command_json(c, t),
+        Message::Ack(_) | Message::Snapshot(_) => return None,
+    })
+}
+
+/// Why a recorded message cannot be read back.
+#[derive(Debug)]
+pub struct Unreadable {
+    pub field: String,
+    pub why: &'static str,
+}
+
+impl std::fmt::Display for Unreadable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "field {}: {}", self.field, self.why)
+    }
+}
+
+impl std::error::Error for Unreadable {}
+
+fn field<'a>(v: &'a Value, name: &str) -> Result<&'a Value, Unreadable> {
+    v.get(name).ok_or_else(|| Unreadable {
+        field: name.into(),
+        why: "missing",
+    })
+}
+
+fn f64_of(v: &Value, name: &str) -> Result<f64, Unreadable> {
+    field(v, name)?.as_f64().ok_or_else(|| Unreadable {
+        field: name.into(),
+        why: "not a number",
+    })
+}
+
+fn u64_of(v: &Value, name: &str) -> Result<u64, Unreadable> {
+    field(v, name)?.as_u64().ok_or_else(|| Unreadable {
+        field: name.into(),
+        why: "not a whole number",
+    })
+}
+
+fn robot_of(v: &Value) -> Result<RobotId, Unreadable> {
+    field(v, "robot")?
+        .as_str()
+        .and_then(RobotId::parse)
+        .ok_or_else(|| Unreadable {
+            field: "robot".into(),
+            why: "not a robot's name",
+        })
+}
+
+fn diag_of(v: &Value) -> Result<Diagnostics, Unreadable> {
+    let d = field(v, "diag")?;
+    Ok(Diagnostics {
+        ref_x: f64_of(d, "ref_x")?,
+        ref_y: f64_of(d, "ref_y")?,
+        e_x: f64_of(d, "e_x")?,
+        e_y: f64_of(d, "e_y")?,
+        eta_ref_r: f64_of(d, "eta_ref_r")?,
+        eta_ref_l: f64_of(d, "eta_ref_l")?,
+        offset_x: f64_of(d, "offset_x")?,
+        offset_y: f64_of(d, "offset_y")?,
+        tau_es_r: f64_of(d, "tau_es_r")?,
+        tau_es_l: f64_of(d, "tau_es_l")?,
+    })
+}
+
+/// The message of a stream of `payload` that the recording wrote as `v`, in run `run_id`:
+/// exactly the one sent (the JSON holds every float in its shortest round-trip form).
+pub fn message_of(payload: Payload, v: &Value, run_id: u64) -> Result<Message, Unreadable> {
+    let header = Header::new(run_id, u64_of(v, "tick")?);
+    Ok(match payload {
+        Payload::Tick => Message::Tick(Tick {
+            header,
+            t: f64_of(v, "t")?,
+            last: u32::from(field(v, "last")?.as_bool().unwrap_or(false)),
+            _pad: 0,
+        }),
+        Payload::RobotState => Message::State(RobotState {
+            header,
+            robot: robot_of(v)?,
+            x: f64_of(v, "x")?,
+            y: f64_of(v, "y")?,
+            theta: f64_of(v, "theta")?,
+            omega_r: f64_of(v, "omega_r")?,
+            omega_l: f64_of(v, "omega_l")?,
+        }),
+        Payload::VirtualState => Message::Virtual(VirtualState {
+            header,
+            robot: robot_of(v)?,
+            x: f64_of(v, "x")?,
+            y: f64_of(v, "y")?,
+            theta: f64_of(v, "theta")?,
+            omega_r: f64_of(v, "omega_r")?,
+            omega_l: f64_of(v, "omega_l")?,
+            tau_r: f64_of(v, "tau_r")?,
+            tau_l: f64_of(v, "tau_l")?,
+            diag: diag_of(v)?,
+        }),
+        Payload::Command => Message::Command(Command {
+            header,
+            robot: robot_of(v)?,
+            tau_r: f64_of(v, "tau_r")?,
+            tau_l: f64_of(v, "tau_l")?,
+            diag: diag_of(v)?,
+        }),
+        Payload::Scan => {
+            let hits = field(v, "hits")?.as_array().ok_or_else(|| Unreadable {
+                field: "hits".into(),
+                why: "not a list",
+            })?;
+            if hits.len() > MAX_SCAN_HITS {
+                return Err(Unreadable {
+                    field: "hits".into(),
+                    why: "more hits than a scan holds",
+                });
+            }
+            let mut scan = Scan {
+                header,
+                robot: robot_of(v)?,
+                count: hits.len() as u32,
+                _pad: 0,
+                hits: [ScanHit::default(); MAX_SCAN_HITS],
+            };
+            for (slot, h) in scan.hits.iter_mut().zip(hits) {
+                *slot = ScanHit {
+                    obstacle: u64_of(h, "obstacle")? as u32,
+                    _pad: 0,
+                    range: f64_of(h, "range")?,
+                    bearing: f64_of(h, "bearing")?,
+                    radius: f64_of(h, "radius")?,
+                };
+            }
+            Message::Scan(scan)
+        }
+        Payload::Ack | Payload::Snapshot => {
+            return Err(Unreadable {
+                field: "payload".into(),
+                why: "acks and snapshots are not replayed",
+            })
+        }
+    })
 }

@@ -14,13 +14,13 @@
 //! distributed runs have acks, faults and stalls.
 
 pub mod foxglove;
-mod json;
+pub mod json;
 
 use crate::run::faults::FaultRecord;
 use anyhow::{Context, Result};
 use formation_tasks::record::{Frame, FrameSink, Recorder};
 use formation_tasks::{Graph, Roster};
-use ipc_types::{Ack, Message, Payload};
+use ipc_types::{Ack, Payload};
 use json::*;
 use mcap::records::MessageHeader;
 use serde_json::{json, Value};
@@ -82,6 +82,10 @@ pub fn open(
         None => None,
     })
 }
+
+/// The name of the recording's metadata record: the resolved scenario (`scenario`, TOML, as
+/// scenario.toml holds it) and the wire protocol's version (`protocol`), what a replay needs.
+pub const METADATA: &str = "formation";
 
 /// An MCAP file being written.
 pub struct McapSink {
@@ -148,6 +152,18 @@ impl McapSink {
             topics.push(Some(topic));
         }
         add(&mut writer, FAULTS.into(), fault_s)?;
+        writer
+            .write_metadata(&mcap::records::Metadata {
+                name: METADATA.into(),
+                metadata: BTreeMap::from([
+                    (
+                        "scenario".into(),
+                        toml::to_string(s).context("the scenario as TOML")?,
+                    ),
+                    ("protocol".into(), ipc_types::PROTOCOL_VERSION.to_string()),
+                ]),
+            })
+            .context("writing the recording's metadata")?;
         for (topic, schema) in foxglove::Views::channels(followers) {
             let schema = match schema {
                 Some(sc) => writer.add_schema(&sc.name, &sc.encoding, &sc.data)?,
@@ -212,14 +228,8 @@ impl FrameSink for McapSink {
         let k = f.tick;
         let t = self.t(k);
         for (id, m) in f.slots.iter().enumerate() {
-            let Some(m) = m else { continue };
-            let value = match m {
-                Message::Tick(tick) => tick_json(tick),
-                Message::State(s) => state_json(s, t),
-                Message::Virtual(v) => virtual_json(v, t),
-                Message::Scan(s) => scan_json(s, t),
-                Message::Command(c) => command_json(c, t),
-                Message::Ack(_) | Message::Snapshot(_) => continue,
+            let Some(value) = m.as_ref().and_then(|m| message_json(m, t)) else {
+                continue;
             };
             let Some(Some(topic)) = self.topics.get(id).cloned() else {
                 return Err(std::io::Error::other(format!(

@@ -1,0 +1,382 @@
+//! `formation replay RUN.mcap --participant NAME`: re-runs one participant on exactly the
+//! inputs its recording holds for it, tick by tick, through the harness that steps one task
+//! (formation-tasks `harness.rs`), and compares every message it publishes with the recorded
+//! one: `identical over N ticks`, or the first tick, stream and field where they part.
+//! `--scenario FILE` builds the participant from another scenario (other gains, planner,
+//! observer): a what-if against the recorded inputs.
+//!
+//! What a recording must hold (every `--record` of this version does): the metadata record
+//! [`METADATA`] with the resolved scenario and the wire protocol's version, the JSON channel
+//! of every stream of the tick graph (the exact messages), and its summary section (written
+//! when the run ends: a recording without one was cut short).
+
+use crate::run::recording::json::{message_json, message_of};
+use crate::run::recording::METADATA;
+use anyhow::{bail, Context, Result};
+use formation_tasks::harness::Harness;
+use formation_tasks::scenario::Scenario;
+use formation_tasks::Role;
+use ipc_types::{Message, Payload};
+use serde_json::Value;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::time::Instant;
+
+/// Re-run one participant against a recording and compare what it publishes.
+#[derive(clap::Args, Debug)]
+#[command(
+    after_help = "Exit status: 0 identical, 1 the replay parts from the recording, 2 the \
+                        recording or the participant could not be used.\n\nExamples:\n  \
+                        formation run circle --record run.mcap\n  \
+                        formation replay run.mcap --participant RF1\n  \
+                        formation replay run.mcap --participant RF1 --scenario what-if.toml"
+)]
+pub struct ReplayArgs {
+    /// A recording written by `formation run --record`.
+    pub recording: PathBuf,
+    /// Who to replay: world, RL, RV1…RVn or RF1…RFn.
+    #[arg(long)]
+    pub participant: String,
+    /// Build the participant from this scenario instead of the recorded one (same followers
+    /// and dt: the recorded inputs are those of such a run).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+}
+
+/// Where a replay parts from its recording.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Parting {
+    pub tick: u64,
+    pub stream: String,
+    pub field: String,
+    pub recorded: String,
+    pub replayed: String,
+}
+
+/// What a replay found.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Outcome {
+    Identical { ticks: u64, messages: u64 },
+    Parted(Parting),
+}
+
+/// The recording's messages a replay needs: by stream name and tick.
+struct Recorded {
+    scenario: Scenario,
+    ticks: u64,
+    inputs: HashMap<(String, u64), Message>,
+    outputs: HashMap<(String, u64), Value>,
+}
+
+/// The first field where `a` and `b` differ (`diag.e_x`), with both values; `t` (the time the
+/// recorder wrote it at) is not a field of the message.
+fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String, String)> {
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let keys: std::collections::BTreeSet<&String> = x.keys().chain(y.keys()).collect();
+            keys.into_iter()
+                .filter(|k| !(path.is_empty() && k.as_str() == "t"))
+                .find_map(|k| {
+                    let p = if path.is_empty() {
+                        k.clone()
+                    } else {
+                        format!("{path}.{k}")
+                    };
+                    first_difference(
+                        &p,
+                        x.get(k).unwrap_or(&Value::Null),
+                        y.get(k).unwrap_or(&Value::Null),
+                    )
+                })
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => x
+            .iter()
+            .zip(y)
+            .enumerate()
+            .find_map(|(i, (x, y))| first_difference(&format!("{path}[{i}]"), x, y)),
+        _ if a == b => None,
+        _ => Some((path.to_string(), a.to_string(), b.to_string())),
+    }
+}
+
+/// The recorded scenario and protocol of `bytes`, refusing a recording that is cut short or
+/// of another version.
+fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        bail!(
+            "{}: not an MCAP file (a recording is what `formation run --record FILE.mcap` writes)",
+            path.display()
+        );
+    }
+    let summary = mcap::Summary::read(bytes).ok().flatten().with_context(|| {
+        format!(
+            "{}: the recording has no summary: it was cut short (its run was killed or \
+                 is still running) and cannot be replayed",
+            path.display()
+        )
+    })?;
+    let index = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == METADATA)
+        .with_context(|| {
+            format!(
+                "{}: no '{METADATA}' metadata (the scenario and protocol): it was recorded by \
+                 an older formation or another program; record the run again",
+                path.display()
+            )
+        })?;
+    let meta = mcap::read::metadata(bytes, index)
+        .with_context(|| format!("{}: reading its metadata", path.display()))?;
+    let protocol = meta.metadata.get("protocol").map(String::as_str);
+    if protocol != Some(ipc_types::PROTOCOL_VERSION.to_string().as_str()) {
+        bail!(
+            "{}: recorded with wire protocol {}, this formation speaks {}: replay it with the \
+             formation that recorded it",
+            path.display(),
+            protocol.unwrap_or("(none)"),
+            ipc_types::PROTOCOL_VERSION
+        );
+    }
+    let text = meta
+        .metadata
+        .get("scenario")
+        .with_context(|| format!("{}: its metadata has no scenario", path.display()))?;
+    let label = format!("{} (its scenario)", path.display());
+    let scenario = Scenario::parse(text, &label, "recorded")?;
+    Ok((summary, scenario))
+}
+
+impl Recorded {
+    /// The messages of `recording` that `harness` takes and publishes.
+    fn read(
+        path: &Path,
+        bytes: &[u8],
+        harness_of: &dyn Fn(&Scenario) -> Result<Harness>,
+    ) -> Result<(Self, Harness)> {
+        let (summary, scenario) = metadata(path, bytes)?;
+        let harness = harness_of(&scenario)?;
+        let topics: BTreeMap<u16, String> = summary
+            .channels
+            .iter()
+            .map(|(id, c)| (*id, c.topic.clone()))
+            .collect();
+        let counts = summary
+            .stats
+            .as_ref()
+            .map(|s| s.channel_message_counts.clone())
+            .unwrap_or_default();
+        let count = |topic: &str| {
+            topics
+                .iter()
+                .find(|(_, t)| t.as_str() == topic)
+                .and_then(|(id, _)| counts.get(id).copied())
+        };
+        let ticks =
+            count("/tick").with_context(|| format!("{}: no /tick channel", path.display()))?;
+        let takes = harness.wants(0).into_iter().map(|(s, _)| s);
+        let mut wanted: HashMap<String, (bool, Payload)> = HashMap::new();
+        for (stream, input) in takes
+            .map(|s| (s, true))
+            .chain(harness.publishes().into_iter().map(|s| (s, false)))
+        {
+            let topic = format!("/{stream}");
+            let Some(n) = count(&topic) else {
+                // streams a recording has no channel for (snapshots) are not compared
+                continue;
+            };
+            if input && n < ticks.saturating_sub(1) {
+                bail!(
+                    "{}: {topic} holds {n} messages of {ticks} ticks",
+                    path.display()
+                );
+            }
+            let payload = payload_of(&stream);
+            // acks are the runtime's, not the task's
+            if !matches!(payload, Payload::Ack | Payload::Snapshot) {
+                wanted.insert(topic, (input, payload));
+            }
+        }
+        let mut inputs = HashMap::new();
+        let mut outputs = HashMap::new();
+        let stream = mcap::MessageStream::new(bytes)
+            .with_context(|| format!("{}: not an MCAP file", path.display()))?;
+        for m in stream {
+            let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
+            let Some((input, payload)) = wanted.get(&m.channel.topic) else {
+                continue;
+            };
+            let v: Value = serde_json::from_slice(&m.data).with_context(|| {
+                format!(
+                    "{}: {} at {} ns is not JSON",
+                    path.display(),
+                    m.channel.topic,
+                    m.log_time
+                )
+            })?;
+            let name = m.channel.topic.trim_start_matches('/').to_string();
+            let tick = v["tick"].as_u64().with_context(|| {
+                format!(
+                    "{}: {} at {} ns has no tick",
+                    path.display(),
+                    m.channel.topic,
+                    m.log_time
+                )
+            })?;
+            if *input {
+                let msg = message_of(*payload, &v, 0).with_context(|| {
+                    format!("{}: {} of tick {tick}", path.display(), m.channel.topic)
+                })?;
+                inputs.insert((name, tick), msg);
+            } else {
+                outputs.insert((name, tick), v);
+            }
+        }
+        Ok((
+            Self {
+                scenario,
+                ticks,
+                inputs,
+                outputs,
+            },
+            harness,
+        ))
+    }
+}
+
+/// The payload of stream `name` (`state/RF1`, `next/RV2`, …).
+fn payload_of(name: &str) -> Payload {
+    match name.split('/').next().unwrap_or_default() {
+        "tick" => Payload::Tick,
+        "virtual" => Payload::VirtualState,
+        "scan" => Payload::Scan,
+        "command" => Payload::Command,
+        "ack" => Payload::Ack,
+        "snapshot" => Payload::Snapshot,
+        _ => Payload::RobotState,
+    }
+}
+
+/// Steps `harness` on every recorded tick and compares what it publishes.
+fn replay(r: &Recorded, harness: &mut Harness) -> Result<Outcome> {
+    let mut messages = 0;
+    for k in 0..r.ticks {
+        for (stream, tick) in harness.wants(k) {
+            let Some(tick) = tick else { continue };
+            let m = r.inputs.get(&(stream.clone(), tick)).with_context(|| {
+                format!("the recording lacks {stream} of tick {tick} (cut short?)")
+            })?;
+            harness.give_message(m.clone())?;
+        }
+        let t = k as f64 * r.scenario.dt;
+        let out: Vec<Message> = harness.step(k).to_vec();
+        for m in out {
+            let Some(stream) = harness.stream_of(&m) else {
+                continue;
+            };
+            let Some(replayed) = message_json(&m, t) else {
+                continue;
+            };
+            let tick = m.header().tick;
+            let Some(recorded) = r.outputs.get(&(stream.clone(), tick)) else {
+                if r.outputs.keys().any(|(s, _)| *s == stream) && tick < r.ticks {
+                    return Ok(Outcome::Parted(Parting {
+                        tick: k,
+                        stream,
+                        field: "(the message)".into(),
+                        recorded: "nothing".into(),
+                        replayed: replayed.to_string(),
+                    }));
+                }
+                continue;
+            };
+            messages += 1;
+            if let Some((field, a, b)) = first_difference("", recorded, &replayed) {
+                return Ok(Outcome::Parted(Parting {
+                    tick: k,
+                    stream,
+                    field,
+                    recorded: a,
+                    replayed: b,
+                }));
+            }
+        }
+    }
+    Ok(Outcome::Identical {
+        ticks: r.ticks,
+        messages,
+    })
+}
+
+/// Replays `args.participant` against `args.recording`.
+pub fn run(args: &ReplayArgs) -> Result<Outcome> {
+    let role = Role::parse(&args.participant)
+        .filter(|r| r.binary().is_some() && *r != Role::Clock)
+        .with_context(|| {
+            format!(
+                "--participant {}: replay world, RL, RVi or RFi",
+                args.participant
+            )
+        })?;
+    let bytes = std::fs::read(&args.recording)
+        .with_context(|| format!("reading {}", args.recording.display()))?;
+    let other = match &args.scenario {
+        Some(file) => Some(crate::commands::run::load(&file.to_string_lossy(), None)?.0),
+        None => None,
+    };
+    let harness_of = |recorded: &Scenario| -> Result<Harness> {
+        let s = match &other {
+            Some(o) => {
+                if o.followers.len() != recorded.followers.len() || o.dt != recorded.dt {
+                    bail!(
+                        "--scenario: {} followers at dt = {} s, the recording {} at dt = {} s: \
+                         its inputs are not those of such a run",
+                        o.followers.len(),
+                        o.dt,
+                        recorded.followers.len(),
+                        recorded.dt
+                    );
+                }
+                o
+            }
+            None => recorded,
+        };
+        Harness::build(s, 0, role)
+            .map_err(|e| anyhow::anyhow!("--participant {}: {e}", args.participant))
+    };
+    let (recorded, mut harness) = Recorded::read(&args.recording, &bytes, &harness_of)?;
+    if recorded.outputs.is_empty() {
+        bail!(
+            "{}: holds none of the messages {} publishes",
+            args.recording.display(),
+            role.name()
+        );
+    }
+    replay(&recorded, &mut harness)
+}
+
+pub fn main(args: ReplayArgs) -> ExitCode {
+    let started = Instant::now();
+    match run(&args) {
+        Ok(Outcome::Identical { ticks, messages }) => {
+            println!(
+                "identical over {ticks} ticks: {} published {messages} messages, each the recorded one to the bit ({:.2} s)",
+                args.participant,
+                started.elapsed().as_secs_f64()
+            );
+            ExitCode::SUCCESS
+        }
+        Ok(Outcome::Parted(p)) => {
+            println!(
+                "{} parts from the recording at tick {}, on {}, field {}: recorded {}, replayed {}",
+                args.participant, p.tick, p.stream, p.field, p.recorded, p.replayed
+            );
+            ExitCode::from(1)
+        }
+        Err(e) => {
+            eprintln!("formation replay: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}

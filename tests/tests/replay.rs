@@ -1,0 +1,120 @@
+//! `formation replay` and `formation diff` against recorded runs: every participant of a
+//! recorded run (distributed, with a kill) replayed unchanged is identical over every tick;
+//! with RF1's gain changed the replay and the diff name where it parts; a recording cut short,
+//! foreign or of another run shape is refused with the reason.
+
+use formation_tests::{scenario_variant, Sandbox};
+use std::path::Path;
+
+fn replay(sb: &Sandbox, recording: &Path, args: &[&str]) -> (Option<i32>, String) {
+    let o = sb
+        .formation()
+        .arg("replay")
+        .arg(recording)
+        .args(args)
+        .output()
+        .unwrap();
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
+    (o.status.code(), text)
+}
+
+fn diff(sb: &Sandbox, a: &Path, b: &Path) -> (Option<i32>, String) {
+    let o = sb.formation().arg("diff").arg(a).arg(b).output().unwrap();
+    (
+        o.status.code(),
+        String::from_utf8_lossy(&o.stdout).into_owned(),
+    )
+}
+
+#[test]
+fn every_participant_replays_identically_and_a_changed_gain_is_found() {
+    let sb = Sandbox::new("replay");
+    let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 20.0");
+    let rec = sb.out("run.mcap");
+    let run = sb.run(
+        "recorded",
+        &[
+            short.to_str().unwrap(),
+            "--record",
+            rec.to_str().unwrap(),
+            "--fault",
+            "kill:RF1@5s",
+        ],
+    );
+    for p in ["world", "RL", "RV1", "RV2", "RF1", "RF2"] {
+        let (code, text) = replay(&sb, &rec, &["--participant", p]);
+        assert_eq!(code, Some(0), "{p}: {text}");
+        assert!(text.contains("identical over 2000 ticks"), "{p}: {text}");
+    }
+    // RF1 with another kp: the replay names the tick, stream and field, and RF2 is unchanged
+    let text = std::fs::read_to_string(&short).unwrap();
+    let first = text.find("[[followers]]").unwrap();
+    let kp = first + text[first..].find("kp = ").unwrap();
+    let end = kp + text[kp..].find('\n').unwrap();
+    let changed = sb.out("kp.toml");
+    std::fs::write(
+        &changed,
+        format!("{}kp = 95.0{}", &text[..kp], &text[end..]),
+    )
+    .unwrap();
+    let changed = changed.to_str().unwrap();
+    let (code, out) = replay(&sb, &rec, &["--participant", "RF1", "--scenario", changed]);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(
+        out.contains("RF1 parts from the recording at tick") && out.contains("on command/RF1"),
+        "{out}"
+    );
+    let (code, out) = replay(&sb, &rec, &["--participant", "RF2", "--scenario", changed]);
+    assert_eq!(code, Some(0), "{out}");
+    // the whole run with that gain: diff names RF1 first and from which tick
+    let other = sb.run("changed", &[changed]);
+    let (code, out) = diff(&sb, &run, &other);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("robot RF1"), "{out}");
+    let (code, out) = diff(&sb, &run, &sb.run("again", &[short.to_str().unwrap()]));
+    assert_eq!(
+        code,
+        Some(0),
+        "a run with a kill against one without: {out}"
+    );
+    assert!(out.contains("identical"), "{out}");
+    // refusals: cut short, not a recording, another follower count, no such participant
+    let bytes = std::fs::read(&rec).unwrap();
+    let cut = sb.out("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    for (file, args, why) in [
+        (cut.as_path(), vec!["--participant", "RF1"], "cut short"),
+        (
+            &run.join("trajectory.csv"),
+            vec!["--participant", "RF1"],
+            "not an MCAP file",
+        ),
+        (&rec, vec!["--participant", "RF7"], "--participant RF7"),
+        (&rec, vec!["--participant", "clock"], "replay world, RL"),
+    ] {
+        let (code, text) = replay(&sb, file, &args);
+        assert_ne!(code, Some(0), "{args:?}: {text}");
+        assert!(text.contains(why), "{args:?}: {text}");
+    }
+    let three = scenario_variant(&sb.out, "circle", "[[followers]]", "[[followers]]");
+    let t = std::fs::read_to_string(&three).unwrap();
+    let second = t.rfind("[[followers]]").unwrap();
+    let third = t[second..].replace("phi = 2.356", "phi = 1.2");
+    std::fs::write(&three, format!("{t}\n{third}")).unwrap();
+    let (code, text) = replay(
+        &sb,
+        &rec,
+        &[
+            "--participant",
+            "RF1",
+            "--scenario",
+            three.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(code, Some(2), "{text}");
+    assert!(text.contains("3 followers"), "{text}");
+}
