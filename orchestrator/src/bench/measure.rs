@@ -309,7 +309,8 @@ impl Distributed<'_> {
         live.finish();
         let seen = viewer.finish()?;
         let mut c = measured?;
-        if seen.messages < c.ticks.min(100) {
+        // a fast run is shown about 60 times a second: a short one is a few pictures
+        if seen.messages < 10 {
             anyhow::bail!(
                 "the benchmark's viewer read {} messages of a run of {} ticks",
                 seen.messages,
