@@ -258,22 +258,7 @@ impl Recovery {
             }
         }
         if !crashed.is_empty() {
-            // their nodes' ports leave the services before anyone starts again
-            let cleaned = session.transport.forget_dead();
-            tracing::debug!("cleared {cleaned} dead participants from the transport");
-            if let Some(hosts) = &launcher.hosts {
-                // on the other hosts still there
-                let mut away: Vec<&str> = crashed
-                    .iter()
-                    .filter(|(r, _)| hosts.lost(*r).is_none())
-                    .filter_map(|(r, _)| hosts.away(*r))
-                    .collect();
-                away.sort_unstable();
-                away.dedup();
-                for host in away {
-                    hosts.forget_dead(host)?;
-                }
-            }
+            forget_dead(&crashed, launcher, session)?;
         }
         for (role, death) in crashed {
             // a kill this run sent is no failure of the participant's, however often it comes
@@ -382,4 +367,28 @@ impl Recovery {
         self.records[record].tick_detected = Some(k);
         record
     }
+}
+
+/// The ports of the `crashed` leave the services, here and on the other hosts still there,
+/// before anyone starts again.
+fn forget_dead<Tr: Transport>(
+    crashed: &[(Role, Death)],
+    launcher: &Launcher,
+    session: &Session<Tr>,
+) -> Result<()> {
+    let cleaned = session.transport.forget_dead();
+    tracing::debug!("cleared {cleaned} dead participants from the transport");
+    if let Some(hosts) = &launcher.hosts {
+        let mut away: Vec<&str> = crashed
+            .iter()
+            .filter(|(r, _)| hosts.lost(*r).is_none())
+            .filter_map(|(r, _)| hosts.away(*r))
+            .collect();
+        away.sort_unstable();
+        away.dedup();
+        for host in away {
+            hosts.forget_dead(host)?;
+        }
+    }
+    Ok(())
 }

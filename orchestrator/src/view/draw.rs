@@ -4,18 +4,18 @@
 //! ticks give the same messages, live or recorded.
 
 use super::errors::RobotErrors;
+use super::seen::{pose_of, Kind, Robot, Seen};
 use super::track::Track;
 use formation_maths::control::sbc::{self, Separation};
 use formation_maths::model::Pose as BodyPose;
 use formation_tasks::participants::team::slot;
-use formation_tasks::record::{tracking_errors, Frame};
+use formation_tasks::record::tracking_errors;
 use formation_tasks::scenario::Scenario;
 use foxglove::messages::{
     line_primitive, ArrowPrimitive, Color, CylinderPrimitive, FrameTransform, FrameTransforms,
     LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive,
     TextPrimitive, Timestamp, Vector3,
 };
-use ipc_types::{Command, Diagnostics, RobotState, VirtualState};
 
 /// The parent frame of every robot's.
 pub const WORLD: &str = "world";
@@ -54,14 +54,6 @@ fn rgba(r: f64, g: f64, b: f64, a: f64) -> Option<Color> {
     Some(Color { r, g, b, a })
 }
 
-/// What kind of robot a row is, which is how it is coloured.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Kind {
-    Leader,
-    Virtual,
-    Follower,
-}
-
 impl Kind {
     fn color(self, alpha: f64) -> Option<Color> {
         match self {
@@ -69,67 +61,6 @@ impl Kind {
             Kind::Virtual => rgba(0.25, 0.72, 0.35, alpha * 0.45),
             Kind::Follower => rgba(0.2, 0.45, 0.9, alpha),
         }
-    }
-}
-
-/// One robot at one tick, as drawn: RL, RV1 … RVn, RF1 … RFn (the rows of trajectory.csv).
-#[derive(Debug, Clone, Copy)]
-pub struct Robot {
-    pub kind: Kind,
-    pub state: RobotState,
-    pub torques: (f64, f64),
-    pub diag: Diagnostics,
-}
-
-/// The robots of one tick: what a viewer is sent, copied out of a frame.
-#[derive(Debug, Clone)]
-pub struct Seen {
-    pub tick: u64,
-    pub robots: Vec<Robot>,
-}
-
-impl Seen {
-    /// The robots of `frame`, in the rows of trajectory.csv.
-    pub fn of(frame: &Frame<'_>) -> Self {
-        let mut robots = Vec::new();
-        let physical: Vec<(usize, &RobotState, &Command)> = frame.physical().collect();
-        let robot = |kind, state: RobotState, c: &Command| Robot {
-            kind,
-            state,
-            torques: (c.tau_r, c.tau_l),
-            diag: c.diag,
-        };
-        if let Some((_, s, c)) = physical.first() {
-            robots.push(robot(Kind::Leader, **s, c));
-        }
-        robots.extend(frame.virtuals().map(|v: &VirtualState| Robot {
-            kind: Kind::Virtual,
-            state: v.robot_state(),
-            torques: (v.tau_r, v.tau_l),
-            diag: v.diag,
-        }));
-        for (_, s, c) in physical.iter().skip(1) {
-            robots.push(robot(Kind::Follower, **s, c));
-        }
-        Self {
-            tick: frame.tick,
-            robots,
-        }
-    }
-
-    fn leader(&self) -> Option<BodyPose> {
-        self.robots
-            .iter()
-            .find(|r| r.kind == Kind::Leader)
-            .map(|r| pose_of(&r.state))
-    }
-}
-
-fn pose_of(s: &RobotState) -> BodyPose {
-    BodyPose {
-        x: s.x,
-        y: s.y,
-        theta: s.theta,
     }
 }
 

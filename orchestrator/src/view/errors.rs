@@ -2,7 +2,7 @@
 //! the errors of summary.json at that tick (`ex`, `ey`, `ewr`, `ewl`, the slot's
 //! `distance`, `l`, `phi`), the wheel speeds, torques and the observer's estimate.
 
-use super::draw::Robot;
+use super::seen::Robot;
 
 /// One robot's errors at one tick (protobuf, schema `roboterrors.RobotErrors`). Fields are
 /// only ever appended: a recording is read by the numbers of its fields.

@@ -12,8 +12,9 @@
 //! A viewer that connects late is sent, on subscribing, the errors and log lines published
 //! before it came; the paths it gets whole with the next update.
 
-use super::draw::{sim_ns, Drawing, Seen};
+use super::draw::{sim_ns, Drawing};
 use super::errors::RobotErrors;
+use super::seen::Seen;
 use super::steer::{parameters_of, FaultRoute, ReadOnly};
 use super::tap::Listener;
 use super::track::{Level, Note, Track};

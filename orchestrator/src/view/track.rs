@@ -2,7 +2,7 @@
 //! every few ticks, thinned to a bounded length) and the contacts of bodies, each logged when
 //! it begins and when it ends.
 
-use super::draw::{Kind, Seen};
+use super::seen::{Kind, Seen};
 use formation_tasks::scenario::Scenario;
 
 /// A path gets a point every this many ticks at first.

@@ -2,8 +2,9 @@
 //! ([`crate::view`]), on Foxglove's protobuf schemas, so the recording opens in Foxglove with
 //! the same layout as a live run; the paths every [`PATHS_EVERY`] ticks and at the last.
 
-use crate::view::draw::{Drawing, Seen};
+use crate::view::draw::Drawing;
 use crate::view::errors::RobotErrors;
+use crate::view::seen::Seen;
 use crate::view::track::{Level, Note, Track};
 use crate::view::{log_of, LOG, PATHS, SCENE, TRANSFORMS};
 use formation_tasks::record::Frame;

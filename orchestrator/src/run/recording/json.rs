@@ -269,6 +269,19 @@ fn diag_of(v: &Value) -> Result<Diagnostics, Unreadable> {
     })
 }
 
+/// The pose and wheel speeds of a state or virtual state written as `v`.
+fn state_of(v: &Value, header: Header) -> Result<RobotState, Unreadable> {
+    Ok(RobotState {
+        header,
+        robot: robot_of(v)?,
+        x: f64_of(v, "x")?,
+        y: f64_of(v, "y")?,
+        theta: f64_of(v, "theta")?,
+        omega_r: f64_of(v, "omega_r")?,
+        omega_l: f64_of(v, "omega_l")?,
+    })
+}
+
 /// The message of a stream of `payload` that the recording wrote as `v`, in run `run_id`:
 /// exactly the one sent (the JSON holds every float in its shortest round-trip form).
 pub fn message_of(payload: Payload, v: &Value, run_id: u64) -> Result<Message, Unreadable> {
@@ -280,27 +293,22 @@ pub fn message_of(payload: Payload, v: &Value, run_id: u64) -> Result<Message, U
             last: u32::from(field(v, "last")?.as_bool().unwrap_or(false)),
             _pad: 0,
         }),
-        Payload::RobotState => Message::State(RobotState {
-            header,
-            robot: robot_of(v)?,
-            x: f64_of(v, "x")?,
-            y: f64_of(v, "y")?,
-            theta: f64_of(v, "theta")?,
-            omega_r: f64_of(v, "omega_r")?,
-            omega_l: f64_of(v, "omega_l")?,
-        }),
-        Payload::VirtualState => Message::Virtual(VirtualState {
-            header,
-            robot: robot_of(v)?,
-            x: f64_of(v, "x")?,
-            y: f64_of(v, "y")?,
-            theta: f64_of(v, "theta")?,
-            omega_r: f64_of(v, "omega_r")?,
-            omega_l: f64_of(v, "omega_l")?,
-            tau_r: f64_of(v, "tau_r")?,
-            tau_l: f64_of(v, "tau_l")?,
-            diag: diag_of(v)?,
-        }),
+        Payload::RobotState => Message::State(state_of(v, header)?),
+        Payload::VirtualState => {
+            let s = state_of(v, header)?;
+            Message::Virtual(VirtualState {
+                header,
+                robot: s.robot,
+                x: s.x,
+                y: s.y,
+                theta: s.theta,
+                omega_r: s.omega_r,
+                omega_l: s.omega_l,
+                tau_r: f64_of(v, "tau_r")?,
+                tau_l: f64_of(v, "tau_l")?,
+                diag: diag_of(v)?,
+            })
+        }
         Payload::Command => Message::Command(Command {
             header,
             robot: robot_of(v)?,
@@ -344,4 +352,85 @@ pub fn message_of(payload: Payload, v: &Value, run_id: u64) -> Result<Message, U
             })
         }
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_message_read_back_from_its_json_is_the_one_written_to_the_bit() {
+        let h = Header::new(7, 42);
+        let odd = [0.1 + 0.2, 1e-300, -2.5e17, std::f64::consts::PI, 5e-324];
+        let diag = Diagnostics {
+            ref_x: odd[0],
+            e_y: odd[1],
+            tau_es_l: odd[2],
+            ..Diagnostics::default()
+        };
+        let state = RobotState {
+            header: h,
+            robot: RobotId::follower(2),
+            x: odd[0],
+            y: odd[1],
+            theta: odd[2],
+            omega_r: odd[3],
+            omega_l: odd[4],
+        };
+        let mut scan = Scan {
+            header: h,
+            robot: RobotId::follower(1),
+            count: 2,
+            _pad: 0,
+            hits: [ScanHit::default(); MAX_SCAN_HITS],
+        };
+        scan.hits[1] = ScanHit {
+            obstacle: 3,
+            _pad: 0,
+            range: odd[3],
+            bearing: odd[4],
+            radius: odd[0],
+        };
+        let messages = [
+            Message::Tick(Tick {
+                header: h,
+                t: 0.42,
+                last: 1,
+                _pad: 0,
+            }),
+            Message::State(state),
+            Message::Virtual(VirtualState {
+                header: h,
+                robot: RobotId::virtual_robot(1),
+                x: odd[4],
+                y: odd[3],
+                theta: odd[2],
+                omega_r: odd[1],
+                omega_l: odd[0],
+                tau_r: odd[2],
+                tau_l: odd[3],
+                diag,
+            }),
+            Message::Scan(scan),
+            Message::Command(Command {
+                header: h,
+                robot: RobotId::leader(),
+                tau_r: odd[4],
+                tau_l: odd[1],
+                diag,
+            }),
+        ];
+        for m in messages {
+            let v = message_json(&m, 0.42).unwrap();
+            // as the recording holds it: text, read back
+            let v: Value = serde_json::from_str(&v.to_string()).unwrap();
+            let back = message_of(m.payload(), &v, 7).unwrap();
+            let (mut a, mut b) = (Vec::new(), Vec::new());
+            m.write_bytes(&mut a);
+            back.write_bytes(&mut b);
+            assert_eq!(a, b, "{m:?} came back as {back:?}");
+        }
+        let e = message_of(Payload::Command, &serde_json::json!({"tick": 1}), 0).unwrap_err();
+        assert_eq!(e.to_string(), "field robot: missing");
+    }
 }
