@@ -1,6 +1,7 @@
 //! `formation replay` and `formation diff` against recorded runs: every participant of a
 //! recorded run (distributed, with a kill) replayed unchanged is identical over every tick;
-//! with RF1's gain changed the replay and the diff name where it parts; a recording cut short,
+//! with RF1's gain changed the replay and the diff name where it parts, and `formation report
+//! --compare` draws both runs; a recording cut short,
 //! foreign or of another run shape is refused with the reason.
 
 use formation_tests::{scenario_variant, Sandbox};
@@ -75,6 +76,23 @@ fn every_participant_replays_identically_and_a_changed_gain_is_found() {
     let (code, out) = diff(&sb, &run, &other);
     assert_eq!(code, Some(1), "{out}");
     assert!(out.contains("robot RF1"), "{out}");
+    // and both on one figure
+    let figures = sb.out("figures");
+    let o = sb
+        .formation()
+        .args(["report"])
+        .arg(&run)
+        .arg("--compare")
+        .arg(&other)
+        .arg("--out")
+        .arg(&figures)
+        .output()
+        .unwrap();
+    formation_tests::assert_success(&o, "formation report --compare");
+    let png = std::fs::read(figures.join("compare.png")).unwrap();
+    assert_eq!(&png[1..4], b"PNG");
+    let md = std::fs::read_to_string(figures.join("report.md")).unwrap();
+    assert!(md.contains("Compared with"), "{md}");
     let (code, out) = diff(&sb, &run, &sb.run("again", &[short.to_str().unwrap()]));
     assert_eq!(
         code,

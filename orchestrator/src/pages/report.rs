@@ -26,6 +26,12 @@ pub struct ReportArgs {
     /// Where to write the figures and report.md [default: the run folder].
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// A second run folder of the same scenario shape (another gain, a fork, a run with
+    /// faults) drawn beside the first: its paths dashed on paths.png, and compare.png, each
+    /// robot's distance from where it is in the other run (`formation diff` says where they
+    /// part).
+    #[arg(long, value_name = "RUN_B")]
+    pub compare: Option<PathBuf>,
 }
 
 /// One robot's rows of trajectory.csv.
@@ -238,7 +244,12 @@ fn circle_points(cx: f64, cy: f64, r: f64) -> Vec<(f64, f64)> {
         .collect()
 }
 
-fn paths(file: &Path, s: &Scenario, tracks: &BTreeMap<String, Track>) -> DrawResult {
+fn paths(
+    file: &Path,
+    s: &Scenario,
+    tracks: &BTreeMap<String, Track>,
+    other: Option<&BTreeMap<String, Track>>,
+) -> DrawResult {
     let root = BitMapBackend::new(file, (WIDTH, WIDTH)).into_drawing_area();
     root.fill(&WHITE)?;
     let reach = s.sensor_range;
@@ -307,10 +318,38 @@ fn paths(file: &Path, s: &Scenario, tracks: &BTreeMap<String, Track>) -> DrawRes
                 name.clone()
             })
             .legend(line_mark(c));
+        if let Some(b) = other.and_then(|o| o.get(&name)) {
+            chart
+                .draw_series(DashedLineSeries::new(
+                    b.x.iter().copied().zip(b.y.iter().copied()),
+                    8,
+                    6,
+                    c.mix(0.9).stroke_width(2),
+                ))?
+                .label(format!("{name}, run B (dashed)"))
+                .legend(line_mark(c));
+        }
     }
     legend(&mut chart, 16, true)?;
     root.present()?;
     Ok(())
+}
+
+/// Each robot's distance |P_A − P_B| (m) from where it is in the other run, tick by tick.
+fn deviations(
+    a: &BTreeMap<String, Track>,
+    b: &BTreeMap<String, Track>,
+) -> BTreeMap<String, Vec<f64>> {
+    a.iter()
+        .filter_map(|(name, ta)| {
+            let tb = b.get(name)?;
+            let d = (ta.x.iter().zip(&ta.y))
+                .zip(tb.x.iter().zip(&tb.y))
+                .map(|((xa, ya), (xb, yb))| (xa - xb).hypot(ya - yb))
+                .collect();
+            Some((name.clone(), d))
+        })
+        .collect()
 }
 
 /// One panel: time, named series, and the ticks to shade (a follower avoiding).
@@ -509,20 +548,51 @@ impl RunData {
     }
 }
 
-/// Writes every figure and report.md; returns the files written.
-pub fn write(run_dir: &Path, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBuf>> {
+/// Writes every figure and report.md, with run `compare` beside it if given; returns the
+/// files written.
+pub fn write(
+    run_dir: &Path,
+    compare: Option<&Path>,
+    out: &Path,
+    stop: &AtomicBool,
+) -> Result<Vec<PathBuf>> {
     crate::pages::plot::register_font();
     let run = RunData::read(run_dir, stop)?;
+    let other = compare.map(|b| RunData::read(b, stop)).transpose()?;
+    if let Some(o) = &other {
+        if o.s.followers.len() != run.s.followers.len() {
+            bail!(
+                "--compare: {} has {} followers, {} has {}: draw runs of one formation",
+                run_dir.display(),
+                run.s.followers.len(),
+                compare.map_or(String::new(), |c| c.display().to_string()),
+                o.s.followers.len()
+            );
+        }
+    }
     std::fs::create_dir_all(out)?;
-    let mut written = draw_figures(&run, out, stop)?;
+    let mut written = draw_figures(&run, other.as_ref(), out, stop)?;
     let report = out.join("report.md");
-    write_file(&report, report_md(&run).as_bytes())?;
+    let mut md = report_md(&run);
+    if let Some(b) = compare {
+        md.push_str(&format!(
+            "\nCompared with {}: its paths are dashed on paths.png; compare.png has each \
+             robot's distance from where it is in that run.\n",
+            b.display()
+        ));
+    }
+    write_file(&report, md.as_bytes())?;
     written.push(report);
     Ok(written)
 }
 
 /// Draws each figure of `run` into `out`, between checks of Ctrl-C; the files drawn.
-fn draw_figures(run: &RunData, out: &Path, stop: &AtomicBool) -> Result<Vec<PathBuf>> {
+fn draw_figures(
+    run: &RunData,
+    other: Option<&RunData>,
+    out: &Path,
+    stop: &AtomicBool,
+) -> Result<Vec<PathBuf>> {
     let (s, tracks) = (&run.s, &run.tracks);
     let mut physical = vec!["RL".to_string()];
     physical.extend(ordered(tracks, "RF"));
@@ -541,7 +611,9 @@ fn draw_figures(run: &RunData, out: &Path, stop: &AtomicBool) -> Result<Vec<Path
         }
         write_with(file, |tmp| f(tmp).map_err(err))
     };
-    draw(&files[0], &|p| paths(p, s, tracks))?;
+    draw(&files[0], &|p| {
+        paths(p, s, tracks, other.map(|o| &o.tracks))
+    })?;
     draw(&files[1], &|p| {
         let title = format!("{}: kinematic error (reference point − P)", s.name);
         panels(p, &title, "m", &physical, &|r| {
@@ -594,7 +666,25 @@ fn draw_figures(run: &RunData, out: &Path, stop: &AtomicBool) -> Result<Vec<Path
             })
         })
     })?;
-    Ok(files.to_vec())
+    let mut files = files.to_vec();
+    if let Some(o) = other {
+        let apart = deviations(tracks, &o.tracks);
+        let mut robots = physical.clone();
+        robots.extend(ordered(tracks, "RV"));
+        let file = out.join("compare.png");
+        draw(&file, &|p| {
+            let title = format!("{}: |P_A − P_B|, each robot against the other run", s.name);
+            panels(p, &title, "m", &robots, &|r| {
+                let (t, d) = (tracks.get(r)?, apart.get(r)?);
+                Some(Panel::new(
+                    &t.t[..d.len()],
+                    vec![("|P_A − P_B|", d.as_slice())],
+                ))
+            })
+        })?;
+        files.push(file);
+    }
+    Ok(files)
 }
 
 /// report.md of `run`: its MSE beside the paper's, the formation table, the figures.
@@ -687,7 +777,7 @@ fn formation_table(md: &mut String, summary: &serde_json::Value, followers: &[St
 
 pub fn main(args: ReportArgs, stop: &AtomicBool) -> Result<()> {
     let out = args.out.clone().unwrap_or_else(|| args.run_dir.clone());
-    for f in write(&args.run_dir, &out, stop)? {
+    for f in write(&args.run_dir, args.compare.as_deref(), &out, stop)? {
         crate::say!("wrote {}", f.display());
     }
     Ok(())
