@@ -1,4 +1,4 @@
-//! `formation replay` and `formation diff` against recorded runs: every participant of a
+//! `formation replay`, `formation diff` and `formation run --from` against recorded runs: every participant of a
 //! recorded run (distributed, with a kill) replayed unchanged is identical over every tick;
 //! with RF1's gain changed the replay and the diff name where it parts, and `formation report
 //! --compare` draws both runs; a recording cut short,
@@ -100,6 +100,83 @@ fn every_participant_replays_identically_and_a_changed_gain_is_found() {
         "a run with a kill against one without: {out}"
     );
     assert!(out.contains("identical"), "{out}");
+    // a fork at 10 s of the distributed run with a kill, unchanged: its rows from tick 1000 on
+    // are the original's byte for byte; from its recording the same; with RF1's gain changed,
+    // diff names RF1 at tick 1000 or after
+    let from = format!("{}@10s", run.display());
+    let fork = sb.run(
+        "fork",
+        &[short.to_str().unwrap(), "--mode", "inproc", "--from", &from],
+    );
+    let original = std::fs::read_to_string(run.join("trajectory.csv")).unwrap();
+    let forked = std::fs::read_to_string(fork.join("trajectory.csv")).unwrap();
+    let tail: Vec<&str> = original
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').next().unwrap().parse::<u64>().unwrap() >= 1000)
+        .collect();
+    let rows: Vec<&str> = forked.lines().skip(1).collect();
+    assert_eq!(rows.len(), 1000 * 5, "the fork has {} rows", rows.len());
+    assert!(
+        rows == tail,
+        "the fork's rows from tick 1000 are not the original's"
+    );
+    let (code, out) = diff(&sb, &run, &fork);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("compared from tick 1000"), "{out}");
+    let from_rec = format!("{}@tick:1000", rec.display());
+    let fork_rec = sb.run(
+        "forkrec",
+        &[
+            short.to_str().unwrap(),
+            "--mode",
+            "inproc",
+            "--from",
+            &from_rec,
+        ],
+    );
+    assert_eq!(
+        std::fs::read(fork_rec.join("trajectory.csv")).unwrap(),
+        forked.as_bytes(),
+        "a fork from the recording is the fork from the folder"
+    );
+    let what_if = sb.run("forkkp", &[changed, "--mode", "inproc", "--from", &from]);
+    let (code, out) = diff(&sb, &fork, &what_if);
+    assert_eq!(code, Some(1), "{out}");
+    let first: u64 = out
+        .split("first difference: tick ")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no first tick in {out}"));
+    assert!(first >= 1000 && out.contains("robot RF1"), "{out}");
+    for (args, why) in [
+        (vec!["--from", &from], "add --mode inproc"),
+        (vec!["--mode", "inproc", "--from", "nowhere@1s"], "nowhere"),
+        (
+            vec![
+                "--mode",
+                "inproc",
+                "--from",
+                &format!("{}@10.005s", run.display()),
+            ],
+            "not a tick",
+        ),
+        (
+            vec!["--mode", "inproc", "--followers", "3", "--from", &from],
+            "follower count",
+        ),
+    ] {
+        let o = sb
+            .formation()
+            .args(["run", short.to_str().unwrap(), "--quiet", "--out"])
+            .arg(sb.out("refused"))
+            .args(&args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(why), "{args:?}: {err}");
+    }
     // refusals: cut short, not a recording, another follower count, no such participant
     let bytes = std::fs::read(&rec).unwrap();
     let cut = sb.out("cut.mcap");

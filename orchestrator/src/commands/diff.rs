@@ -140,6 +140,8 @@ pub struct Diff {
     pub unmatched: Option<String>,
     /// Columns one run has and the other does not (not compared).
     pub other_columns: Vec<String>,
+    /// The tick both runs are compared from, when one starts later (a fork, `run --from`).
+    pub from_tick: Option<u64>,
 }
 
 impl Diff {
@@ -181,8 +183,28 @@ pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
         col("omega_r"),
         col("omega_l"),
     );
+    // a run that starts later (a fork) is compared from its first tick on
+    let (mut first_a, mut first_b) = (ta.next()?, tb.next()?);
+    if let (Some(a), Some(b)) = (&first_a, &first_b) {
+        if a.tick != b.tick {
+            let later = a.tick.max(b.tick);
+            let (earlier, rows) = if a.tick > b.tick {
+                (&mut first_b, &mut tb)
+            } else {
+                (&mut first_a, &mut ta)
+            };
+            while earlier.as_ref().is_some_and(|r| r.tick < later) {
+                *earlier = rows.next()?;
+            }
+            diff.from_tick = Some(later);
+        }
+    }
+    let mut pending = Some((first_a, first_b));
     loop {
-        let (ra, rb) = (ta.next()?, tb.next()?);
+        let (ra, rb) = match pending.take() {
+            Some(p) => p,
+            None => (ta.next()?, tb.next()?),
+        };
         let (ra, rb) = match (ra, rb) {
             (None, None) => break,
             (Some(r), None) | (None, Some(r)) => {
@@ -256,6 +278,12 @@ pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
 
 fn print(d: &Diff, a: &Path, b: &Path, dt: Option<f64>) {
     let time = |k: u64| dt.map_or(String::new(), |dt| format!(" (t = {:.2} s)", k as f64 * dt));
+    if let Some(k) = d.from_tick {
+        println!(
+            "compared from tick {k}{}, where the later run starts",
+            time(k)
+        );
+    }
     if d.identical() {
         println!(
             "identical: {} rows, every field the same to the bit",
@@ -392,6 +420,24 @@ mod tests {
         assert_eq!(rf1.max_position, (0.3, 2));
         assert_eq!(rf1.max_wheel_speed, (0.5, 1));
         assert!(!d.robots.contains_key("RL"));
+        // a run that starts later (a fork) is compared from its first tick
+        let f = run(
+            &dir,
+            "f",
+            &[
+                "1,0.01,RL,0.1,0.0,0.0,1.0,1.0",
+                "1,0.01,RF1,1.1,0.0,0.0,1.0,1.0",
+                "2,0.02,RL,0.2,0.0,0.0,1.0,1.0",
+                "2,0.02,RF1,1.2,0.0,0.0,1.0,1.0",
+            ],
+        );
+        let d = compare(&a, &f).unwrap();
+        assert!(
+            d.identical() && d.from_tick == Some(1) && d.rows == 4,
+            "{d:?}"
+        );
+        let d = compare(&f, &b).unwrap();
+        assert_eq!(d.first.unwrap().0, 1);
         // a run cut short is not identical, and says where it ends
         let c = run(
             &dir,

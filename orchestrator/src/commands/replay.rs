@@ -148,6 +148,12 @@ fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> {
     Ok((summary, scenario))
 }
 
+/// The scenario a recording was made of (its metadata), refusing one cut short or of another
+/// version.
+pub fn recorded_scenario(path: &Path, bytes: &[u8]) -> Result<Scenario> {
+    metadata(path, bytes).map(|(_, s)| s)
+}
+
 impl Recorded {
     /// The messages of `recording` that `harness` takes and publishes.
     fn read(

@@ -88,6 +88,13 @@ pub struct RunArgs {
     /// Distributed only.
     #[arg(long = "external", value_name = "PARTICIPANT")]
     pub external: Vec<String>,
+    /// Start at T from exactly the state run RUN had there (RUN a run folder or its
+    /// recording; T as 40s, 40.5 or tick:4000), with this scenario: unchanged, the rows from T
+    /// on are the original's byte for byte; with other gains, planner, obstacles or duration,
+    /// what would have happened. Another follower count or dt is refused. In process only
+    /// (--mode inproc) for now.
+    #[arg(long, value_name = "RUN@T")]
+    pub from: Option<String>,
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
@@ -234,12 +241,13 @@ pub fn load(arg: &str, followers: Option<usize>) -> Result<(Scenario, PathBuf)> 
 
 /// Runs `s` in this process; with `out`, writes trajectory.csv there.
 pub fn run_inproc(s: &Scenario, out: Option<&Path>, stop: &AtomicBool) -> Result<(Metrics, f64)> {
-    run_inproc_recorded(s, out, Vec::new(), true, stop)
+    run_inproc_recorded(s, None, out, Vec::new(), true, stop)
 }
 
 /// [`run_inproc`], also handing every frame to each of `sinks`.
 pub fn run_inproc_recorded(
     s: &Scenario,
+    from: Option<formation_tasks::inproc::Runner>,
     out: Option<&Path>,
     sinks: Vec<Box<dyn formation_tasks::record::FrameSink>>,
     quiet: bool,
@@ -254,7 +262,10 @@ pub fn run_inproc_recorded(
         .into_iter()
         .fold(Recorder::new(s, csv)?, |r, sink| r.with_sink(Some(sink)));
     let mut progress = Progress::new(&s.name, s.ticks(), quiet);
-    formation_tasks::inproc::run(s, 0, &mut recorder, stop, 100, &mut |k, _| progress.set(k))?;
+    let runner = from.unwrap_or_else(|| formation_tasks::inproc::Runner::new(s, 0));
+    formation_tasks::inproc::run_from(runner, &mut recorder, stop, 100, &mut |k, _| {
+        progress.set(k)
+    })?;
     progress.finish();
     let metrics = recorder.finish()?;
     Ok((metrics, start.elapsed().as_secs_f64()))
@@ -423,6 +434,9 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             external,
         )?),
     };
+    if args.from.is_some() && args.mode != Mode::Inproc {
+        bail!("--from forks a run in process for now: add --mode inproc (a distributed fork is not done yet)");
+    }
     if args.mode == Mode::Inproc
         && (!args.place.is_empty() || !args.hosts.is_empty() || args.transport != Wire::Iceoryx2)
     {
@@ -463,7 +477,13 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 .into_iter()
                 .chain(viewer.map(|v| v.sink()))
                 .collect();
-            let (m, _) = run_inproc_recorded(&s, Some(&dir), sinks, args.quiet, &stop)?;
+            let from = match &args.from {
+                Some(f) => {
+                    Some(crate::run::fork::runner(&crate::run::fork::From::parse(f)?, &s, 0)?.0)
+                }
+                None => None,
+            };
+            let (m, _) = run_inproc_recorded(&s, from, Some(&dir), sinks, args.quiet, &stop)?;
             (m, None)
         }
         Some(options) => {

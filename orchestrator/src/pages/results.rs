@@ -416,7 +416,7 @@ fn planner_runs(stop: &AtomicBool) -> Result<Vec<PlannerRun>> {
             distance: Arc::default(),
         };
         let (metrics, _) =
-            run_inproc_recorded(&s, None, vec![Box::new(trace.clone())], true, stop)?;
+            run_inproc_recorded(&s, None, None, vec![Box::new(trace.clone())], true, stop)?;
         let distance =
             std::mem::take(&mut *trace.distance.lock().unwrap_or_else(|e| e.into_inner()));
         runs.push(PlannerRun {

@@ -10,6 +10,7 @@ pub mod distributed;
 pub mod external;
 pub mod faults;
 pub mod folder;
+pub mod fork;
 pub mod inject;
 pub mod launcher;
 pub mod pinning;

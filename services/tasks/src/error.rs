@@ -16,6 +16,9 @@ pub enum TaskError {
     Encode(String),
     #[error("decoding the resumable state: {0}")]
     Decode(String),
+    /// A fork of a run into a scenario its state cannot carry.
+    #[error("a fork cannot carry the state of {what}")]
+    Fork { what: String },
 }
 
 /// Why a placement of participants on hosts is refused.

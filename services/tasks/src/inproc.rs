@@ -3,6 +3,7 @@
 //! in between. A distributed run goes through the same tasks and the same graph, so both give
 //! the same bytes.
 
+use crate::error::TaskError;
 use crate::graph::{Graph, Lag, Router, StreamId, Take};
 use crate::participants::{build, Inputs, Outputs, Stepper};
 use crate::record::{Frame, FrameLayout, RecordError, Recorder};
@@ -23,7 +24,23 @@ pub fn run(
     progress_every: u64,
     progress: &mut dyn FnMut(u64, u64),
 ) -> Result<(), RecordError> {
-    let mut runner = Runner::new(s, run_id);
+    run_from(
+        Runner::new(s, run_id),
+        recorder,
+        stop,
+        progress_every,
+        progress,
+    )
+}
+
+/// [`run`] from where `runner` is (a fork: [`Runner::fork`]).
+pub fn run_from(
+    mut runner: Runner,
+    recorder: &mut Recorder<'_>,
+    stop: &AtomicBool,
+    progress_every: u64,
+    progress: &mut dyn FnMut(u64, u64),
+) -> Result<(), RecordError> {
     let ticks = runner.ticks();
     while let Some(k) = runner.step() {
         if stop.load(Ordering::Relaxed) {
@@ -105,6 +122,52 @@ impl Runner {
 
     pub fn ticks(&self) -> u64 {
         self.clock.ticks()
+    }
+
+    /// The next tick it would step.
+    pub fn next_tick(&self) -> u64 {
+        self.clock.state().next_tick
+    }
+
+    /// Steps every tick before `tick` (none past the run's last), recording nothing: the state
+    /// the run had when `tick` began.
+    pub fn advance_to(&mut self, tick: u64) {
+        while self.next_tick() < tick && self.step().is_some() {}
+    }
+
+    /// The participants of `s` (other gains, planner, observer, obstacles, duration), each in
+    /// the state this runner's has, with the messages of the tick last stepped: a run of `s`
+    /// that goes on from here. Refused where the state cannot be carried: another follower
+    /// count, another dt.
+    pub fn fork(&self, s: &Scenario, run_id: u64) -> Result<Runner, TaskError> {
+        let had = self.graph.streams.len();
+        let mut next = Runner::new(s, run_id);
+        if next.graph.streams.len() != had || next.tasks.len() != self.tasks.len() {
+            return Err(TaskError::Fork {
+                what: format!(
+                    "a run of {} participants in one of {}: the follower count must stay",
+                    self.tasks.len(),
+                    next.tasks.len()
+                ),
+            });
+        }
+        if next.clock.dt() != self.clock.dt() {
+            return Err(TaskError::Fork {
+                what: format!(
+                    "a run at dt = {} s in one at dt = {} s: dt must stay",
+                    self.clock.dt(),
+                    next.clock.dt()
+                ),
+            });
+        }
+        for (to, from) in next.tasks.iter_mut().zip(&self.tasks) {
+            to.task.restore(&from.task.snapshot()?)?;
+            to.out = from.out.clone();
+        }
+        next.clock.resume(*self.clock.state());
+        next.table = self.table.clone();
+        next.fresh = self.fresh.clone();
+        Ok(next)
     }
 
     pub fn graph(&self) -> &Graph {

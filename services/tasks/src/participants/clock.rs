@@ -31,6 +31,10 @@ impl Clock {
         self.ticks
     }
 
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
     /// The next tick, or `None` when the run is complete.
     pub fn step(&mut self) -> Option<Tick> {
         let k = self.state.next_tick;
