@@ -126,3 +126,56 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
         .with_context(|| format!("--from {}", from.run.display()))?;
     Ok((fork, k))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_start_is_a_run_and_a_tick_of_it() {
+        let f = From::parse("runs/a@b@40s").unwrap();
+        assert_eq!((f.run.to_str(), f.at.as_str()), (Some("runs/a@b"), "40s"));
+        assert_eq!(f.tick(0.01).unwrap(), 4000);
+        assert_eq!(From::parse("r@40.5").unwrap().tick(0.01).unwrap(), 4050);
+        assert_eq!(From::parse("r@tick:7").unwrap().tick(0.01).unwrap(), 7);
+        for bad in ["r@40.005s", "r@-1s", "r@nan", "r@tick:x", "r@inf"] {
+            let e = From::parse(bad)
+                .unwrap()
+                .tick(0.01)
+                .unwrap_err()
+                .to_string();
+            assert!(
+                e.contains("a time is") || e.contains("not a tick"),
+                "{bad}: {e}"
+            );
+        }
+        for bad in ["runs/a", "@40s", "runs/a@"] {
+            assert!(From::parse(bad).is_err(), "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_run_with_a_stand_in_is_refused_naming_who_and_when() {
+        let dir = std::env::temp_dir().join(format!("fmt-fork-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let summary = dir.join("summary.json");
+        std::fs::write(
+            &summary,
+            r#"{"runtime": {"faults": [{"participant": "RF2", "policy": "brake",
+                "outcome": "went_on_without_it", "tick_detected": 812}]}}"#,
+        )
+        .unwrap();
+        let e = refuse_stand_ins(&summary).unwrap_err().to_string();
+        assert!(
+            e.contains("RF2") && e.contains("brake") && e.contains("812"),
+            "{e}"
+        );
+        std::fs::write(
+            &summary,
+            r#"{"runtime": {"faults": [{"outcome": "recovered"}]}}"#,
+        )
+        .unwrap();
+        assert!(refuse_stand_ins(&summary).is_ok());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
