@@ -150,8 +150,25 @@ fn every_participant_replays_identically_and_a_changed_gain_is_found() {
         .and_then(|n| n.parse().ok())
         .unwrap_or_else(|| panic!("no first tick in {out}"));
     assert!(first >= 1000 && out.contains("robot RF1"), "{out}");
+    // a fork is drawn against its original from where it begins
+    let o = sb
+        .formation()
+        .arg("report")
+        .arg(&run)
+        .arg("--compare")
+        .arg(&fork)
+        .arg("--out")
+        .arg(sb.out("forkfig"))
+        .output()
+        .unwrap();
+    formation_tests::assert_success(&o, "formation report --compare a fork");
+    let of_fork = format!("{}@15s", fork.display());
     for (args, why) in [
         (vec!["--from", &from], "add --mode inproc"),
+        (
+            vec!["--mode", "inproc", "--from", &of_fork],
+            "itself a fork",
+        ),
         (vec!["--mode", "inproc", "--from", "nowhere@1s"], "nowhere"),
         (
             vec![

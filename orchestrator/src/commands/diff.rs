@@ -99,6 +99,15 @@ impl Trajectory {
         let tick = fields[0]
             .parse()
             .with_context(|| format!("{}: tick {:?}", at(), fields[0]))?;
+        for (i, f) in fields.iter().enumerate().skip(KEY.len()) {
+            if f.parse::<f64>().is_err() {
+                bail!(
+                    "{}: column {} is {f:?}, not a number",
+                    at(),
+                    self.columns[i]
+                );
+            }
+        }
         Ok(Some(Row {
             tick,
             robot: fields[2].to_string(),
@@ -207,11 +216,13 @@ pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
         };
         let (ra, rb) = match (ra, rb) {
             (None, None) => break,
-            (Some(r), None) | (None, Some(r)) => {
-                let shorter = if ta.line < tb.line {
-                    &ta.path
-                } else {
-                    &tb.path
+            (Some(ra), Some(rb)) => (ra, rb),
+            (ra, rb) => {
+                // the run that has no row here is the one that ends
+                let (shorter, r) = match (ra, rb) {
+                    (Some(r), _) => (&tb.path, r),
+                    (None, Some(r)) => (&ta.path, r),
+                    (None, None) => break,
                 };
                 diff.unmatched = Some(format!(
                     "{} ends before tick {} ({})",
@@ -221,7 +232,6 @@ pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
                 ));
                 break;
             }
-            (Some(ra), Some(rb)) => (ra, rb),
         };
         if (ra.tick, &ra.robot) != (rb.tick, &rb.robot) {
             diff.unmatched = Some(format!(

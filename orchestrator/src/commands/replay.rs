@@ -148,10 +148,63 @@ fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> {
     Ok((summary, scenario))
 }
 
-/// The scenario a recording was made of (its metadata), refusing one cut short or of another
-/// version.
-pub fn recorded_scenario(path: &Path, bytes: &[u8]) -> Result<Scenario> {
-    metadata(path, bytes).map(|(_, s)| s)
+/// A whole recorded run: its scenario (the metadata), how many ticks it holds, and its faults'
+/// records; refused if cut short, damaged or of another version.
+pub fn recorded_run(path: &Path, bytes: &[u8]) -> Result<(Scenario, u64, Vec<Value>)> {
+    let (summary, scenario) = metadata(path, bytes)?;
+    check_chunks(path, bytes)?;
+    let tick_channel = summary
+        .channels
+        .iter()
+        .find(|(_, c)| c.topic == "/tick")
+        .map(|(id, _)| *id);
+    let ticks = tick_channel
+        .and_then(|id| {
+            summary
+                .stats
+                .as_ref()?
+                .channel_message_counts
+                .get(&id)
+                .copied()
+        })
+        .unwrap_or(0);
+    let mut faults = Vec::new();
+    let stream = mcap::MessageStream::new(bytes)
+        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
+    for m in stream {
+        let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
+        if m.channel.topic == "/faults" {
+            faults.push(serde_json::from_slice(&m.data).unwrap_or_default());
+        }
+    }
+    Ok((scenario, ticks, faults))
+}
+
+/// The largest chunk a recording of ours holds when decompressed, with room to spare (the
+/// writer's chunks are about 1 MiB): a damaged header claiming more is refused before it is
+/// allocated.
+const MAX_CHUNK: u64 = 1 << 30;
+
+/// Refuses a recording whose chunks claim sizes no recording of ours has (a damaged file).
+fn check_chunks(path: &Path, bytes: &[u8]) -> Result<()> {
+    let reader = mcap::read::LinearReader::new(bytes)
+        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
+    for record in reader {
+        let record = record.with_context(|| format!("{}: a damaged record", path.display()))?;
+        if let mcap::records::Record::Chunk { header, .. } = record {
+            if header.uncompressed_size > MAX_CHUNK
+                || header.uncompressed_size > header.compressed_size.saturating_mul(1000) + 4096
+            {
+                bail!(
+                    "{}: a chunk claims {} bytes uncompressed from {}: the file is damaged",
+                    path.display(),
+                    header.uncompressed_size,
+                    header.compressed_size
+                );
+            }
+        }
+    }
+    Ok(())
 }
 
 impl Recorded {
@@ -162,6 +215,7 @@ impl Recorded {
         harness_of: &dyn Fn(&Scenario) -> Result<Harness>,
     ) -> Result<(Self, Harness)> {
         let (summary, scenario) = metadata(path, bytes)?;
+        check_chunks(path, bytes)?;
         let harness = harness_of(&scenario)?;
         let topics: BTreeMap<u16, String> = summary
             .channels
@@ -179,8 +233,15 @@ impl Recorded {
                 .find(|(_, t)| t.as_str() == topic)
                 .and_then(|(id, _)| counts.get(id).copied())
         };
-        let ticks =
-            count("/tick").with_context(|| format!("{}: no /tick channel", path.display()))?;
+        let ticks = scenario.ticks();
+        let recorded = count("/tick").unwrap_or(0);
+        if recorded != ticks {
+            bail!(
+                "{}: holds {recorded} ticks of a run of {ticks}: it is not a whole run (cut \
+                 short, damaged, or a fork's)",
+                path.display()
+            );
+        }
         let takes = harness.wants(0).into_iter().map(|(s, _)| s);
         let mut wanted: HashMap<String, (bool, Payload)> = HashMap::new();
         for (stream, input) in takes

@@ -115,12 +115,18 @@ fn read_tracks(
     let c = Columns::of(&header, path)?;
     let mut tracks: BTreeMap<String, Track> = BTreeMap::new();
     let mut rows = 0usize;
+    // a fork (`run --from`) begins at its tick, a run at 0
+    let first: u64 = text
+        .lines()
+        .nth(1)
+        .and_then(|l| l.split(',').next()?.parse().ok())
+        .unwrap_or(0);
     for (n, line) in lines.enumerate() {
         if n % 4096 == 0 && stop.load(Ordering::Relaxed) {
             bail!("interrupted");
         }
-        // row n is robot n mod R of tick n / R, at t = tick·dt
-        let (tick, expected) = (n / order.len(), &order[n % order.len()]);
+        // row n is robot n mod R of tick first + n / R, at t = tick·dt
+        let (tick, expected) = (first as usize + n / order.len(), &order[n % order.len()]);
         let row = Row {
             path,
             header: &header,
@@ -335,19 +341,24 @@ fn paths(
     Ok(())
 }
 
-/// Each robot's distance |P_A − P_B| (m) from where it is in the other run, tick by tick.
+/// Each robot's distance |P_A − P_B| (m) from where it is in the other run, at each time both
+/// have (a fork begins later than its original): the times and the distances.
 fn deviations(
     a: &BTreeMap<String, Track>,
     b: &BTreeMap<String, Track>,
-) -> BTreeMap<String, Vec<f64>> {
+) -> BTreeMap<String, (Vec<f64>, Vec<f64>)> {
     a.iter()
         .filter_map(|(name, ta)| {
             let tb = b.get(name)?;
-            let d = (ta.x.iter().zip(&ta.y))
-                .zip(tb.x.iter().zip(&tb.y))
-                .map(|((xa, ya), (xb, yb))| (xa - xb).hypot(ya - yb))
-                .collect();
-            Some((name.clone(), d))
+            let (start_a, start_b) = (ta.t.first()?, tb.t.first()?);
+            let skip_a = ta.t.iter().take_while(|t| *t < start_b).count();
+            let skip_b = tb.t.iter().take_while(|t| *t < start_a).count();
+            let pairs = (ta.t.iter().zip(&ta.x).zip(&ta.y).skip(skip_a))
+                .zip(tb.x.iter().zip(&tb.y).skip(skip_b));
+            let (t, d) = pairs
+                .map(|(((t, xa), ya), (xb, yb))| (*t, (xa - xb).hypot(ya - yb)))
+                .unzip();
+            Some((name.clone(), (t, d)))
         })
         .collect()
 }
@@ -675,11 +686,8 @@ fn draw_figures(
         draw(&file, &|p| {
             let title = format!("{}: |P_A − P_B|, each robot against the other run", s.name);
             panels(p, &title, "m", &robots, &|r| {
-                let (t, d) = (tracks.get(r)?, apart.get(r)?);
-                Some(Panel::new(
-                    &t.t[..d.len()],
-                    vec![("|P_A − P_B|", d.as_slice())],
-                ))
+                let (t, d) = apart.get(r)?;
+                Some(Panel::new(t, vec![("|P_A − P_B|", d.as_slice())]))
             })
         })?;
         files.push(file);

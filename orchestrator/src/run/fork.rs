@@ -58,8 +58,10 @@ impl From {
     }
 }
 
-/// The scenario run `run` ran: its folder's scenario.toml, or its recording's.
-fn original(run: &Path) -> Result<Scenario> {
+/// The scenario run `run` ran (its folder's scenario.toml, or its recording's) and the last
+/// tick it holds, refusing what a fork cannot start from: a run that is itself a fork, one
+/// with a stand-in, one that did not end.
+fn original(run: &Path) -> Result<(Scenario, u64)> {
     if run.is_dir() {
         let file = run.join("scenario.toml");
         let text = std::fs::read_to_string(&file).with_context(|| {
@@ -69,29 +71,72 @@ fn original(run: &Path) -> Result<Scenario> {
             )
         })?;
         let s = Scenario::parse(&text, &file.to_string_lossy(), "forked")?;
-        refuse_stand_ins(&run.join("summary.json"))?;
-        return Ok(s);
+        let summary = run.join("summary.json");
+        let text = std::fs::read_to_string(&summary).with_context(|| {
+            format!(
+                "--from: {} (a run that ended writes it: was {} cut short?)",
+                summary.display(),
+                run.display()
+            )
+        })?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("--from: {} is not JSON", summary.display()))?;
+        let faults = v["runtime"]["faults"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default();
+        refuse_stand_ins(&faults, &summary)?;
+        let (first, last) = ticks_of(&run.join("trajectory.csv"))?;
+        refuse_fork(first, run)?;
+        return Ok((s, last));
     }
     let bytes = std::fs::read(run).with_context(|| format!("--from: reading {}", run.display()))?;
-    crate::commands::replay::recorded_scenario(run, &bytes)
+    let (s, ticks, faults) = crate::commands::replay::recorded_run(run, &bytes)?;
+    refuse_stand_ins(&faults, run)?;
+    if ticks != s.ticks() {
+        bail!(
+            "--from: {} holds {ticks} ticks of a run of {}: not a whole run (a fork's, or cut \
+             short)",
+            run.display(),
+            s.ticks()
+        );
+    }
+    Ok((s, ticks.saturating_sub(1)))
+}
+
+/// The first and last tick of a trajectory.csv.
+fn ticks_of(file: &Path) -> Result<(u64, u64)> {
+    let text = std::fs::read_to_string(file)
+        .with_context(|| format!("--from: {} (the run's rows)", file.display()))?;
+    let tick = |line: Option<&str>| -> Option<u64> { line?.split(',').next()?.parse().ok() };
+    let first = tick(text.lines().nth(1));
+    let last = tick(text.lines().next_back());
+    match (first, last) {
+        (Some(f), Some(l)) => Ok((f, l)),
+        _ => bail!("--from: {} has no rows to start from", file.display()),
+    }
+}
+
+/// A fork's state at T is not its scenario's from tick 0.
+fn refuse_fork(first: u64, run: &Path) -> Result<()> {
+    if first != 0 {
+        bail!(
+            "--from: {} is itself a fork (its rows begin at tick {first}): fork the run it was \
+             forked from",
+            run.display()
+        );
+    }
+    Ok(())
 }
 
 /// A run that went on without a participant (a stand-in took its place) left a state no
 /// in-process run reaches.
-fn refuse_stand_ins(summary: &Path) -> Result<()> {
-    let Ok(text) = std::fs::read_to_string(summary) else {
-        return Ok(());
-    };
-    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
-    let faults = v["runtime"]["faults"]
-        .as_array()
-        .cloned()
-        .unwrap_or_default();
+fn refuse_stand_ins(faults: &[serde_json::Value], source: &Path) -> Result<()> {
     if let Some(f) = faults.iter().find(|f| f["outcome"] == "went_on_without_it") {
         bail!(
             "--from: in {} {} was stood in for ({}) from tick {}: a fork starts from states a \
              run in process reaches, and a stand-in's are not (not done yet)",
-            summary.display(),
+            source.display(),
             f["participant"].as_str().unwrap_or("a participant"),
             f["policy"].as_str().unwrap_or("a policy"),
             f["tick_detected"]
@@ -102,14 +147,13 @@ fn refuse_stand_ins(summary: &Path) -> Result<()> {
 
 /// The run of `s` from `from`: every participant in the state the run had when T began.
 pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
-    let was = original(&from.run)?;
+    let (was, last) = original(&from.run)?;
     let k = from.tick(was.dt)?;
-    if k == 0 || k >= was.ticks() {
+    if k == 0 || k > last {
         bail!(
-            "--from …@{}: tick {k}, and {} has ticks 1 to {} to start from",
+            "--from …@{}: tick {k}, and {} has ticks 1 to {last} to start from",
             from.at,
             from.run.display(),
-            was.ticks() - 1
         );
     }
     if k >= s.ticks() {
@@ -155,27 +199,29 @@ mod tests {
     }
 
     #[test]
-    fn a_run_with_a_stand_in_is_refused_naming_who_and_when() {
+    fn a_run_with_a_stand_in_or_a_fork_is_refused_naming_why() {
         let dir = std::env::temp_dir().join(format!("fmt-fork-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let summary = dir.join("summary.json");
-        std::fs::write(
-            &summary,
-            r#"{"runtime": {"faults": [{"participant": "RF2", "policy": "brake",
-                "outcome": "went_on_without_it", "tick_detected": 812}]}}"#,
+        let faults: Vec<serde_json::Value> = serde_json::from_str(
+            r#"[{"participant": "RF2", "policy": "brake",
+                "outcome": "went_on_without_it", "tick_detected": 812}]"#,
         )
         .unwrap();
-        let e = refuse_stand_ins(&summary).unwrap_err().to_string();
+        let e = refuse_stand_ins(&faults, &dir).unwrap_err().to_string();
         assert!(
             e.contains("RF2") && e.contains("brake") && e.contains("812"),
             "{e}"
         );
-        std::fs::write(
-            &summary,
-            r#"{"runtime": {"faults": [{"outcome": "recovered"}]}}"#,
-        )
-        .unwrap();
-        assert!(refuse_stand_ins(&summary).is_ok());
+        let recovered = vec![serde_json::json!({"outcome": "recovered"})];
+        assert!(refuse_stand_ins(&recovered, &dir).is_ok());
+        // a fork's rows begin later, and a fork of it is refused
+        let csv = dir.join("trajectory.csv");
+        std::fs::write(&csv, "tick,t,robot\n400,4.0,RL\n401,4.01,RL\n").unwrap();
+        assert_eq!(ticks_of(&csv).unwrap(), (400, 401));
+        let e = refuse_fork(400, &dir).unwrap_err().to_string();
+        assert!(e.contains("itself a fork"), "{e}");
+        std::fs::write(&csv, "tick,t,robot\n").unwrap();
+        assert!(ticks_of(&csv).unwrap_err().to_string().contains("no rows"));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
