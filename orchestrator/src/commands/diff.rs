@@ -165,6 +165,31 @@ fn value(fields: &[String], i: Option<usize>) -> f64 {
         .unwrap_or(f64::NAN)
 }
 
+/// The first rows of `ta` and `tb` at the same tick: a run that starts later (a fork) is
+/// compared from its first tick on, which is returned.
+fn first_common_rows(
+    ta: &mut Trajectory,
+    tb: &mut Trajectory,
+) -> Result<(Option<Row>, Option<Row>, Option<u64>)> {
+    let (mut first_a, mut first_b) = (ta.next()?, tb.next()?);
+    let (Some(a), Some(b)) = (&first_a, &first_b) else {
+        return Ok((first_a, first_b, None));
+    };
+    if a.tick == b.tick {
+        return Ok((first_a, first_b, None));
+    }
+    let later = a.tick.max(b.tick);
+    let (earlier, rows) = if a.tick > b.tick {
+        (&mut first_b, tb)
+    } else {
+        (&mut first_a, ta)
+    };
+    while earlier.as_ref().is_some_and(|r| r.tick < later) {
+        *earlier = rows.next()?;
+    }
+    Ok((first_a, first_b, Some(later)))
+}
+
 /// Compares the trajectories of runs `a` and `b`.
 pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
     let (mut ta, mut tb) = (Trajectory::open(a)?, Trajectory::open(b)?);
@@ -192,22 +217,8 @@ pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
         col("omega_r"),
         col("omega_l"),
     );
-    // a run that starts later (a fork) is compared from its first tick on
-    let (mut first_a, mut first_b) = (ta.next()?, tb.next()?);
-    if let (Some(a), Some(b)) = (&first_a, &first_b) {
-        if a.tick != b.tick {
-            let later = a.tick.max(b.tick);
-            let (earlier, rows) = if a.tick > b.tick {
-                (&mut first_b, &mut tb)
-            } else {
-                (&mut first_a, &mut ta)
-            };
-            while earlier.as_ref().is_some_and(|r| r.tick < later) {
-                *earlier = rows.next()?;
-            }
-            diff.from_tick = Some(later);
-        }
-    }
+    let (first_a, first_b, from_tick) = first_common_rows(&mut ta, &mut tb)?;
+    diff.from_tick = from_tick;
     let mut pending = Some((first_a, first_b));
     loop {
         let (ra, rb) = match pending.take() {
@@ -269,21 +280,28 @@ pub fn compare(a: &Path, b: &Path) -> Result<Diff> {
         let Some(r) = diff.robots.get_mut(&ra.robot) else {
             continue;
         };
-        r.rows += 1;
         let d = |c: Option<&(String, usize, usize)>| match c {
             Some((_, i, j)) => value(&ra.fields, Some(*i)) - value(&rb.fields, Some(*j)),
             None => 0.0,
         };
-        let keep = |best: &mut (f64, u64), v: f64| {
-            if v.abs() > best.0 || (v.is_nan() && !best.0.is_nan()) {
-                *best = (v.abs(), ra.tick);
-            }
-        };
-        keep(&mut r.max_position, d(x).hypot(d(y)));
-        keep(&mut r.max_heading, d(th).sin().atan2(d(th).cos()));
-        keep(&mut r.max_wheel_speed, d(wr).abs().max(d(wl).abs()));
+        r.add(ra.tick, [d(x), d(y), d(th), d(wr), d(wl)]);
     }
     Ok(diff)
+}
+
+impl RobotDiff {
+    /// A row at `tick` whose x, y, θ, ω_R, ω_L differ from the other run's by `d`.
+    fn add(&mut self, tick: u64, d: [f64; 5]) {
+        self.rows += 1;
+        let keep = |best: &mut (f64, u64), v: f64| {
+            if v.abs() > best.0 || (v.is_nan() && !best.0.is_nan()) {
+                *best = (v.abs(), tick);
+            }
+        };
+        keep(&mut self.max_position, d[0].hypot(d[1]));
+        keep(&mut self.max_heading, d[2].sin().atan2(d[2].cos()));
+        keep(&mut self.max_wheel_speed, d[3].abs().max(d[4].abs()));
+    }
 }
 
 fn print(d: &Diff, a: &Path, b: &Path, dt: Option<f64>) {

@@ -6,19 +6,19 @@
 //! observer): a what-if against the recorded inputs.
 //!
 //! What a recording must hold (every `--record` of this version does): the metadata record
-//! [`METADATA`] with the resolved scenario and the wire protocol's version, the JSON channel
+//! `formation` (run/recording/read.rs) with the resolved scenario and the wire protocol's version, the JSON channel
 //! of every stream of the tick graph (the exact messages), and its summary section (written
 //! when the run ends: a recording without one was cut short).
 
 use crate::run::recording::json::{message_json, message_of};
-use crate::run::recording::METADATA;
+use crate::run::recording::read::{check_chunks, message_counts, metadata};
 use anyhow::{bail, Context, Result};
 use formation_tasks::harness::Harness;
 use formation_tasks::scenario::Scenario;
 use formation_tasks::Role;
 use ipc_types::{Message, Payload};
 use serde_json::Value;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
@@ -100,113 +100,6 @@ fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String,
     }
 }
 
-/// The recorded scenario and protocol of `bytes`, refusing a recording that is cut short or
-/// of another version.
-fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> {
-    if !bytes.starts_with(mcap::MAGIC) {
-        bail!(
-            "{}: not an MCAP file (a recording is what `formation run --record FILE.mcap` writes)",
-            path.display()
-        );
-    }
-    let summary = mcap::Summary::read(bytes).ok().flatten().with_context(|| {
-        format!(
-            "{}: the recording has no summary: it was cut short (its run was killed or \
-                 is still running) and cannot be replayed",
-            path.display()
-        )
-    })?;
-    let index = summary
-        .metadata_indexes
-        .iter()
-        .find(|m| m.name == METADATA)
-        .with_context(|| {
-            format!(
-                "{}: no '{METADATA}' metadata (the scenario and protocol): it was recorded by \
-                 an older formation or another program; record the run again",
-                path.display()
-            )
-        })?;
-    let meta = mcap::read::metadata(bytes, index)
-        .with_context(|| format!("{}: reading its metadata", path.display()))?;
-    let protocol = meta.metadata.get("protocol").map(String::as_str);
-    if protocol != Some(ipc_types::PROTOCOL_VERSION.to_string().as_str()) {
-        bail!(
-            "{}: recorded with wire protocol {}, this formation speaks {}: replay it with the \
-             formation that recorded it",
-            path.display(),
-            protocol.unwrap_or("(none)"),
-            ipc_types::PROTOCOL_VERSION
-        );
-    }
-    let text = meta
-        .metadata
-        .get("scenario")
-        .with_context(|| format!("{}: its metadata has no scenario", path.display()))?;
-    let label = format!("{} (its scenario)", path.display());
-    let scenario = Scenario::parse(text, &label, "recorded")?;
-    Ok((summary, scenario))
-}
-
-/// A whole recorded run: its scenario (the metadata), how many ticks it holds, and its faults'
-/// records; refused if cut short, damaged or of another version.
-pub fn recorded_run(path: &Path, bytes: &[u8]) -> Result<(Scenario, u64, Vec<Value>)> {
-    let (summary, scenario) = metadata(path, bytes)?;
-    check_chunks(path, bytes)?;
-    let tick_channel = summary
-        .channels
-        .iter()
-        .find(|(_, c)| c.topic == "/tick")
-        .map(|(id, _)| *id);
-    let ticks = tick_channel
-        .and_then(|id| {
-            summary
-                .stats
-                .as_ref()?
-                .channel_message_counts
-                .get(&id)
-                .copied()
-        })
-        .unwrap_or(0);
-    let mut faults = Vec::new();
-    let stream = mcap::MessageStream::new(bytes)
-        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-    for m in stream {
-        let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
-        if m.channel.topic == "/faults" {
-            faults.push(serde_json::from_slice(&m.data).unwrap_or_default());
-        }
-    }
-    Ok((scenario, ticks, faults))
-}
-
-/// The largest chunk a recording of ours holds when decompressed, with room to spare (the
-/// writer's chunks are about 1 MiB): a damaged header claiming more is refused before it is
-/// allocated.
-const MAX_CHUNK: u64 = 1 << 30;
-
-/// Refuses a recording whose chunks claim sizes no recording of ours has (a damaged file).
-fn check_chunks(path: &Path, bytes: &[u8]) -> Result<()> {
-    let reader = mcap::read::LinearReader::new(bytes)
-        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-    for record in reader {
-        let record = record.with_context(|| format!("{}: a damaged record", path.display()))?;
-        if let mcap::records::Record::Chunk { header, .. } = record {
-            if header.uncompressed_size > MAX_CHUNK
-                || header.uncompressed_size > header.compressed_size.saturating_mul(1000) + 4096
-            {
-                bail!(
-                    "{}: a chunk claims {} bytes uncompressed from {}: the file is damaged",
-                    path.display(),
-                    header.uncompressed_size,
-                    header.compressed_size
-                );
-            }
-        }
-    }
-    Ok(())
-}
-
 impl Recorded {
     /// The messages of `recording` that `harness` takes and publishes.
     fn read(
@@ -217,22 +110,8 @@ impl Recorded {
         let (summary, scenario) = metadata(path, bytes)?;
         check_chunks(path, bytes)?;
         let harness = harness_of(&scenario)?;
-        let topics: BTreeMap<u16, String> = summary
-            .channels
-            .iter()
-            .map(|(id, c)| (*id, c.topic.clone()))
-            .collect();
-        let counts = summary
-            .stats
-            .as_ref()
-            .map(|s| s.channel_message_counts.clone())
-            .unwrap_or_default();
-        let count = |topic: &str| {
-            topics
-                .iter()
-                .find(|(_, t)| t.as_str() == topic)
-                .and_then(|(id, _)| counts.get(id).copied())
-        };
+        let counts = message_counts(&summary);
+        let count = |topic: &str| counts.get(topic).copied();
         let ticks = scenario.ticks();
         let recorded = count("/tick").unwrap_or(0);
         if recorded != ticks {

@@ -447,20 +447,9 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
     check_disk(&s, &out, args.record.is_some())?;
-    // bound before the folder is claimed: an address refused leaves nothing behind
-    let live = match &args.foxglove {
-        Some(address) => {
-            let live = crate::view::live::LiveView::start(address, &s)?;
-            // said even with --quiet: with port 0 nothing else tells where the run is
-            formation_runtime::say_line(format_args!(
-                "foxglove: serving the run at {} (in Foxglove: Open connection, Foxglove \
-                 WebSocket)",
-                live.url
-            ));
-            Some(live)
-        }
-        None => None,
-    };
+    // both before the folder is claimed: a refusal leaves nothing behind
+    let from = fork_of(&args, &s)?;
+    let live = start_view(&args, &s)?;
     let mut staging = Staging::begin(&out)?;
     let record = match &args.record {
         Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),
@@ -477,12 +466,6 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
                 .into_iter()
                 .chain(viewer.map(|v| v.sink()))
                 .collect();
-            let from = match &args.from {
-                Some(f) => {
-                    Some(crate::run::fork::runner(&crate::run::fork::From::parse(f)?, &s, 0)?.0)
-                }
-                None => None,
-            };
             let (m, _) = run_inproc_recorded(&s, from, Some(&dir), sinks, args.quiet, &stop)?;
             (m, None)
         }
@@ -524,6 +507,29 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         formation_runtime::say_note(format_args!("{line}"));
     }
     Ok(())
+}
+
+/// The live view `--foxglove` asks for, listening.
+fn start_view(args: &RunArgs, s: &Scenario) -> Result<Option<crate::view::live::LiveView>> {
+    let Some(address) = &args.foxglove else {
+        return Ok(None);
+    };
+    let live = crate::view::live::LiveView::start(address, s)?;
+    // said even with --quiet: with port 0 nothing else tells where the run is
+    formation_runtime::say_line(format_args!(
+        "foxglove: serving the run at {} (in Foxglove: Open connection, Foxglove WebSocket)",
+        live.url
+    ));
+    Ok(Some(live))
+}
+
+/// The run of `s` from where `--from` says, stepped there.
+fn fork_of(args: &RunArgs, s: &Scenario) -> Result<Option<formation_tasks::inproc::Runner>> {
+    let Some(from) = &args.from else {
+        return Ok(None);
+    };
+    let from = crate::run::fork::From::parse(from)?;
+    Ok(Some(crate::run::fork::runner(&from, s, 0)?.0))
 }
 
 /// The settings of a distributed run of `s` as `args` ask for it, checked against each other:

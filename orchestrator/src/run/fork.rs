@@ -91,7 +91,7 @@ fn original(run: &Path) -> Result<(Scenario, u64)> {
         return Ok((s, last));
     }
     let bytes = std::fs::read(run).with_context(|| format!("--from: reading {}", run.display()))?;
-    let (s, ticks, faults) = crate::commands::replay::recorded_run(run, &bytes)?;
+    let (s, ticks, faults) = crate::run::recording::read::recorded_run(run, &bytes)?;
     refuse_stand_ins(&faults, run)?;
     if ticks != s.ticks() {
         bail!(

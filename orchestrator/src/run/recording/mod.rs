@@ -15,6 +15,7 @@
 
 pub mod foxglove;
 pub mod json;
+pub mod read;
 
 use crate::run::faults::FaultRecord;
 use anyhow::{Context, Result};

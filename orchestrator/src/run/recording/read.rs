@@ -1,0 +1,112 @@
+//! Reading back a recording of ours: its metadata (the scenario and the protocol), its chunks
+//! checked before they are decompressed, and the faults of its run; what `formation replay`
+//! and `formation run --from` read.
+
+use super::METADATA;
+use anyhow::{bail, Context, Result};
+use formation_tasks::scenario::Scenario;
+use serde_json::Value;
+use std::path::Path;
+
+/// The recorded scenario and protocol of `bytes`, refusing a recording that is cut short or
+/// of another version.
+pub fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> {
+    if !bytes.starts_with(mcap::MAGIC) {
+        bail!(
+            "{}: not an MCAP file (a recording is what `formation run --record FILE.mcap` writes)",
+            path.display()
+        );
+    }
+    let summary = mcap::Summary::read(bytes).ok().flatten().with_context(|| {
+        format!(
+            "{}: the recording has no summary: it was cut short (its run was killed or \
+                 is still running) and cannot be replayed",
+            path.display()
+        )
+    })?;
+    let index = summary
+        .metadata_indexes
+        .iter()
+        .find(|m| m.name == METADATA)
+        .with_context(|| {
+            format!(
+                "{}: no '{METADATA}' metadata (the scenario and protocol): it was recorded by \
+                 an older formation or another program; record the run again",
+                path.display()
+            )
+        })?;
+    let meta = mcap::read::metadata(bytes, index)
+        .with_context(|| format!("{}: reading its metadata", path.display()))?;
+    let protocol = meta.metadata.get("protocol").map(String::as_str);
+    if protocol != Some(ipc_types::PROTOCOL_VERSION.to_string().as_str()) {
+        bail!(
+            "{}: recorded with wire protocol {}, this formation speaks {}: replay it with the \
+             formation that recorded it",
+            path.display(),
+            protocol.unwrap_or("(none)"),
+            ipc_types::PROTOCOL_VERSION
+        );
+    }
+    let text = meta
+        .metadata
+        .get("scenario")
+        .with_context(|| format!("{}: its metadata has no scenario", path.display()))?;
+    let label = format!("{} (its scenario)", path.display());
+    let scenario = Scenario::parse(text, &label, "recorded")?;
+    Ok((summary, scenario))
+}
+
+/// A whole recorded run: its scenario (the metadata), how many ticks it holds, and its faults'
+/// records; refused if cut short, damaged or of another version.
+pub fn recorded_run(path: &Path, bytes: &[u8]) -> Result<(Scenario, u64, Vec<Value>)> {
+    let (summary, scenario) = metadata(path, bytes)?;
+    check_chunks(path, bytes)?;
+    let ticks = message_counts(&summary).get("/tick").copied().unwrap_or(0);
+    let mut faults = Vec::new();
+    let stream = mcap::MessageStream::new(bytes)
+        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
+    for m in stream {
+        let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
+        if m.channel.topic == "/faults" {
+            faults.push(serde_json::from_slice(&m.data).unwrap_or_default());
+        }
+    }
+    Ok((scenario, ticks, faults))
+}
+
+/// How many messages each channel of a recording holds, by topic.
+pub fn message_counts(summary: &mcap::Summary) -> std::collections::HashMap<String, u64> {
+    let counts = summary.stats.as_ref().map(|s| &s.channel_message_counts);
+    summary
+        .channels
+        .iter()
+        .filter_map(|(id, c)| Some((c.topic.clone(), *counts?.get(id)?)))
+        .collect()
+}
+
+/// The largest chunk a recording of ours holds when decompressed, with room to spare (the
+/// writer's chunks are about 1 MiB): a damaged header claiming more is refused before it is
+/// allocated.
+const MAX_CHUNK: u64 = 1 << 30;
+
+/// Refuses a recording whose chunks claim sizes no recording of ours has (a damaged file).
+pub fn check_chunks(path: &Path, bytes: &[u8]) -> Result<()> {
+    let reader = mcap::read::LinearReader::new(bytes)
+        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
+    for record in reader {
+        let record = record.with_context(|| format!("{}: a damaged record", path.display()))?;
+        if let mcap::records::Record::Chunk { header, .. } = record {
+            if header.uncompressed_size > MAX_CHUNK
+                || header.uncompressed_size > header.compressed_size.saturating_mul(1000) + 4096
+            {
+                bail!(
+                    "{}: a chunk claims {} bytes uncompressed from {}: the file is damaged",
+                    path.display(),
+                    header.uncompressed_size,
+                    header.compressed_size
+                );
+            }
+        }
+    }
+    Ok(())
+}
