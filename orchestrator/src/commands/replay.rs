@@ -138,10 +138,12 @@ impl Recorded {
                     path.display()
                 );
             }
-            let payload = payload_of(&stream);
             // acks are the runtime's, not the task's
-            if !matches!(payload, Payload::Ack | Payload::Snapshot) {
-                wanted.insert(topic, (input, payload));
+            match harness.payload_of(&stream) {
+                Some(Payload::Ack | Payload::Snapshot) | None => {}
+                Some(payload) => {
+                    wanted.insert(topic, (input, payload));
+                }
             }
         }
         let mut inputs = HashMap::new();
@@ -188,19 +190,6 @@ impl Recorded {
             },
             harness,
         ))
-    }
-}
-
-/// The payload of stream `name` (`state/RF1`, `next/RV2`, …).
-fn payload_of(name: &str) -> Payload {
-    match name.split('/').next().unwrap_or_default() {
-        "tick" => Payload::Tick,
-        "virtual" => Payload::VirtualState,
-        "scan" => Payload::Scan,
-        "command" => Payload::Command,
-        "ack" => Payload::Ack,
-        "snapshot" => Payload::Snapshot,
-        _ => Payload::RobotState,
     }
 }
 

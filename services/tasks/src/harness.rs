@@ -121,6 +121,15 @@ impl Harness {
             .collect()
     }
 
+    /// The payload of the stream named `name` (`state/RF1`), if the graph has it.
+    pub fn payload_of(&self, name: &str) -> Option<ipc_types::Payload> {
+        self.graph
+            .streams
+            .iter()
+            .find(|s| s.short_name() == name)
+            .map(|s| s.payload)
+    }
+
     /// The name of the stream `m` goes on, if the graph has one.
     pub fn stream_of(&self, m: &Message) -> Option<String> {
         let id = self.router.stream(m.payload(), m.robot())?;
