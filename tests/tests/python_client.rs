@@ -156,10 +156,13 @@ fn tail_at_real_time_gets_every_state_bit_exact() {
 #[test]
 fn tail_attached_while_the_run_goes_gets_it_from_the_services_history() {
     let sb = Sandbox::new("pylate");
-    let scenario = circle(&sb, 6.0, "");
-    let run = start_run(&sb, &scenario, "run", &["--realtime", "1"]);
-    // a second into the run: its services still hold every tick (they keep 2.5 s of them)
-    sb.wait_for_tick(100, HANG);
+    let scenario = circle(&sb, 4.0, "");
+    // paced at a quarter of real time: the services keep 2.5 s of ticks (256), 10 s of wall
+    // time here, so the client attaches within them even when starting Python takes seconds
+    // on a busy machine (at --realtime 1 it once came 2.9 s late)
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "0.25"]);
+    // half a second into the run, its services still hold every tick
+    sb.wait_for_tick(50, HANG);
     let tail = sb.spawn("tail", client(&sb, &["tail", "--wait", "300"]));
     assert_success(&run.wait(HANG, "formation run").output(), "formation run");
     let t = tail.wait(HANG, "tail");
