@@ -97,6 +97,13 @@ fn python_layouts_match_the_ipc_types_table() {
 }
 
 #[test]
+fn a_watcher_counts_what_it_lost_against_what_it_was_owed() {
+    let mut c = python();
+    c.arg(client_dir().join("tests/test_counting.py"));
+    assert_success(&c.output().unwrap(), "test_counting.py");
+}
+
+#[test]
 fn the_package_installs_with_pip_and_its_copy_checks_out() {
     let sb = Sandbox::new("pypip");
     let target = sb.out("site");
@@ -219,9 +226,18 @@ fn tail_polling_too_slowly_says_what_it_missed() {
         .and_then(|n| n.trim().parse().ok())
         .unwrap_or_else(|| panic!("no count of misses in {report}"));
     assert!(missed > 0 && rows < 3000, "{rows} rows, {missed} missed");
+    // on a busy machine Python may attach after the run began (it then says from which tick
+    // every service owed it): what came before that is neither printed nor a loss
+    let owed_from: usize = report
+        .split("(first tick ")
+        .nth(1)
+        .and_then(|s| s.split(')').next())
+        .map(|n| n.parse().unwrap_or_else(|e| panic!("{n:?}: {e}")))
+        .unwrap_or(0);
+    assert!(owed_from < 600, "{report}");
     assert_eq!(
         rows + missed,
-        3000,
+        5 * (600 - owed_from),
         "every state is either printed or counted as missed"
     );
 }

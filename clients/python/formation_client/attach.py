@@ -157,17 +157,18 @@ class Report:
     gaps: dict = None
     # whether the watcher attached before the run's first tick
     from_start: bool = False
+    # the first tick every service owed the watcher (Watcher.owed_from), once it finished
+    owed_from: object = None
 
     def summary(self):
-        late = {s: t for s, t in (self.first or {}).items() if t != 0 and not self.from_start}
         text = (
             f"received {self.received} samples of {len(self.first or {})} services, "
             f"missed {self.missed}"
         )
         if self.final_tick is not None:
             text += f", last tick {self.final_tick}"
-        if late:
-            text += f"; attached after the start of {len(late)} services (first tick {min(late.values())})"
+        if not self.from_start and self.owed_from:
+            text += f"; attached after the run's start (first tick {self.owed_from})"
         if self.duplicates:
             text += f"; {self.duplicates} repeated (a restart's replay)"
         if self.rejected:
@@ -210,6 +211,8 @@ class Watcher:
         # subscriber exists, each is owed every tick from 0, and a later first tick is a loss
         self.from_start = not os.path.exists(os.path.join(info.run_dir, "started"))
         self.report.from_start = self.from_start
+        # the first tick the clock's service gave this watcher
+        self._first_tick = None
 
     def _drain(self, sub, struct_type):
         while True:
@@ -225,10 +228,9 @@ class Watcher:
         r = self.report
         last = r.last.get(service)
         if last is None:
+            # what came before a service's first tick is counted at the end (_finish), when
+            # the first tick the watcher was owed is known
             r.first[service] = tick
-            if self.from_start and tick > 0:
-                r.missed += tick
-                r.gaps.setdefault(service, []).append((0, tick - 1))
         elif tick <= last:
             r.duplicates += 1
             return False
@@ -256,7 +258,10 @@ class Watcher:
                 for tick in self._drain(self._tick[1], layouts.Tick):
                     if tick.header.run_id != run_id:
                         self.report.rejected += 1
-                    elif tick.last:
+                        continue
+                    if self._first_tick is None:
+                        self._first_tick = tick.header.tick
+                    if tick.last:
                         self.report.final_tick = tick.header.tick
                 for service, kind, struct_type, sub in self._subs:
                     for msg in self._drain(sub, struct_type):
@@ -289,18 +294,38 @@ class Watcher:
         finally:
             self._finish()
 
+    def owed_from(self):
+        """The first tick every watched service owes the watcher: 0 if it attached before the
+        run began; else the earliest tick it received on any service (the clock's included),
+        since each service keeps the same history, so a service that began later lost what it
+        lacks. None if it received nothing."""
+        if self.from_start:
+            return 0
+        seen = list(self.report.first.values())
+        if self._first_tick is not None:
+            seen.append(self._first_tick)
+        return min(seen) if seen else None
+
     def _finish(self):
         r = self.report
         final = r.final_tick
-        if final is not None:
-            for s, *_ in self._subs:
-                last = r.last.get(s.name)
-                if last is None and self.from_start:
-                    r.missed += final + 1
-                    r.gaps.setdefault(s.name, []).append((0, final))
+        owed = self.owed_from()
+        for s, *_ in self._subs:
+            first, last = r.first.get(s.name), r.last.get(s.name)
+            lost = []
+            if owed is not None and first is not None and first > owed:
+                lost.append((owed, first - 1))
+            if final is not None:
+                if last is None and owed is not None:
+                    lost.append((owed, final))
                 elif last is not None and last < final:
-                    r.missed += final - last
-                    r.gaps.setdefault(s.name, []).append((last + 1, final))
+                    lost.append((last + 1, final))
+            for a, b in lost:
+                r.missed += b - a + 1
+                r.gaps.setdefault(s.name, []).append((a, b))
+            if s.name in r.gaps:
+                r.gaps[s.name].sort()
+        r.owed_from = owed
         self.close()
 
     def close(self):
