@@ -7,6 +7,7 @@ mod hosts;
 mod output;
 mod pages;
 mod progress;
+mod ros2;
 mod run;
 mod view;
 

@@ -200,6 +200,7 @@ impl Distributed<'_> {
             trajectory: false,
             record: None,
             viewer: None,
+            ros2: None,
             quiet: true,
             faults: Vec::new(),
             transport,

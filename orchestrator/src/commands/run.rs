@@ -82,6 +82,17 @@ pub struct RunArgs {
     /// is shown at its latest tick (docs/foxglove.md).
     #[arg(long, num_args = 0..=1, default_missing_value = crate::view::live::DEFAULT_ADDRESS, value_name = "ADDR")]
     pub foxglove: Option<String>,
+    /// Publish the run to ROS 2 over rmw_zenoh through the Zenoh router at ENDPOINT (default
+    /// tcp/localhost:7447, where ROS 2's `rmw_zenohd` listens): every robot's
+    /// geometry_msgs/PoseStamped on /formation/<ROBOT>/pose, their frames on /tf, the simulated
+    /// time on /clock (for use_sim_time), as node /formation; no ROS install is needed. It never
+    /// slows or changes the run, and a router that is not there or goes is a warning
+    /// (docs/ros2.md).
+    #[arg(long, num_args = 0..=1, default_missing_value = crate::ros2::bridge::DEFAULT_ENDPOINT, value_name = "ENDPOINT")]
+    pub ros2: Option<String>,
+    /// The ROS domain of --ros2 (ROS_DOMAIN_ID).
+    #[arg(long, default_value_t = 0, requires = "ros2", value_name = "N")]
+    pub ros2_domain: u32,
     /// Start every participant but this one (repeatable: RL, RVi, RFi or world) and wait for
     /// an external program to take its place, such as the Python client's `Participant`
     /// (clients/python). Its policy applies if it dies: `wait` waits for a new one to attach.
@@ -450,6 +461,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     // both before the folder is claimed: a refusal leaves nothing behind
     let from = fork_of(&args, &s)?;
     let live = start_view(&args, &s)?;
+    let ros2 = start_ros2(&args, &s)?;
     let mut staging = Staging::begin(&out)?;
     let record = match &args.record {
         Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),
@@ -459,12 +471,14 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     // the resolved scenario, so the folder says exactly what ran (and `formation report` can draw it)
     write_file(&dir.join("scenario.toml"), toml::to_string(&s)?.as_bytes())?;
     let viewer = live.as_ref().map(|l| l.viewer());
+    let ros2_feed = ros2.as_ref().map(|b| b.feed());
     let start = Instant::now();
     let (metrics, runtime) = match options {
         None => {
             let sinks = crate::run::recording::open(record.as_deref(), &s)?
                 .into_iter()
                 .chain(viewer.map(|v| v.sink()))
+                .chain(ros2_feed.map(|f| f.sink()))
                 .collect();
             let (m, _) = run_inproc_recorded(&s, from, Some(&dir), sinks, args.quiet, &stop)?;
             (m, None)
@@ -473,6 +487,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             let options = crate::run::distributed::Options {
                 record,
                 viewer,
+                ros2: ros2_feed,
                 ..options
             };
             let (m, outcome) = crate::run::distributed::run(&s, &dir, &options, stop)?;
@@ -481,6 +496,19 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     };
     if let Some(live) = live {
         live.finish();
+    }
+    if let Some(bridge) = ros2 {
+        let p = bridge.finish();
+        crate::say!(
+            "ros2: published {} of {} ticks{}",
+            p.published,
+            p.handed,
+            if p.published < p.handed {
+                " (a run faster than real time is published at its latest tick, about 60 times a second)"
+            } else {
+                ""
+            }
+        );
     }
     let summary = Summary {
         scenario: s.name.clone(),
@@ -521,6 +549,21 @@ fn start_view(args: &RunArgs, s: &Scenario) -> Result<Option<crate::view::live::
         live.url
     ));
     Ok(Some(live))
+}
+
+/// The bridge `--ros2` asks for, joining the ROS 2 graph.
+fn start_ros2(args: &RunArgs, s: &Scenario) -> Result<Option<crate::ros2::bridge::Bridge>> {
+    let Some(endpoint) = &args.ros2 else {
+        return Ok(None);
+    };
+    let settings = crate::ros2::bridge::Settings::new(endpoint, args.ros2_domain)?;
+    let bridge = crate::ros2::bridge::Bridge::start(&settings, s)?;
+    crate::say!(
+        "ros2: publishing to ROS 2 domain {} through the router at {endpoint} (ros2 topic \
+         echo /formation/RL/pose)",
+        settings.domain
+    );
+    Ok(Some(bridge))
 }
 
 /// The run of `s` from where `--from` says, stepped there.
@@ -564,6 +607,7 @@ fn distributed_options(
         trajectory: true,
         record: None,
         viewer: None,
+        ros2: None,
         quiet: args.quiet,
         faults,
         transport: match args.transport {

@@ -48,6 +48,8 @@ pub struct Options {
     pub record: Option<PathBuf>,
     /// Serve the run live (`--foxglove`).
     pub viewer: Option<crate::view::live::Viewer>,
+    /// The ROS 2 bridge's feed (`--ros2`).
+    pub ros2: Option<crate::ros2::bridge::Feed>,
     /// No progress bar.
     pub quiet: bool,
     /// Faults to inject.
@@ -371,7 +373,8 @@ fn record<Tr: Transport>(
     };
     let mut recorder = Recorder::new(s, csv)?
         .with_sink(crate::run::recording::open(options.record.as_deref(), s)?)
-        .with_sink(options.viewer.as_ref().map(|v| v.sink()));
+        .with_sink(options.viewer.as_ref().map(|v| v.sink()))
+        .with_sink(options.ros2.as_ref().map(|f| f.sink()));
     let mut recovery = Recovery::new(session.graph.clone(), s, options.faults.clone());
     let control = crate::run::control::Control::serve(dir)?;
     if let Some(v) = &options.viewer {

@@ -4,16 +4,16 @@
 //! The recorder hands each frame to a [`LiveSink`], which only copies the tick's robots, adds
 //! them to the paths and contacts ([`Track`]) and wakes the publisher: the tick never waits
 //! for a viewer. The publisher, a thread of its own, draws the latest tick and logs it to the
-//! server, at most every [`MIN_PERIOD`]: while ticks come slower than that (`--realtime`
-//! up to 2.5) a viewer gets every tick; once ticks are skipped (a fast run) it gets the
-//! latest tick every [`FAST_PERIOD`], with the paths whole. The server queues at most [`BACKLOG`] messages per viewer and drops
-//! the oldest of a viewer that does not keep up, never blocking.
+//! server at the pace of [`super::pace`]: every tick of a real-time run, the latest at a
+//! display's rate in a fast one, with the paths whole. The server queues at most [`BACKLOG`]
+//! messages per viewer and drops the oldest of a viewer that does not keep up, never blocking.
 //!
 //! A viewer that connects late is sent, on subscribing, the errors and log lines published
 //! before it came; the paths it gets whole with the next update.
 
 use super::draw::{sim_ns, Drawing};
 use super::errors::RobotErrors;
+use super::pace::Pace;
 use super::seen::Seen;
 use super::steer::{parameters_of, FaultRoute, ReadOnly};
 use super::tap::Listener;
@@ -33,11 +33,6 @@ use std::time::{Duration, Instant};
 
 /// Where `--foxglove` listens when given no address.
 pub const DEFAULT_ADDRESS: &str = "127.0.0.1:8765";
-/// The publisher publishes at most this often (wall time) while it sees every tick.
-pub const MIN_PERIOD: Duration = Duration::from_millis(4);
-/// ... and at most this often once ticks come faster than it publishes (a fast run): about
-/// the rate a display shows, so a fast run pays for no picture nobody sees.
-pub const FAST_PERIOD: Duration = Duration::from_millis(16);
 /// How often the paths are sent (wall time), at most.
 const PATHS_EVERY: Duration = Duration::from_millis(100);
 /// How often the stalls the clock writes are looked for.
@@ -354,8 +349,7 @@ impl Publisher {
 
     /// Until the run is over: waits for something new, takes it and publishes it.
     fn run(mut self, shared: &Shared) {
-        let mut last = Instant::now() - MIN_PERIOD;
-        let mut published: Option<u64> = None;
+        let mut pace = Pace::default();
         loop {
             let take = self.take(shared);
             let over = take.over;
@@ -364,18 +358,7 @@ impl Publisher {
             if over {
                 return;
             }
-            // every tick while none is skipped; the latest at a display's rate once they are
-            let skipped = matches!((published, tick), (Some(p), Some(t)) if t > p + 1);
-            if tick.is_some() {
-                published = tick;
-            }
-            let period = if skipped { FAST_PERIOD } else { MIN_PERIOD };
-            let next = last + period;
-            let now = Instant::now();
-            if next > now {
-                std::thread::sleep(next - now);
-            }
-            last = Instant::now();
+            pace.wait_after(tick);
         }
     }
 

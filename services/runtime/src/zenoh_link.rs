@@ -152,6 +152,25 @@ pub fn client(
         .map_err(|e| zerr(format!("connecting to {endpoint}"), e))
 }
 
+/// A peer that connects to the router at `endpoint` and listens nowhere (so every sample goes
+/// through that router): opening does not wait for the router, the session connects in the
+/// background, and again whenever the link is lost. How `--ros2` joins a ROS 2 graph.
+pub fn peer_of(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
+    let mut c = base("peer")?;
+    let value = json_list(&[endpoint.to_string()]);
+    for (key, value) in [
+        ("connect/endpoints", value.as_str()),
+        ("connect/exit_on_failure", "false"),
+        ("connect/timeout_ms", "-1"),
+    ] {
+        c.insert_json5(key, value)
+            .map_err(|e| zerr(format!("setting {key} to {value}"), e))?;
+    }
+    zenoh::open(c)
+        .wait()
+        .map_err(|e| zerr(format!("opening a peer of {endpoint}"), e))
+}
+
 /// The Unix-socket endpoint of a host's router in `dir`, for its own participants.
 pub fn local_endpoint(dir: &std::path::Path) -> String {
     format!("unixsock-stream/{}", dir.join("zenoh.sock").display())
@@ -184,8 +203,9 @@ pub mod agent {
 /// Whether `e` can be a Zenoh endpoint of ours (`tcp/ADDR:PORT` or `unixsock-stream/PATH`).
 pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
     let ok = e.strip_prefix("tcp/").is_some_and(|a| {
-        a.rsplit_once(':')
-            .is_some_and(|(_, p)| p.parse::<u16>().is_ok())
+        a.rsplit_once(':').is_some_and(|(host, p)| {
+            !host.is_empty() && !host.contains('/') && p.parse::<u16>().is_ok_and(|p| p > 0)
+        })
     }) || e
         .strip_prefix("unixsock-stream/")
         .is_some_and(|p| !p.is_empty());
