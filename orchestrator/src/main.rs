@@ -207,7 +207,13 @@ fn main() -> ExitCode {
         eprintln!("formation: error: {e}");
         return ExitCode::FAILURE;
     }
+    let is_run = matches!(cli.command, Command::Run(_));
     let result = dispatch(cli.command, &runtime_dir, &stop);
+    if is_run && result.is_ok() && stop.load(Ordering::Relaxed) {
+        // the signal came once the run was written: it stands, and nothing was removed
+        eprintln!("formation: a stop signal came after the run was complete: it is kept");
+        return ExitCode::SUCCESS;
+    }
     if interruptible && stop.load(Ordering::Relaxed) {
         match runs_processes {
             true => eprintln!(

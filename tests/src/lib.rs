@@ -209,6 +209,11 @@ impl Started {
     }
 
     /// What it has written to stderr so far.
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, |c| c.id())
+    }
+
     pub fn stderr_so_far(&self) -> String {
         std::fs::read_to_string(&self.err).unwrap_or_default()
     }

@@ -182,6 +182,23 @@ impl Hosts {
     }
 }
 
+/// A copy of shipped scenario `name` that lasts `seconds` (the full 126 s crossing hosts is
+/// minutes of a busy CI machine; what is checked happens within the first seconds), written
+/// into `dir`: its path.
+fn short(dir: &Path, name: &str, seconds: u32) -> String {
+    let text =
+        std::fs::read_to_string(formation_tests::repo().join(format!("configs/{name}.toml")))
+            .unwrap();
+    assert!(text.contains("duration = 126.0"), "{name}.toml");
+    let path = dir.join(format!("{name}-{seconds}s.toml"));
+    std::fs::write(
+        &path,
+        text.replacen("duration = 126.0", &format!("duration = {seconds}.0"), 1),
+    )
+    .unwrap();
+    path.display().to_string()
+}
+
 fn ok(o: &Output, what: &str) {
     formation_tests::assert_success(o, what);
 }
@@ -217,14 +234,15 @@ fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
     let mut h = Hosts::new("two", 2);
     // circle placed by --place, obstacles by the scenario's [placement] table
     let away = places(&[("RV1", 1), ("RF1", 1), ("RV2", 1), ("RF2", 1)]);
-    let table = h.dir.join("obstacles-placed.toml");
-    let text = std::fs::read_to_string(formation_tests::repo().join("configs/obstacles.toml"))
-        .unwrap()
+    let circle = short(&h.dir, "circle", 40);
+    // in 60 s the followers avoid obstacles for 2061 ticks (of 6000)
+    let table = PathBuf::from(short(&h.dir, "obstacles", 60));
+    let text = std::fs::read_to_string(&table).unwrap()
         + "\n[placement]\nRV1 = \"b\"\nRF1 = \"b\"\nRV2 = \"b\"\nRF2 = \"b\"\n";
     std::fs::write(&table, text).unwrap();
     let table = table.display().to_string();
     for (scenario, file, args) in [
-        ("circle", "circle", with(&["circle"], &away)),
+        ("circle", circle.as_str(), with(&[&circle], &away)),
         ("obstacles", table.as_str(), with(&[&table], &[])),
     ] {
         let tok = h.token.clone();
@@ -243,14 +261,15 @@ fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
 fn circle_over_three_hosts_one_follower_each_is_byte_identical() {
     let sb = Sandbox::new("mh3");
     let mut h = Hosts::new("three", 3);
+    let circle = short(&h.dir, "circle", 40);
     let args = with(
-        &["circle"],
+        &[&circle],
         &places(&[("RV1", 1), ("RF1", 1), ("RV2", 2), ("RF2", 2)]),
     );
     let tok = h.token.clone();
     let (o, out) = h.run("circle", &strs(&args), &tok);
     ok(&o, "circle over three hosts");
-    assert_same_run(&out, &inproc(&sb, "circle", &["circle"]));
+    assert_same_run(&out, &inproc(&sb, "circle", &[&circle]));
     assert!(h.only_agent_left(1) && h.only_agent_left(2));
 }
 
@@ -258,14 +277,15 @@ fn circle_over_three_hosts_one_follower_each_is_byte_identical() {
 fn a_follower_killed_on_another_host_is_restarted_there_byte_identical() {
     let sb = Sandbox::new("mhk");
     let mut h = Hosts::new("kill", 2);
+    let circle = short(&h.dir, "circle", 20);
     let args = with(
-        &["circle", "--fault", "kill:RF2@5s", "--fault", "kill:RV2@7s"],
+        &[&circle, "--fault", "kill:RF2@5s", "--fault", "kill:RV2@7s"],
         &places(&[("RV2", 1), ("RF2", 1)]),
     );
     let tok = h.token.clone();
     let (o, out) = h.run("kill", &strs(&args), &tok);
     ok(&o, "circle with kills on host b");
-    assert_same_run(&out, &inproc(&sb, "circle", &["circle"]));
+    assert_same_run(&out, &inproc(&sb, "circle", &[&circle]));
     let faults = summary(&out)["runtime"]["faults"].clone();
     let faults = faults.as_array().unwrap();
     assert_eq!(faults.len(), 2, "{faults:?}");
@@ -280,13 +300,14 @@ fn a_follower_killed_on_another_host_is_restarted_there_byte_identical() {
 fn a_link_down_for_two_seconds_holds_the_tick_and_the_run_completes_identical() {
     let sb = Sandbox::new("mhl");
     let mut h = Hosts::new("link", 2);
+    let circle = short(&h.dir, "circle", 60);
     let args = with(
-        &["circle", "--realtime", "4"],
+        &[&circle, "--realtime", "4"],
         &places(&[("RV2", 1), ("RF2", 1)]),
     );
     let out = h.dir.join("link");
     let ix = h.start_run(&strs(&args), &out);
-    // 12600 ticks at 4x real time take 31.5 s: the link goes down 8 s in, for 2 s
+    // 6000 ticks at 4x real time take 15 s: the link goes down 8 s in, for 2 s
     std::thread::sleep(Duration::from_secs(8));
     h.net.link(1, false);
     std::thread::sleep(Duration::from_secs(2));
@@ -305,13 +326,14 @@ fn a_link_down_for_two_seconds_holds_the_tick_and_the_run_completes_identical() 
             && (l.contains("RF2") || l.contains("RV2"))),
         "the clock did not name what held the tick:\n{err}"
     );
-    assert_same_run(&out, &inproc(&sb, "circle", &["circle"]));
+    assert_same_run(&out, &inproc(&sb, "circle", &[&circle]));
     assert!(h.only_agent_left(1));
 }
 
 #[test]
 fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_robots() {
     let mut h = Hosts::new("agent", 2);
+    let circle = short(&h.dir, "circle", 60);
     let away = places(&[("RV2", 1), ("RF2", 1)]);
     for (name, policies, ends) in [
         ("wait", vec![], true),
@@ -322,8 +344,9 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
         ),
     ] {
         let out = h.dir.join(name);
-        // not quiet: what the run says while it goes on without host b is checked
-        let mut all = vec!["circle", "--realtime", "4"];
+        // not quiet: what the run says while it goes on without host b is checked; 15 s of
+        // wall time, host b's agent killed 5 s in
+        let mut all = vec![circle.as_str(), "--realtime", "4"];
         all.extend(policies.iter().copied());
         all.extend(strs(&away));
         let ix = h.start_run(&all, &out);
@@ -381,7 +404,8 @@ fn an_agent_killed_ends_the_run_naming_its_host_or_the_run_goes_on_without_its_r
 fn a_wrong_token_is_refused_on_both_sides() {
     let mut h = Hosts::new("token", 2);
     let bad = token(&h.dir, "bad", "not-the-agents-token-at-all");
-    let args = with(&["circle"], &places(&[("RF2", 1)]));
+    let circle = short(&h.dir, "circle", 5);
+    let args = with(&[&circle], &places(&[("RF2", 1)]));
     let (o, out) = h.run("refused", &strs(&args), &bad);
     assert!(!o.status.success(), "a run with a wrong token went ahead");
     let err = String::from_utf8_lossy(&o.stderr);

@@ -8,6 +8,7 @@
 use formation_tests::{assert_same_run, assert_success, repo, scenario_variant, Sandbox, HANG};
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::time::Duration;
 
 /// The Python with the ROS 2 packages: $FORMATION_ROS2_PYTHON, else the venv `bash .ci/run`
 /// makes (target/ros2-venv: the ROS wheels re-start every Python they are installed in).
@@ -115,29 +116,121 @@ fn no_router_is_a_warning_and_the_run_goes_on_unchanged() {
 }
 
 #[test]
+fn a_listener_that_never_answers_holds_neither_the_end_nor_a_stop() {
+    let sb = Sandbox::new("ros2hole");
+    let scenario = circle(&sb, 4);
+    // it accepts connections and says nothing: a Zenoh session tries it until its handshake
+    // gives up, which held the run's end for 10 s and a Ctrl-C for 8
+    let hole = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let endpoint = format!("tcp/{}", hole.local_addr().unwrap());
+    let plain = sb.run("plain", &[scenario.to_str().unwrap(), "--mode", "inproc"]);
+    for mode in ["inproc", "distributed"] {
+        let out = sb.out(mode);
+        let t = std::time::Instant::now();
+        let o = sb
+            .formation()
+            .arg("run")
+            .arg(&scenario)
+            .args(["--mode", mode, "--ros2", &endpoint, "--out"])
+            .arg(&out)
+            .output()
+            .unwrap();
+        let took = t.elapsed();
+        assert_success(&o, &format!("--ros2 to a silent listener, {mode}"));
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(
+            stdout.contains("ros2: published 0 of 400 ticks to the router"),
+            "{mode}: {stdout}"
+        );
+        assert_same_run(&out, &plain);
+        // not a speed target: the end used to wait 10 s for the listener
+        assert!(took < Duration::from_secs(8), "{mode}: {took:?}");
+        let wall = formation_tests::summary(&out)["wall_time_s"]
+            .as_f64()
+            .unwrap();
+        assert!(
+            wall < 3.0,
+            "{mode}: wall_time_s {wall} counts the bridge's goodbye"
+        );
+    }
+    // a stop while the session tries the listener
+    let mut c = sb.formation();
+    c.arg("run")
+        .arg(&scenario)
+        .args(["--realtime", "1", "--quiet", "--ros2", &endpoint, "--out"])
+        .arg(sb.out("stopped"));
+    let run = sb.spawn("stopped", c);
+    std::thread::sleep(Duration::from_millis(1500));
+    let t = std::time::Instant::now();
+    let pid = nix::unistd::Pid::from_raw(run.pid() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
+    let ended = run.wait(HANG, "the stopped run");
+    assert_eq!(ended.output().status.code(), Some(130));
+    assert!(t.elapsed() < Duration::from_secs(5), "{:?}", t.elapsed());
+    assert!(!sb.out("stopped").exists());
+    drop(hole);
+}
+
+#[test]
 fn a_bad_endpoint_or_domain_is_refused_before_anything_runs() {
     let sb = Sandbox::new("ros2bad");
-    for (args, says) in [
-        (vec!["--ros2", "nonsense"], "--ros2 nonsense"),
-        (vec!["--ros2", "tcp/"], "--ros2 tcp/"),
-        (vec!["--ros2-domain", "3"], "--ros2"),
+    let mut cases = vec![
+        (vec!["--ros2", "nonsense"], "--ros2 nonsense".to_string()),
+        (vec!["--ros2", "tcp/"], "--ros2 tcp/".into()),
+        (vec!["--ros2-domain", "3"], "--ros2".into()),
         (
             vec!["--ros2", "tcp/127.0.0.1:7447", "--ros2-domain", "x"],
-            "--ros2-domain",
+            "--ros2-domain".into(),
         ),
+        // ROS 2's domains are 0 to 232
+        (
+            vec!["--ros2", "tcp/127.0.0.1:7447", "--ros2-domain", "233"],
+            "--ros2-domain".into(),
+        ),
+        // the scenario taken for the endpoint: said so
+        (vec!["--ros2", "circle"], "if circle is the scenario".into()),
+        // a file that is not a socket
+        (
+            vec!["--ros2", "unixsock-stream//etc/passwd"],
+            "--ros2 unixsock-stream//etc/passwd".into(),
+        ),
+        // with a live view asked for too, nothing is served before the refusal
+        (
+            vec!["--foxglove", "127.0.0.1:0", "--ros2", "tcp/h:0"],
+            "--ros2 tcp/h:0".into(),
+        ),
+    ];
+    let long = format!("tcp/{}:7447", "a".repeat(300));
+    for bad in [
+        "tcp/a b:7447",
+        "tcp/[::1:7447",
+        "tcp/127.0.0.1:7447:7448",
+        "tcp/,127.0.0.1:7447",
+        "tcp/127.0.0.1?x=1:7447",
+        "tcp/-x:1",
+        "tcp/\u{fc}:7447",
+        "tcp/localhost:0",
+        "tcp/localhost:+7447",
+        "udp/127.0.0.1:7447",
+        long.as_str(),
     ] {
+        cases.push((vec!["--ros2", bad], format!("--ros2 {bad}")));
+    }
+    for (args, says) in cases {
         let out = sb.out("never");
         let o = sb
             .formation()
-            .args(["run", "circle"])
+            .arg("run")
             .args(&args)
+            .arg("circle")
             .arg("--out")
             .arg(&out)
             .output()
             .unwrap();
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(!o.status.success(), "{args:?} was accepted");
-        assert!(err.contains(says), "{args:?}: {err}");
+        assert!(err.contains(&says), "{args:?}: {err}");
+        assert!(!err.contains("foxglove: serving"), "{args:?}: {err}");
         assert!(!out.exists(), "{args:?} left {}", out.display());
     }
 }

@@ -90,8 +90,9 @@ pub struct RunArgs {
     /// (docs/ros2.md).
     #[arg(long, num_args = 0..=1, default_missing_value = crate::ros2::bridge::DEFAULT_ENDPOINT, value_name = "ENDPOINT")]
     pub ros2: Option<String>,
-    /// The ROS domain of --ros2 (ROS_DOMAIN_ID).
-    #[arg(long, default_value_t = 0, requires = "ros2", value_name = "N")]
+    /// The ROS domain of --ros2 (ROS_DOMAIN_ID, 0 to 232 as ROS 2 allows).
+    #[arg(long, default_value_t = 0, requires = "ros2", value_name = "N",
+          value_parser = clap::value_parser!(u32).range(0..=232))]
     pub ros2_domain: u32,
     /// Start every participant but this one (repeatable: RL, RVi, RFi or world) and wait for
     /// an external program to take its place, such as the Python client's `Participant`
@@ -445,14 +446,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             external,
         )?),
     };
-    if args.from.is_some() && args.mode != Mode::Inproc {
-        bail!("--from forks a run in process for now: add --mode inproc (a distributed fork is not done yet)");
-    }
-    if args.mode == Mode::Inproc
-        && (!args.place.is_empty() || !args.hosts.is_empty() || args.transport != Wire::Iceoryx2)
-    {
-        bail!("--place, --host and --transport are for a distributed run (not --mode inproc)");
-    }
+    check_mode(&args)?;
     let out = args
         .out
         .clone()
@@ -460,8 +454,9 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     check_disk(&s, &out, args.record.is_some())?;
     // both before the folder is claimed: a refusal leaves nothing behind
     let from = fork_of(&args, &s)?;
+    let ros2 = ros2_settings(&args)?;
     let live = start_view(&args, &s)?;
-    let ros2 = start_ros2(&args, &s)?;
+    let ros2 = start_ros2(ros2, &args, &s)?;
     let mut staging = Staging::begin(&out)?;
     let record = match &args.record {
         Some(target) => Some(staging.file_beside(target, MCAP_MAGIC)?),
@@ -494,21 +489,13 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
             (m, Some(outcome))
         }
     };
+    // the run's wall time, not the views' goodbyes
+    let wall_time_s = start.elapsed().as_secs_f64();
     if let Some(live) = live {
         live.finish();
     }
     if let Some(bridge) = ros2 {
-        let p = bridge.finish();
-        crate::say!(
-            "ros2: published {} of {} ticks{}",
-            p.published,
-            p.handed,
-            if p.published < p.handed {
-                " (a run faster than real time is published at its latest tick, about 60 times a second)"
-            } else {
-                ""
-            }
-        );
+        finish_ros2(bridge, args.quiet);
     }
     let summary = Summary {
         scenario: s.name.clone(),
@@ -518,7 +505,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         dt: s.dt,
         duration: s.duration,
         followers: s.followers.len(),
-        wall_time_s: start.elapsed().as_secs_f64(),
+        wall_time_s,
         metrics,
         runtime,
     };
@@ -551,19 +538,74 @@ fn start_view(args: &RunArgs, s: &Scenario) -> Result<Option<crate::view::live::
     Ok(Some(live))
 }
 
+/// The flags that only one mode has.
+fn check_mode(args: &RunArgs) -> Result<()> {
+    if args.from.is_some() && args.mode != Mode::Inproc {
+        bail!("--from forks a run in process for now: add --mode inproc (a distributed fork is not done yet)");
+    }
+    if args.mode == Mode::Inproc
+        && (!args.place.is_empty() || !args.hosts.is_empty() || args.transport != Wire::Iceoryx2)
+    {
+        bail!("--place, --host and --transport are for a distributed run (not --mode inproc)");
+    }
+    Ok(())
+}
+
+/// What `--ros2` asks for, checked (before anything starts).
+fn ros2_settings(args: &RunArgs) -> Result<Option<crate::ros2::bridge::Settings>> {
+    args.ros2
+        .as_deref()
+        .map(|endpoint| crate::ros2::bridge::Settings::new(endpoint, args.ros2_domain))
+        .transpose()
+}
+
 /// The bridge `--ros2` asks for, joining the ROS 2 graph.
-fn start_ros2(args: &RunArgs, s: &Scenario) -> Result<Option<crate::ros2::bridge::Bridge>> {
-    let Some(endpoint) = &args.ros2 else {
+fn start_ros2(
+    settings: Option<crate::ros2::bridge::Settings>,
+    args: &RunArgs,
+    s: &Scenario,
+) -> Result<Option<crate::ros2::bridge::Bridge>> {
+    let Some(settings) = settings else {
         return Ok(None);
     };
-    let settings = crate::ros2::bridge::Settings::new(endpoint, args.ros2_domain)?;
+    let endpoint = &settings.endpoint;
     let bridge = crate::ros2::bridge::Bridge::start(&settings, s)?;
+    if args.quiet {
+        return Ok(Some(bridge));
+    }
     crate::say!(
         "ros2: publishing to ROS 2 domain {} through the router at {endpoint} (ros2 topic \
          echo /formation/RL/pose)",
         settings.domain
     );
     Ok(Some(bridge))
+}
+
+/// Ends the bridge, saying how many ticks it published.
+fn finish_ros2(bridge: crate::ros2::bridge::Bridge, quiet: bool) {
+    let p = bridge.finish();
+    if quiet {
+        return;
+    }
+    let mut why = Vec::new();
+    if p.unrouted > 0 {
+        why.push(format!("{} went out while no router answered", p.unrouted));
+    }
+    if p.published + p.unrouted < p.handed {
+        why.push(
+            "a run faster than real time is published at its latest tick, about 60 times a second"
+                .to_string(),
+        );
+    }
+    let why = match why.is_empty() {
+        true => String::new(),
+        false => format!(" ({})", why.join("; ")),
+    };
+    crate::say!(
+        "ros2: published {} of {} ticks to the router{why}",
+        p.published,
+        p.handed
+    );
 }
 
 /// The run of `s` from where `--from` says, stepped there.

@@ -15,6 +15,7 @@ use formation_runtime::zenoh_link;
 use formation_tasks::record::{Frame, FrameSink};
 use formation_tasks::scenario::Scenario;
 use ipc_types::{RobotId, RobotState};
+use std::sync::mpsc::Receiver;
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -40,9 +41,15 @@ impl Settings {
     /// with the form to write otherwise.
     pub fn new(endpoint: &str, domain: u32) -> Result<Self> {
         zenoh_link::check_endpoint(endpoint).map_err(|e| {
+            // `--ros2 circle`: the scenario taken for the endpoint
+            let hint = if !endpoint.contains('/') || endpoint.ends_with(".toml") {
+                format!(" (if {endpoint} is the scenario, write it before --ros2)")
+            } else {
+                String::new()
+            };
             anyhow!(
                 "--ros2 {endpoint}: {e}; ROS 2's router (`rmw_zenohd`) listens on \
-                 {DEFAULT_ENDPOINT}"
+                 {DEFAULT_ENDPOINT}{hint}"
             )
         })?;
         Ok(Self {
@@ -319,19 +326,21 @@ impl Link {
 /// How many ticks a bridge published, of those it was handed.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct Published {
+    /// Published while a router was connected.
     pub published: u64,
+    /// Published while none was (they reached nobody).
+    pub unrouted: u64,
     pub handed: u64,
 }
 
 /// Until the run is over: waits for ticks and publishes them at the live pace (every one while
 /// ticks come slower than [`crate::view::pace::MIN_PERIOD`], else the latest), and looks after
 /// its router.
-fn publish_loop(mut out: Outlets, shared: &Shared, endpoint: &str) -> Published {
+fn publish_loop(out: &mut Outlets, shared: &Shared, endpoint: &str) -> Published {
     let mut pace = Pace::default();
     let started = Instant::now();
     let mut link = Link::Waiting { warned: false };
-    let mut looked = started;
-    let mut published = 0;
+    let mut count = Published::default();
     loop {
         let (pending, over, handed) = {
             let mut st = shared.lock();
@@ -347,56 +356,68 @@ fn publish_loop(mut out: Outlets, shared: &Shared, endpoint: &str) -> Published 
             }
             (std::mem::take(&mut st.pending), st.over, st.handed)
         };
-        if looked.elapsed() >= LOOK_EVERY {
-            link.look(out.connected(), started, endpoint);
-            looked = Instant::now();
-        }
+        let connected = out.connected();
+        link.look(connected, started, endpoint);
         let tick = pending.back().map(|s| s.tick);
         // a fast run: the latest only
-        let skip = if pace.fast() {
-            pending.len().saturating_sub(1)
-        } else {
-            0
+        let skip = match pace.fast() {
+            true => pending.len().saturating_sub(1),
+            false => 0,
         };
         for seen in pending.iter().skip(skip) {
             out.publish(seen);
-            published += 1;
+            match connected {
+                true => count.published += 1,
+                false => count.unrouted += 1,
+            }
         }
         if over {
-            link.look(out.connected(), started, endpoint);
             link.at_end(endpoint);
-            return Published { published, handed };
+            count.handed = handed;
+            return count;
         }
         pace.wait_after(tick);
     }
 }
 
+/// How long the end of a run waits for the bridge to leave the ROS graph, at most: a session
+/// still trying a listener that never answers would hold it until that try gives up.
+const CLOSE_GRACE: Duration = Duration::from_secs(1);
+
 /// A run's bridge to ROS 2, until [`Bridge::finish`] (or drop).
 pub struct Bridge {
     feed: Feed,
-    thread: Option<std::thread::JoinHandle<Published>>,
+    /// What the bridge's thread published, once it is done, and then that it left the graph.
+    done: Option<(Receiver<Published>, Receiver<()>)>,
 }
 
 impl Bridge {
     /// Joins the ROS 2 graph through the router at `settings.endpoint` (whether or not it is
     /// there yet) as node [`NODE`], announcing every topic a run of `s` publishes.
     pub fn start(settings: &Settings, s: &Scenario) -> Result<Self> {
-        let outlets = Outlets::open(settings, s)?;
+        let mut outlets = Outlets::open(settings, s)?;
         let shared = Arc::new(Shared {
             state: Mutex::new(State::default()),
             wake: Condvar::new(),
         });
-        let thread = {
+        let (report, count) = std::sync::mpsc::channel();
+        let (left, gone) = std::sync::mpsc::channel();
+        {
             let shared = Arc::clone(&shared);
             let endpoint = settings.endpoint.clone();
+            // not joined: closing the session may wait on a try to connect
             std::thread::Builder::new()
                 .name("ros2".into())
-                .spawn(move || publish_loop(outlets, &shared, &endpoint))
-                .context("starting the ROS 2 bridge")?
-        };
+                .spawn(move || {
+                    let _ = report.send(publish_loop(&mut outlets, &shared, &endpoint));
+                    drop(outlets);
+                    let _ = left.send(());
+                })
+                .context("starting the ROS 2 bridge")?;
+        }
         Ok(Self {
             feed: Feed(shared),
-            thread: Some(thread),
+            done: Some((count, gone)),
         })
     }
 
@@ -409,13 +430,17 @@ impl Bridge {
         self.close()
     }
 
+    /// The count, once the bridge has published the last tick; then waits [`CLOSE_GRACE`] at
+    /// most for it to leave the ROS graph (beyond, its thread is left to end with the process).
     fn close(&mut self) -> Published {
         self.feed.0.lock().over = true;
         self.feed.0.wake.notify_one();
-        self.thread
-            .take()
-            .and_then(|t| t.join().ok())
-            .unwrap_or_default()
+        let Some((count, gone)) = self.done.take() else {
+            return Published::default();
+        };
+        let count = count.recv().unwrap_or_default();
+        let _ = gone.recv_timeout(CLOSE_GRACE);
+        count
     }
 }
 

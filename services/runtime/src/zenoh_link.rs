@@ -154,7 +154,8 @@ pub fn client(
 
 /// A peer that connects to the router at `endpoint` and listens nowhere (so every sample goes
 /// through that router): opening does not wait for the router, the session connects in the
-/// background, and again whenever the link is lost. How `--ros2` joins a ROS 2 graph.
+/// background, and again whenever the link is lost; a listener that never answers is given up
+/// on after 2 s a try. How `--ros2` joins a ROS 2 graph.
 pub fn peer_of(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
     let mut c = base("peer")?;
     let value = json_list(&[endpoint.to_string()]);
@@ -162,6 +163,8 @@ pub fn peer_of(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
         ("connect/endpoints", value.as_str()),
         ("connect/exit_on_failure", "false"),
         ("connect/timeout_ms", "-1"),
+        ("open/return_conditions/connect_scouted", "false"),
+        ("transport/unicast/open_timeout", "2000"),
     ] {
         c.insert_json5(key, value)
             .map_err(|e| zerr(format!("setting {key} to {value}"), e))?;
@@ -200,15 +203,38 @@ pub mod agent {
     }
 }
 
-/// Whether `e` can be a Zenoh endpoint of ours (`tcp/ADDR:PORT` or `unixsock-stream/PATH`).
+/// Whether `host` is an IP address (IPv6 in brackets) or a host name (labels of letters,
+/// digits and `-`, not at a label's ends, at most 253 bytes).
+fn is_host(host: &str) -> bool {
+    if let Some(v6) = host.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
+        return v6.parse::<std::net::Ipv6Addr>().is_ok();
+    }
+    host.parse::<std::net::Ipv4Addr>().is_ok()
+        || (host.len() <= 253
+            && host.split('.').all(|label| {
+                !label.is_empty()
+                    && label.len() <= 63
+                    && label
+                        .bytes()
+                        .all(|b| b.is_ascii_alphanumeric() || b == b'-')
+                    && !label.starts_with('-')
+                    && !label.ends_with('-')
+            }))
+}
+
+/// Whether `e` can be a Zenoh endpoint of ours (`tcp/HOST:PORT` or `unixsock-stream/PATH`, a
+/// path that is a socket or nothing yet).
 pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
     let ok = e.strip_prefix("tcp/").is_some_and(|a| {
         a.rsplit_once(':').is_some_and(|(host, p)| {
-            !host.is_empty() && !host.contains('/') && p.parse::<u16>().is_ok_and(|p| p > 0)
+            is_host(host)
+                && p.bytes().all(|b| b.is_ascii_digit())
+                && p.parse::<u16>().is_ok_and(|p| p > 0)
         })
-    }) || e
-        .strip_prefix("unixsock-stream/")
-        .is_some_and(|p| !p.is_empty());
+    }) || e.strip_prefix("unixsock-stream/").is_some_and(|p| {
+        use std::os::unix::fs::FileTypeExt;
+        !p.is_empty() && std::fs::metadata(p).map_or(true, |m| m.file_type().is_socket())
+    });
     if ok {
         Ok(())
     } else {
