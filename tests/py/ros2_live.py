@@ -27,7 +27,6 @@ import math
 import os
 import socket
 import struct
-import subprocess
 import sys
 import time
 
@@ -41,9 +40,17 @@ from ros2_pyterfaces.cyclone.geometry_msgs.msg import TransformStamped as CyTran
 from ros2_pyterfaces.cyclone.idl import IdlStruct, types
 from dataclasses import dataclass, field
 
-import rclpy.serialization
-from geometry_msgs.msg import PoseStamped as RosPoseStamped
-from rosgraph_msgs.msg import Clock as RosClock
+
+def lttng_files():
+    """rclpy's tracing (lttng-ust, in ros-tracetools) makes these in /dev/shm when it loads."""
+    return {f for f in os.listdir("/dev/shm") if f.startswith("lttng-ust-wait-")}
+
+
+LTTNG_BEFORE = lttng_files()
+
+import rclpy.serialization  # noqa: E402 (after the look at /dev/shm)
+from geometry_msgs.msg import PoseStamped as RosPoseStamped  # noqa: E402
+from rosgraph_msgs.msg import Clock as RosClock  # noqa: E402
 
 DOMAIN = 0
 POSE_DDS = "geometry_msgs::msg::dds_::PoseStamped_"
@@ -69,6 +76,17 @@ def free_port():
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+SESSIONS = []
+
+
+def opened(mode, endpoint):
+    """A Zenoh session, closed at the end whatever happens (an open one keeps the interpreter
+    alive, and one not closed leaves its shared memory in /dev/shm)."""
+    session = zenoh.open(config(mode, endpoint))
+    SESSIONS.append(session)
+    return session
 
 
 def config(mode, endpoint):
@@ -129,7 +147,7 @@ class Spy:
     """Every sample of the domain (key, payload, attachment) and every graph token."""
 
     def __init__(self, endpoint):
-        self.session = zenoh.open(config("client", endpoint))
+        self.session = opened("client", endpoint)
         self.samples = []
         self.tokens = {}
         self.session.declare_subscriber(f"{DOMAIN}/**", self._sample)
@@ -255,7 +273,7 @@ def main():
     mode, formation, scenario, out_dir = sys.argv[1:5]
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    router = zenoh.open(config("router", endpoint))
+    router = opened("router", endpoint)
     spy = Spy(endpoint)
     run_dir = os.path.join(out_dir, f"ros2-{mode}")
     argv = [formation, "run", scenario, "--ros2", endpoint, "--realtime", "1", "--out", run_dir]
@@ -267,7 +285,7 @@ def main():
         state["router"].close()
         state["gone_at"] = time.monotonic()
         await asyncio.sleep(1.5)
-        state["router"] = zenoh.open(config("router", endpoint))
+        state["router"] = opened("router", endpoint)
         spy.session.close()
         spy.__init__(endpoint)
         state["back_at"] = time.monotonic()
@@ -283,7 +301,7 @@ def main():
             t.cancel()
         return result
 
-    with pyzeros.auto_context(node="ros2_check", zenoh_session=zenoh.open(config("client", endpoint))):
+    with pyzeros.auto_context(node="ros2_check", zenoh_session=opened("client", endpoint)):
         code, stdout, stderr = asyncio.run(go())
     print(stderr, file=sys.stderr)
     check(code == 0, f"formation run exited {code}")
@@ -318,7 +336,6 @@ def main():
         check("ros2: connected to the router" in stderr, "formation did not say the router came back")
         after = [s for s in spy.samples if s[3] > state["back_at"]]
         check(len(after) > 0, "nothing published after the router came back")
-    state["router"].close()
     print(f"ros2 {mode}: {len(spy.samples)} samples, {len(got_poses)} poses through pyzeros, "
           f"{len(pubs)} publishers, {len(problems)} problems")
     return 1 if problems else 0
@@ -332,7 +349,15 @@ if __name__ == "__main__":
 
         traceback.print_exc()
         code = 1
-    sys.stdout.flush()
-    sys.stderr.flush()
-    # Zenoh's threads would keep a failed run's interpreter alive
-    os._exit(code)
+    for session in reversed(SESSIONS):
+        try:
+            session.close()
+        except Exception:
+            pass
+    # what this run of rclpy made, not what was there
+    for f in lttng_files() - LTTNG_BEFORE:
+        try:
+            os.remove(os.path.join("/dev/shm", f))
+        except OSError:
+            pass
+    sys.exit(code)

@@ -80,7 +80,9 @@ fn check(sb: &Sandbox, viewer: Started, name: &str, run: &Path, args: &[&str]) {
 fn viewers_see_the_run_as_it_is_and_a_fault_from_one_changes_no_bit() {
     let sb = Sandbox::new("fox");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 6.0");
-    let (run, url) = start_with_view(&sb, &short, "live", &["--realtime", "2"]);
+    // in real time: 6 s for four Pythons to start and connect on a busy machine (at ×2, now that
+    // the view sends every tick, the last of them sometimes came after the run had ended)
+    let (run, url) = start_with_view(&sb, &short, "live", &["--realtime", "1"]);
     let faulting = follow(
         &sb,
         "faulting",

@@ -263,7 +263,9 @@ fn watch_writes_png_frames() {
         ),
     );
     std::thread::sleep(Duration::from_millis(300));
-    let run = start_run(&sb, &scenario, "run", &["--realtime", "2"]);
+    // 3 s of real time: matplotlib's import alone can take a second of a busy machine (at ×2
+    // the watch once attached with time for one frame)
+    let run = start_run(&sb, &scenario, "run", &["--realtime", "1"]);
     assert_success(&run.wait(HANG, "formation run").output(), "formation run");
     let w = watch.wait(HANG, "watch");
     assert_success(&w.output(), "formation_client watch --png");

@@ -20,10 +20,12 @@ fn ros2_python() -> PathBuf {
 
 fn python(sb: &Sandbox) -> Command {
     let python = ros2_python();
+    // found, not imported: rclpy's tracing would leave its files in /dev/shm
     let probe = Command::new(&python)
         .args([
             "-c",
-            "import zenoh, pyzeros, rclpy, geometry_msgs, rosgraph_msgs",
+            "import importlib.util as u, sys; sys.exit(any(u.find_spec(m) is None for m in \
+             ['zenoh', 'pyzeros', 'rclpy', 'geometry_msgs', 'rosgraph_msgs']))",
         ])
         .output();
     assert!(
