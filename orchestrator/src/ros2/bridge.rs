@@ -8,6 +8,7 @@
 use super::cdr::{self, PlanarPose, Time};
 use super::wire::{self, Node, Topic};
 use crate::view::draw::{sim_ns, WORLD};
+use crate::view::mailbox::Mailbox;
 use crate::view::pace::Pace;
 use crate::view::seen::Seen;
 use anyhow::{anyhow, Context as _, Result};
@@ -16,7 +17,7 @@ use formation_tasks::record::{Frame, FrameSink};
 use formation_tasks::scenario::Scenario;
 use ipc_types::{RobotId, RobotState};
 use std::sync::mpsc::Receiver;
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -77,16 +78,7 @@ struct State {
     over: bool,
 }
 
-struct Shared {
-    state: Mutex<State>,
-    wake: Condvar,
-}
-
-impl Shared {
-    fn lock(&self) -> MutexGuard<'_, State> {
-        self.state.lock().unwrap_or_else(|p| p.into_inner())
-    }
-}
+type Shared = Mailbox<State>;
 
 /// What the recorder hands the bridge its frames through.
 #[derive(Clone)]
@@ -116,7 +108,7 @@ impl FrameSink for FeedSink {
         st.pending.push_back(seen);
         st.handed += 1;
         drop(st);
-        self.0.wake.notify_one();
+        self.0.wake();
         Ok(())
     }
 
@@ -343,17 +335,7 @@ fn publish_loop(out: &mut Outlets, shared: &Shared, endpoint: &str) -> Published
     let mut count = Published::default();
     loop {
         let (pending, over, handed) = {
-            let mut st = shared.lock();
-            while st.pending.is_empty() && !st.over {
-                let (next, timeout) = shared
-                    .wake
-                    .wait_timeout(st, LOOK_EVERY)
-                    .unwrap_or_else(|p| p.into_inner());
-                st = next;
-                if timeout.timed_out() {
-                    break;
-                }
-            }
+            let mut st = shared.wait(|st| st.pending.is_empty() && !st.over, LOOK_EVERY);
             (std::mem::take(&mut st.pending), st.over, st.handed)
         };
         let connected = out.connected();
@@ -396,10 +378,7 @@ impl Bridge {
     /// there yet) as node [`NODE`], announcing every topic a run of `s` publishes.
     pub fn start(settings: &Settings, s: &Scenario) -> Result<Self> {
         let mut outlets = Outlets::open(settings, s)?;
-        let shared = Arc::new(Shared {
-            state: Mutex::new(State::default()),
-            wake: Condvar::new(),
-        });
+        let shared = Arc::new(Shared::new(State::default()));
         let (report, count) = std::sync::mpsc::channel();
         let (left, gone) = std::sync::mpsc::channel();
         {
@@ -434,7 +413,7 @@ impl Bridge {
     /// most for it to leave the ROS graph (beyond, its thread is left to end with the process).
     fn close(&mut self) -> Published {
         self.feed.0.lock().over = true;
-        self.feed.0.wake.notify_one();
+        self.feed.0.wake();
         let Some((count, gone)) = self.done.take() else {
             return Published::default();
         };

@@ -13,6 +13,7 @@
 
 use super::draw::{sim_ns, Drawing};
 use super::errors::RobotErrors;
+use super::mailbox::Mailbox;
 use super::pace::Pace;
 use super::seen::Seen;
 use super::steer::{parameters_of, FaultRoute, ReadOnly};
@@ -28,7 +29,7 @@ use foxglove::websocket::{Capability, ChannelView, Client, ServerListener};
 use foxglove::{Channel, Context, PartialMetadata, SinkId, WebSocketServer, WebSocketServerHandle};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::{Arc, Condvar, Mutex, MutexGuard};
+use std::sync::{Arc, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// Where `--foxglove` listens when given no address.
@@ -46,8 +47,7 @@ const MAX_HISTORY: usize = 1 << 14;
 
 /// What the recorder's sink and the publisher share.
 struct Shared {
-    state: Mutex<State>,
-    wake: Condvar,
+    mailbox: Mailbox<State>,
     route: FaultRoute,
 }
 
@@ -74,7 +74,7 @@ impl State {
 
 impl Shared {
     fn lock(&self) -> MutexGuard<'_, State> {
-        self.state.lock().unwrap_or_else(|p| p.into_inner())
+        self.mailbox.lock()
     }
 }
 
@@ -84,7 +84,7 @@ impl Listener for Shared {
         let tick = st.latest.as_ref().map_or(0, |s| s.tick);
         st.notes.push(Note { tick, level, text });
         drop(st);
-        self.wake.notify_one();
+        self.mailbox.wake();
     }
 }
 
@@ -129,7 +129,7 @@ impl FrameSink for LiveSink {
         st.latest = Some(seen);
         st.fresh = true;
         drop(st);
-        self.0.wake.notify_one();
+        self.0.mailbox.wake();
         Ok(())
     }
 
@@ -149,7 +149,7 @@ impl ServerListener for Subscriptions {
     fn on_subscribe(&self, client: Client, channel: ChannelView) {
         if let Some(sink) = client.sink_id() {
             self.0.lock().late.push((sink, channel.topic().to_string()));
-            self.0.wake.notify_one();
+            self.0.mailbox.wake();
         }
     }
 }
@@ -186,11 +186,10 @@ impl LiveView {
     pub fn start(address: &str, s: &Scenario) -> Result<Self> {
         let (host, port) = parse_address(address)?;
         let shared = Arc::new(Shared {
-            state: Mutex::new(State {
+            mailbox: Mailbox::new(State {
                 track: Some(Track::new(s)),
                 ..State::default()
             }),
-            wake: Condvar::new(),
             route: FaultRoute::default(),
         });
         let ctx = Context::new();
@@ -255,7 +254,7 @@ impl LiveView {
     fn close(&mut self) {
         self.viewer.0.route.close();
         self.viewer.0.lock().over = true;
-        self.viewer.0.wake.notify_one();
+        self.viewer.0.mailbox.wake();
         if let Some(p) = self.publisher.take() {
             let _ = p.join();
         }
@@ -363,17 +362,7 @@ impl Publisher {
     }
 
     fn take(&mut self, shared: &Shared) -> Take {
-        let mut st = shared.lock();
-        while st.idle() {
-            let (next, timeout) = shared
-                .wake
-                .wait_timeout(st, STALLS_EVERY)
-                .unwrap_or_else(|p| p.into_inner());
-            st = next;
-            if timeout.timed_out() {
-                break;
-            }
-        }
+        let mut st = shared.mailbox.wait(State::idle, STALLS_EVERY);
         let paths_due = st.over
             || st.late.iter().any(|(_, t)| t == PATHS)
             || self.paths_sent.is_none_or(|t| t.elapsed() >= PATHS_EVERY);

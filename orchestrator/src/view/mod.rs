@@ -10,6 +10,7 @@
 pub mod draw;
 pub mod errors;
 pub mod live;
+pub mod mailbox;
 pub mod pace;
 pub mod seen;
 pub mod steer;
