@@ -230,3 +230,93 @@ fn every_participant_replays_identically_and_a_changed_gain_is_found() {
     assert_eq!(code, Some(2), "{text}");
     assert!(text.contains("3 followers"), "{text}");
 }
+
+/// The rows of `run` from tick `k` on, as trajectory.csv has them.
+fn rows_from(run: &Path, k: u64) -> Vec<String> {
+    std::fs::read_to_string(run.join("trajectory.csv"))
+        .unwrap()
+        .lines()
+        .skip(1)
+        .filter(|l| l.split(',').next().unwrap().parse::<u64>().unwrap() >= k)
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn a_fork_of_a_run_that_went_on_without_a_participant_goes_on_without_it() {
+    let sb = Sandbox::new("forkstand");
+    let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 15.0");
+    let short = short.to_str().unwrap();
+    let rec = sb.out("braked.mcap");
+    // RF2 killed at 5 s and braked from there on; RV1 held where it stood from tick 733
+    let run = sb.run(
+        "braked",
+        &[
+            short,
+            "--record",
+            rec.to_str().unwrap(),
+            "--fault",
+            "kill:RF2@5s",
+            "--policy",
+            "RF2=brake",
+            "--fault",
+            "kill:RV1@tick:733",
+            "--policy",
+            "RV1=hold",
+        ],
+    );
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap();
+    let faults = summary["runtime"]["faults"].as_array().unwrap();
+    for (who, from) in [("RF2", 500), ("RV1", 733)] {
+        assert!(
+            faults.iter().any(|f| f["participant"] == who
+                && f["outcome"] == "went_on_without_it"
+                && f["tick_stood_in"] == from),
+            "{who} from {from}: {faults:?}"
+        );
+    }
+    // unchanged, from the folder and from the recording: the original's rows from 10 s on
+    for (name, source) in [("fromdir", run.clone()), ("fromrec", rec.clone())] {
+        let from = format!("{}@10s", source.display());
+        let o = sb
+            .formation()
+            .args([
+                "run", short, "--quiet", "--mode", "inproc", "--from", &from, "--out",
+            ])
+            .arg(sb.out(name))
+            .output()
+            .unwrap();
+        formation_tests::assert_success(&o, name);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("went on without RF2 (brake) from tick 500: so does the fork")
+                && err.contains("went on without RV1 (hold) from tick 733"),
+            "{err}"
+        );
+        let rows = rows_from(&sb.out(name), 0);
+        assert_eq!(rows.len(), 500 * 5, "{name}");
+        assert!(
+            rows == rows_from(&run, 1000),
+            "{name}: not the original's rows"
+        );
+    }
+    // from a tick before the kills the fork has no fault: it parts from the original at
+    // tick 500, with RF2, the robot that was braked
+    let early = sb.run(
+        "early",
+        &[
+            short,
+            "--mode",
+            "inproc",
+            "--from",
+            &format!("{}@4s", run.display()),
+        ],
+    );
+    let (code, out) = diff(&sb, &run, &early);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(
+        out.contains("first difference: tick 500") && out.contains("robot RF2"),
+        "{out}"
+    );
+}

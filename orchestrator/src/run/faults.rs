@@ -144,8 +144,13 @@ impl FaultSpec {
             // saturates for absurd times, which `check` then refuses as past the run
             (seconds(at).with_context(|| shown.to_string())? / dt).round() as u64
         } else {
-            at.parse()
-                .with_context(|| format!("{shown}: '{at}' is neither seconds (12s) nor a tick"))?
+            // `tick:N` as `--from` writes it, or N
+            at.strip_prefix("tick:")
+                .unwrap_or(at)
+                .parse()
+                .with_context(|| {
+                    format!("{shown}: '{at}' is neither seconds (12s) nor a tick (1200, tick:1200)")
+                })?
         };
         let delay_ms = match delay {
             Some(d) => Some(
@@ -267,6 +272,10 @@ pub struct FaultRecord {
     /// answered a SIGINT or SIGTERM), …; null for the others and when nobody can tell (an
     /// external program that is gone, a process killed while it started).
     pub exit: Option<String>,
+    /// The first tick a stand-in published for it (under hold, brake or drop): a fork of the
+    /// run (`--from`) stands in for it from that tick as this run did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub tick_stood_in: Option<u64>,
 }
 
 /// What came of a fault.
@@ -300,6 +309,7 @@ impl FaultRecord {
             outcome: Outcome::Pending,
             lost_with_host: None,
             exit: None,
+            tick_stood_in: None,
         }
     }
 
@@ -462,6 +472,8 @@ mod tests {
         );
         assert_eq!(f.delay(0.01).map(|d| d.ticks), Some(100));
         let f = FaultSpec::parse("kill:world@1234", 0.01).unwrap();
+        assert_eq!((f.target, f.tick), (Role::World, 1234));
+        let f = FaultSpec::parse("kill:world@tick:1234", 0.01).unwrap();
         assert_eq!((f.target, f.tick), (Role::World, 1234));
         // a length in milliseconds, as a delay's step is
         let f = FaultSpec::parse("stop:RL@1s+500ms", 0.01).unwrap();

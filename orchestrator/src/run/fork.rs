@@ -4,11 +4,14 @@
 //! step, is the state the run had at T however it was run; each participant of SCENARIO is then
 //! handed its counterpart's state (integrators, observer, planner: not its gains, which are
 //! SCENARIO's) and the messages of the tick before. Unchanged, the fork's rows from T on are
-//! the original's, byte for byte.
+//! the original's, byte for byte. A run that went on without a participant (hold, brake, drop)
+//! is stepped with that participant's stand-in from the tick its fault record names, as the
+//! distributed run was; the fork goes on with the stand-in.
 
 use anyhow::{bail, Context, Result};
-use formation_tasks::inproc::Runner;
-use formation_tasks::scenario::Scenario;
+use formation_tasks::inproc::{Runner, StoodIn};
+use formation_tasks::scenario::{Policy, Scenario};
+use formation_tasks::Role;
 use std::path::{Path, PathBuf};
 
 /// Where a fork starts: a run and a tick of it.
@@ -58,10 +61,17 @@ impl From {
     }
 }
 
-/// The scenario run `run` ran (its folder's scenario.toml, or its recording's) and the last
-/// tick it holds, refusing what a fork cannot start from: a run that is itself a fork, one
-/// with a stand-in, one that did not end.
-fn original(run: &Path) -> Result<(Scenario, u64)> {
+/// What a fork starts from: the scenario run `run` ran (its folder's scenario.toml, or its
+/// recording's), the last tick it holds, and the participants it went on without.
+struct Original {
+    scenario: Scenario,
+    last: u64,
+    stand_ins: Vec<StoodIn>,
+}
+
+/// The run `run` was, refusing what a fork cannot start from: a run that is itself a fork, one
+/// that did not end.
+fn original(run: &Path) -> Result<Original> {
     if run.is_dir() {
         let file = run.join("scenario.toml");
         let text = std::fs::read_to_string(&file).with_context(|| {
@@ -85,14 +95,18 @@ fn original(run: &Path) -> Result<(Scenario, u64)> {
             .as_array()
             .cloned()
             .unwrap_or_default();
-        refuse_stand_ins(&faults, &summary)?;
+        let stand_ins = stand_ins(&faults, &summary)?;
         let (first, last) = ticks_of(&run.join("trajectory.csv"))?;
         refuse_fork(first, run)?;
-        return Ok((s, last));
+        return Ok(Original {
+            scenario: s,
+            last,
+            stand_ins,
+        });
     }
     let bytes = std::fs::read(run).with_context(|| format!("--from: reading {}", run.display()))?;
     let (s, ticks, faults) = crate::run::recording::read::recorded_run(run, &bytes)?;
-    refuse_stand_ins(&faults, run)?;
+    let stand_ins = stand_ins(&faults, run)?;
     if ticks != s.ticks() {
         bail!(
             "--from: {} holds {ticks} ticks of a run of {}: not a whole run (a fork's, or cut \
@@ -101,7 +115,11 @@ fn original(run: &Path) -> Result<(Scenario, u64)> {
             s.ticks()
         );
     }
-    Ok((s, ticks.saturating_sub(1)))
+    Ok(Original {
+        scenario: s,
+        last: ticks.saturating_sub(1),
+        stand_ins,
+    })
 }
 
 /// The first and last tick of a trajectory.csv.
@@ -129,25 +147,45 @@ fn refuse_fork(first: u64, run: &Path) -> Result<()> {
     Ok(())
 }
 
-/// A run that went on without a participant (a stand-in took its place) left a state no
-/// in-process run reaches.
-fn refuse_stand_ins(faults: &[serde_json::Value], source: &Path) -> Result<()> {
-    if let Some(f) = faults.iter().find(|f| f["outcome"] == "went_on_without_it") {
-        bail!(
-            "--from: in {} {} was stood in for ({}) from tick {}: a fork starts from states a \
-             run in process reaches, and a stand-in's are not (not done yet)",
-            source.display(),
-            f["participant"].as_str().unwrap_or("a participant"),
-            f["policy"].as_str().unwrap_or("a policy"),
-            f["tick_detected"]
-        );
+/// The participants a run went on without, from its fault records (summary.json's
+/// `runtime.faults`, or a recording's /faults): who, under which policy, from which tick.
+fn stand_ins(faults: &[serde_json::Value], source: &Path) -> Result<Vec<StoodIn>> {
+    let mut out = Vec::new();
+    for f in faults
+        .iter()
+        .filter(|f| f["outcome"] == "went_on_without_it")
+    {
+        let name = f["participant"].as_str().unwrap_or("a participant");
+        let role = Role::parse(name);
+        let policy = f["policy"].as_str().and_then(Policy::parse);
+        let (Some(role), Some(policy)) = (role, policy) else {
+            bail!(
+                "--from: {} has a fault record of {name} this formation cannot read: {f}",
+                source.display()
+            );
+        };
+        let Some(from) = f["tick_stood_in"].as_u64() else {
+            bail!(
+                "--from: in {} {name} was stood in for ({}) from tick {}, and the record does not \
+                 say from which tick its stand-in published (a run of an older formation): run \
+                 it again to fork it",
+                source.display(),
+                f["policy"].as_str().unwrap_or("a policy"),
+                f["tick_detected"]
+            );
+        };
+        out.push(StoodIn { role, policy, from });
     }
-    Ok(())
+    Ok(out)
 }
 
 /// The run of `s` from `from`: every participant in the state the run had when T began.
 pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
-    let (was, last) = original(&from.run)?;
+    let Original {
+        scenario: was,
+        last,
+        stand_ins,
+    } = original(&from.run)?;
     let k = from.tick(was.dt)?;
     if k == 0 || k > last {
         bail!(
@@ -163,7 +201,26 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
             s.ticks()
         );
     }
-    let mut before = Runner::new(&was, run_id);
+    let mut before = Runner::new(&was, run_id)
+        .with_stand_ins(&stand_ins)
+        .with_context(|| format!("--from {}", from.run.display()))?;
+    for g in &stand_ins {
+        let (name, policy) = (g.role.name(), g.policy.name());
+        if g.from <= k {
+            eprintln!(
+                "--from: {} went on without {name} ({policy}) from tick {}: so does the fork",
+                from.run.display(),
+                g.from
+            );
+        } else {
+            eprintln!(
+                "--from: {} went on without {name} ({policy}) from tick {}, after the fork \
+                 begins: the fork has no such fault",
+                from.run.display(),
+                g.from
+            );
+        }
+    }
     before.advance_to(k);
     let fork = before
         .fork(s, run_id)
@@ -199,21 +256,36 @@ mod tests {
     }
 
     #[test]
-    fn a_run_with_a_stand_in_or_a_fork_is_refused_naming_why() {
+    fn stand_ins_are_read_from_the_records_and_a_fork_of_a_fork_is_refused() {
         let dir = std::env::temp_dir().join(format!("fmt-fork-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let faults: Vec<serde_json::Value> = serde_json::from_str(
+            r#"[{"participant": "RF2", "policy": "brake", "outcome": "went_on_without_it",
+                 "tick_detected": 812, "tick_stood_in": 813},
+                {"participant": "RF1", "policy": "wait", "outcome": "recovered"}]"#,
+        )
+        .unwrap();
+        assert_eq!(
+            stand_ins(&faults, &dir).unwrap(),
+            vec![StoodIn {
+                role: Role::Follower(2),
+                policy: Policy::Brake,
+                from: 813
+            }]
+        );
+        // an older record does not say from which tick
+        let old: Vec<serde_json::Value> = serde_json::from_str(
             r#"[{"participant": "RF2", "policy": "brake",
                 "outcome": "went_on_without_it", "tick_detected": 812}]"#,
         )
         .unwrap();
-        let e = refuse_stand_ins(&faults, &dir).unwrap_err().to_string();
+        let e = stand_ins(&old, &dir).unwrap_err().to_string();
         assert!(
             e.contains("RF2") && e.contains("brake") && e.contains("812"),
             "{e}"
         );
         let recovered = vec![serde_json::json!({"outcome": "recovered"})];
-        assert!(refuse_stand_ins(&recovered, &dir).is_ok());
+        assert!(stand_ins(&recovered, &dir).unwrap().is_empty());
         // a fork's rows begin later, and a fork of it is refused
         let csv = dir.join("trajectory.csv");
         std::fs::write(&csv, "tick,t,robot\n400,4.0,RL\n401,4.01,RL\n").unwrap();

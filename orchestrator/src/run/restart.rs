@@ -16,9 +16,7 @@ use formation_tasks::graph::{Graph, StreamId, Take};
 use formation_tasks::participants::{team, Inputs, Outputs, StandIn, Stepper};
 use formation_tasks::scenario::{Policy, Scenario};
 use formation_tasks::Role;
-use ipc_types::{
-    Ack, Carried, Command, Header, Message, Payload, RobotId, RobotState, VirtualState, READY,
-};
+use ipc_types::{Ack, Header, Message, Payload, READY};
 use std::collections::HashMap;
 use std::time::Instant;
 
@@ -214,47 +212,23 @@ impl Restarts {
         });
     }
 
-    /// The stand-in for `role` from what it published last that the memory holds.
-    fn make_stand_in(&self, role: Role, policy: Policy, memory: &Memory, run_id: u64) -> StandIn {
-        fn latest<'m, T: Carried>(g: &Graph, m: &'m Memory, r: Option<RobotId>) -> Option<&'m T> {
-            T::of(memory_latest(g, m, T::PAYLOAD, r)?)
-        }
-        fn memory_latest<'m>(
-            g: &Graph,
-            m: &'m Memory,
-            p: Payload,
-            r: Option<RobotId>,
-        ) -> Option<&'m Message> {
-            g.find(p, r).and_then(|id| m.latest(id))
-        }
-        let (g, r) = (&self.graph, role.robot());
-        let (last_command, last_virtual) = match role {
-            // it stands still where it said it would be next (its record of the tick before
-            // is a tick behind that)
-            Role::Virtual(_) => {
-                let v = latest::<VirtualState>(g, memory, r).copied();
-                let next = latest::<RobotState>(g, memory, r);
-                let at_next = v.map(|v| match next {
-                    Some(n) => VirtualState {
-                        x: n.x,
-                        y: n.y,
-                        theta: n.theta,
-                        ..v
-                    },
-                    None => v,
-                });
-                (None, at_next)
-            }
-            _ => (latest::<Command>(g, memory, r).copied(), None),
+    /// The stand-in for `role`, made at tick `k` (the first it did not publish), from what it
+    /// published the tick before.
+    fn make_stand_in(
+        &self,
+        role: Role,
+        policy: Policy,
+        memory: &Memory,
+        run_id: u64,
+        k: u64,
+    ) -> StandIn {
+        let published = |p: Payload| {
+            let id = self.graph.find(p, role.robot())?;
+            k.checked_sub(1)
+                .and_then(|before| memory.message(before, id))
+                .or_else(|| memory.latest(id))
         };
-        team::stand_in(
-            &self.scenario,
-            run_id,
-            role,
-            policy,
-            last_command,
-            last_virtual,
-        )
+        team::stand_in_after(&self.scenario, run_id, role, policy, &published)
     }
 
     /// Replays inputs to restarted participants once they are ready, and notes when they are
@@ -364,7 +338,8 @@ impl Restarts {
                 continue;
             }
             if g.stand_in.is_none() {
-                let made = self.make_stand_in(g.role, g.policy, memory, session.dir.run_id);
+                let made = self.make_stand_in(g.role, g.policy, memory, session.dir.run_id, k);
+                records[g.record].tick_stood_in = Some(k);
                 self.gone[gi].stand_in = Some(Box::new(made));
             }
             let g = &mut self.gone[gi];

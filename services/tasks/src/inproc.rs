@@ -5,9 +5,9 @@
 
 use crate::error::TaskError;
 use crate::graph::{Graph, Lag, Router, StreamId, Take};
-use crate::participants::{build, Inputs, Outputs, Stepper};
+use crate::participants::{build, team, Inputs, Outputs, Stepper};
 use crate::record::{Frame, FrameLayout, RecordError, Recorder};
-use crate::scenario::Scenario;
+use crate::scenario::{Policy, Scenario};
 use crate::{Role, Roster};
 use ipc_types::{Message, Payload};
 use std::collections::HashMap;
@@ -62,6 +62,17 @@ struct Wired {
     task: Box<dyn Stepper>,
     inputs: Vec<(StreamId, Lag)>,
     out: Outputs,
+    /// Whether `task` is a stand-in for the participant ([`Runner::with_stand_ins`]).
+    stood_in: bool,
+}
+
+/// A participant a run went on without: from tick `from` on, a stand-in under `policy`
+/// published in its place (a distributed run's fault record says so).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StoodIn {
+    pub role: Role,
+    pub policy: Policy,
+    pub from: u64,
 }
 
 /// Every participant of a run in one process, and the messages of the tick last stepped.
@@ -78,6 +89,11 @@ pub struct Runner {
     /// whose publisher has stepped (`fresh`), the tick before's for the others.
     table: Vec<Option<Message>>,
     fresh: Vec<bool>,
+    /// What stand-ins are made from.
+    scenario: Scenario,
+    run_id: u64,
+    /// Stand-ins still to take a participant's place.
+    stand_ins: Vec<StoodIn>,
 }
 
 impl Runner {
@@ -104,6 +120,7 @@ impl Runner {
                     task,
                     inputs,
                     out: Outputs::default(),
+                    stood_in: false,
                 })
             })
             .collect();
@@ -117,7 +134,31 @@ impl Runner {
             tasks,
             table: vec![None; n],
             fresh: vec![false; n],
+            scenario: s.clone(),
+            run_id,
+            stand_ins: Vec::new(),
         }
+    }
+
+    /// This run as one that went on without some participants, each replaced by its stand-in
+    /// from the tick its record names, as the orchestrator of a distributed run replaces it
+    /// (from what it published the tick before: [`team::stand_in_after`]).
+    pub fn with_stand_ins(mut self, stand_ins: &[StoodIn]) -> Result<Self, TaskError> {
+        for g in stand_ins {
+            let known = self.tasks.iter().any(|w| w.task.role() == g.role);
+            if !known || g.policy == Policy::Wait || g.role.robot().is_none() {
+                return Err(TaskError::Fork {
+                    what: format!(
+                        "a stand-in for {} under {}: a run stands in for the leader, a \
+                         virtual robot or a follower under hold, brake or drop",
+                        g.role.name(),
+                        g.policy.name()
+                    ),
+                });
+            }
+        }
+        self.stand_ins = stand_ins.to_vec();
+        Ok(self)
     }
 
     pub fn ticks(&self) -> u64 {
@@ -161,9 +202,23 @@ impl Runner {
             });
         }
         for (to, from) in next.tasks.iter_mut().zip(&self.tasks) {
-            to.task.restore(&from.task.snapshot()?)?;
+            if from.stood_in {
+                // the run goes on without it, as the original did
+                to.task = from.task.clone();
+                to.stood_in = true;
+            } else {
+                to.task.restore(&from.task.snapshot()?)?;
+            }
             to.out = from.out.clone();
         }
+        // one due as the fork begins takes its place as the first tick begins, as here
+        let k = self.next_tick();
+        next.stand_ins = self
+            .stand_ins
+            .iter()
+            .filter(|g| g.from == k)
+            .copied()
+            .collect();
         next.clock.resume(*self.clock.state());
         next.table = self.table.clone();
         next.fresh = self.fresh.clone();
@@ -182,6 +237,24 @@ impl Runner {
         Message::Tick(tick).copy_into(&mut self.table[self.tick_stream]);
         self.fresh[self.tick_stream] = true;
         for task in &mut self.tasks {
+            let role = task.task.role();
+            if let Some(g) = self
+                .stand_ins
+                .iter()
+                .find(|g| g.role == role && g.from == k)
+            {
+                // its outputs of the tick before are still in `out`
+                let published = |p: Payload| {
+                    task.out
+                        .messages()
+                        .iter()
+                        .find(|m| m.payload() == p && m.robot() == role.robot())
+                };
+                let made =
+                    team::stand_in_after(&self.scenario, self.run_id, role, g.policy, &published);
+                task.task = Box::new(made);
+                task.stood_in = true;
+            }
             // an input of this tick is there once its publisher has stepped; one of the tick
             // before until then (the graph's order steps a consumer of k − 1 first)
             let find = |(id, lag): &(StreamId, Lag)| {

@@ -249,6 +249,43 @@ pub fn stand_in(
         .with_virtual_start(followed)
 }
 
+/// The stand-in for `role` made at the first tick it did not publish, from what it published
+/// the tick before (`published(payload)`: its message of that payload about its own robot): the
+/// leader's or a follower's last command; a virtual robot stands still where it said it would
+/// be next. The orchestrator makes it so in a distributed run, the in-process runner in a fork.
+pub fn stand_in_after<'m>(
+    s: &Scenario,
+    run_id: u64,
+    role: Role,
+    policy: crate::scenario::Policy,
+    published: &dyn Fn(ipc_types::Payload) -> Option<&'m ipc_types::Message>,
+) -> super::StandIn {
+    use ipc_types::{Carried, Command, Payload, RobotState, VirtualState};
+    let (last_command, last_virtual) = match role {
+        Role::Virtual(_) => {
+            let v = published(Payload::VirtualState)
+                .and_then(VirtualState::of)
+                .copied();
+            let next = published(Payload::RobotState).and_then(RobotState::of);
+            let at_next = v.map(|v| match next {
+                Some(n) => VirtualState {
+                    x: n.x,
+                    y: n.y,
+                    theta: n.theta,
+                    ..v
+                },
+                None => v,
+            });
+            (None, at_next)
+        }
+        _ => (
+            published(Payload::Command).and_then(Command::of).copied(),
+            None,
+        ),
+    };
+    stand_in(s, run_id, role, policy, last_command, last_virtual)
+}
+
 /// Virtual robot RVi's state at t_0.
 fn virtual_start(s: &Scenario, run_id: u64, i: u32) -> Option<ipc_types::RobotState> {
     let (_, virtuals, _) = initial_states(s);

@@ -220,13 +220,19 @@ pub enum Policy {
 }
 
 impl Policy {
+    const ALL: [Policy; 4] = [Policy::Wait, Policy::Hold, Policy::Brake, Policy::Drop];
+
     pub fn parse(text: &str) -> Option<Policy> {
-        match text {
-            "wait" => Some(Policy::Wait),
-            "hold" => Some(Policy::Hold),
-            "brake" => Some(Policy::Brake),
-            "drop" => Some(Policy::Drop),
-            _ => None,
+        Self::ALL.into_iter().find(|p| p.name() == text)
+    }
+
+    /// As written in a scenario, a `--policy` and a fault record: `wait`, `hold`, …
+    pub fn name(self) -> &'static str {
+        match self {
+            Policy::Wait => "wait",
+            Policy::Hold => "hold",
+            Policy::Brake => "brake",
+            Policy::Drop => "drop",
         }
     }
 
