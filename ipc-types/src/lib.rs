@@ -335,6 +335,19 @@ impl Message {
         }
     }
 
+    /// The header to change: a message recorded in one run sent again in another (a replay).
+    pub fn header_mut(&mut self) -> &mut Header {
+        match self {
+            Message::Tick(m) => &mut m.header,
+            Message::State(m) => &mut m.header,
+            Message::Virtual(m) => &mut m.header,
+            Message::Scan(m) => &mut m.header,
+            Message::Command(m) => &mut m.header,
+            Message::Ack(m) => &mut m.header,
+            Message::Snapshot(m) => &mut m.header,
+        }
+    }
+
     #[inline]
     pub fn payload(&self) -> Payload {
         match self {

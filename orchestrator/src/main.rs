@@ -101,8 +101,12 @@ fn check_runtime_dir(
         | Command::Report(_)
         | Command::Graph(_)
         | Command::Layout(_)
-        | Command::Diff(_)
-        | Command::Replay(_) => return Ok(()),
+        | Command::Diff(_) => return Ok(()),
+        // a replay with --external is a run of its own
+        Command::Replay(a) => match a.external {
+            true => true,
+            false => return Ok(()),
+        },
     };
     if !create && std::fs::symlink_metadata(runtime_dir).is_err() {
         return Ok(());
@@ -176,10 +180,8 @@ const STOPPING: [i32; 7] = [
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // its own exit status: 0 identical, 1 different, 2 unreadable
-    match cli.command {
-        Command::Diff(args) => return commands::diff::main(args),
-        Command::Replay(args) => return commands::replay::main(args),
-        _ => {}
+    if let Command::Diff(args) = cli.command {
+        return commands::diff::main(args);
     }
     // `run --quiet` prints nothing but errors, whatever this process or its participants meet
     let quiet = matches!(&cli.command, Command::Run(a) if a.quiet);
@@ -206,6 +208,9 @@ fn main() -> ExitCode {
     if let Err(e) = check_runtime_dir(&cli.command, &runtime_dir) {
         eprintln!("formation: error: {e}");
         return ExitCode::FAILURE;
+    }
+    if let Command::Replay(args) = cli.command {
+        return commands::replay::main(args, &runtime_dir, &stop);
     }
     let is_run = matches!(cli.command, Command::Run(_));
     let result = dispatch(cli.command, &runtime_dir, &stop);

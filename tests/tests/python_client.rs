@@ -472,3 +472,93 @@ fn a_dead_python_rf2_is_waited_for_and_replaced() {
     assert_eq!(faults[0]["participant"], "RF2");
     assert_eq!(faults[0]["outcome"], "recovered");
 }
+
+/// `formation replay <recording> --participant RF2 --external`, started.
+fn start_replay(sb: &Sandbox, recording: &Path, name: &str) -> Started {
+    let mut c = sb.formation();
+    c.arg("replay")
+        .arg(recording)
+        .args(["--participant", "RF2", "--external", "--give-up", "60"]);
+    sb.spawn(&format!("replay-{name}"), c)
+}
+
+/// tests/py/changed_follower.py RF2 with `args` (`--kp-times 1.5`, `--die-at 50`).
+fn changed_follower_py(sb: &Sandbox, args: &[&str]) -> Command {
+    let mut c = python();
+    c.arg(repo().join("tests/py/changed_follower.py"))
+        .arg("RF2")
+        .args(args)
+        .arg("--runtime-dir")
+        .arg(&sb.runtime)
+        .arg("--formation")
+        .arg(bin_dir().join("formation"));
+    c
+}
+
+#[test]
+fn the_python_rf2_replays_against_a_recording_in_place_of_the_rust_one() {
+    let sb = Sandbox::new("pyreplay");
+    let scenario = circle(&sb, 10.0, "dob = true");
+    let rec = sb.out("run.mcap");
+    sb.run(
+        "recorded",
+        &[
+            scenario.to_str().unwrap(),
+            "--record",
+            rec.to_str().unwrap(),
+        ],
+    );
+    // the Python follower, unchanged: every command it sends is the recorded one to the bit
+    let replay = start_replay(&sb, &rec, "same");
+    wait_for_call(&sb, "RF2");
+    let rf2 = sb.spawn("rf2-same", follower_py(&sb));
+    let ended = replay.wait(HANG, "formation replay --external");
+    assert_success(&ended.output(), "formation replay --external");
+    assert!(
+        ended
+            .stdout
+            .contains("identical over 1000 ticks: RF2 published 1000 messages"),
+        "{}",
+        ended.stdout
+    );
+    assert_success(&rf2.wait(HANG, "follower.py").output(), "follower.py RF2");
+    // with another kp it parts, and the replay says where
+    let replay = start_replay(&sb, &rec, "kp");
+    wait_for_call(&sb, "RF2");
+    let rf2 = sb.spawn("rf2-kp", changed_follower_py(&sb, &["--kp-times", "1.5"]));
+    let ended = replay.wait(HANG, "formation replay --external (kp)");
+    assert_eq!(
+        ended.status.code(),
+        Some(1),
+        "{}{}",
+        ended.stdout,
+        ended.stderr
+    );
+    assert!(
+        ended
+            .stdout
+            .contains("RF2 parts from the recording at tick")
+            && ended.stdout.contains("on command/RF2"),
+        "{}",
+        ended.stdout
+    );
+    drop(rf2);
+    // a program that dies: the replay says so at once, not after --give-up
+    let replay = start_replay(&sb, &rec, "dead");
+    wait_for_call(&sb, "RF2");
+    let started = std::time::Instant::now();
+    let rf2 = sb.spawn("rf2-dead", changed_follower_py(&sb, &["--die-at", "50"]));
+    let ended = replay.wait(HANG, "formation replay --external (dead)");
+    assert_eq!(ended.status.code(), Some(2), "{}", ended.stderr);
+    assert!(
+        ended
+            .stderr
+            .contains("RF2's program died before it acked tick 50"),
+        "{}",
+        ended.stderr
+    );
+    assert!(started.elapsed() < Duration::from_secs(30));
+    drop(rf2);
+    // each replay's run is gone with it
+    assert!(sb.runs().is_empty(), "{:?}", sb.runs().len());
+}

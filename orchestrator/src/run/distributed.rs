@@ -184,9 +184,24 @@ impl Outcome {
     }
 }
 
+/// Writes the scenario of run `dir` into its folder: scenario.bin for its processes, and the
+/// same as JSON for clients in other languages (the Python client reads it).
+pub(crate) fn write_scenario(dir: &RunDir, s: &Scenario) -> Result<()> {
+    std::fs::write(dir.scenario_file(), s.to_bytes())?;
+    std::fs::write(
+        dir.path.join(SCENARIO_JSON),
+        serde_json::to_string_pretty(s)?,
+    )?;
+    Ok(())
+}
+
 /// Calls `f` in the run's (locked) folder, then removes the folder and the run's shared memory
 /// whatever happened, and only then lets go of the lock.
-fn in_run_dir<R>(dir: &RunDir, lock: RunLock, f: impl FnOnce() -> Result<R>) -> Result<R> {
+pub(crate) fn in_run_dir<R>(
+    dir: &RunDir,
+    lock: RunLock,
+    f: impl FnOnce() -> Result<R>,
+) -> Result<R> {
     let result = f();
     let cleanup = dir.remove();
     drop(lock);
@@ -204,12 +219,7 @@ fn launch(
     dir: &RunDir,
     recorder: bool,
 ) -> Result<(Launcher, Supervisor, ParticipantArgs, Option<RunServices>)> {
-    std::fs::write(dir.scenario_file(), s.to_bytes())?;
-    // the same scenario for clients in other languages (the Python client reads it)
-    std::fs::write(
-        dir.path.join(SCENARIO_JSON),
-        serde_json::to_string_pretty(s)?,
-    )?;
+    write_scenario(dir, s)?;
     let mut roster = Roster::new(s.followers.len());
     roster.recorder = recorder;
     let graph = Graph::new(roster);
@@ -221,22 +231,15 @@ fn launch(
         TransportKind::Uds => None,
     };
     let mut args = ParticipantArgs {
-        run: dir.run.clone(),
-        runtime_dir: Some(options.runtime_dir.clone()),
-        scenario_hash: s.hash(),
-        warn_ms: formation_runtime::ports::WARN_MS,
         give_up_s: options.give_up_s,
         wait: options.wait,
         spin_budget_us: options.spin_budget_us,
-        resume: None,
         transport: options.transport,
         no_recorder: !recorder,
-        zenoh: None,
-        here: None,
-        zenoh_credentials: None,
         home: options.placement.home.clone(),
         placement: options.placement.to_arg(),
         quiet: options.quiet,
+        ..ParticipantArgs::new(dir.run.clone(), options.runtime_dir.clone(), s.hash())
     };
     let hosts = if options.spread() {
         let placement = match options.transport {

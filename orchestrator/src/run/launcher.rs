@@ -100,10 +100,7 @@ impl Launcher {
             realtime,
             faults,
             dt,
-            started: std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map(|d| d.as_secs())
-                .unwrap_or(0),
+            started: unix_now_s(),
             clock_start: CLOCK_START.max(give_up),
             start_kills: std::cell::RefCell::new(Vec::new()),
             external: Vec::new(),
@@ -309,6 +306,13 @@ pub fn command_line(
         line.extend(["--index".to_string(), i.to_string()]);
     }
     Ok(line)
+}
+
+/// Seconds since the Unix epoch (a run's start in run.json).
+pub fn unix_now_s() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
 }
 
 /// Writes run.json of run `dir` (of scenario `scenario`, started at `started` Unix seconds):

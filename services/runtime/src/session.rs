@@ -83,6 +83,29 @@ pub struct ParticipantArgs {
 }
 
 impl ParticipantArgs {
+    /// The arguments of a participant of run `run` (in `runtime_dir`, of the scenario hashing to
+    /// `scenario_hash`) on one host, with every other one at its default.
+    pub fn new(run: String, runtime_dir: PathBuf, scenario_hash: String) -> Self {
+        Self {
+            run,
+            runtime_dir: Some(runtime_dir),
+            scenario_hash,
+            warn_ms: WARN_MS,
+            give_up_s: GIVE_UP_S,
+            wait: WaitStrategy::Block,
+            transport: TransportKind::Iceoryx2,
+            no_recorder: false,
+            spin_budget_us: 200,
+            resume: None,
+            zenoh: None,
+            here: None,
+            zenoh_credentials: None,
+            home: formation_tasks::placement::HOME.to_string(),
+            placement: String::new(),
+            quiet: false,
+        }
+    }
+
     /// The command line that parses back into these arguments (how the orchestrator and an
     /// agent start a participant: from typed fields, never from a command line they were sent).
     pub fn to_args(&self) -> Vec<String> {

@@ -3,7 +3,8 @@
 //! (formation-tasks `harness.rs`), and compares every message it publishes with the recorded
 //! one: `identical over N ticks`, or the first tick, stream and field where they part.
 //! `--scenario FILE` builds the participant from another scenario (other gains, planner,
-//! observer): a what-if against the recorded inputs.
+//! observer): a what-if against the recorded inputs. `--external` leaves the participant to
+//! an external program, fed the same inputs over iceoryx2 ([`external`]).
 //!
 //! What a recording must hold (every `--record` of this version does): the metadata record
 //! `formation` (run/recording/read.rs) with the resolved scenario and the wire protocol's version, the JSON channel
@@ -21,7 +22,11 @@ use serde_json::Value;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 use std::time::Instant;
+
+mod external;
 
 /// Re-run one participant against a recording and compare what it publishes.
 #[derive(clap::Args, Debug)]
@@ -30,7 +35,9 @@ use std::time::Instant;
                         recording or the participant could not be used.\n\nExamples:\n  \
                         formation run circle --record run.mcap\n  \
                         formation replay run.mcap --participant RF1\n  \
-                        formation replay run.mcap --participant RF1 --scenario what-if.toml"
+                        formation replay run.mcap --participant RF1 --scenario what-if.toml\n  \
+                        formation replay run.mcap --participant RF2 --external &\n  \
+                        python3 clients/python/examples/follower.py RF2"
 )]
 pub struct ReplayArgs {
     /// A recording written by `formation run --record`.
@@ -40,8 +47,18 @@ pub struct ReplayArgs {
     pub participant: String,
     /// Build the participant from this scenario instead of the recorded one (same followers
     /// and dt: the recorded inputs are those of such a run).
-    #[arg(long, value_name = "FILE")]
+    #[arg(long, value_name = "FILE", conflicts_with = "external")]
     pub scenario: Option<PathBuf>,
+    /// Leave the participant to an external program (the Python client's `Participant`, e.g.
+    /// clients/python/examples/follower.py): the replay is a run of its own that the program
+    /// finds as it finds any run, fed the recorded inputs tick by tick.
+    #[arg(long)]
+    pub external: bool,
+    /// With --external: seconds to wait for the program to attach, and then for each of its
+    /// ticks (1 to 3600).
+    #[arg(long, value_name = "S", default_value_t = 60,
+          value_parser = clap::value_parser!(u64).range(1..=3600), requires = "external")]
+    pub give_up: u64,
 }
 
 /// Where a replay parts from its recording.
@@ -102,10 +119,13 @@ fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String,
 
 impl Recorded {
     /// The messages of `recording` that `harness` takes and publishes.
+    /// With `everything_else`, the inputs kept are every stream the participant does not
+    /// publish (what an external program may read), not only those its own task takes.
     fn read(
         path: &Path,
         bytes: &[u8],
         harness_of: &dyn Fn(&Scenario) -> Result<Harness>,
+        everything_else: bool,
     ) -> Result<(Self, Harness)> {
         let (summary, scenario) = metadata(path, bytes)?;
         check_chunks(path, bytes)?;
@@ -121,11 +141,21 @@ impl Recorded {
                 path.display()
             );
         }
-        let takes = harness.wants(0).into_iter().map(|(s, _)| s);
+        let publishes = harness.publishes();
+        let streams = external::streams(&scenario);
+        let takes: Vec<String> = match everything_else {
+            true => streams
+                .keys()
+                .filter(|s| !publishes.contains(s))
+                .cloned()
+                .collect(),
+            false => harness.wants(0).into_iter().map(|(s, _)| s).collect(),
+        };
         let mut wanted: HashMap<String, (bool, Payload)> = HashMap::new();
         for (stream, input) in takes
+            .into_iter()
             .map(|s| (s, true))
-            .chain(harness.publishes().into_iter().map(|s| (s, false)))
+            .chain(publishes.into_iter().map(|s| (s, false)))
         {
             let topic = format!("/{stream}");
             let Some(n) = count(&topic) else {
@@ -139,7 +169,7 @@ impl Recorded {
                 );
             }
             // acks are the runtime's, not the task's
-            match harness.payload_of(&stream) {
+            match streams.get(&stream).copied() {
                 Some(Payload::Ack | Payload::Snapshot) | None => {}
                 Some(payload) => {
                     wanted.insert(topic, (input, payload));
@@ -193,6 +223,38 @@ impl Recorded {
     }
 }
 
+/// What message `m`, replayed at tick `k` on `stream`, says against the recording: the
+/// recorded one to the bit (true), nothing to compare it with (false: a stream or tick the
+/// recording has no message of), or where they part.
+fn compare(r: &Recorded, k: u64, stream: String, m: &Message) -> Result<bool, Parting> {
+    let Some(replayed) = message_json(m, k as f64 * r.scenario.dt) else {
+        return Ok(false);
+    };
+    let tick = m.header().tick;
+    let Some(recorded) = r.outputs.get(&(stream.clone(), tick)) else {
+        if r.outputs.keys().any(|(s, _)| *s == stream) && tick < r.ticks {
+            return Err(Parting {
+                tick: k,
+                stream,
+                field: "(the message)".into(),
+                recorded: "nothing".into(),
+                replayed: replayed.to_string(),
+            });
+        }
+        return Ok(false);
+    };
+    match first_difference("", recorded, &replayed) {
+        Some((field, recorded, replayed)) => Err(Parting {
+            tick: k,
+            stream,
+            field,
+            recorded,
+            replayed,
+        }),
+        None => Ok(true),
+    }
+}
+
 /// Steps `harness` on every recorded tick and compares what it publishes.
 fn replay(r: &Recorded, harness: &mut Harness) -> Result<Outcome> {
     let mut messages = 0;
@@ -204,37 +266,14 @@ fn replay(r: &Recorded, harness: &mut Harness) -> Result<Outcome> {
             })?;
             harness.give_message(m.clone())?;
         }
-        let t = k as f64 * r.scenario.dt;
         let out: Vec<Message> = harness.step(k).to_vec();
         for m in out {
             let Some(stream) = harness.stream_of(&m) else {
                 continue;
             };
-            let Some(replayed) = message_json(&m, t) else {
-                continue;
-            };
-            let tick = m.header().tick;
-            let Some(recorded) = r.outputs.get(&(stream.clone(), tick)) else {
-                if r.outputs.keys().any(|(s, _)| *s == stream) && tick < r.ticks {
-                    return Ok(Outcome::Parted(Parting {
-                        tick: k,
-                        stream,
-                        field: "(the message)".into(),
-                        recorded: "nothing".into(),
-                        replayed: replayed.to_string(),
-                    }));
-                }
-                continue;
-            };
-            messages += 1;
-            if let Some((field, a, b)) = first_difference("", recorded, &replayed) {
-                return Ok(Outcome::Parted(Parting {
-                    tick: k,
-                    stream,
-                    field,
-                    recorded: a,
-                    replayed: b,
-                }));
+            match compare(r, k, stream, &m) {
+                Ok(compared) => messages += u64::from(compared),
+                Err(p) => return Ok(Outcome::Parted(p)),
             }
         }
     }
@@ -244,8 +283,9 @@ fn replay(r: &Recorded, harness: &mut Harness) -> Result<Outcome> {
     })
 }
 
-/// Replays `args.participant` against `args.recording`.
-pub fn run(args: &ReplayArgs) -> Result<Outcome> {
+/// Replays `args.participant` against `args.recording` (with `--external`, a run in
+/// `runtime_dir` that `stop` ends).
+pub fn run(args: &ReplayArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Outcome> {
     let role = Role::parse(&args.participant)
         .filter(|r| r.binary().is_some() && *r != Role::Clock)
         .with_context(|| {
@@ -280,7 +320,8 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
         Harness::build(s, 0, role)
             .map_err(|e| anyhow::anyhow!("--participant {}: {e}", args.participant))
     };
-    let (recorded, mut harness) = Recorded::read(&args.recording, &bytes, &harness_of)?;
+    let (recorded, mut harness) =
+        Recorded::read(&args.recording, &bytes, &harness_of, args.external)?;
     if recorded.outputs.is_empty() {
         bail!(
             "{}: holds none of the messages {} publishes",
@@ -288,12 +329,16 @@ pub fn run(args: &ReplayArgs) -> Result<Outcome> {
             role.name()
         );
     }
+    if args.external {
+        let wait = std::time::Duration::from_secs(args.give_up);
+        return external::replay(&recorded, &harness, role, runtime_dir, wait, stop);
+    }
     replay(&recorded, &mut harness)
 }
 
-pub fn main(args: ReplayArgs) -> ExitCode {
+pub fn main(args: ReplayArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> ExitCode {
     let started = Instant::now();
-    match run(&args) {
+    match run(&args, runtime_dir, stop) {
         Ok(Outcome::Identical { ticks, messages }) => {
             println!(
                 "identical over {ticks} ticks: {} published {messages} messages, each the recorded one to the bit ({:.2} s)",
@@ -308,6 +353,10 @@ pub fn main(args: ReplayArgs) -> ExitCode {
                 args.participant, p.tick, p.stream, p.field, p.recorded, p.replayed
             );
             ExitCode::from(1)
+        }
+        Err(_) if stop.load(std::sync::atomic::Ordering::Relaxed) => {
+            eprintln!("formation replay: interrupted");
+            ExitCode::from(130)
         }
         Err(e) => {
             eprintln!("formation replay: error: {e:#}");
