@@ -164,7 +164,14 @@ fn every_participant_replays_identically_and_a_changed_gain_is_found() {
     formation_tests::assert_success(&o, "formation report --compare a fork");
     let of_fork = format!("{}@15s", fork.display());
     for (args, why) in [
-        (vec!["--from", &from], "add --mode inproc"),
+        (
+            vec!["--from", &from, "--fault", "kill:RF1@5s"],
+            "before the fork's first tick (1000)",
+        ),
+        (
+            vec!["--from", &from, "--external", "RF2"],
+            "a fork has only our tasks' states",
+        ),
         (
             vec!["--mode", "inproc", "--from", &of_fork],
             "itself a fork",
@@ -276,13 +283,18 @@ fn a_fork_of_a_run_that_went_on_without_a_participant_goes_on_without_it() {
             "{who} from {from}: {faults:?}"
         );
     }
-    // unchanged, from the folder and from the recording: the original's rows from 10 s on
-    for (name, source) in [("fromdir", run.clone()), ("fromrec", rec.clone())] {
+    // unchanged, from the folder and from the recording, in process and as processes (the
+    // stand-ins stood in by the orchestrator again): the original's rows from 10 s on
+    for (name, source, mode) in [
+        ("fromdir", run.clone(), "inproc"),
+        ("fromrec", rec.clone(), "inproc"),
+        ("distributed", run.clone(), "distributed"),
+    ] {
         let from = format!("{}@10s", source.display());
         let o = sb
             .formation()
             .args([
-                "run", short, "--quiet", "--mode", "inproc", "--from", &from, "--out",
+                "run", short, "--quiet", "--mode", mode, "--from", &from, "--out",
             ])
             .arg(sb.out(name))
             .output()
@@ -318,5 +330,61 @@ fn a_fork_of_a_run_that_went_on_without_a_participant_goes_on_without_it() {
     assert!(
         out.contains("first difference: tick 500") && out.contains("robot RF2"),
         "{out}"
+    );
+}
+
+#[test]
+fn a_distributed_fork_is_the_in_process_fork_with_a_changed_gain_and_through_kills() {
+    let sb = Sandbox::new("forkdist");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 12.0");
+    let run = sb.run("original", &[short.to_str().unwrap()]);
+    let text = std::fs::read_to_string(&short).unwrap();
+    let first = text.find("[[followers]]").unwrap();
+    let kp = first + text[first..].find("kp = ").unwrap();
+    let end = kp + text[kp..].find('\n').unwrap();
+    let changed = sb.out("kp.toml");
+    std::fs::write(
+        &changed,
+        format!("{}kp = 95.0{}", &text[..kp], &text[end..]),
+    )
+    .unwrap();
+    let from = format!("{}@6s", run.display());
+    let changed = changed.to_str().unwrap();
+    // with RF1's gain changed: the processes give the in-process fork's rows, and diff says
+    // the original and the fork part at RF1, at the fork's first tick or after
+    let inproc = sb.run("inproc", &[changed, "--mode", "inproc", "--from", &from]);
+    let distributed = sb.run("distributed", &[changed, "--from", &from]);
+    assert!(
+        rows_from(&inproc, 0) == rows_from(&distributed, 0),
+        "the distributed fork is not the in-process one"
+    );
+    let (code, out) = diff(&sb, &run, &distributed);
+    assert_eq!(code, Some(1), "{out}");
+    assert!(out.contains("robot RF1"), "{out}");
+    // unchanged, with the world, RF1 and the clock killed in it: the original's rows
+    let killed = sb.run(
+        "killed",
+        &[
+            short.to_str().unwrap(),
+            "--from",
+            &from,
+            "--fault",
+            "kill:RF1@8s",
+            "--fault",
+            "kill:world@tick:777",
+            "--fault",
+            "kill:clock@10s",
+        ],
+    );
+    assert!(
+        rows_from(&killed, 0) == rows_from(&run, 600),
+        "a fork with kills"
+    );
+    let summary = formation_tests::summary(&killed);
+    let faults = summary["runtime"]["faults"].as_array().unwrap();
+    assert_eq!(faults.len(), 3, "{faults:?}");
+    assert!(
+        faults.iter().all(|f| f["outcome"] == "recovered"),
+        "{faults:?}"
     );
 }

@@ -211,6 +211,7 @@ impl Distributed<'_> {
             token: None,
             external: Vec::new(),
             pin: false,
+            from: None,
         }
     }
 

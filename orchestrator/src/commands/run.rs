@@ -103,8 +103,8 @@ pub struct RunArgs {
     /// Start at T from exactly the state run RUN had there (RUN a run folder or its
     /// recording; T as 40s, 40.5 or tick:4000), with this scenario: unchanged, the rows from T
     /// on are the original's byte for byte; with other gains, planner, obstacles or duration,
-    /// what would have happened. Another follower count or dt is refused. In process only
-    /// (--mode inproc) for now.
+    /// what would have happened. Another follower count or dt is refused. In process or as
+    /// processes, where --fault, --external, --record and the rest apply from T on.
     #[arg(long, value_name = "RUN@T")]
     pub from: Option<String>,
     /// Print nothing but errors.
@@ -454,6 +454,33 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
     check_disk(&s, &out, args.record.is_some())?;
     // both before the folder is claimed: a refusal leaves nothing behind
     let from = fork_of(&args, &s)?;
+    let (from, options) = match (from, options) {
+        (Some((runner, k)), Some(options)) => {
+            if let Some(r) = options.external.first() {
+                bail!(
+                    "--external {} with --from: a program of its own resumes from its own \
+                     snapshots, and a fork has only our tasks' states to give it",
+                    r.name()
+                );
+            }
+            if let Some(f) = options.faults.iter().find(|f| f.tick < k) {
+                bail!(
+                    "--fault on {} at tick {}: before the fork's first tick ({k})",
+                    f.target.name(),
+                    f.tick
+                );
+            }
+            let start = runner.start()?;
+            (
+                None,
+                Some(crate::run::distributed::Options {
+                    from: Some(start),
+                    ..options
+                }),
+            )
+        }
+        (from, options) => (from.map(|(runner, _)| runner), options),
+    };
     let ros2 = ros2_settings(&args)?;
     let live = start_view(&args, &s)?;
     let ros2 = start_ros2(ros2, &args, &s)?;
@@ -540,9 +567,6 @@ fn start_view(args: &RunArgs, s: &Scenario) -> Result<Option<crate::view::live::
 
 /// The flags that only one mode has.
 fn check_mode(args: &RunArgs) -> Result<()> {
-    if args.from.is_some() && args.mode != Mode::Inproc {
-        bail!("--from forks a run in process for now: add --mode inproc (a distributed fork is not done yet)");
-    }
     if args.mode == Mode::Inproc
         && (!args.place.is_empty() || !args.hosts.is_empty() || args.transport != Wire::Iceoryx2)
     {
@@ -608,13 +632,13 @@ fn finish_ros2(bridge: crate::ros2::bridge::Bridge, quiet: bool) {
     );
 }
 
-/// The run of `s` from where `--from` says, stepped there.
-fn fork_of(args: &RunArgs, s: &Scenario) -> Result<Option<formation_tasks::inproc::Runner>> {
+/// The run of `s` from where `--from` says, stepped there, and the tick it starts at.
+fn fork_of(args: &RunArgs, s: &Scenario) -> Result<Option<(formation_tasks::inproc::Runner, u64)>> {
     let Some(from) = &args.from else {
         return Ok(None);
     };
     let from = crate::run::fork::From::parse(from)?;
-    Ok(Some(crate::run::fork::runner(&from, s, 0)?.0))
+    Ok(Some(crate::run::fork::runner(&from, s, 0)?))
 }
 
 /// The settings of a distributed run of `s` as `args` ask for it, checked against each other:
@@ -661,6 +685,7 @@ fn distributed_options(
         token,
         external,
         pin: args.pin,
+        from: None,
     })
 }
 

@@ -65,6 +65,8 @@ pub struct Options {
     pub external: Vec<Role>,
     /// Each process here on one CPU ([`crate::run::pinning`]).
     pub pin: bool,
+    /// A fork: where the run starts from (`--from`, [`crate::run::fork`]).
+    pub from: Option<formation_tasks::inproc::Start>,
 }
 
 impl Options {
@@ -289,7 +291,10 @@ fn launch(
         .map(|r| crate::run::external::External::new(dir, *r))
         .collect();
     // the clock first: once it is ready its ack subscriber exists, and the others may start
-    launcher.spawn(&mut supervisor, Role::Clock, None)?;
+    // (a fork starts it with the others: [`Recovery::start_from`])
+    if options.from.is_none() {
+        launcher.spawn(&mut supervisor, Role::Clock, None)?;
+    }
     Ok((launcher, supervisor, args, services))
 }
 
@@ -360,7 +365,7 @@ fn record<Tr: Transport>(
     launcher: &Launcher,
     supervisor: &mut Supervisor,
 ) -> Result<(Metrics, Outcome)> {
-    let session = Session::<Tr>::join(
+    let mut session = Session::<Tr>::join(
         Role::Recorder,
         dir.clone(),
         s.clone(),
@@ -368,6 +373,13 @@ fn record<Tr: Transport>(
         args,
         remote,
     )?;
+    if let Some(start) = &options.from {
+        // its first tick is the fork's
+        session.resume = Some(formation_runtime::session::Resume {
+            tick: start.tick.saturating_sub(1),
+            state: Vec::new(),
+        });
+    }
     let session = &session;
     let csv = if options.trajectory {
         Some(trajectory_writer(out)?)
@@ -385,8 +397,16 @@ fn record<Tr: Transport>(
         v.watch_stalls(dir.stalls_file());
     }
     // subscribed to everything before the others start
-    let record_loop = RecordLoop::open(session)?;
-    start_participants(s, launcher, supervisor)?;
+    let mut record_loop = RecordLoop::open(session)?;
+    match &options.from {
+        None => start_participants(s, launcher, supervisor)?,
+        Some(start) => {
+            crate::run::fork::seed(record_loop.memory_mut(), &session.graph, start, dir.run_id);
+            recovery.start_from(start, supervisor, launcher, record_loop.memory_mut())?;
+            // a passive subscriber is owed the ticks from the fork's first
+            std::fs::write(dir.started_file(), b"")?;
+        }
+    }
     let mut progress = crate::progress::Progress::new(&s.name, s.ticks(), options.quiet);
     let mut watch = Supervision::new(supervisor, launcher, &mut recovery, Some(&control), stop);
     let recorded = record_loop.run(

@@ -9,8 +9,10 @@
 //! distributed run was; the fork goes on with the stand-in.
 
 use anyhow::{bail, Context, Result};
-use formation_tasks::inproc::{Runner, StoodIn};
+use formation_runtime::memory::Memory;
+use formation_tasks::inproc::{Runner, Start, StoodIn};
 use formation_tasks::scenario::{Policy, Scenario};
+use formation_tasks::Graph;
 use formation_tasks::Role;
 use std::path::{Path, PathBuf};
 
@@ -226,6 +228,31 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
         .fork(s, run_id)
         .with_context(|| format!("--from {}", from.run.display()))?;
     Ok((fork, k))
+}
+
+/// What the recorder of a distributed fork remembers as it starts: the messages of the tick
+/// before the fork's first, every participant having acked it, and every process's snapshot
+/// after it, from which each is started as a restarted one is (run/recovery.rs). The messages
+/// are stamped with the fork's run id `run_id`.
+pub fn seed(memory: &mut Memory, graph: &Graph, start: &Start, run_id: u64) {
+    let before = start.tick.saturating_sub(1);
+    let messages = start.before.iter().filter_map(|m| {
+        let mut m = m.clone();
+        m.header_mut().run_id = run_id;
+        Some((graph.find(m.payload(), m.robot())?, m))
+    });
+    let ackers: Vec<u32> = graph
+        .ackers()
+        .iter()
+        .filter_map(|r| graph.ack_index(*r))
+        .collect();
+    memory.seed(
+        before,
+        graph.streams.len(),
+        messages,
+        &ackers,
+        start.snapshots.iter().cloned(),
+    );
 }
 
 #[cfg(test)]

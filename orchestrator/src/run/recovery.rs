@@ -193,6 +193,29 @@ impl Recovery {
     }
 
     /// Every fault's record; those still under way when the run ended say `pending`.
+    /// Starts a fork ([`formation_tasks::inproc::Start`]): every process as a restarted one
+    /// is, from the snapshot `memory` holds for it (seeded with the fork's), the clock first
+    /// (it resumes at once, and the tick it sends is handed again to whoever starts after it);
+    /// the participants stood in for are gone from the start. None of it is a fault.
+    pub fn start_from(
+        &mut self,
+        start: &formation_tasks::inproc::Start,
+        supervisor: &mut Supervisor,
+        launcher: &Launcher,
+        memory: &Memory,
+    ) -> Result<()> {
+        for (role, policy) in &start.stood_in {
+            self.restarts.give_up_on(*role, *policy, None);
+        }
+        let mut roles: Vec<Role> = start.snapshots.iter().map(|(r, _)| *r).collect();
+        roles.sort_by_key(|r| *r != Role::Clock);
+        for role in roles {
+            self.restarts
+                .restart(role, None, supervisor, launcher, memory)?;
+        }
+        Ok(())
+    }
+
     pub fn finish(&mut self) -> Vec<FaultRecord> {
         std::mem::take(&mut self.records)
     }
@@ -296,9 +319,9 @@ impl Recovery {
                         "{} died ({status}) at tick {k}; restarting it from its last snapshot",
                         role.name()
                     );
-                    let resume = self
-                        .restarts
-                        .restart(role, record, supervisor, launcher, memory)?;
+                    let resume =
+                        self.restarts
+                            .restart(role, Some(record), supervisor, launcher, memory)?;
                     self.records[record].ticks_lost = k.saturating_sub(resume) + 1;
                 }
                 (policy, _) => {
@@ -313,7 +336,7 @@ impl Recovery {
                     let r = &mut self.records[record];
                     r.policy = policy;
                     r.outcome = Outcome::WentOnWithoutIt;
-                    self.restarts.give_up_on(role, policy, record);
+                    self.restarts.give_up_on(role, policy, Some(record));
                 }
             }
         }

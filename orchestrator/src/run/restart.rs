@@ -94,7 +94,8 @@ struct Pending {
     detected: Instant,
     ready_before: i64,
     replayed: bool,
-    record: usize,
+    /// Its fault record (none for a fork's start: [`Restarts::start_from`]).
+    record: Option<usize>,
     /// Times [`Restarts::progress`] has looked at it.
     looks: u32,
 }
@@ -107,7 +108,8 @@ struct Gone {
     stand_in: Option<Box<dyn Stepper>>,
     /// The data streams it published on (a tick with all of them needs no stand-in).
     own: Vec<StreamId>,
-    record: usize,
+    /// Its fault record (none for one a fork starts without).
+    record: Option<usize>,
     /// The last tick stood in for.
     done: Option<u64>,
     /// Whether the stand-in has said READY for it (if it died before it did).
@@ -158,7 +160,7 @@ impl Restarts {
     pub fn restart(
         &mut self,
         role: Role,
-        record: usize,
+        record: Option<usize>,
         supervisor: &mut Supervisor,
         launcher: &Launcher,
         memory: &Memory,
@@ -189,7 +191,7 @@ impl Restarts {
 
     /// Goes on without `role` under `policy`: a stand-in publishes in its place from the first
     /// tick it did not publish.
-    pub fn give_up_on(&mut self, role: Role, policy: Policy, record: usize) {
+    pub fn give_up_on(&mut self, role: Role, policy: Policy, record: Option<usize>) {
         let own = self
             .graph
             .outputs(role)
@@ -290,14 +292,15 @@ impl Restarts {
                             .is_some_and(|t| *t >= p.resume_tick)
                 });
             if back {
-                let r = &mut records[p.record];
-                r.tick_recovered = Some(p.resume_tick.min(ticks));
-                r.restart_ms = Some(p.detected.elapsed().as_secs_f64() * 1e3);
-                r.outcome = if p.resume_tick >= ticks {
-                    Outcome::FinishedBeforeIt
-                } else {
-                    Outcome::Recovered
-                };
+                if let Some(r) = p.record.map(|i| &mut records[i]) {
+                    r.tick_recovered = Some(p.resume_tick.min(ticks));
+                    r.restart_ms = Some(p.detected.elapsed().as_secs_f64() * 1e3);
+                    r.outcome = if p.resume_tick >= ticks {
+                        Outcome::FinishedBeforeIt
+                    } else {
+                        Outcome::Recovered
+                    };
+                }
                 tracing::info!("{} is back at tick {}", p.role.name(), p.resume_tick);
                 self.pending.remove(i);
             } else {
@@ -339,7 +342,9 @@ impl Restarts {
             }
             if g.stand_in.is_none() {
                 let made = self.make_stand_in(g.role, g.policy, memory, session.dir.run_id, k);
-                records[g.record].tick_stood_in = Some(k);
+                if let Some(r) = g.record.map(|i| &mut records[i]) {
+                    r.tick_stood_in = Some(k);
+                }
                 self.gone[gi].stand_in = Some(Box::new(made));
             }
             let g = &mut self.gone[gi];
@@ -392,8 +397,9 @@ impl Restarts {
                 self.replayer.ack_for(session, ix, k)?;
             }
             g.done = Some(k);
-            let r = &mut records[g.record];
-            r.ticks_lost = (k + 1).saturating_sub(r.tick_detected.unwrap_or(k));
+            if let Some(r) = g.record.map(|i| &mut records[i]) {
+                r.ticks_lost = (k + 1).saturating_sub(r.tick_detected.unwrap_or(k));
+            }
         }
         Ok(())
     }

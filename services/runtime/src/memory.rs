@@ -51,6 +51,34 @@ impl Memory {
         }
     }
 
+    /// Remembers tick `k` as if it had gathered it: its `messages` (by stream, of `streams`),
+    /// each of `ackers` (by ack index) having acked it and each of `snapshots` taken after it.
+    /// How a fork starts a run of processes at k + 1: each is started as a restarted one is,
+    /// from what it remembers.
+    pub fn seed(
+        &mut self,
+        k: u64,
+        streams: usize,
+        messages: impl IntoIterator<Item = (StreamId, Message)>,
+        ackers: &[u32],
+        snapshots: impl IntoIterator<Item = (Role, Vec<u8>)>,
+    ) {
+        self.begin(k, streams);
+        if let Some(table) = self.gathering_mut(k) {
+            for (id, m) in messages {
+                if let Some(slot) = table.get_mut(id) {
+                    *slot = Some(m);
+                }
+            }
+        }
+        for ix in ackers {
+            self.last_ack.insert(*ix, k);
+        }
+        for (role, state) in snapshots {
+            self.snapshots.insert(role, (k, state));
+        }
+    }
+
     /// Starts keeping tick `k` (of `streams` streams), if it is not the one being kept.
     pub fn begin(&mut self, k: u64, streams: usize) {
         if self.ticks.back().is_some_and(|(t, _)| *t == k) {

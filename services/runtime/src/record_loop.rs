@@ -253,6 +253,11 @@ impl RecordLoop {
         })
     }
 
+    /// What it remembers of the run, to start from (a fork: [`Memory::seed`]).
+    pub fn memory_mut(&mut self) -> &mut Memory {
+        &mut self.feeds.memory
+    }
+
     /// Records every tick of the run into `recorder`, with `watch` looking after the run
     /// between looks, then waits until the run is over; `paced`: the run's ticks come a period
     /// apart (`--realtime`); `progress(k)` after each tick. Returns the messages it rejected.
@@ -269,6 +274,7 @@ impl RecordLoop {
         let every_ack = recorder.wants_acks();
         let feeds = &mut self.feeds;
         session.run(|ticks| {
+            let first = ticks.range().start;
             for k in ticks.range() {
                 // in a paced run where nobody needs the recorder's looks, it sleeps until the
                 // next tick is due
@@ -281,10 +287,10 @@ impl RecordLoop {
                     every_ack,
                     missing: None,
                 };
-                let wait = match k {
+                let wait = match k == first {
                     // the first tick comes once everyone has started
-                    0 => ticks.waiter().until_started(&mut look)?,
-                    _ => ticks.waiter().until_next(&mut look, due)?,
+                    true => ticks.waiter().until_started(&mut look)?,
+                    false => ticks.waiter().until_next(&mut look, due)?,
                 };
                 let start = Instant::now();
                 let frame = Frame {

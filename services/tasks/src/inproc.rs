@@ -62,8 +62,9 @@ struct Wired {
     task: Box<dyn Stepper>,
     inputs: Vec<(StreamId, Lag)>,
     out: Outputs,
-    /// Whether `task` is a stand-in for the participant ([`Runner::with_stand_ins`]).
-    stood_in: bool,
+    /// The policy `task` stands in for the participant under, if it is a stand-in
+    /// ([`Runner::with_stand_ins`]).
+    stood_in: Option<Policy>,
 }
 
 /// A participant a run went on without: from tick `from` on, a stand-in under `policy`
@@ -73,6 +74,17 @@ pub struct StoodIn {
     pub role: Role,
     pub policy: Policy,
     pub from: u64,
+}
+
+/// Where a run of processes goes on from a runner's state: what each process would resume from
+/// after a restart at `tick` (the state after tick − 1, the clock's included), the messages of
+/// tick − 1 (those of them a participant takes at `tick`), and the participants stood in for.
+#[derive(Debug, Clone)]
+pub struct Start {
+    pub tick: u64,
+    pub snapshots: Vec<(Role, Vec<u8>)>,
+    pub before: Vec<Message>,
+    pub stood_in: Vec<(Role, Policy)>,
 }
 
 /// Every participant of a run in one process, and the messages of the tick last stepped.
@@ -120,7 +132,7 @@ impl Runner {
                     task,
                     inputs,
                     out: Outputs::default(),
-                    stood_in: false,
+                    stood_in: None,
                 })
             })
             .collect();
@@ -202,10 +214,10 @@ impl Runner {
             });
         }
         for (to, from) in next.tasks.iter_mut().zip(&self.tasks) {
-            if from.stood_in {
+            if from.stood_in.is_some() {
                 // the run goes on without it, as the original did
                 to.task = from.task.clone();
-                to.stood_in = true;
+                to.stood_in = from.stood_in;
             } else {
                 to.task.restore(&from.task.snapshot()?)?;
             }
@@ -227,6 +239,31 @@ impl Runner {
 
     pub fn graph(&self) -> &Graph {
         &self.graph
+    }
+
+    /// Where a run of processes goes on from here ([`Start`]).
+    pub fn start(&self) -> Result<Start, TaskError> {
+        let mut snapshots = vec![(Role::Clock, crate::state::encode(self.clock.state())?)];
+        let mut stood_in = Vec::new();
+        let k = self.next_tick();
+        for w in &self.tasks {
+            let role = w.task.role();
+            // stood in for already, or from the tick it starts at
+            let due = self
+                .stand_ins
+                .iter()
+                .find(|g| g.role == role && g.from == k);
+            match w.stood_in.or(due.map(|g| g.policy)) {
+                Some(policy) => stood_in.push((role, policy)),
+                None => snapshots.push((role, w.task.snapshot()?)),
+            }
+        }
+        Ok(Start {
+            tick: k,
+            snapshots,
+            before: self.table.iter().flatten().cloned().collect(),
+            stood_in,
+        })
     }
 
     /// Steps the next tick; returns it, or `None` when the run is complete.
@@ -253,7 +290,7 @@ impl Runner {
                 let made =
                     team::stand_in_after(&self.scenario, self.run_id, role, g.policy, &published);
                 task.task = Box::new(made);
-                task.stood_in = true;
+                task.stood_in = Some(g.policy);
             }
             // an input of this tick is there once its publisher has stepped; one of the tick
             // before until then (the graph's order steps a consumer of k − 1 first)
