@@ -313,6 +313,53 @@ fn a_fork_of_a_run_that_went_on_without_a_participant_goes_on_without_it() {
             "{name}: not the original's rows"
         );
     }
+    // RF2's replay compares what RF2 itself published: the ticks before its stand-in's
+    let (code, text) = replay(&sb, &rec, &["--participant", "RF2"]);
+    assert_eq!(code, Some(0), "{text}");
+    assert!(
+        text.contains("identical over 500 ticks")
+            && text.contains("went on without RF2 from tick 500"),
+        "{text}"
+    );
+    // a fault record taken out: the state the run's rows have at 10 s is not reached, and the
+    // fork is refused rather than started from a state the run never had
+    let tampered = sb.out("tampered");
+    std::fs::create_dir_all(&tampered).unwrap();
+    for f in ["scenario.toml", "trajectory.csv"] {
+        std::fs::copy(run.join(f), tampered.join(f)).unwrap();
+    }
+    let mut s = summary.clone();
+    let kept: Vec<serde_json::Value> = faults
+        .iter()
+        .filter(|f| f["participant"] != "RF2")
+        .cloned()
+        .collect();
+    s["runtime"]["faults"] = serde_json::Value::Array(kept);
+    std::fs::write(tampered.join("summary.json"), s.to_string()).unwrap();
+    let o = sb
+        .formation()
+        .args(["run", short, "--quiet", "--mode", "inproc", "--out"])
+        .arg(sb.out("fromtampered"))
+        .arg("--from")
+        .arg(format!("{}@10s", tampered.display()))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("does not give the state it recorded: RF2"),
+        "{err}"
+    );
+    // a recording damaged inside a chunk is refused, not read
+    let mut bytes = std::fs::read(&rec).unwrap();
+    let chunk = first_chunk(&bytes);
+    for b in &mut bytes[chunk.clone()] {
+        *b ^= 0x5a;
+    }
+    let damaged = sb.out("damaged.mcap");
+    std::fs::write(&damaged, &bytes).unwrap();
+    let (code, text) = replay(&sb, &damaged, &["--participant", "RF1"]);
+    assert_eq!(code, Some(2), "{text}");
+    assert!(text.contains("damaged"), "{text}");
     // from a tick before the kills the fork has no fault: it parts from the original at
     // tick 500, with RF2, the robot that was braked
     let early = sb.run(
@@ -387,4 +434,18 @@ fn a_distributed_fork_is_the_in_process_fork_with_a_changed_gain_and_through_kil
         faults.iter().all(|f| f["outcome"] == "recovered"),
         "{faults:?}"
     );
+}
+
+/// 64 bytes in the middle of the first chunk record of an MCAP file (opcode 0x06).
+fn first_chunk(bytes: &[u8]) -> std::ops::Range<usize> {
+    let mut at = 8;
+    while at + 9 <= bytes.len() {
+        let len = u64::from_le_bytes(bytes[at + 1..at + 9].try_into().unwrap()) as usize;
+        if bytes[at] == 0x06 {
+            let middle = at + 9 + len / 2;
+            return middle..middle + 64;
+        }
+        at += 9 + len;
+    }
+    panic!("no chunk in the recording");
 }

@@ -7,7 +7,7 @@
 //!
 //! The socket lives in the user's own runtime folder (mode 0700), so only the user reaches it.
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use formation_runtime::RunDir;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, BufReader, Read, Write};
@@ -205,6 +205,15 @@ fn reply(stream: &UnixStream, value: &serde_json::Value) -> Result<()> {
 /// or why not.
 pub fn request(dir: &RunDir, fault: &str) -> Result<serde_json::Value> {
     let path = socket_path(dir);
+    let replay = dir
+        .path
+        .join(crate::commands::replay::external::REPLAY_FILE);
+    if let Ok(of) = std::fs::read_to_string(replay) {
+        bail!(
+            "run {} is a replay of {of} (formation replay --external): it takes no faults",
+            dir.run
+        );
+    }
     let stream = UnixStream::connect(&path).with_context(|| {
         format!(
             "run {} has no control socket at {} (its orchestrator is gone, or older than this \

@@ -141,8 +141,14 @@ impl FaultSpec {
             None => (when, None),
         };
         let tick = if at.ends_with('s') {
+            let k = seconds(at).with_context(|| shown.to_string())? / dt;
+            // a time between two ticks is refused, as --from refuses it (rounding to a
+            // tick would kill at another time than the one asked for)
+            if k.is_finite() && (k - k.round()).abs() > 1e-6 * k.abs().max(1.0) {
+                bail!("{shown}: {at} is not a tick of a run at dt = {dt} s");
+            }
             // saturates for absurd times, which `check` then refuses as past the run
-            (seconds(at).with_context(|| shown.to_string())? / dt).round() as u64
+            k.round() as u64
         } else {
             // `tick:N` as `--from` writes it, or N
             at.strip_prefix("tick:")
@@ -473,6 +479,8 @@ mod tests {
         assert_eq!(f.delay(0.01).map(|d| d.ticks), Some(100));
         let f = FaultSpec::parse("kill:world@1234", 0.01).unwrap();
         assert_eq!((f.target, f.tick), (Role::World, 1234));
+        let e = FaultSpec::parse("kill:RF2@5.005s", 0.01).unwrap_err();
+        assert!(format!("{e:#}").contains("not a tick"), "{e:#}");
         let f = FaultSpec::parse("kill:world@tick:1234", 0.01).unwrap();
         assert_eq!((f.target, f.tick), (Role::World, 1234));
         // a length in milliseconds, as a delay's step is

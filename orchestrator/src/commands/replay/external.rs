@@ -31,6 +31,9 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
 
+/// The file in a replay's run folder that says it is one: the recording it replays.
+pub const REPLAY_FILE: &str = "replay-of";
+
 /// Every data stream of a run of `s` (acks and snapshots are the runtime's), by name, with its
 /// payload.
 pub(super) fn streams(s: &Scenario) -> BTreeMap<String, Payload> {
@@ -44,7 +47,8 @@ pub(super) fn streams(s: &Scenario) -> BTreeMap<String, Payload> {
 
 /// Replays `role` of `recorded`, played by an external program, in a run made in
 /// `runtime_dir`; `wait` is how long the program may take to attach, and each tick after.
-pub fn replay(
+pub(super) fn replay(
+    recording: &Path,
     recorded: &Recorded,
     harness: &Harness,
     role: Role,
@@ -55,6 +59,8 @@ pub fn replay(
     let (dir, lock) = RunDir::create(runtime_dir)?;
     in_run_dir(&dir, lock, || {
         let (session, _services) = open(recorded, &dir, runtime_dir, wait, stop)?;
+        // `formation fault` tells a user why this run takes none
+        std::fs::write(dir.path.join(REPLAY_FILE), recording.display().to_string())?;
         Drive::new(recorded, harness, role, &session, wait)?.run()
     })
 }
@@ -183,6 +189,7 @@ impl<'a> Drive<'a> {
         Ok(Outcome::Identical {
             ticks: self.recorded.ticks,
             messages: self.messages,
+            stood_in: self.recorded.stood_in,
         })
     }
 
@@ -251,13 +258,28 @@ impl<'a> Drive<'a> {
             let mut got = Vec::new();
             // it acked k after it published: what it sent of k is there
             input.drain(|m| got.push(m.clone()))?;
+            let mut sent = false;
             for m in &got {
+                // one message of this tick on each stream, as the recorded run had
+                let tick = m.header().tick;
+                if tick != k || sent {
+                    return Ok(Some(Parting {
+                        tick: k,
+                        stream: name.clone(),
+                        field: "(the message's tick)".into(),
+                        recorded: format!("one message, of tick {k}"),
+                        replayed: match sent {
+                            true => format!("a second one, of tick {tick}"),
+                            false => format!("one of tick {tick}"),
+                        },
+                    }));
+                }
+                sent = true;
                 match compare(self.recorded, k, name.clone(), m) {
                     Ok(compared) => self.messages += u64::from(compared),
                     Err(p) => return Ok(Some(p)),
                 }
             }
-            let sent = got.iter().any(|m| m.header().tick == k);
             if let (false, Some(recorded)) = (sent, self.recorded.outputs.get(&(name.clone(), k))) {
                 return Ok(Some(Parting {
                     tick: k,

@@ -26,7 +26,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Instant;
 
-mod external;
+pub mod external;
 
 /// Re-run one participant against a recording and compare what it publishes.
 #[derive(clap::Args, Debug)]
@@ -74,14 +74,23 @@ pub struct Parting {
 /// What a replay found.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Outcome {
-    Identical { ticks: u64, messages: u64 },
+    Identical {
+        ticks: u64,
+        messages: u64,
+        stood_in: Option<u64>,
+    },
     Parted(Parting),
 }
 
 /// The recording's messages a replay needs: by stream name and tick.
 struct Recorded {
     scenario: Scenario,
+    /// The ticks compared: every tick of the run, or those before a stand-in took the
+    /// participant's place.
     ticks: u64,
+    /// The tick from which the run went on without the participant, if it did: its recorded
+    /// messages from there are the stand-in's (docs/faults.md).
+    stood_in: Option<u64>,
     inputs: HashMap<(String, u64), Message>,
     outputs: HashMap<(String, u64), Value>,
 }
@@ -112,6 +121,13 @@ fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String,
             .zip(y)
             .enumerate()
             .find_map(|(i, (x, y))| first_difference(&format!("{path}[{i}]"), x, y)),
+        // to the bit: −0.0 is not 0.0
+        (Value::Number(x), Value::Number(y)) if x.is_f64() || y.is_f64() => {
+            match x.as_f64().map(f64::to_bits) == y.as_f64().map(f64::to_bits) {
+                true => None,
+                false => Some((path.to_string(), a.to_string(), b.to_string())),
+            }
+        }
         _ if a == b => None,
         _ => Some((path.to_string(), a.to_string(), b.to_string())),
     }
@@ -178,10 +194,23 @@ impl Recorded {
         }
         let mut inputs = HashMap::new();
         let mut outputs = HashMap::new();
+        let mut stood_in = None;
+        let name = harness.task().role().name();
         let stream = mcap::MessageStream::new(bytes)
             .with_context(|| format!("{}: not an MCAP file", path.display()))?;
         for m in stream {
             let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
+            if m.channel.topic == "/faults" {
+                let f: Value = serde_json::from_slice(&m.data).unwrap_or_default();
+                if f["participant"] == name.as_str() && f["outcome"] == "went_on_without_it" {
+                    // (a recording older than tick_stood_in: from its death)
+                    let from = f["tick_stood_in"].as_u64().or(f["tick_detected"].as_u64());
+                    if let Some(t) = from {
+                        stood_in = Some(stood_in.map_or(t, |s: u64| s.min(t)));
+                    }
+                }
+                continue;
+            }
             let Some((input, payload)) = wanted.get(&m.channel.topic) else {
                 continue;
             };
@@ -211,10 +240,18 @@ impl Recorded {
                 outputs.insert((name, tick), v);
             }
         }
+        if stood_in == Some(0) {
+            bail!(
+                "{}: the run went on without {name} from tick 0: it holds none of {name}'s own \
+                 messages, only its stand-in's",
+                path.display()
+            );
+        }
         Ok((
             Self {
                 scenario,
-                ticks,
+                ticks: stood_in.map_or(ticks, |t| t.min(ticks)),
+                stood_in,
                 inputs,
                 outputs,
             },
@@ -280,6 +317,7 @@ fn replay(r: &Recorded, harness: &mut Harness) -> Result<Outcome> {
     Ok(Outcome::Identical {
         ticks: r.ticks,
         messages,
+        stood_in: r.stood_in,
     })
 }
 
@@ -331,7 +369,15 @@ pub fn run(args: &ReplayArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Res
     }
     if args.external {
         let wait = std::time::Duration::from_secs(args.give_up);
-        return external::replay(&recorded, &harness, role, runtime_dir, wait, stop);
+        return external::replay(
+            &args.recording,
+            &recorded,
+            &harness,
+            role,
+            runtime_dir,
+            wait,
+            stop,
+        );
     }
     replay(&recorded, &mut harness)
 }
@@ -339,12 +385,23 @@ pub fn run(args: &ReplayArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Res
 pub fn main(args: ReplayArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> ExitCode {
     let started = Instant::now();
     match run(&args, runtime_dir, stop) {
-        Ok(Outcome::Identical { ticks, messages }) => {
+        Ok(Outcome::Identical {
+            ticks,
+            messages,
+            stood_in,
+        }) => {
             println!(
                 "identical over {ticks} ticks: {} published {messages} messages, each the recorded one to the bit ({:.2} s)",
                 args.participant,
                 started.elapsed().as_secs_f64()
             );
+            if let Some(t) = stood_in {
+                println!(
+                    "(the run went on without {} from tick {t}: what the recording holds of it \
+                     from there is its stand-in's, and is not compared)",
+                    args.participant
+                );
+            }
             ExitCode::SUCCESS
         }
         Ok(Outcome::Parted(p)) => {
@@ -362,5 +419,30 @@ pub fn main(args: ReplayArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Exi
             eprintln!("formation replay: error: {e:#}");
             ExitCode::from(2)
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn fields_are_compared_to_the_bit() {
+        let a = json!({"t": 1.0, "tau_r": 0.5, "diag": {"offset_x": 0.0}});
+        assert_eq!(first_difference("", &a, &a), None);
+        // t is the recorder's, not the message's
+        let later = json!({"t": 2.0, "tau_r": 0.5, "diag": {"offset_x": 0.0}});
+        assert_eq!(first_difference("", &a, &later), None);
+        let negative_zero = json!({"t": 1.0, "tau_r": 0.5, "diag": {"offset_x": -0.0}});
+        assert_eq!(
+            first_difference("", &a, &negative_zero),
+            Some(("diag.offset_x".into(), "0.0".into(), "-0.0".into()))
+        );
+        let ulp = json!({"t": 1.0, "tau_r": f64::from_bits(0.5f64.to_bits() + 1), "diag": {"offset_x": 0.0}});
+        assert_eq!(
+            first_difference("", &a, &ulp).map(|d| d.0),
+            Some("tau_r".to_string())
+        );
     }
 }

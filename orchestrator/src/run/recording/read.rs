@@ -89,23 +89,29 @@ pub fn message_counts(summary: &mcap::Summary) -> std::collections::HashMap<Stri
 /// allocated.
 const MAX_CHUNK: u64 = 1 << 30;
 
-/// Refuses a recording whose chunks claim sizes no recording of ours has (a damaged file).
+/// Refuses a damaged recording before anything reads its messages: every record and chunk
+/// within the sizes a recording of ours has, and every chunk's data its CRC says (the readers
+/// that follow parse the records inside a chunk, and a length field flipped there would be
+/// taken at its word).
 pub fn check_chunks(path: &Path, bytes: &[u8]) -> Result<()> {
-    let reader = mcap::read::LinearReader::new(bytes)
-        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-    for record in reader {
-        let record = record.with_context(|| format!("{}: a damaged record", path.display()))?;
-        if let mcap::records::Record::Chunk { header, .. } = record {
-            if header.uncompressed_size > MAX_CHUNK
-                || header.uncompressed_size > header.compressed_size.saturating_mul(1000) + 4096
-            {
-                bail!(
-                    "{}: a chunk claims {} bytes uncompressed from {}: the file is damaged",
-                    path.display(),
-                    header.uncompressed_size,
-                    header.compressed_size
-                );
+    use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
+    let damaged =
+        |e: mcap::McapError| anyhow::anyhow!("{}: the file is damaged ({e})", path.display());
+    let mut reader = LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(MAX_CHUNK as usize),
+    );
+    let mut rest = bytes;
+    while let Some(event) = reader.next_event() {
+        match event.map_err(damaged)? {
+            LinearReadEvent::ReadRequest(need) => {
+                let n = need.min(rest.len());
+                reader.insert(n).copy_from_slice(&rest[..n]);
+                reader.notify_read(n);
+                rest = &rest[n..];
             }
+            LinearReadEvent::Record { .. } => {}
         }
     }
     Ok(())

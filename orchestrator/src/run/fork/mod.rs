@@ -16,6 +16,8 @@ use formation_tasks::Graph;
 use formation_tasks::Role;
 use std::path::{Path, PathBuf};
 
+mod reached;
+
 /// Where a fork starts: a run and a tick of it.
 #[derive(Debug, Clone)]
 pub struct From {
@@ -166,7 +168,15 @@ fn stand_ins(faults: &[serde_json::Value], source: &Path) -> Result<Vec<StoodIn>
                 source.display()
             );
         };
-        let Some(from) = f["tick_stood_in"].as_u64() else {
+        let from = &f["tick_stood_in"];
+        if !from.is_null() && from.as_u64().is_none() {
+            bail!(
+                "--from: {} has a fault record of {name} whose tick_stood_in, {from}, is not a \
+                 tick",
+                source.display()
+            );
+        }
+        let Some(from) = from.as_u64() else {
             bail!(
                 "--from: in {} {name} was stood in for ({}) from tick {}, and the record does not \
                  say from which tick its stand-in published (a run of an older formation): run \
@@ -224,6 +234,20 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
         }
     }
     before.advance_to(k);
+    let had = match from.run.is_dir() {
+        true => reached::of_rows(&from.run.join("trajectory.csv"), k - 1)?,
+        false => {
+            let bytes = std::fs::read(&from.run)
+                .with_context(|| format!("--from: reading {}", from.run.display()))?;
+            reached::of_recording(&from.run, &bytes, k - 1)?
+        }
+    };
+    reached::check(
+        &had,
+        &reached::of_frame(&before.frame(k - 1)),
+        &from.run,
+        k - 1,
+    )?;
     let fork = before
         .fork(s, run_id)
         .with_context(|| format!("--from {}", from.run.display()))?;
