@@ -12,7 +12,7 @@
 //! when the run ends: a recording without one was cut short).
 
 use crate::run::recording::json::{message_json, message_of};
-use crate::run::recording::read::{check_chunks, message_counts, metadata};
+use crate::run::recording::read::{each_message, message_counts, metadata};
 use anyhow::{bail, Context, Result};
 use formation_tasks::harness::Harness;
 use formation_tasks::scenario::Scenario;
@@ -144,7 +144,6 @@ impl Recorded {
         everything_else: bool,
     ) -> Result<(Self, Harness)> {
         let (summary, scenario) = metadata(path, bytes)?;
-        check_chunks(path, bytes)?;
         let harness = harness_of(&scenario)?;
         let counts = message_counts(&summary);
         let count = |topic: &str| counts.get(topic).copied();
@@ -196,12 +195,9 @@ impl Recorded {
         let mut outputs = HashMap::new();
         let mut stood_in = None;
         let name = harness.task().role().name();
-        let stream = mcap::MessageStream::new(bytes)
-            .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-        for m in stream {
-            let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
-            if m.channel.topic == "/faults" {
-                let f: Value = serde_json::from_slice(&m.data).unwrap_or_default();
+        each_message(path, bytes, |topic, data| {
+            if topic == "/faults" {
+                let f: Value = serde_json::from_slice(data).unwrap_or_default();
                 if f["participant"] == name.as_str() && f["outcome"] == "went_on_without_it" {
                     // (a recording older than tick_stood_in: from its death)
                     let from = f["tick_stood_in"].as_u64().or(f["tick_detected"].as_u64());
@@ -209,37 +205,26 @@ impl Recorded {
                         stood_in = Some(stood_in.map_or(t, |s: u64| s.min(t)));
                     }
                 }
-                continue;
+                return Ok(());
             }
-            let Some((input, payload)) = wanted.get(&m.channel.topic) else {
-                continue;
+            let Some((input, payload)) = wanted.get(topic) else {
+                return Ok(());
             };
-            let v: Value = serde_json::from_slice(&m.data).with_context(|| {
-                format!(
-                    "{}: {} at {} ns is not JSON",
-                    path.display(),
-                    m.channel.topic,
-                    m.log_time
-                )
-            })?;
-            let name = m.channel.topic.trim_start_matches('/').to_string();
-            let tick = v["tick"].as_u64().with_context(|| {
-                format!(
-                    "{}: {} at {} ns has no tick",
-                    path.display(),
-                    m.channel.topic,
-                    m.log_time
-                )
-            })?;
+            let v: Value = serde_json::from_slice(data)
+                .with_context(|| format!("{}: a message on {topic} is not JSON", path.display()))?;
+            let stream = topic.trim_start_matches('/').to_string();
+            let tick = v["tick"]
+                .as_u64()
+                .with_context(|| format!("{}: a message on {topic} has no tick", path.display()))?;
             if *input {
-                let msg = message_of(*payload, &v, 0).with_context(|| {
-                    format!("{}: {} of tick {tick}", path.display(), m.channel.topic)
-                })?;
-                inputs.insert((name, tick), msg);
+                let msg = message_of(*payload, &v, 0)
+                    .with_context(|| format!("{}: {topic} of tick {tick}", path.display()))?;
+                inputs.insert((stream, tick), msg);
             } else {
-                outputs.insert((name, tick), v);
+                outputs.insert((stream, tick), v);
             }
-        }
+            Ok(())
+        })?;
         if stood_in == Some(0) {
             bail!(
                 "{}: the run went on without {name} from tick 0: it holds none of {name}'s own \

@@ -75,11 +75,7 @@ pub fn of_rows(file: &Path, tick: u64) -> Result<Poses> {
 /// The robots at `tick` in a recording's states, virtual states and commands.
 pub fn of_recording(path: &Path, bytes: &[u8], tick: u64) -> Result<Poses> {
     let mut poses = Poses::new();
-    let stream = mcap::MessageStream::new(bytes)
-        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-    for m in stream {
-        let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
-        let topic = &m.channel.topic;
+    crate::run::recording::read::each_message(path, bytes, |topic, data| {
         let fields: &[usize] = if topic.starts_with("/state/") {
             &[0, 1, 2]
         } else if topic.starts_with("/command/") {
@@ -87,21 +83,21 @@ pub fn of_recording(path: &Path, bytes: &[u8], tick: u64) -> Result<Poses> {
         } else if topic.starts_with("/virtual/") {
             &[0, 1, 2, 3, 4]
         } else {
-            continue;
+            return Ok(());
         };
-        let v: Value = serde_json::from_slice(&m.data)
+        let v: Value = serde_json::from_slice(data)
             .with_context(|| format!("{}: {topic} is not JSON", path.display()))?;
-        if v["tick"].as_u64() != Some(tick) {
-            continue;
+        let robot = v["robot"]
+            .as_str()
+            .filter(|_| v["tick"].as_u64() == Some(tick));
+        if let Some(robot) = robot {
+            let pose = poses.entry(robot.to_string()).or_insert([f64::NAN; 5]);
+            for i in fields {
+                pose[*i] = v[FIELDS[*i]].as_f64().unwrap_or(f64::NAN);
+            }
         }
-        let Some(robot) = v["robot"].as_str() else {
-            continue;
-        };
-        let pose = poses.entry(robot.to_string()).or_insert([f64::NAN; 5]);
-        for i in fields {
-            pose[*i] = v[FIELDS[*i]].as_f64().unwrap_or(f64::NAN);
-        }
-    }
+        Ok(())
+    })?;
     Ok(poses)
 }
 

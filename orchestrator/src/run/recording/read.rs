@@ -3,7 +3,7 @@
 //! and `formation run --from` read.
 
 use super::METADATA;
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use formation_tasks::scenario::Scenario;
 use serde_json::Value;
 use std::path::Path;
@@ -60,17 +60,14 @@ pub fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> 
 /// records; refused if cut short, damaged or of another version.
 pub fn recorded_run(path: &Path, bytes: &[u8]) -> Result<(Scenario, u64, Vec<Value>)> {
     let (summary, scenario) = metadata(path, bytes)?;
-    check_chunks(path, bytes)?;
     let ticks = message_counts(&summary).get("/tick").copied().unwrap_or(0);
     let mut faults = Vec::new();
-    let stream = mcap::MessageStream::new(bytes)
-        .with_context(|| format!("{}: not an MCAP file", path.display()))?;
-    for m in stream {
-        let m = m.with_context(|| format!("{}: a damaged message", path.display()))?;
-        if m.channel.topic == "/faults" {
-            faults.push(serde_json::from_slice(&m.data).unwrap_or_default());
+    each_message(path, bytes, |topic, data| {
+        if topic == "/faults" {
+            faults.push(serde_json::from_slice(data).unwrap_or_default());
         }
-    }
+        Ok(())
+    })?;
     Ok((scenario, ticks, faults))
 }
 
@@ -89,19 +86,24 @@ pub fn message_counts(summary: &mcap::Summary) -> std::collections::HashMap<Stri
 /// allocated.
 const MAX_CHUNK: u64 = 1 << 30;
 
-/// Refuses a damaged recording before anything reads its messages: every record and chunk
-/// within the sizes a recording of ours has, and every chunk's data its CRC says (the readers
-/// that follow parse the records inside a chunk, and a length field flipped there would be
-/// taken at its word).
-pub fn check_chunks(path: &Path, bytes: &[u8]) -> Result<()> {
+/// Calls `each(topic, data)` for every message of recording `path`, in the file's order. Every
+/// chunk's data is checked against its CRC, and every record against the sizes a recording of
+/// ours has, before any record in it is read: a damaged file is refused, its length fields
+/// never taken at their word.
+pub fn each_message(
+    path: &Path,
+    bytes: &[u8],
+    mut each: impl FnMut(&str, &[u8]) -> Result<()>,
+) -> Result<()> {
+    use mcap::records::Record;
     use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
-    let damaged =
-        |e: mcap::McapError| anyhow::anyhow!("{}: the file is damaged ({e})", path.display());
+    let damaged = |e: mcap::McapError| anyhow!("{}: the file is damaged ({e})", path.display());
     let mut reader = LinearReader::new_with_options(
         LinearReaderOptions::default()
             .with_prevalidate_chunk_crcs(true)
             .with_record_length_limit(MAX_CHUNK as usize),
     );
+    let mut topics: std::collections::HashMap<u16, String> = Default::default();
     let mut rest = bytes;
     while let Some(event) = reader.next_event() {
         match event.map_err(damaged)? {
@@ -111,7 +113,23 @@ pub fn check_chunks(path: &Path, bytes: &[u8]) -> Result<()> {
                 reader.notify_read(n);
                 rest = &rest[n..];
             }
-            LinearReadEvent::Record { .. } => {}
+            LinearReadEvent::Record { opcode, data } => match mcap::parse_record(opcode, data) {
+                Ok(Record::Channel(c)) => {
+                    topics.insert(c.id, c.topic);
+                }
+                Ok(Record::Message { header, data }) => {
+                    let topic = topics.get(&header.channel_id).with_context(|| {
+                        format!(
+                            "{}: a message on channel {}, which the file never opened",
+                            path.display(),
+                            header.channel_id
+                        )
+                    })?;
+                    each(topic, &data)?;
+                }
+                Ok(_) => {}
+                Err(e) => return Err(damaged(e)),
+            },
         }
     }
     Ok(())
