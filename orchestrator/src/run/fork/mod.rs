@@ -41,6 +41,19 @@ impl From {
         })
     }
 
+    /// The tick of T in a run ticking every `dt` whose last tick is `last`: one to start from.
+    fn within(&self, dt: f64, last: u64) -> Result<u64> {
+        let k = self.tick(dt)?;
+        if k == 0 || k > last {
+            bail!(
+                "--from …@{}: tick {k}, and {} has ticks 1 to {last} to start from",
+                self.at,
+                self.run.display(),
+            );
+        }
+        Ok(k)
+    }
+
     /// The tick of T in a run ticking every `dt`.
     fn tick(&self, dt: f64) -> Result<u64> {
         let bad = || format!("--from …@{}: a time is 40s, 40.5 or tick:4000", self.at);
@@ -66,16 +79,19 @@ impl From {
 }
 
 /// What a fork starts from: the scenario run `run` ran (its folder's scenario.toml, or its
-/// recording's), the last tick it holds, and the participants it went on without.
+/// recording's), the participants it went on without, the tick and what the run had there.
 struct Original {
     scenario: Scenario,
-    last: u64,
     stand_ins: Vec<StoodIn>,
+    /// The fork's first tick, and each robot as the run had it at the tick before.
+    tick: u64,
+    had: reached::Poses,
 }
 
-/// The run `run` was, refusing what a fork cannot start from: a run that is itself a fork, one
-/// that did not end.
-fn original(run: &Path) -> Result<Original> {
+/// The run `from.run` was, refusing what a fork cannot start from: a run that is itself a
+/// fork, one that did not end, a tick it does not have.
+fn original(from: &From) -> Result<Original> {
+    let run = from.run.as_path();
     if run.is_dir() {
         let file = run.join("scenario.toml");
         let text = std::fs::read_to_string(&file).with_context(|| {
@@ -100,17 +116,21 @@ fn original(run: &Path) -> Result<Original> {
             .cloned()
             .unwrap_or_default();
         let stand_ins = stand_ins(&faults, &summary)?;
-        let (first, last) = ticks_of(&run.join("trajectory.csv"))?;
+        let rows = run.join("trajectory.csv");
+        let (first, last) = ticks_of(&rows)?;
         refuse_fork(first, run)?;
+        let tick = from.within(s.dt, last)?;
         return Ok(Original {
+            had: reached::of_rows(&rows, tick - 1)?,
             scenario: s,
-            last,
             stand_ins,
+            tick,
         });
     }
+    use crate::run::recording::read::{each_message, message_counts, metadata};
     let bytes = std::fs::read(run).with_context(|| format!("--from: reading {}", run.display()))?;
-    let (s, ticks, faults) = crate::run::recording::read::recorded_run(run, &bytes)?;
-    let stand_ins = stand_ins(&faults, run)?;
+    let (summary, s) = metadata(run, &bytes)?;
+    let ticks = message_counts(&summary).get("/tick").copied().unwrap_or(0);
     if ticks != s.ticks() {
         bail!(
             "--from: {} holds {ticks} ticks of a run of {}: not a whole run (a fork's, or cut \
@@ -119,10 +139,21 @@ fn original(run: &Path) -> Result<Original> {
             s.ticks()
         );
     }
+    let last = ticks.saturating_sub(1);
+    let tick = from.within(s.dt, last)?;
+    let (mut faults, mut had) = (Vec::new(), reached::Poses::new());
+    each_message(run, &bytes, |topic, data| match topic {
+        "/faults" => {
+            faults.push(serde_json::from_slice(data).unwrap_or_default());
+            Ok(())
+        }
+        _ => reached::take(&mut had, topic, data, tick - 1, run),
+    })?;
     Ok(Original {
+        stand_ins: stand_ins(&faults, run)?,
         scenario: s,
-        last: ticks.saturating_sub(1),
-        stand_ins,
+        tick,
+        had,
     })
 }
 
@@ -195,17 +226,10 @@ fn stand_ins(faults: &[serde_json::Value], source: &Path) -> Result<Vec<StoodIn>
 pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
     let Original {
         scenario: was,
-        last,
         stand_ins,
-    } = original(&from.run)?;
-    let k = from.tick(was.dt)?;
-    if k == 0 || k > last {
-        bail!(
-            "--from …@{}: tick {k}, and {} has ticks 1 to {last} to start from",
-            from.at,
-            from.run.display(),
-        );
-    }
+        tick: k,
+        had,
+    } = original(from)?;
     if k >= s.ticks() {
         bail!(
             "--from …@{}: the scenario ends at tick {}, before the fork's first",
@@ -234,14 +258,6 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
         }
     }
     before.advance_to(k);
-    let had = match from.run.is_dir() {
-        true => reached::of_rows(&from.run.join("trajectory.csv"), k - 1)?,
-        false => {
-            let bytes = std::fs::read(&from.run)
-                .with_context(|| format!("--from: reading {}", from.run.display()))?;
-            reached::of_recording(&from.run, &bytes, k - 1)?
-        }
-    };
     reached::check(
         &had,
         &reached::of_frame(&before.frame(k - 1)),

@@ -72,33 +72,30 @@ pub fn of_rows(file: &Path, tick: u64) -> Result<Poses> {
     Ok(poses)
 }
 
-/// The robots at `tick` in a recording's states, virtual states and commands.
-pub fn of_recording(path: &Path, bytes: &[u8], tick: u64) -> Result<Poses> {
-    let mut poses = Poses::new();
-    crate::run::recording::read::each_message(path, bytes, |topic, data| {
-        let fields: &[usize] = if topic.starts_with("/state/") {
-            &[0, 1, 2]
-        } else if topic.starts_with("/command/") {
-            &[3, 4]
-        } else if topic.starts_with("/virtual/") {
-            &[0, 1, 2, 3, 4]
-        } else {
-            return Ok(());
-        };
-        let v: Value = serde_json::from_slice(data)
-            .with_context(|| format!("{}: {topic} is not JSON", path.display()))?;
-        let robot = v["robot"]
-            .as_str()
-            .filter(|_| v["tick"].as_u64() == Some(tick));
-        if let Some(robot) = robot {
-            let pose = poses.entry(robot.to_string()).or_insert([f64::NAN; 5]);
-            for i in fields {
-                pose[*i] = v[FIELDS[*i]].as_f64().unwrap_or(f64::NAN);
-            }
+/// Takes into `poses` what a recording's message on `topic` says of its robot at `tick`: a
+/// state, a virtual state or a command (others are not a robot's row).
+pub fn take(poses: &mut Poses, topic: &str, data: &[u8], tick: u64, path: &Path) -> Result<()> {
+    let fields: &[usize] = if topic.starts_with("/state/") {
+        &[0, 1, 2]
+    } else if topic.starts_with("/command/") {
+        &[3, 4]
+    } else if topic.starts_with("/virtual/") {
+        &[0, 1, 2, 3, 4]
+    } else {
+        return Ok(());
+    };
+    let v: Value = serde_json::from_slice(data)
+        .with_context(|| format!("{}: {topic} is not JSON", path.display()))?;
+    let robot = v["robot"]
+        .as_str()
+        .filter(|_| v["tick"].as_u64() == Some(tick));
+    if let Some(robot) = robot {
+        let pose = poses.entry(robot.to_string()).or_insert([f64::NAN; 5]);
+        for i in fields {
+            pose[*i] = v[FIELDS[*i]].as_f64().unwrap_or(f64::NAN);
         }
-        Ok(())
-    })?;
-    Ok(poses)
+    }
+    Ok(())
 }
 
 /// Refuses a fork whose state at the tick before T (`reached`) is not what run `run` had there

@@ -5,7 +5,6 @@
 use super::METADATA;
 use anyhow::{anyhow, bail, Context, Result};
 use formation_tasks::scenario::Scenario;
-use serde_json::Value;
 use std::path::Path;
 
 /// The recorded scenario and protocol of `bytes`, refusing a recording that is cut short or
@@ -54,21 +53,6 @@ pub fn metadata(path: &Path, bytes: &[u8]) -> Result<(mcap::Summary, Scenario)> 
     let label = format!("{} (its scenario)", path.display());
     let scenario = Scenario::parse(text, &label, "recorded")?;
     Ok((summary, scenario))
-}
-
-/// A whole recorded run: its scenario (the metadata), how many ticks it holds, and its faults'
-/// records; refused if cut short, damaged or of another version.
-pub fn recorded_run(path: &Path, bytes: &[u8]) -> Result<(Scenario, u64, Vec<Value>)> {
-    let (summary, scenario) = metadata(path, bytes)?;
-    let ticks = message_counts(&summary).get("/tick").copied().unwrap_or(0);
-    let mut faults = Vec::new();
-    each_message(path, bytes, |topic, data| {
-        if topic == "/faults" {
-            faults.push(serde_json::from_slice(data).unwrap_or_default());
-        }
-        Ok(())
-    })?;
-    Ok((scenario, ticks, faults))
 }
 
 /// How many messages each channel of a recording holds, by topic.
