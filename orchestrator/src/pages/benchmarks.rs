@@ -779,6 +779,12 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
     if let Some(across) = across_hosts(r) {
         let _ = writeln!(s, "\n## Across hosts\n\n{across}");
     }
+    let _ = writeln!(
+        s,
+        "\n## Replays and forks\n\nNot measured by this benchmark: `formation replay` and \
+         `formation run --from` are timed as whole commands in [replay.md](replay.md) (*How \
+         fast*), with the date they were measured."
+    );
     let _ = writeln!(s, "\n## Latency against followers\n");
     let rel = png
         .strip_prefix(dir)
