@@ -193,18 +193,18 @@ impl Supervisor {
             );
         }
         let mut cmd = Command::new(program);
-        cmd.args(args).stdin(Stdio::null()).stdout(stdout);
-        own_group_dying_with_us(&mut cmd);
-        if let Some(cpu) = cpu {
-            let only = crate::run::pinning::only(cpu)?;
-            // SAFETY: sched_setaffinity is a system call, async-signal-safe
-            unsafe {
-                cmd.pre_exec(move || {
-                    nix::sched::sched_setaffinity(Pid::from_raw(0), &only)
-                        .map_err(std::io::Error::from)
-                });
-            }
-        }
+        // in a process group of its own, dying with us (services/runtime/src/lifeline.rs): no
+        // hook between fork and exec, so that the start is a posix_spawn, not a fork of this
+        // process and all it has mapped
+        cmd.args(args)
+            .stdin(Stdio::null())
+            .stdout(stdout)
+            .process_group(0)
+            .env(
+                formation_runtime::lifeline::DIE_WITH,
+                std::process::id().to_string(),
+            );
+        let only = cpu.map(crate::run::pinning::only).transpose()?;
         // SIGCHLDs are counted from before the first child can exit
         let _ = child_signals();
         let child = cmd
@@ -218,6 +218,12 @@ impl Supervisor {
             // spawn returns once the program is exec'd, so /proc shows the participant's
             identity: Identity::record(pid),
         });
+        if let Some(only) = only {
+            // as it starts (a child of ours, watched from here on: stopped with the run if this
+            // fails)
+            nix::sched::sched_setaffinity(Pid::from_raw(pid as i32), &only)
+                .with_context(|| format!("pinning {} (pid {pid}) to its CPU", role.name()))?;
+        }
         let last = self.children.len() - 1;
         Ok(&mut self.children[last])
     }

@@ -11,6 +11,7 @@ pub mod delays;
 pub mod error;
 pub mod iceoryx;
 pub mod identity;
+pub mod lifeline;
 pub mod memory;
 pub mod ports;
 pub mod record_loop;

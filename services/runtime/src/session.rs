@@ -336,6 +336,7 @@ pub trait Program {
 
 /// Joins the run named in `args` as `role` over the transport it names, and runs `p`.
 pub fn serve(role: Role, args: &ParticipantArgs, p: impl Program) -> Result<(), RuntimeError> {
+    super::lifeline::die_with_parent();
     match args.transport {
         TransportKind::Iceoryx2 if args.zenoh.is_some() => {
             p.serve(Session::<Split>::start(role, args)?)
