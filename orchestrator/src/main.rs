@@ -66,7 +66,8 @@ enum Command {
     Diff(commands::diff::DiffArgs),
     /// Re-run one participant on the inputs a recording holds for it and compare every message
     /// it publishes with the recorded one: identical, or the first tick, stream and field where
-    /// they part (exit 0 identical, 1 not, 2 error); --scenario for a what-if.
+    /// they part (exit 0 identical, 1 not, 2 error); --scenario for a what-if, --external for
+    /// a program of one's own (the Python client) in its place.
     Replay(commands::replay::ReplayArgs),
     /// Kill, stop or continue a participant of a live run.
     Fault(commands::fault::FaultArgs),
