@@ -434,6 +434,64 @@ fn a_distributed_fork_is_the_in_process_fork_with_a_changed_gain_and_through_kil
         faults.iter().all(|f| f["outcome"] == "recovered"),
         "{faults:?}"
     );
+    // it says where it began, and its start (every process at once) is no stall of its first
+    // tick: the clock waited for everyone's READY, as a fresh one does
+    assert_eq!(summary["fork"]["tick"], 600, "{}", summary["fork"]);
+    let stalls = summary["runtime"]["clock"]["stalls"].as_array().unwrap();
+    assert!(
+        stalls.iter().all(|s| s["tick"] != 600),
+        "the fork's start taken for a stall: {stalls:?}"
+    );
+    // a fork written over the run it starts from is refused, and the run is intact
+    let rows = rows_from(&run, 0);
+    let o = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--quiet",
+            "--from",
+            &from,
+            "--out",
+        ])
+        .arg(&run)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("written over the run"),
+        "{err}"
+    );
+    assert!(rows == rows_from(&run, 0));
+}
+
+#[test]
+fn a_distributed_fork_of_twenty_followers_recovers_its_clock_and_world_killed_at_once() {
+    // the clock and the world killed at the tick after the fork's first, while the fork's 43
+    // processes are still starting: a READY handed again to the fork's clock was once read back
+    // as the restarted world's own, its inputs replayed before it could take them
+    let sb = Sandbox::new("fork20");
+    let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 3.0");
+    let short = short.to_str().unwrap();
+    let run = sb.run("original", &[short, "--followers", "20"]);
+    let fork = sb.run(
+        "fork",
+        &[
+            short,
+            "--followers",
+            "20",
+            "--from",
+            &format!("{}@tick:150", run.display()),
+            "--fault",
+            "kill:world@tick:151",
+            "--fault",
+            "kill:clock@tick:151",
+        ],
+    );
+    assert!(
+        rows_from(&fork, 0) == rows_from(&run, 150),
+        "the fork's rows"
+    );
 }
 
 /// 64 bytes in the middle of the first chunk record of an MCAP file (opcode 0x06).

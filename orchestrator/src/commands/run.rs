@@ -239,6 +239,9 @@ pub struct Summary {
     /// Distributed runs: the run id, tick timing and rejected messages.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub runtime: Option<crate::run::distributed::Outcome>,
+    /// A fork (`--from`): the run it began from, its first tick, and whom it went on without.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fork: Option<crate::run::fork::Origin>,
 }
 
 /// Loads a scenario by name or path and applies the command-line overrides.
@@ -453,7 +456,14 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
     check_disk(&s, &out, args.record.is_some())?;
     // both before the folder is claimed: a refusal leaves nothing behind
-    let from = fork_of(&args, &s)?;
+    let from = fork_of(&args, &s, &out)?;
+    let origin = match (&from, &args.from) {
+        (Some((runner, _)), Some(text)) => Some(crate::run::fork::Origin::of(
+            &crate::run::fork::From::parse(text)?,
+            &runner.start()?,
+        )),
+        _ => None,
+    };
     let (from, options) = match (from, options) {
         (Some((runner, k)), Some(options)) => {
             if let Some(r) = options.external.first() {
@@ -535,6 +545,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         wall_time_s,
         metrics,
         runtime,
+        fork: origin,
     };
     write_file(
         &dir.join("summary.json"),
@@ -633,11 +644,16 @@ fn finish_ros2(bridge: crate::ros2::bridge::Bridge, quiet: bool) {
 }
 
 /// The run of `s` from where `--from` says, stepped there, and the tick it starts at.
-fn fork_of(args: &RunArgs, s: &Scenario) -> Result<Option<(formation_tasks::inproc::Runner, u64)>> {
+fn fork_of(
+    args: &RunArgs,
+    s: &Scenario,
+    out: &Path,
+) -> Result<Option<(formation_tasks::inproc::Runner, u64)>> {
     let Some(from) = &args.from else {
         return Ok(None);
     };
     let from = crate::run::fork::From::parse(from)?;
+    crate::run::fork::refuse_overwrite(&from, out, args.record.as_deref())?;
     Ok(Some(crate::run::fork::runner(&from, s, 0)?))
 }
 

@@ -402,7 +402,8 @@ fn record<Tr: Transport>(
         None => start_participants(s, launcher, supervisor)?,
         Some(start) => {
             crate::run::fork::seed(record_loop.memory_mut(), &session.graph, start, dir.run_id);
-            recovery.start_from(start, supervisor, launcher, record_loop.memory_mut())?;
+            let memory = record_loop.memory_mut();
+            recovery.start_from(start, (supervisor, launcher), memory, session)?;
             // a passive subscriber is owed the ticks from the fork's first
             std::fs::write(dir.started_file(), b"")?;
         }

@@ -194,6 +194,22 @@ impl Launcher {
         role: Role,
         resume: Option<Resume>,
     ) -> Result<()> {
+        self.spawn_with(supervisor, role, resume, false)
+    }
+
+    /// [`Launcher::spawn`] of the clock of a fork: resumed, it still waits for everyone's
+    /// READY before its first tick, since they start after it.
+    pub fn spawn_fork_clock(&self, supervisor: &mut Supervisor, resume: Resume) -> Result<()> {
+        self.spawn_with(supervisor, Role::Clock, Some(resume), true)
+    }
+
+    fn spawn_with(
+        &self,
+        supervisor: &mut Supervisor,
+        role: Role,
+        resume: Option<Resume>,
+        await_ready: bool,
+    ) -> Result<()> {
         let Some(program) = role.binary() else {
             return Ok(());
         };
@@ -223,6 +239,9 @@ impl Launcher {
             let sync: Vec<String> = self.sync_ticks().iter().map(u64::to_string).collect();
             if !sync.is_empty() {
                 args.extend(["--sync-at".to_string(), sync.join(",")]);
+            }
+            if await_ready {
+                args.push("--await-ready".to_string());
             }
         }
         if role != Role::Clock {

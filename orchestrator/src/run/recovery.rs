@@ -8,7 +8,7 @@ use crate::run::inject::Injector;
 use crate::run::launcher::Launcher;
 use crate::run::restart::Restarts;
 use crate::run::supervisor::Supervisor;
-use anyhow::Result;
+use anyhow::{Context, Result};
 use formation_runtime::memory::Memory;
 use formation_runtime::transport::Transport;
 use formation_runtime::Session;
@@ -193,25 +193,43 @@ impl Recovery {
     }
 
     /// Every fault's record; those still under way when the run ended say `pending`.
-    /// Starts a fork ([`formation_tasks::inproc::Start`]): every process as a restarted one
-    /// is, from the snapshot `memory` holds for it (seeded with the fork's), the clock first
-    /// (it resumes at once, and the tick it sends is handed again to whoever starts after it);
-    /// the participants stood in for are gone from the start. None of it is a fault.
-    pub fn start_from(
+    /// Starts a fork ([`formation_tasks::inproc::Start`]). The clock first, from its snapshot
+    /// but waiting for everyone's READY as a fresh clock does (they start after it), and told
+    /// that everyone has acked the tick before the fork's first; then every other process as a
+    /// restarted one is, from the snapshot `memory` holds for it (seeded with the fork's), and
+    /// handed the inputs it takes from the tick before; the participants stood in for are gone
+    /// from the start. None of it is a fault.
+    pub fn start_from<Tr: Transport>(
         &mut self,
         start: &formation_tasks::inproc::Start,
-        supervisor: &mut Supervisor,
-        launcher: &Launcher,
+        (supervisor, launcher): (&mut Supervisor, &Launcher),
         memory: &Memory,
+        session: &Session<Tr>,
     ) -> Result<()> {
+        let before = start.tick.saturating_sub(1);
+        let clock = start
+            .snapshots
+            .iter()
+            .find(|(r, _)| *r == Role::Clock)
+            .context("a fork's start has no state for the clock")?;
+        let resume = formation_runtime::session::Resume {
+            tick: before,
+            state: clock.1.clone(),
+        };
+        launcher.spawn_fork_clock(supervisor, resume)?;
+        let graph = &session.graph;
+        let ackers: Vec<u32> = graph
+            .ackers()
+            .iter()
+            .filter_map(|r| graph.ack_index(*r))
+            .collect();
+        self.restarts.ack_for_all(session, &ackers, before)?;
         for (role, policy) in &start.stood_in {
             self.restarts.give_up_on(*role, *policy, None);
         }
-        let mut roles: Vec<Role> = start.snapshots.iter().map(|(r, _)| *r).collect();
-        roles.sort_by_key(|r| *r != Role::Clock);
-        for role in roles {
+        for (role, _) in start.snapshots.iter().filter(|(r, _)| *r != Role::Clock) {
             self.restarts
-                .restart(role, None, supervisor, launcher, memory)?;
+                .restart(*role, None, supervisor, launcher, memory)?;
         }
         Ok(())
     }

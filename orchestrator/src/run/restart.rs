@@ -135,6 +135,20 @@ impl Restarts {
         }
     }
 
+    /// Acks `tick` on behalf of each of `ackers` (by ack index): a fork's clock, resumed after
+    /// it, takes it as everyone's last ack.
+    pub fn ack_for_all<Tr: Transport>(
+        &mut self,
+        session: &Session<Tr>,
+        ackers: &[u32],
+        tick: u64,
+    ) -> Result<(), RuntimeError> {
+        for ix in ackers {
+            self.replayer.ack_for(session, *ix, tick)?;
+        }
+        Ok(())
+    }
+
     /// Whether `role` was restarted and is not back yet.
     pub fn restarting(&self, role: Role) -> bool {
         self.pending.iter().any(|p| p.role == role)
@@ -426,8 +440,10 @@ fn replay<Tr: Transport>(
             };
             if graph.stream(id).payload == Payload::Ack {
                 // a clock restarted before its first snapshot waits for READY again: from
-                // everyone that said it (the others say it themselves when they are ready)
-                if t == r {
+                // everyone that said it (the others say it themselves when they are ready). One
+                // resumed from a snapshot waits for none, and a READY replayed to it would be
+                // read back as the READY of someone restarted meanwhile
+                if t == r && r == 0 {
                     for ix in memory.ready.keys() {
                         out.ready_for(session, *ix)?;
                     }

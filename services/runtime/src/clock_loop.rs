@@ -158,6 +158,9 @@ pub struct Pacing {
     pub spin: Duration,
     /// Ticks that start only once every acker, the recorder too, has acked the tick before.
     pub sync_at: std::collections::BTreeSet<u64>,
+    /// Resumed, it still waits for everyone's READY before its first tick: a fork's clock,
+    /// started with the others (a clock restarted mid-run finds everyone long since ready).
+    pub await_ready: bool,
 }
 
 /// What the clock measures over the run, per participant and per tick.
@@ -472,8 +475,8 @@ impl<'s, Tr: Transport> ClockRun<'s, Tr> {
     /// last acks.
     fn all_ticks(&mut self, waiter: &Waiter<'_>, cpu: &mut CpuMeter) -> Result<(), RuntimeError> {
         let session = self.session;
-        // a restarted clock finds everyone long since ready
-        if session.resume.is_none() {
+        // a restarted clock finds everyone long since ready (a fork's does not)
+        if session.resume.is_none() || self.pacing.await_ready {
             let names = &self.measures.names;
             wait_ready(waiter, &mut self.acks, &mut self.barrier, names)?;
             // before Tick{0}: a passive subscriber that finds no such file once it has

@@ -26,6 +26,10 @@ struct Args {
     /// injected faults: the recorder injects them between the two ticks).
     #[arg(long, value_delimiter = ',')]
     sync_at: Vec<u64>,
+    /// With --resume: still wait for every participant's READY before the first tick (a fork
+    /// starts every process from a snapshot at once).
+    #[arg(long, requires = "resume")]
+    await_ready: bool,
 }
 
 struct Clock(Pacing);
@@ -42,6 +46,7 @@ fn main() -> std::process::ExitCode {
         speedup: args.realtime.filter(|s| s.is_finite() && *s > 0.0),
         spin: Duration::from_micros(args.spin_us),
         sync_at: args.sync_at.into_iter().collect(),
+        await_ready: args.await_ready,
     };
     exit_code("clock", serve(Role::Clock, &args.common, Clock(pacing)))
 }

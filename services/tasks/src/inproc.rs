@@ -198,9 +198,8 @@ impl Runner {
         if next.graph.streams.len() != had || next.tasks.len() != self.tasks.len() {
             return Err(TaskError::Fork {
                 what: format!(
-                    "a run of {} participants in one of {}: the follower count must stay",
-                    self.tasks.len(),
-                    next.tasks.len()
+                    "a run of {} followers in one of {}: the follower count must stay",
+                    self.graph.roster.followers, next.graph.roster.followers
                 ),
             });
         }

@@ -222,6 +222,59 @@ fn stand_ins(faults: &[serde_json::Value], source: &Path) -> Result<Vec<StoodIn>
     Ok(out)
 }
 
+/// What a fork's summary.json says of where it began.
+#[derive(Debug, serde::Serialize)]
+pub struct Origin {
+    /// The run folder or recording it started from, as given.
+    pub run: String,
+    /// Its first tick.
+    pub tick: u64,
+    /// The participants it went on without from there, as that run did (`hold`, `brake`,
+    /// `drop`).
+    pub stood_in: Vec<OriginStandIn>,
+}
+
+#[derive(Debug, serde::Serialize)]
+pub struct OriginStandIn {
+    pub participant: String,
+    pub policy: &'static str,
+}
+
+impl Origin {
+    pub fn of(from: &From, start: &Start) -> Self {
+        Self {
+            run: from.run.display().to_string(),
+            tick: start.tick,
+            stood_in: start
+                .stood_in
+                .iter()
+                .map(|(role, policy)| OriginStandIn {
+                    participant: role.name(),
+                    policy: policy.name(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Refuses a fork that would write over the run it starts from: its `--out` the run folder,
+/// or its `--record` the recording.
+pub fn refuse_overwrite(from: &From, out: &Path, record: Option<&Path>) -> Result<()> {
+    let same = |p: &Path| match (std::fs::canonicalize(p), std::fs::canonicalize(&from.run)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    };
+    let flag = match (same(out), record.is_some_and(same)) {
+        (true, _) => "--out",
+        (false, true) => "--record",
+        (false, false) => return Ok(()),
+    };
+    bail!(
+        "--from {}: the fork would be written over the run it starts from: give it another {flag}",
+        from.run.display()
+    )
+}
+
 /// The run of `s` from `from`: every participant in the state the run had when T began.
 pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
     let Original {
@@ -248,6 +301,13 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
                 from.run.display(),
                 g.from
             );
+            if let Some(other) = s.policies.get(&name).filter(|p| **p != g.policy) {
+                eprintln!(
+                    "--from: {name} is stood in for already, under {policy}: its policy {} \
+                     here does not change that",
+                    other.name()
+                );
+            }
         } else {
             eprintln!(
                 "--from: {} went on without {name} ({policy}) from tick {}, after the fork \
