@@ -456,41 +456,7 @@ pub fn main(args: RunArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Result<
         .unwrap_or_else(|| PathBuf::from("runs").join(&s.name));
     check_disk(&s, &out, args.record.is_some())?;
     // both before the folder is claimed: a refusal leaves nothing behind
-    let from = fork_of(&args, &s, &out)?;
-    let origin = match (&from, &args.from) {
-        (Some((runner, _)), Some(text)) => Some(crate::run::fork::Origin::of(
-            &crate::run::fork::From::parse(text)?,
-            &runner.start()?,
-        )),
-        _ => None,
-    };
-    let (from, options) = match (from, options) {
-        (Some((runner, k)), Some(options)) => {
-            if let Some(r) = options.external.first() {
-                bail!(
-                    "--external {} with --from: a program of its own resumes from its own \
-                     snapshots, and a fork has only our tasks' states to give it",
-                    r.name()
-                );
-            }
-            if let Some(f) = options.faults.iter().find(|f| f.tick < k) {
-                bail!(
-                    "--fault on {} at tick {}: before the fork's first tick ({k})",
-                    f.target.name(),
-                    f.tick
-                );
-            }
-            let start = runner.start()?;
-            (
-                None,
-                Some(crate::run::distributed::Options {
-                    from: Some(start),
-                    ..options
-                }),
-            )
-        }
-        (from, options) => (from.map(|(runner, _)| runner), options),
-    };
+    let (from, options, origin) = fork_setup(&args, &s, &out, options)?;
     let ros2 = ros2_settings(&args)?;
     let live = start_view(&args, &s)?;
     let ros2 = start_ros2(ros2, &args, &s)?;
@@ -641,6 +607,49 @@ fn finish_ros2(bridge: crate::ros2::bridge::Bridge, quiet: bool) {
         p.published,
         p.handed
     );
+}
+
+/// A fork's start in the run's mode (`--from`): stepped there in process, and for a
+/// distributed run the processes' start ([`crate::run::distributed::Options::from`]); what its
+/// summary says of where it began.
+#[allow(clippy::type_complexity)]
+fn fork_setup(
+    args: &RunArgs,
+    s: &Scenario,
+    out: &Path,
+    options: Option<crate::run::distributed::Options>,
+) -> Result<(
+    Option<formation_tasks::inproc::Runner>,
+    Option<crate::run::distributed::Options>,
+    Option<crate::run::fork::Origin>,
+)> {
+    let (Some((runner, k)), Some(text)) = (fork_of(args, s, out)?, &args.from) else {
+        return Ok((None, options, None));
+    };
+    let start = runner.start()?;
+    let origin = crate::run::fork::Origin::of(&crate::run::fork::From::parse(text)?, &start);
+    let Some(options) = options else {
+        return Ok((Some(runner), None, Some(origin)));
+    };
+    if let Some(r) = options.external.first() {
+        bail!(
+            "--external {} with --from: a program of its own resumes from its own snapshots, \
+             and a fork has only our tasks' states to give it",
+            r.name()
+        );
+    }
+    if let Some(f) = options.faults.iter().find(|f| f.tick < k) {
+        bail!(
+            "--fault on {} at tick {}: before the fork's first tick ({k})",
+            f.target.name(),
+            f.tick
+        );
+    }
+    let options = crate::run::distributed::Options {
+        from: Some(start),
+        ..options
+    };
+    Ok((None, Some(options), Some(origin)))
 }
 
 /// The run of `s` from where `--from` says, stepped there, and the tick it starts at.

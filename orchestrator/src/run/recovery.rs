@@ -217,13 +217,20 @@ impl Recovery {
             state: clock.1.clone(),
         };
         launcher.spawn_fork_clock(supervisor, resume)?;
+        // everyone has acked the tick before, but the recorder: its ack lets the clock start
+        // the fork's first tick (`--await-ready`), once every process has had its inputs
         let graph = &session.graph;
+        let recorder = graph.ack_index(Role::Recorder);
         let ackers: Vec<u32> = graph
             .ackers()
             .iter()
             .filter_map(|r| graph.ack_index(*r))
+            .filter(|ix| Some(*ix) != recorder)
             .collect();
         self.restarts.ack_for_all(session, &ackers, before)?;
+        if let Some(ix) = recorder {
+            self.restarts.gate_first_tick(ix, before);
+        }
         for (role, policy) in &start.stood_in {
             self.restarts.give_up_on(*role, *policy, None);
         }

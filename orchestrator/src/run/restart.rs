@@ -122,6 +122,9 @@ pub struct Restarts {
     pending: Vec<Pending>,
     gone: Vec<Gone>,
     replayer: Replayer,
+    /// A fork's first tick held: the recorder's ack (by ack index) of the tick before, sent
+    /// once every process the fork started has been handed its inputs.
+    gate: Option<(u32, u64)>,
 }
 
 impl Restarts {
@@ -132,7 +135,16 @@ impl Restarts {
             pending: Vec::new(),
             gone: Vec::new(),
             replayer: Replayer::default(),
+            gate: None,
         }
+    }
+
+    /// Holds a fork's first tick (`tick` + 1, which its clock starts only once everyone has
+    /// acked `tick`, the recorder too, ack index `recorder`) until every process started with
+    /// it has been handed the inputs it takes from `tick`: no participant waits at the first
+    /// tick for what the orchestrator has yet to hand it.
+    pub fn gate_first_tick(&mut self, recorder: u32, tick: u64) {
+        self.gate = Some((recorder, tick));
     }
 
     /// Acks `tick` on behalf of each of `ackers` (by ack index): a fork's clock, resumed after
@@ -320,6 +332,11 @@ impl Restarts {
             } else {
                 i += 1;
             }
+        }
+        let started = self.pending.iter().filter(|p| p.record.is_none());
+        if let (Some((ix, tick)), true) = (self.gate, started.clone().all(|p| p.replayed)) {
+            self.gate = None;
+            self.replayer.ack_for(session, ix, tick)?;
         }
         Ok(())
     }

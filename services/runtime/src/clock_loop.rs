@@ -479,6 +479,15 @@ impl<'s, Tr: Transport> ClockRun<'s, Tr> {
         if session.resume.is_none() || self.pacing.await_ready {
             let names = &self.measures.names;
             wait_ready(waiter, &mut self.acks, &mut self.barrier, names)?;
+            // a fork's first tick goes out once every participant has been handed what it takes
+            // from the tick before: the orchestrator acks that tick for the recorder then (and
+            // for the others at once), and the wait is the start's, no stall of the first tick
+            if let (true, Some(before)) =
+                (self.pacing.await_ready, session.first_tick().checked_sub(1))
+            {
+                self.barrier.begin_all(before);
+                self.await_acks(waiter, before)?;
+            }
             // before Tick{0}: a passive subscriber that finds no such file once it has
             // subscribed is owed every tick from 0 (docs/ipc.md)
             std::fs::write(session.dir.started_file(), b"")?;

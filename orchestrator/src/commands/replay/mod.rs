@@ -133,6 +133,55 @@ fn first_difference(path: &str, a: &Value, b: &Value) -> Option<(String, String,
     }
 }
 
+/// The recording's topics a replay reads, each with whether it is an input of the participant
+/// (or what it publishes) and its payload: what `harness` takes (with `everything_else`, every
+/// stream it does not publish) and what it publishes; refused if an input lacks ticks.
+fn wanted(
+    path: &Path,
+    scenario: &Scenario,
+    harness: &Harness,
+    counts: &HashMap<String, u64>,
+    everything_else: bool,
+) -> Result<HashMap<String, (bool, Payload)>> {
+    let ticks = scenario.ticks();
+    let publishes = harness.publishes();
+    let streams = external::streams(scenario);
+    let takes: Vec<String> = match everything_else {
+        true => streams
+            .keys()
+            .filter(|s| !publishes.contains(s))
+            .cloned()
+            .collect(),
+        false => harness.wants(0).into_iter().map(|(s, _)| s).collect(),
+    };
+    let mut wanted = HashMap::new();
+    for (stream, input) in takes
+        .into_iter()
+        .map(|s| (s, true))
+        .chain(publishes.into_iter().map(|s| (s, false)))
+    {
+        let topic = format!("/{stream}");
+        let Some(n) = counts.get(&topic).copied() else {
+            // streams a recording has no channel for (snapshots) are not compared
+            continue;
+        };
+        if input && n < ticks.saturating_sub(1) {
+            bail!(
+                "{}: {topic} holds {n} messages of {ticks} ticks",
+                path.display()
+            );
+        }
+        // acks are the runtime's, not the task's
+        match streams.get(&stream).copied() {
+            Some(Payload::Ack | Payload::Snapshot) | None => {}
+            Some(payload) => {
+                wanted.insert(topic, (input, payload));
+            }
+        }
+    }
+    Ok(wanted)
+}
+
 impl Recorded {
     /// The messages of `recording` that `harness` takes and publishes.
     /// With `everything_else`, the inputs kept are every stream the participant does not
@@ -156,41 +205,7 @@ impl Recorded {
                 path.display()
             );
         }
-        let publishes = harness.publishes();
-        let streams = external::streams(&scenario);
-        let takes: Vec<String> = match everything_else {
-            true => streams
-                .keys()
-                .filter(|s| !publishes.contains(s))
-                .cloned()
-                .collect(),
-            false => harness.wants(0).into_iter().map(|(s, _)| s).collect(),
-        };
-        let mut wanted: HashMap<String, (bool, Payload)> = HashMap::new();
-        for (stream, input) in takes
-            .into_iter()
-            .map(|s| (s, true))
-            .chain(publishes.into_iter().map(|s| (s, false)))
-        {
-            let topic = format!("/{stream}");
-            let Some(n) = count(&topic) else {
-                // streams a recording has no channel for (snapshots) are not compared
-                continue;
-            };
-            if input && n < ticks.saturating_sub(1) {
-                bail!(
-                    "{}: {topic} holds {n} messages of {ticks} ticks",
-                    path.display()
-                );
-            }
-            // acks are the runtime's, not the task's
-            match streams.get(&stream).copied() {
-                Some(Payload::Ack | Payload::Snapshot) | None => {}
-                Some(payload) => {
-                    wanted.insert(topic, (input, payload));
-                }
-            }
-        }
+        let wanted = wanted(path, &scenario, &harness, &counts, everything_else)?;
         let mut inputs = HashMap::new();
         let mut outputs = HashMap::new();
         let mut stood_in = None;
