@@ -205,9 +205,7 @@ fn reply(stream: &UnixStream, value: &serde_json::Value) -> Result<()> {
 /// or why not.
 pub fn request(dir: &RunDir, fault: &str) -> Result<serde_json::Value> {
     let path = socket_path(dir);
-    let replay = dir
-        .path
-        .join(crate::commands::replay::external::REPLAY_FILE);
+    let replay = dir.path.join(crate::run::external::REPLAY_FILE);
     if let Ok(of) = std::fs::read_to_string(replay) {
         bail!(
             "run {} is a replay of {of} (formation replay --external): it takes no faults",

@@ -14,6 +14,10 @@ use formation_runtime::RunDir;
 use formation_tasks::Role;
 use std::path::{Path, PathBuf};
 
+/// The file in the run folder of a replay played by an external program (`formation replay
+/// --external`, commands/replay/external.rs) that says it is one: the recording it replays.
+pub const REPLAY_FILE: &str = "replay-of";
+
 /// Says the run waits for a program to play `role`, resuming from `resume` if given.
 pub fn want(dir: &RunDir, role: Role, resume: Option<&Path>) -> std::io::Result<()> {
     let path = dir.path.join(format!("external-{}.wanted", role.name()));

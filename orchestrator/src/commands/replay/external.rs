@@ -13,7 +13,7 @@
 
 use super::{compare, Outcome, Parting, Recorded};
 use crate::run::distributed::{in_run_dir, write_scenario};
-use crate::run::external::{want, External};
+use crate::run::external::{want, External, REPLAY_FILE};
 use crate::run::launcher::{unix_now_s, write_run_info};
 use crate::run::supervisor::Supervisor;
 use anyhow::{anyhow, bail, Context, Result};
@@ -30,9 +30,6 @@ use std::path::Path;
 use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Duration;
-
-/// The file in a replay's run folder that says it is one: the recording it replays.
-pub const REPLAY_FILE: &str = "replay-of";
 
 /// Every data stream of a run of `s` (acks and snapshots are the runtime's), by name, with its
 /// payload.

@@ -26,7 +26,7 @@ use std::sync::atomic::AtomicBool;
 use std::sync::Arc;
 use std::time::Instant;
 
-pub mod external;
+mod external;
 
 /// Re-run one participant against a recording and compare what it publishes.
 #[derive(clap::Args, Debug)]
