@@ -783,7 +783,9 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
         s,
         "\n## Replays and forks\n\nNot measured by this benchmark: `formation replay` and \
          `formation run --from` are timed as whole commands in [replay.md](replay.md) (*How \
-         fast*), with the date they were measured."
+         fast*), with the date they were measured.\n\n## Where the CPU of a tick goes\n\nNot \
+         measured by this benchmark either: a profile of each process of a run (kernel, \
+         iceoryx2, our code) and its system calls a tick are in [tick-cpu.md](tick-cpu.md)."
     );
     let _ = writeln!(s, "\n## Latency against followers\n");
     let rel = png
