@@ -23,6 +23,21 @@ fn replay(sb: &Sandbox, recording: &Path, args: &[&str]) -> (Option<i32>, String
     (o.status.code(), text)
 }
 
+/// `scenario` with RF1's kp 95 (the first follower's), written into the sandbox.
+fn with_rf1_kp(sb: &Sandbox, scenario: &Path) -> std::path::PathBuf {
+    let text = std::fs::read_to_string(scenario).unwrap();
+    let first = text.find("[[followers]]").unwrap();
+    let kp = first + text[first..].find("kp = ").unwrap();
+    let end = kp + text[kp..].find('\n').unwrap();
+    let changed = sb.out("kp.toml");
+    std::fs::write(
+        &changed,
+        format!("{}kp = 95.0{}", &text[..kp], &text[end..]),
+    )
+    .unwrap();
+    changed
+}
+
 fn diff(sb: &Sandbox, a: &Path, b: &Path) -> (Option<i32>, String) {
     let o = sb.formation().arg("diff").arg(a).arg(b).output().unwrap();
     (
@@ -52,16 +67,7 @@ fn every_participant_replays_identically_and_a_changed_gain_is_found() {
         assert!(text.contains("identical over 2000 ticks"), "{p}: {text}");
     }
     // RF1 with another kp: the replay names the tick, stream and field, and RF2 is unchanged
-    let text = std::fs::read_to_string(&short).unwrap();
-    let first = text.find("[[followers]]").unwrap();
-    let kp = first + text[first..].find("kp = ").unwrap();
-    let end = kp + text[kp..].find('\n').unwrap();
-    let changed = sb.out("kp.toml");
-    std::fs::write(
-        &changed,
-        format!("{}kp = 95.0{}", &text[..kp], &text[end..]),
-    )
-    .unwrap();
+    let changed = with_rf1_kp(&sb, &short);
     let changed = changed.to_str().unwrap();
     let (code, out) = replay(&sb, &rec, &["--participant", "RF1", "--scenario", changed]);
     assert_eq!(code, Some(1), "{out}");
@@ -385,16 +391,7 @@ fn a_distributed_fork_is_the_in_process_fork_with_a_changed_gain_and_through_kil
     let sb = Sandbox::new("forkdist");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 12.0");
     let run = sb.run("original", &[short.to_str().unwrap()]);
-    let text = std::fs::read_to_string(&short).unwrap();
-    let first = text.find("[[followers]]").unwrap();
-    let kp = first + text[first..].find("kp = ").unwrap();
-    let end = kp + text[kp..].find('\n').unwrap();
-    let changed = sb.out("kp.toml");
-    std::fs::write(
-        &changed,
-        format!("{}kp = 95.0{}", &text[..kp], &text[end..]),
-    )
-    .unwrap();
+    let changed = with_rf1_kp(&sb, &short);
     let from = format!("{}@6s", run.display());
     let changed = changed.to_str().unwrap();
     // with RF1's gain changed: the processes give the in-process fork's rows, and diff says
