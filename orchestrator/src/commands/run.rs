@@ -623,11 +623,14 @@ fn fork_setup(
     Option<crate::run::distributed::Options>,
     Option<crate::run::fork::Origin>,
 )> {
-    let (Some((runner, k)), Some(text)) = (fork_of(args, s, out)?, &args.from) else {
+    let Some(text) = &args.from else {
         return Ok((None, options, None));
     };
+    let from = crate::run::fork::From::parse(text)?;
+    crate::run::fork::refuse_overwrite(&from, out, args.record.as_deref())?;
+    let (runner, k) = crate::run::fork::runner(&from, s, 0)?;
     let start = runner.start()?;
-    let origin = crate::run::fork::Origin::of(&crate::run::fork::From::parse(text)?, &start);
+    let origin = crate::run::fork::Origin::of(&from, &start);
     let Some(options) = options else {
         return Ok((Some(runner), None, Some(origin)));
     };
@@ -650,20 +653,6 @@ fn fork_setup(
         ..options
     };
     Ok((None, Some(options), Some(origin)))
-}
-
-/// The run of `s` from where `--from` says, stepped there, and the tick it starts at.
-fn fork_of(
-    args: &RunArgs,
-    s: &Scenario,
-    out: &Path,
-) -> Result<Option<(formation_tasks::inproc::Runner, u64)>> {
-    let Some(from) = &args.from else {
-        return Ok(None);
-    };
-    let from = crate::run::fork::From::parse(from)?;
-    crate::run::fork::refuse_overwrite(&from, out, args.record.as_deref())?;
-    Ok(Some(crate::run::fork::runner(&from, s, 0)?))
 }
 
 /// The settings of a distributed run of `s` as `args` ask for it, checked against each other:

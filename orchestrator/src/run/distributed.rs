@@ -401,7 +401,6 @@ fn record<Tr: Transport>(
     match &options.from {
         None => start_participants(s, launcher, supervisor)?,
         Some(start) => {
-            crate::run::fork::seed(record_loop.memory_mut(), &session.graph, start, dir.run_id);
             let memory = record_loop.memory_mut();
             recovery.start_from(start, (supervisor, launcher), memory, session)?;
             // a passive subscriber is owed the ticks from the fork's first

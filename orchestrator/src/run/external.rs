@@ -105,6 +105,18 @@ impl External {
     }
 }
 
+/// The program of this repository that can play `role`, as a command line: the Python
+/// follower, for a follower.
+pub fn example_program(role: Role) -> Option<String> {
+    match role {
+        Role::Follower(_) => Some(format!(
+            "python3 clients/python/examples/follower.py {}",
+            role.name()
+        )),
+        _ => None,
+    }
+}
+
 /// Why a run that gave up waiting may have: the external participants no program plays, named
 /// with what to do, if there are any.
 pub fn unplayed(externals: &[External], give_up_s: u64) -> Option<String> {
@@ -114,13 +126,9 @@ pub fn unplayed(externals: &[External], give_up_s: u64) -> Option<String> {
         .map(|e| e.role.name())
         .collect();
     let first = externals.iter().find(|e| !e.attached())?.role;
-    let example = match first {
-        Role::Follower(_) => format!(
-            "for a follower, `python3 clients/python/examples/follower.py {}`; ",
-            first.name()
-        ),
-        _ => String::new(),
-    };
+    let example = example_program(first)
+        .map(|p| format!("for a follower, `{p}`; "))
+        .unwrap_or_default();
     Some(format!(
         "{} {} --external, and no program took {} place within {give_up_s} s: start one \
          ({example}clients/python/README.md), or give it longer with --give-up",

@@ -192,20 +192,28 @@ impl Recovery {
         }
     }
 
-    /// Every fault's record; those still under way when the run ended say `pending`.
-    /// Starts a fork ([`formation_tasks::inproc::Start`]). The clock first, from its snapshot
-    /// but waiting for everyone's READY as a fresh clock does (they start after it), and told
-    /// that everyone has acked the tick before the fork's first; then every other process as a
-    /// restarted one is, from the snapshot `memory` holds for it (seeded with the fork's), and
+    /// Starts a fork ([`formation_tasks::inproc::Start`]), with `memory` seeded with what the
+    /// recorder would remember of the tick before ([`crate::run::fork::seed`]). The clock
+    /// first, from its snapshot but waiting for everyone's READY as a fresh clock does (they
+    /// start after it), and told that everyone but the recorder has acked the tick before the
+    /// fork's first (the recorder's ack follows once every process has had its inputs); then
+    /// every other process as a restarted one is, from the snapshot `memory` holds for it, and
     /// handed the inputs it takes from the tick before; the participants stood in for are gone
     /// from the start. None of it is a fault.
     pub fn start_from<Tr: Transport>(
         &mut self,
         start: &formation_tasks::inproc::Start,
         (supervisor, launcher): (&mut Supervisor, &Launcher),
-        memory: &Memory,
+        memory: &mut Memory,
         session: &Session<Tr>,
     ) -> Result<()> {
+        let graph = &session.graph;
+        let ackers: Vec<u32> = graph
+            .ackers()
+            .iter()
+            .filter_map(|r| graph.ack_index(*r))
+            .collect();
+        crate::run::fork::seed(memory, graph, start, session.dir.run_id, &ackers);
         let before = start.tick.saturating_sub(1);
         let clock = start
             .snapshots
@@ -219,15 +227,12 @@ impl Recovery {
         launcher.spawn_fork_clock(supervisor, resume)?;
         // everyone has acked the tick before, but the recorder: its ack lets the clock start
         // the fork's first tick (`--await-ready`), once every process has had its inputs
-        let graph = &session.graph;
         let recorder = graph.ack_index(Role::Recorder);
-        let ackers: Vec<u32> = graph
-            .ackers()
-            .iter()
-            .filter_map(|r| graph.ack_index(*r))
+        let others: Vec<u32> = ackers
+            .into_iter()
             .filter(|ix| Some(*ix) != recorder)
             .collect();
-        self.restarts.ack_for_all(session, &ackers, before)?;
+        self.restarts.ack_for_all(session, &others, before)?;
         if let Some(ix) = recorder {
             self.restarts.gate_first_tick(ix, before);
         }
@@ -241,6 +246,7 @@ impl Recovery {
         Ok(())
     }
 
+    /// Every fault's record; those still under way when the run ended say `pending`.
     pub fn finish(&mut self) -> Vec<FaultRecord> {
         std::mem::take(&mut self.records)
     }

@@ -94,7 +94,7 @@ struct Pending {
     detected: Instant,
     ready_before: i64,
     replayed: bool,
-    /// Its fault record (none for a fork's start: [`Restarts::start_from`]).
+    /// Its fault record (none for a fork's start: [`crate::run::recovery::Recovery::start_from`]).
     record: Option<usize>,
     /// Times [`Restarts::progress`] has looked at it.
     looks: u32,
@@ -333,8 +333,9 @@ impl Restarts {
                 i += 1;
             }
         }
-        let started = self.pending.iter().filter(|p| p.record.is_none());
-        if let (Some((ix, tick)), true) = (self.gate, started.clone().all(|p| p.replayed)) {
+        // the processes a fork started are the restarts without a fault record
+        let mut started = self.pending.iter().filter(|p| p.record.is_none());
+        if let (Some((ix, tick)), true) = (self.gate, started.all(|p| p.replayed)) {
             self.gate = None;
             self.replayer.ack_for(session, ix, tick)?;
         }

@@ -13,7 +13,7 @@
 
 use super::{compare, Outcome, Parting, Recorded};
 use crate::run::distributed::{in_run_dir, write_scenario};
-use crate::run::external::{want, External, REPLAY_FILE};
+use crate::run::external::{example_program, want, External, REPLAY_FILE};
 use crate::run::launcher::{unix_now_s, write_run_info};
 use crate::run::supervisor::Supervisor;
 use anyhow::{anyhow, bail, Context, Result};
@@ -162,10 +162,8 @@ impl<'a> Drive<'a> {
 
     fn run(mut self) -> Result<Outcome> {
         let (name, run) = (self.role.name(), self.session.dir.run.clone());
-        let example = match self.role {
-            Role::Follower(_) => format!("python3 clients/python/examples/follower.py {name}"),
-            _ => "a program with the Python client's Participant".to_string(),
-        };
+        let example = example_program(self.role)
+            .unwrap_or_else(|| "a program with the Python client's Participant".to_string());
         eprintln!(
             "replay: run {run} waits up to {} s for a program to play {name}, e.g. `{example} \
              --run {run}`",

@@ -333,24 +333,19 @@ pub fn runner(from: &From, s: &Scenario, run_id: u64) -> Result<(Runner, u64)> {
 /// What the recorder of a distributed fork remembers as it starts: the messages of the tick
 /// before the fork's first, every participant having acked it, and every process's snapshot
 /// after it, from which each is started as a restarted one is (run/recovery.rs). The messages
-/// are stamped with the fork's run id `run_id`.
-pub fn seed(memory: &mut Memory, graph: &Graph, start: &Start, run_id: u64) {
+/// are stamped with the fork's run id `run_id`; `ackers` are every acker's ack index.
+pub fn seed(memory: &mut Memory, graph: &Graph, start: &Start, run_id: u64, ackers: &[u32]) {
     let before = start.tick.saturating_sub(1);
     let messages = start.before.iter().filter_map(|m| {
         let mut m = m.clone();
         m.header_mut().run_id = run_id;
         Some((graph.find(m.payload(), m.robot())?, m))
     });
-    let ackers: Vec<u32> = graph
-        .ackers()
-        .iter()
-        .filter_map(|r| graph.ack_index(*r))
-        .collect();
     memory.seed(
         before,
         graph.streams.len(),
         messages,
-        &ackers,
+        ackers,
         start.snapshots.iter().cloned(),
     );
 }
