@@ -82,6 +82,10 @@ enum Command {
     /// --place …`): starts this installation's participant programs on request, for an
     /// orchestrator that presents the token (docs/multihost.md). Runs until Ctrl-C.
     Agent(hosts::agent::AgentArgs),
+    /// Make the certificates of TLS between hosts: an authority in DIR (made once, reused) and
+    /// for each host a key and certificate it signs, naming the addresses the host listens on
+    /// (docs/multihost.md).
+    Certs(commands::certs::CertsArgs),
 }
 
 /// Refuses a runtime folder that is not the user's own before a command uses it: commands that
@@ -102,6 +106,7 @@ fn check_runtime_dir(
         | Command::Report(_)
         | Command::Graph(_)
         | Command::Layout(_)
+        | Command::Certs(_)
         | Command::Diff(_) => return Ok(()),
         // a replay with --external is a run of its own
         Command::Replay(a) => match a.external {
@@ -133,7 +138,6 @@ fn start_logging(quiet: bool, verbose: u8) {
         true => tracing::level_filters::LevelFilter::from_level(level),
         false => tracing::level_filters::LevelFilter::OFF,
     };
-    let establishment = "zenoh_transport::unicast::establishment";
     tracing_subscriber::registry()
         .with(
             tracing_subscriber::fmt::layer()
@@ -148,7 +152,7 @@ fn start_logging(quiet: bool, verbose: u8) {
         )
         .with(
             hosts::agent::RefusalWatch
-                .with_filter(Targets::new().with_target(establishment, tracing::Level::DEBUG)),
+                .with_filter(Targets::new().with_targets(hosts::agent::REFUSAL_TARGETS)),
         )
         .with(hosts::EstablishmentWatch.with_filter(
             Targets::new().with_target(hosts::ESTABLISHMENT_TARGET, tracing::Level::DEBUG),
@@ -257,6 +261,7 @@ fn dispatch(
         // their own exit status (0 identical, 1 different, 2 error): answered in main
         Command::Diff(_) | Command::Replay(_) => anyhow::bail!("answered before dispatch"),
         Command::Clean(args) => commands::clean::main(args, runtime_dir),
+        Command::Certs(args) => commands::certs::main(args),
         Command::Agent(args) => {
             hosts::agent::run(args, runtime_dir.to_path_buf(), Arc::clone(stop))
         }

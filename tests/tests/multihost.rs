@@ -1,8 +1,9 @@
 //! Runs spread over hosts. Each "host" is a network namespace of the test's own with a private
 //! /dev/shm and temporary folder ([`Net`]); host 0 runs the orchestrator, the others `formation agent`.
 //! Every split run must give the in-process run's bytes; faults across hosts (a kill, a link
-//! down for 2 s, an agent killed) and a wrong token are each tested; no process may be left on
-//! any host.
+//! down for 2 s, an agent killed), a wrong token and certificates of another authority are each
+//! tested; no process may be left on any host. Links are mutual TLS (certificates made by
+//! `formation certs`) but in one test, which links in clear (`--plain-tcp`).
 
 use formation_tests::netns::Net;
 use formation_tests::{assert_same_run, bin_dir, summary, Sandbox};
@@ -47,24 +48,64 @@ fn token(dir: &Path, name: &str, text: &str) -> String {
 
 const TOKEN: &str = "a-test-token-of-enough-length";
 
+/// `formation certs DIR` for hosts `0..hosts` (host 0 only connects, the others at their
+/// addresses): the folder of their certificates.
+fn certs(dir: &Path, hosts: usize) -> PathBuf {
+    let mut args = vec!["certs".to_string(), dir.display().to_string()];
+    args.extend((0..hosts).map(|i| match i {
+        0 => Hosts::name(0),
+        _ => format!("{}={}", Hosts::name(i), Net::addr(i)),
+    }));
+    let o = std::process::Command::new(bin_dir().join("formation"))
+        .args(&args)
+        .output()
+        .unwrap();
+    ok(&o, "formation certs");
+    dir.to_path_buf()
+}
+
+/// The TLS flags of host `name` with the certificates of `dir`, checked against the authority
+/// of `ca`.
+fn tls_args(dir: &Path, name: &str, ca: &Path) -> Vec<String> {
+    let file = |f: String| dir.join(f).display().to_string();
+    vec![
+        "--tls-cert".into(),
+        file(format!("{name}.pem")),
+        "--tls-key".into(),
+        file(format!("{name}.key")),
+        "--tls-ca".into(),
+        ca.join("ca.pem").display().to_string(),
+    ]
+}
+
 /// A test's hosts: the network, an agent on each host but 0, and a shared folder.
 struct Hosts {
     /// Dropped first: no process of the test is left when its folder goes.
     net: Net,
     dir: Shared,
     token: String,
+    /// The hosts' certificates, or `None` for links in clear.
+    certs: Option<PathBuf>,
     /// Agent processes' indices in the net, by host.
     agents: Vec<usize>,
 }
 
 impl Hosts {
+    /// Hosts linked by mutual TLS.
     fn new(tag: &str, hosts: usize) -> Self {
+        Self::with_links(tag, hosts, true)
+    }
+
+    /// Hosts linked by TLS (`tls`) or in clear.
+    fn with_links(tag: &str, hosts: usize, tls: bool) -> Self {
         let dir = Shared::new(tag);
         let token = token(&dir, "token", TOKEN);
+        let certs = tls.then(|| certs(&dir.join("certs"), hosts));
         let mut h = Hosts {
             net: Net::new(tag, hosts),
             dir,
             token,
+            certs,
             agents: Vec::new(),
         };
         for i in 1..hosts {
@@ -78,20 +119,30 @@ impl Hosts {
         ((b'a' + i as u8) as char).to_string()
     }
 
-    fn endpoint(i: usize) -> String {
-        format!("tcp/{}:7447", Net::addr(i))
+    fn endpoint(&self, i: usize) -> String {
+        let scheme = if self.certs.is_some() { "tls" } else { "tcp" };
+        format!("{scheme}/{}:7447", Net::addr(i))
+    }
+
+    /// The flags that let host `i`'s links through: its certificate, or `--plain-tcp`.
+    fn link_args(&self, i: usize) -> Vec<String> {
+        match &self.certs {
+            Some(dir) => tls_args(dir, &Self::name(i), dir),
+            None => vec!["--plain-tcp".into()],
+        }
     }
 
     /// Starts host `i`'s agent and waits until it listens.
     fn start_agent(&mut self, i: usize) -> usize {
-        let token = self.token.clone();
-        self.start_agent_with(i, &["--token-file", &token])
+        let mut args = vec!["--token-file".to_string(), self.token.clone()];
+        args.extend(self.link_args(i));
+        self.start_agent_with(i, &strs(&args))
     }
 
     /// Starts host `i`'s agent with `extra` arguments and waits until it listens.
     fn start_agent_with(&mut self, i: usize, extra: &[&str]) -> usize {
         let bins = bin_dir();
-        let (endpoint, name) = (Self::endpoint(i), Self::name(i));
+        let (endpoint, name) = (self.endpoint(i), Self::name(i));
         let mut args = vec!["agent", "--listen", &endpoint, "--name", &name];
         args.extend(extra);
         let mut c = self.net.command(
@@ -114,17 +165,26 @@ impl Hosts {
         ix
     }
 
-    /// `formation run <args> --host … --token-file <token> --out <out>` on host 0, from the
-    /// repository, its output not yet redirected.
+    /// `formation run <args> --host … --token-file <token> --out <out>` on host 0 with its
+    /// certificate (unless `args` has TLS flags of its own), from the repository, its output
+    /// not yet redirected.
     fn run_command(&self, args: &[&str], token: &str, out: &Path) -> std::process::Command {
         let bins = bin_dir();
         let mut all: Vec<String> = vec!["run".into()];
         all.extend(args.iter().map(|a| a.to_string()));
+        if !args
+            .iter()
+            .any(|a| a.starts_with("--tls") || *a == "--plain-tcp")
+        {
+            all.extend(self.link_args(0));
+        }
         for i in 1..self.net.ns.len() {
-            all.extend([
-                "--host".into(),
-                format!("{}={}", Self::name(i), Self::endpoint(i)),
-            ]);
+            if !args.contains(&"--host") {
+                all.extend([
+                    "--host".into(),
+                    format!("{}={}", Self::name(i), self.endpoint(i)),
+                ]);
+            }
         }
         all.extend([
             "--token-file".into(),
@@ -258,9 +318,9 @@ fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
 }
 
 #[test]
-fn circle_over_three_hosts_one_follower_each_is_byte_identical() {
+fn circle_over_three_hosts_one_follower_each_in_clear_is_byte_identical() {
     let sb = Sandbox::new("mh3");
-    let mut h = Hosts::new("three", 3);
+    let mut h = Hosts::with_links("three", 3, false);
     let circle = short(&h.dir, "circle", 40);
     let args = with(
         &[&circle],
@@ -426,7 +486,8 @@ fn a_wrong_token_is_refused_on_both_sides() {
     );
     let _ = h.net.child(agent).wait();
     // an agent without a token, against a run that gives one: it is told the agent has none
-    let a = h.start_agent_with(1, &[]);
+    let links = h.link_args(1);
+    let a = h.start_agent_with(1, &strs(&links));
     h.agents[0] = a;
     let tok = h.token.clone();
     let (o, _) = h.run("none", &strs(&args), &tok);
@@ -438,5 +499,87 @@ fn a_wrong_token_is_refused_on_both_sides() {
     assert!(
         err.contains("host b") && err.contains("its agent has no token"),
         "the orchestrator's error does not say the agent has no token:\n{err}"
+    );
+}
+
+/// Runs `args` against host b's agent (started with `agent_args`) and ends the agent: the run's
+/// stderr and the agent's, after checking that the run was refused and wrote nothing.
+fn refused(h: &mut Hosts, name: &str, args: &[String], agent_args: &[String]) -> (String, String) {
+    let a = h.start_agent_with(1, &strs(agent_args));
+    h.agents[0] = a;
+    let tok = h.token.clone();
+    let (o, out) = h.run(name, &strs(args), &tok);
+    assert!(!o.status.success(), "{name}: the run went ahead");
+    assert!(!out.exists(), "{name}: the refused run wrote its folder");
+    let agent = h.agents[0];
+    h.net.child(agent).kill().unwrap();
+    let mut log = String::new();
+    std::io::Read::read_to_string(&mut h.net.child(agent).stderr.take().unwrap(), &mut log)
+        .unwrap();
+    let _ = h.net.child(agent).wait();
+    (String::from_utf8_lossy(&o.stderr).into_owned(), log)
+}
+
+#[test]
+fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_clear() {
+    let mut h = Hosts::new("tls", 2);
+    let (mine, other) = (h.certs.clone().unwrap(), certs(&h.dir.join("other"), 2));
+    let circle = short(&h.dir, "circle", 5);
+    let base = with(&[&circle], &places(&[("RF2", 1)]));
+    let token = vec!["--token-file".to_string(), h.token.clone()];
+    // the agent's own certificate, checked against our authority: it is not running yet
+    let agent = |certs: &Path| [token.clone(), tls_args(certs, "b", &mine)].concat();
+    let agent0 = h.agents[0];
+    h.net.child(agent0).kill().unwrap();
+    let _ = h.net.child(agent0).wait();
+    // 1. the orchestrator's certificate is another authority's: the agent refuses it
+    let args = [base.clone(), tls_args(&other, "a", &mine)].concat();
+    let (err, log) = refused(&mut h, "ours", &args, &agent(&mine));
+    assert!(
+        err.contains("host b") && err.contains("its agent refused this orchestrator's certificate"),
+        "the orchestrator does not say the agent refused it:\n{err}"
+    );
+    assert!(
+        log.contains("refused a TLS connection") && log.contains("--tls-ca"),
+        "the agent does not say it refused the orchestrator's certificate:\n{log}"
+    );
+    // 2. the agent's certificate is another authority's: the orchestrator refuses it
+    let (err, log) = refused(&mut h, "theirs", &base, &agent(&other));
+    assert!(
+        err.contains("host b") && err.contains("this orchestrator refused its agent's certificate"),
+        "the orchestrator does not say it refused the agent:\n{err}"
+    );
+    assert!(
+        log.contains("refused this agent's certificate"),
+        "the agent does not say its certificate was refused:\n{log}"
+    );
+    // 3. a link in clear to the TLS agent
+    let plain = [
+        base.clone(),
+        vec![
+            "--plain-tcp".into(),
+            "--host".into(),
+            format!("b=tcp/{}:7447", Net::addr(1)),
+        ],
+    ]
+    .concat();
+    let (err, log) = refused(&mut h, "clear", &plain, &agent(&mine));
+    assert!(
+        err.contains("host b") && err.contains("closed the link in clear"),
+        "the orchestrator does not say the agent wants TLS:\n{err}"
+    );
+    assert!(
+        log.contains("does not speak TLS"),
+        "the agent does not say the link was not TLS:\n{log}"
+    );
+    // and a tcp/ link is not made unless asked for
+    let mut unasked = plain.clone();
+    unasked.retain(|a| a != "--plain-tcp");
+    let tok = h.token.clone();
+    let (o, _) = h.run("unasked", &strs(&unasked), &tok);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("--plain-tcp") && err.contains("in clear"),
+        "a tcp/ link was made without --plain-tcp:\n{err}"
     );
 }

@@ -208,7 +208,7 @@ impl Distributed<'_> {
                 formation_tasks::placement::HOME,
             ),
             hosts: Default::default(),
-            token: None,
+            access: Default::default(),
             external: Vec::new(),
             pin: false,
             from: None,
@@ -247,12 +247,12 @@ impl Distributed<'_> {
         &self,
         s: &Scenario,
         host: &str,
-        token: Option<String>,
+        access: &crate::hosts::access::Access,
         wait: WaitStrategy,
     ) -> Result<Config> {
         let (name, endpoint) = host
             .split_once('=')
-            .with_context(|| format!("--split-host {host}: write NAME=tcp/ADDRESS:PORT"))?;
+            .with_context(|| format!("--split-host {host}: write NAME=tls/ADDRESS:PORT"))?;
         formation_tasks::placement::check_host_name(name)?;
         formation_runtime::zenoh_link::check_endpoint(endpoint)?;
         let mut options = self.options(TransportKind::Iceoryx2, wait);
@@ -267,7 +267,7 @@ impl Distributed<'_> {
             &away.join(","),
         )?;
         options.hosts = [(name.to_string(), endpoint.to_string())].into();
-        options.token = token;
+        options.access = access.clone();
         let mut c = self.config(s, &options, true)?;
         // CPU and context switches are this host's processes' only
         c.transport = format!("split: followers on {name} (CPU of this host only)");

@@ -43,13 +43,14 @@ pub struct BenchArgs {
     #[arg(long, value_delimiter = ',', default_value = "iceoryx2,uds")]
     pub transport: Vec<TransportKind>,
     /// Also measure a run split over two hosts: 2 followers and their virtual robots on the
-    /// host whose `formation agent` answers at NAME=tcp/ADDRESS:PORT (with the recorder, for
-    /// each wait); its ticks cross the network twice (docs/multihost.md).
+    /// host whose `formation agent` answers at NAME=tls/ADDRESS:PORT (or tcp/ with
+    /// --plain-tcp), with the recorder, for each wait; its ticks cross the network twice
+    /// (docs/multihost.md).
     #[arg(long, value_name = "NAME=ENDPOINT")]
     pub split_host: Option<String>,
-    /// The token of the `--split-host`'s agent: the first line of this file.
-    #[arg(long, value_name = "FILE")]
-    pub token_file: Option<PathBuf>,
+    /// The token and TLS files of the `--split-host`'s agent.
+    #[command(flatten)]
+    pub access: crate::hosts::access::AccessArgs,
     /// Skip the iceoryx2 runs with the recorder (as `formation run` has it); only the
     /// participants' own loop is then measured.
     #[arg(long)]
@@ -420,17 +421,16 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     let mut configs = fast_configs(args, &base, &d, &say)?;
     if let Some(host) = &args.split_host {
         let s = measure::shortened(&base, args.ticks, 2)?;
-        let token = args
-            .token_file
-            .as_deref()
-            .map(crate::hosts::agent::read_token)
-            .transpose()?;
+        let endpoint = host.split_once('=').map_or(host.as_str(), |(_, e)| e);
+        let access = args
+            .access
+            .resolve(&[(format!("--split-host {host}"), endpoint)])?;
         let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
             say(&format!(
                 "2 followers on {host}: {}, with the recorder{of}",
                 wait.name()
             ));
-            d.measure_split(&s, host, token.clone(), wait)
+            d.measure_split(&s, host, &access, wait)
         })?;
         configs.extend(measured);
     }

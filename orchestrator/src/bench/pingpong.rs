@@ -102,6 +102,7 @@ fn zenoh_remote(dir: &RunDir, me: Role) -> Result<Remote, RuntimeError> {
             &[],
             Duration::from_secs(5),
             None,
+            None,
         )?
     } else {
         zenoh_link::client(&endpoint, None)?

@@ -1,6 +1,7 @@
 //! One module per `formation` command that is neither a page nor a measurement: `run`,
-//! `fault`, `ps`, `clean`, `graph`, `layout`.
+//! `fault`, `ps`, `clean`, `graph`, `layout`, `certs`, ….
 
+pub mod certs;
 pub mod clean;
 pub mod diff;
 pub mod fault;

@@ -1,5 +1,6 @@
 //! `formation run`: one scenario, one run folder.
 
+use crate::hosts::access::Access;
 use crate::progress::Progress;
 use crate::run::folder::{write_file, Staging};
 use anyhow::{bail, Context, Result};
@@ -110,17 +111,18 @@ pub struct RunArgs {
     /// Print nothing but errors.
     #[arg(long, short)]
     pub quiet: bool,
-    /// Another host that lends itself to the run (repeatable): NAME=tcp/ADDRESS:PORT, where
-    /// `formation agent --name NAME --listen tcp/ADDRESS:PORT` runs (docs/multihost.md).
+    /// Another host that lends itself to the run (repeatable): NAME=tls/ADDRESS:PORT, where
+    /// `formation agent --name NAME --listen tls/ADDRESS:PORT` runs (docs/multihost.md); or
+    /// NAME=tcp/ADDRESS:PORT with --plain-tcp.
     #[arg(long = "host", value_name = "NAME=ENDPOINT")]
     pub hosts: Vec<String>,
     /// Run a participant on one of the `--host`s (repeatable): RF2=NAME. Unplaced ones, the
     /// clock and the recorder run here. Distributed only.
     #[arg(long = "place", value_name = "PARTICIPANT=NAME")]
     pub place: Vec<String>,
-    /// The token the agents of the `--host`s want: the first line of this file.
-    #[arg(long, value_name = "FILE")]
-    pub token_file: Option<PathBuf>,
+    /// The token and TLS files the `--host`s' agents want.
+    #[command(flatten)]
+    pub access: crate::hosts::access::AccessArgs,
     /// The wire between participants: iceoryx2 (between hosts Zenoh, where some are placed
     /// elsewhere), or zenoh for every hop even on one host (to measure what a hop between
     /// hosts costs).
@@ -148,12 +150,12 @@ pub enum Wire {
 pub fn placement(
     args: &RunArgs,
     s: &Scenario,
-) -> Result<(Placement, BTreeMap<String, String>, Option<String>)> {
+) -> Result<(Placement, BTreeMap<String, String>, Access)> {
     let mut hosts = BTreeMap::new();
     for h in &args.hosts {
         let (name, endpoint) = h
             .split_once('=')
-            .with_context(|| format!("--host {h}: write NAME=tcp/ADDRESS:PORT"))?;
+            .with_context(|| format!("--host {h}: write NAME=tls/ADDRESS:PORT"))?;
         check_host_name(name).with_context(|| format!("--host {h}"))?;
         zenoh_link::check_endpoint(endpoint).with_context(|| format!("--host {h}"))?;
         if name == HOME {
@@ -215,12 +217,12 @@ pub fn placement(
     {
         bail!("--host {unused}: nobody is placed there (--place PARTICIPANT={unused})");
     }
-    let token = args
-        .token_file
-        .as_deref()
-        .map(crate::hosts::agent::read_token)
-        .transpose()?;
-    Ok((placement, hosts, token))
+    let flags: Vec<(String, &str)> = hosts
+        .iter()
+        .map(|(name, e)| (format!("--host {name}={e}"), e.as_str()))
+        .collect();
+    let access = args.access.resolve(&flags)?;
+    Ok((placement, hosts, access))
 }
 
 /// `summary.json`.
@@ -664,7 +666,7 @@ fn distributed_options(
     faults: Vec<crate::run::faults::FaultSpec>,
     external: Vec<formation_tasks::Role>,
 ) -> Result<crate::run::distributed::Options> {
-    let (placement, hosts, token) = placement(args, s)?;
+    let (placement, hosts, access) = placement(args, s)?;
     // an external program attaches to this host's iceoryx2 services
     if let Some(r) = external
         .iter()
@@ -696,7 +698,7 @@ fn distributed_options(
         },
         placement,
         hosts,
-        token,
+        access,
         external,
         pin: args.pin,
         from: None,

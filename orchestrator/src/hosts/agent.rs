@@ -5,6 +5,7 @@
 //! itself, signals them, and reports their exits. Its participants die with it (process group,
 //! parent-death signal), and a run whose orchestrator goes is ended here too.
 
+use crate::hosts::access::AccessArgs;
 use crate::hosts::protocol::{Body, Exit, Reply, Request};
 use crate::run::launcher::{command_line, write_run_info};
 use crate::run::supervisor::{bin_dir, Supervisor};
@@ -30,17 +31,19 @@ use zenoh::Wait;
 
 #[derive(clap::Args, Debug)]
 pub struct AgentArgs {
-    /// Zenoh endpoint to listen on for orchestrators, e.g. tcp/192.168.1.20:7447.
+    /// Zenoh endpoint to listen on for orchestrators: tls/ADDRESS:PORT (e.g.
+    /// tls/192.168.1.20:7447, with --tls-cert, --tls-key and --tls-ca), or tcp/ADDRESS:PORT
+    /// with --plain-tcp.
     #[arg(long)]
     pub listen: String,
     /// This host's name in `--host NAME=…` and `--place …=NAME` [default: the host name].
     #[arg(long)]
     pub name: Option<String>,
-    /// A file whose first line is the token an orchestrator must present (its own
-    /// `--token-file`). Without one, any orchestrator that reaches the endpoint may use this
-    /// host (a warning says so).
-    #[arg(long)]
-    pub token_file: Option<PathBuf>,
+    /// The token and TLS files an orchestrator's link must match. Without a token, any
+    /// orchestrator that reaches the endpoint (with a certificate of the authority, over
+    /// TLS) may use this host: a warning says so.
+    #[command(flatten)]
+    pub access: AccessArgs,
 }
 
 /// Sets `participant`'s step delay in run `r`'s table on host `here`, where it must be placed.
@@ -57,43 +60,65 @@ fn set_delay(r: &AgentRun, here: &str, participant: &str, delay: Delay) -> Resul
     Ok(())
 }
 
-/// Says on stderr when Zenoh refuses a session that did not prove it has this agent's token
-/// (Zenoh reports it only among its debug lines, without the peer's address).
+/// Says on stderr when Zenoh refuses a session that did not prove it has this agent's token,
+/// or a TLS link fails (Zenoh reports them only among its debug lines or with a misleading
+/// hint, without the peer's address).
 pub struct RefusalWatch;
 
-impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RefusalWatch {
-    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
-        struct Text(String);
-        impl tracing::field::Visit for Text {
-            fn record_debug(&mut self, _: &tracing::field::Field, value: &dyn std::fmt::Debug) {
-                self.0.push_str(&format!("{value:?}"));
-            }
-        }
-        let mut text = Text(String::new());
-        event.record(&mut text);
-        if text.0.contains("UsrPwd") && text.0.contains("Recv OpenSyn") {
-            eprintln!(
-                "formation agent: refused a connection: it did not prove it has this agent's \
-                 token (--token-file)"
-            );
-        }
+/// The targets of the lines [`RefusalWatch`] reads: the session's establishment (debug) and
+/// the TLS listener's accept loop (warnings).
+pub const REFUSAL_TARGETS: [(&str, tracing::Level); 2] = [
+    (
+        "zenoh_transport::unicast::establishment",
+        tracing::Level::DEBUG,
+    ),
+    ("zenoh_link_tls::unicast", tracing::Level::WARN),
+];
+
+/// What the agent says of a Zenoh line `text`, if it is a refusal.
+fn refusal(text: &str) -> Option<String> {
+    let tls = |marker: &str| {
+        text.split(marker)
+            .nth(1)
+            .map(|r| r.split(". Hint:").next().unwrap_or(r).to_string())
+    };
+    if text.contains("UsrPwd") && text.contains("Recv OpenSyn") {
+        Some(
+            "refused a connection: it did not prove it has this agent's token (--token-file)"
+                .into(),
+        )
+    } else if let Some(why) = tls("invalid peer certificate: ") {
+        Some(format!(
+            "refused a TLS connection: its certificate is not one the authority of --tls-ca \
+             signed ({why})"
+        ))
+    } else if let Some(alert) = tls("received fatal alert: ") {
+        Some(format!(
+            "a connecting orchestrator refused this agent's certificate (TLS alert {alert}): \
+             --tls-cert must be signed by the authority of its --tls-ca and name the address \
+             it connects to"
+        ))
+    } else if text.contains("tls handshake eof") {
+        Some("a connection closed before its TLS handshake was done".into())
+    } else if text.contains("received corrupt message") {
+        Some(
+            "refused a connection that does not speak TLS (an orchestrator linking in clear, \
+             --host …=tcp/…?)"
+                .into(),
+        )
+    } else {
+        // another failure of the accept loop (such as too many open files), without the hint
+        text.split_once(". Hint:")
+            .map(|(e, _)| format!("a TLS connection failed: {e}"))
     }
 }
 
-/// Reads a token file: its first line, trimmed, at least 16 characters.
-pub fn read_token(path: &Path) -> Result<String> {
-    let text = std::fs::read_to_string(path)
-        .with_context(|| format!("{}: cannot read the token file", path.display()))?;
-    let token = text.lines().next().unwrap_or("").trim().to_string();
-    if token.len() < 16 {
-        anyhow::bail!(
-            "{}: line 1: a token is at least 16 characters (e.g. `head -c 24 /dev/urandom | \
-             base64 > {}`)",
-            path.display(),
-            path.display()
-        );
+impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for RefusalWatch {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
+        if let Some(said) = refusal(&crate::hosts::links::event_text(event)) {
+            eprintln!("formation agent: {said}");
+        }
     }
-    Ok(token)
 }
 
 fn host_name() -> String {
@@ -165,16 +190,16 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
     let name = args.name.clone().unwrap_or_else(host_name);
     check_host_name(&name)?;
     zenoh_link::check_endpoint(&args.listen)?;
-    let token = match &args.token_file {
-        Some(f) => Some(read_token(f)?),
-        None => {
-            tracing::warn!(
-                "no --token-file: any orchestrator that reaches {} may start participants here",
-                args.listen
-            );
-            None
-        }
-    };
+    let access = args
+        .access
+        .resolve(&[(format!("--listen {}", args.listen), &args.listen)])?;
+    if access.token.is_none() {
+        tracing::warn!(
+            "no --token-file: any orchestrator that reaches {} may start participants here",
+            args.listen
+        );
+    }
+    let token = access.token;
     if args.listen.ends_with(":0") {
         anyhow::bail!(
             "--listen {}: give the port to listen on (e.g. :7447)",
@@ -200,6 +225,7 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
         &[],
         Duration::from_secs(5),
         credentials.as_deref(),
+        access.tls.as_ref(),
     )?;
     let _alive = session
         .liveliness()

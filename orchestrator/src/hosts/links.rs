@@ -3,6 +3,7 @@
 //! host), its liveliness for the run (agents end the run's processes when it goes), and one
 //! link per agent that starts, signals and hears of the exits of the participants placed there.
 
+use crate::hosts::access::Access;
 use crate::hosts::protocol::{ask, Body, Exit, Reply, Request};
 use anyhow::{anyhow, bail, Result};
 use formation_runtime::identity::Identity;
@@ -25,21 +26,38 @@ const AGENT_WITHIN: Duration = Duration::from_secs(5);
 /// agent is gone counts as.
 const KILLED: i32 = 9;
 
-/// How an agent's side ended a session this orchestrator opened, as Zenoh tells it among its
+/// How a session this orchestrator opened to an agent failed, as Zenoh tells it among its
 /// debug lines ([`EstablishmentWatch`]).
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum TokenRefusal {
+#[derive(Debug, Clone, PartialEq, Eq)]
+enum Refusal {
     /// Its answer lacked the user-password exchange: the agent runs without a token.
     AgentHasNone,
     /// It closed the session after our proof: the tokens differ.
     Differs,
     /// It closed the session at our first message: it wants a token we did not give.
     WantsOne,
+    /// We refused the agent's certificate, for this reason (rustls's).
+    TheirCertificate(String),
+    /// The agent refused ours, with this TLS alert.
+    OurCertificate(String),
+    /// A `tcp/` link closed at once: the agent may speak TLS there.
+    ClosedAtOnce,
 }
 
 /// The last refusal seen, by the endpoint that refused.
-static REFUSALS: std::sync::Mutex<BTreeMap<String, TokenRefusal>> =
+static REFUSALS: std::sync::Mutex<BTreeMap<String, Refusal>> =
     std::sync::Mutex::new(BTreeMap::new());
+
+/// What follows `marker` in `text`, up to Zenoh's source location.
+fn after<'a>(text: &'a str, marker: &str) -> Option<&'a str> {
+    let rest = text.split(marker).nth(1)?;
+    Some(
+        rest.split(" at /")
+            .next()
+            .unwrap_or(rest)
+            .trim_end_matches('.'),
+    )
+}
 
 /// Notes why Zenoh could not open a session to a configured peer (an agent), for
 /// [`unreached`]: Zenoh says so only in a debug line of its own.
@@ -48,26 +66,38 @@ pub struct EstablishmentWatch;
 /// The target of Zenoh's "Unable to connect to configured peer" lines.
 pub const ESTABLISHMENT_TARGET: &str = "zenoh::net::runtime::orchestrator";
 
+/// A tracing event's fields as one line of text.
+pub fn event_text(event: &tracing::Event<'_>) -> String {
+    struct Text(String);
+    impl tracing::field::Visit for Text {
+        fn record_debug(&mut self, _: &tracing::field::Field, value: &dyn std::fmt::Debug) {
+            self.0.push_str(&format!("{value:?}"));
+        }
+    }
+    let mut text = Text(String::new());
+    event.record(&mut text);
+    text.0
+}
+
 impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for EstablishmentWatch {
     fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
-        struct Text(String);
-        impl tracing::field::Visit for Text {
-            fn record_debug(&mut self, _: &tracing::field::Field, value: &dyn std::fmt::Debug) {
-                self.0.push_str(&format!("{value:?}"));
-            }
-        }
-        let mut text = Text(String::new());
-        event.record(&mut text);
-        let Some(rest) = text.0.split("Unable to connect to configured peer ").nth(1) else {
+        let text = event_text(event);
+        let Some(rest) = text.split("Unable to connect to configured peer ").nth(1) else {
             return;
         };
         let endpoint = rest.split('!').next().unwrap_or_default().to_string();
         let refusal = if rest.contains("UsrPwd extension - Recv InitSyn") {
-            TokenRefusal::AgentHasNone
+            Refusal::AgentHasNone
         } else if rest.contains("in response to an OpenSyn") {
-            TokenRefusal::Differs
+            Refusal::Differs
         } else if rest.contains("in response to an InitSyn") {
-            TokenRefusal::WantsOne
+            Refusal::WantsOne
+        } else if let Some(why) = after(rest, "invalid peer certificate: ") {
+            Refusal::TheirCertificate(why.to_string())
+        } else if let Some(alert) = after(rest, "received fatal alert: ") {
+            Refusal::OurCertificate(alert.to_string())
+        } else if endpoint.starts_with("tcp/") && rest.contains("early eof") {
+            Refusal::ClosedAtOnce
         } else {
             return;
         };
@@ -88,8 +118,7 @@ fn unreached(
     let mut why = Vec::new();
     let refusals = REFUSALS.lock().map(|r| r.clone()).unwrap_or_default();
     for (name, endpoint) in endpoints {
-        let answers = endpoint
-            .strip_prefix("tcp/")
+        let answers = zenoh_link::network_address(endpoint)
             .and_then(|a| a.parse::<std::net::SocketAddr>().ok())
             .map(|a| std::net::TcpStream::connect_timeout(&a, Duration::from_secs(2)).is_ok());
         why.push(match (answers, refusals.get(endpoint)) {
@@ -97,12 +126,31 @@ fn unreached(
                 "host {name} ({endpoint}): nothing answers there (is `formation agent --listen \
                  {endpoint}` running, and the address reachable?)"
             ),
-            (_, Some(TokenRefusal::AgentHasNone)) => format!(
+            (_, Some(Refusal::TheirCertificate(why))) => format!(
+                "host {name} ({endpoint}): this orchestrator refused its agent's certificate \
+                 ({why}): the agent's --tls-cert must be signed by the authority of this \
+                 --tls-ca and name the address of --host {name}"
+            ),
+            (_, Some(Refusal::OurCertificate(alert))) => format!(
+                "host {name} ({endpoint}): its agent refused this orchestrator's certificate \
+                 (TLS alert {alert}): --tls-cert must be signed by the authority of the agent's \
+                 --tls-ca"
+            ),
+            (_, Some(Refusal::ClosedAtOnce)) => format!(
+                "host {name} ({endpoint}): its agent closed the link in clear at once: does it \
+                 listen on tls/ (then write --host {name}=tls/{})?",
+                zenoh_link::network_address(endpoint).unwrap_or_default()
+            ),
+            (_, None) if endpoint.starts_with("tls/") => format!(
+                "host {name} ({endpoint}): it answers but no TLS session came of it: does its \
+                 agent listen on tcp/ (then write --host {name}=tcp/… with --plain-tcp)?"
+            ),
+            (_, Some(Refusal::AgentHasNone)) => format!(
                 "host {name} ({endpoint}): its agent has no token (it was started without \
                  --token-file) and this run gives one: start the agent with the same \
                  --token-file, or run without"
             ),
-            (_, Some(TokenRefusal::WantsOne)) if !token => format!(
+            (_, Some(Refusal::WantsOne)) if !token => format!(
                 "host {name} ({endpoint}): it answers but refused this orchestrator: its agent \
                  wants a token (--token-file)"
             ),
@@ -151,10 +199,10 @@ impl Hosts {
         dir: &RunDir,
         placement: Placement,
         endpoints: &BTreeMap<String, String>,
-        token: Option<String>,
+        access: &Access,
     ) -> Result<Self> {
         let local_endpoint = zenoh_link::local_endpoint(&dir.path);
-        let credentials = match &token {
+        let credentials = match &access.token {
             Some(t) => {
                 let path = dir.path.join("zenoh.credentials");
                 zenoh_link::write_credentials(&path, t)?;
@@ -168,8 +216,9 @@ impl Hosts {
             &connect,
             AGENT_WITHIN,
             credentials.as_deref(),
+            access.tls.as_ref(),
         )
-        .map_err(|e| unreached(e, endpoints, token.is_some()))?;
+        .map_err(|e| unreached(e, endpoints, access.token.is_some()))?;
         let orchestrator = session
             .liveliness()
             .declare_token(zenoh_link::agent::orchestrator(&dir.run))

@@ -41,6 +41,12 @@ impl Settings {
     /// `--ros2 ENDPOINT`: `tcp/HOST:PORT` (or a Unix socket, `unixsock-stream/PATH`), refused
     /// with the form to write otherwise.
     pub fn new(endpoint: &str, domain: u32) -> Result<Self> {
+        if endpoint.starts_with("tls/") {
+            anyhow::bail!(
+                "--ros2 {endpoint}: TLS to ROS 2's router is not supported; give its tcp/ or \
+                 unixsock-stream/ endpoint"
+            );
+        }
         zenoh_link::check_endpoint(endpoint).map_err(|e| {
             // `--ros2 circle`: the scenario taken for the endpoint
             let hint = if !endpoint.contains('/') || endpoint.ends_with(".toml") {

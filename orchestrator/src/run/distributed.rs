@@ -59,8 +59,8 @@ pub struct Options {
     /// Participants placed on other hosts, and the agents of those hosts (name → endpoint).
     pub placement: Placement,
     pub hosts: BTreeMap<String, String>,
-    /// The token the agents want (`--token-file`).
-    pub token: Option<String>,
+    /// The token and TLS files the agents want.
+    pub access: crate::hosts::access::Access,
     /// Participants left to an external program (`--external`, [`crate::run::external`]).
     pub external: Vec<Role>,
     /// Each process here on one CPU ([`crate::run::pinning`]).
@@ -248,12 +248,7 @@ fn launch(
             TransportKind::Zenoh => Placement::apart(&graph.roles()),
             _ => options.placement.clone(),
         };
-        let hosts = Hosts::connect(
-            dir,
-            placement.clone(),
-            &options.hosts,
-            options.token.clone(),
-        )?;
+        let hosts = Hosts::connect(dir, placement.clone(), &options.hosts, &options.access)?;
         args.zenoh = Some(hosts.local_endpoint.clone());
         args.zenoh_credentials = hosts.credentials.clone();
         args.home = placement.home.clone();

@@ -85,6 +85,40 @@ fn authenticate(c: &mut zenoh::Config, path: &std::path::Path) -> Result<(), Run
     Ok(())
 }
 
+/// A host's certificate and key and the authority every host of the run is certified by:
+/// links between hosts are then TLS 1.3, each side proving itself to the other (mutual TLS).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Tls {
+    /// This host's certificate (PEM), signed by `ca`; an agent's names the address it listens on.
+    pub cert: std::path::PathBuf,
+    /// Its private key (PEM).
+    pub key: std::path::PathBuf,
+    /// The certificate of the authority the other hosts' certificates must be signed by (PEM).
+    pub ca: std::path::PathBuf,
+}
+
+/// Makes the links of `c` to and from other hosts TLS with `tls`, refusing any peer without a
+/// certificate of the same authority.
+fn encrypt(c: &mut zenoh::Config, tls: &Tls) -> Result<(), RuntimeError> {
+    let path = |p: &std::path::Path| serde_json::to_string(&p.display().to_string());
+    for (key, value) in [
+        ("transport/link/tls/root_ca_certificate", path(&tls.ca)),
+        ("transport/link/tls/listen_certificate", path(&tls.cert)),
+        ("transport/link/tls/listen_private_key", path(&tls.key)),
+        ("transport/link/tls/connect_certificate", path(&tls.cert)),
+        ("transport/link/tls/connect_private_key", path(&tls.key)),
+        ("transport/link/tls/enable_mtls", Ok("true".into())),
+        (
+            "transport/link/tls/verify_name_on_connect",
+            Ok("true".into()),
+        ),
+    ] {
+        let value = value.map_err(|e| zerr(key, e))?;
+        c.insert_json5(key, &value).map_err(|e| zerr(key, e))?;
+    }
+    Ok(())
+}
+
 /// Zenoh's error, without the source location it appends (`… at /…/x.rs:12.`).
 pub fn plain(e: impl std::fmt::Display) -> String {
     let text = e.to_string();
@@ -99,17 +133,21 @@ fn json_list(endpoints: &[String]) -> String {
 }
 
 /// A router listening on `listen` and connecting to `connect` (each must answer within
-/// `connect_timeout`, or opening fails naming it), authenticating with `credentials` if given;
-/// later link failures are retried.
+/// `connect_timeout`, or opening fails naming it), authenticating with `credentials` if given
+/// and with `tls` on its `tls/` links; later link failures are retried.
 pub fn router(
     listen: &[String],
     connect: &[String],
     connect_timeout: std::time::Duration,
     credentials: Option<&std::path::Path>,
+    tls: Option<&Tls>,
 ) -> Result<zenoh::Session, RuntimeError> {
     let mut c = base("router")?;
     if let Some(path) = credentials {
         authenticate(&mut c, path)?;
+    }
+    if let Some(tls) = tls {
+        encrypt(&mut c, tls)?;
     }
     for (key, value) in [
         ("listen/endpoints", json_list(listen)),
@@ -222,10 +260,15 @@ fn is_host(host: &str) -> bool {
             }))
 }
 
-/// Whether `e` can be a Zenoh endpoint of ours (`tcp/HOST:PORT` or `unixsock-stream/PATH`, a
-/// path that is a socket or nothing yet).
+/// The `HOST:PORT` of a link to another host (`tcp/HOST:PORT` or `tls/HOST:PORT`).
+pub fn network_address(e: &str) -> Option<&str> {
+    e.strip_prefix("tcp/").or_else(|| e.strip_prefix("tls/"))
+}
+
+/// Whether `e` can be a Zenoh endpoint of ours (`tls/HOST:PORT`, `tcp/HOST:PORT` or
+/// `unixsock-stream/PATH`, a path that is a socket or nothing yet).
 pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
-    let ok = e.strip_prefix("tcp/").is_some_and(|a| {
+    let ok = network_address(e).is_some_and(|a| {
         a.rsplit_once(':').is_some_and(|(host, p)| {
             is_host(host)
                 && p.bytes().all(|b| b.is_ascii_digit())
@@ -239,7 +282,8 @@ pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
         Ok(())
     } else {
         Err(RuntimeError::Argument(format!(
-            "endpoint {e:?}: write tcp/ADDRESS:PORT (e.g. tcp/192.168.1.20:7447)"
+            "endpoint {e:?}: write tls/ADDRESS:PORT (e.g. tls/192.168.1.20:7447), or \
+             tcp/ADDRESS:PORT for a link in clear"
         )))
     }
 }
