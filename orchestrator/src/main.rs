@@ -32,7 +32,8 @@ use std::sync::Arc;
 struct Cli {
     /// Folder for the runs' live files (iceoryx2 resources, pids, status): it must be yours,
     /// writable by nobody else, and at most 30 bytes long [default: $FORMATION_RUNTIME_DIR,
-    /// else $XDG_RUNTIME_DIR/formation, else formation-<uid> in the temporary folder]
+    /// else $XDG_RUNTIME_DIR/formation, else formation-<uid> in $TMPDIR, else in /dev/shm if
+    /// it is tmpfs, else in /tmp]
     #[arg(long, global = true)]
     runtime_dir: Option<std::path::PathBuf>,
     /// More log lines on stderr (-v: info, -vv: debug).

@@ -207,6 +207,30 @@ fn the_default_runtime_folder_is_private_to_the_user() {
     run(&[("TMPDIR", &tmp.0)]);
     let uid = nix::unistd::geteuid();
     assert_eq!(mode(&tmp.0.join(format!("formation-{uid}"))), 0o700);
+    // without $TMPDIR: in /dev/shm, where that is in memory (the folder is removed after only
+    // if this test made it and it is empty again)
+    let shm = Path::new("/dev/shm");
+    let tmpfs = nix::sys::statfs::statfs(shm)
+        .is_ok_and(|s| s.filesystem_type() == nix::sys::statfs::TMPFS_MAGIC);
+    if tmpfs {
+        let own = shm.join(format!("formation-{uid}"));
+        let made = !own.exists();
+        let mut c = Command::new(bin_dir().join("formation"));
+        c.current_dir(repo())
+            .env_remove("FORMATION_RUNTIME_DIR")
+            .env_remove("XDG_RUNTIME_DIR")
+            .env_remove("TMPDIR")
+            .env("FORMATION_BIN_DIR", bin_dir())
+            .args(["run", short.to_str().unwrap(), "--quiet", "--out"])
+            .arg(sb.out("shm"));
+        let o = c.output().unwrap();
+        let mode = own.exists().then(|| mode(&own));
+        if made {
+            let _ = std::fs::remove_dir(&own);
+        }
+        assert_success(&o, "formation run without $TMPDIR");
+        assert_eq!(mode, Some(0o700), "no private runtime folder in /dev/shm");
+    }
 }
 
 #[test]

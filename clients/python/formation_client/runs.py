@@ -11,7 +11,6 @@ import json
 import os
 import shutil
 import subprocess
-import tempfile
 from dataclasses import dataclass, field
 
 from .layouts import PROTOCOL_VERSION
@@ -23,14 +22,34 @@ class RunError(Exception):
     """No run to attach to, or one that cannot be read; the message says which and why."""
 
 
+def _in_memory(folder):
+    """Whether `folder` is mounted as tmpfs (the last mount of it in /proc/self/mounts)."""
+    kind = None
+    try:
+        with open("/proc/self/mounts") as mounts:
+            for line in mounts:
+                fields = line.split()
+                if len(fields) > 2 and fields[1] == folder:
+                    kind = fields[2]
+    except OSError:
+        return False
+    return kind == "tmpfs"
+
+
 def default_runtime_dir():
     """`$FORMATION_RUNTIME_DIR`, else `$XDG_RUNTIME_DIR/formation`, else `formation-<uid>` in
-    the temporary folder: where `formation` keeps its runs."""
+    `$TMPDIR` if set, else in /dev/shm where that is tmpfs, else in /tmp: where `formation`
+    keeps its runs (services/runtime/src/run_dir.rs says the same)."""
     if os.environ.get("FORMATION_RUNTIME_DIR"):
         return os.environ["FORMATION_RUNTIME_DIR"]
-    if os.environ.get("XDG_RUNTIME_DIR"):
+    if os.path.isabs(os.environ.get("XDG_RUNTIME_DIR", "")):
         return os.path.join(os.environ["XDG_RUNTIME_DIR"], "formation")
-    return os.path.join(tempfile.gettempdir(), f"formation-{os.getuid()}")
+    own = f"formation-{os.getuid()}"
+    if os.path.isabs(os.environ.get("TMPDIR", "")):
+        return os.path.join(os.environ["TMPDIR"], own)
+    if _in_memory("/dev/shm"):
+        return os.path.join("/dev/shm", own)
+    return os.path.join("/tmp", own)
 
 
 @dataclass

@@ -29,7 +29,8 @@ pub struct ParticipantArgs {
     #[arg(long)]
     pub run: String,
     /// Folder that holds the run's folder [default: $FORMATION_RUNTIME_DIR, else
-    /// $XDG_RUNTIME_DIR/formation, else formation-<uid> in the temporary folder].
+    /// $XDG_RUNTIME_DIR/formation, else formation-<uid> in $TMPDIR, else in /dev/shm if it is
+    /// tmpfs, else in /tmp].
     #[arg(long)]
     pub runtime_dir: Option<PathBuf>,
     /// SHA-256 of the run's scenario; the process refuses to join if the run's scenario.bin
