@@ -141,13 +141,24 @@ impl Hosts {
 
     /// Starts host `i`'s agent with `extra` arguments and waits until it listens.
     fn start_agent_with(&mut self, i: usize, extra: &[&str]) -> usize {
+        self.start_agent_under(i, &[], extra)
+    }
+
+    /// Starts host `i`'s agent with `extra` arguments under the command `under` (such as
+    /// `prlimit …`), and waits until it listens.
+    fn start_agent_under(&mut self, i: usize, under: &[&str], extra: &[&str]) -> usize {
         let bins = bin_dir();
         let (endpoint, name) = (self.endpoint(i), Self::name(i));
-        let mut args = vec!["agent", "--listen", &endpoint, "--name", &name];
+        let formation = bins.join("formation").display().to_string();
+        let (program, mut args) = match under.split_first() {
+            Some((p, rest)) => (PathBuf::from(p), [rest, &[formation.as_str()]].concat()),
+            None => (bins.join("formation"), Vec::new()),
+        };
+        args.extend(["agent", "--listen", &endpoint, "--name", &name]);
         args.extend(extra);
         let mut c = self.net.command(
             i,
-            &bins.join("formation"),
+            &program,
             &args,
             &[("FORMATION_BIN_DIR", &bins.display().to_string())],
         );
@@ -581,5 +592,42 @@ fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_c
     assert!(
         !o.status.success() && err.contains("--plain-tcp") && err.contains("in clear"),
         "a tcp/ link was made without --plain-tcp:\n{err}"
+    );
+}
+
+#[test]
+fn a_host_that_cannot_hold_its_participants_is_refused_naming_it_and_its_limit() {
+    let mut h = Hosts::new("limits", 2);
+    let agent = h.agents[0];
+    h.net.child(agent).kill().unwrap();
+    let _ = h.net.child(agent).wait();
+    // host b may open 160 files a process; a follower of 8 opens about 430
+    let mut args = vec!["--token-file".to_string(), h.token.clone()];
+    args.extend(h.link_args(1));
+    let a = h.start_agent_under(1, &["prlimit", "--nofile=160:160", "--"], &strs(&args));
+    h.agents[0] = a;
+    let circle = short(&h.dir, "circle", 5);
+    let placed = with(
+        &[&circle, "--followers", "8"],
+        &places(&[("RV8", 1), ("RF8", 1)]),
+    );
+    let tok = h.token.clone();
+    let (o, out) = h.run("limits", &strs(&placed), &tok);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "a run went ahead on a host that cannot hold it"
+    );
+    assert!(
+        err.contains("host b refused")
+            && err.contains("cannot hold the run")
+            && err.contains("ulimit -n")
+            && err.contains("RF8"),
+        "the refusal does not name the host, the limit and the participant:\n{err}"
+    );
+    assert!(!out.exists());
+    assert!(
+        h.only_agent_left(1),
+        "the refused run left processes on host b"
     );
 }

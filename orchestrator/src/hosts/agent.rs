@@ -13,9 +13,11 @@ use anyhow::{anyhow, Context, Result};
 use formation_runtime::delays::{slot_of, Delay, DelayTable};
 use formation_runtime::iceoryx::{create_run_services, passive_buffer, RunServices};
 use formation_runtime::ports::MAX_GIVE_UP_S;
+use formation_runtime::resources::{Host, Needs};
 use formation_runtime::run_dir::{checked_runtime_dir, RunDir, RunLock};
 use formation_runtime::transport::TransportKind;
 use formation_runtime::{zenoh_link, ParticipantArgs};
+use formation_tasks::limits::snapshot_capacity;
 use formation_tasks::placement::{check_host_name, Placement};
 use formation_tasks::scenario::Scenario;
 use formation_tasks::{Graph, Role, Roster};
@@ -348,6 +350,20 @@ impl Agent {
         if !placement.away.values().any(|h| h == &self.name) {
             anyhow::bail!("nobody is placed on {}", self.name);
         }
+        let mut roster = Roster::new(s.followers.len());
+        roster.recorder = !args.no_recorder;
+        let graph = Graph::new(roster);
+        // what the participants placed here need of this host, checked before anything is made
+        let needs = Needs::of(
+            &graph,
+            passive_buffer(s.dt),
+            snapshot_capacity(s.followers.len(), s.obstacles.len()),
+            |r| placement.host(r) == self.name,
+        );
+        if let Some(why) = Host::here().refuse(&needs, s.followers.len(), "it cannot hold the run")
+        {
+            anyhow::bail!(why);
+        }
         let (dir, lock) = RunDir::create_with_id(&self.runtime, run_id)?;
         if !dir.shm_files().is_empty() {
             drop(lock);
@@ -359,9 +375,6 @@ impl Agent {
             );
         }
         std::fs::write(dir.scenario_file(), s.to_bytes())?;
-        let mut roster = Roster::new(s.followers.len());
-        roster.recorder = !args.no_recorder;
-        let graph = Graph::new(roster);
         let services = create_run_services(&dir, &graph, passive_buffer(s.dt))?;
         let delays = (
             DelayTable::create(&dir, graph.roles().len())?,
