@@ -543,28 +543,6 @@ fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_c
     let agent0 = h.agents[0];
     h.net.child(agent0).kill().unwrap();
     let _ = h.net.child(agent0).wait();
-    // 1. the orchestrator's certificate is another authority's: the agent refuses it
-    let args = [base.clone(), tls_args(&other, "a", &mine)].concat();
-    let (err, log) = refused(&mut h, "ours", &args, &agent(&mine));
-    assert!(
-        err.contains("host b") && err.contains("its agent refused this orchestrator's certificate"),
-        "the orchestrator does not say the agent refused it:\n{err}"
-    );
-    assert!(
-        log.contains("refused a TLS connection") && log.contains("--tls-ca"),
-        "the agent does not say it refused the orchestrator's certificate:\n{log}"
-    );
-    // 2. the agent's certificate is another authority's: the orchestrator refuses it
-    let (err, log) = refused(&mut h, "theirs", &base, &agent(&other));
-    assert!(
-        err.contains("host b") && err.contains("this orchestrator refused its agent's certificate"),
-        "the orchestrator does not say it refused the agent:\n{err}"
-    );
-    assert!(
-        log.contains("refused this agent's certificate"),
-        "the agent does not say its certificate was refused:\n{log}"
-    );
-    // 3. a link in clear to the TLS agent
     let plain = [
         base.clone(),
         vec![
@@ -574,15 +552,41 @@ fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_c
         ],
     ]
     .concat();
-    let (err, log) = refused(&mut h, "clear", &plain, &agent(&mine));
-    assert!(
-        err.contains("host b") && err.contains("closed the link in clear"),
-        "the orchestrator does not say the agent wants TLS:\n{err}"
-    );
-    assert!(
-        log.contains("does not speak TLS"),
-        "the agent does not say the link was not TLS:\n{log}"
-    );
+    // (case, the run's arguments, the agent's, what the orchestrator says, what the agent says)
+    let cases = [
+        (
+            "the orchestrator's certificate is another authority's",
+            [base.clone(), tls_args(&other, "a", &mine)].concat(),
+            agent(&mine),
+            "its agent refused this orchestrator's certificate",
+            "refused a TLS connection: its certificate is not one the authority of --tls-ca",
+        ),
+        (
+            "the agent's certificate is another authority's",
+            base.clone(),
+            agent(&other),
+            "this orchestrator refused its agent's certificate",
+            "refused this agent's certificate",
+        ),
+        (
+            "a link in clear to an agent on tls/",
+            plain.clone(),
+            agent(&mine),
+            "closed the link in clear",
+            "does not speak TLS",
+        ),
+    ];
+    for (i, (case, args, agent_args, ours, theirs)) in cases.iter().enumerate() {
+        let (err, log) = refused(&mut h, &format!("case{i}"), args, agent_args);
+        assert!(
+            err.contains("host b") && err.contains(ours),
+            "{case}: the orchestrator does not say `{ours}`:\n{err}"
+        );
+        assert!(
+            log.contains(theirs),
+            "{case}: the agent does not say `{theirs}`:\n{log}"
+        );
+    }
     // and a tcp/ link is not made unless asked for
     let mut unasked = plain.clone();
     unasked.retain(|a| a != "--plain-tcp");
