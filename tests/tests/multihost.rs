@@ -532,14 +532,14 @@ fn refused(h: &mut Hosts, name: &str, args: &[String], agent_args: &[String]) ->
 }
 
 #[test]
-fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_clear() {
+fn certificates_of_another_authority_are_refused_and_so_is_a_link_in_clear() {
     let mut h = Hosts::new("tls", 2);
     let (mine, other) = (h.certs.clone().unwrap(), certs(&h.dir.join("other"), 2));
     let circle = short(&h.dir, "circle", 5);
     let base = with(&[&circle], &places(&[("RF2", 1)]));
     let token = vec!["--token-file".to_string(), h.token.clone()];
-    // the agent's own certificate, checked against our authority: it is not running yet
-    let agent = |certs: &Path| [token.clone(), tls_args(certs, "b", &mine)].concat();
+    // host b's agent with the certificate and authority of `certs`: it is not running yet
+    let agent = |certs: &Path| [token.clone(), tls_args(certs, "b", certs)].concat();
     let agent0 = h.agents[0];
     h.net.child(agent0).kill().unwrap();
     let _ = h.net.child(agent0).wait();
@@ -555,16 +555,9 @@ fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_c
     // (case, the run's arguments, the agent's, what the orchestrator says, what the agent says)
     let cases = [
         (
-            "the orchestrator's certificate is another authority's",
-            [base.clone(), tls_args(&other, "a", &mine)].concat(),
+            "the orchestrator and the agent have authorities of their own",
+            [base.clone(), tls_args(&other, "a", &other)].concat(),
             agent(&mine),
-            "its agent refused this orchestrator's certificate",
-            "refused a TLS connection: its certificate is not one the authority of --tls-ca",
-        ),
-        (
-            "the agent's certificate is another authority's",
-            base.clone(),
-            agent(&other),
             "this orchestrator refused its agent's certificate",
             "refused this agent's certificate",
         ),
@@ -587,6 +580,15 @@ fn a_certificate_of_another_authority_is_refused_both_ways_and_so_is_a_link_in_c
             "{case}: the agent does not say `{theirs}`:\n{log}"
         );
     }
+    // a certificate its own --tls-ca did not sign is refused before anything crosses
+    let args = [base.clone(), tls_args(&other, "a", &mine)].concat();
+    let tok = h.token.clone();
+    let (o, _) = h.run("unsigned", &strs(&args), &tok);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("is not signed by the authority of --tls-ca"),
+        "a certificate of another authority was used:\n{err}"
+    );
     // and a tcp/ link is not made unless asked for
     let mut unasked = plain.clone();
     unasked.retain(|a| a != "--plain-tcp");

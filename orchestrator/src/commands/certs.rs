@@ -39,6 +39,9 @@ fn parse_host(arg: &str) -> Result<HostSpec> {
         None => (arg, Vec::new()),
     };
     formation_tasks::placement::check_host_name(name).with_context(|| format!("host {arg}"))?;
+    if name == "ca" {
+        bail!("host {arg}: `ca` names the authority's files (ca.pem, ca.key): call the host otherwise");
+    }
     for a in &addresses {
         let ok =
             a.parse::<std::net::IpAddr>().is_ok() || dns_name(a) && !a.is_empty() && a.len() <= 253;
@@ -52,15 +55,26 @@ fn parse_host(arg: &str) -> Result<HostSpec> {
     })
 }
 
-/// A DNS name: labels of letters, digits and `-`.
+/// A DNS name: labels of letters, digits and `-`, the last not all digits (`999.1.1.1` is a
+/// mistyped address, not a name).
 fn dns_name(a: &str) -> bool {
-    a.split('.').all(|l| {
+    let label = |l: &str| {
         !l.is_empty()
             && l.len() <= 63
             && l.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')
             && !l.starts_with('-')
             && !l.ends_with('-')
-    })
+    };
+    a.split('.').all(label)
+        && !a
+            .rsplit('.')
+            .next()
+            .is_some_and(|l| l.bytes().all(|b| b.is_ascii_digit()))
+}
+
+/// Whether anything is at `path`, a dangling symbolic link included.
+fn taken(path: &Path) -> bool {
+    std::fs::symlink_metadata(path).is_ok()
 }
 
 /// Writes `text` to a new file `path` (never over one), readable by its owner only if
@@ -92,7 +106,7 @@ fn validity(params: &mut CertificateParams, days: u32) {
 /// The authority of `dir`: read if both its files are there, made if neither is.
 fn authority(dir: &Path, days: u32) -> Result<(Issuer<'static, KeyPair>, bool)> {
     let (cert, key) = (dir.join("ca.pem"), dir.join("ca.key"));
-    match (cert.exists(), key.exists()) {
+    match (taken(&cert), taken(&key)) {
         (true, true) => {
             let key_pem = std::fs::read_to_string(&key)
                 .with_context(|| format!("cannot read {}", key.display()))?;
@@ -100,6 +114,18 @@ fn authority(dir: &Path, days: u32) -> Result<(Issuer<'static, KeyPair>, bool)> 
                 .with_context(|| format!("cannot read {}", cert.display()))?;
             let pair = KeyPair::from_pem(&key_pem)
                 .with_context(|| format!("{}: not a private key (PEM)", key.display()))?;
+            let (_, pem) = x509_parser::pem::parse_x509_pem(cert_pem.as_bytes())
+                .map_err(|e| anyhow::anyhow!("{}: not PEM ({e})", cert.display()))?;
+            let parsed = crate::hosts::access::x509("authority", &cert, &pem)?;
+            if !parsed.is_ca() {
+                bail!(
+                    "{}: not an authority's certificate (a host's?): it cannot sign hosts",
+                    cert.display()
+                );
+            }
+            if !crate::hosts::access::key_of(&pair, &parsed) {
+                bail!("{} is not the key of {}", key.display(), cert.display());
+            }
             let issuer = Issuer::from_ca_cert_pem(&cert_pem, pair)
                 .with_context(|| format!("{}: not a certificate (PEM)", cert.display()))?;
             Ok((issuer, false))
@@ -141,14 +167,15 @@ pub fn main(args: CertsArgs) -> Result<()> {
         if hosts[..i].iter().any(|o| o.name == h.name) {
             bail!("host {} is given twice", h.name);
         }
-        let pem = args.dir.join(format!("{}.pem", h.name));
-        if pem.exists() {
-            bail!(
-                "{} exists: remove it (and {}.key) to make host {} again",
-                pem.display(),
-                h.name,
-                h.name
-            );
+        for file in [format!("{}.pem", h.name), format!("{}.key", h.name)] {
+            let path = args.dir.join(file);
+            if taken(&path) {
+                bail!(
+                    "{} exists: remove {1}.pem and {1}.key to make host {1} again",
+                    path.display(),
+                    h.name
+                );
+            }
         }
     }
     std::fs::create_dir_all(&args.dir)
@@ -199,4 +226,46 @@ pub fn main(args: CertsArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn certs(dir: &Path, hosts: &[&str]) -> Result<()> {
+        main(CertsArgs {
+            dir: dir.to_path_buf(),
+            hosts: hosts.iter().map(|h| h.to_string()).collect(),
+            days: 1,
+        })
+    }
+
+    #[test]
+    fn nothing_is_made_over_a_file_nor_signed_by_what_is_not_the_authority() {
+        let dir = std::env::temp_dir().join(format!("certs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let err = |d: &Path, hosts: &[&str]| certs(d, hosts).unwrap_err().to_string();
+        let (a, b, c) = (dir.join("a"), dir.join("b"), dir.join("c"));
+        assert!(err(&a, &["ca"]).contains("authority's files"));
+        assert!(err(&a, &["n=999.1.1.1"]).contains("neither an IP address nor a DNS name"));
+        certs(&a, &["h=10.0.0.2", "k"]).unwrap();
+        // a stray key of a host refuses the run before any host is made
+        std::fs::write(a.join("d.key"), "").unwrap();
+        assert!(err(&a, &["e", "d"]).contains("d.key exists"));
+        assert!(!a.join("e.pem").exists());
+        // a host's certificate and key in the authority's place
+        std::fs::create_dir_all(&b).unwrap();
+        std::fs::copy(a.join("h.pem"), b.join("ca.pem")).unwrap();
+        std::fs::copy(a.join("h.key"), b.join("ca.key")).unwrap();
+        assert!(err(&b, &["x"]).contains("not an authority's certificate"));
+        // the authority's certificate with another key
+        std::fs::create_dir_all(&c).unwrap();
+        std::fs::copy(a.join("ca.pem"), c.join("ca.pem")).unwrap();
+        std::fs::copy(a.join("h.key"), c.join("ca.key")).unwrap();
+        assert!(err(&c, &["x"]).contains("is not the key of"));
+        for d in [&b, &c] {
+            assert!(!d.join("x.pem").exists() && !d.join("x.key").exists());
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

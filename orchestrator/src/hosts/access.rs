@@ -53,9 +53,9 @@ pub fn read_token(path: &Path) -> Result<String> {
     Ok(token)
 }
 
-/// Checks that `path` holds a PEM block of `label` (e.g. `CERTIFICATE`), naming the file, the
-/// flag and the line where it is not.
-fn check_pem(flag: &str, path: &Path, labels: &[&str]) -> Result<()> {
+/// The text of `path`, which must hold a PEM block of one of `labels` (e.g. `CERTIFICATE`):
+/// naming the file, the flag and the line where it does not.
+fn read_pem(flag: &str, path: &Path, labels: &[&str]) -> Result<String> {
     let text = std::fs::read_to_string(path)
         .with_context(|| format!("{flag} {}: cannot read it", path.display()))?;
     let begins: Vec<(usize, &str)> = text
@@ -78,6 +78,87 @@ fn check_pem(flag: &str, path: &Path, labels: &[&str]) -> Result<()> {
             labels.join(" or ")
         );
     }
+    Ok(text)
+}
+
+/// Whether `pair` is the key of `cert`.
+pub fn key_of(pair: &rcgen::KeyPair, cert: &x509_parser::certificate::X509Certificate) -> bool {
+    pair.public_key_raw() == cert.public_key().subject_public_key.data.as_ref()
+}
+
+/// The certificate of `pem`, from `path` given to `flag`.
+pub fn x509<'a>(
+    flag: &str,
+    path: &Path,
+    pem: &'a x509_parser::pem::Pem,
+) -> Result<x509_parser::certificate::X509Certificate<'a>> {
+    pem.parse_x509()
+        .map_err(|e| anyhow::anyhow!("{flag} {}: not a certificate ({e})", path.display()))
+}
+
+/// Checks this host's TLS files against each other before Zenoh uses them (whose own errors
+/// name neither the flag nor the file, or surface as the other side's refusal): the authority
+/// is an authority, the certificate is within its dates and signed by it, the key is the
+/// certificate's.
+fn check_tls(cert: &Path, key: &Path, ca: &Path) -> Result<()> {
+    use x509_parser::pem::parse_x509_pem;
+    let parse = |flag: &str, path: &Path| -> Result<x509_parser::pem::Pem> {
+        let text = read_pem(flag, path, &["CERTIFICATE"])?;
+        let (_, pem) = parse_x509_pem(text.as_bytes())
+            .map_err(|e| anyhow::anyhow!("{flag} {}: not PEM ({e})", path.display()))?;
+        Ok(pem)
+    };
+    let (cert_pem, ca_pem) = (parse("--tls-cert", cert)?, parse("--tls-ca", ca)?);
+    let (host, authority) = (
+        x509("--tls-cert", cert, &cert_pem)?,
+        x509("--tls-ca", ca, &ca_pem)?,
+    );
+    if !authority.is_ca() {
+        bail!(
+            "--tls-ca {}: a certificate, but not an authority's (a host's?): give the ca.pem \
+             that `formation certs` made",
+            ca.display()
+        );
+    }
+    let (now, validity) = (x509_parser::time::ASN1Time::now(), host.validity());
+    if now < validity.not_before {
+        bail!(
+            "--tls-cert {}: not valid until {} (is this host's clock right?)",
+            cert.display(),
+            validity.not_before
+        );
+    }
+    if now > validity.not_after {
+        bail!(
+            "--tls-cert {}: expired on {}: make this host a new one (`formation certs`)",
+            cert.display(),
+            validity.not_after
+        );
+    }
+    if host.verify_signature(Some(authority.public_key())).is_err() {
+        bail!(
+            "--tls-cert {} is not signed by the authority of --tls-ca {}",
+            cert.display(),
+            ca.display()
+        );
+    }
+    let key_text = read_pem(
+        "--tls-key",
+        key,
+        &["PRIVATE KEY", "EC PRIVATE KEY", "RSA PRIVATE KEY"],
+    )?;
+    // PKCS#8, as `formation certs` writes it (other forms are left to Zenoh)
+    if key_text.contains("-----BEGIN PRIVATE KEY-----") {
+        let pair = rcgen::KeyPair::from_pem(&key_text)
+            .map_err(|e| anyhow::anyhow!("--tls-key {}: not a private key ({e})", key.display()))?;
+        if !key_of(&pair, &host) {
+            bail!(
+                "--tls-key {} is not the key of --tls-cert {}",
+                key.display(),
+                cert.display()
+            );
+        }
+    }
     Ok(())
 }
 
@@ -88,13 +169,7 @@ impl AccessArgs {
     pub fn resolve(&self, endpoints: &[(String, &str)]) -> Result<Access> {
         let tls = match (&self.tls_cert, &self.tls_key, &self.tls_ca) {
             (Some(cert), Some(key), Some(ca)) => {
-                check_pem("--tls-cert", cert, &["CERTIFICATE"])?;
-                check_pem(
-                    "--tls-key",
-                    key,
-                    &["PRIVATE KEY", "EC PRIVATE KEY", "RSA PRIVATE KEY"],
-                )?;
-                check_pem("--tls-ca", ca, &["CERTIFICATE"])?;
+                check_tls(cert, key, ca)?;
                 Some(Tls {
                     cert: absolute(cert)?,
                     key: absolute(key)?,
@@ -132,54 +207,115 @@ fn absolute(path: &Path) -> Result<PathBuf> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::commands::certs::{main as certs, CertsArgs};
 
-    fn args(dir: &Path, files: bool, plain: bool) -> AccessArgs {
-        let f = |n: &str| files.then(|| dir.join(n));
+    fn make(dir: &Path, hosts: &[&str]) {
+        certs(CertsArgs {
+            dir: dir.to_path_buf(),
+            hosts: hosts.iter().map(|h| h.to_string()).collect(),
+            days: 1,
+        })
+        .unwrap();
+    }
+
+    fn args(cert: &Path, key: &Path, ca: &Path) -> AccessArgs {
         AccessArgs {
             token_file: None,
-            tls_cert: f("b.pem"),
-            tls_key: f("b.key"),
-            tls_ca: f("ca.pem"),
-            plain_tcp: plain,
+            tls_cert: Some(cert.to_path_buf()),
+            tls_key: Some(key.to_path_buf()),
+            tls_ca: Some(ca.to_path_buf()),
+            plain_tcp: false,
         }
     }
 
     #[test]
-    fn a_link_in_clear_only_when_asked_for_and_tls_only_with_its_files() {
+    fn a_link_in_clear_only_when_asked_for_and_tls_only_with_files_that_fit_together() {
         let dir = std::env::temp_dir().join(format!("access-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let cert = "-----BEGIN CERTIFICATE-----\nMII\n-----END CERTIFICATE-----\n";
-        std::fs::write(dir.join("b.pem"), cert).unwrap();
-        std::fs::write(dir.join("ca.pem"), cert).unwrap();
-        std::fs::write(
-            dir.join("b.key"),
-            "-----BEGIN PRIVATE KEY-----\nMII\n-----END PRIVATE KEY-----\n",
-        )
-        .unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        let (mine, other) = (dir.join("mine"), dir.join("other"));
+        make(&mine, &["b=10.0.0.2", "c=10.0.0.3"]);
+        make(&other, &["b=10.0.0.2"]);
+        let f = |d: &Path, n: &str| d.join(n);
         let tcp = [("--host b".to_string(), "tcp/10.0.0.2:7447")];
         let tls = [("--host b".to_string(), "tls/10.0.0.2:7447")];
-        let e = args(&dir, false, false).resolve(&tcp).unwrap_err();
-        assert!(e.to_string().contains("--plain-tcp"), "{e}");
-        assert!(e.to_string().contains("tls/10.0.0.2:7447"), "{e}");
-        assert!(args(&dir, false, true).resolve(&tcp).is_ok());
-        let e = args(&dir, false, true).resolve(&tls).unwrap_err();
-        assert!(e.to_string().contains("--tls-cert"), "{e}");
-        let a = args(&dir, true, false).resolve(&tls).unwrap();
-        assert_eq!(a.tls.unwrap().ca, dir.join("ca.pem"));
-        // a key given for the certificate is named, with its line
-        let mut swapped = args(&dir, true, false);
-        swapped.tls_cert = Some(dir.join("b.key"));
-        let e = swapped.resolve(&tls).unwrap_err().to_string();
+        let none = AccessArgs::default();
+        let e = none.resolve(&tcp).unwrap_err().to_string();
         assert!(
-            e.contains("--tls-cert") && e.contains("line 1") && e.contains("PRIVATE KEY"),
+            e.contains("--plain-tcp") && e.contains("tls/10.0.0.2:7447"),
             "{e}"
         );
-        std::fs::write(dir.join("ca.pem"), "nothing\n").unwrap();
-        let e = args(&dir, true, false)
-            .resolve(&tls)
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("--tls-ca") && e.contains("no PEM block"), "{e}");
+        let plain = AccessArgs {
+            plain_tcp: true,
+            ..none.clone()
+        };
+        assert!(plain.resolve(&tcp).is_ok());
+        let e = plain.resolve(&tls).unwrap_err().to_string();
+        assert!(e.contains("--tls-cert"), "{e}");
+        let good = args(&f(&mine, "b.pem"), &f(&mine, "b.key"), &f(&mine, "ca.pem"));
+        assert_eq!(
+            good.resolve(&tls).unwrap().tls.unwrap().ca,
+            f(&mine, "ca.pem")
+        );
+        std::fs::write(f(&dir, "garbage.pem"), "nothing\n").unwrap();
+        // (the files given, what the refusal must say)
+        let cases = [
+            (
+                args(&f(&mine, "b.key"), &f(&mine, "b.pem"), &f(&mine, "ca.pem")),
+                vec!["--tls-cert", "line 1", "PRIVATE KEY"],
+            ),
+            (
+                args(
+                    &f(&mine, "b.pem"),
+                    &f(&mine, "b.key"),
+                    &f(&dir, "garbage.pem"),
+                ),
+                vec!["--tls-ca", "no PEM block"],
+            ),
+            (
+                args(&f(&mine, "b.pem"), &f(&mine, "b.key"), &f(&mine, "c.pem")),
+                vec!["--tls-ca", "not an authority's"],
+            ),
+            (
+                args(
+                    &f(&other, "b.pem"),
+                    &f(&other, "b.key"),
+                    &f(&mine, "ca.pem"),
+                ),
+                vec!["--tls-cert", "not signed by the authority of --tls-ca"],
+            ),
+            (
+                args(&f(&mine, "b.pem"), &f(&mine, "c.key"), &f(&mine, "ca.pem")),
+                vec!["--tls-key", "is not the key of --tls-cert"],
+            ),
+        ];
+        for (a, says) in cases {
+            let e = a.resolve(&tls).unwrap_err().to_string();
+            assert!(says.iter().all(|w| e.contains(w)), "{says:?}: {e}");
+        }
+        // a certificate past its dates, signed by the right authority
+        let key = rcgen::KeyPair::from_pem(&std::fs::read_to_string(f(&mine, "ca.key")).unwrap())
+            .unwrap();
+        let issuer = rcgen::Issuer::from_ca_cert_pem(
+            &std::fs::read_to_string(f(&mine, "ca.pem")).unwrap(),
+            key,
+        )
+        .unwrap();
+        let mut params = rcgen::CertificateParams::new(vec!["10.0.0.2".to_string()]).unwrap();
+        params.not_before = rcgen::date_time_ymd(2020, 1, 1);
+        params.not_after = rcgen::date_time_ymd(2021, 1, 1);
+        let pair = rcgen::KeyPair::generate().unwrap();
+        let old = params.signed_by(&pair, &issuer).unwrap();
+        std::fs::write(f(&dir, "old.pem"), old.pem()).unwrap();
+        std::fs::write(f(&dir, "old.key"), pair.serialize_pem()).unwrap();
+        let e = args(
+            &f(&dir, "old.pem"),
+            &f(&dir, "old.key"),
+            &f(&mine, "ca.pem"),
+        )
+        .resolve(&tls)
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("expired on"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

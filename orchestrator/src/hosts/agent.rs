@@ -6,6 +6,7 @@
 //! parent-death signal), and a run whose orchestrator goes is ended here too.
 
 use crate::hosts::access::AccessArgs;
+use crate::hosts::links::certificate_hint;
 use crate::hosts::protocol::{Body, Exit, Reply, Request};
 use crate::run::launcher::{command_line, write_run_info};
 use crate::run::supervisor::{bin_dir, Supervisor};
@@ -92,16 +93,18 @@ fn refusal(text: &str) -> Option<String> {
     } else if let Some(why) = tls("invalid peer certificate: ") {
         Some(format!(
             "refused a TLS connection: its certificate is not one the authority of --tls-ca \
-             signed ({why})"
+             signed, or is outside its dates ({why}): {}",
+            certificate_hint(&why, "the orchestrator's --tls-cert")
         ))
     } else if let Some(alert) = tls("received fatal alert: ") {
         Some(format!(
             "a connecting orchestrator refused this agent's certificate (TLS alert {alert}): \
-             --tls-cert must be signed by the authority of its --tls-ca and name the address \
-             it connects to"
+             {}, and name the address it connects to",
+            certificate_hint(&alert, "this --tls-cert")
         ))
     } else if text.contains("tls handshake eof") {
-        Some("a connection closed before its TLS handshake was done".into())
+        // the other side gave up during the handshake: said by whichever refusal came before
+        None
     } else if text.contains("received corrupt message") {
         Some(
             "refused a connection that does not speak TLS (an orchestrator linking in clear, \
@@ -358,6 +361,7 @@ impl Agent {
             &graph,
             passive_buffer(s.dt),
             snapshot_capacity(s.followers.len(), s.obstacles.len()),
+            true,
             |r| placement.host(r) == self.name,
         );
         if let Some(why) = Host::here().refuse(&needs, s.followers.len(), "it cannot hold the run")

@@ -48,15 +48,24 @@ enum Refusal {
 static REFUSALS: std::sync::Mutex<BTreeMap<String, Refusal>> =
     std::sync::Mutex::new(BTreeMap::new());
 
-/// What follows `marker` in `text`, up to Zenoh's source location.
-fn after<'a>(text: &'a str, marker: &str) -> Option<&'a str> {
-    let rest = text.split(marker).nth(1)?;
-    Some(
-        rest.split(" at /")
-            .next()
-            .unwrap_or(rest)
-            .trim_end_matches('.'),
-    )
+/// What follows `marker` in `text`, without Zenoh's source location and what it adds after
+/// (`. Retry in 1s`).
+fn after(text: &str, marker: &str) -> Option<String> {
+    let rest = zenoh_link::plain(text.split(marker).nth(1)?);
+    Some(rest.split(". Retry").next().unwrap_or(&rest).to_string())
+}
+
+/// What to do about a certificate refused for `why` (rustls's reason or alert).
+pub fn certificate_hint(why: &str, whose: &str) -> String {
+    let why = why.to_ascii_lowercase();
+    if why.contains("expired") || why.contains("notvalidyet") || why.contains("not valid yet") {
+        format!(
+            "{whose} is outside its dates: make a new one (`formation certs`), or set the clock \
+             right"
+        )
+    } else {
+        format!("{whose} must be signed by the authority of the other side's --tls-ca")
+    }
 }
 
 /// Notes why Zenoh could not open a session to a configured peer (an agent), for
@@ -93,9 +102,9 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for EstablishmentWatch
         } else if rest.contains("in response to an InitSyn") {
             Refusal::WantsOne
         } else if let Some(why) = after(rest, "invalid peer certificate: ") {
-            Refusal::TheirCertificate(why.to_string())
+            Refusal::TheirCertificate(why)
         } else if let Some(alert) = after(rest, "received fatal alert: ") {
-            Refusal::OurCertificate(alert.to_string())
+            Refusal::OurCertificate(alert)
         } else if endpoint.starts_with("tcp/") && rest.contains("early eof") {
             Refusal::ClosedAtOnce
         } else {
@@ -128,13 +137,13 @@ fn unreached(
             ),
             (_, Some(Refusal::TheirCertificate(why))) => format!(
                 "host {name} ({endpoint}): this orchestrator refused its agent's certificate \
-                 ({why}): the agent's --tls-cert must be signed by the authority of this \
-                 --tls-ca and name the address of --host {name}"
+                 ({why}): {}, and name the address of --host {name}",
+                certificate_hint(why, "the agent's --tls-cert")
             ),
             (_, Some(Refusal::OurCertificate(alert))) => format!(
                 "host {name} ({endpoint}): its agent refused this orchestrator's certificate \
-                 (TLS alert {alert}): --tls-cert must be signed by the authority of the agent's \
-                 --tls-ca"
+                 (TLS alert {alert}): {}",
+                certificate_hint(alert, "this --tls-cert")
             ),
             (_, Some(Refusal::ClosedAtOnce)) => format!(
                 "host {name} ({endpoint}): its agent closed the link in clear at once: does it \

@@ -125,9 +125,13 @@ fn check_this_host(s: &Scenario, options: &Options, recorder: bool) -> Result<()
     let graph = Graph::new(roster);
     let capacity = formation_tasks::limits::snapshot_capacity(s.followers.len(), s.obstacles.len());
     let away = &options.placement.away;
-    let needs = Needs::of(&graph, passive_buffer(s.dt), capacity, |r| {
-        !away.contains_key(&r.name())
-    });
+    let needs = Needs::of(
+        &graph,
+        passive_buffer(s.dt),
+        capacity,
+        options.spread(),
+        |r| !away.contains_key(&r.name()),
+    );
     match Host::here().refuse(&needs, s.followers.len(), "this host") {
         Some(why) => Err(anyhow!(why)),
         None => Ok(()),

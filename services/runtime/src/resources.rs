@@ -21,6 +21,12 @@ const MAX_BORROWED: usize = 2;
 /// orchestrator, whose threads each reserve an arena).
 const PARTICIPANT_BASE: u64 = 32 << 20;
 const ORCHESTRATOR_BASE: u64 = 192 << 20;
+/// What a Zenoh session adds to a process of a run spread over hosts: its runtime's threads
+/// (measured: 7 more in a participant, 8 in the orchestrator, on 2 cores) and the allocator's
+/// arena and stack each of them reserves (measured: 462 MB more address space for a
+/// participant, 529 MB for the orchestrator).
+const ZENOH_BASE: u64 = 576 << 20;
+const ZENOH_THREADS: u64 = 8;
 /// Heap a subscriber takes per publisher it may read from, live or gone with samples unread
 /// (iceoryx2 keeps a slot of about this size for each; measured from the mappings of a run
 /// with 100 followers).
@@ -86,15 +92,19 @@ pub struct Needs {
     pub processes: Vec<ProcessNeeds>,
     /// Shared memory of every publisher there (bytes).
     pub shared_memory: u64,
+    /// Whether its processes have Zenoh sessions (a run spread over hosts).
+    pub zenoh: bool,
 }
 
 impl Needs {
     /// What the processes of `here` (roles for which `here(role)` holds) need, in a run of
-    /// `graph` whose services allow a passive buffer of `passive` samples.
+    /// `graph` whose services allow a passive buffer of `passive` samples; with a Zenoh session
+    /// each if `zenoh`.
     pub fn of(
         graph: &Graph,
         passive: usize,
         snapshot_capacity: usize,
+        zenoh: bool,
         here: impl Fn(Role) -> bool,
     ) -> Self {
         let limits = ServiceLimits::of(graph);
@@ -105,7 +115,7 @@ impl Needs {
             let mut address_space = match role {
                 Role::Recorder => ORCHESTRATOR_BASE,
                 _ => PARTICIPANT_BASE,
-            };
+            } + if zenoh { ZENOH_BASE } else { 0 };
             let services = graph.streams.len() as u64 + graph.roles().len() as u64;
             let files = match role {
                 Role::World | Role::Recorder => BUSY_BASE_FILES + BUSY_FILES_PER_SERVICE * services,
@@ -134,6 +144,7 @@ impl Needs {
         Self {
             processes,
             shared_memory,
+            zenoh,
         }
     }
 
@@ -206,10 +217,17 @@ impl Host {
             // a margin for what the model leaves out (the allocator's own growth)
             let want = p.address_space + p.address_space / 4;
             if want > limit {
+                let why = match needs.zenoh {
+                    true => {
+                        "its Zenoh session's threads each reserve an arena, and it reads \
+                             shared memory"
+                    }
+                    false => "it reads every participant's shared memory",
+                };
                 return Some(format!(
                     "{name}: a process may map at most {} (`ulimit -v`), but {} of a run with \
-                     {followers} followers maps about {} (it reads every participant's shared \
-                     memory): raise the limit (`ulimit -v unlimited`), or {fewer}",
+                     {followers} followers maps about {} ({why}): raise the limit (`ulimit -v \
+                     unlimited`), or {fewer}",
                     bytes(limit),
                     p.role.name(),
                     bytes(want)
@@ -230,7 +248,8 @@ impl Host {
             }
         }
         if let Some((limit, used)) = self.processes {
-            let want = needs.processes.len() as u64 + ORCHESTRATOR_THREADS;
+            let per_process = if needs.zenoh { 1 + ZENOH_THREADS } else { 1 };
+            let want = needs.processes.len() as u64 * per_process + ORCHESTRATOR_THREADS;
             if used + want > limit {
                 return Some(format!(
                     "{name}: this user may run {limit} processes and threads (`ulimit -u`) and \
@@ -286,8 +305,44 @@ mod tests {
             &graph,
             super::super::iceoryx::passive_buffer(0.01),
             formation_tasks::limits::snapshot_capacity(followers, 8),
+            false,
             |_| true,
         )
+    }
+
+    #[test]
+    fn a_zenoh_session_is_counted_in_address_space_and_threads() {
+        let graph = Graph::new(Roster::new(2));
+        let follower = |zenoh| {
+            Needs::of(
+                &graph,
+                super::super::iceoryx::passive_buffer(0.01),
+                formation_tasks::limits::snapshot_capacity(2, 8),
+                zenoh,
+                |r| r == Role::Follower(2),
+            )
+        };
+        // what a follower of a split run aborted under (`prlimit --as=300000000`)
+        let host = Host {
+            address_space: Some(300_000_000),
+            files: None,
+            processes: Some((20, 5)),
+            shared_memory_free: None,
+        };
+        assert_eq!(host.refuse(&follower(false), 2, "host c"), None);
+        let why = host.refuse(&follower(true), 2, "host c").expect("refused");
+        assert!(
+            why.contains("host c") && why.contains("RF2") && why.contains("Zenoh"),
+            "{why}"
+        );
+        let roomy = Host {
+            address_space: None,
+            ..host
+        };
+        // 9 threads with a session against 1 without: 5 + 9 + 8 > 20
+        let why = roomy.refuse(&follower(true), 2, "host c").expect("refused");
+        assert!(why.contains("ulimit -u"), "{why}");
+        assert_eq!(roomy.refuse(&follower(false), 2, "host c"), None);
     }
 
     #[test]

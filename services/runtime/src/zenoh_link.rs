@@ -119,13 +119,25 @@ fn encrypt(c: &mut zenoh::Config, tls: &Tls) -> Result<(), RuntimeError> {
     Ok(())
 }
 
-/// Zenoh's error, without the source location it appends (`… at /…/x.rs:12.`).
+/// Zenoh's error, without the source locations it puts in (`… at /…/x.rs:12.`, `… at
+/// vendor/…/x.rs:202.. Retry in 4s`).
 pub fn plain(e: impl std::fmt::Display) -> String {
-    let text = e.to_string();
-    match text.find(" at /") {
-        Some(i) if text[i..].contains(".rs:") => text[..i].trim_end_matches('.').to_string(),
-        _ => text,
+    let mut text = e.to_string();
+    let mut from = 0;
+    while let Some(i) = text[from..].find(" at ").map(|i| i + from) {
+        let word_end = text[i + 4..]
+            .find(char::is_whitespace)
+            .map_or(text.len(), |j| i + 4 + j);
+        let word = &text[i + 4..word_end];
+        if word.contains(".rs:") {
+            // `x.rs:202..`: the location's own full stop, then the sentence's
+            let end_of_sentence = word.ends_with("..");
+            text.replace_range(i..word_end, if end_of_sentence { "." } else { "" });
+        } else {
+            from = i + 4;
+        }
     }
+    text.trim_end_matches('.').to_string()
 }
 
 fn json_list(endpoints: &[String]) -> String {
@@ -285,5 +297,23 @@ pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
             "endpoint {e:?}: write tls/ADDRESS:PORT (e.g. tls/192.168.1.20:7447), or \
              tcp/ADDRESS:PORT for a link in clear"
         )))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn zenoh_s_source_locations_are_left_out() {
+        assert_eq!(
+            super::plain("Timeout! at /root/.cargo/registry/src/x/zenoh-1.10.2/src/a.rs:388."),
+            "Timeout!"
+        );
+        assert_eq!(
+            super::plain(
+                "alert DecryptError at vendor/zenoh-link-tls/src/unicast.rs:202.. Retry in 4s"
+            ),
+            "alert DecryptError. Retry in 4s"
+        );
+        assert_eq!(super::plain("look at this"), "look at this");
     }
 }
