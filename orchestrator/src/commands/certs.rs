@@ -43,8 +43,7 @@ fn parse_host(arg: &str) -> Result<HostSpec> {
         bail!("host {arg}: `ca` names the authority's files (ca.pem, ca.key): call the host otherwise");
     }
     for a in &addresses {
-        let ok =
-            a.parse::<std::net::IpAddr>().is_ok() || dns_name(a) && !a.is_empty() && a.len() <= 253;
+        let ok = a.parse::<std::net::IpAddr>().is_ok() || dns_name(a);
         if !ok {
             bail!("host {arg}: {a:?} is neither an IP address nor a DNS name");
         }
@@ -55,17 +54,10 @@ fn parse_host(arg: &str) -> Result<HostSpec> {
     })
 }
 
-/// A DNS name: labels of letters, digits and `-`, the last not all digits (`999.1.1.1` is a
-/// mistyped address, not a name).
+/// A host name whose last label is not all digits (`999.1.1.1` is a mistyped address, not a
+/// name).
 fn dns_name(a: &str) -> bool {
-    let label = |l: &str| {
-        !l.is_empty()
-            && l.len() <= 63
-            && l.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-')
-            && !l.starts_with('-')
-            && !l.ends_with('-')
-    };
-    a.split('.').all(label)
+    formation_runtime::zenoh_link::dns_name(a)
         && !a
             .rsplit('.')
             .next()

@@ -18,7 +18,6 @@ use formation_runtime::resources::{Host, Needs};
 use formation_runtime::run_dir::{checked_runtime_dir, RunDir, RunLock};
 use formation_runtime::transport::TransportKind;
 use formation_runtime::{zenoh_link, ParticipantArgs};
-use formation_tasks::limits::snapshot_capacity;
 use formation_tasks::placement::{check_host_name, Placement};
 use formation_tasks::scenario::Scenario;
 use formation_tasks::{Graph, Role, Roster};
@@ -357,13 +356,7 @@ impl Agent {
         roster.recorder = !args.no_recorder;
         let graph = Graph::new(roster);
         // what the participants placed here need of this host, checked before anything is made
-        let needs = Needs::of(
-            &graph,
-            passive_buffer(s.dt),
-            snapshot_capacity(s.followers.len(), s.obstacles.len()),
-            true,
-            |r| placement.host(r) == self.name,
-        );
+        let needs = Needs::of_scenario(&graph, &s, true, |r| placement.host(r) == self.name);
         if let Some(why) = Host::here().refuse(&needs, s.followers.len(), "it cannot hold the run")
         {
             anyhow::bail!(why);

@@ -123,15 +123,10 @@ fn check_this_host(s: &Scenario, options: &Options, recorder: bool) -> Result<()
     let mut roster = Roster::new(s.followers.len());
     roster.recorder = recorder;
     let graph = Graph::new(roster);
-    let capacity = formation_tasks::limits::snapshot_capacity(s.followers.len(), s.obstacles.len());
     let away = &options.placement.away;
-    let needs = Needs::of(
-        &graph,
-        passive_buffer(s.dt),
-        capacity,
-        options.spread(),
-        |r| !away.contains_key(&r.name()),
-    );
+    let needs = Needs::of_scenario(&graph, s, options.spread(), |r| {
+        !away.contains_key(&r.name())
+    });
     match Host::here().refuse(&needs, s.followers.len(), "this host") {
         Some(why) => Err(anyhow!(why)),
         None => Ok(()),

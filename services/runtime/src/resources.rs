@@ -148,6 +148,25 @@ impl Needs {
         }
     }
 
+    /// [`Needs::of`] a run of scenario `s` over `graph`: the passive buffer and the snapshot
+    /// capacity its services are made with.
+    pub fn of_scenario(
+        graph: &Graph,
+        s: &formation_tasks::scenario::Scenario,
+        zenoh: bool,
+        here: impl Fn(Role) -> bool,
+    ) -> Self {
+        let capacity =
+            formation_tasks::limits::snapshot_capacity(s.followers.len(), s.obstacles.len());
+        Self::of(
+            graph,
+            super::iceoryx::passive_buffer(s.dt),
+            capacity,
+            zenoh,
+            here,
+        )
+    }
+
     /// The process that needs the most address space.
     pub fn largest(&self) -> Option<&ProcessNeeds> {
         self.processes.iter().max_by_key(|p| p.address_space)

@@ -123,7 +123,7 @@ fn encrypt(c: &mut zenoh::Config, tls: &Tls) -> Result<(), RuntimeError> {
 /// vendor/…/x.rs:202.. Retry in 4s`).
 pub fn plain(e: impl std::fmt::Display) -> String {
     let mut text = e.to_string();
-    let mut from = 0;
+    let (mut from, mut removed) = (0, false);
     while let Some(i) = text[from..].find(" at ").map(|i| i + from) {
         let word_end = text[i + 4..]
             .find(char::is_whitespace)
@@ -133,11 +133,15 @@ pub fn plain(e: impl std::fmt::Display) -> String {
             // `x.rs:202..`: the location's own full stop, then the sentence's
             let end_of_sentence = word.ends_with("..");
             text.replace_range(i..word_end, if end_of_sentence { "." } else { "" });
+            removed = true;
         } else {
             from = i + 4;
         }
     }
-    text.trim_end_matches('.').to_string()
+    match removed {
+        true => text.trim_end_matches('.').to_string(),
+        false => text,
+    }
 }
 
 fn json_list(endpoints: &[String]) -> String {
@@ -259,17 +263,22 @@ fn is_host(host: &str) -> bool {
     if let Some(v6) = host.strip_prefix('[').and_then(|h| h.strip_suffix(']')) {
         return v6.parse::<std::net::Ipv6Addr>().is_ok();
     }
-    host.parse::<std::net::Ipv4Addr>().is_ok()
-        || (host.len() <= 253
-            && host.split('.').all(|label| {
-                !label.is_empty()
-                    && label.len() <= 63
-                    && label
-                        .bytes()
-                        .all(|b| b.is_ascii_alphanumeric() || b == b'-')
-                    && !label.starts_with('-')
-                    && !label.ends_with('-')
-            }))
+    host.parse::<std::net::Ipv4Addr>().is_ok() || dns_name(host)
+}
+
+/// Whether `name` is a host name: labels of letters, digits and `-` (not at a label's ends),
+/// at most 253 bytes.
+pub fn dns_name(name: &str) -> bool {
+    name.len() <= 253
+        && name.split('.').all(|label| {
+            !label.is_empty()
+                && label.len() <= 63
+                && label
+                    .bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'-')
+                && !label.starts_with('-')
+                && !label.ends_with('-')
+        })
 }
 
 /// The `HOST:PORT` of a link to another host (`tcp/HOST:PORT` or `tls/HOST:PORT`).
@@ -314,6 +323,6 @@ mod tests {
             ),
             "alert DecryptError. Retry in 4s"
         );
-        assert_eq!(super::plain("look at this"), "look at this");
+        assert_eq!(super::plain("look at this."), "look at this.");
     }
 }
