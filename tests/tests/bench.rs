@@ -18,7 +18,8 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
             "200",
             "--pin",
         ])
-        .args(["--realtime-s", "0.3", "--json", "--doc"])
+        .args(["--realtime-s", "0.3", "--startup-followers", "3"])
+        .args(["--json", "--doc"])
         .arg(&doc)
         .output()
         .unwrap();
@@ -51,6 +52,39 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
             }
             None => assert_eq!(c["recorder"], false, "{c}"),
         }
+        // each process's CPU a tick, which make up every process's
+        let by = c["cpu_ns_per_tick_by"].as_object();
+        if c["transport"] == "inproc" {
+            assert!(by.is_none(), "{c}");
+        } else {
+            let by = by.unwrap();
+            let n = c["followers"].as_u64().unwrap() as usize;
+            let recorder = usize::from(c["recorder"] == true);
+            assert_eq!(
+                by.len(),
+                3 + 2 * n + recorder,
+                "clock, world, RL, RV, RF: {c}"
+            );
+            let sum: f64 = by.values().map(|v| v.as_f64().unwrap()).sum();
+            let all = c["cpu_ns_per_tick"].as_f64().unwrap();
+            // each figure is whole nanoseconds, rounded down on its own
+            assert!((sum - all).abs() <= by.len() as f64, "{sum} vs {all}: {c}");
+        }
+    }
+    // the in-process command as a user times it, and a team's start-up
+    let whole = &r["whole_run"];
+    assert_eq!(whole["whole_command"], true);
+    assert_eq!(whole["wall_s"].as_array().unwrap().len(), 5);
+    let startup = &r["startup"];
+    assert_eq!(startup["followers"], 3);
+    let (first, end) = (
+        startup["startup_s"].as_array().unwrap(),
+        startup["whole_s"].as_array().unwrap(),
+    );
+    assert_eq!((first.len(), end.len()), (3, 3));
+    for (a, b) in first.iter().zip(end) {
+        let (a, b) = (a.as_f64().unwrap(), b.as_f64().unwrap());
+        assert!(0.0 < a && a < b, "first tick at {a} s of a {b} s command");
     }
     for (transport, wait) in [
         ("iceoryx2", "block"),
@@ -127,6 +161,11 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         "## Behind the missed targets",
         "### The recorder's core time",
         "with a Foxglove viewer ÷ recorder only",
+        "every process's CPU per tick ≤ 10 × the in-process tick's",
+        "the whole run ≤ 2 % of one core",
+        "### CPU per tick of each process",
+        "`formation run --followers 3` of 1 s simulated: from the command to the first tick",
+        "### Start-up",
     ] {
         assert!(md.contains(heading), "{heading} missing from benchmarks.md");
     }

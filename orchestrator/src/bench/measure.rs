@@ -48,6 +48,10 @@ pub struct Config {
     /// Of that, the recorder's process (its thread and the CSV writer's), when it took part.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub recorder_cpu_ns_per_tick: Option<f64>,
+    /// Each process's CPU time per tick while ticking, by participant (`clock`, `world`, `RL`
+    /// …, `recorder`): what the issue on the CPU of a tick holds against the in-process tick.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub cpu_ns_per_tick_by: BTreeMap<String, f64>,
     /// Context switches (voluntary and not, every process, start-up included) per tick: each
     /// hop of a tick that finds its consumer asleep or off-core costs at least one.
     pub switches_per_tick: f64,
@@ -85,11 +89,12 @@ impl Config {
     }
 }
 
-/// CPU time per tick while ticking: of every process, and of the recorder's.
-#[derive(Debug, Clone, Copy)]
+/// CPU time per tick while ticking: of every process, of the recorder's, and of each.
+#[derive(Debug, Clone)]
 pub struct TickCpu {
     pub all: Duration,
     pub recorder: Option<Duration>,
+    pub by: BTreeMap<String, Duration>,
 }
 
 /// CPU time and context switches, of this process and every child it has reaped.
@@ -176,6 +181,7 @@ pub fn inproc(s: &Scenario, stop: &std::sync::atomic::AtomicBool) -> Result<Conf
         ticks_per_s: ticks as f64 / wall,
         cpu_ns_per_tick: u.cpu.as_nanos() as f64 / ticks as f64,
         recorder_cpu_ns_per_tick: None,
+        cpu_ns_per_tick_by: BTreeMap::new(),
         switches_per_tick: u.switches as f64 / ticks as f64,
         participants: BTreeMap::new(),
         rounds_p50_ns: Vec::new(),
@@ -237,6 +243,10 @@ impl Distributed<'_> {
         let cpu = TickCpu {
             all: per_tick(by.values().map(|(c, _)| *c).sum()),
             recorder: by.get(&Role::Recorder.name()).map(|(c, _)| per_tick(*c)),
+            by: by
+                .iter()
+                .map(|(who, (c, _))| (who.clone(), per_tick(*c)))
+                .collect(),
         };
         Ok((outcome.clock, usage() - u0, cpu))
     }
@@ -250,6 +260,22 @@ impl Distributed<'_> {
         access: &crate::hosts::access::Access,
         wait: WaitStrategy,
     ) -> Result<Config> {
+        let (options, name) = self.split_options(s, host, access, wait)?;
+        let mut c = self.config(s, &options, true)?;
+        // CPU and context switches are this host's processes' only
+        c.transport = format!("split: followers on {name} (CPU of this host only)");
+        Ok(c)
+    }
+
+    /// How a run of `s` with `wait` runs its followers and virtual robots on `host`
+    /// (NAME=ENDPOINT, where `formation agent` runs), and the name of that host.
+    pub fn split_options(
+        &self,
+        s: &Scenario,
+        host: &str,
+        access: &crate::hosts::access::Access,
+        wait: WaitStrategy,
+    ) -> Result<(Options, String)> {
         let (name, endpoint) = host
             .split_once('=')
             .with_context(|| format!("--split-host {host}: write NAME=tls/ADDRESS:PORT"))?;
@@ -268,10 +294,7 @@ impl Distributed<'_> {
         )?;
         options.hosts = [(name.to_string(), endpoint.to_string())].into();
         options.access = access.clone();
-        let mut c = self.config(s, &options, true)?;
-        // CPU and context switches are this host's processes' only
-        c.transport = format!("split: followers on {name} (CPU of this host only)");
-        Ok(c)
+        Ok((options, name.to_string()))
     }
 
     /// One fast-mode configuration; `pin`ned as `formation run --pin` runs it.
@@ -343,6 +366,11 @@ impl Distributed<'_> {
             ticks_per_s: c.ticks as f64 / c.wall_time_s.max(1e-9),
             cpu_ns_per_tick: cpu.all.as_nanos() as f64,
             recorder_cpu_ns_per_tick: cpu.recorder.map(|c| c.as_nanos() as f64),
+            cpu_ns_per_tick_by: cpu
+                .by
+                .iter()
+                .map(|(who, c)| (who.clone(), c.as_nanos() as f64))
+                .collect(),
             switches_per_tick: u.switches as f64 / c.ticks.max(1) as f64,
             participants: c.participants,
             rounds_p50_ns: Vec::new(),

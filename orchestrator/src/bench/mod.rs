@@ -4,6 +4,7 @@
 //! then a two-process ping-pong (the transport's floor) and paced real-time runs. Everything
 //! is measured in one invocation, so the ratios hold on a noisy machine.
 
+mod commands;
 mod criterion;
 pub mod measure;
 mod pingpong;
@@ -20,7 +21,7 @@ use formation_runtime::transport::TransportKind;
 pub use measure::Config;
 use measure::Distributed;
 use pingpong::PingPong;
-pub use report::{Growth, Machine, Ratio, Report, WholeRun};
+pub use report::{Growth, Machine, Ratio, Report};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -68,9 +69,13 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
     pub pingpong_rounds: u64,
     /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip; at
-    /// most a day).
+    /// most a day); with --split-host, also split over the two hosts.
     #[arg(long, default_value_t = 0.0, value_parser = seconds_up_to_a_day)]
     pub realtime_s: f64,
+    /// Also time the start-up of a team this big: `formation run --followers N` of 1 s
+    /// simulated, three times, from the command to its first tick and to its end (0: skip).
+    #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=formation_tasks::limits::MAX_FOLLOWERS as u64))]
+    pub startup_followers: u64,
     /// Rounds of every fast-mode configuration: one round of each configuration of a follower
     /// count in turn, then the next round, and each row is the round with the median p50. On a
     /// shared machine one run's figures vary by tens of percent from run to run; the medians
@@ -107,30 +112,6 @@ fn seconds_up_to_a_day(text: &str) -> Result<f64, String> {
     } else {
         Err(format!("{text}: give 0 to 86400 seconds"))
     }
-}
-
-/// Runs `s` in process `runs` times, each into a fresh folder of `scratch`.
-fn whole_run(
-    s: &formation_tasks::scenario::Scenario,
-    scratch: &Path,
-    runs: usize,
-    stop: &AtomicBool,
-) -> Result<WholeRun> {
-    let mut wall_s = Vec::new();
-    for i in 0..runs {
-        let out = scratch.join(format!("whole-{}-{i}", std::process::id()));
-        std::fs::create_dir(&out).with_context(|| format!("creating {}", out.display()))?;
-        let start = std::time::Instant::now();
-        let result = crate::commands::run::run_inproc(s, Some(&out), stop);
-        wall_s.push(start.elapsed().as_secs_f64());
-        let _ = std::fs::remove_dir_all(&out);
-        result?;
-    }
-    Ok(WholeRun {
-        scenario: s.name.clone(),
-        robot_steps: s.ticks() * (1 + 2 * s.followers.len() as u64),
-        wall_s,
-    })
 }
 
 /// Civil date of a Unix day (Howard Hinnant's algorithm).
@@ -397,6 +378,54 @@ fn pingpongs(
     Ok(pingpong)
 }
 
+/// The paced runs: 2 followers on this host, and split over the two with `--split-host`.
+fn paced_runs(
+    args: &BenchArgs,
+    base: &formation_tasks::scenario::Scenario,
+    d: &Distributed<'_>,
+    say: &dyn Fn(&str),
+) -> Result<Vec<realtime::Realtime>> {
+    let mut paced = Vec::new();
+    if args.realtime_s <= 0.0 {
+        return Ok(paced);
+    }
+    let s = base.with_followers(2)?;
+    for &wait in &args.wait {
+        say(&format!(
+            "real time: {} s, 2 followers, {}",
+            args.realtime_s,
+            wait.name()
+        ));
+        paced.push(realtime::measure(d, &s, args.realtime_s, wait)?);
+    }
+    if let Some(host) = &args.split_host {
+        let access = split_access(args, host)?;
+        for &wait in &args.wait {
+            say(&format!(
+                "real time: {} s, 2 followers on {host}, {}",
+                args.realtime_s,
+                wait.name()
+            ));
+            let (options, name) = d.split_options(&s, host, &access, wait)?;
+            paced.push(realtime::measure_with(
+                d,
+                &s,
+                args.realtime_s,
+                options,
+                Some(name),
+            )?);
+        }
+    }
+    Ok(paced)
+}
+
+/// The token and TLS files `args` gives for `--split-host host`, checked.
+fn split_access(args: &BenchArgs, host: &str) -> Result<crate::hosts::access::Access> {
+    let endpoint = host.split_once('=').map_or(host, |(_, e)| e);
+    args.access
+        .resolve(&[(format!("--split-host {host}"), endpoint)])
+}
+
 /// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::commands::run::load(&args.scenario, None)?;
@@ -421,10 +450,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     let mut configs = fast_configs(args, &base, &d, &say)?;
     if let Some(host) = &args.split_host {
         let s = measure::shortened(&base, args.ticks, 2)?;
-        let endpoint = host.split_once('=').map_or(host.as_str(), |(_, e)| e);
-        let access = args
-            .access
-            .resolve(&[(format!("--split-host {host}"), endpoint)])?;
+        let access = split_access(args, host)?;
         let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
             say(&format!(
                 "2 followers on {host}: {}, with the recorder{of}",
@@ -435,22 +461,29 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         configs.extend(measured);
     }
     let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
-    let mut paced = Vec::new();
-    if args.realtime_s > 0.0 {
-        let s = base.with_followers(2)?;
-        for &wait in &args.wait {
-            say(&format!(
-                "real time: {} s, 2 followers, {}",
-                args.realtime_s,
-                wait.name()
-            ));
-            paced.push(realtime::measure(&d, &s, args.realtime_s, wait)?);
+    let paced = paced_runs(args, &base, &d, &say)?;
+    say(&format!(
+        "`formation run {} --mode inproc`, 5 times",
+        args.scenario
+    ));
+    let whole = commands::whole_inproc(&args.scenario, &base, runtime_dir, 5, stop)?;
+    let startup = match args.startup_followers {
+        0 => None,
+        n => {
+            say(&format!("the start-up of {n} followers, 3 times"));
+            Some(commands::startup(
+                &base,
+                n as usize,
+                runtime_dir,
+                runtime_dir,
+                3,
+                stop,
+            )?)
         }
-    }
-    say(&format!("the whole in-process run of {}", base.name));
-    let whole = whole_run(&base, runtime_dir, 5, stop)?;
+    };
     let mut report = Report {
         whole_run: Some(whole),
+        startup,
         command: command_line(),
         spin_budget_us: args.spin_budget_us,
         machine: machine(),
@@ -552,6 +585,7 @@ mod tests {
             ticks_per_s: 1.0,
             cpu_ns_per_tick: 1.0,
             recorder_cpu_ns_per_tick: None,
+            cpu_ns_per_tick_by: Default::default(),
             switches_per_tick: 1.0,
             participants: Default::default(),
             rounds_p50_ns: Vec::new(),

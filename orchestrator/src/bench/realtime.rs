@@ -30,18 +30,40 @@ pub struct Realtime {
     pub cpu_pct_of_core: f64,
     /// The same less the time spent in `step`: the CPU the run burnt waiting, % of one core.
     pub waiting_cpu_pct_of_core: f64,
+    /// The host its followers and virtual robots ran on, for a run split over two hosts
+    /// (`--split-host`); its CPU is then this host's only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub split_host: Option<String>,
 }
 
-/// One paced run of `seconds` with `wait`.
+/// One paced run of `seconds` with `wait`, on this host.
 pub fn measure(
     d: &Distributed<'_>,
     s: &Scenario,
     seconds: f64,
     wait: WaitStrategy,
 ) -> Result<Realtime> {
+    measure_with(
+        d,
+        s,
+        seconds,
+        d.options(TransportKind::Iceoryx2, wait),
+        None,
+    )
+}
+
+/// One paced run of `seconds` run with `options` (iceoryx2, its wait, perhaps split over
+/// hosts: then `split_host` names the other).
+pub fn measure_with(
+    d: &Distributed<'_>,
+    s: &Scenario,
+    seconds: f64,
+    mut options: crate::run::distributed::Options,
+    split_host: Option<String>,
+) -> Result<Realtime> {
     let mut s = s.clone();
     s.duration = seconds;
-    let mut options = d.options(TransportKind::Iceoryx2, wait);
+    let wait = options.wait;
     options.realtime = Some(1.0);
     let (c, _, cpu_per_tick) = d.run(&s, &options, true)?;
     let wall = c.wall_time_s.max(1e-9);
@@ -68,5 +90,6 @@ pub fn measure(
         tick_p99_ns: c.tick_latency.p99_ns,
         cpu_pct_of_core: 100.0 * cpu / wall,
         waiting_cpu_pct_of_core: 100.0 * (cpu - compute_s).max(0.0) / wall,
+        split_host,
     })
 }

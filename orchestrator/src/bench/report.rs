@@ -70,6 +70,9 @@ pub struct Report {
     /// The whole in-process run of the scenario, trajectory.csv included.
     #[serde(default)]
     pub whole_run: Option<WholeRun>,
+    /// The start-up of a big team (`--startup-followers`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub startup: Option<Startup>,
 }
 
 fn one_round() -> u32 {
@@ -84,6 +87,30 @@ pub struct WholeRun {
     pub robot_steps: u64,
     /// Wall time of each run (s), in the order measured.
     pub wall_s: Vec<f64>,
+    /// Whether each run is the whole command as a user times it (this program started anew,
+    /// its start and end included); an earlier benchmark timed the run inside its own process.
+    #[serde(default)]
+    pub whole_command: bool,
+}
+
+/// `formation run` of a big team for a short while: how long from the command to the first
+/// tick, and the whole command.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Startup {
+    pub followers: usize,
+    /// Simulated seconds of each run.
+    pub simulated_s: f64,
+    /// From the command to its first tick (s), each run in the order measured.
+    pub startup_s: Vec<f64>,
+    /// The whole command (s), each run.
+    pub whole_s: Vec<f64>,
+}
+
+/// The median of `v` (the lower middle one of an even count), 0 for none.
+pub fn median(v: &[f64]) -> f64 {
+    let mut v = v.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get((v.len().max(1) - 1) / 2).copied().unwrap_or(0.0)
 }
 
 impl WholeRun {

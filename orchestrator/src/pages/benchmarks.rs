@@ -9,7 +9,7 @@ use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-fn us(ns: u64) -> String {
+pub(super) fn us(ns: u64) -> String {
     format!("{:.1}", ns as f64 / 1e3)
 }
 
@@ -19,7 +19,7 @@ fn ratio(r: Option<f64>) -> String {
 
 /// A Markdown table under `title`: the header's names, then a row per entry. Columns whose name
 /// starts with `<` are left-aligned, the others right-aligned (numbers).
-fn table(out: &mut String, title: &str, head: &[&str], rows: Vec<Vec<String>>) {
+pub(super) fn table(out: &mut String, title: &str, head: &[&str], rows: Vec<Vec<String>>) {
     if rows.is_empty() {
         return;
     }
@@ -60,6 +60,8 @@ pub fn tables(r: &Report) -> String {
     pingpong_table(&mut s, r);
     micro_table(&mut s, r);
     realtime_table(&mut s, r);
+    super::bench_goals::cpu_by_process_table(&mut s, r);
+    super::bench_goals::startup_table(&mut s, r);
     s
 }
 
@@ -250,7 +252,10 @@ fn realtime_table(s: &mut String, r: &Report) {
             .iter()
             .map(|x| {
                 vec![
-                    x.wait.clone(),
+                    match &x.split_host {
+                        Some(h) => format!("{}, followers on {h} (CPU of this host)", x.wait),
+                        None => x.wait.clone(),
+                    },
                     x.followers.to_string(),
                     format!("{:.1}", x.seconds),
                     x.ticks.to_string(),
@@ -423,11 +428,12 @@ fn missed(r: &Report) -> Option<String> {
     (!s.is_empty()).then_some(s)
 }
 
-/// One goal of the loop-speed issue (#12) and whether the figures meet it.
-struct Target {
-    what: String,
-    figure: String,
-    met: Option<bool>,
+/// One goal (of the loop-speed issue #12, or of those in [`super::bench_goals`]) and whether
+/// the figures meet it.
+pub(super) struct Target {
+    pub what: String,
+    pub figure: String,
+    pub met: Option<bool>,
 }
 
 fn over(a: u64, b: u64) -> f64 {
@@ -459,6 +465,7 @@ fn targets(r: &Report) -> Vec<Target> {
     whole_run_target(r, &mut t);
     rate_and_tail_targets(r, &mut t);
     growth_and_realtime_targets(r, &mut t);
+    super::bench_goals::targets(r, &mut t);
     t
 }
 
@@ -552,9 +559,16 @@ fn whole_run_target(r: &Report, t: &mut Vec<Target>) {
     if let Some(w) = &r.whole_run {
         let rate = w.median_rate();
         let best = w.wall_s.iter().copied().fold(f64::INFINITY, f64::min);
+        let how = if w.whole_command {
+            "the whole command as a user times it: the process's start, the scenario, the CSV, \
+             the summary and the run folder"
+        } else {
+            "CSV included (the run itself: the process's start, the summary and the folder's \
+             fsync left out)"
+        };
         t.push(Target {
             what: format!(
-                "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, CSV included (the run itself: the process's start, the summary and the folder's fsync left out)",
+                "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, {how}",
                 w.scenario
             ),
             figure: format!(
@@ -620,7 +634,11 @@ fn growth_and_realtime_targets(r: &Report, t: &mut Vec<Target>) {
             met: Some(g.exponent <= 1.0),
         });
     }
-    if let Some(h) = r.realtime.iter().find(|x| x.wait == "hybrid") {
+    if let Some(h) = r
+        .realtime
+        .iter()
+        .find(|x| x.wait == "hybrid" && x.split_host.is_none())
+    {
         t.push(Target {
             what: "real time, hybrid: lateness p99 ≤ 200 µs".into(),
             figure: format!("{} µs", us(h.lateness_p99_ns)),
