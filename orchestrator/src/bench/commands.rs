@@ -5,7 +5,7 @@
 use super::report::{Startup, WholeRun};
 use anyhow::{bail, Context, Result};
 use formation_tasks::scenario::Scenario;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
@@ -13,18 +13,37 @@ use std::time::{Duration, Instant};
 /// How often a start-up run's folder is looked at for the clock's first tick.
 const LOOK_EVERY: Duration = Duration::from_millis(2);
 
+/// A folder of this benchmark's own for the run folders its commands write (and the locks a
+/// run keeps beside its folder), removed with everything in it when dropped.
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    /// Makes `bench-<pid>` in `parent`.
+    pub fn new(parent: &Path) -> Result<Self> {
+        let dir = parent.join(format!("bench-{}", std::process::id()));
+        make_private_dir(&dir)?;
+        Ok(Self(dir))
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// `formation run SCENARIO --mode inproc --out …` of `scenario` (as given to `formation bench`)
 /// `runs` times, each into a fresh folder of `scratch`.
 pub fn whole_inproc(
     scenario: &str,
     s: &Scenario,
-    scratch: &Path,
+    scratch: &Scratch,
     runs: usize,
     stop: &AtomicBool,
 ) -> Result<WholeRun> {
     let mut wall_s = Vec::new();
     for i in 0..runs {
-        let out = scratch.join(format!("whole-{}-{i}", std::process::id()));
+        let out = scratch.0.join(format!("whole-{i}"));
         let args = ["run", scenario, "--mode", "inproc", "--out"].map(Into::into);
         let timed = timed(&args, &out, stop, |_| false);
         let _ = std::fs::remove_dir_all(&out);
@@ -46,14 +65,13 @@ pub fn startup(
     s: &Scenario,
     followers: usize,
     runtime_dir: &Path,
-    scratch: &Path,
+    scratch: &Scratch,
     runs: usize,
     stop: &AtomicBool,
 ) -> Result<Startup> {
     let mut short = s.clone();
     short.duration = 1.0;
-    let pid = std::process::id();
-    let file = scratch.join(format!("startup-{pid}.toml"));
+    let file = scratch.0.join("startup.toml");
     std::fs::write(&file, toml::to_string(&short)?)
         .with_context(|| format!("writing {}", file.display()))?;
     let mut measured = Startup {
@@ -62,10 +80,11 @@ pub fn startup(
         startup_s: Vec::new(),
         whole_s: Vec::new(),
     };
-    let rt = runtime_dir.join("s");
+    // short: a runtime folder holds at most 30 bytes
+    let rt = runtime_dir.join(format!("s{}", std::process::id()));
     for i in 0..runs {
         make_private_dir(&rt)?;
-        let out = scratch.join(format!("startup-{pid}-{i}"));
+        let out = scratch.0.join(format!("startup-{i}"));
         let args: Vec<String> = vec![
             "run".into(),
             file.display().to_string(),
@@ -85,7 +104,6 @@ pub fn startup(
         measured.startup_s.push(first_tick.as_secs_f64());
         measured.whole_s.push(whole.as_secs_f64());
     }
-    let _ = std::fs::remove_file(&file);
     Ok(measured)
 }
 
@@ -95,12 +113,7 @@ fn make_private_dir(dir: &Path) -> Result<()> {
     std::fs::DirBuilder::new()
         .mode(0o700)
         .create(dir)
-        .with_context(|| {
-            format!(
-                "creating the start-up runs' runtime folder {}",
-                dir.display()
-            )
-        })
+        .with_context(|| format!("creating {}", dir.display()))
 }
 
 /// Whether a run in runtime folder `rt` has begun ticking.

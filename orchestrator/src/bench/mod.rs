@@ -466,7 +466,8 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         "`formation run {} --mode inproc`, 5 times",
         args.scenario
     ));
-    let whole = commands::whole_inproc(&args.scenario, &base, runtime_dir, 5, stop)?;
+    let scratch = commands::Scratch::new(runtime_dir)?;
+    let whole = commands::whole_inproc(&args.scenario, &base, &scratch, 5, stop)?;
     let startup = match args.startup_followers {
         0 => None,
         n => {
@@ -475,7 +476,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
                 &base,
                 n as usize,
                 runtime_dir,
-                runtime_dir,
+                &scratch,
                 3,
                 stop,
             )?)
