@@ -4,7 +4,7 @@
 //! Zenoh's round trip, a paced split run, the start-up of a big team). Also the tables they
 //! read: each process's CPU per tick, and the start-up.
 
-use super::benchmarks::{table, us, Target};
+use super::bench_table::{table, us, Target};
 use crate::bench::measure::Config;
 use crate::bench::report::{median, Report};
 use std::fmt::Write as _;

@@ -2,6 +2,7 @@
 //! targets of issue #5 checked against the figures) and a PNG of tick latency against
 //! followers.
 
+use super::bench_table::{table, us, Target};
 use crate::bench::measure::Config;
 use crate::bench::report::Report;
 use anyhow::{Context, Result};
@@ -9,31 +10,8 @@ use plotters::prelude::*;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-pub(super) fn us(ns: u64) -> String {
-    format!("{:.1}", ns as f64 / 1e3)
-}
-
 fn ratio(r: Option<f64>) -> String {
     r.map_or("–".into(), |r| format!("{r:.2}"))
-}
-
-/// A Markdown table under `title`: the header's names, then a row per entry. Columns whose name
-/// starts with `<` are left-aligned, the others right-aligned (numbers).
-pub(super) fn table(out: &mut String, title: &str, head: &[&str], rows: Vec<Vec<String>>) {
-    if rows.is_empty() {
-        return;
-    }
-    let names: Vec<&str> = head.iter().map(|h| h.trim_start_matches('<')).collect();
-    let rule: Vec<&str> = head
-        .iter()
-        .map(|h| if h.starts_with('<') { "---" } else { "---:" })
-        .collect();
-    let _ = writeln!(out, "\n### {title}\n");
-    let _ = writeln!(out, "| {} |", names.join(" | "));
-    let _ = writeln!(out, "|{}|", rule.join("|"));
-    for row in rows {
-        let _ = writeln!(out, "| {} |", row.join(" | "));
-    }
 }
 
 /// The tables of every measurement.
@@ -426,14 +404,6 @@ fn missed(r: &Report) -> Option<String> {
         }
     }
     (!s.is_empty()).then_some(s)
-}
-
-/// One goal (of the loop-speed issue #12, or of those in [`super::bench_goals`]) and whether
-/// the figures meet it.
-pub(super) struct Target {
-    pub what: String,
-    pub figure: String,
-    pub met: Option<bool>,
 }
 
 fn over(a: u64, b: u64) -> f64 {

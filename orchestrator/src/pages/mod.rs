@@ -5,6 +5,7 @@
 //! page reads what runs left.
 
 pub mod bench_goals;
+pub mod bench_table;
 pub mod benchmarks;
 pub mod paper;
 pub mod plot;
