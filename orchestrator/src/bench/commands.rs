@@ -5,6 +5,8 @@
 use super::report::{Startup, WholeRun};
 use anyhow::{bail, Context, Result};
 use formation_tasks::scenario::Scenario;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -12,17 +14,36 @@ use std::time::{Duration, Instant};
 
 /// How often a start-up run's folder is looked at for the clock's first tick.
 const LOOK_EVERY: Duration = Duration::from_millis(2);
+/// Scratch folders a bench tries before it gives up (one of an earlier bench with the same
+/// pid, killed, may be in the way).
+const SCRATCH_TRIES: u32 = 100;
 
-/// A folder of this benchmark's own for the run folders its commands write (and the locks a
-/// run keeps beside its folder), removed with everything in it when dropped.
+/// A folder of this benchmark's own, in the system's temporary folder (on disk where users
+/// keep their runs, not in the runtime folder's tmpfs), for the run folders its commands write
+/// and the locks a run keeps beside its folder; removed with everything in it when dropped.
 pub struct Scratch(PathBuf);
 
 impl Scratch {
-    /// Makes `bench-<pid>` in `parent`.
-    pub fn new(parent: &Path) -> Result<Self> {
-        let dir = parent.join(format!("bench-{}", std::process::id()));
-        make_private_dir(&dir)?;
-        Ok(Self(dir))
+    /// Makes `formation-bench-<pid>-<n>` in the temporary folder, with the first free `n`.
+    pub fn new() -> Result<Self> {
+        let parent = std::env::temp_dir();
+        let pid = std::process::id();
+        for n in 0..SCRATCH_TRIES {
+            let dir = parent.join(format!("formation-bench-{pid}-{n}"));
+            match make_private_dir(&dir) {
+                Ok(()) => return Ok(Self(dir)),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
+                Err(e) => {
+                    return Err(e).with_context(|| format!("creating {}", dir.display()));
+                }
+            }
+        }
+        bail!(
+            "{}: formation-bench-{pid}-0 … -{} all exist (left by killed benchmarks: remove \
+             them)",
+            parent.display(),
+            SCRATCH_TRIES - 1
+        )
     }
 }
 
@@ -44,23 +65,23 @@ pub fn whole_inproc(
     let mut wall_s = Vec::new();
     for i in 0..runs {
         let out = scratch.0.join(format!("whole-{i}"));
-        let args = ["run", scenario, "--mode", "inproc", "--out"].map(Into::into);
-        let timed = timed(&args, &out, stop, |_| false);
+        let args = ["run", "--mode", "inproc", "--out"].map(Into::into);
+        let timed = timed(&args, &out, scenario, stop, || false);
         let _ = std::fs::remove_dir_all(&out);
         wall_s.push(timed?.0.as_secs_f64());
     }
     Ok(WholeRun {
-        scenario: s.name.clone(),
+        scenario: scenario.to_string(),
         robot_steps: s.ticks() * (1 + 2 * s.followers.len() as u64),
         wall_s,
         whole_command: true,
     })
 }
 
-/// `formation run` of 1 s of `s` with `followers` followers, `runs` times: from the command to
-/// its first tick (the clock's `started` file, written just before Tick{0}), and the whole
-/// command. Each run has a runtime folder of its own inside `runtime_dir`, made and removed
-/// here, so that no other run's folder is taken for it.
+/// `formation run` of 1 s of `s` with `followers` followers (its own defaults: iceoryx2, the
+/// hybrid wait, the recorder), `runs` times: from the command to its first tick (the clock's
+/// `started` file, written just before Tick{0}, in the run's folder in `runtime_dir`), and the
+/// whole command.
 pub fn startup(
     s: &Scenario,
     followers: usize,
@@ -71,6 +92,8 @@ pub fn startup(
 ) -> Result<Startup> {
     let mut short = s.clone();
     short.duration = 1.0;
+    // every participant on this host: hosts the benchmark was not told of are not there
+    short.placement.clear();
     let file = scratch.0.join("startup.toml");
     std::fs::write(&file, toml::to_string(&short)?)
         .with_context(|| format!("writing {}", file.display()))?;
@@ -80,24 +103,21 @@ pub fn startup(
         startup_s: Vec::new(),
         whole_s: Vec::new(),
     };
-    // short: a runtime folder holds at most 30 bytes
-    let rt = runtime_dir.join(format!("s{}", std::process::id()));
+    let scenario = file.display().to_string();
     for i in 0..runs {
-        make_private_dir(&rt)?;
         let out = scratch.0.join(format!("startup-{i}"));
         let args: Vec<String> = vec![
             "run".into(),
-            file.display().to_string(),
             "--followers".into(),
             followers.to_string(),
             "--runtime-dir".into(),
-            rt.display().to_string(),
+            runtime_dir.display().to_string(),
             "--out".into(),
         ];
-        let timed = timed(&args, &out, stop, |_| has_started(&rt));
+        let timed = timed_child(&args, &out, &scenario, stop, |pid| {
+            move || has_started(runtime_dir, pid)
+        });
         let _ = std::fs::remove_dir_all(&out);
-        // empty once the run has ended: a run removes its own folder
-        let _ = std::fs::remove_dir(&rt);
         let (whole, first_tick) = timed?;
         let first_tick = first_tick
             .with_context(|| format!("run {i} of the start-up: no first tick was seen"))?;
@@ -107,34 +127,71 @@ pub fn startup(
     Ok(measured)
 }
 
-/// Makes `dir` for this user alone (it must not exist: it is removed after each run).
-fn make_private_dir(dir: &Path) -> Result<()> {
+/// Makes `dir` for this user alone (it must not exist).
+fn make_private_dir(dir: &Path) -> std::io::Result<()> {
     use std::os::unix::fs::DirBuilderExt;
-    std::fs::DirBuilder::new()
-        .mode(0o700)
-        .create(dir)
-        .with_context(|| format!("creating {}", dir.display()))
+    std::fs::DirBuilder::new().mode(0o700).create(dir)
 }
 
-/// Whether a run in runtime folder `rt` has begun ticking.
-fn has_started(rt: &Path) -> bool {
-    std::fs::read_dir(rt)
-        .is_ok_and(|entries| entries.flatten().any(|e| e.path().join("started").exists()))
+/// Whether the run of orchestrator `pid` in runtime folder `rt` has begun ticking: a run
+/// folder there whose run.json names `pid` as its orchestrator holds the clock's `started`.
+fn has_started(rt: &Path, pid: u32) -> bool {
+    let Ok(entries) = std::fs::read_dir(rt) else {
+        return false;
+    };
+    entries.flatten().any(|e| {
+        let dir = e.path();
+        dir.join("started").exists()
+            && std::fs::read(dir.join("run.json"))
+                .ok()
+                .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+                .is_some_and(|run| run["pid"] == pid)
+    })
 }
 
-/// Runs this program with `args` and `--out out`, watched every [`LOOK_EVERY`] by `seen`:
-/// how long the command took, and when `seen` first held.
+/// This program, to start again: the file it runs from even if it has since been replaced on
+/// disk (a rebuild during the benchmark), else where it was started from.
+pub fn this_program() -> Result<PathBuf> {
+    let proc_exe = PathBuf::from("/proc/self/exe");
+    if proc_exe.exists() {
+        return Ok(proc_exe);
+    }
+    std::env::current_exe().context("locating the formation executable")
+}
+
+/// [`timed_child`] with a watch that needs no pid.
 fn timed(
     args: &[String],
     out: &Path,
+    scenario: &str,
     stop: &AtomicBool,
-    mut seen: impl FnMut(&Path) -> bool,
+    seen: impl FnMut() -> bool,
 ) -> Result<(Duration, Option<Duration>)> {
-    let exe = std::env::current_exe().context("locating the formation executable")?;
+    let mut seen = Some(seen);
+    timed_child(args, out, scenario, stop, |_| {
+        let mut f = seen.take();
+        move || f.as_mut().is_some_and(|f| f())
+    })
+}
+
+/// Runs this program with `args`, `out` and `-- scenario`, watched every [`LOOK_EVERY`] by what
+/// `watch` makes of the child's pid: how long the command took, and when the watch first held.
+/// Stopped (Ctrl-C, or a signal to this process alone), it asks the child to stop too and
+/// waits for it.
+fn timed_child<W: FnMut() -> bool>(
+    args: &[String],
+    out: &Path,
+    scenario: &str,
+    stop: &AtomicBool,
+    watch: impl FnOnce(u32) -> W,
+) -> Result<(Duration, Option<Duration>)> {
+    let exe = this_program()?;
     let start = Instant::now();
     let mut child = Command::new(&exe)
         .args(args)
         .arg(out)
+        .arg("--")
+        .arg(scenario)
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
@@ -148,30 +205,38 @@ fn timed(
             text
         })
     });
+    let mut seen = watch(child.id());
     let mut first = None;
+    let mut asked_to_stop = false;
     let status = loop {
         if let Some(status) = child.try_wait()? {
             break status;
         }
-        if first.is_none() && seen(out) {
+        if first.is_none() && seen() {
             first = Some(start.elapsed());
         }
-        if stop.load(Ordering::Relaxed) {
-            // the child has had the same Ctrl-C: it ends by itself
-            let _ = child.wait();
-            bail!("interrupted");
+        if stop.load(Ordering::Relaxed) && !asked_to_stop {
+            // our own child, not yet reaped: its pid is still its own
+            if let Ok(pid) = i32::try_from(child.id()) {
+                let _ = kill(Pid::from_raw(pid), Signal::SIGINT);
+            }
+            asked_to_stop = true;
         }
         std::thread::sleep(LOOK_EVERY);
     };
     let whole = start.elapsed();
     let err = stderr.and_then(|t| t.join().ok()).unwrap_or_default();
+    if asked_to_stop {
+        bail!("interrupted");
+    }
     if !status.success() {
-        let last: Vec<&str> = err.lines().rev().take(3).collect();
+        let lines: Vec<&str> = err.lines().filter(|l| !l.trim().is_empty()).collect();
+        let tail = &lines[lines.len().saturating_sub(6)..];
         bail!(
-            "`formation {} {}` failed ({status}): {}",
+            "`formation {} {} -- {scenario}` failed ({status}): {}",
             args.join(" "),
             out.display(),
-            last.into_iter().rev().collect::<Vec<_>>().join(" / ")
+            tail.join(" / ")
         );
     }
     Ok((whole, first))

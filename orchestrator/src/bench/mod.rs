@@ -73,7 +73,8 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 0.0, value_parser = seconds_up_to_a_day)]
     pub realtime_s: f64,
     /// Also time the start-up of a team this big: `formation run --followers N` of 1 s
-    /// simulated, three times, from the command to its first tick and to its end (0: skip).
+    /// simulated (at most 100; as `formation run` runs by default: iceoryx2, hybrid, the
+    /// recorder), three times, from the command to its first tick and to its end (0: skip).
     #[arg(long, default_value_t = 0, value_parser = clap::value_parser!(u64).range(0..=formation_tasks::limits::MAX_FOLLOWERS as u64))]
     pub startup_followers: u64,
     /// Rounds of every fast-mode configuration: one round of each configuration of a follower
@@ -447,26 +448,12 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             eprintln!("{what} …");
         }
     };
-    let mut configs = fast_configs(args, &base, &d, &say)?;
-    if let Some(host) = &args.split_host {
-        let s = measure::shortened(&base, args.ticks, 2)?;
-        let access = split_access(args, host)?;
-        let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
-            say(&format!(
-                "2 followers on {host}: {}, with the recorder{of}",
-                wait.name()
-            ));
-            d.measure_split(&s, host, &access, wait)
-        })?;
-        configs.extend(measured);
-    }
-    let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
-    let paced = paced_runs(args, &base, &d, &say)?;
+    // the whole commands first: what could stop them is found before the long measurements
+    let scratch = commands::Scratch::new()?;
     say(&format!(
         "`formation run {} --mode inproc`, 5 times",
         args.scenario
     ));
-    let scratch = commands::Scratch::new(runtime_dir)?;
     let whole = commands::whole_inproc(&args.scenario, &base, &scratch, 5, stop)?;
     let startup = match args.startup_followers {
         0 => None,
@@ -482,6 +469,22 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             )?)
         }
     };
+    drop(scratch);
+    let mut configs = fast_configs(args, &base, &d, &say)?;
+    if let Some(host) = &args.split_host {
+        let s = measure::shortened(&base, args.ticks, 2)?;
+        let access = split_access(args, host)?;
+        let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
+            say(&format!(
+                "2 followers on {host}: {}, with the recorder{of}",
+                wait.name()
+            ));
+            d.measure_split(&s, host, &access, wait)
+        })?;
+        configs.extend(measured);
+    }
+    let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
+    let paced = paced_runs(args, &base, &d, &say)?;
     let mut report = Report {
         whole_run: Some(whole),
         startup,

@@ -106,20 +106,24 @@ pub struct Startup {
     pub whole_s: Vec<f64>,
 }
 
-/// The median of `v` (the lower middle one of an even count), 0 for none.
-pub fn median(v: &[f64]) -> f64 {
+/// The median of `v` (the lower middle one of an even count); none unless every time in it
+/// is a real one (finite, above zero), as from a JSON someone may have edited.
+pub fn median(v: &[f64]) -> Option<f64> {
+    if v.is_empty() || v.iter().any(|x| !x.is_finite() || *x <= 0.0) {
+        return None;
+    }
     let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
-    v.get((v.len().max(1) - 1) / 2).copied().unwrap_or(0.0)
+    v.get((v.len() - 1) / 2).copied()
 }
 
 impl WholeRun {
-    /// Robot-steps per second at the median wall time.
-    pub fn median_rate(&self) -> f64 {
-        let mut w = self.wall_s.clone();
-        w.sort_by(f64::total_cmp);
-        w.get(w.len() / 2)
-            .map_or(0.0, |t| self.robot_steps as f64 / t.max(1e-9))
+    /// Robot-steps per second at the median wall time ([`median`]), and at the best.
+    pub fn rates(&self) -> Option<(f64, f64)> {
+        let m = median(&self.wall_s)?;
+        let best = self.wall_s.iter().copied().fold(f64::INFINITY, f64::min);
+        let steps = self.robot_steps as f64;
+        Some((steps / m, steps / best))
     }
 }
 

@@ -50,7 +50,7 @@ fn cpu_targets(r: &Report, t: &mut Vec<Target>) {
         let within = by.iter().filter(|(_, v)| **v <= limit).count();
         let each: Vec<String> = by
             .iter()
-            .map(|(who, v)| format!("{who} {:.1} (× {:.0})", *v / 1e3, *v / base.max(1.0)))
+            .map(|(who, v)| format!("{who} {:.1} (× {:.1})", *v / 1e3, *v / base.max(1.0)))
             .collect();
         t.push(Target {
             what: format!(
@@ -72,17 +72,20 @@ fn cpu_targets(r: &Report, t: &mut Vec<Target>) {
         .iter()
         .find(|x| x.wait == "hybrid" && x.split_host.is_none())
     {
+        // the scenario's dt sets the tick: 10 ms for the paper's scenarios
+        let tick_s = h.seconds / h.ticks.max(1) as f64;
         t.push(Target {
             what: format!(
-                "real time (10 ms ticks, hybrid, recorder, {} followers): the whole run ≤ \
+                "real time ({:.0} ms ticks, hybrid, recorder, {} followers): the whole run ≤ \
                  {PACED_PCT_OF_CORE:.0} % of one core",
+                tick_s * 1e3,
                 h.followers
             ),
             figure: format!(
                 "{:.1} % ({} processes, {:.0} µs of CPU a tick)",
                 h.cpu_pct_of_core,
                 h.processes,
-                h.cpu_pct_of_core * 100.0
+                h.cpu_pct_of_core / 100.0 * tick_s * 1e6
             ),
             met: Some(h.cpu_pct_of_core <= PACED_PCT_OF_CORE),
         });
@@ -184,8 +187,11 @@ fn startup_targets(r: &Report, t: &mut Vec<Target>) {
         let m = median(v);
         t.push(Target {
             what: format!("{run}: {what} ≤ {limit:.0} s"),
-            figure: format!("{m:.2} s at the median of {} runs ({} s)", v.len(), list(v)),
-            met: Some(m <= limit),
+            figure: match m {
+                Some(m) => format!("{m:.2} s at the median of {} runs ({} s)", v.len(), list(v)),
+                None => format!("no valid runs ({} s)", list(v)),
+            },
+            met: m.map(|m| m <= limit),
         });
     }
 }
@@ -231,7 +237,7 @@ pub(super) fn cpu_by_process_table(s: &mut String, r: &Report) {
 
 /// The start-up runs.
 pub(super) fn startup_table(s: &mut String, r: &Report) {
-    let Some(st) = &r.startup else {
+    let Some(st) = r.startup.as_ref().filter(|st| !st.startup_s.is_empty()) else {
         return;
     };
     table(

@@ -526,35 +526,39 @@ fn tick_targets(r: &Report, t: &mut Vec<Target>) {
 /// The whole in-process command.
 fn whole_run_target(r: &Report, t: &mut Vec<Target>) {
     let n = 2;
-    if let Some(w) = &r.whole_run {
-        let rate = w.median_rate();
-        let best = w.wall_s.iter().copied().fold(f64::INFINITY, f64::min);
-        let how = if w.whole_command {
-            "the whole command as a user times it: the process's start, the scenario, the CSV, \
-             the summary and the run folder"
-        } else {
-            "CSV included (the run itself: the process's start, the summary and the folder's \
-             fsync left out)"
-        };
-        t.push(Target {
-            what: format!(
-                "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, {how}",
-                w.scenario
-            ),
-            figure: format!(
-                "{:.2} M/s at the median of {} runs (best {:.2} M/s); the steps alone, {}",
-                rate / 1e6,
+    let Some(w) = &r.whole_run else {
+        return;
+    };
+    let how = if w.whole_command {
+        "the whole command as a user times it: the process's start, the scenario, the CSV, \
+         the summary and the run folder"
+    } else {
+        "CSV included (the run itself: the process's start, the summary and the folder's \
+         fsync left out)"
+    };
+    let steps = r.find("inproc", "none", n, false).map_or("–".into(), |c| {
+        format!(
+            "{:.2} M/s ({n} followers, in-process row)",
+            (1 + 2 * n) as f64 * 1e3 / c.p50_ns.max(1) as f64
+        )
+    });
+    let rates = w.rates();
+    t.push(Target {
+        what: format!(
+            "`formation run {} --mode inproc` ≥ 1,000,000 robot-steps/s, {how}",
+            w.scenario
+        ),
+        figure: match rates {
+            Some((median, best)) => format!(
+                "{:.2} M/s at the median of {} runs (best {:.2} M/s); the steps alone, {steps}",
+                median / 1e6,
                 w.wall_s.len(),
-                w.robot_steps as f64 / best.max(1e-9) / 1e6,
-                r.find("inproc", "none", n, false)
-                    .map_or("–".into(), |c| format!(
-                        "{:.2} M/s ({n} followers, in-process row)",
-                        (1 + 2 * n) as f64 * 1e3 / c.p50_ns.max(1) as f64
-                    ))
+                best / 1e6
             ),
-            met: Some(rate >= 1e6),
-        });
-    }
+            None => format!("no valid runs ({:?} s)", w.wall_s),
+        },
+        met: rates.map(|(median, _)| median >= 1e6),
+    });
 }
 
 /// Ticks per second as a run goes, and the tail of the tick.
