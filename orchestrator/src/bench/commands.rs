@@ -66,7 +66,7 @@ pub fn whole_inproc(
     for i in 0..runs {
         let out = scratch.0.join(format!("whole-{i}"));
         let args = ["run", "--mode", "inproc", "--out"].map(Into::into);
-        let timed = timed(&args, &out, scenario, stop, || false);
+        let timed = timed(&args, &out, scenario, stop, |_| false);
         let _ = std::fs::remove_dir_all(&out);
         wall_s.push(timed?.0.as_secs_f64());
     }
@@ -114,8 +114,8 @@ pub fn startup(
             runtime_dir.display().to_string(),
             "--out".into(),
         ];
-        let timed = timed_child(&args, &out, &scenario, stop, |pid| {
-            move || has_started(runtime_dir, pid)
+        let timed = timed(&args, &out, &scenario, stop, |pid| {
+            has_started(runtime_dir, pid)
         });
         let _ = std::fs::remove_dir_all(&out);
         let (whole, first_tick) = timed?;
@@ -149,43 +149,17 @@ fn has_started(rt: &Path, pid: u32) -> bool {
     })
 }
 
-/// This program, to start again: the file it runs from even if it has since been replaced on
-/// disk (a rebuild during the benchmark), else where it was started from.
-pub fn this_program() -> Result<PathBuf> {
-    let proc_exe = PathBuf::from("/proc/self/exe");
-    if proc_exe.exists() {
-        return Ok(proc_exe);
-    }
-    std::env::current_exe().context("locating the formation executable")
-}
-
-/// [`timed_child`] with a watch that needs no pid.
+/// Runs this program with `args`, `out` and `-- scenario`, asking `seen` every [`LOOK_EVERY`]
+/// with the child's pid: how long the command took, and when `seen` first held. Stopped
+/// (Ctrl-C, or a signal to this process alone), it asks the child to stop too and waits for it.
 fn timed(
     args: &[String],
     out: &Path,
     scenario: &str,
     stop: &AtomicBool,
-    seen: impl FnMut() -> bool,
+    mut seen: impl FnMut(u32) -> bool,
 ) -> Result<(Duration, Option<Duration>)> {
-    let mut seen = Some(seen);
-    timed_child(args, out, scenario, stop, |_| {
-        let mut f = seen.take();
-        move || f.as_mut().is_some_and(|f| f())
-    })
-}
-
-/// Runs this program with `args`, `out` and `-- scenario`, watched every [`LOOK_EVERY`] by what
-/// `watch` makes of the child's pid: how long the command took, and when the watch first held.
-/// Stopped (Ctrl-C, or a signal to this process alone), it asks the child to stop too and
-/// waits for it.
-fn timed_child<W: FnMut() -> bool>(
-    args: &[String],
-    out: &Path,
-    scenario: &str,
-    stop: &AtomicBool,
-    watch: impl FnOnce(u32) -> W,
-) -> Result<(Duration, Option<Duration>)> {
-    let exe = this_program()?;
+    let exe = crate::run::supervisor::this_program()?;
     let start = Instant::now();
     let mut child = Command::new(&exe)
         .args(args)
@@ -205,14 +179,13 @@ fn timed_child<W: FnMut() -> bool>(
             text
         })
     });
-    let mut seen = watch(child.id());
     let mut first = None;
     let mut asked_to_stop = false;
     let status = loop {
         if let Some(status) = child.try_wait()? {
             break status;
         }
-        if first.is_none() && seen() {
+        if first.is_none() && seen(child.id()) {
             first = Some(start.elapsed());
         }
         if stop.load(Ordering::Relaxed) && !asked_to_stop {

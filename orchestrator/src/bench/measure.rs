@@ -89,12 +89,34 @@ impl Config {
     }
 }
 
-/// CPU time per tick while ticking: of every process, of the recorder's, and of each.
+/// CPU time while ticking, of each process, over the run's ticks: per tick of every process,
+/// of the recorder's, and of each.
 #[derive(Debug, Clone)]
 pub struct TickCpu {
-    pub all: Duration,
-    pub recorder: Option<Duration>,
-    pub by: BTreeMap<String, Duration>,
+    ticks: u32,
+    total_by: BTreeMap<String, Duration>,
+}
+
+impl TickCpu {
+    fn per_tick(&self, cpu: Duration) -> Duration {
+        cpu / self.ticks.max(1)
+    }
+
+    pub fn all(&self) -> Duration {
+        self.per_tick(self.total_by.values().sum())
+    }
+
+    pub fn recorder(&self) -> Option<Duration> {
+        self.total_by
+            .get(&Role::Recorder.name())
+            .map(|c| self.per_tick(*c))
+    }
+
+    pub fn by(&self) -> impl Iterator<Item = (&String, Duration)> {
+        self.total_by
+            .iter()
+            .map(|(who, c)| (who, self.per_tick(*c)))
+    }
 }
 
 /// CPU time and context switches, of this process and every child it has reaped.
@@ -239,14 +261,9 @@ impl Distributed<'_> {
         let by = &outcome.tick_cpu;
         let ticks = by.values().map(|(_, t)| *t).max();
         let ticks = ticks.context("no participant reported its CPU time")?;
-        let per_tick = |cpu: Duration| cpu / u32::try_from(ticks.max(1)).unwrap_or(u32::MAX);
         let cpu = TickCpu {
-            all: per_tick(by.values().map(|(c, _)| *c).sum()),
-            recorder: by.get(&Role::Recorder.name()).map(|(c, _)| per_tick(*c)),
-            by: by
-                .iter()
-                .map(|(who, (c, _))| (who.clone(), per_tick(*c)))
-                .collect(),
+            ticks: u32::try_from(ticks).unwrap_or(u32::MAX),
+            total_by: by.iter().map(|(who, (c, _))| (who.clone(), *c)).collect(),
         };
         Ok((outcome.clock, usage() - u0, cpu))
     }
@@ -364,11 +381,10 @@ impl Distributed<'_> {
             p999_ns: c.tick_latency.p999_ns,
             max_ns: c.tick_latency.max_ns,
             ticks_per_s: c.ticks as f64 / c.wall_time_s.max(1e-9),
-            cpu_ns_per_tick: cpu.all.as_nanos() as f64,
-            recorder_cpu_ns_per_tick: cpu.recorder.map(|c| c.as_nanos() as f64),
+            cpu_ns_per_tick: cpu.all().as_nanos() as f64,
+            recorder_cpu_ns_per_tick: cpu.recorder().map(|c| c.as_nanos() as f64),
             cpu_ns_per_tick_by: cpu
-                .by
-                .iter()
+                .by()
                 .map(|(who, c)| (who.clone(), c.as_nanos() as f64))
                 .collect(),
             switches_per_tick: u.switches as f64 / c.ticks.max(1) as f64,

@@ -384,6 +384,7 @@ fn paced_runs(
     args: &BenchArgs,
     base: &formation_tasks::scenario::Scenario,
     d: &Distributed<'_>,
+    split: Option<(&String, &crate::hosts::access::Access)>,
     say: &dyn Fn(&str),
 ) -> Result<Vec<realtime::Realtime>> {
     let mut paced = Vec::new();
@@ -399,15 +400,14 @@ fn paced_runs(
         ));
         paced.push(realtime::measure(d, &s, args.realtime_s, wait)?);
     }
-    if let Some(host) = &args.split_host {
-        let access = split_access(args, host)?;
+    if let Some((host, access)) = split {
         for &wait in &args.wait {
             say(&format!(
                 "real time: {} s, 2 followers on {host}, {}",
                 args.realtime_s,
                 wait.name()
             ));
-            let (options, name) = d.split_options(&s, host, &access, wait)?;
+            let (options, name) = d.split_options(&s, host, access, wait)?;
             paced.push(realtime::measure_with(
                 d,
                 &s,
@@ -448,7 +448,13 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             eprintln!("{what} …");
         }
     };
-    // the whole commands first: what could stop them is found before the long measurements
+    // the other host's files are checked, and the whole commands run, before the long
+    // measurements: what could stop them is found first
+    let split_access = args
+        .split_host
+        .as_ref()
+        .map(|host| split_access(args, host).map(|a| (host, a)))
+        .transpose()?;
     let scratch = commands::Scratch::new()?;
     say(&format!(
         "`formation run {} --mode inproc`, 5 times",
@@ -471,20 +477,20 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     };
     drop(scratch);
     let mut configs = fast_configs(args, &base, &d, &say)?;
-    if let Some(host) = &args.split_host {
+    if let Some((host, access)) = &split_access {
         let s = measure::shortened(&base, args.ticks, 2)?;
-        let access = split_access(args, host)?;
         let measured = in_rounds(&args.wait, args.rounds, |&wait, of| {
             say(&format!(
                 "2 followers on {host}: {}, with the recorder{of}",
                 wait.name()
             ));
-            d.measure_split(&s, host, &access, wait)
+            d.measure_split(&s, host, access, wait)
         })?;
         configs.extend(measured);
     }
     let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
-    let paced = paced_runs(args, &base, &d, &say)?;
+    let split = split_access.as_ref().map(|(host, access)| (*host, access));
+    let paced = paced_runs(args, &base, &d, split, &say)?;
     let mut report = Report {
         whole_run: Some(whole),
         startup,

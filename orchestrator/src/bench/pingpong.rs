@@ -127,7 +127,7 @@ impl Drop for PeerProcess {
 }
 
 fn spawn_peer(runtime_dir: &Path, run: &str, args: &[String]) -> Result<PeerProcess> {
-    let exe = super::commands::this_program()?;
+    let exe = crate::run::supervisor::this_program()?;
     let mut cmd = std::process::Command::new(exe);
     cmd.arg("--runtime-dir")
         .arg(runtime_dir)

@@ -67,7 +67,7 @@ pub fn measure_with(
     options.realtime = Some(1.0);
     let (c, _, cpu_per_tick) = d.run(&s, &options, true)?;
     let wall = c.wall_time_s.max(1e-9);
-    let cpu = cpu_per_tick.all.as_secs_f64() * c.ticks as f64;
+    let cpu = cpu_per_tick.all().as_secs_f64() * c.ticks as f64;
     let compute_s: f64 = c
         .participants
         .values()

@@ -143,6 +143,26 @@ impl Report {
         self.best_of("iceoryx2", followers)
     }
 
+    /// The configurations run split over two hosts (`--split-host`).
+    pub fn split(&self) -> impl Iterator<Item = &Config> {
+        self.configs
+            .iter()
+            .filter(|c| c.transport.starts_with("split"))
+    }
+
+    /// The same run as the split configuration `split` on one host (iceoryx2, its wait, with
+    /// the recorder).
+    pub fn on_one_host(&self, split: &Config) -> Option<&Config> {
+        self.find("iceoryx2", &split.wait, split.followers, true)
+    }
+
+    /// The paced run with `wait` on this host alone.
+    pub fn paced_here(&self, wait: &str) -> Option<&Realtime> {
+        self.realtime
+            .iter()
+            .find(|x| x.wait == wait && x.split_host.is_none())
+    }
+
     pub fn find(
         &self,
         transport: &str,

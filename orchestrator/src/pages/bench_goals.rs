@@ -4,7 +4,7 @@
 //! Zenoh's round trip, a paced split run, the start-up of a big team). Also the tables they
 //! read: each process's CPU per tick, and the start-up.
 
-use super::bench_table::{table, us, Target};
+use super::bench_table::{over, table, us, Target};
 use crate::bench::measure::Config;
 use crate::bench::report::{median, Report};
 use std::fmt::Write as _;
@@ -67,11 +67,7 @@ fn cpu_targets(r: &Report, t: &mut Vec<Target>) {
             met: Some(within == by.len()),
         });
     }
-    if let Some(h) = r
-        .realtime
-        .iter()
-        .find(|x| x.wait == "hybrid" && x.split_host.is_none())
-    {
+    if let Some(h) = r.paced_here("hybrid") {
         // the scenario's dt sets the tick: 10 ms for the paper's scenarios
         let tick_s = h.seconds / h.ticks.max(1) as f64;
         t.push(Target {
@@ -95,13 +91,8 @@ fn cpu_targets(r: &Report, t: &mut Vec<Target>) {
 /// The split tick against the same run on one host and against Zenoh's round trip; the paced
 /// split runs.
 fn split_targets(r: &Report, t: &mut Vec<Target>) {
-    let split: Vec<&Config> = r
-        .configs
-        .iter()
-        .filter(|c| c.transport.starts_with("split"))
-        .collect();
-    for c in split {
-        let Some(local) = r.find("iceoryx2", &c.wait, c.followers, true) else {
+    for c in r.split() {
+        let Some(local) = r.on_one_host(c) else {
             continue;
         };
         t.push(Target {
@@ -114,7 +105,7 @@ fn split_targets(r: &Report, t: &mut Vec<Target>) {
                 "{} vs {} µs: × {:.1}",
                 us(c.p50_ns),
                 us(local.p50_ns),
-                c.p50_ns as f64 / local.p50_ns.max(1) as f64
+                over(c.p50_ns, local.p50_ns)
             ),
             met: Some(c.p50_ns as f64 <= SPLIT_TIMES_LOCAL * local.p50_ns as f64),
         });

@@ -1,8 +1,13 @@
 //! The pieces the benchmark page ([`super::benchmarks`]) and its later goals
 //! ([`super::bench_goals`]) are written with: a Markdown table, a figure in µs, a goal and
-//! whether it is met.
+//! whether it is met, and a ratio.
 
 use std::fmt::Write as _;
+
+/// `a` ÷ `b`, against a zero `b` as if it were 1.
+pub(super) fn over(a: u64, b: u64) -> f64 {
+    a as f64 / b.max(1) as f64
+}
 
 /// Nanoseconds as microseconds, one decimal.
 pub(super) fn us(ns: u64) -> String {

@@ -2,7 +2,7 @@
 //! targets of issue #5 checked against the figures) and a PNG of tick latency against
 //! followers.
 
-use super::bench_table::{table, us, Target};
+use super::bench_table::{over, table, us, Target};
 use crate::bench::measure::Config;
 use crate::bench::report::Report;
 use anyhow::{Context, Result};
@@ -406,10 +406,6 @@ fn missed(r: &Report) -> Option<String> {
     (!s.is_empty()).then_some(s)
 }
 
-fn over(a: u64, b: u64) -> f64 {
-    a as f64 / b.max(1) as f64
-}
-
 /// The iceoryx2 runs as `formation run` has them, then pinned (`--pin`) if measured.
 const ICEORYX2: [&str; 2] = ["iceoryx2", crate::bench::measure::ICEORYX2_PINNED];
 
@@ -608,11 +604,7 @@ fn growth_and_realtime_targets(r: &Report, t: &mut Vec<Target>) {
             met: Some(g.exponent <= 1.0),
         });
     }
-    if let Some(h) = r
-        .realtime
-        .iter()
-        .find(|x| x.wait == "hybrid" && x.split_host.is_none())
-    {
+    if let Some(h) = r.paced_here("hybrid") {
         t.push(Target {
             what: "real time, hybrid: lateness p99 ≤ 200 µs".into(),
             figure: format!("{} µs", us(h.lateness_p99_ns)),
@@ -796,11 +788,7 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
 /// configuration (`--split-host`): each split row beside the same wait on one host, both with
 /// the recorder, and the Zenoh ping-pong beside iceoryx2's.
 fn across_hosts(r: &Report) -> Option<String> {
-    let split: Vec<&Config> = r
-        .configs
-        .iter()
-        .filter(|c| c.transport.starts_with("split"))
-        .collect();
+    let split: Vec<&Config> = r.split().collect();
     if split.is_empty() {
         return None;
     }
@@ -814,14 +802,14 @@ fn across_hosts(r: &Report) -> Option<String> {
          |---|---:|---:|---:|---:|---:|\n",
     );
     for c in split {
-        if let Some(local) = r.find("iceoryx2", &c.wait, c.followers, true) {
+        if let Some(local) = r.on_one_host(c) {
             let _ = writeln!(
                 s,
                 "| {} | {:.1} | {:.1} | {:.1} | {:.0} | {:.0} |",
                 c.wait,
                 local.p50_ns as f64 / 1e3,
                 c.p50_ns as f64 / 1e3,
-                c.p50_ns as f64 / local.p50_ns.max(1) as f64,
+                over(c.p50_ns, local.p50_ns),
                 local.ticks_per_s,
                 c.ticks_per_s
             );

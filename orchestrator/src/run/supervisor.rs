@@ -32,6 +32,16 @@ pub fn bin_dir() -> Result<PathBuf> {
         .unwrap_or_else(|| PathBuf::from(".")))
 }
 
+/// This program, to start again: the file it runs from even if it has since been replaced on
+/// disk (a rebuild during a benchmark), else where it was started from.
+pub fn this_program() -> Result<PathBuf> {
+    let proc_exe = PathBuf::from("/proc/self/exe");
+    if proc_exe.exists() {
+        return Ok(proc_exe);
+    }
+    std::env::current_exe().context("locating the formation executable")
+}
+
 /// Where a participant's process runs.
 pub enum Proc {
     /// A child of this process.
