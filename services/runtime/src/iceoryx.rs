@@ -220,11 +220,11 @@ pub fn open_snapshots(
 }
 
 /// Opens (or creates) the event service `name`.
-pub fn open_event(
-    node: &Node<ipc::Service>,
+pub fn open_event<S: iceoryx2::service::Service>(
+    node: &Node<S>,
     name: &str,
     limits: ServiceLimits,
-) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, RuntimeError> {
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<S>, RuntimeError> {
     node.service_builder(&service_name(name)?)
         .event()
         .max_notifiers(limits.notifiers)
@@ -276,11 +276,11 @@ pub fn config(dir: &RunDir, expired_connections: usize) -> Result<Config, Runtim
 }
 
 /// A node of run `dir` with `limits`, named `name`.
-fn node(
+fn node<S: iceoryx2::service::Service>(
     dir: &super::RunDir,
     name: &str,
     limits: ServiceLimits,
-) -> Result<Node<ipc::Service>, RuntimeError> {
+) -> Result<Node<S>, RuntimeError> {
     // iceoryx2 warns that it runs on its default configuration: that is intended
     set_log_level(LogLevel::Error);
     let node_name =
@@ -289,7 +289,7 @@ fn node(
         .name(&node_name)
         .config(&config(dir, limits.expired_connections())?)
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<ipc::Service>()
+        .create::<S>()
         .map_err(|e| RuntimeError::ipc("create node", e))
 }
 
@@ -358,11 +358,13 @@ pub fn create_run_services(
     })
 }
 
-/// A notifier of participant `me`'s wake-up event, on a node of its own (for a thread that
-/// wakes `me` when something arrives by another way than iceoryx2).
+/// A notifier of participant `me`'s wake-up event, on a node of its own, that any thread may
+/// use (for what wakes `me` when something arrives by another way than iceoryx2). The same
+/// event as the participant's listener, opened through iceoryx2's thread-safe flavour of its
+/// services (the same shared memory and datagrams, its ports behind a mutex).
 pub struct WakeNotifier {
-    notifier: Notifier<ipc::Service>,
-    _node: Node<ipc::Service>,
+    notifier: Notifier<ipc_threadsafe::Service>,
+    _node: Node<ipc_threadsafe::Service>,
 }
 
 impl WakeNotifier {

@@ -7,6 +7,7 @@
 //! task's `step` to these ports.
 
 pub mod clock_loop;
+pub mod crossing;
 pub mod delays;
 pub mod error;
 pub mod iceoryx;

@@ -1,70 +1,39 @@
 //! The transport of a run spread over hosts: iceoryx2 between participants that share a host,
-//! Zenoh for what crosses to another. Every sink publishes on iceoryx2 as on one host, and also
-//! under the stream's Zenoh key for its host when some consumer runs elsewhere
-//! ([`Placement::leaves`]); every source reads iceoryx2 and the keys of the other hosts its
-//! messages may come from ([`Placement::origins`]), so nothing arrives twice. A message that
-//! comes over Zenoh wakes its consumer the way a local publisher would: a small thread notifies
-//! the consumer's own wake-up event, and the tick loop is unchanged.
+//! Zenoh for what crosses to another. Every sink publishes on iceoryx2 as on one host; what a
+//! step sends to a consumer elsewhere goes in that consumer's bundle ([`super::crossing`]), and
+//! what is sent outside a step under the stream's Zenoh key for its host
+//! ([`Placement::leaves`]). Every source reads iceoryx2, the bundles of its publishers
+//! elsewhere, and the keys of the other hosts its messages may come from
+//! ([`Placement::origins`]), so nothing arrives twice. A message that
+//! comes over Zenoh wakes its consumer the way a local publisher would: the Zenoh thread that
+//! received it notifies the consumer's own wake-up event, and the tick loop is unchanged.
 
-use super::iceoryx::{Iceoryx, ServiceLimits};
+use super::crossing::{first_match, Inbox, Incoming, Outgoing};
+use super::iceoryx::{wake_notifier, Iceoryx, WakeNotifier};
 pub use super::remote::Remote;
 use super::transport::{Block, Endpoint, Sink, Source, Transport};
 use super::zenoh_link::data_key;
-use super::{RunDir, RuntimeError};
+use super::RuntimeError;
 use formation_tasks::graph::Stream;
 use ipc_types::Message;
-use std::cell::RefCell;
-use std::collections::VecDeque;
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{mpsc, Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::cell::{Cell, RefCell};
+use std::rc::Rc;
+use std::sync::Arc;
 use zenoh::Wait;
 
 pub struct Split {
     local: Iceoryx,
     remote: Remote,
     run: String,
-    /// Wakes this participant when a message comes over Zenoh (none when nobody is woken).
-    waker: Option<mpsc::SyncSender<()>>,
-}
-
-/// Starts the thread that notifies `me`'s wake-up event each time it is told to.
-fn start_waker(
-    dir: &RunDir,
-    me: &str,
-    limits: ServiceLimits,
-) -> Result<mpsc::SyncSender<()>, RuntimeError> {
-    let (tx, rx) = mpsc::sync_channel::<()>(1);
-    let (ready_tx, ready_rx) = mpsc::channel();
-    let dir = dir.clone();
-    let me = me.to_string();
-    std::thread::Builder::new()
-        .name("zenoh-waker".into())
-        .spawn(move || {
-            let notifier = match super::iceoryx::wake_notifier(&dir, &me, limits) {
-                Ok(n) => {
-                    let _ = ready_tx.send(Ok(()));
-                    n
-                }
-                Err(e) => {
-                    let _ = ready_tx.send(Err(e));
-                    return;
-                }
-            };
-            // ends when the transport and its subscribers are gone
-            while rx.recv().is_ok() {
-                if let Err(e) = notifier.notify() {
-                    crate::say_note(format_args!(
-                        "warning: {me}: waking on a message from Zenoh: {e}"
-                    ));
-                }
-            }
-        })
-        .map_err(|e| RuntimeError::Zenoh(format!("starting the waker: {e}")))?;
-    ready_rx
-        .recv()
-        .map_err(|_| RuntimeError::Zenoh("the waker did not start".into()))??;
-    Ok(tx)
+    /// This participant's name.
+    me: String,
+    /// Wakes this participant when a message comes over Zenoh (none when nobody is woken),
+    /// from the Zenoh thread that received it.
+    waker: Option<Arc<WakeNotifier>>,
+    /// What this participant's step sends to each participant on another host.
+    outgoing: Rc<Outgoing>,
+    /// Where what the others' steps send it goes.
+    incoming: Incoming,
 }
 
 impl Split {
@@ -72,7 +41,7 @@ impl Split {
     pub fn open_remote(at: &Endpoint<'_>, remote: Remote) -> Result<Self, RuntimeError> {
         let local = Iceoryx::open(at)?;
         let waker = if at.notify {
-            Some(start_waker(at.dir, at.me, local.limits)?)
+            Some(Arc::new(wake_notifier(at.dir, at.me, local.limits)?))
         } else {
             None
         };
@@ -80,7 +49,10 @@ impl Split {
             local,
             remote,
             run: at.dir.run.clone(),
+            me: at.me.to_string(),
             waker,
+            outgoing: Rc::default(),
+            incoming: Incoming::default(),
         })
     }
 }
@@ -98,8 +70,23 @@ impl Transport for Split {
     fn source(&self, stream: &Stream) -> Result<Box<dyn Source>, RuntimeError> {
         let local = self.local.source(stream)?;
         let service = stream.service(&self.run);
-        let origins = self.remote.placement.origins(stream, &self.remote.here);
+        let placement = &self.remote.placement;
+        let origins = placement.origins(stream, &self.remote.here);
         let inbox = Arc::new(Inbox::default());
+        let short = stream.short_name();
+        for p in &stream.publishers {
+            if placement.host(*p) != self.remote.here {
+                self.incoming.route(
+                    &self.remote.session,
+                    &self.run,
+                    (&p.name(), &self.me),
+                    &short,
+                    stream.payload,
+                    Arc::clone(&inbox),
+                    self.waker.clone(),
+                )?;
+            }
+        }
         let mut subscribers = Vec::new();
         for host in origins {
             let key = data_key(&service, &host);
@@ -111,16 +98,13 @@ impl Transport for Split {
                 .session
                 .declare_subscriber(&key)
                 .callback(move |sample| {
-                    let bytes = sample.payload().to_bytes();
-                    match Message::from_bytes(payload, &bytes) {
-                        Some(m) => inbox.push(m),
-                        None => {
-                            inbox.bad.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
+                    inbox.take(payload, &sample.payload().to_bytes());
                     if let Some(w) = &waker {
-                        // a wake-up already waiting will do
-                        let _ = w.try_send(());
+                        if let Err(e) = w.notify() {
+                            crate::say_note(format_args!(
+                                "warning: waking on a message from Zenoh: {e}"
+                            ));
+                        }
                     }
                 })
                 .wait()
@@ -152,11 +136,30 @@ impl Transport for Split {
         } else {
             None
         };
+        // what this participant's steps send goes in bundles to each consumer elsewhere
+        let mut bundled_to: Vec<String> = Vec::new();
+        if stream.publishers.iter().any(|r| r.name() == self.me) {
+            for c in &stream.consumers {
+                let host = self.remote.placement.host(c.role);
+                let name = c.role.name();
+                if host != self.remote.here && !bundled_to.contains(&name) {
+                    let session = &self.remote.session;
+                    self.outgoing
+                        .declare(session, &self.run, &self.me, &name, host)?;
+                    bundled_to.push(name);
+                }
+            }
+        }
         Ok(Box::new(SplitSink {
             local,
             remote,
+            bundle: (!bundled_to.is_empty()).then(|| Bundled {
+                outgoing: Rc::clone(&self.outgoing),
+                consumers: bundled_to,
+                stream: stream.short_name(),
+            }),
             bytes: RefCell::new(Vec::new()),
-            matched: std::cell::Cell::new(false),
+            matched: Cell::new(false),
             gone: {
                 let (remote, stream) = (self.remote.clone(), stream.clone());
                 Box::new(move || remote.only_lost_elsewhere(&stream))
@@ -180,21 +183,10 @@ impl Transport for Split {
     ) -> Result<R, RuntimeError> {
         self.local.with_block(f)
     }
-}
 
-/// Messages that came over Zenoh for one source, oldest first.
-#[derive(Default)]
-struct Inbox {
-    queue: Mutex<VecDeque<Message>>,
-    /// Samples that were not a message of the stream's payload.
-    bad: AtomicU64,
-}
-
-impl Inbox {
-    fn push(&self, m: Message) {
-        if let Ok(mut q) = self.queue.lock() {
-            q.push_back(m);
-        }
+    fn batch<R>(&self, f: impl FnOnce() -> Result<R, RuntimeError>) -> Result<R, RuntimeError> {
+        let lost = |host: &str| self.remote.lost.lock().is_ok_and(|l| l.contains(host));
+        self.outgoing.step(&lost, f)
     }
 }
 
@@ -210,81 +202,41 @@ impl Source for SplitSource {
         if let Some(m) = self.local.next()? {
             return Ok(Some(m));
         }
-        let bad = self.inbox.bad.load(Ordering::Relaxed);
-        if bad > 0 {
-            return Err(RuntimeError::Zenoh(format!(
-                "{}: {bad} messages from another host were not of this service's type (a \
-                 different version of formation there?)",
-                self.service
-            )));
-        }
-        Ok(self
-            .inbox
-            .queue
-            .lock()
-            .map_err(|_| RuntimeError::Zenoh(format!("{}: inbox poisoned", self.service)))?
-            .pop_front())
+        self.inbox.next(&self.service)
     }
 }
 
 struct SplitSink {
     local: Box<dyn Sink>,
+    /// The stream's own key, for what is sent outside a step.
     remote: Option<zenoh::pubsub::Publisher<'static>>,
+    /// The bundles what a step sends goes in.
+    bundle: Option<Bundled>,
     bytes: RefCell<Vec<u8>>,
     /// Whether the publisher has known of a subscriber on another host.
-    matched: std::cell::Cell<bool>,
+    matched: Cell<bool>,
     /// Whether every consumer on another host is on a host the run has lost.
     gone: Box<dyn Fn() -> bool>,
 }
 
-/// How long a publisher's first message waits for the session to know of a subscriber on
-/// another host, at most.
-const FIRST_MATCH: Duration = Duration::from_secs(10);
-
-impl SplitSink {
-    /// Waits, before the publisher's first message, until its session knows of a subscriber
-    /// on another host: a Zenoh client sends a message only where it knows one, and a
-    /// consumer's subscription can reach the publisher's session after the consumer's READY
-    /// has reached the clock (by another way through the routers), so the run's first messages
-    /// would be lost. Every consumer subscribes before it says READY; one that never comes
-    /// (gone under hold/brake/drop) is waited for `FIRST_MATCH` once.
-    fn first_match(&self, p: &zenoh::pubsub::Publisher<'static>) -> Result<(), RuntimeError> {
-        if self.matched.get() {
-            return Ok(());
-        }
-        let start = Instant::now();
-        loop {
-            let status = p.matching_status().wait().map_err(|e| {
-                RuntimeError::Zenoh(format!(
-                    "subscribers of {}: {}",
-                    p.key_expr(),
-                    super::zenoh_link::plain(e)
-                ))
-            })?;
-            // nobody is left to wait for on a lost host
-            if status.matching() || (self.gone)() {
-                break;
-            }
-            if start.elapsed() > FIRST_MATCH {
-                crate::say_note(format_args!(
-                    "warning: nobody on another host subscribed to {} within {FIRST_MATCH:?}; \
-                     sending anyway",
-                    p.key_expr()
-                ));
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        self.matched.set(true);
-        Ok(())
-    }
+/// Where a sink's messages sent during a step go: the bundles to the stream's consumers on
+/// other hosts.
+struct Bundled {
+    outgoing: Rc<Outgoing>,
+    consumers: Vec<String>,
+    /// The stream's short name, as in the bundles.
+    stream: String,
 }
 
 impl Sink for SplitSink {
     fn send(&self, message: &Message) -> Result<(), RuntimeError> {
         self.local.send(message)?;
+        if let Some(b) = self.bundle.as_ref().filter(|b| b.outgoing.is_open()) {
+            b.outgoing.add(&b.consumers, &b.stream, message);
+            return Ok(());
+        }
         if let Some(p) = &self.remote {
-            self.first_match(p)?;
+            first_match(p, &self.matched, &*self.gone)?;
             let mut bytes = self.bytes.borrow_mut();
             bytes.clear();
             message.write_bytes(&mut bytes);

@@ -171,15 +171,17 @@ pub fn serve<T: Task, Tr: Transport>(session: Session<Tr>) -> Result<(), Runtime
             let start = Instant::now();
             out.clear();
             Inputs::of(&inputs.slots, |i| task.step(k, i, &mut out));
-            outputs.publish(&out)?;
-            let report = TickReport {
-                wait,
-                compute: start.elapsed(),
-                rejected: inputs.rejected(),
-                state: encode(task.state())?,
-                defer_ack: false,
-            };
-            ticks.done(k, report)?;
+            session.transport.batch(|| {
+                outputs.publish(&out)?;
+                let report = TickReport {
+                    wait,
+                    compute: start.elapsed(),
+                    rejected: inputs.rejected(),
+                    state: encode(task.state())?,
+                    defer_ack: false,
+                };
+                ticks.done(k, report)
+            })?;
         }
         Ok(())
     })

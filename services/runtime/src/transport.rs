@@ -125,6 +125,12 @@ pub trait Transport: Sized {
     /// there from now on, and waits for nobody there (a run spread over hosts only).
     fn lose_host(&self, _host: &str) {}
 
+    /// Runs `f`, the sends of one step: a transport may hold back what crosses to another host
+    /// until `f` ends, and send it together ([`super::crossing`]).
+    fn batch<R>(&self, f: impl FnOnce() -> Result<R, RuntimeError>) -> Result<R, RuntimeError> {
+        f()
+    }
+
     /// Runs `f` with a [`Block`] that sleeps until this participant may have input.
     fn with_block<R>(
         &self,

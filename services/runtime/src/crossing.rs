@@ -1,0 +1,379 @@
+//! What crosses to another host in a run spread over hosts, besides the stream keys of
+//! [`super::split`]: the *bundles*. What a participant sends in one step to one participant on
+//! another host goes as one Zenoh message, every message of that step the other consumes (its
+//! inputs, the recorder's records, the clock's ack) in the order sent. A message per stream
+//! cost a put and a delivery each, each a wake-up of a router's and a session's thread; a
+//! bundle costs one of each per pair a step. A message sent outside a step (a replay, a stand-in,
+//! the run's first READY) goes on its stream's own key, as before.
+//!
+//! A bundle is a sequence of entries: the stream's short name (`command/RF1`, as a `u16` length
+//! and its bytes), then the message (a `u32` length and the bytes of `docs/ipc.md`), all little
+//! endian.
+
+use super::iceoryx::WakeNotifier;
+use super::RuntimeError;
+use ipc_types::Message;
+use ipc_types::Payload;
+use std::cell::{Cell, RefCell};
+use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// The key of the bundles participant `from` sends to participant `to` in run `run`.
+pub fn key(run: &str, from: &str, to: &str) -> String {
+    format!("formation/{run}/bundle/{from}/{to}")
+}
+
+/// Appends the entry of `message` on stream `stream` to `out`.
+fn append(out: &mut Vec<u8>, stream: &str, message: &Message) {
+    out.extend_from_slice(&(stream.len() as u16).to_le_bytes());
+    out.extend_from_slice(stream.as_bytes());
+    let at = out.len();
+    out.extend_from_slice(&[0; 4]);
+    message.write_bytes(out);
+    let len = (out.len() - at - 4) as u32;
+    out[at..at + 4].copy_from_slice(&len.to_le_bytes());
+}
+
+/// The entries of a bundle, each its stream's short name and its message's bytes; `None` for
+/// bytes that are not a bundle (the rest is not read).
+fn entries(mut bytes: &[u8]) -> impl Iterator<Item = Option<(&str, &[u8])>> {
+    std::iter::from_fn(move || {
+        if bytes.is_empty() {
+            return None;
+        }
+        let entry = (|| {
+            let (n, rest) = bytes.split_first_chunk::<2>()?;
+            let (name, rest) = rest.split_at_checked(u16::from_le_bytes(*n) as usize)?;
+            let (n, rest) = rest.split_first_chunk::<4>()?;
+            let (body, rest) = rest.split_at_checked(u32::from_le_bytes(*n) as usize)?;
+            Some((std::str::from_utf8(name).ok()?, body, rest))
+        })();
+        match entry {
+            Some((name, body, rest)) => {
+                bytes = rest;
+                Some(Some((name, body)))
+            }
+            None => {
+                bytes = &[];
+                Some(None)
+            }
+        }
+    })
+}
+
+/// Messages that came over Zenoh for one source, oldest first.
+#[derive(Default)]
+pub struct Inbox {
+    queue: Mutex<VecDeque<Message>>,
+    /// Samples that were not a message of the stream's payload.
+    pub bad: AtomicU64,
+}
+
+impl Inbox {
+    pub fn push(&self, m: Message) {
+        if let Ok(mut q) = self.queue.lock() {
+            q.push_back(m);
+        }
+    }
+
+    /// Takes in what came as `payload`'s bytes (counting what is not).
+    pub fn take(&self, payload: Payload, bytes: &[u8]) {
+        match Message::from_bytes(payload, bytes) {
+            Some(m) => self.push(m),
+            None => {
+                self.bad.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    }
+
+    /// The oldest message waiting for source `service`; an error once something came that was
+    /// not a message of its payload.
+    pub fn next(&self, service: &str) -> Result<Option<Message>, RuntimeError> {
+        let bad = self.bad.load(Ordering::Relaxed);
+        if bad > 0 {
+            return Err(RuntimeError::Zenoh(format!(
+                "{service}: {bad} messages from another host were not of this service's type (a \
+                 different version of formation there?)"
+            )));
+        }
+        self.queue
+            .lock()
+            .map(|mut q| q.pop_front())
+            .map_err(|_| RuntimeError::Zenoh(format!("{service}: inbox poisoned")))
+    }
+}
+
+/// How long a publisher's first message waits for the session to know of a subscriber on
+/// another host, at most.
+const FIRST_MATCH: Duration = Duration::from_secs(10);
+
+/// Waits, before publisher `p`'s first message (`matched` not yet set), until its session
+/// knows of a subscriber on another host: a Zenoh client sends a message only where it knows
+/// one, and a consumer's subscription can reach the publisher's session after the consumer's
+/// READY has reached the clock (by another way through the routers), so the run's first
+/// messages would be lost. Every consumer subscribes before it says READY; one that never comes
+/// (gone under hold/brake/drop, or on a host the run has lost: `gone`) is waited for
+/// `FIRST_MATCH` once.
+pub fn first_match(
+    p: &zenoh::pubsub::Publisher<'static>,
+    matched: &Cell<bool>,
+    gone: &dyn Fn() -> bool,
+) -> Result<(), RuntimeError> {
+    if matched.get() {
+        return Ok(());
+    }
+    let start = Instant::now();
+    loop {
+        let status = p.matching_status().wait().map_err(|e| {
+            RuntimeError::Zenoh(format!(
+                "subscribers of {}: {}",
+                p.key_expr(),
+                super::zenoh_link::plain(e)
+            ))
+        })?;
+        if status.matching() || gone() {
+            break;
+        }
+        if start.elapsed() > FIRST_MATCH {
+            crate::say_note(format_args!(
+                "warning: nobody on another host subscribed to {} within {FIRST_MATCH:?}; \
+                 sending anyway",
+                p.key_expr()
+            ));
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    matched.set(true);
+    Ok(())
+}
+
+/// The bundles of one participant's step, one for each participant on another host it sends to.
+#[derive(Default)]
+pub struct Outgoing {
+    /// Whether a step is under way ([`super::transport::Transport::batch`]).
+    open: Cell<bool>,
+    to: RefCell<BTreeMap<String, Pending>>,
+}
+
+struct Pending {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    /// The host the consumer runs on.
+    host: String,
+    bytes: Vec<u8>,
+    matched: Cell<bool>,
+}
+
+impl Outgoing {
+    /// Declares the publisher of the bundles from `me` to `consumer` (on `host`), once.
+    pub fn declare(
+        &self,
+        session: &zenoh::Session,
+        run: &str,
+        me: &str,
+        consumer: &str,
+        host: &str,
+    ) -> Result<(), RuntimeError> {
+        if self.to.borrow().contains_key(consumer) {
+            return Ok(());
+        }
+        let key = key(run, me, consumer);
+        let publisher = session
+            .declare_publisher(key.clone())
+            .congestion_control(zenoh::qos::CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(|e| RuntimeError::Zenoh(format!("publishing on {key}: {e}")))?;
+        self.to.borrow_mut().insert(
+            consumer.to_string(),
+            Pending {
+                publisher,
+                host: host.to_string(),
+                bytes: Vec::new(),
+                matched: Cell::new(false),
+            },
+        );
+        Ok(())
+    }
+
+    /// Whether a step is under way: what is sent now waits for its end.
+    pub fn is_open(&self) -> bool {
+        self.open.get()
+    }
+
+    /// Adds `message` on stream `stream` to the bundle for each of `consumers`.
+    pub fn add(&self, consumers: &[String], stream: &str, message: &Message) {
+        let mut to = self.to.borrow_mut();
+        for c in consumers {
+            if let Some(p) = to.get_mut(c) {
+                append(&mut p.bytes, stream, message);
+            }
+        }
+    }
+
+    /// Runs `f` (a step) with sends held back, then sends each bundle it filled, but to hosts
+    /// `lost` says the run has lost; after a failure, sends nothing.
+    pub fn step<R>(
+        &self,
+        lost: &dyn Fn(&str) -> bool,
+        f: impl FnOnce() -> Result<R, RuntimeError>,
+    ) -> Result<R, RuntimeError> {
+        if self.open.replace(true) {
+            return f();
+        }
+        let result = f();
+        self.open.set(false);
+        let mut to = self.to.borrow_mut();
+        for p in to.values_mut() {
+            let bytes = std::mem::take(&mut p.bytes);
+            if result.is_err() || bytes.is_empty() || lost(&p.host) {
+                continue;
+            }
+            first_match(&p.publisher, &p.matched, &|| lost(&p.host))?;
+            p.publisher.put(bytes).wait().map_err(|e| {
+                RuntimeError::Zenoh(format!("sending on {}: {e}", p.publisher.key_expr()))
+            })?;
+        }
+        result
+    }
+}
+
+/// Where the entries of bundles from participants on other hosts go: for each such publisher,
+/// the inbox of each of its streams this participant reads.
+#[derive(Default)]
+pub struct Incoming {
+    routes: RefCell<HashMap<String, Arc<Mutex<Routes>>>>,
+    subscribers: RefCell<Vec<zenoh::pubsub::Subscriber<()>>>,
+}
+
+type Routes = HashMap<String, (Payload, Arc<Inbox>)>;
+
+impl Incoming {
+    /// Puts the entries of stream `stream` (its short name) in the bundles from `from` to `me`
+    /// into `inbox`, subscribing to those bundles the first time; each bundle wakes `waker`
+    /// once.
+    #[allow(clippy::too_many_arguments)]
+    pub fn route(
+        &self,
+        session: &zenoh::Session,
+        run: &str,
+        (from, me): (&str, &str),
+        stream: &str,
+        payload: Payload,
+        inbox: Arc<Inbox>,
+        waker: Option<Arc<WakeNotifier>>,
+    ) -> Result<(), RuntimeError> {
+        if let Some(routes) = self.routes.borrow().get(from) {
+            if let Ok(mut r) = routes.lock() {
+                r.insert(stream.to_string(), (payload, inbox));
+            }
+            return Ok(());
+        }
+        let routes = Arc::new(Mutex::new(Routes::from([(
+            stream.to_string(),
+            (payload, inbox),
+        )])));
+        let key = key(run, from, me);
+        let sink = Arc::clone(&routes);
+        let subscriber = session
+            .declare_subscriber(&key)
+            .callback(move |sample| {
+                deliver(&sample.payload().to_bytes(), &sink);
+                if let Some(w) = &waker {
+                    if let Err(e) = w.notify() {
+                        crate::say_note(format_args!(
+                            "warning: waking on a message from Zenoh: {e}"
+                        ));
+                    }
+                }
+            })
+            .wait()
+            .map_err(|e| RuntimeError::Zenoh(format!("subscribing to {key}: {e}")))?;
+        self.subscribers.borrow_mut().push(subscriber);
+        self.routes.borrow_mut().insert(from.to_string(), routes);
+        Ok(())
+    }
+}
+
+/// Puts each entry of a bundle into the inbox of its stream (entries of streams read by
+/// nobody here are passed over); bytes that are not a bundle count as bad in every inbox.
+fn deliver(bytes: &[u8], routes: &Mutex<Routes>) {
+    let Ok(routes) = routes.lock() else { return };
+    for entry in entries(bytes) {
+        match entry {
+            Some((name, body)) => {
+                if let Some((payload, inbox)) = routes.get(name) {
+                    inbox.take(*payload, body);
+                }
+            }
+            None => {
+                for (_, inbox) in routes.values() {
+                    inbox.bad.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ipc_types::{Header, Tick};
+
+    fn tick(k: u64) -> Message {
+        Message::Tick(Tick {
+            header: Header::new(7, k),
+            t: k as f64,
+            last: 0,
+            _pad: 0,
+        })
+    }
+
+    #[test]
+    fn a_bundle_gives_back_its_entries_in_order() {
+        let mut bytes = Vec::new();
+        append(&mut bytes, "tick", &tick(1));
+        append(&mut bytes, "other", &tick(2));
+        append(&mut bytes, "tick", &tick(3));
+        let inbox = Arc::new(Inbox::default());
+        let routes = Mutex::new(Routes::from([(
+            "tick".to_string(),
+            (Payload::Tick, Arc::clone(&inbox)),
+        )]));
+        deliver(&bytes, &routes);
+        let got: Vec<u64> = std::iter::from_fn(|| inbox.next("tick").ok().flatten())
+            .map(|m| m.header().tick)
+            .collect();
+        assert_eq!(got, [1, 3]);
+        assert_eq!(inbox.bad.load(Ordering::Relaxed), 0);
+    }
+
+    #[test]
+    fn bytes_that_are_not_a_bundle_count_as_bad() {
+        let mut bytes = Vec::new();
+        append(&mut bytes, "tick", &tick(1));
+        bytes.extend_from_slice(&[4, 0, b't']);
+        let inbox = Arc::new(Inbox::default());
+        let routes = Mutex::new(Routes::from([(
+            "tick".to_string(),
+            (Payload::Tick, Arc::clone(&inbox)),
+        )]));
+        deliver(&bytes, &routes);
+        assert_eq!(inbox.bad.load(Ordering::Relaxed), 1);
+        assert!(
+            inbox.next("tick").is_err(),
+            "a bad bundle is not passed over"
+        );
+        // a message of another payload's size is bad too
+        let mut wrong = Vec::new();
+        wrong.extend_from_slice(&4u16.to_le_bytes());
+        wrong.extend_from_slice(b"tick");
+        wrong.extend_from_slice(&3u32.to_le_bytes());
+        wrong.extend_from_slice(&[1, 2, 3]);
+        deliver(&wrong, &routes);
+        assert_eq!(inbox.bad.load(Ordering::Relaxed), 2);
+    }
+}
