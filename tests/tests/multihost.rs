@@ -308,7 +308,18 @@ fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
     let circle = short(&h.dir, "circle", 40);
     // in 60 s the followers avoid obstacles for 2061 ticks (of 6000)
     let table = PathBuf::from(short(&h.dir, "obstacles", 60));
-    let text = std::fs::read_to_string(&table).unwrap()
+    // a description of 40 kB: the scenario reaches the agent in pieces (more than one request
+    // of a low-latency link carries)
+    let long = format!("description = \"{}\"", "a long description ".repeat(2000));
+    let text = std::fs::read_to_string(&table)
+        .unwrap()
+        .lines()
+        .map(|l| match l.starts_with("description = ") {
+            true => long.clone(),
+            false => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
         + "\n[placement]\nRV1 = \"b\"\nRF1 = \"b\"\nRV2 = \"b\"\nRF2 = \"b\"\n";
     std::fs::write(&table, text).unwrap();
     let table = table.display().to_string();

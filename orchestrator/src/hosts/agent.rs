@@ -180,6 +180,11 @@ impl AgentRun {
     }
 }
 
+/// How long the pieces of a scenario wait for their run's `Prepare`.
+const SCENARIO_PARTS_KEPT: std::time::Duration = std::time::Duration::from_secs(60);
+/// How many runs' scenarios may be arriving in pieces at once.
+const SCENARIOS_UNDER_WAY: usize = 8;
+
 struct Agent {
     name: String,
     /// The credentials file of a token, for the participants started here.
@@ -188,6 +193,8 @@ struct Agent {
     endpoint: String,
     session: zenoh::Session,
     runs: BTreeMap<String, AgentRun>,
+    /// The pieces of a scenario that came before its run's `Prepare`, and when the first came.
+    scenario_parts: BTreeMap<String, (std::time::Instant, Vec<u8>)>,
 }
 
 pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<()> {
@@ -248,6 +255,7 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
         endpoint,
         session,
         runs: BTreeMap::new(),
+        scenario_parts: BTreeMap::new(),
     };
     while !stop.load(Ordering::Relaxed) {
         if let Ok(Some(query)) = queries.recv_timeout(Duration::from_millis(20)) {
@@ -292,7 +300,16 @@ impl Agent {
         };
         let run = request.run.clone();
         let result = match request.body {
-            Body::Prepare { scenario, args } => self.prepare(&run, &scenario, *args),
+            Body::ScenarioPart { bytes } => self.scenario_part(&run, &bytes),
+            Body::Prepare { scenario, args } => {
+                let mut whole = self
+                    .scenario_parts
+                    .remove(&run)
+                    .map(|(_, bytes)| bytes)
+                    .unwrap_or_default();
+                whole.extend_from_slice(&scenario);
+                self.prepare(&run, &whole, *args)
+            }
             Body::Start {
                 participant,
                 delay,
@@ -328,6 +345,32 @@ impl Agent {
             .get_mut(run)
             .ok_or_else(|| anyhow!("no run {run} here"))?;
         f(r)
+    }
+
+    /// Keeps a piece of run `run`'s scenario for its `Prepare`, up to the largest scenario.
+    fn scenario_part(&mut self, run: &str, bytes: &[u8]) -> Result<Reply> {
+        RunDir::parse_run(run).ok_or_else(|| anyhow!("run {run:?}: not a run id"))?;
+        if self.runs.contains_key(run) {
+            anyhow::bail!("run {run} is already prepared here");
+        }
+        // the pieces of a run whose orchestrator went before its `Prepare` are dropped
+        self.scenario_parts
+            .retain(|_, (since, _)| since.elapsed() < SCENARIO_PARTS_KEPT);
+        if !self.scenario_parts.contains_key(run)
+            && self.scenario_parts.len() >= SCENARIOS_UNDER_WAY
+        {
+            anyhow::bail!("{SCENARIOS_UNDER_WAY} other runs are being prepared here");
+        }
+        let (_, whole) = self
+            .scenario_parts
+            .entry(run.to_string())
+            .or_insert_with(|| (std::time::Instant::now(), Vec::new()));
+        if (whole.len() + bytes.len()) as u64 > formation_tasks::limits::MAX_SCENARIO_BYTES {
+            self.scenario_parts.remove(run);
+            anyhow::bail!("the run's scenario is larger than a scenario may be");
+        }
+        whole.extend_from_slice(bytes);
+        Ok(Reply::Done)
     }
 
     fn prepare(&mut self, run: &str, scenario: &[u8], args: ParticipantArgs) -> Result<Reply> {

@@ -4,7 +4,7 @@
 //! link per agent that starts, signals and hears of the exits of the participants placed there.
 
 use crate::hosts::access::Access;
-use crate::hosts::protocol::{ask, Body, Exit, Reply, Request};
+use crate::hosts::protocol::{self, ask, Body, Exit, Reply, Request};
 use anyhow::{anyhow, bail, Result};
 use formation_runtime::identity::Identity;
 use formation_runtime::session::Resume;
@@ -340,11 +340,22 @@ impl Hosts {
 
     /// Hands every agent the run's scenario and the arguments its participants share.
     pub fn prepare(&self, scenario: &[u8], args: &ParticipantArgs) -> Result<()> {
+        // a large scenario goes in pieces, the last one with the arguments
+        let mut parts: Vec<&[u8]> = scenario.chunks(protocol::SCENARIO_PART).collect();
+        let last = parts.pop().unwrap_or_default();
         for host in self.links.keys() {
+            for part in &parts {
+                self.ask(
+                    host,
+                    Body::ScenarioPart {
+                        bytes: part.to_vec(),
+                    },
+                )?;
+            }
             self.ask(
                 host,
                 Body::Prepare {
-                    scenario: scenario.to_vec(),
+                    scenario: last.to_vec(),
                     args: Box::new(args.clone()),
                 },
             )?;

@@ -27,8 +27,12 @@ pub struct Request {
 
 #[derive(Debug, Serialize, Deserialize)]
 pub enum Body {
+    /// A piece of the run's scenario, which comes before its `Prepare` when it is too large
+    /// for one request ([`zenoh_link::MAX_MESSAGE`]).
+    ScenarioPart { bytes: Vec<u8> },
     /// Make the run's folder and iceoryx2 services on the agent's host, with the run's scenario
-    /// (as `Scenario::to_bytes`) and the arguments its participants share.
+    /// (as `Scenario::to_bytes`: the `ScenarioPart`s before, then this) and the arguments its
+    /// participants share.
     Prepare {
         scenario: Vec<u8>,
         args: Box<ParticipantArgs>,
@@ -77,12 +81,23 @@ pub struct Exit {
     pub wait_status: i32,
 }
 
+/// Bytes of a scenario a request carries at most: in JSON a byte takes up to 4.
+pub const SCENARIO_PART: usize = 12 * 1024;
+
 /// Sends `request` to agent `name` through `session` and waits for its reply.
 pub fn ask(session: &zenoh::Session, name: &str, request: &Request) -> Result<Reply> {
     let key = zenoh_link::agent::requests(name);
+    let payload = serde_json::to_vec(request)?;
+    if payload.len() > zenoh_link::MAX_MESSAGE {
+        bail!(
+            "host {name}: a request of {} bytes, more than a link carries ({} bytes)",
+            payload.len(),
+            zenoh_link::MAX_MESSAGE
+        );
+    }
     let replies = session
         .get(&key)
-        .payload(serde_json::to_vec(request)?)
+        .payload(payload)
         .timeout(ANSWER_WITHIN)
         .wait()
         .map_err(|e| anyhow!("zenoh: asking agent {name}: {e}"))?;

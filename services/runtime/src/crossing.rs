@@ -163,9 +163,14 @@ struct Pending {
     publisher: zenoh::pubsub::Publisher<'static>,
     /// The host the consumer runs on.
     host: String,
-    bytes: Vec<u8>,
+    /// The bundle, in parts of about [`PART`] bytes (the last one being filled).
+    parts: Vec<Vec<u8>>,
     matched: Cell<bool>,
 }
+
+/// A bundle part is closed once it holds this many bytes, so that every part (with one
+/// message more, a snapshot at most) stays below [`super::zenoh_link::MAX_MESSAGE`].
+const PART: usize = 16 * 1024;
 
 impl Outgoing {
     /// Declares the publisher of the bundles from `me` to `consumer` (on `host`), once.
@@ -192,7 +197,7 @@ impl Outgoing {
             Pending {
                 publisher,
                 host: host.to_string(),
-                bytes: Vec::new(),
+                parts: Vec::new(),
                 matched: Cell::new(false),
             },
         );
@@ -209,7 +214,12 @@ impl Outgoing {
         let mut to = self.to.borrow_mut();
         for c in consumers {
             if let Some(p) = to.get_mut(c) {
-                append(&mut p.bytes, stream, message);
+                if p.parts.last().is_none_or(|b| b.len() >= PART) {
+                    p.parts.push(Vec::new());
+                }
+                if let Some(b) = p.parts.last_mut() {
+                    append(b, stream, message);
+                }
             }
         }
     }
@@ -228,14 +238,16 @@ impl Outgoing {
         self.open.set(false);
         let mut to = self.to.borrow_mut();
         for p in to.values_mut() {
-            let bytes = std::mem::take(&mut p.bytes);
-            if result.is_err() || bytes.is_empty() || lost(&p.host) {
+            let parts = std::mem::take(&mut p.parts);
+            if result.is_err() || parts.is_empty() || lost(&p.host) {
                 continue;
             }
             first_match(&p.publisher, &p.matched, &|| lost(&p.host))?;
-            p.publisher.put(bytes).wait().map_err(|e| {
-                RuntimeError::Zenoh(format!("sending on {}: {e}", p.publisher.key_expr()))
-            })?;
+            for bytes in parts {
+                p.publisher.put(bytes).wait().map_err(|e| {
+                    RuntimeError::Zenoh(format!("sending on {}: {e}", p.publisher.key_expr()))
+                })?;
+            }
         }
         result
     }
@@ -330,6 +342,15 @@ mod tests {
             last: 0,
             _pad: 0,
         })
+    }
+
+    #[test]
+    fn a_bundle_part_stays_below_what_a_link_carries() {
+        use formation_tasks::limits::{snapshot_capacity, MAX_FOLLOWERS, MAX_OBSTACLES};
+        // the part is closed at PART bytes, after which one more entry may come: at most a
+        // snapshot (its header and data) with its stream's name and the entry's lengths
+        let largest_entry = 2 + 64 + 4 + 64 + snapshot_capacity(MAX_FOLLOWERS, MAX_OBSTACLES);
+        assert!(PART + largest_entry < crate::zenoh_link::MAX_MESSAGE);
     }
 
     #[test]

@@ -14,8 +14,19 @@ fn zerr(what: impl std::fmt::Display, e: impl std::fmt::Display) -> RuntimeError
 /// How long a silent link stays open, in ms.
 pub const LEASE_MS: u64 = 30_000;
 
+/// The most bytes one Zenoh message of a run may carry: a run's links are low-latency links,
+/// which send no fragments, and a message larger than a batch (65,535 bytes) would close the
+/// link. A bundle is sent in parts below this ([`super::crossing`]), and a scenario handed to an
+/// agent in pieces.
+pub const MAX_MESSAGE: usize = 60_000;
+
 /// The configuration every session of ours starts from: no scouting, only the endpoints given.
-fn base(mode: &str) -> Result<zenoh::Config, RuntimeError> {
+/// With `lowlatency` (every session of a run: its routers and its participants), a message is
+/// written to the link by the thread that sends it, not queued for a transmit thread to wake
+/// up for: one thread hop less per message at each session and router it passes. That needs
+/// Zenoh's QoS off (there are no priorities to keep apart), and both ends of a link to ask for
+/// it.
+fn base(mode: &str, lowlatency: bool) -> Result<zenoh::Config, RuntimeError> {
     let mut c = zenoh::Config::default();
     for (key, value) in [
         ("mode", format!("\"{mode}\"")),
@@ -31,6 +42,16 @@ fn base(mode: &str) -> Result<zenoh::Config, RuntimeError> {
     ] {
         c.insert_json5(key, &value)
             .map_err(|e| zerr(format!("setting {key}"), e))?;
+    }
+    if lowlatency {
+        for key in [
+            "transport/unicast/lowlatency",
+            "transport/unicast/qos/enabled",
+        ] {
+            let value = (key.ends_with("lowlatency")).to_string();
+            c.insert_json5(key, &value)
+                .map_err(|e| zerr(format!("setting {key}"), e))?;
+        }
     }
     Ok(c)
 }
@@ -158,7 +179,7 @@ pub fn router(
     credentials: Option<&std::path::Path>,
     tls: Option<&Tls>,
 ) -> Result<zenoh::Session, RuntimeError> {
-    let mut c = base("router")?;
+    let mut c = base("router", true)?;
     if let Some(path) = credentials {
         authenticate(&mut c, path)?;
     }
@@ -194,7 +215,7 @@ pub fn client(
     endpoint: &str,
     credentials: Option<&std::path::Path>,
 ) -> Result<zenoh::Session, RuntimeError> {
-    let mut c = base("client")?;
+    let mut c = base("client", true)?;
     if let Some(path) = credentials {
         authenticate(&mut c, path)?;
     }
@@ -211,7 +232,7 @@ pub fn client(
 /// background, and again whenever the link is lost; a listener that never answers is given up
 /// on after 2 s a try. How `--ros2` joins a ROS 2 graph.
 pub fn peer_of(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
-    let mut c = base("peer")?;
+    let mut c = base("peer", false)?;
     let value = json_list(&[endpoint.to_string()]);
     for (key, value) in [
         ("connect/endpoints", value.as_str()),
