@@ -184,6 +184,9 @@ const STOPPING: [i32; 7] = [
 ];
 
 fn main() -> ExitCode {
+    // before any thread: Zenoh reads it when it first starts, and every participant this
+    // process starts inherits it
+    formation_runtime::zenoh_link::one_runtime();
     let cli = Cli::parse();
     // its own exit status: 0 identical, 1 different, 2 unreadable
     if let Command::Diff(args) = cli.command {

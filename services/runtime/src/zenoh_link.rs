@@ -20,6 +20,24 @@ pub const LEASE_MS: u64 = 30_000;
 /// agent in pieces.
 pub const MAX_MESSAGE: usize = 60_000;
 
+/// Zenoh's threads as this program runs them: its five runtimes (receive, transmit, network,
+/// accept, application) handed over to one, the application's, whose thread both waits on the
+/// sockets and runs what they wake. Apart, each message that arrives woke one runtime's thread
+/// to see the socket ready and another's to read it. Measured over two network namespaces
+/// (circle, RV and RF on the second, 10 alternating runs): split tick p50 × 0.86, 9 runs of 10
+/// faster.
+pub const RUNTIME: &str =
+    "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app))";
+
+/// Sets Zenoh's runtimes to [`RUNTIME`] for this process and the processes it starts, unless
+/// `ZENOH_RUNTIME` is set already (Zenoh's own variable, which a user may set). Call it first
+/// thing in `main`, while the process has one thread.
+pub fn one_runtime() {
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        std::env::set_var("ZENOH_RUNTIME", RUNTIME);
+    }
+}
+
 /// The configuration every session of ours starts from: no scouting, only the endpoints given.
 /// With `lowlatency` (every session of a run: its routers and its participants), a message is
 /// written to the link by the thread that sends it, not queued for a transmit thread to wake
