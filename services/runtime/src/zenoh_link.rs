@@ -20,14 +20,14 @@ pub const LEASE_MS: u64 = 30_000;
 /// agent in pieces.
 pub const MAX_MESSAGE: usize = 60_000;
 
-/// Zenoh's threads as this program runs them: its five runtimes (receive, transmit, network,
-/// accept, application) handed over to one, the application's, whose thread both waits on the
-/// sockets and runs what they wake. Apart, each message that arrives woke one runtime's thread
-/// to see the socket ready and another's to read it. Measured over two network namespaces
-/// (circle, RV and RF on the second, 10 alternating runs): split tick p50 × 0.86, 9 runs of 10
-/// faster.
-pub const RUNTIME: &str =
-    "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app))";
+/// Zenoh's threads as this program runs them: its receive, network and accept runtimes handed
+/// over to the application's, whose thread both waits on the sockets and reads them. Apart, a
+/// message that arrived woke one runtime's thread to see its socket ready and another's to read
+/// it. Measured over two network namespaces (circle, RV and RF on the second, 10 alternating
+/// runs with all four handed over): split tick p50 × 0.86, 9 runs of 10 faster. The transmit
+/// runtime stays apart: handed over too (about 5 % faster still, 5 alternating runs), a run
+/// whose links are not low-latency ones hung before its first tick.
+pub const RUNTIME: &str = "(rx: (handover: app), net: (handover: app), acc: (handover: app))";
 
 /// Sets Zenoh's runtimes to [`RUNTIME`] for this process and the processes it starts, unless
 /// `ZENOH_RUNTIME` is set already (Zenoh's own variable, which a user may set). Call it first
