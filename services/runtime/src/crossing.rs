@@ -288,26 +288,36 @@ impl Incoming {
             stream.to_string(),
             (payload, inbox),
         )])));
-        let key = key(run, from, me);
         let sink = Arc::clone(&routes);
-        let subscriber = session
-            .declare_subscriber(&key)
-            .callback(move |sample| {
-                deliver(&sample.payload().to_bytes(), &sink);
-                if let Some(w) = &waker {
-                    if let Err(e) = w.notify() {
-                        crate::say_note(format_args!(
-                            "warning: waking on a message from Zenoh: {e}"
-                        ));
-                    }
-                }
-            })
-            .wait()
-            .map_err(|e| RuntimeError::Zenoh(format!("subscribing to {key}: {e}")))?;
+        let subscriber = subscribe(session, &key(run, from, me), waker, move |bytes| {
+            deliver(bytes, &sink)
+        })?;
         self.subscribers.borrow_mut().push(subscriber);
         self.routes.borrow_mut().insert(from.to_string(), routes);
         Ok(())
     }
+}
+
+/// Subscribes `session` to `key`: each sample's bytes go to `take`, then wake `waker` once
+/// (from the Zenoh thread that received it).
+pub fn subscribe(
+    session: &zenoh::Session,
+    key: &str,
+    waker: Option<Arc<WakeNotifier>>,
+    take: impl Fn(&[u8]) + Send + Sync + 'static,
+) -> Result<zenoh::pubsub::Subscriber<()>, RuntimeError> {
+    session
+        .declare_subscriber(key)
+        .callback(move |sample| {
+            take(&sample.payload().to_bytes());
+            if let Some(w) = &waker {
+                if let Err(e) = w.notify() {
+                    crate::say_note(format_args!("warning: waking on a message from Zenoh: {e}"));
+                }
+            }
+        })
+        .wait()
+        .map_err(|e| RuntimeError::Zenoh(format!("subscribing to {key}: {e}")))
 }
 
 /// Puts each entry of a bundle into the inbox of its stream (entries of streams read by

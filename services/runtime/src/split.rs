@@ -8,7 +8,7 @@
 //! comes over Zenoh wakes its consumer the way a local publisher would: the Zenoh thread that
 //! received it notifies the consumer's own wake-up event, and the tick loop is unchanged.
 
-use super::crossing::{first_match, Inbox, Incoming, Outgoing};
+use super::crossing::{first_match, subscribe, Inbox, Incoming, Outgoing};
 use super::iceoryx::{wake_notifier, Iceoryx, WakeNotifier};
 pub use super::remote::Remote;
 use super::transport::{Block, Endpoint, Sink, Source, Transport};
@@ -90,26 +90,14 @@ impl Transport for Split {
         let mut subscribers = Vec::new();
         for host in origins {
             let key = data_key(&service, &host);
-            let inbox = Arc::clone(&inbox);
+            let (inbox, payload) = (Arc::clone(&inbox), stream.payload);
             let waker = self.waker.clone();
-            let payload = stream.payload;
-            let sub = self
-                .remote
-                .session
-                .declare_subscriber(&key)
-                .callback(move |sample| {
-                    inbox.take(payload, &sample.payload().to_bytes());
-                    if let Some(w) = &waker {
-                        if let Err(e) = w.notify() {
-                            crate::say_note(format_args!(
-                                "warning: waking on a message from Zenoh: {e}"
-                            ));
-                        }
-                    }
-                })
-                .wait()
-                .map_err(|e| RuntimeError::Zenoh(format!("subscribing to {key}: {e}")))?;
-            subscribers.push(sub);
+            subscribers.push(subscribe(
+                &self.remote.session,
+                &key,
+                waker,
+                move |bytes| inbox.take(payload, bytes),
+            )?);
         }
         Ok(Box::new(SplitSource {
             local,
