@@ -184,10 +184,13 @@ const STOPPING: [i32; 7] = [
 ];
 
 fn main() -> ExitCode {
+    let cli = Cli::parse();
     // before any thread: Zenoh reads it when it first starts, and every participant this
     // process starts inherits it
-    formation_runtime::zenoh_link::one_runtime();
-    let cli = Cli::parse();
+    if let Err(e) = formation_runtime::zenoh_link::one_runtime() {
+        eprintln!("formation: error: {e}");
+        return ExitCode::FAILURE;
+    }
     // its own exit status: 0 identical, 1 different, 2 unreadable
     if let Command::Diff(args) = cli.command {
         return commands::diff::main(args);

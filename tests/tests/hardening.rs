@@ -996,3 +996,27 @@ fn the_open_files_limit_is_raised_to_its_hard_limit_or_the_run_refused() {
         "a run whose soft limit of open files is raised to the hard one",
     );
 }
+
+#[test]
+fn a_zenoh_runtime_setting_zenoh_cannot_read_is_refused_before_anything_is_made() {
+    let sb = Sandbox::new("zrt");
+    for value in ["", "garbage((", "(tx: (threads: 1))"] {
+        let o = sb
+            .formation()
+            .args(["run", "circle", "--quiet", "--out"])
+            .arg(sb.out.join("never"))
+            .env("ZENOH_RUNTIME", value)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{value:?}: {err}");
+        assert!(
+            err.contains("ZENOH_RUNTIME=") && err.contains("Zenoh cannot read it"),
+            "{value:?}: {err}"
+        );
+        assert!(!err.contains("panicked"), "{value:?}: {err}");
+        assert!(!sb.out.join("never").exists());
+        let left: Vec<_> = std::fs::read_dir(&sb.runtime).unwrap().collect();
+        assert!(left.is_empty(), "{value:?} left {left:?}");
+    }
+}

@@ -19,6 +19,16 @@ pub struct CleanArgs {
 }
 
 pub fn main(args: CleanArgs, runtime_dir: &Path) -> Result<()> {
+    if remove_dead_runs(runtime_dir, args.dry_run)? == 0 && !args.dry_run {
+        crate::say!("nothing to clean in {}", runtime_dir.display());
+    }
+    Ok(())
+}
+
+/// Removes (or with `dry_run` only names) what dead runs left in `runtime_dir`, saying so for
+/// each; how many went. `formation agent` calls it as it starts, for what the runs of an agent
+/// killed before it left on its host.
+pub fn remove_dead_runs(runtime_dir: &Path, dry_run: bool) -> Result<usize> {
     let mut removed = 0;
     let bins = bin_dir()?;
     for dir in list_runs(runtime_dir) {
@@ -27,7 +37,7 @@ pub fn main(args: CleanArgs, runtime_dir: &Path) -> Result<()> {
             continue;
         };
         let shm = dir.shm_files().len();
-        if args.dry_run {
+        if dry_run {
             crate::say!("would remove run {} ({} shared-memory files)", dir.run, shm);
             continue;
         }
@@ -46,12 +56,9 @@ pub fn main(args: CleanArgs, runtime_dir: &Path) -> Result<()> {
         removed += 1;
     }
     for staging in stale_staging(runtime_dir) {
-        if !args.dry_run && std::fs::remove_dir_all(&staging).is_ok() {
+        if !dry_run && std::fs::remove_dir_all(&staging).is_ok() {
             removed += 1;
         }
     }
-    if removed == 0 && !args.dry_run {
-        crate::say!("nothing to clean in {}", runtime_dir.display());
-    }
-    Ok(())
+    Ok(removed)
 }

@@ -180,10 +180,32 @@ impl AgentRun {
     }
 }
 
-/// How long the pieces of a scenario wait for their run's `Prepare`.
+/// How long the pieces of a scenario wait for the next piece or their run's `Prepare`.
 const SCENARIO_PARTS_KEPT: std::time::Duration = std::time::Duration::from_secs(60);
 /// How many runs' scenarios may be arriving in pieces at once.
 const SCENARIOS_UNDER_WAY: usize = 8;
+
+/// Whether a piece of `len` bytes at `offset` goes on the `held` bytes of a scenario, and the
+/// whole stays within what a run sends.
+fn follows(held: &[u8], offset: u64, len: usize) -> Result<()> {
+    if offset != held.len() as u64 {
+        anyhow::bail!(
+            "a piece of the run's scenario at byte {offset}, but {} bytes of it are here: the \
+             pieces before were lost, or dropped after {} s without a piece",
+            held.len(),
+            SCENARIO_PARTS_KEPT.as_secs()
+        );
+    }
+    let max = formation_tasks::limits::MAX_RESOLVED_SCENARIO_BYTES;
+    let size = offset.saturating_add(len as u64);
+    if size > max {
+        anyhow::bail!(
+            "the run's scenario is more than {max} bytes (at least {size}), more than a run may \
+             send (limits.rs)"
+        );
+    }
+    Ok(())
+}
 
 struct Agent {
     name: String,
@@ -193,7 +215,7 @@ struct Agent {
     endpoint: String,
     session: zenoh::Session,
     runs: BTreeMap<String, AgentRun>,
-    /// The pieces of a scenario that came before its run's `Prepare`, and when the first came.
+    /// The pieces of a scenario that came before its run's `Prepare`, and when the last came.
     scenario_parts: BTreeMap<String, (std::time::Instant, Vec<u8>)>,
 }
 
@@ -248,6 +270,8 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
         .wait()
         .map_err(|e| anyhow!("zenoh: listening for requests: {e}"))?;
     println!("agent {name} listening on {}", args.listen);
+    // what the runs of an agent killed here before left (their folders, their shared memory)
+    crate::commands::clean::remove_dead_runs(&runtime, false)?;
     let mut agent = Agent {
         name,
         credentials: credentials.clone(),
@@ -300,16 +324,14 @@ impl Agent {
         };
         let run = request.run.clone();
         let result = match request.body {
-            Body::ScenarioPart { bytes } => self.scenario_part(&run, &bytes),
-            Body::Prepare { scenario, args } => {
-                let mut whole = self
-                    .scenario_parts
-                    .remove(&run)
-                    .map(|(_, bytes)| bytes)
-                    .unwrap_or_default();
-                whole.extend_from_slice(&scenario);
-                self.prepare(&run, &whole, *args)
-            }
+            Body::ScenarioPart { offset, bytes } => self.scenario_part(&run, offset, &bytes),
+            Body::Prepare {
+                offset,
+                scenario,
+                args,
+            } => self
+                .whole_scenario(&run, offset, &scenario)
+                .and_then(|whole| self.prepare(&run, &whole, *args)),
             Body::Start {
                 participant,
                 delay,
@@ -347,30 +369,43 @@ impl Agent {
         f(r)
     }
 
-    /// Keeps a piece of run `run`'s scenario for its `Prepare`, up to the largest scenario.
-    fn scenario_part(&mut self, run: &str, bytes: &[u8]) -> Result<Reply> {
+    /// Keeps a piece of run `run`'s scenario, which starts at byte `offset`, for its
+    /// `Prepare`, up to the largest scenario a run sends.
+    fn scenario_part(&mut self, run: &str, offset: u64, bytes: &[u8]) -> Result<Reply> {
         RunDir::parse_run(run).ok_or_else(|| anyhow!("run {run:?}: not a run id"))?;
         if self.runs.contains_key(run) {
             anyhow::bail!("run {run} is already prepared here");
         }
         // the pieces of a run whose orchestrator went before its `Prepare` are dropped
         self.scenario_parts
-            .retain(|_, (since, _)| since.elapsed() < SCENARIO_PARTS_KEPT);
+            .retain(|_, (last, _)| last.elapsed() < SCENARIO_PARTS_KEPT);
         if !self.scenario_parts.contains_key(run)
             && self.scenario_parts.len() >= SCENARIOS_UNDER_WAY
         {
             anyhow::bail!("{SCENARIOS_UNDER_WAY} other runs are being prepared here");
         }
-        let (_, whole) = self
+        let mut whole = self
             .scenario_parts
-            .entry(run.to_string())
-            .or_insert_with(|| (std::time::Instant::now(), Vec::new()));
-        if (whole.len() + bytes.len()) as u64 > formation_tasks::limits::MAX_SCENARIO_BYTES {
-            self.scenario_parts.remove(run);
-            anyhow::bail!("the run's scenario is larger than a scenario may be");
-        }
+            .remove(run)
+            .map(|(_, bytes)| bytes)
+            .unwrap_or_default();
+        follows(&whole, offset, bytes.len())?;
         whole.extend_from_slice(bytes);
+        self.scenario_parts
+            .insert(run.to_string(), (std::time::Instant::now(), whole));
         Ok(Reply::Done)
+    }
+
+    /// Run `run`'s scenario: its pieces kept here, then `last`, which starts at `offset`.
+    fn whole_scenario(&mut self, run: &str, offset: u64, last: &[u8]) -> Result<Vec<u8>> {
+        let mut whole = self
+            .scenario_parts
+            .remove(run)
+            .map(|(_, bytes)| bytes)
+            .unwrap_or_default();
+        follows(&whole, offset, last.len())?;
+        whole.extend_from_slice(last);
+        Ok(whole)
     }
 
     fn prepare(&mut self, run: &str, scenario: &[u8], args: ParticipantArgs) -> Result<Reply> {
@@ -572,5 +607,25 @@ fn publish(session: &zenoh::Session, agent: &str, run: &str, exits: &[Exit]) {
                 tracing::warn!("reporting an exit: {}", zenoh_link::plain(e));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::follows;
+    use formation_tasks::limits::MAX_RESOLVED_SCENARIO_BYTES;
+
+    #[test]
+    fn a_scenario_piece_must_follow_the_bytes_held() {
+        assert!(follows(&[], 0, 10).is_ok());
+        assert!(follows(&[1, 2, 3], 3, 10).is_ok());
+        // a piece after pieces that were dropped, or one sent twice
+        let e = follows(&[], 12288, 10).unwrap_err().to_string();
+        assert!(e.contains("at byte 12288, but 0 bytes"), "{e}");
+        assert!(follows(&[1, 2, 3], 0, 10).is_err());
+        let max = MAX_RESOLVED_SCENARIO_BYTES as usize;
+        assert!(follows(&[], 0, max).is_ok());
+        let e = follows(&[], 0, max + 1).unwrap_err().to_string();
+        assert!(e.contains(&format!("at least {}", max + 1)), "{e}");
     }
 }

@@ -338,16 +338,36 @@ impl Hosts {
         }
     }
 
-    /// Hands every agent the run's scenario and the arguments its participants share.
-    pub fn prepare(&self, scenario: &[u8], args: &ParticipantArgs) -> Result<()> {
+    /// Hands every agent the run's scenario and the arguments its participants share; stops
+    /// between two pieces of the scenario once `stop` is set.
+    pub fn prepare(
+        &self,
+        scenario: &[u8],
+        args: &ParticipantArgs,
+        stop: &AtomicBool,
+    ) -> Result<()> {
+        let max = formation_tasks::limits::MAX_RESOLVED_SCENARIO_BYTES;
+        if scenario.len() as u64 > max {
+            bail!(
+                "the scenario as this run resolved it (its file with --followers and every \
+                 default written out) is {} bytes, more than a run sends to other hosts ({max} \
+                 bytes, limits.rs): shorten its description or strings, or run it on one host",
+                scenario.len()
+            );
+        }
         // a large scenario goes in pieces, the last one with the arguments
         let mut parts: Vec<&[u8]> = scenario.chunks(protocol::SCENARIO_PART).collect();
         let last = parts.pop().unwrap_or_default();
+        let offset = |i: usize| (i * protocol::SCENARIO_PART) as u64;
         for host in self.links.keys() {
-            for part in &parts {
+            for (i, part) in parts.iter().enumerate() {
+                if stop.load(Ordering::Relaxed) {
+                    bail!("stopped while sending the scenario to host {host}");
+                }
                 self.ask(
                     host,
                     Body::ScenarioPart {
+                        offset: offset(i),
                         bytes: part.to_vec(),
                     },
                 )?;
@@ -355,6 +375,7 @@ impl Hosts {
             self.ask(
                 host,
                 Body::Prepare {
+                    offset: offset(parts.len()),
                     scenario: last.to_vec(),
                     args: Box::new(args.clone()),
                 },

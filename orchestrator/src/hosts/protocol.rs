@@ -29,11 +29,14 @@ pub struct Request {
 pub enum Body {
     /// A piece of the run's scenario, which comes before its `Prepare` when it is too large
     /// for one request ([`zenoh_link::MAX_MESSAGE`]).
-    ScenarioPart { bytes: Vec<u8> },
+    /// `offset` is where its bytes start in the scenario: the agent checks it holds every
+    /// byte before.
+    ScenarioPart { offset: u64, bytes: Vec<u8> },
     /// Make the run's folder and iceoryx2 services on the agent's host, with the run's scenario
-    /// (as `Scenario::to_bytes`: the `ScenarioPart`s before, then this) and the arguments its
-    /// participants share.
+    /// (as `Scenario::to_bytes`: the `ScenarioPart`s before, then this, from `offset`) and the
+    /// arguments its participants share.
     Prepare {
+        offset: u64,
         scenario: Vec<u8>,
         args: Box<ParticipantArgs>,
     },

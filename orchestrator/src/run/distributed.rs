@@ -140,7 +140,7 @@ pub fn run_bare(s: &Scenario, options: &Options, stop: Arc<AtomicBool>) -> Resul
     check_this_host(s, options, false)?;
     let (dir, lock) = RunDir::create(&options.runtime_dir)?;
     in_run_dir(&dir, lock, || {
-        let (launcher, mut supervisor, _, _services) = launch(s, options, &dir, false)?;
+        let (launcher, mut supervisor, _, _services) = launch(s, options, &dir, false, &stop)?;
         let _hosts = launcher.hosts.clone();
         start_participants(s, &launcher, &mut supervisor)?;
         loop {
@@ -219,6 +219,7 @@ fn launch(
     options: &Options,
     dir: &RunDir,
     recorder: bool,
+    stop: &AtomicBool,
 ) -> Result<(Launcher, Supervisor, ParticipantArgs, Option<RunServices>)> {
     write_scenario(dir, s)?;
     let mut roster = Roster::new(s.followers.len());
@@ -252,7 +253,7 @@ fn launch(
         args.zenoh_credentials = hosts.credentials.clone();
         args.home = placement.home.clone();
         args.here = Some(placement.home.clone());
-        hosts.prepare(&s.to_bytes(), &args)?;
+        hosts.prepare(&s.to_bytes(), &args, stop)?;
         Some(Rc::new(hosts))
     } else {
         None
@@ -325,7 +326,7 @@ fn run_in(
     stop: Arc<AtomicBool>,
     dir: &RunDir,
 ) -> Result<(Metrics, Outcome)> {
-    let (launcher, mut supervisor, args, _services) = launch(s, options, dir, true)?;
+    let (launcher, mut supervisor, args, _services) = launch(s, options, dir, true, &stop)?;
     match launcher.hosts.clone() {
         Some(hosts) => record::<Split>(
             s,

@@ -30,12 +30,51 @@ pub const MAX_MESSAGE: usize = 60_000;
 pub const RUNTIME: &str = "(rx: (handover: app), net: (handover: app), acc: (handover: app))";
 
 /// Sets Zenoh's runtimes to [`RUNTIME`] for this process and the processes it starts, unless
-/// `ZENOH_RUNTIME` is set already (Zenoh's own variable, which a user may set). Call it first
-/// thing in `main`, while the process has one thread.
-pub fn one_runtime() {
-    if std::env::var_os("ZENOH_RUNTIME").is_none() {
-        std::env::set_var("ZENOH_RUNTIME", RUNTIME);
+/// `ZENOH_RUNTIME` is set already (Zenoh's own variable, which a user may set): then it must
+/// be one Zenoh can read, or this fails saying why (Zenoh itself would panic at its first
+/// session). Call it first thing in `main`, while the process has one thread.
+pub fn one_runtime() -> Result<(), RuntimeError> {
+    match std::env::var("ZENOH_RUNTIME") {
+        Err(std::env::VarError::NotPresent) => {
+            std::env::set_var("ZENOH_RUNTIME", RUNTIME);
+            Ok(())
+        }
+        Err(std::env::VarError::NotUnicode(_)) => {
+            Err(RuntimeError::Argument("ZENOH_RUNTIME is not UTF-8".into()))
+        }
+        Ok(text) => check_runtime(&text).map_err(|e| {
+            RuntimeError::Argument(format!(
+                "ZENOH_RUNTIME={text:?}: Zenoh cannot read it ({e}); unset it, or write it as \
+                 `{RUNTIME}`"
+            ))
+        }),
     }
+}
+
+/// What Zenoh reads from `ZENOH_RUNTIME` (zenoh-runtime's own parsing type is private): a
+/// settings record per runtime, each optional.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+#[allow(dead_code)] // read only to check the text
+struct RuntimeSettings {
+    #[serde(default)]
+    app: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    acc: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    tx: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    rx: Option<zenoh_runtime::RuntimeParam>,
+    #[serde(default)]
+    net: Option<zenoh_runtime::RuntimeParam>,
+}
+
+/// Reads `text` as Zenoh reads `ZENOH_RUNTIME` (RON, with implicit `Some`).
+fn check_runtime(text: &str) -> Result<(), ron::error::SpannedError> {
+    ron::Options::default()
+        .with_default_extension(ron::extensions::Extensions::IMPLICIT_SOME)
+        .from_str::<RuntimeSettings>(text)
+        .map(|_| ())
 }
 
 /// The configuration every session of ours starts from: no scouting, only the endpoints given.
@@ -350,6 +389,27 @@ pub fn check_endpoint(e: &str) -> Result<(), RuntimeError> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn zenoh_runtime_settings_are_read_as_zenoh_reads_them() {
+        for good in [
+            super::RUNTIME,
+            "()",
+            "(tx: (handover: app))",
+            "(app: (worker_threads: 2), rx: (max_blocking_threads: 1))",
+        ] {
+            assert!(super::check_runtime(good).is_ok(), "{good}");
+        }
+        for bad in [
+            "",
+            "garbage((",
+            "(foo: (worker_threads: 1))",
+            "(rx: (handover: nowhere))",
+            "(app: (threads: 1))",
+        ] {
+            assert!(super::check_runtime(bad).is_err(), "{bad}");
+        }
+    }
+
     #[test]
     fn zenoh_s_source_locations_are_left_out() {
         assert_eq!(

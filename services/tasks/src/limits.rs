@@ -25,6 +25,12 @@ pub const MAX_MAGNITUDE: f64 = 1e9;
 /// Bytes of a scenario file.
 pub const MAX_SCENARIO_BYTES: u64 = 1 << 20;
 
+/// Bytes of a scenario as a run sends it to its hosts' agents (`Scenario::to_bytes`): its file
+/// resolved for the run (`--followers` adds followers, defaults are written out, strings are
+/// escaped), so more than the file may have. The orchestrator refuses a larger one before any
+/// host is asked, naming both sizes; an agent refuses it too.
+pub const MAX_RESOLVED_SCENARIO_BYTES: u64 = 2 * MAX_SCENARIO_BYTES;
+
 /// Ticks of one run (10^8 ticks of 10 ms is 11.6 days of simulated time).
 pub const MAX_TICKS: u64 = 100_000_000;
 
