@@ -384,27 +384,22 @@ impl Agent {
         {
             anyhow::bail!("{SCENARIOS_UNDER_WAY} other runs are being prepared here");
         }
-        let mut whole = self
-            .scenario_parts
-            .remove(run)
-            .map(|(_, bytes)| bytes)
-            .unwrap_or_default();
-        follows(&whole, offset, bytes.len())?;
-        whole.extend_from_slice(bytes);
+        let whole = self.whole_scenario(run, offset, bytes)?;
         self.scenario_parts
             .insert(run.to_string(), (std::time::Instant::now(), whole));
         Ok(Reply::Done)
     }
 
-    /// Run `run`'s scenario: its pieces kept here, then `last`, which starts at `offset`.
-    fn whole_scenario(&mut self, run: &str, offset: u64, last: &[u8]) -> Result<Vec<u8>> {
+    /// Run `run`'s scenario so far, taken from those kept here: its pieces, then `next`, which
+    /// starts at `offset`.
+    fn whole_scenario(&mut self, run: &str, offset: u64, next: &[u8]) -> Result<Vec<u8>> {
         let mut whole = self
             .scenario_parts
             .remove(run)
             .map(|(_, bytes)| bytes)
             .unwrap_or_default();
-        follows(&whole, offset, last.len())?;
-        whole.extend_from_slice(last);
+        follows(&whole, offset, next.len())?;
+        whole.extend_from_slice(next);
         Ok(whole)
     }
 
