@@ -271,7 +271,9 @@ pub fn run(args: AgentArgs, runtime: PathBuf, stop: Arc<AtomicBool>) -> Result<(
         .map_err(|e| anyhow!("zenoh: listening for requests: {e}"))?;
     println!("agent {name} listening on {}", args.listen);
     // what the runs of an agent killed here before left (their folders, their shared memory)
-    crate::commands::clean::remove_dead_runs(&runtime, false)?;
+    if let Err(e) = crate::commands::clean::remove_dead_runs(&runtime, false) {
+        tracing::warn!("{e:#}");
+    }
     let mut agent = Agent {
         name,
         credentials: credentials.clone(),

@@ -201,6 +201,20 @@ pub struct Hosts {
     _orchestrator: zenoh::liveliness::LivelinessToken,
 }
 
+/// Whether `scenario` (as `Scenario::to_bytes`) is small enough to send to other hosts.
+pub fn sendable(scenario: &[u8]) -> Result<()> {
+    let max = formation_tasks::limits::MAX_RESOLVED_SCENARIO_BYTES;
+    if scenario.len() as u64 > max {
+        bail!(
+            "the scenario as this run resolved it (its file with --followers and every default \
+             written out) is {} bytes, more than a run sends to other hosts ({max} bytes, \
+             limits.rs): shorten its description or strings, or run it on one host",
+            scenario.len()
+        );
+    }
+    Ok(())
+}
+
 impl Hosts {
     /// Opens the router of run `dir` and reaches every agent of `endpoints` (name → endpoint);
     /// fails naming any host that does not answer.
@@ -346,15 +360,7 @@ impl Hosts {
         args: &ParticipantArgs,
         stop: &AtomicBool,
     ) -> Result<()> {
-        let max = formation_tasks::limits::MAX_RESOLVED_SCENARIO_BYTES;
-        if scenario.len() as u64 > max {
-            bail!(
-                "the scenario as this run resolved it (its file with --followers and every \
-                 default written out) is {} bytes, more than a run sends to other hosts ({max} \
-                 bytes, limits.rs): shorten its description or strings, or run it on one host",
-                scenario.len()
-            );
-        }
+        sendable(scenario)?;
         // a large scenario goes in pieces, the last one with the arguments
         let mut parts: Vec<&[u8]> = scenario.chunks(protocol::SCENARIO_PART).collect();
         let last = parts.pop().unwrap_or_default();
@@ -488,5 +494,21 @@ impl Hosts {
 impl Drop for Hosts {
     fn drop(&mut self) {
         self.finish();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use formation_tasks::limits::MAX_RESOLVED_SCENARIO_BYTES;
+
+    #[test]
+    fn a_scenario_larger_than_a_run_sends_is_refused_naming_both_sizes() {
+        let max = MAX_RESOLVED_SCENARIO_BYTES as usize;
+        assert!(super::sendable(&vec![0; max]).is_ok());
+        let e = super::sendable(&vec![0; max + 1]).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("is {} bytes", max + 1)) && e.contains(&format!("({max} bytes")),
+            "{e}"
+        );
     }
 }

@@ -248,12 +248,17 @@ fn launch(
             TransportKind::Zenoh => Placement::apart(&graph.roles()),
             _ => options.placement.clone(),
         };
+        let scenario = s.to_bytes();
+        if !options.hosts.is_empty() {
+            // refused before any host is reached
+            crate::hosts::links::sendable(&scenario)?;
+        }
         let hosts = Hosts::connect(dir, placement.clone(), &options.hosts, &options.access)?;
         args.zenoh = Some(hosts.local_endpoint.clone());
         args.zenoh_credentials = hosts.credentials.clone();
         args.home = placement.home.clone();
         args.here = Some(placement.home.clone());
-        hosts.prepare(&s.to_bytes(), &args, stop)?;
+        hosts.prepare(&scenario, &args, stop)?;
         Some(Rc::new(hosts))
     } else {
         None
