@@ -648,3 +648,43 @@ fn a_host_that_cannot_hold_its_participants_is_refused_naming_it_and_its_limit()
         "the refused run left processes on host b"
     );
 }
+
+#[test]
+fn ctrl_c_while_a_large_scenario_goes_to_a_slow_host_stops_at_once_leaving_nothing() {
+    let mut h = Hosts::new("slow", 2);
+    // a scenario of 1 MB: 82 pieces, about 3 MB as JSON, a minute to send at 400 kbit/s
+    let circle = short(&h.dir, "circle", 10);
+    let long = format!("description = \"{}\"", "a".repeat(1_000_000));
+    let text = std::fs::read_to_string(&circle)
+        .unwrap()
+        .lines()
+        .map(|l| match l.starts_with("description = ") {
+            true => long.clone(),
+            false => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n");
+    let big = h.dir.join("big.toml");
+    std::fs::write(&big, text).unwrap();
+    h.net.slow(1, "400kbit");
+    let args = with(&[&big.display().to_string()], &places(&[("RF2", 1)]));
+    let ix = h.start_run(&strs(&args), &h.dir.join("big"));
+    std::thread::sleep(Duration::from_secs(4));
+    let child = h.net.child(ix);
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
+    let asked = std::time::Instant::now();
+    let status = formation_tests::wait_timeout(child, Duration::from_secs(90));
+    let took = asked.elapsed();
+    let mut err = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut err).unwrap();
+    assert_eq!(status.and_then(|s| s.code()), Some(130), "{err}");
+    // the piece in flight (about 37 kB at 50 kB/s) ends first; the whole upload would take
+    // about a minute more
+    assert!(
+        took < Duration::from_secs(20),
+        "stopped {took:?} after Ctrl-C:\n{err}"
+    );
+    assert!(err.contains("interrupted"), "{err}");
+    assert!(h.only_agent_left(1), "the run left processes on host b");
+}
