@@ -270,6 +270,20 @@ fn short(dir: &Path, name: &str, seconds: u32) -> String {
     path.display().to_string()
 }
 
+/// The text of scenario file `path` with `description` as its description.
+fn described(path: &Path, description: &str) -> String {
+    let line = format!("description = \"{description}\"");
+    std::fs::read_to_string(path)
+        .unwrap()
+        .lines()
+        .map(|l| match l.starts_with("description = ") {
+            true => line.clone(),
+            false => l.to_string(),
+        })
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 fn ok(o: &Output, what: &str) {
     formation_tests::assert_success(o, what);
 }
@@ -310,16 +324,7 @@ fn circle_and_obstacles_over_two_hosts_are_byte_identical() {
     let table = PathBuf::from(short(&h.dir, "obstacles", 60));
     // a description of 40 kB: the scenario reaches the agent in pieces (more than one request
     // of a low-latency link carries)
-    let long = format!("description = \"{}\"", "a long description ".repeat(2000));
-    let text = std::fs::read_to_string(&table)
-        .unwrap()
-        .lines()
-        .map(|l| match l.starts_with("description = ") {
-            true => long.clone(),
-            false => l.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join("\n")
+    let text = described(&table, &"a long description ".repeat(2000))
         + "\n[placement]\nRV1 = \"b\"\nRF1 = \"b\"\nRV2 = \"b\"\nRF2 = \"b\"\n";
     std::fs::write(&table, text).unwrap();
     let table = table.display().to_string();
@@ -654,16 +659,7 @@ fn ctrl_c_while_a_large_scenario_goes_to_a_slow_host_stops_at_once_leaving_nothi
     let mut h = Hosts::new("slow", 2);
     // a scenario of 1 MB: 82 pieces, about 3 MB as JSON, a minute to send at 400 kbit/s
     let circle = short(&h.dir, "circle", 10);
-    let long = format!("description = \"{}\"", "a".repeat(1_000_000));
-    let text = std::fs::read_to_string(&circle)
-        .unwrap()
-        .lines()
-        .map(|l| match l.starts_with("description = ") {
-            true => long.clone(),
-            false => l.to_string(),
-        })
-        .collect::<Vec<_>>()
-        .join("\n");
+    let text = described(Path::new(&circle), &"a".repeat(1_000_000));
     let big = h.dir.join("big.toml");
     std::fs::write(&big, text).unwrap();
     h.net.slow(1, "400kbit");

@@ -352,15 +352,15 @@ impl Hosts {
         }
     }
 
-    /// Hands every agent the run's scenario and the arguments its participants share; stops
-    /// between two pieces of the scenario once `stop` is set.
+    /// Hands every agent the run's scenario (one that is [`sendable`], checked before the
+    /// hosts were reached) and the arguments its participants share; stops between two pieces
+    /// of the scenario once `stop` is set.
     pub fn prepare(
         &self,
         scenario: &[u8],
         args: &ParticipantArgs,
         stop: &AtomicBool,
     ) -> Result<()> {
-        sendable(scenario)?;
         // a large scenario goes in pieces, the last one with the arguments
         let mut parts: Vec<&[u8]> = scenario.chunks(protocol::SCENARIO_PART).collect();
         let last = parts.pop().unwrap_or_default();

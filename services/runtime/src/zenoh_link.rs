@@ -101,12 +101,11 @@ fn base(mode: &str, lowlatency: bool) -> Result<zenoh::Config, RuntimeError> {
             .map_err(|e| zerr(format!("setting {key}"), e))?;
     }
     if lowlatency {
-        for key in [
-            "transport/unicast/lowlatency",
-            "transport/unicast/qos/enabled",
+        for (key, value) in [
+            ("transport/unicast/lowlatency", "true"),
+            ("transport/unicast/qos/enabled", "false"),
         ] {
-            let value = (key.ends_with("lowlatency")).to_string();
-            c.insert_json5(key, &value)
+            c.insert_json5(key, value)
                 .map_err(|e| zerr(format!("setting {key}"), e))?;
         }
     }
