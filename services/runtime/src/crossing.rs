@@ -157,20 +157,52 @@ pub struct Outgoing {
     /// Whether a step is under way ([`super::transport::Transport::batch`]).
     open: Cell<bool>,
     to: RefCell<BTreeMap<String, Pending>>,
+    filling: RefCell<Filling>,
 }
 
 struct Pending {
     publisher: zenoh::pubsub::Publisher<'static>,
     /// The host the consumer runs on.
     host: String,
-    /// The bundle, in parts of about [`PART`] bytes (the last one being filled).
-    parts: Vec<Vec<u8>>,
     matched: Cell<bool>,
 }
 
 /// A bundle part is closed once it holds this many bytes, so that every part (with one
 /// message more, a snapshot at most) stays below [`super::zenoh_link::MAX_MESSAGE`].
 const PART: usize = 16 * 1024;
+
+/// The bundles a step is filling, by consumer: each in parts of about [`PART`] bytes (the last
+/// one being filled), and when its last entry came.
+#[derive(Default)]
+struct Filling {
+    bundles: BTreeMap<String, (Vec<Vec<u8>>, u64)>,
+    entries: u64,
+}
+
+impl Filling {
+    fn add(&mut self, consumer: &str, stream: &str, message: &Message) {
+        self.entries += 1;
+        let (parts, last) = self.bundles.entry(consumer.to_string()).or_default();
+        *last = self.entries;
+        if parts.last().is_none_or(|b| b.len() >= PART) {
+            parts.push(Vec::new());
+        }
+        if let Some(b) = parts.last_mut() {
+            append(b, stream, message);
+        }
+    }
+
+    /// Every bundle filled, by consumer, in the order of its last entry: what the step sent
+    /// last (its ack to the clock) leaves last, so that an ack never reaches the clock before
+    /// the messages of its step reach their consumers. The clock would otherwise start the
+    /// next tick while a consumer still waits for them, and, when a link is down, blame that
+    /// consumer for the stall rather than the participant behind the link.
+    fn take(&mut self) -> Vec<(String, Vec<Vec<u8>>)> {
+        let mut all: Vec<_> = std::mem::take(&mut self.bundles).into_iter().collect();
+        all.sort_by_key(|(_, (_, last))| *last);
+        all.into_iter().map(|(c, (parts, _))| (c, parts)).collect()
+    }
+}
 
 impl Outgoing {
     /// Declares the publisher of the bundles from `me` to `consumer` (on `host`), once.
@@ -197,7 +229,6 @@ impl Outgoing {
             Pending {
                 publisher,
                 host: host.to_string(),
-                parts: Vec::new(),
                 matched: Cell::new(false),
             },
         );
@@ -211,16 +242,10 @@ impl Outgoing {
 
     /// Adds `message` on stream `stream` to the bundle for each of `consumers`.
     pub fn add(&self, consumers: &[String], stream: &str, message: &Message) {
-        let mut to = self.to.borrow_mut();
-        for c in consumers {
-            if let Some(p) = to.get_mut(c) {
-                if p.parts.last().is_none_or(|b| b.len() >= PART) {
-                    p.parts.push(Vec::new());
-                }
-                if let Some(b) = p.parts.last_mut() {
-                    append(b, stream, message);
-                }
-            }
+        let to = self.to.borrow();
+        let mut filling = self.filling.borrow_mut();
+        for c in consumers.iter().filter(|c| to.contains_key(*c)) {
+            filling.add(c, stream, message);
         }
     }
 
@@ -236,10 +261,11 @@ impl Outgoing {
         }
         let result = f();
         self.open.set(false);
-        let mut to = self.to.borrow_mut();
-        for p in to.values_mut() {
-            let parts = std::mem::take(&mut p.parts);
-            if result.is_err() || parts.is_empty() || lost(&p.host) {
+        let bundles = self.filling.borrow_mut().take();
+        let to = self.to.borrow();
+        for (consumer, parts) in bundles {
+            let Some(p) = to.get(&consumer) else { continue };
+            if result.is_err() || lost(&p.host) {
                 continue;
             }
             first_match(&p.publisher, &p.matched, &|| lost(&p.host))?;
@@ -361,6 +387,20 @@ mod tests {
         // snapshot (its header and data) with its stream's name and the entry's lengths
         let largest_entry = 2 + 64 + 4 + 64 + snapshot_capacity(MAX_FOLLOWERS, MAX_OBSTACLES);
         assert!(PART + largest_entry < crate::zenoh_link::MAX_MESSAGE);
+    }
+
+    #[test]
+    fn bundles_leave_in_the_order_of_their_last_entry_so_the_ack_goes_last() {
+        let mut filling = Filling::default();
+        // a follower's step: its command to the world and the recorder, then its ack
+        for c in ["world", "recorder"] {
+            filling.add(c, "command/RF2", &tick(1));
+        }
+        filling.add("recorder", "scan/RF2", &tick(1));
+        filling.add("clock", "ack/RF2", &tick(1));
+        let order: Vec<String> = filling.take().into_iter().map(|(c, _)| c).collect();
+        assert_eq!(order, ["world", "recorder", "clock"]);
+        assert!(filling.take().is_empty(), "a step's bundles are taken once");
     }
 
     #[test]
