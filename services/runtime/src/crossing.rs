@@ -192,14 +192,15 @@ impl Filling {
         }
     }
 
-    /// Every bundle filled, by consumer, in the order of its last entry: what the step sent
-    /// last (its ack to the clock) leaves last, so that an ack never reaches the clock before
-    /// the messages of its step reach their consumers. The clock would otherwise start the
-    /// next tick while a consumer still waits for them, and, when a link is down, blame that
-    /// consumer for the stall rather than the participant behind the link.
+    /// Every bundle filled, by consumer, in the order of its last entry, the clock's last of
+    /// all: an ack never reaches the clock before the messages of its step reach their
+    /// consumers (the recorder's too, which the same ack reaches). The clock would otherwise
+    /// start the next tick while a consumer still waits for them, and, when a link is down,
+    /// blame that consumer for the stall rather than the participant behind the link.
     fn take(&mut self) -> Vec<(String, Vec<Vec<u8>>)> {
+        let clock = formation_tasks::Role::Clock.name();
         let mut all: Vec<_> = std::mem::take(&mut self.bundles).into_iter().collect();
-        all.sort_by_key(|(_, (_, last))| *last);
+        all.sort_by_key(|(c, (_, last))| (*c == clock, *last));
         all.into_iter().map(|(c, (parts, _))| (c, parts)).collect()
     }
 }
@@ -390,14 +391,17 @@ mod tests {
     }
 
     #[test]
-    fn bundles_leave_in_the_order_of_their_last_entry_so_the_ack_goes_last() {
+    fn bundles_leave_in_the_order_of_their_last_entry_the_clocks_last() {
         let mut filling = Filling::default();
         // a follower's step: its command to the world and the recorder, then its ack
         for c in ["world", "recorder"] {
             filling.add(c, "command/RF2", &tick(1));
         }
         filling.add("recorder", "scan/RF2", &tick(1));
-        filling.add("clock", "ack/RF2", &tick(1));
+        // its ack goes to the clock, then to the recorder
+        for c in ["clock", "recorder"] {
+            filling.add(c, "ack", &tick(1));
+        }
         let order: Vec<String> = filling.take().into_iter().map(|(c, _)| c).collect();
         assert_eq!(order, ["world", "recorder", "clock"]);
         assert!(filling.take().is_empty(), "a step's bundles are taken once");
