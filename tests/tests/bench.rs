@@ -239,6 +239,31 @@ fn bench_rounds_give_the_median_round_of_each_configuration() {
 }
 
 #[test]
+fn bench_says_what_it_measures_one_follower_in_the_singular() {
+    let sb = Sandbox::new("benchs");
+    let o = sb
+        .formation()
+        .args(["bench", "--ticks", "100", "--followers", "1"])
+        .args([
+            "--wait",
+            "hybrid",
+            "--transport",
+            "iceoryx2",
+            "--no-recorder",
+        ])
+        .args(["--pingpong-rounds", "0"])
+        .output()
+        .unwrap();
+    assert_success(&o, "formation bench");
+    let said = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        said.contains("1 follower: ") && !said.contains("1 followers"),
+        "one follower, in the singular:\n{said}"
+    );
+    assert!(sb.runs().is_empty(), "bench left a run folder behind");
+}
+
+#[test]
 fn every_wait_strategy_gives_the_same_bits() {
     let sb = Sandbox::new("waits");
     let inproc = sb.run("inproc", &["obstacles", "--mode", "inproc"]);

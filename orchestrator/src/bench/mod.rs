@@ -104,6 +104,14 @@ pub struct BenchArgs {
 }
 
 /// A number of seconds from 0 to 86,400.
+/// "1 follower", "2 followers".
+fn followers(n: u64) -> String {
+    match n {
+        1 => "1 follower".into(),
+        n => format!("{n} followers"),
+    }
+}
+
 fn seconds_up_to_a_day(text: &str) -> Result<f64, String> {
     let v: f64 = text
         .parse()
@@ -337,7 +345,7 @@ fn fast_configs(
             }
         }
         let measured = in_rounds(&plans, args.rounds, |plan, of| {
-            say(&format!("{n} followers: {}{of}", plan.name()));
+            say(&format!("{}: {}{of}", followers(n as u64), plan.name()));
             let c = match *plan {
                 Plan::InProcess => measure::inproc(&s, d.stop)?,
                 Plan::Run(t, wait, recorder, pin) => d.measure(&s, t, wait, recorder, pin)?,
@@ -464,7 +472,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     let startup = match args.startup_followers {
         0 => None,
         n => {
-            say(&format!("the start-up of {n} followers, 3 times"));
+            say(&format!("the start-up of {}, 3 times", followers(n)));
             Some(commands::startup(
                 &base,
                 n as usize,
