@@ -9,6 +9,7 @@ mod pages;
 mod progress;
 mod ros2;
 mod run;
+mod scratch;
 mod view;
 
 use clap::{Parser, Subcommand};

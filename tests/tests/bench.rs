@@ -263,6 +263,104 @@ fn bench_says_what_it_measures_one_follower_in_the_singular() {
     assert!(sb.runs().is_empty(), "bench left a run folder behind");
 }
 
+/// Whether a process's command line names `path`.
+fn any_process_names(path: &std::path::Path) -> bool {
+    let needle = path.to_string_lossy().into_owned();
+    std::fs::read_dir("/proc").is_ok_and(|d| {
+        d.flatten().any(|e| {
+            std::fs::read(e.path().join("cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).contains(&needle))
+        })
+    })
+}
+
+#[test]
+fn a_killed_benchs_scratch_folder_goes_with_the_next_clean_and_nothing_else_does() {
+    use std::time::{Duration, Instant};
+    let sb = Sandbox::new("benchk");
+    let tmp = sb.out("tmp");
+    std::fs::create_dir_all(&tmp).unwrap();
+    // named like scratch folders, but not provably a benchmark's: one without a lock file (an
+    // older version's, or anybody's), and a link
+    let foreign = tmp.join("formation-bench-1-0");
+    std::fs::create_dir(&foreign).unwrap();
+    std::fs::write(foreign.join("keep"), "not the bench's").unwrap();
+    let link = tmp.join("formation-bench-2-0");
+    std::os::unix::fs::symlink(&foreign, &link).unwrap();
+    let mut bench = sb.formation();
+    bench
+        .env("TMPDIR", &tmp)
+        .args(["bench", "--ticks", "100", "--followers", "1", "--json"])
+        .args([
+            "--wait",
+            "hybrid",
+            "--transport",
+            "iceoryx2",
+            "--no-recorder",
+        ])
+        .args(["--pingpong-rounds", "0"]);
+    let bench = sb.spawn("bench", bench);
+    let scratch = tmp.join(format!("formation-bench-{}-0", bench.pid()));
+    let end = Instant::now() + Duration::from_secs(60);
+    while !scratch.exists() {
+        assert!(
+            Instant::now() < end,
+            "no scratch folder {}",
+            scratch.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let clean = |dry: bool| {
+        let mut c = sb.formation();
+        c.env("TMPDIR", &tmp).arg("clean");
+        if dry {
+            c.arg("--dry-run");
+        }
+        let o = c.output().unwrap();
+        assert_success(&o, "formation clean");
+        String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr)
+    };
+    // a live bench's folder stays
+    let said = clean(false);
+    assert!(
+        scratch.exists() && !said.contains("formation-bench"),
+        "{said}"
+    );
+    let pid = nix::unistd::Pid::from_raw(bench.pid() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
+    let ended = bench.wait(Duration::from_secs(10), "the killed bench");
+    assert!(!ended.status.success());
+    // its `formation run` of the moment ends by itself
+    while any_process_names(&scratch) {
+        assert!(
+            Instant::now() < end,
+            "a run in {} goes on",
+            scratch.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(scratch.exists(), "a killed bench leaves its scratch folder");
+    let said = clean(true);
+    assert!(
+        said.contains(&format!("would remove {}", scratch.display())) && scratch.exists(),
+        "{said}"
+    );
+    let said = clean(false);
+    assert!(
+        said.contains(&format!(
+            "removed {}, left by a killed benchmark",
+            scratch.display()
+        )),
+        "{said}"
+    );
+    assert!(!scratch.exists(), "{said}");
+    assert!(
+        foreign.join("keep").exists() && link.symlink_metadata().is_ok(),
+        "{said}"
+    );
+    assert!(!said.contains("formation-bench-1-0") && !said.contains("formation-bench-2-0"));
+}
+
 #[test]
 fn every_wait_strategy_gives_the_same_bits() {
     let sb = Sandbox::new("waits");

@@ -3,55 +3,18 @@
 //! included). The in-process command of the scenario, and the start-up of a big team.
 
 use super::report::{Startup, WholeRun};
+use crate::scratch::Scratch;
 use anyhow::{bail, Context, Result};
 use formation_tasks::scenario::Scenario;
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// How often a start-up run's folder is looked at for the clock's first tick.
 const LOOK_EVERY: Duration = Duration::from_millis(2);
-/// Scratch folders a bench tries before it gives up (one of an earlier bench with the same
-/// pid, killed, may be in the way).
-const SCRATCH_TRIES: u32 = 100;
-
-/// A folder of this benchmark's own, in the system's temporary folder (on disk where users
-/// keep their runs, not in the runtime folder's tmpfs), for the run folders its commands write
-/// and the locks a run keeps beside its folder; removed with everything in it when dropped.
-pub struct Scratch(PathBuf);
-
-impl Scratch {
-    /// Makes `formation-bench-<pid>-<n>` in the temporary folder, with the first free `n`.
-    pub fn new() -> Result<Self> {
-        let parent = std::env::temp_dir();
-        let pid = std::process::id();
-        for n in 0..SCRATCH_TRIES {
-            let dir = parent.join(format!("formation-bench-{pid}-{n}"));
-            match make_private_dir(&dir) {
-                Ok(()) => return Ok(Self(dir)),
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
-                Err(e) => {
-                    return Err(e).with_context(|| format!("creating {}", dir.display()));
-                }
-            }
-        }
-        bail!(
-            "{}: formation-bench-{pid}-0 … -{} all exist (left by killed benchmarks: remove \
-             them)",
-            parent.display(),
-            SCRATCH_TRIES - 1
-        )
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
 
 /// `formation run SCENARIO --mode inproc --out …` of `scenario` (as given to `formation bench`)
 /// `runs` times, each into a fresh folder of `scratch`.
@@ -64,7 +27,7 @@ pub fn whole_inproc(
 ) -> Result<WholeRun> {
     let mut wall_s = Vec::new();
     for i in 0..runs {
-        let out = scratch.0.join(format!("whole-{i}"));
+        let out = scratch.dir.join(format!("whole-{i}"));
         let args = ["run", "--mode", "inproc", "--out"].map(Into::into);
         let timed = timed(&args, &out, scenario, stop, |_| false);
         let _ = std::fs::remove_dir_all(&out);
@@ -94,7 +57,7 @@ pub fn startup(
     short.duration = 1.0;
     // every participant on this host: hosts the benchmark was not told of are not there
     short.placement.clear();
-    let file = scratch.0.join("startup.toml");
+    let file = scratch.dir.join("startup.toml");
     std::fs::write(&file, toml::to_string(&short)?)
         .with_context(|| format!("writing {}", file.display()))?;
     let mut measured = Startup {
@@ -105,7 +68,7 @@ pub fn startup(
     };
     let scenario = file.display().to_string();
     for i in 0..runs {
-        let out = scratch.0.join(format!("startup-{i}"));
+        let out = scratch.dir.join(format!("startup-{i}"));
         let args: Vec<String> = vec![
             "run".into(),
             "--followers".into(),
@@ -128,11 +91,6 @@ pub fn startup(
 }
 
 /// Makes `dir` for this user alone (it must not exist).
-fn make_private_dir(dir: &Path) -> std::io::Result<()> {
-    use std::os::unix::fs::DirBuilderExt;
-    std::fs::DirBuilder::new().mode(0o700).create(dir)
-}
-
 /// Whether the run of orchestrator `pid` in runtime folder `rt` has begun ticking: a run
 /// folder there whose run.json names `pid` as its orchestrator holds the clock's `started`.
 fn has_started(rt: &Path, pid: u32) -> bool {

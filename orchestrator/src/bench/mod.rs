@@ -463,7 +463,8 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         .as_ref()
         .map(|host| split_access(args, host).map(|a| (host, a)))
         .transpose()?;
-    let scratch = commands::Scratch::new()?;
+    crate::scratch::remove_dead_scratch(false);
+    let scratch = crate::scratch::Scratch::new()?;
     say(&format!(
         "`formation run {} --mode inproc`, 5 times",
         args.scenario

@@ -2,7 +2,8 @@
 //! holds its lock (it was killed with SIGKILL, say); its participants died with it
 //! (parent-death signal), but their iceoryx2 files and the run folder stay until this removes
 //! them. A live or starting run is never touched, and a process is signalled only if it is
-//! provably a participant this installation started for that run.
+//! provably a participant this installation started for that run. It also removes the scratch
+//! folders of benchmarks that were killed (`formation bench`'s, in the temporary folder).
 
 use crate::commands::ps::run_info;
 use crate::run::supervisor::bin_dir;
@@ -19,7 +20,8 @@ pub struct CleanArgs {
 }
 
 pub fn main(args: CleanArgs, runtime_dir: &Path) -> Result<()> {
-    if remove_dead_runs(runtime_dir, args.dry_run)? == 0 && !args.dry_run {
+    let scratch = crate::scratch::remove_dead_scratch(args.dry_run);
+    if remove_dead_runs(runtime_dir, args.dry_run)? + scratch == 0 && !args.dry_run {
         crate::say!("nothing to clean in {}", runtime_dir.display());
     }
     Ok(())
