@@ -263,6 +263,30 @@ fn bench_says_what_it_measures_one_follower_in_the_singular() {
     assert!(sb.runs().is_empty(), "bench left a run folder behind");
 }
 
+#[test]
+fn bench_from_json_refuses_what_only_a_measurement_would_use() {
+    let sb = Sandbox::new("benchj");
+    for flag in [
+        &["--followers", "1"][..],
+        &["--rounds", "3"],
+        &["--pin"],
+        &["circle"],
+    ] {
+        let o = sb
+            .formation()
+            .args(["bench", "--from-json", "earlier.json"])
+            .args(flag)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{flag:?}: {err}");
+        assert!(
+            err.contains("--from-json") && err.contains("cannot be used with"),
+            "{flag:?}: {err}"
+        );
+    }
+}
+
 /// Whether a process's command line names `path`.
 fn any_process_names(path: &std::path::Path) -> bool {
     let needle = path.to_string_lossy().into_owned();

@@ -26,6 +26,24 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+/// The flags of what to measure, which `--from-json` (measuring nothing) refuses.
+const MEASURING: [&str; 14] = [
+    "scenario",
+    "ticks",
+    "followers",
+    "wait",
+    "transport",
+    "split_host",
+    "no_recorder",
+    "no_viewer",
+    "pin",
+    "pingpong_rounds",
+    "realtime_s",
+    "startup_followers",
+    "rounds",
+    "spin_budget_us",
+];
+
 #[derive(Args, Debug)]
 pub struct BenchArgs {
     /// Scenario to tick (its physics do not change the IPC cost much).
@@ -94,8 +112,8 @@ pub struct BenchArgs {
     #[arg(long)]
     pub doc: Option<PathBuf>,
     /// Measure nothing: take the figures from this JSON of an earlier `formation bench --json`
-    /// (to write `--doc` again).
-    #[arg(long)]
+    /// (to write `--doc` again); the flags of what to measure are refused beside it.
+    #[arg(long, conflicts_with_all = MEASURING)]
     pub from_json: Option<PathBuf>,
     /// criterion's folder, where the last `cargo bench -p formation-tasks --bench steps` left its
     /// results (shown beside the tick figures when present).
