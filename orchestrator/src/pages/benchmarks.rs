@@ -769,7 +769,8 @@ pub fn write(r: &Report, path: &Path) -> Result<Vec<PathBuf>> {
          `formation run --from` are timed as whole commands in [replay.md](replay.md) (*How \
          fast*), with the date they were measured.\n\n## Where the CPU of a tick goes\n\nNot \
          measured by this benchmark either: a profile of each process of a run (kernel, \
-         iceoryx2, our code) and its system calls a tick are in [tick-cpu.md](tick-cpu.md)."
+         iceoryx2, our code) and its system calls a tick are in [tick-cpu.md](tick-cpu.md), with \
+         where the time of the in-process command goes (*The in-process command*)."
     );
     let _ = writeln!(s, "\n## Latency against followers\n");
     let rel = png
