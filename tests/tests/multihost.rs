@@ -618,6 +618,64 @@ fn certificates_of_another_authority_are_refused_and_so_is_a_link_in_clear() {
 }
 
 #[test]
+fn an_agent_starting_removes_what_a_killed_run_left_on_its_host() {
+    let mut h = Hosts::new("leftover", 2);
+    let agent = h.agents[0];
+    h.net.child(agent).kill().unwrap();
+    let _ = h.net.child(agent).wait();
+    // in the agent's own mount namespace (its /dev/shm, its runtime folder): a run started,
+    // killed with SIGKILL once it ticks, and what it left counted, before the agent starts
+    let (circle, left) = (short(&h.dir, "circle", 60), h.dir.join("left"));
+    let script = format!(
+        "\"$1\" run {circle} --realtime 1 --quiet --out \"$TMPDIR/dead\" >/dev/null 2>&1 & p=$!; \
+         n=0; until ls \"$FORMATION_RUNTIME_DIR\"/*/started >/dev/null 2>&1; do \
+         n=$((n+1)); [ $n -gt 1200 ] && exit 3; sleep 0.05; done; \
+         kill -9 $p; wait $p; sleep 1; \
+         echo $(ls /dev/shm | wc -l) $(ls \"$FORMATION_RUNTIME_DIR\" | wc -l) > {left}; \
+         exec \"$@\"",
+        left = left.display()
+    );
+    let mut args = vec!["--token-file".to_string(), h.token.clone()];
+    args.extend(h.link_args(1));
+    let a = h.start_agent_under(1, &["sh", "-c", &script, "sh"], &strs(&args));
+    h.agents[0] = a;
+    let counts = std::fs::read_to_string(&left).unwrap();
+    let counts: Vec<usize> = counts
+        .split_whitespace()
+        .map(|n| n.parse().unwrap())
+        .collect();
+    assert!(
+        counts[0] > 0 && counts[1] > 0,
+        "the killed run left nothing to remove (shm files, runtime entries): {counts:?}"
+    );
+    // seen through the agent's root: its /dev/shm empties, and its runtime folder keeps no run
+    let root = PathBuf::from(format!("/proc/{}/root", h.net.child(a).id()));
+    let rt = root.join(h.net.runtime(1).strip_prefix("/").unwrap());
+    let shm = || std::fs::read_dir(root.join("dev/shm")).map_or(usize::MAX, |e| e.count());
+    let runs = || formation_runtime::run_dir::list_runs(&rt).len();
+    let end = std::time::Instant::now() + Duration::from_secs(30);
+    while shm() + runs() > 0 {
+        let names: Vec<_> = std::fs::read_dir(&rt)
+            .map(|d| d.flatten().map(|e| e.file_name()).collect())
+            .unwrap_or_default();
+        assert!(
+            std::time::Instant::now() < end,
+            "of {counts:?}, the agent left {} shared-memory files and {} runs ({names:?})",
+            shm(),
+            runs()
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(h.only_agent_left(1));
+    // and it still serves a run
+    let after = with(&[&short(&h.dir, "circle", 2)], &places(&[("RF2", 1)]));
+    let tok = h.token.clone();
+    let (o, out) = h.run("after", &strs(&after), &tok);
+    ok(&o, "a run after the clean-up");
+    assert!(out.join("summary.json").exists());
+}
+
+#[test]
 fn a_host_that_cannot_hold_its_participants_is_refused_naming_it_and_its_limit() {
     let mut h = Hosts::new("limits", 2);
     let agent = h.agents[0];
