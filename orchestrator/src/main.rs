@@ -185,6 +185,9 @@ const STOPPING: [i32; 7] = [
 ];
 
 fn main() -> ExitCode {
+    // a `formation run` a benchmark started dies with it, before it has made anything
+    // (orchestrator/src/bench/commands.rs); without FORMATION_DIE_WITH this does nothing
+    formation_runtime::lifeline::die_with_parent();
     let cli = Cli::parse();
     // before any thread: Zenoh reads it when it first starts, and every participant this
     // process starts inherits it

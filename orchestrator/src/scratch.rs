@@ -71,8 +71,8 @@ impl Scratch {
             }
         }
         bail!(
-            "{}: {SCRATCH_PREFIX}{pid}-0 … -{} all exist (left by killed benchmarks: remove \
-             them)",
+            "{}: no scratch folder could be made: {SCRATCH_PREFIX}{pid}-0 … -{} (or their staging \
+             names) are all taken; `formation clean` removes those that killed benchmarks left",
             parent.display(),
             SCRATCH_TRIES - 1
         )
@@ -97,11 +97,43 @@ fn lock_new(path: &Path) -> std::io::Result<Flock<File>> {
     Flock::lock(file, FlockArg::LockExclusiveNonblock).map_err(|(_, e)| e.into())
 }
 
+/// Whether `name` is a scratch folder's, `formation-bench-<pid>-<n>`, or its staging name,
+/// `.formation-bench-<pid>-<n>.new` (left by a benchmark killed while it made its folder).
+fn scratch_name(name: &str) -> bool {
+    let numbered = |rest: &str| {
+        rest.split_once('-').is_some_and(|(pid, n)| {
+            [pid, n]
+                .iter()
+                .all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()))
+        })
+    };
+    match name.strip_prefix('.').and_then(|n| n.strip_suffix(".new")) {
+        Some(staged) => staged.strip_prefix(SCRATCH_PREFIX).is_some_and(numbered),
+        None => name.strip_prefix(SCRATCH_PREFIX).is_some_and(numbered),
+    }
+}
+
+/// The lock of scratch folder `dir` if its benchmark is dead: its lock file is a plain file
+/// (opened without following a link or waiting on anything) that nobody holds.
+fn lock_if_dead(dir: &Path) -> Option<Flock<File>> {
+    use std::os::unix::fs::OpenOptionsExt;
+    let file = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
+        .open(dir.join(SCRATCH_LOCK))
+        .ok()?;
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return None;
+    }
+    Flock::lock(file, FlockArg::LockExclusiveNonblock).ok()
+}
+
 /// Removes (with `dry_run`, only names) the scratch folders of benchmarks that were killed, in
-/// the temporary folder; how many. A folder goes only if it is provably one: a folder (not a
-/// link) of this user's, named as a scratch folder, whose lock file nobody holds. One without
-/// a lock file (of an older version) is left alone.
-pub fn remove_dead_scratch(dry_run: bool) -> usize {
+/// the temporary folder, saying so through `say`; how many went. A folder goes only if it is
+/// provably one: a folder (not a link) of this user's, named as a scratch folder or its staging
+/// name, whose lock file nobody holds. One without a lock file (of an older version, or not a
+/// benchmark's) is left alone.
+pub fn remove_dead_scratch(dry_run: bool, say: &dyn Fn(&str)) -> usize {
     let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
         return 0;
     };
@@ -111,7 +143,7 @@ pub fn remove_dead_scratch(dry_run: bool) -> usize {
         let named = dir
             .file_name()
             .and_then(|n| n.to_str())
-            .is_some_and(|n| n.starts_with(SCRATCH_PREFIX));
+            .is_some_and(scratch_name);
         let ours = dir.symlink_metadata().is_ok_and(|m| {
             use std::os::unix::fs::MetadataExt;
             m.is_dir() && m.uid() == me
@@ -119,20 +151,23 @@ pub fn remove_dead_scratch(dry_run: bool) -> usize {
         if !named || !ours {
             continue;
         }
-        use std::os::unix::fs::OpenOptionsExt;
-        let lock = std::fs::OpenOptions::new()
-            .read(true)
-            .custom_flags(nix::libc::O_NOFOLLOW)
-            .open(dir.join(SCRATCH_LOCK))
-            .ok()
-            .and_then(|f| Flock::lock(f, FlockArg::LockExclusiveNonblock).ok());
         // held while the folder goes
-        let Some(_lock) = lock else { continue };
+        let Some(_lock) = lock_if_dead(&dir) else {
+            continue;
+        };
+        let shown = dir.display();
         if dry_run {
-            crate::say!("would remove {}, left by a killed benchmark", dir.display());
-        } else if std::fs::remove_dir_all(&dir).is_ok() {
-            crate::say!("removed {}, left by a killed benchmark", dir.display());
-            removed += 1;
+            say(&format!("would remove {shown}, left by a killed benchmark"));
+            continue;
+        }
+        match std::fs::remove_dir_all(&dir) {
+            Ok(()) => {
+                say(&format!("removed {shown}, left by a killed benchmark"));
+                removed += 1;
+            }
+            Err(e) => say(&format!(
+                "could not remove {shown}, left by a killed benchmark: {e}"
+            )),
         }
     }
     removed
@@ -141,4 +176,28 @@ pub fn remove_dead_scratch(dry_run: bool) -> usize {
 fn make_private_dir(dir: &Path) -> std::io::Result<()> {
     use std::os::unix::fs::DirBuilderExt;
     std::fs::DirBuilder::new().mode(0o700).create(dir)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::scratch_name;
+
+    #[test]
+    fn only_a_scratch_folders_names_are_taken_for_one() {
+        for name in ["formation-bench-12-0", ".formation-bench-12-3.new"] {
+            assert!(scratch_name(name), "{name}");
+        }
+        for name in [
+            "formation-bench-",
+            "formation-bench-fifo-0",
+            "formation-bench-12",
+            "formation-bench-12-",
+            "formation-bench-12-0x",
+            ".formation-bench-12-0",
+            "formation-bench-12-0.new",
+            "my-formation-bench-12-0",
+        ] {
+            assert!(!scratch_name(name), "{name}");
+        }
+    }
 }

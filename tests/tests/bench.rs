@@ -194,8 +194,14 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
 #[test]
 fn bench_rounds_give_the_median_round_of_each_configuration() {
     let sb = Sandbox::new("benchr");
+    // what a killed bench left, which this one removes, saying so on stderr: stdout is JSON
+    let tmp = sb.out("tmp");
+    let dead = tmp.join("formation-bench-4-0");
+    std::fs::create_dir_all(&dead).unwrap();
+    std::fs::write(dead.join(".formation-bench.lock"), "").unwrap();
     let o = sb
         .formation()
+        .env("TMPDIR", &tmp)
         .args([
             "bench",
             "--ticks",
@@ -216,6 +222,8 @@ fn bench_rounds_give_the_median_round_of_each_configuration() {
         .output()
         .unwrap();
     assert_success(&o, "formation bench --rounds 3");
+    assert!(!dead.exists());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("left by a killed benchmark"));
     let r: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(r["rounds"], 3);
     let configs = r["configs"].as_array().unwrap();
@@ -311,6 +319,14 @@ fn a_killed_benchs_scratch_folder_goes_with_the_next_clean_and_nothing_else_does
     std::fs::write(foreign.join("keep"), "not the bench's").unwrap();
     let link = tmp.join("formation-bench-2-0");
     std::os::unix::fs::symlink(&foreign, &link).unwrap();
+    // a lock file that is a FIFO: opening it to read would wait for a writer for ever
+    let fifo = tmp.join("formation-bench-3-0");
+    std::fs::create_dir(&fifo).unwrap();
+    nix::unistd::mkfifo(
+        &fifo.join(".formation-bench.lock"),
+        nix::sys::stat::Mode::S_IRWXU,
+    )
+    .unwrap();
     let mut bench = sb.formation();
     bench
         .env("TMPDIR", &tmp)
@@ -340,7 +356,10 @@ fn a_killed_benchs_scratch_folder_goes_with_the_next_clean_and_nothing_else_does
         if dry {
             c.arg("--dry-run");
         }
-        let o = c.output().unwrap();
+        let o = sb
+            .spawn(if dry { "clean-dry" } else { "clean" }, c)
+            .wait(Duration::from_secs(60), "formation clean")
+            .output();
         assert_success(&o, "formation clean");
         String::from_utf8_lossy(&o.stdout).into_owned() + &String::from_utf8_lossy(&o.stderr)
     };
@@ -354,11 +373,12 @@ fn a_killed_benchs_scratch_folder_goes_with_the_next_clean_and_nothing_else_does
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGKILL).unwrap();
     let ended = bench.wait(Duration::from_secs(10), "the killed bench");
     assert!(!ended.status.success());
-    // its `formation run` of the moment ends by itself
+    // its `formation run` of the moment dies with it
+    let gone = Instant::now() + Duration::from_secs(5);
     while any_process_names(&scratch) {
         assert!(
-            Instant::now() < end,
-            "a run in {} goes on",
+            Instant::now() < gone,
+            "a run in {} outlived its bench",
             scratch.display()
         );
         std::thread::sleep(Duration::from_millis(20));
@@ -382,7 +402,14 @@ fn a_killed_benchs_scratch_folder_goes_with_the_next_clean_and_nothing_else_does
         foreign.join("keep").exists() && link.symlink_metadata().is_ok(),
         "{said}"
     );
-    assert!(!said.contains("formation-bench-1-0") && !said.contains("formation-bench-2-0"));
+    assert!(fifo.join(".formation-bench.lock").exists(), "{said}");
+    for other in [
+        "formation-bench-1-0",
+        "formation-bench-2-0",
+        "formation-bench-3-0",
+    ] {
+        assert!(!said.contains(other), "{said}");
+    }
 }
 
 #[test]

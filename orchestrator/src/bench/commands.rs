@@ -119,7 +119,14 @@ fn timed(
 ) -> Result<(Duration, Option<Duration>)> {
     let exe = crate::run::supervisor::this_program()?;
     let start = Instant::now();
+    // it dies with this benchmark (SIGKILL from the kernel): a run left going after the
+    // benchmark was killed would write on into the scratch folder, even make it again after
+    // `formation clean` removed it
     let mut child = Command::new(&exe)
+        .env(
+            formation_runtime::lifeline::DIE_WITH,
+            std::process::id().to_string(),
+        )
         .args(args)
         .arg(out)
         .arg("--")

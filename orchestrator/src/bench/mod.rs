@@ -481,7 +481,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         .as_ref()
         .map(|host| split_access(args, host).map(|a| (host, a)))
         .transpose()?;
-    crate::scratch::remove_dead_scratch(false);
+    crate::scratch::remove_dead_scratch(false, &|line| eprintln!("{line}"));
     let scratch = crate::scratch::Scratch::new()?;
     say(&format!(
         "`formation run {} --mode inproc`, 5 times",

@@ -20,9 +20,13 @@ pub struct CleanArgs {
 }
 
 pub fn main(args: CleanArgs, runtime_dir: &Path) -> Result<()> {
-    let scratch = crate::scratch::remove_dead_scratch(args.dry_run);
+    let scratch = crate::scratch::remove_dead_scratch(args.dry_run, &|line| crate::say!("{line}"));
     if remove_dead_runs(runtime_dir, args.dry_run)? + scratch == 0 && !args.dry_run {
-        crate::say!("nothing to clean in {}", runtime_dir.display());
+        crate::say!(
+            "nothing to clean in {} or {}",
+            runtime_dir.display(),
+            std::env::temp_dir().display()
+        );
     }
     Ok(())
 }

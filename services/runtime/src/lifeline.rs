@@ -3,7 +3,8 @@
 //! a hook makes every start a full fork of the orchestrator, whose address space holds every
 //! service of the run, and 200 of them took most of the 20 s a 100-follower run took to start);
 //! the participant asks the kernel for a SIGKILL when that parent goes, and leaves at once if it
-//! has already gone.
+//! has already gone. A `formation run` that `formation bench` starts dies with the benchmark the
+//! same way.
 
 /// The environment variable holding the pid of the process a participant dies with.
 pub const DIE_WITH: &str = "FORMATION_DIE_WITH";
