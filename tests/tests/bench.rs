@@ -246,22 +246,19 @@ fn bench_rounds_give_the_median_round_of_each_configuration() {
     assert!(sb.runs().is_empty(), "bench left a run folder behind");
 }
 
+/// `formation bench` of one follower, 100 ticks, iceoryx2 and the hybrid wait only.
+fn short_bench(sb: &Sandbox) -> std::process::Command {
+    let mut c = sb.formation();
+    c.args(["bench", "--ticks", "100", "--followers", "1"])
+        .args(["--wait", "hybrid", "--transport", "iceoryx2"])
+        .args(["--no-recorder", "--pingpong-rounds", "0"]);
+    c
+}
+
 #[test]
 fn bench_says_what_it_measures_one_follower_in_the_singular() {
     let sb = Sandbox::new("benchs");
-    let o = sb
-        .formation()
-        .args(["bench", "--ticks", "100", "--followers", "1"])
-        .args([
-            "--wait",
-            "hybrid",
-            "--transport",
-            "iceoryx2",
-            "--no-recorder",
-        ])
-        .args(["--pingpong-rounds", "0"])
-        .output()
-        .unwrap();
+    let o = short_bench(&sb).output().unwrap();
     assert_success(&o, "formation bench");
     let said = String::from_utf8_lossy(&o.stderr);
     assert!(
@@ -327,18 +324,8 @@ fn a_killed_benchs_scratch_folder_goes_with_the_next_clean_and_nothing_else_does
         nix::sys::stat::Mode::S_IRWXU,
     )
     .unwrap();
-    let mut bench = sb.formation();
-    bench
-        .env("TMPDIR", &tmp)
-        .args(["bench", "--ticks", "100", "--followers", "1", "--json"])
-        .args([
-            "--wait",
-            "hybrid",
-            "--transport",
-            "iceoryx2",
-            "--no-recorder",
-        ])
-        .args(["--pingpong-rounds", "0"]);
+    let mut bench = short_bench(&sb);
+    bench.env("TMPDIR", &tmp).arg("--json");
     let bench = sb.spawn("bench", bench);
     let scratch = tmp.join(format!("formation-bench-{}-0", bench.pid()));
     let end = Instant::now() + Duration::from_secs(60);
