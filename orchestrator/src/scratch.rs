@@ -173,6 +173,7 @@ pub fn remove_dead_scratch(dry_run: bool, say: &dyn Fn(&str)) -> usize {
     removed
 }
 
+/// Makes `dir` for this user alone (it must not exist).
 fn make_private_dir(dir: &Path) -> std::io::Result<()> {
     use std::os::unix::fs::DirBuilderExt;
     std::fs::DirBuilder::new().mode(0o700).create(dir)

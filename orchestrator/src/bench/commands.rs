@@ -90,7 +90,6 @@ pub fn startup(
     Ok(measured)
 }
 
-/// Makes `dir` for this user alone (it must not exist).
 /// Whether the run of orchestrator `pid` in runtime folder `rt` has begun ticking: a run
 /// folder there whose run.json names `pid` as its orchestrator holds the clock's `started`.
 fn has_started(rt: &Path, pid: u32) -> bool {
