@@ -187,27 +187,16 @@ impl Net {
     /// Slows what host 0 sends to host `i` (≥ 1) to `rate` (tc's token bucket, as `400kbit`).
     pub fn slow(&self, i: usize, rate: &str) {
         let dev = format!("v{i}a");
-        let o = Command::new("ip")
-            .args([
-                "netns",
-                "exec",
-                &self.ns[0],
-                "tc",
-                "qdisc",
-                "add",
-                "dev",
-                &dev,
-            ])
-            .args([
-                "root", "tbf", "rate", rate, "burst", "32kbit", "latency", "400ms",
-            ])
-            .output()
-            .unwrap_or_else(|e| panic!("tc: {e}"));
-        assert!(
-            o.status.success(),
-            "tc: {}",
-            String::from_utf8_lossy(&o.stderr)
-        );
+        let ns = &self.ns[0];
+        let tbf = [
+            "root", "tbf", "rate", rate, "burst", "32kbit", "latency", "400ms",
+        ];
+        ip(&[
+            &["netns", "exec", ns, "tc", "qdisc", "add", "dev", &dev][..],
+            &tbf,
+        ]
+        .concat())
+        .unwrap_or_else(|e| panic!("{e}"));
     }
 
     /// Takes the link of host `i` (≥ 1) down or up, on its side.

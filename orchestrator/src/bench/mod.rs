@@ -121,7 +121,6 @@ pub struct BenchArgs {
     pub criterion: PathBuf,
 }
 
-/// A number of seconds from 0 to 86,400.
 /// "1 follower", "2 followers".
 fn followers(n: u64) -> String {
     match n {
@@ -130,6 +129,7 @@ fn followers(n: u64) -> String {
     }
 }
 
+/// A number of seconds from 0 to 86,400.
 fn seconds_up_to_a_day(text: &str) -> Result<f64, String> {
     let v: f64 = text
         .parse()
