@@ -3,7 +3,8 @@
 //! benchmark or `formation clean` when it was killed.
 
 use anyhow::{bail, Context, Result};
-use nix::fcntl::{renameat2, Flock, FlockArg, RenameFlags, AT_FDCWD};
+use formation_runtime::run_dir::{create_lock, take_lock, STAGING_STALE_AFTER};
+use nix::fcntl::{renameat2, Flock, RenameFlags, AT_FDCWD};
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
@@ -43,7 +44,7 @@ impl Scratch {
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => continue,
                 Err(e) => return Err(e).with_context(|| format!("creating {}", staging.display())),
             }
-            let lock = lock_new(&staging.join(SCRATCH_LOCK))
+            let lock = create_lock(&staging.join(SCRATCH_LOCK))
                 .with_context(|| format!("locking {}", staging.display()));
             // never in place of what is there (rename would replace an empty folder)
             let named = lock.and_then(|lock| {
@@ -85,21 +86,10 @@ impl Drop for Scratch {
     }
 }
 
-/// Creates `path` (it must not exist) and locks it.
-fn lock_new(path: &Path) -> std::io::Result<Flock<File>> {
-    use std::os::unix::fs::OpenOptionsExt;
-    let file = std::fs::OpenOptions::new()
-        .write(true)
-        .create_new(true)
-        .mode(0o600)
-        .custom_flags(nix::libc::O_NOFOLLOW)
-        .open(path)?;
-    Flock::lock(file, FlockArg::LockExclusiveNonblock).map_err(|(_, e)| e.into())
-}
-
-/// Whether `name` is a scratch folder's, `formation-bench-<pid>-<n>`, or its staging name,
-/// `.formation-bench-<pid>-<n>.new` (left by a benchmark killed while it made its folder).
-fn scratch_name(name: &str) -> bool {
+/// Whether `name` is a scratch folder's, `formation-bench-<pid>-<n>` (`Some(false)`), or its
+/// staging name, `.formation-bench-<pid>-<n>.new` (`Some(true)`: left by a benchmark killed
+/// while it made its folder).
+fn scratch_name(name: &str) -> Option<bool> {
     let numbered = |rest: &str| {
         rest.split_once('-').is_some_and(|(pid, n)| {
             [pid, n]
@@ -107,32 +97,21 @@ fn scratch_name(name: &str) -> bool {
                 .all(|p| !p.is_empty() && p.bytes().all(|b| b.is_ascii_digit()))
         })
     };
-    match name.strip_prefix('.').and_then(|n| n.strip_suffix(".new")) {
-        Some(staged) => staged.strip_prefix(SCRATCH_PREFIX).is_some_and(numbered),
-        None => name.strip_prefix(SCRATCH_PREFIX).is_some_and(numbered),
-    }
-}
-
-/// The lock of scratch folder `dir` if its benchmark is dead: its lock file is a plain file
-/// (opened without following a link or waiting on anything) that nobody holds.
-fn lock_if_dead(dir: &Path) -> Option<Flock<File>> {
-    use std::os::unix::fs::OpenOptionsExt;
-    let file = std::fs::OpenOptions::new()
-        .read(true)
-        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
-        .open(dir.join(SCRATCH_LOCK))
-        .ok()?;
-    if !file.metadata().is_ok_and(|m| m.is_file()) {
-        return None;
-    }
-    Flock::lock(file, FlockArg::LockExclusiveNonblock).ok()
+    let (staged, rest) = match name.strip_prefix('.').and_then(|n| n.strip_suffix(".new")) {
+        Some(staged) => (true, staged),
+        None => (false, name),
+    };
+    rest.strip_prefix(SCRATCH_PREFIX)
+        .is_some_and(numbered)
+        .then_some(staged)
 }
 
 /// Removes (with `dry_run`, only names) the scratch folders of benchmarks that were killed, in
 /// the temporary folder, saying so through `say`; how many went. A folder goes only if it is
 /// provably one: a folder (not a link) of this user's, named as a scratch folder or its staging
-/// name, whose lock file nobody holds. One without a lock file (of an older version, or not a
-/// benchmark's) is left alone.
+/// name (then older than [`STAGING_STALE_AFTER`], as a run's), whose lock file is a plain file
+/// nobody holds. One without a lock file (of an older version, or not a benchmark's) is left
+/// alone.
 pub fn remove_dead_scratch(dry_run: bool, say: &dyn Fn(&str)) -> usize {
     let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
         return 0;
@@ -140,19 +119,28 @@ pub fn remove_dead_scratch(dry_run: bool, say: &dyn Fn(&str)) -> usize {
     let me = nix::unistd::geteuid().as_raw();
     let mut removed = 0;
     for dir in entries.flatten().map(|e| e.path()) {
-        let named = dir
+        let Some(staged) = dir
             .file_name()
             .and_then(|n| n.to_str())
-            .is_some_and(scratch_name);
+            .and_then(scratch_name)
+        else {
+            continue;
+        };
         let ours = dir.symlink_metadata().is_ok_and(|m| {
             use std::os::unix::fs::MetadataExt;
-            m.is_dir() && m.uid() == me
+            let old = || {
+                m.modified()
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > STAGING_STALE_AFTER)
+            };
+            m.is_dir() && m.uid() == me && (!staged || old())
         });
-        if !named || !ours {
+        if !ours {
             continue;
         }
         // held while the folder goes
-        let Some(_lock) = lock_if_dead(&dir) else {
+        let Ok(Some(_lock)) = take_lock(&dir.join(SCRATCH_LOCK)) else {
             continue;
         };
         let shown = dir.display();
@@ -185,9 +173,8 @@ mod tests {
 
     #[test]
     fn only_a_scratch_folders_names_are_taken_for_one() {
-        for name in ["formation-bench-12-0", ".formation-bench-12-3.new"] {
-            assert!(scratch_name(name), "{name}");
-        }
+        assert_eq!(scratch_name("formation-bench-12-0"), Some(false));
+        assert_eq!(scratch_name(".formation-bench-12-3.new"), Some(true));
         for name in [
             "formation-bench-",
             "formation-bench-fifo-0",
@@ -198,7 +185,7 @@ mod tests {
             "formation-bench-12-0.new",
             "my-formation-bench-12-0",
         ] {
-            assert!(!scratch_name(name), "{name}");
+            assert_eq!(scratch_name(name), None, "{name}");
         }
     }
 }

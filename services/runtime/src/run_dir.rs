@@ -115,6 +115,36 @@ pub fn checked_runtime_dir(path: &Path, create: bool) -> Result<(), RuntimeError
 /// The name of the lock file in a run's folder.
 const LOCK_FILE: &str = "lock";
 
+/// How old a staging folder (made, locked, then named) must be before it counts as left by a
+/// process that died: one being made has its lock file a moment before it holds the lock.
+pub const STAGING_STALE_AFTER: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// Creates lock file `path` for this user alone (it must not exist; no link is followed) and
+/// locks it.
+pub fn create_lock(path: &Path) -> std::io::Result<Flock<File>> {
+    let file = OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(nix::libc::O_NOFOLLOW)
+        .open(path)?;
+    Flock::lock(file, FlockArg::LockExclusiveNonblock).map_err(|(_, e)| e.into())
+}
+
+/// The lock of lock file `path` if nobody holds it; `None` if somebody does, or if it is not
+/// a plain file (opened without following a link and without waiting: a FIFO there would
+/// wait for a writer for ever); the error if it cannot be opened.
+pub fn take_lock(path: &Path) -> std::io::Result<Option<Flock<File>>> {
+    let file = OpenOptions::new()
+        .read(true)
+        .custom_flags(nix::libc::O_NOFOLLOW | nix::libc::O_NONBLOCK)
+        .open(path)?;
+    if !file.metadata().is_ok_and(|m| m.is_file()) {
+        return Ok(None);
+    }
+    Ok(Flock::lock(file, FlockArg::LockExclusiveNonblock).ok())
+}
+
 /// The orchestrator's hold on its run: while it lives, the run is live.
 #[derive(Debug)]
 pub struct RunLock {
@@ -166,14 +196,8 @@ impl RunDir {
             .mode(0o700)
             .create(&staging)
             .map_err(|e| file_error(&staging, "creating it", e))?;
-        let file = OpenOptions::new()
-            .write(true)
-            .create_new(true)
-            .mode(0o600)
-            .custom_flags(nix::libc::O_NOFOLLOW)
-            .open(staging.join(LOCK_FILE))?;
-        let lock = Flock::lock(file, FlockArg::LockExclusiveNonblock)
-            .map_err(|(_, e)| file_error(&staging, "locking the run folder", e))?;
+        let lock = create_lock(&staging.join(LOCK_FILE))
+            .map_err(|e| file_error(&staging, "locking the run folder", e))?;
         std::fs::rename(&staging, &dir.path)
             .map_err(|e| file_error(&dir.path, "naming the run folder", e))?;
         Ok((dir, RunLock { _lock: Some(lock) }))
@@ -187,21 +211,12 @@ impl RunDir {
     /// The run's lock if no orchestrator holds it, to keep while its files are removed. A
     /// folder without a lock file was not made by a live orchestrator of this version.
     pub fn lock_if_dead(&self) -> Option<RunLock> {
-        let file = match OpenOptions::new()
-            .read(true)
-            .custom_flags(nix::libc::O_NOFOLLOW)
-            .open(self.path.join(LOCK_FILE))
-        {
-            Ok(f) => f,
-            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
-                return Some(RunLock { _lock: None })
-            }
+        match take_lock(&self.path.join(LOCK_FILE)) {
+            Ok(lock) => lock.map(|l| RunLock { _lock: Some(l) }),
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => Some(RunLock { _lock: None }),
             // a lock file we cannot open (a symbolic link, say) proves nothing: leave the run
-            Err(_) => return None,
-        };
-        Flock::lock(file, FlockArg::LockExclusiveNonblock)
-            .ok()
-            .map(|l| RunLock { _lock: Some(l) })
+            Err(_) => None,
+        }
     }
 
     /// Parses a 16-hex-digit run id.
@@ -370,21 +385,12 @@ pub fn stale_staging(runtime_dir: &Path) -> Vec<PathBuf> {
             if !meta.is_dir() || meta.uid() != me {
                 return false;
             }
-            // a run being made has its lock file a moment before it holds the lock: only a
-            // folder older than a minute can be one whose orchestrator died
             let old = meta
                 .modified()
                 .ok()
                 .and_then(|m| m.elapsed().ok())
-                .is_some_and(|age| age > std::time::Duration::from_secs(60));
-            old && match OpenOptions::new()
-                .read(true)
-                .custom_flags(nix::libc::O_NOFOLLOW)
-                .open(e.path().join(LOCK_FILE))
-            {
-                Ok(f) => Flock::lock(f, FlockArg::LockExclusiveNonblock).is_ok(),
-                Err(_) => true,
-            }
+                .is_some_and(|age| age > STAGING_STALE_AFTER);
+            old && take_lock(&e.path().join(LOCK_FILE)).map_or(true, |lock| lock.is_some())
         })
         .map(|e| e.path())
         .collect()
@@ -436,6 +442,25 @@ impl Drop for TestRun {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_lock_file_that_is_not_a_plain_file_proves_no_run_dead_and_is_not_waited_on() {
+        let root = std::env::temp_dir().join(format!("fr-fifo-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&root);
+        DirBuilder::new().mode(0o700).create(&root).unwrap();
+        let dir = RunDir::new(&root, 0x0123_4567_89ab_cdef);
+        DirBuilder::new().mode(0o700).create(&dir.path).unwrap();
+        // a FIFO: opening it to read would wait for a writer for ever
+        nix::unistd::mkfifo(&dir.path.join(LOCK_FILE), nix::sys::stat::Mode::S_IRWXU).unwrap();
+        assert!(dir.lock_if_dead().is_none() && dir.is_live());
+        std::fs::remove_file(dir.path.join(LOCK_FILE)).unwrap();
+        DirBuilder::new().create(dir.path.join(LOCK_FILE)).unwrap();
+        assert!(dir.lock_if_dead().is_none(), "a folder is no lock file");
+        std::fs::remove_dir(dir.path.join(LOCK_FILE)).unwrap();
+        std::fs::write(dir.path.join(LOCK_FILE), b"").unwrap();
+        assert!(dir.lock_if_dead().is_some(), "a free lock file");
+        let _ = std::fs::remove_dir_all(&root);
+    }
 
     #[test]
     fn a_staging_folder_is_stale_only_once_it_is_a_minute_old() {
