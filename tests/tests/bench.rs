@@ -276,6 +276,8 @@ fn bench_from_json_refuses_what_only_a_measurement_would_use() {
         &["--rounds", "3"],
         &["--pin"],
         &["circle"],
+        &["--plain-tcp"],
+        &["--token-file", "token"],
     ] {
         let o = sb
             .formation()

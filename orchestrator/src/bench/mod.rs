@@ -4,6 +4,7 @@
 //! then a two-process ping-pong (the transport's floor) and paced real-time runs. Everything
 //! is measured in one invocation, so the ratios hold on a noisy machine.
 
+mod cold_cache;
 mod commands;
 mod criterion;
 pub mod measure;
@@ -26,8 +27,9 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
-/// The flags of what to measure, which `--from-json` (measuring nothing) refuses.
-const MEASURING: [&str; 14] = [
+/// The flags of what to measure and of how to reach the host it measures, which `--from-json`
+/// (measuring nothing) refuses.
+const MEASURING: [&str; 19] = [
     "scenario",
     "ticks",
     "followers",
@@ -42,6 +44,11 @@ const MEASURING: [&str; 14] = [
     "startup_followers",
     "rounds",
     "spin_budget_us",
+    "token_file",
+    "tls_cert",
+    "tls_key",
+    "tls_ca",
+    "plain_tcp",
 ];
 
 #[derive(Args, Debug)]
@@ -87,7 +94,8 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
     pub pingpong_rounds: u64,
     /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip; at
-    /// most a day); with --split-host, also split over the two hosts.
+    /// most a day); with --split-host, also split over the two hosts. Beside them, what a pause
+    /// of one tick costs this machine's caches (a small working set read hot and after it).
     #[arg(long, default_value_t = 0.0, value_parser = seconds_up_to_a_day)]
     pub realtime_s: f64,
     /// Also time the start-up of a team this big: `formation run --followers N` of 1 s
@@ -518,6 +526,11 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
     let split = split_access.as_ref().map(|(host, access)| (*host, access));
     let paced = paced_runs(args, &base, &d, split, &say)?;
+    // what a paced tick's pause costs the caches, beside the paced runs it explains
+    let cold_cache = (args.realtime_s > 0.0).then(|| {
+        say("the caches after a pause of one tick");
+        cold_cache::measure(std::time::Duration::from_secs_f64(base.dt), 200)
+    });
     let mut report = Report {
         whole_run: Some(whole),
         startup,
@@ -532,6 +545,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         ratios: Vec::new(),
         pingpong,
         realtime: paced,
+        cold_cache,
         micro: Vec::new(),
     };
     report.ratios = ratios(&report, &args.followers, &args.wait);

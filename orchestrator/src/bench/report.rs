@@ -1,6 +1,7 @@
 //! What `formation bench` measured, as `docs/benchmarks.json` keeps it and the page
 //! (`crate::pages::benchmarks`) draws it.
 
+use super::cold_cache::ColdCache;
 use super::criterion::Micro;
 use super::measure::Config;
 use super::pingpong::PingPong;
@@ -63,6 +64,9 @@ pub struct Report {
     pub growth: Vec<Growth>,
     pub pingpong: Vec<PingPong>,
     pub realtime: Vec<Realtime>,
+    /// A small working set read hot and after a pause of one tick (with `--realtime-s`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cold_cache: Option<ColdCache>,
     /// The last criterion results of each participant's `step`, if `cargo bench -p formation-tasks
     /// --bench steps` has been run.
     #[serde(default)]

@@ -324,6 +324,9 @@ impl Agent {
             Some(Ok(r)) => r,
             _ => return Reply::Refused("not a request of this formation version".into()),
         };
+        if let Some(why) = request.unspoken(&self.name) {
+            return Reply::Refused(why);
+        }
         let run = request.run.clone();
         let result = match request.body {
             Body::ScenarioPart { offset, bytes } => self.scenario_part(&run, offset, &bytes),

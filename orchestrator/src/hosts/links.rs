@@ -341,6 +341,7 @@ impl Hosts {
             &self.session,
             host,
             &Request {
+                protocol: protocol::PROTOCOL,
                 run: self.run.clone(),
                 body,
             },

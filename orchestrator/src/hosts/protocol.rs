@@ -18,11 +18,39 @@ use zenoh::Wait;
 /// How long an agent has to answer a request.
 pub const ANSWER_WITHIN: Duration = Duration::from_secs(10);
 
+/// The version of what crosses between hosts: the requests, replies and exits here, and what
+/// the participants send each other (`ipc-types`, the bundles of `crossing.rs`). An agent
+/// refuses an orchestrator that speaks another; raise it with any change to them.
+pub const PROTOCOL: u32 = 2;
+
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Request {
+    /// The [`PROTOCOL`] of the orchestrator that asks; 1 before requests carried it.
+    #[serde(default = "before_versions")]
+    pub protocol: u32,
     /// The run the request is about (16 hex digits).
     pub run: String,
     pub body: Body,
+}
+
+fn before_versions() -> u32 {
+    1
+}
+
+impl Request {
+    /// Why an agent named `agent` will not answer this request: it speaks another
+    /// [`PROTOCOL`].
+    pub fn unspoken(&self, agent: &str) -> Option<String> {
+        (self.protocol != PROTOCOL).then(|| {
+            format!(
+                "agent {agent} speaks version {PROTOCOL} of formation's host protocol (formation \
+                 {}), the orchestrator version {}: run the same build of formation on every \
+                 host",
+                env!("CARGO_PKG_VERSION"),
+                self.protocol
+            )
+        })
+    }
 }
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -115,4 +143,35 @@ pub fn ask(session: &zenoh::Session, name: &str, request: &Request) -> Result<Re
         .map_err(|e| anyhow!("host {name}: the agent answered with an error: {e:?}"))?;
     serde_json::from_slice(&sample.payload().to_bytes())
         .with_context(|| format!("host {name}: an answer that is not one of ours"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_agent_answers_only_its_own_protocol_and_names_both() {
+        let ours = Request {
+            protocol: PROTOCOL,
+            run: "0123456789abcdef".into(),
+            body: Body::Finish,
+        };
+        assert_eq!(ours.unspoken("b"), None);
+        // what an orchestrator sent before requests carried a protocol
+        let old: Request =
+            serde_json::from_str(r#"{"run": "0123456789abcdef", "body": "Finish"}"#).unwrap();
+        assert_eq!(old.protocol, 1);
+        let why = old.unspoken("b").unwrap();
+        assert!(
+            why.contains(&format!("agent b speaks version {PROTOCOL} "))
+                && why.contains("the orchestrator version 1:")
+                && why.contains("same build"),
+            "{why}"
+        );
+        let newer = Request {
+            protocol: PROTOCOL + 1,
+            ..ours
+        };
+        assert!(newer.unspoken("b").is_some());
+    }
 }

@@ -250,3 +250,136 @@ pub(super) fn startup_table(s: &mut String, r: &Report) {
         "\nThe first tick is when the clock writes its `started` file, just before Tick{{0}}."
     );
 }
+
+/// Why a paced tick costs more CPU than a fast one, where the figures show it: a small
+/// working set read hot and after one tick's pause, beside the paced and the fast run's CPU a
+/// tick (the same processes, hybrid, with the recorder).
+pub(super) fn paced_cpu_reading(r: &Report) -> Option<String> {
+    let c = r.cold_cache.as_ref()?;
+    let h = r.paced_here("hybrid")?;
+    let fast = r.find("iceoryx2", "hybrid", h.followers, true)?;
+    if c.times_slower() < 2.0 {
+        return None;
+    }
+    let tick_s = h.seconds / h.ticks.max(1) as f64;
+    let paced_ns = h.cpu_pct_of_core / 100.0 * tick_s * 1e9;
+    let (hot, cold) = c.per_line_ns();
+    let spin = r
+        .paced_here("spin")
+        .map(|s| {
+            format!(
+                " (the spin wait, which never sleeps, took {:.0} % of a core)",
+                s.cpu_pct_of_core
+            )
+        })
+        .unwrap_or_default();
+    Some(format!(
+        "**Why a paced tick costs more CPU than a fast one.** The paced run (hybrid, the \
+         recorder, {n} followers) spends {paced:.0} µs of CPU a tick; the same processes in \
+         fast mode {fast:.0} µs, for the same work: × {x:.1}. Between two paced ticks every \
+         process sleeps, and on this machine the caches lose meanwhile what they held. A {kib} \
+         KiB working set, read one cache line at a time in a random order, takes {hot_us} µs \
+         straight after the read before ({hot:.0} ns a line) and {cold_us} µs after sleeping \
+         {sleep} µs ({cold:.0} ns a line, × {slower:.1}; p50 of {rounds} each). So each tick of \
+         a paced run starts cold and pays main memory's latency for what a fast tick finds in \
+         cache. What would reach the goal: fewer cache lines and pages touched a tick (fewer \
+         processes, ports or shared-memory segments a message), or cores that keep their caches \
+         between ticks; keeping them warm by polling through the pause costs a core{spin}.\n",
+        n = h.followers,
+        paced = paced_ns / 1e3,
+        fast = fast.cpu_ns_per_tick / 1e3,
+        x = paced_ns / fast.cpu_ns_per_tick.max(1.0),
+        kib = c.working_set_kib,
+        hot_us = us(c.hot_p50_ns),
+        cold_us = us(c.after_sleep_p50_ns),
+        sleep = c.sleep_us,
+        slower = c.times_slower(),
+        rounds = c.rounds,
+    ))
+}
+
+/// The cache probe's figures.
+pub(super) fn cold_cache_table(s: &mut String, r: &Report) {
+    let Some(c) = &r.cold_cache else {
+        return;
+    };
+    let (hot, cold) = c.per_line_ns();
+    table(
+        s,
+        "The caches after a pause of one tick (a working set read in a random order)",
+        &[
+            "working set KiB",
+            "rounds",
+            "pause µs",
+            "hot p50 µs",
+            "after the pause p50 µs",
+            "ns a line hot",
+            "after the pause",
+            "×",
+        ],
+        vec![vec![
+            c.working_set_kib.to_string(),
+            c.rounds.to_string(),
+            c.sleep_us.to_string(),
+            us(c.hot_p50_ns),
+            us(c.after_sleep_p50_ns),
+            format!("{hot:.1}"),
+            format!("{cold:.1}"),
+            format!("{:.1}", c.times_slower()),
+        ]],
+    );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    /// A report with a paced hybrid run of `paced_pct` % of a core, the same run fast at
+    /// `fast_ns` of CPU a tick, and the cache probe's `hot_ns` and `cold_ns`.
+    fn report(paced_pct: f64, fast_ns: f64, (hot_ns, cold_ns): (u64, u64)) -> Report {
+        serde_json::from_value(json!({
+            "machine": {"cores": 2, "cpu": "x", "kernel": "y", "date": "z"},
+            "scenario": "eight", "ticks": 3000, "ratios": [], "growth": [], "pingpong": [],
+            "configs": [{"transport": "iceoryx2", "wait": "hybrid", "followers": 2,
+                "recorder": true, "processes": 8, "ticks": 3000, "p50_ns": 50_000,
+                "p90_ns": 50_000, "p99_ns": 90_000, "p999_ns": 90_000, "max_ns": 90_000,
+                "ticks_per_s": 20_000.0, "cpu_ns_per_tick": fast_ns, "switches_per_tick": 20.0}],
+            "realtime": [{"transport": "iceoryx2", "wait": "hybrid", "followers": 2,
+                "processes": 8, "seconds": 10.0, "ticks": 1000, "lateness_p50_ns": 1000,
+                "lateness_p99_ns": 9000, "lateness_max_ns": 20_000, "deadline_misses": 0,
+                "tick_p50_ns": 500_000, "tick_p99_ns": 900_000, "cpu_pct_of_core": paced_pct,
+                "waiting_cpu_pct_of_core": paced_pct / 2.0}],
+            "cold_cache": {"working_set_kib": 256, "rounds": 200, "sleep_us": 10_000,
+                "hot_p50_ns": hot_ns, "after_sleep_p50_ns": cold_ns},
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn a_paced_tick_s_cpu_is_set_beside_the_caches_after_a_pause() {
+        // 10 % of a core at 10 ms ticks is 1000 µs a tick, against 200 µs fast
+        let s = paced_cpu_reading(&report(10.0, 200_000.0, (24_000, 448_000))).unwrap();
+        assert!(s.contains("spends 1000 µs of CPU a tick"), "{s}");
+        assert!(
+            s.contains("fast mode 200 µs, for the same work: × 5.0"),
+            "{s}"
+        );
+        assert!(s.contains("takes 24.0 µs"), "{s}");
+        assert!(
+            s.contains("448.0 µs after sleeping 10000 µs (109 ns a line, × 18.7"),
+            "{s}"
+        );
+        let mut t = String::new();
+        cold_cache_table(&mut t, &report(10.0, 200_000.0, (24_000, 448_000)));
+        assert!(
+            t.contains("| 256 | 200 | 10000 | 24.0 | 448.0 | 5.9 | 109.4 | 18.7 |"),
+            "{t}"
+        );
+    }
+
+    #[test]
+    fn caches_that_keep_their_lines_explain_nothing() {
+        assert!(paced_cpu_reading(&report(10.0, 200_000.0, (24_000, 30_000))).is_none());
+    }
+}

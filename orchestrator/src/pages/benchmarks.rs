@@ -38,6 +38,7 @@ pub fn tables(r: &Report) -> String {
     pingpong_table(&mut s, r);
     micro_table(&mut s, r);
     realtime_table(&mut s, r);
+    super::bench_goals::cold_cache_table(&mut s, r);
     super::bench_goals::cpu_by_process_table(&mut s, r);
     super::bench_goals::startup_table(&mut s, r);
     s
@@ -402,6 +403,9 @@ fn missed(r: &Report) -> Option<String> {
                 tick.processes - 1,
             );
         }
+    }
+    if let Some(why) = super::bench_goals::paced_cpu_reading(r) {
+        s += &format!("\n{why}");
     }
     (!s.is_empty()).then_some(s)
 }
