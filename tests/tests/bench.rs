@@ -148,6 +148,17 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         assert!(x["cpu_pct_of_core"].as_f64().unwrap() > 0.0, "{x}");
         assert!(x["seconds"].as_f64().unwrap() >= 0.29, "{x}");
     }
+    // the machine's own floors: its caches after a paced tick's pause, its cheapest wake-up
+    let cold = &r["cold_cache"];
+    assert_eq!(
+        (cold["rounds"].as_u64(), cold["sleep_us"].as_u64()),
+        (Some(200), Some(10_000))
+    );
+    assert!(cold["hot_p50_ns"].as_u64().unwrap() > 0, "{cold}");
+    assert!(cold["after_sleep_p50_ns"].as_u64().unwrap() > 0, "{cold}");
+    let floor = &r["wake_floor"];
+    assert_eq!(floor["round_trips"], 200);
+    assert!(floor["cpu_ns_per_wake"].as_f64().unwrap() > 0.0, "{floor}");
     assert!(r["growth"].as_array().unwrap().len() >= 7);
     assert!(r["machine"]["cores"].as_u64().unwrap() >= 1);
     let md = std::fs::read_to_string(&doc).unwrap();
@@ -166,6 +177,8 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
         "### CPU per tick of each process",
         "`formation run --followers 3` of 1 s simulated: from the command to the first tick",
         "### Start-up",
+        "### The caches after a pause of one tick",
+        "### The cheapest blocking wake-up",
     ] {
         assert!(md.contains(heading), "{heading} missing from benchmarks.md");
     }

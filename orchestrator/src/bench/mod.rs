@@ -12,6 +12,7 @@ mod pingpong;
 mod realtime;
 pub mod report;
 mod viewer;
+mod wake_floor;
 
 pub use pingpong::{peer_main, PeerArgs};
 
@@ -89,8 +90,8 @@ pub struct BenchArgs {
     /// `formation run --pin` runs it (rows `iceoryx2 pinned`).
     #[arg(long)]
     pub pin: bool,
-    /// Round trips of the two-process ping-pong per transport and wait (0: skip; at most
-    /// 10^7).
+    /// Round trips of the two-process ping-pong per transport and wait, and of two threads
+    /// through a futex (the cheapest blocking wake-up: 0: skip; at most 10^7).
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
     pub pingpong_rounds: u64,
     /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip; at
@@ -524,6 +525,11 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         configs.extend(measured);
     }
     let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
+    // the least a blocking wake-up costs here, beside the transports' ping-pongs
+    let wake_floor = (args.pingpong_rounds > 0).then(|| {
+        say("ping-pong: two threads through a futex");
+        wake_floor::measure(args.pingpong_rounds)
+    });
     let split = split_access.as_ref().map(|(host, access)| (*host, access));
     let paced = paced_runs(args, &base, &d, split, &say)?;
     // what a paced tick's pause costs the caches, beside the paced runs it explains
@@ -546,6 +552,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         pingpong,
         realtime: paced,
         cold_cache,
+        wake_floor,
         micro: Vec::new(),
     };
     report.ratios = ratios(&report, &args.followers, &args.wait);

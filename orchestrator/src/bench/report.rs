@@ -6,6 +6,7 @@ use super::criterion::Micro;
 use super::measure::Config;
 use super::pingpong::PingPong;
 use super::realtime::Realtime;
+use super::wake_floor::WakeFloor;
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Serialize, Deserialize)]
@@ -67,6 +68,9 @@ pub struct Report {
     /// A small working set read hot and after a pause of one tick (with `--realtime-s`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cold_cache: Option<ColdCache>,
+    /// Two threads handing a turn to each other through a futex (with the ping-pongs).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub wake_floor: Option<WakeFloor>,
     /// The last criterion results of each participant's `step`, if `cargo bench -p formation-tasks
     /// --bench steps` has been run.
     #[serde(default)]

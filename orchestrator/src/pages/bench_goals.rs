@@ -330,6 +330,72 @@ pub(super) fn cold_cache_table(s: &mut String, r: &Report) {
     );
 }
 
+/// Why a blocking process costs more than ten in-process ticks, where the figures show it:
+/// the cheapest blocking wake-up this machine has (a futex between two threads) against the
+/// in-process tick and each process's CPU a tick under `block`.
+pub(super) fn block_cpu_reading(r: &Report) -> Option<String> {
+    let n = 2;
+    let w = r.wake_floor.as_ref()?;
+    let inproc = r.find("inproc", "none", n, false)?.cpu_ns_per_tick;
+    let c = r.find("iceoryx2", "block", n, false)?;
+    let (_, times) = CPU_TIMES_INPROC[0];
+    let limit = inproc * times;
+    let over: Vec<String> = c
+        .cpu_ns_per_tick_by
+        .iter()
+        .filter(|(_, v)| **v > limit)
+        .map(|(who, v)| format!("{who} {:.1} µs", v / 1e3))
+        .collect();
+    if over.is_empty() {
+        return None;
+    }
+    let (least, most) = c
+        .cpu_ns_per_tick_by
+        .values()
+        .fold((f64::MAX, 0.0_f64), |(a, b), v| (a.min(*v), b.max(*v)));
+    Some(format!(
+        "**Why a blocking process costs more than {times:.0} in-process ticks.** On this \
+         machine the cheapest blocking wake-up there is, two threads handing a turn to each \
+         other through a futex, costs {wake:.1} µs of CPU (one wake-up and one sleep; {rt:.1} µs \
+         there and back, {trips} round trips). The in-process tick of {n} followers costs \
+         {inproc:.1} µs, so the limit of × {times:.0} is {limit:.1} µs a process: about {share:.0} \
+         wake-ups. Under `block` each process is woken at least once a tick, through iceoryx2's \
+         event (a Unix datagram, the epoll wake-up and the drain of its socket, on top of the \
+         futex's work), and a process that feeds others also pays for waking them: the \
+         processes take {least:.1} to {most:.1} µs a tick, and over the limit are {over}. What \
+         would reach it: fewer wake-ups a tick than processes (a consumer woken once for all its \
+         inputs, the clock once for all acks), a cheaper wake-up than the datagram (the futex \
+         above is its floor), or cores that stay awake (`spin`, \
+         `hybrid`).\n",
+        wake = w.cpu_ns_per_wake / 1e3,
+        rt = w.round_trip_ns / 1e3,
+        trips = w.round_trips,
+        inproc = inproc / 1e3,
+        limit = limit / 1e3,
+        share = limit / w.cpu_ns_per_wake.max(1.0),
+        least = least / 1e3,
+        most = most / 1e3,
+        over = over.join(", "),
+    ))
+}
+
+/// The futex floor's figures.
+pub(super) fn wake_floor_table(s: &mut String, r: &Report) {
+    let Some(w) = &r.wake_floor else {
+        return;
+    };
+    table(
+        s,
+        "The cheapest blocking wake-up: two threads handing a turn over through a futex",
+        &["round trips", "round trip µs", "CPU µs a wake-up"],
+        vec![vec![
+            w.round_trips.to_string(),
+            format!("{:.1}", w.round_trip_ns / 1e3),
+            format!("{:.1}", w.cpu_ns_per_wake / 1e3),
+        ]],
+    );
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -376,6 +442,47 @@ mod tests {
             t.contains("| 256 | 200 | 10000 | 24.0 | 448.0 | 5.9 | 109.4 | 18.7 |"),
             "{t}"
         );
+    }
+
+    /// A report of the in-process tick at 4 µs of CPU, iceoryx2 block with the world at
+    /// `world_ns` and the clock at 30 µs a tick, and the futex floor at 17 µs a wake-up.
+    fn blocking(world_ns: f64) -> Report {
+        let config = |transport: &str, wait: &str, cpu: f64, by: serde_json::Value| {
+            json!({"transport": transport, "wait": wait, "followers": 2, "recorder": false,
+                "processes": 8, "ticks": 3000, "p50_ns": 50_000, "p90_ns": 50_000,
+                "p99_ns": 90_000, "p999_ns": 90_000, "max_ns": 90_000, "ticks_per_s": 5000.0,
+                "cpu_ns_per_tick": cpu, "switches_per_tick": 9.0, "cpu_ns_per_tick_by": by})
+        };
+        serde_json::from_value(json!({
+            "machine": {"cores": 2, "cpu": "x", "kernel": "y", "date": "z"},
+            "scenario": "eight", "ticks": 3000, "ratios": [], "growth": [], "pingpong": [],
+            "realtime": [],
+            "configs": [config("inproc", "none", 4000.0, json!({})),
+                config("iceoryx2", "block", 250_000.0,
+                       json!({"world": world_ns, "clock": 30_000.0}))],
+            "wake_floor": {"round_trips": 10_000, "round_trip_ns": 50_000.0,
+                "cpu_ns_per_wake": 17_000.0},
+        }))
+        .unwrap()
+    }
+
+    #[test]
+    fn a_blocking_process_s_cpu_is_set_beside_the_cheapest_wake_up() {
+        let s = block_cpu_reading(&blocking(66_000.0)).unwrap();
+        assert!(s.contains("costs 17.0 µs of CPU"), "{s}");
+        assert!(
+            s.contains("the limit of × 10 is 40.0 µs a process: about 2 wake-ups"),
+            "{s}"
+        );
+        assert!(
+            s.contains("take 30.0 to 66.0 µs a tick, and over the limit are world 66.0 µs."),
+            "{s}"
+        );
+        // within the limit, nothing to explain
+        assert!(block_cpu_reading(&blocking(39_000.0)).is_none());
+        let mut t = String::new();
+        wake_floor_table(&mut t, &blocking(66_000.0));
+        assert!(t.contains("| 10000 | 50.0 | 17.0 |"), "{t}");
     }
 
     #[test]

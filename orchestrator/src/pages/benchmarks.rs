@@ -36,6 +36,7 @@ pub fn tables(r: &Report) -> String {
     ratios_table(&mut s, r);
     growth_table(&mut s, r);
     pingpong_table(&mut s, r);
+    super::bench_goals::wake_floor_table(&mut s, r);
     micro_table(&mut s, r);
     realtime_table(&mut s, r);
     super::bench_goals::cold_cache_table(&mut s, r);
@@ -403,6 +404,9 @@ fn missed(r: &Report) -> Option<String> {
                 tick.processes - 1,
             );
         }
+    }
+    if let Some(why) = super::bench_goals::block_cpu_reading(r) {
+        s += &format!("\n{why}");
     }
     if let Some(why) = super::bench_goals::paced_cpu_reading(r) {
         s += &format!("\n{why}");
