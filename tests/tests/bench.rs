@@ -157,7 +157,12 @@ fn bench_measures_every_transport_wait_and_the_baseline() {
     assert!(cold["hot_p50_ns"].as_u64().unwrap() > 0, "{cold}");
     assert!(cold["after_sleep_p50_ns"].as_u64().unwrap() > 0, "{cold}");
     let floor = &r["wake_floor"];
-    assert_eq!(floor["round_trips"], 200);
+    // at least a thousand, whatever the ping-pongs' count
+    assert_eq!(floor["round_trips"], 1000);
+    assert_eq!(
+        floor["batches_cpu_ns_per_wake"].as_array().unwrap().len(),
+        5
+    );
     assert!(floor["cpu_ns_per_wake"].as_f64().unwrap() > 0.0, "{floor}");
     assert!(r["growth"].as_array().unwrap().len() >= 7);
     assert!(r["machine"]["cores"].as_u64().unwrap() >= 1);
@@ -305,6 +310,15 @@ fn bench_from_json_refuses_what_only_a_measurement_would_use() {
             "{flag:?}: {err}"
         );
     }
+    // the link flags are for --split-host's host, and are refused without one
+    let o = sb
+        .formation()
+        .args(["bench", "--plain-tcp", "--followers", "1"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("--split-host, and there is none"), "{err}");
 }
 
 /// Whether a process's command line names `path`.

@@ -5,12 +5,15 @@
 //! its processes pay for it in CPU that a fast run never pays (docs/tick-cpu.md).
 
 use serde::{Deserialize, Serialize};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// One cache line per node of the chain.
 const LINE: usize = 64;
 /// The working set: well inside one core's L2 here, about what a paced tick's processes touch.
 const WORKING_SET: usize = 256 * 1024;
+/// The longest pause measured (a scenario's tick may be longer).
+pub const LONGEST_PAUSE: Duration = Duration::from_millis(100);
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct ColdCache {
@@ -39,6 +42,11 @@ impl ColdCache {
     /// After the pause ÷ hot.
     pub fn times_slower(&self) -> f64 {
         self.after_sleep_p50_ns as f64 / self.hot_p50_ns.max(1) as f64
+    }
+
+    /// Whether the figures are a probe's (not zeros from an edited JSON).
+    pub fn measured(&self) -> bool {
+        self.working_set_kib > 0 && self.rounds > 0 && self.hot_p50_ns > 0
     }
 }
 
@@ -79,24 +87,28 @@ fn p50(mut v: Vec<Duration>) -> u64 {
     v.get(v.len() / 2).map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// `rounds` walks back to back, then `rounds` walks each after sleeping `sleep`.
-pub fn measure(sleep: Duration, rounds: u32) -> ColdCache {
+/// `rounds` walks back to back, then `rounds` walks each after sleeping `sleep` (at most
+/// [`LONGEST_PAUSE`]); none once `stop` is set.
+pub fn measure(sleep: Duration, rounds: u32, stop: &AtomicBool) -> Option<ColdCache> {
+    let sleep = sleep.min(LONGEST_PAUSE);
     let next = chain();
     walk(&next);
     let hot = (0..rounds).map(|_| walk(&next)).collect();
-    let cold = (0..rounds)
-        .map(|_| {
-            std::thread::sleep(sleep);
-            walk(&next)
-        })
-        .collect();
-    ColdCache {
+    let mut cold = Vec::new();
+    for _ in 0..rounds {
+        if stop.load(Ordering::Relaxed) {
+            return None;
+        }
+        std::thread::sleep(sleep);
+        cold.push(walk(&next));
+    }
+    Some(ColdCache {
         working_set_kib: WORKING_SET / 1024,
         rounds,
         sleep_us: sleep.as_micros() as u64,
         hot_p50_ns: p50(hot),
         after_sleep_p50_ns: p50(cold),
-    }
+    })
 }
 
 #[cfg(test)]
@@ -121,9 +133,13 @@ mod tests {
 
     #[test]
     fn a_probe_reports_what_it_timed() {
-        let c = measure(Duration::from_micros(100), 5);
+        let c = measure(Duration::from_micros(100), 5, &AtomicBool::new(false)).unwrap();
         assert_eq!(c.working_set_kib, 256);
         assert_eq!(c.sleep_us, 100);
+        assert!(c.measured());
+        // a long tick is paused for at most LONGEST_PAUSE; a stop ends the probe
+        let stop = AtomicBool::new(true);
+        assert!(measure(Duration::from_secs(3600), 5, &stop).is_none());
         assert!(c.hot_p50_ns > 0 && c.after_sleep_p50_ns > 0);
         let (hot, cold) = c.per_line_ns();
         assert!(hot > 0.0 && cold > 0.0);

@@ -90,8 +90,9 @@ pub struct BenchArgs {
     /// `formation run --pin` runs it (rows `iceoryx2 pinned`).
     #[arg(long)]
     pub pin: bool,
-    /// Round trips of the two-process ping-pong per transport and wait, and of two threads
-    /// through a futex (the cheapest blocking wake-up: 0: skip; at most 10^7).
+    /// Round trips of the two-process ping-pong per transport and wait (0: skip; at most
+    /// 10^7), and of two threads through a futex, the cheapest blocking wake-up (1000 to
+    /// 100000 of them).
     #[arg(long, default_value_t = 10_000, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
     pub pingpong_rounds: u64,
     /// Seconds of real-time (10 ms) ticking per wait strategy, with 2 followers (0: skip; at
@@ -266,7 +267,14 @@ pub fn main(args: BenchArgs, runtime_dir: &Path, stop: Arc<AtomicBool>) -> Resul
                 path.display()
             )
         })?,
-        None => measure_all(&args, runtime_dir, &stop)?,
+        None => {
+            let report = measure_all(&args, runtime_dir, &stop)?;
+            // a Ctrl-C in the last moments writes no page of what it cut short
+            if stop.load(Ordering::Relaxed) {
+                anyhow::bail!("interrupted");
+            }
+            report
+        }
     };
     let micro = criterion::steps(&args.criterion);
     if !micro.is_empty() {
@@ -483,6 +491,14 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             eprintln!("{what} …");
         }
     };
+    let a = &args.access;
+    let link_flags = a.token_file.is_some() || a.tls_cert.is_some() || a.plain_tcp;
+    if args.split_host.is_none() && link_flags {
+        anyhow::bail!(
+            "--token-file, --tls-cert, --tls-key, --tls-ca and --plain-tcp are for the host of \
+             --split-host, and there is none"
+        );
+    }
     // the other host's files are checked, and the whole commands run, before the long
     // measurements: what could stop them is found first
     let split_access = args
@@ -526,17 +542,24 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
     }
     let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
     // the least a blocking wake-up costs here, beside the transports' ping-pongs
-    let wake_floor = (args.pingpong_rounds > 0).then(|| {
-        say("ping-pong: two threads through a futex");
-        wake_floor::measure(args.pingpong_rounds)
-    });
+    let wake_floor = match args.pingpong_rounds {
+        0 => None,
+        n => {
+            say("ping-pong: two threads through a futex");
+            Some(wake_floor::measure(n, stop).context("interrupted")?)
+        }
+    };
     let split = split_access.as_ref().map(|(host, access)| (*host, access));
     let paced = paced_runs(args, &base, &d, split, &say)?;
     // what a paced tick's pause costs the caches, beside the paced runs it explains
-    let cold_cache = (args.realtime_s > 0.0).then(|| {
-        say("the caches after a pause of one tick");
-        cold_cache::measure(std::time::Duration::from_secs_f64(base.dt), 200)
-    });
+    let cold_cache = match args.realtime_s > 0.0 {
+        false => None,
+        true => {
+            say("the caches after a pause of one tick");
+            let tick = std::time::Duration::from_secs_f64(base.dt);
+            Some(cold_cache::measure(tick, 200, stop).context("interrupted")?)
+        }
+    };
     let mut report = Report {
         whole_run: Some(whole),
         startup,

@@ -7,7 +7,7 @@
 
 use crate::hosts::access::AccessArgs;
 use crate::hosts::links::certificate_hint;
-use crate::hosts::protocol::{Body, Exit, Reply, Request};
+use crate::hosts::protocol::{Body, Exit, Reply, Request, Versioned, NOT_OURS, PROTOCOL};
 use crate::run::launcher::{command_line, write_run_info};
 use crate::run::supervisor::{bin_dir, Supervisor};
 use anyhow::{anyhow, Context, Result};
@@ -320,15 +320,20 @@ fn remove_stale_socket(path: &Path) -> Result<()> {
 
 impl Agent {
     fn answer(&mut self, payload: Option<Vec<u8>>) -> Reply {
-        let request: Request = match payload.as_deref().map(serde_json::from_slice) {
-            Some(Ok(r)) => r,
-            _ => return Reply::Refused("not a request of this formation version".into()),
-        };
-        if let Some(why) = request.unspoken(&self.name) {
-            return Reply::Refused(why);
+        let payload = payload.unwrap_or_default();
+        // its version first: a request of another may not parse as one of ours
+        if let Ok(v) = serde_json::from_slice::<Versioned>(&payload) {
+            if let Some(why) = v.unspoken(&self.name) {
+                return Reply::Refused(why);
+            }
         }
+        let request: Request = match serde_json::from_slice(&payload) {
+            Ok(r) => r,
+            Err(_) => return Reply::Refused(NOT_OURS.into()),
+        };
         let run = request.run.clone();
         let result = match request.body {
+            Body::Hello => Ok(Reply::Speaks { protocol: PROTOCOL }),
             Body::ScenarioPart { offset, bytes } => self.scenario_part(&run, offset, &bytes),
             Body::Prepare {
                 offset,

@@ -329,7 +329,8 @@ impl Hosts {
         self.links.contains_key(h).then_some(h)
     }
 
-    fn ask(&self, host: &str, body: Body) -> Result<Reply> {
+    /// What `host`'s agent answers to `body`, as it says it.
+    fn answer(&self, host: &str, body: Body) -> Result<Reply> {
         let link = self
             .links
             .get(host)
@@ -337,7 +338,7 @@ impl Hosts {
         if !link.alive.load(Ordering::Relaxed) {
             bail!("host {host} ({}): its agent is gone", link.endpoint);
         }
-        let reply = ask(
+        ask(
             &self.session,
             host,
             &Request {
@@ -345,8 +346,11 @@ impl Hosts {
                 run: self.run.clone(),
                 body,
             },
-        )?;
-        match reply {
+        )
+    }
+
+    fn ask(&self, host: &str, body: Body) -> Result<Reply> {
+        match self.answer(host, body)? {
             Reply::Refused(why) => bail!("host {host} refused: {why}"),
             Reply::Failed(why) => bail!("host {host}: {why}"),
             r => Ok(r),
@@ -367,6 +371,11 @@ impl Hosts {
         let last = parts.pop().unwrap_or_default();
         let offset = |i: usize| (i * protocol::SCENARIO_PART) as u64;
         for host in self.links.keys() {
+            // an agent of another version is refused before it is handed anything
+            let hello = self.answer(host, Body::Hello)?;
+            if let Some(why) = protocol::unspoken_by(host, &hello) {
+                bail!("{why}");
+            }
             for (i, part) in parts.iter().enumerate() {
                 if stop.load(Ordering::Relaxed) {
                     bail!("stopped while sending the scenario to host {host}");

@@ -20,8 +20,21 @@ pub const ANSWER_WITHIN: Duration = Duration::from_secs(10);
 
 /// The version of what crosses between hosts: the requests, replies and exits here, and what
 /// the participants send each other (`ipc-types`, the bundles of `crossing.rs`). An agent
-/// refuses an orchestrator that speaks another; raise it with any change to them.
+/// refuses a request of another, and an orchestrator asks each agent which it speaks
+/// ([`Body::Hello`]) before it hands it a run; raise it with any change to them.
 pub const PROTOCOL: u32 = 2;
+
+/// What an agent answers to a request it cannot read (an agent from before [`PROTOCOL`] says
+/// the same).
+pub const NOT_OURS: &str = "not a request of this formation version";
+
+/// The version a request says it speaks, read before the rest of it: a request of another
+/// version may not parse as one of this version.
+#[derive(Debug, Deserialize)]
+pub struct Versioned {
+    #[serde(default = "before_versions")]
+    pub protocol: u32,
+}
 
 #[derive(Debug, Serialize, Deserialize)]
 pub struct Request {
@@ -37,24 +50,42 @@ fn before_versions() -> u32 {
     1
 }
 
-impl Request {
+impl Versioned {
     /// Why an agent named `agent` will not answer this request: it speaks another
     /// [`PROTOCOL`].
     pub fn unspoken(&self, agent: &str) -> Option<String> {
         (self.protocol != PROTOCOL).then(|| {
             format!(
-                "agent {agent} speaks version {PROTOCOL} of formation's host protocol (formation \
-                 {}), the orchestrator version {}: run the same build of formation on every \
-                 host",
-                env!("CARGO_PKG_VERSION"),
+                "agent {agent} speaks version {PROTOCOL} of formation's host protocol, the \
+                 orchestrator version {}: run the same build of formation on every host",
                 self.protocol
             )
         })
     }
 }
 
+/// Why the agent of `host` cannot take this orchestrator's runs, from its answer to a
+/// [`Body::Hello`]: another version, or one from before versions that cannot read the request.
+pub fn unspoken_by(host: &str, reply: &Reply) -> Option<String> {
+    let same = "run the same build of formation on every host";
+    match reply {
+        Reply::Speaks { protocol } if *protocol == PROTOCOL => None,
+        Reply::Speaks { protocol } => Some(format!(
+            "host {host}: its agent speaks version {protocol} of formation's host protocol, \
+             this orchestrator version {PROTOCOL}: {same}"
+        )),
+        Reply::Refused(why) if why == NOT_OURS => Some(format!(
+            "host {host}: its agent cannot read this orchestrator's requests (it is of an \
+             older formation, from before version {PROTOCOL} of the host protocol): {same}"
+        )),
+        _ => None,
+    }
+}
+
 #[derive(Debug, Serialize, Deserialize)]
 pub enum Body {
+    /// Which version of the host protocol the agent speaks ([`Reply::Speaks`]).
+    Hello,
     /// A piece of the run's scenario, which comes before its `Prepare` when it is too large
     /// for one request ([`zenoh_link::MAX_MESSAGE`]).
     /// `offset` is where its bytes start in the scenario: the agent checks it holds every
@@ -94,6 +125,10 @@ pub enum Body {
 #[derive(Debug, Serialize, Deserialize)]
 pub enum Reply {
     Done,
+    /// The agent's [`PROTOCOL`], the answer to [`Body::Hello`].
+    Speaks {
+        protocol: u32,
+    },
     Started {
         identity: Identity,
     },
@@ -149,6 +184,11 @@ pub fn ask(session: &zenoh::Session, name: &str, request: &Request) -> Result<Re
 mod tests {
     use super::*;
 
+    /// The version `request` (JSON) says it speaks.
+    fn version_of(request: &str) -> Versioned {
+        serde_json::from_str(request).unwrap()
+    }
+
     #[test]
     fn an_agent_answers_only_its_own_protocol_and_names_both() {
         let ours = Request {
@@ -156,10 +196,10 @@ mod tests {
             run: "0123456789abcdef".into(),
             body: Body::Finish,
         };
-        assert_eq!(ours.unspoken("b"), None);
+        let text = serde_json::to_string(&ours).unwrap();
+        assert_eq!(version_of(&text).unspoken("b"), None);
         // what an orchestrator sent before requests carried a protocol
-        let old: Request =
-            serde_json::from_str(r#"{"run": "0123456789abcdef", "body": "Finish"}"#).unwrap();
+        let old = version_of(r#"{"run": "0123456789abcdef", "body": "Finish"}"#);
         assert_eq!(old.protocol, 1);
         let why = old.unspoken("b").unwrap();
         assert!(
@@ -168,10 +208,41 @@ mod tests {
                 && why.contains("same build"),
             "{why}"
         );
-        let newer = Request {
-            protocol: PROTOCOL + 1,
-            ..ours
-        };
-        assert!(newer.unspoken("b").is_some());
+        // a later version's request is refused by its version, even one this agent cannot
+        // parse as a request
+        let newer = format!(
+            r#"{{"protocol": {}, "run": "x", "body": {{"Later": 1}}}}"#,
+            PROTOCOL + 1
+        );
+        assert!(serde_json::from_str::<Request>(&newer).is_err());
+        assert!(version_of(&newer).unspoken("b").is_some());
+    }
+
+    #[test]
+    fn an_orchestrator_takes_only_an_agent_of_its_protocol() {
+        assert_eq!(
+            unspoken_by("b", &Reply::Speaks { protocol: PROTOCOL }),
+            None
+        );
+        let other = unspoken_by(
+            "b",
+            &Reply::Speaks {
+                protocol: PROTOCOL + 1,
+            },
+        )
+        .unwrap();
+        assert!(
+            other.contains(&format!("speaks version {} ", PROTOCOL + 1))
+                && other.contains(&format!("this orchestrator version {PROTOCOL}:")),
+            "{other}"
+        );
+        // an agent from before versions cannot read a Hello
+        let old = unspoken_by("b", &Reply::Refused(NOT_OURS.into())).unwrap();
+        assert!(old.contains("host b: its agent cannot read"), "{old}");
+        // another refusal is the agent's own to say
+        assert_eq!(
+            unspoken_by("b", &Reply::Refused("wrong token".into())),
+            None
+        );
     }
 }

@@ -258,35 +258,43 @@ pub(super) fn paced_cpu_reading(r: &Report) -> Option<String> {
     let c = r.cold_cache.as_ref()?;
     let h = r.paced_here("hybrid")?;
     let fast = r.find("iceoryx2", "hybrid", h.followers, true)?;
-    if c.times_slower() < 2.0 {
-        return None;
-    }
     let tick_s = h.seconds / h.ticks.max(1) as f64;
     let paced_ns = h.cpu_pct_of_core / 100.0 * tick_s * 1e9;
+    // only a missed goal, a paced tick dearer than a fast one and caches that lose their lines
+    // are explained
+    let missed = h.cpu_pct_of_core > PACED_PCT_OF_CORE;
+    if !(missed && c.measured() && c.times_slower() >= 2.0 && paced_ns > fast.cpu_ns_per_tick) {
+        return None;
+    }
     let (hot, cold) = c.per_line_ns();
     let spin = r
         .paced_here("spin")
         .map(|s| {
             format!(
-                " (the spin wait, which never sleeps, took {:.0} % of a core)",
-                s.cpu_pct_of_core
+                " The spin wait, which never sleeps, took {:.0} % of a core, and its paced tick \
+                 (p50 {} µs) is still slower than a fast one.",
+                s.cpu_pct_of_core,
+                us(s.tick_p50_ns)
             )
         })
         .unwrap_or_default();
     Some(format!(
         "**Why a paced tick costs more CPU than a fast one.** The paced run (hybrid, the \
-         recorder, {n} followers) spends {paced:.0} µs of CPU a tick; the same processes in \
-         fast mode {fast:.0} µs, for the same work: × {x:.1}. Between two paced ticks every \
-         process sleeps, and on this machine the caches lose meanwhile what they held. A {kib} \
-         KiB working set, read one cache line at a time in a random order, takes {hot_us} µs \
-         straight after the read before ({hot:.0} ns a line) and {cold_us} µs after sleeping \
-         {sleep} µs ({cold:.0} ns a line, × {slower:.1}; p50 of {rounds} each). So each tick of \
-         a paced run starts cold and pays main memory's latency for what a fast tick finds in \
-         cache. What would reach the goal: fewer cache lines and pages touched a tick (fewer \
-         processes, ports or shared-memory segments a message), or cores that keep their caches \
-         between ticks; keeping them warm by polling through the pause costs a core{spin}.\n",
+         recorder, {n} followers) spends {paced:.0} µs of CPU a tick ({waiting:.0} % of it \
+         outside the steps: waiting, waking, receiving, sending); the same processes in fast \
+         mode {fast:.0} µs, with the same steps: × {x:.1}. Between two paced ticks every \
+         process sleeps, and on this machine what the caches held is gone when it wakes (lost \
+         meanwhile, or the thread comes back on a core that never had it: the probe cannot \
+         tell). A {kib} KiB working set, read one cache line at a time in a random order, takes \
+         {hot_us} µs straight after the read before ({hot:.0} ns a line) and {cold_us} µs after \
+         sleeping {sleep} µs ({cold:.0} ns a line, × {slower:.1}; p50 of {rounds} each). So \
+         each tick of a paced run starts cold and pays main memory's latency for what a fast \
+         tick finds in cache. What would reach the goal: fewer cache lines and pages touched a \
+         tick (fewer processes, ports or shared-memory segments a message), or cores that keep \
+         their caches between ticks.{spin}\n",
         n = h.followers,
         paced = paced_ns / 1e3,
+        waiting = 100.0 * h.waiting_cpu_pct_of_core / h.cpu_pct_of_core.max(1e-9),
         fast = fast.cpu_ns_per_tick / 1e3,
         x = paced_ns / fast.cpu_ns_per_tick.max(1.0),
         kib = c.working_set_kib,
@@ -337,6 +345,10 @@ pub(super) fn block_cpu_reading(r: &Report) -> Option<String> {
     let n = 2;
     let w = r.wake_floor.as_ref()?;
     let inproc = r.find("inproc", "none", n, false)?.cpu_ns_per_tick;
+    let (low, high) = w.spread();
+    if !(w.cpu_ns_per_wake.is_finite() && low > 0.0 && high.is_finite() && inproc > 0.0) {
+        return None;
+    }
     let c = r.find("iceoryx2", "block", n, false)?;
     let (_, times) = CPU_TIMES_INPROC[0];
     let limit = inproc * times;
@@ -356,8 +368,9 @@ pub(super) fn block_cpu_reading(r: &Report) -> Option<String> {
     Some(format!(
         "**Why a blocking process costs more than {times:.0} in-process ticks.** On this \
          machine the cheapest blocking wake-up there is, two threads handing a turn to each \
-         other through a futex, costs {wake:.1} µs of CPU (one wake-up and one sleep; {rt:.1} µs \
-         there and back, {trips} round trips). The in-process tick of {n} followers costs \
+         other through a futex, costs {wake:.1} µs of CPU (one wake-up and one sleep; the \
+         median of 5 batches, which ranged from {low:.1} to {high:.1} µs; {rt:.1} µs there and \
+         back, {trips} round trips in all). The in-process tick of {n} followers costs \
          {inproc:.1} µs, so the limit of × {times:.0} is {limit:.1} µs a process: about {share:.0} \
          wake-ups. Under `block` each process is woken at least once a tick, through iceoryx2's \
          event (a Unix datagram, the epoll wake-up and the drain of its socket, on top of the \
@@ -368,6 +381,8 @@ pub(super) fn block_cpu_reading(r: &Report) -> Option<String> {
          above is its floor), or cores that stay awake (`spin`, \
          `hybrid`).\n",
         wake = w.cpu_ns_per_wake / 1e3,
+        low = low / 1e3,
+        high = high / 1e3,
         rt = w.round_trip_ns / 1e3,
         trips = w.round_trips,
         inproc = inproc / 1e3,
@@ -387,12 +402,23 @@ pub(super) fn wake_floor_table(s: &mut String, r: &Report) {
     table(
         s,
         "The cheapest blocking wake-up: two threads handing a turn over through a futex",
-        &["round trips", "round trip µs", "CPU µs a wake-up"],
-        vec![vec![
-            w.round_trips.to_string(),
-            format!("{:.1}", w.round_trip_ns / 1e3),
-            format!("{:.1}", w.cpu_ns_per_wake / 1e3),
-        ]],
+        &[
+            "round trips",
+            "round trip µs",
+            "CPU µs a wake-up (median batch)",
+            "least",
+            "most",
+        ],
+        {
+            let (low, high) = w.spread();
+            vec![vec![
+                w.round_trips.to_string(),
+                format!("{:.1}", w.round_trip_ns / 1e3),
+                format!("{:.1}", w.cpu_ns_per_wake / 1e3),
+                format!("{:.1}", low / 1e3),
+                format!("{:.1}", high / 1e3),
+            ]]
+        },
     );
 }
 
@@ -427,8 +453,9 @@ mod tests {
         // 10 % of a core at 10 ms ticks is 1000 µs a tick, against 200 µs fast
         let s = paced_cpu_reading(&report(10.0, 200_000.0, (24_000, 448_000))).unwrap();
         assert!(s.contains("spends 1000 µs of CPU a tick"), "{s}");
+        assert!(s.contains("(50 % of it outside the steps"), "{s}");
         assert!(
-            s.contains("fast mode 200 µs, for the same work: × 5.0"),
+            s.contains("fast mode 200 µs, with the same steps: × 5.0"),
             "{s}"
         );
         assert!(s.contains("takes 24.0 µs"), "{s}");
@@ -482,11 +509,22 @@ mod tests {
         assert!(block_cpu_reading(&blocking(39_000.0)).is_none());
         let mut t = String::new();
         wake_floor_table(&mut t, &blocking(66_000.0));
-        assert!(t.contains("| 10000 | 50.0 | 17.0 |"), "{t}");
+        assert!(t.contains("| 10000 | 50.0 | 17.0 | 17.0 | 17.0 |"), "{t}");
+        // a floor of zero (an edited JSON) explains nothing
+        let mut zero = blocking(66_000.0);
+        if let Some(w) = zero.wake_floor.as_mut() {
+            w.cpu_ns_per_wake = 0.0;
+        }
+        assert!(block_cpu_reading(&zero).is_none());
     }
 
     #[test]
     fn caches_that_keep_their_lines_explain_nothing() {
         assert!(paced_cpu_reading(&report(10.0, 200_000.0, (24_000, 30_000))).is_none());
+        // nor a goal met (1 % of a core), a paced tick cheaper than a fast one, or a probe of
+        // zeros
+        assert!(paced_cpu_reading(&report(1.0, 50_000.0, (24_000, 448_000))).is_none());
+        assert!(paced_cpu_reading(&report(10.0, 2_000_000.0, (24_000, 448_000))).is_none());
+        assert!(paced_cpu_reading(&report(10.0, 200_000.0, (0, 448_000))).is_none());
     }
 }
