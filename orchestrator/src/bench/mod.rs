@@ -470,6 +470,48 @@ fn split_access(args: &BenchArgs, host: &str) -> Result<crate::hosts::access::Ac
         .resolve(&[(format!("--split-host {host}"), endpoint)])
 }
 
+/// The link flags are for `--split-host`'s host: refused without one.
+fn refuse_link_flags_alone(args: &BenchArgs) -> Result<()> {
+    let a = &args.access;
+    let link_flags = a.token_file.is_some() || a.tls_cert.is_some() || a.plain_tcp;
+    if args.split_host.is_none() && link_flags {
+        anyhow::bail!(
+            "--token-file, --tls-cert, --tls-key, --tls-ca and --plain-tcp are for the host of \
+             --split-host, and there is none"
+        );
+    }
+    Ok(())
+}
+
+/// The machine's floors under the runs: the least a blocking wake-up costs (beside the
+/// ping-pongs) and what a pause of one tick of `dt` s costs the caches (beside the paced runs
+/// it explains).
+fn floors(
+    args: &BenchArgs,
+    dt: f64,
+    stop: &AtomicBool,
+    say: &dyn Fn(&str),
+) -> Result<(Option<wake_floor::WakeFloor>, Option<cold_cache::ColdCache>)> {
+    let wake = match args.pingpong_rounds {
+        0 => None,
+        n => {
+            say("ping-pong: two threads through a futex");
+            Some(wake_floor::measure(n, stop).context("interrupted")?)
+        }
+    };
+    let caches = match args.realtime_s > 0.0 {
+        false => None,
+        true => {
+            say("the caches after a pause of one tick");
+            // a scenario's dt is checked when it is read; a longer pause is cut to the longest
+            let tick =
+                std::time::Duration::try_from_secs_f64(dt).unwrap_or(cold_cache::LONGEST_PAUSE);
+            Some(cold_cache::measure(tick, 200, stop).context("interrupted")?)
+        }
+    };
+    Ok((wake, caches))
+}
+
 /// Every measurement `args` asks for, in one run.
 fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> Result<Report> {
     let (base, _) = crate::commands::run::load(&args.scenario, None)?;
@@ -491,14 +533,7 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
             eprintln!("{what} …");
         }
     };
-    let a = &args.access;
-    let link_flags = a.token_file.is_some() || a.tls_cert.is_some() || a.plain_tcp;
-    if args.split_host.is_none() && link_flags {
-        anyhow::bail!(
-            "--token-file, --tls-cert, --tls-key, --tls-ca and --plain-tcp are for the host of \
-             --split-host, and there is none"
-        );
-    }
+    refuse_link_flags_alone(args)?;
     // the other host's files are checked, and the whole commands run, before the long
     // measurements: what could stop them is found first
     let split_access = args
@@ -541,25 +576,9 @@ fn measure_all(args: &BenchArgs, runtime_dir: &Path, stop: &Arc<AtomicBool>) -> 
         configs.extend(measured);
     }
     let pingpong = pingpongs(args, runtime_dir, stop, &say)?;
-    // the least a blocking wake-up costs here, beside the transports' ping-pongs
-    let wake_floor = match args.pingpong_rounds {
-        0 => None,
-        n => {
-            say("ping-pong: two threads through a futex");
-            Some(wake_floor::measure(n, stop).context("interrupted")?)
-        }
-    };
     let split = split_access.as_ref().map(|(host, access)| (*host, access));
     let paced = paced_runs(args, &base, &d, split, &say)?;
-    // what a paced tick's pause costs the caches, beside the paced runs it explains
-    let cold_cache = match args.realtime_s > 0.0 {
-        false => None,
-        true => {
-            say("the caches after a pause of one tick");
-            let tick = std::time::Duration::from_secs_f64(base.dt);
-            Some(cold_cache::measure(tick, 200, stop).context("interrupted")?)
-        }
-    };
+    let (wake_floor, cold_cache) = floors(args, base.dt, stop, &say)?;
     let mut report = Report {
         whole_run: Some(whole),
         startup,
