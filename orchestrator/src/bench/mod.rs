@@ -1,8 +1,9 @@
 //! `formation bench`: what one lockstep tick costs. Runs the real participant programs (the
 //! same as `formation run`) in fast mode over iceoryx2 and over the Unix-socket baseline, for
 //! each wait strategy and follower count, with the in-process runner as the no-IPC baseline;
-//! then a two-process ping-pong (the transport's floor) and paced real-time runs. Everything
-//! is measured in one invocation, so the ratios hold on a noisy machine.
+//! then a two-process ping-pong (the transport's floor), paced real-time runs, and two floors
+//! of the machine beneath them (a futex wake-up, the caches after a pause of one tick).
+//! Everything is measured in one invocation, so the ratios hold on a noisy machine.
 
 mod cold_cache;
 mod commands;
