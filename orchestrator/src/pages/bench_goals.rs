@@ -365,24 +365,28 @@ pub(super) fn block_cpu_reading(r: &Report) -> Option<String> {
         .cpu_ns_per_tick_by
         .values()
         .fold((f64::MAX, 0.0_f64), |(a, b), v| (a.min(*v), b.max(*v)));
+    let batches = match w.batches_cpu_ns_per_wake.len() {
+        0 | 1 => String::new(),
+        k => format!(
+            "the median of {k} batches, which ranged from {:.1} to {:.1} µs; ",
+            low / 1e3,
+            high / 1e3
+        ),
+    };
     Some(format!(
         "**Why a blocking process costs more than {times:.0} in-process ticks.** On this \
          machine the cheapest blocking wake-up there is, two threads handing a turn to each \
-         other through a futex, costs {wake:.1} µs of CPU (one wake-up and one sleep; the \
-         median of 5 batches, which ranged from {low:.1} to {high:.1} µs; {rt:.1} µs there and \
-         back, {trips} round trips in all). The in-process tick of {n} followers costs \
+         other through a futex, costs {wake:.1} µs of CPU (one wake-up and one sleep; \
+         {batches}{rt:.1} µs there and back, {trips} round trips in all). The in-process tick of {n} followers costs \
          {inproc:.1} µs, so the limit of × {times:.0} is {limit:.1} µs a process: about {share:.0} \
          wake-ups. Under `block` each process is woken at least once a tick, through iceoryx2's \
          event (a Unix datagram, the epoll wake-up and the drain of its socket, on top of the \
          futex's work), and a process that feeds others also pays for waking them: the \
          processes take {least:.1} to {most:.1} µs a tick, and over the limit are {over}. What \
-         would reach it: fewer wake-ups a tick than processes (a consumer woken once for all its \
-         inputs, the clock once for all acks), a cheaper wake-up than the datagram (the futex \
-         above is its floor), or cores that stay awake (`spin`, \
-         `hybrid`).\n",
+         would reach it: fewer wake-ups a tick than processes (the clock woken once for all \
+         acks), a cheaper wake-up than the datagram (the futex above is its floor), or cores \
+         that stay awake (`spin`, `hybrid`).\n",
         wake = w.cpu_ns_per_wake / 1e3,
-        low = low / 1e3,
-        high = high / 1e3,
         rt = w.round_trip_ns / 1e3,
         trips = w.round_trips,
         inproc = inproc / 1e3,
