@@ -136,7 +136,8 @@ impl std::ops::Sub for Usage {
     }
 }
 
-fn usage_of(who: UsageWho) -> Usage {
+/// What `who` (this process, its reaped children, or this thread) used so far.
+pub fn usage_of(who: UsageWho) -> Usage {
     getrusage(who)
         .map(|u| {
             let t = |tv: nix::sys::time::TimeVal| {

@@ -3,7 +3,7 @@
 //! costs in CPU is the least a blocking participant pays a tick for being woken, whatever its
 //! transport (iceoryx2's event adds a Unix datagram and its drain on top: docs/tick-cpu.md).
 
-use nix::sys::resource::{getrusage, UsageWho};
+use nix::sys::resource::UsageWho;
 use rustix::thread::futex;
 use serde::{Deserialize, Serialize};
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -61,14 +61,7 @@ fn hand_over(turn: &AtomicU32, to: u32) {
 
 /// The CPU this thread has used.
 fn thread_cpu() -> Duration {
-    getrusage(UsageWho::RUSAGE_THREAD)
-        .map(|u| {
-            let t = |tv: nix::sys::time::TimeVal| {
-                Duration::new(tv.tv_sec() as u64, tv.tv_usec() as u32 * 1000)
-            };
-            t(u.user_time()) + t(u.system_time())
-        })
-        .unwrap_or_default()
+    super::measure::usage_of(UsageWho::RUSAGE_THREAD).cpu
 }
 
 /// `n` hand-overs there and back; the CPU both threads used for them.
