@@ -75,17 +75,14 @@ fn kill_9_from_outside_is_handled_like_an_injected_kill() {
 fn bursts_of_kills_from_outside_change_no_byte() {
     let sb = Sandbox::new("bursts");
     let short = scenario_variant(&sb.out, "obstacles", "duration = 126.0", "duration = 5.0");
+    // its supervision's log (-vv), shown if the run fails: a rare race needs it to be found
+    let log = sb.out("run.log");
     let mut child = sb
         .formation()
-        .args([
-            "run",
-            short.to_str().unwrap(),
-            "--realtime",
-            "--quiet",
-            "--out",
-        ])
+        .args(["-vv", "run", short.to_str().unwrap(), "--realtime", "--out"])
         .arg(sb.out("run"))
         .stdout(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
         .spawn()
         .unwrap();
     let run = sb.wait_for_tick(100, HANG);
@@ -99,14 +96,101 @@ fn bursts_of_kills_from_outside_change_no_byte() {
         }
         std::thread::sleep(Duration::from_millis(50));
     }
-    let status = wait_timeout(&mut child, HANG).expect("run finishes");
-    assert!(status.success());
+    let status = wait_timeout(&mut child, HANG);
+    let supervision = || {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        let lines: Vec<&str> = text.lines().filter(|l| !l.contains("zenoh")).collect();
+        lines[lines.len().saturating_sub(400)..].join("\n")
+    };
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the run ended with {status:?}; its log:\n{}",
+        supervision()
+    );
     let clean = sb.run("inproc", &[short.to_str().unwrap(), "--mode", "inproc"]);
     assert_same_run(&sb.out("run"), &clean);
     let faults = &summary(&sb.out("run"))["runtime"]["faults"];
     for f in faults.as_array().unwrap() {
         assert_eq!(f["outcome"], "recovered", "{faults}");
     }
+}
+
+/// A participant killed while it connected to a peer can leave that connection's shared memory
+/// made but never sized, and iceoryx2's cleanup of its ports then waited for ever on it: the
+/// recorder's loop hung until the run gave up (3 of 73 runs of bursts of kills). Here such
+/// segments are made by hand at every port of RF1 before it is killed (readable, where a kill
+/// leaves them write-only: so the hang they would cause needs no root): the run recovers with
+/// the bytes of a run without faults, and they are gone.
+#[test]
+fn connections_left_unsized_by_a_killed_participant_hold_up_nothing() {
+    let sb = Sandbox::new("unsized");
+    let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 4.0");
+    let mut child = sb
+        .formation()
+        .args([
+            "run",
+            short.to_str().unwrap(),
+            "--realtime",
+            "--quiet",
+            "--out",
+        ])
+        .arg(sb.out("run"))
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let run = sb.wait_for_tick(50, HANG);
+    let rf1 = identity_of(&run, "RF1").expect("RF1 in run.json");
+    let prefix = run.shm_prefix();
+    // RF1's node is the folder whose details name it and its pid; each of its ports is tagged
+    let details = |d: &std::path::Path| {
+        std::fs::read_to_string(d.join(format!("{prefix}node.details"))).unwrap_or_default()
+    };
+    let node = std::fs::read_dir(run.path.join("nodes"))
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .find(|d| {
+            let text = details(d);
+            text.contains("name = \"RF1\"") && text.contains(&format!("process = {}", rf1.pid))
+        })
+        .expect("RF1's node folder");
+    let ports: Vec<String> = std::fs::read_dir(&node)
+        .unwrap()
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            Some(
+                name.strip_prefix(&prefix)?
+                    .strip_suffix(".port_tag")?
+                    .to_string(),
+            )
+        })
+        .collect();
+    assert!(!ports.is_empty(), "RF1's node tags no port");
+    // a connection's name: <prefix><hash>_<sender>_<receiver>.connection
+    let hash = run
+        .shm_files()
+        .iter()
+        .filter_map(|f| f.file_name()?.to_str().map(str::to_string))
+        .find(|n| n.ends_with(".connection"))
+        .and_then(|n| Some(n.strip_prefix(&prefix)?.split('_').next()?.to_string()))
+        .expect("a connection of the run");
+    let mut made = Vec::new();
+    for port in &ports {
+        for name in [format!("{hash}_{port}_1"), format!("{hash}_1_{port}")] {
+            let path = std::path::Path::new("/dev/shm").join(format!("{prefix}{name}.connection"));
+            std::fs::File::create(&path).unwrap();
+            made.push(path);
+        }
+    }
+    rf1.signal(nix::libc::SIGKILL).unwrap();
+    let status = wait_timeout(&mut child, HANG).expect("run finishes");
+    assert!(status.success(), "{status}");
+    let left: Vec<_> = made.iter().filter(|p| p.exists()).collect();
+    assert!(left.is_empty(), "still there: {left:?}");
+    let clean = sb.run("inproc", &[short.to_str().unwrap(), "--mode", "inproc"]);
+    assert_same_run(&sb.out("run"), &clean);
+    let faults = &summary(&sb.out("run"))["runtime"]["faults"];
+    assert_eq!(faults[0]["participant"], "RF1", "{faults}");
+    assert_eq!(faults[0]["outcome"], "recovered", "{faults}");
 }
 
 /// A SIGTERM or SIGINT from outside to any participant (a plain `kill`, a stray Ctrl-C to its

@@ -356,7 +356,7 @@ impl Agent {
             } => self.signal(&run, &participant, pid, signal, group),
             Body::ForgetDead => self.with_run(&run, |r| {
                 let cleaned = r.services.forget_dead();
-                tracing::debug!("run {run}: cleared {cleaned} dead participants");
+                tracing::debug!("run {run}: cleared {cleaned}");
                 Ok(Reply::Done)
             }),
             Body::Finish => {

@@ -431,7 +431,7 @@ fn forget_dead<Tr: Transport>(
     session: &Session<Tr>,
 ) -> Result<()> {
     let cleaned = session.transport.forget_dead();
-    tracing::debug!("cleared {cleaned} dead participants from the transport");
+    tracing::debug!("cleared from the transport: {cleaned}");
     if let Some(hosts) = &launcher.hosts {
         let mut away: Vec<&str> = crashed
             .iter()

@@ -203,6 +203,13 @@ impl Restarts {
             .ack_index(role)
             .map_or(0, |i| self.replayer.ready_count(memory, i));
         launcher.spawn(supervisor, role, resume)?;
+        tracing::debug!(
+            "{} started again (pid {:?}) to resume at tick {resume_tick}; {} restart(s) of it \
+             already under way; READYs it said before: {ready_before}",
+            role.name(),
+            supervisor.pid_of(role),
+            self.pending.iter().filter(|p| p.role == role).count()
+        );
         self.pending.push(Pending {
             role,
             resume_tick,
@@ -479,6 +486,12 @@ fn replay<Tr: Transport>(
             } else if let Some(m) = memory.message(source, id) {
                 let m = m.clone();
                 out.send(session, id, &m)?;
+            } else {
+                tracing::debug!(
+                    "{}: no {} of tick {source} in the memory to replay",
+                    role.name(),
+                    graph.stream(id).short_name()
+                );
             }
         }
     }

@@ -361,6 +361,15 @@ impl Supervisor {
         }
     }
 
+    /// The pid of the latest process of `role`.
+    pub fn pid_of(&self, role: Role) -> Option<u32> {
+        self.children
+            .iter()
+            .rev()
+            .find(|p| p.role == role)
+            .map(Participant::pid)
+    }
+
     /// How the latest process of `role` exited, if it has.
     pub fn exit_status(&mut self, role: Role) -> Option<ExitStatus> {
         let p = self.children.iter_mut().rev().find(|p| p.role == role)?;

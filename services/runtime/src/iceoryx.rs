@@ -303,9 +303,9 @@ pub struct RunServices {
 
 impl RunServices {
     /// Clears the ports of participants that died from the run's services, so that their
-    /// successors start clean; says how many it cleared.
-    pub fn forget_dead(&self) -> usize {
-        self._node.try_cleanup_dead_nodes().cleanups as usize
+    /// successors start clean; says what it cleared.
+    pub fn forget_dead(&self) -> super::dead_ports::Cleared {
+        super::dead_ports::clear(&self._node)
     }
 }
 
@@ -538,8 +538,8 @@ impl Transport for Iceoryx {
         }
     }
 
-    fn forget_dead(&self) -> usize {
-        self.node.try_cleanup_dead_nodes().cleanups as usize
+    fn forget_dead(&self) -> super::dead_ports::Cleared {
+        super::dead_ports::clear(&self.node)
     }
 
     fn with_block<R>(

@@ -8,6 +8,7 @@
 
 pub mod clock_loop;
 pub mod crossing;
+pub mod dead_ports;
 pub mod delays;
 pub mod error;
 pub mod iceoryx;

@@ -155,7 +155,7 @@ impl Transport for Split {
         }))
     }
 
-    fn forget_dead(&self) -> usize {
+    fn forget_dead(&self) -> super::dead_ports::Cleared {
         self.local.forget_dead()
     }
 

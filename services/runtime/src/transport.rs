@@ -116,9 +116,10 @@ pub trait Transport: Sized {
     fn sink(&self, stream: &Stream) -> Result<Box<dyn Sink>, RuntimeError>;
 
     /// Clears what participants that died left in the transport (iceoryx2: their nodes'
-    /// ports), so that their successors start clean; says how many it cleared.
-    fn forget_dead(&self) -> usize {
-        0
+    /// ports, [`super::dead_ports`]), so that their successors start clean; says what it
+    /// cleared.
+    fn forget_dead(&self) -> super::dead_ports::Cleared {
+        super::dead_ports::Cleared::default()
     }
 
     /// The run goes on without `host` (its agent, the host or the link is gone): sends nothing
