@@ -91,15 +91,21 @@ impl Sandbox {
     /// Starts `formation run circle --realtime <speedup>` into out/`name` and waits until it
     /// has reached `min_tick`.
     pub fn start_circle(&self, speedup: &str, name: &str, min_tick: u64) -> (Child, RunDir) {
-        let child = self
-            .formation()
-            .args(["run", "circle", "--realtime", speedup, "--quiet", "--out"])
+        let child = self.start_paced("circle", Some(speedup), name);
+        let run = self.wait_for_tick(min_tick, HANG);
+        (child, run)
+    }
+
+    /// Starts `formation run <scenario> --realtime [speedup] --quiet` into out/`name`.
+    pub fn start_paced(&self, scenario: &str, speedup: Option<&str>, name: &str) -> Child {
+        self.formation()
+            .args(["run", scenario, "--realtime"])
+            .args(speedup)
+            .args(["--quiet", "--out"])
             .arg(self.out(name))
             .stdout(std::process::Stdio::null())
             .spawn()
-            .unwrap();
-        let run = self.wait_for_tick(min_tick, HANG);
-        (child, run)
+            .unwrap()
     }
 
     /// Starts `c`, its output going to out/`name`.stdout and .stderr.

@@ -125,19 +125,7 @@ fn bursts_of_kills_from_outside_change_no_byte() {
 fn connections_left_unsized_by_a_killed_participant_hold_up_nothing() {
     let sb = Sandbox::new("unsized");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 4.0");
-    let mut child = sb
-        .formation()
-        .args([
-            "run",
-            short.to_str().unwrap(),
-            "--realtime",
-            "--quiet",
-            "--out",
-        ])
-        .arg(sb.out("run"))
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = sb.start_paced(short.to_str().unwrap(), None, "run");
     let run = sb.wait_for_tick(50, HANG);
     let rf1 = identity_of(&run, "RF1").expect("RF1 in run.json");
     let prefix = run.shm_prefix();
@@ -201,20 +189,7 @@ fn connections_left_unsized_by_a_killed_participant_hold_up_nothing() {
 fn sigterm_and_sigint_to_any_participant_change_no_byte() {
     let sb = Sandbox::new("sigterm");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 40.0");
-    let mut child = sb
-        .formation()
-        .args([
-            "run",
-            short.to_str().unwrap(),
-            "--realtime",
-            "10",
-            "--quiet",
-            "--out",
-        ])
-        .arg(sb.out("run"))
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = sb.start_paced(short.to_str().unwrap(), Some("10"), "run");
     let run = sb.wait_for_tick(100, HANG);
     let signals = [
         ("RF1", Signal::SIGTERM),
@@ -533,20 +508,7 @@ fn a_slow_control_client_holds_up_nobody() {
     use std::io::Write;
     let sb = Sandbox::new("fslow");
     let short = scenario_variant(&sb.out, "circle", "duration = 126.0", "duration = 30.0");
-    let mut child = sb
-        .formation()
-        .args([
-            "run",
-            short.to_str().unwrap(),
-            "--realtime",
-            "10",
-            "--quiet",
-            "--out",
-        ])
-        .arg(sb.out("run"))
-        .stdout(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let mut child = sb.start_paced(short.to_str().unwrap(), Some("10"), "run");
     let run = sb.wait_for_tick(100, HANG);
     let socket = run.path.join("control.sock");
     let mut slow = std::os::unix::net::UnixStream::connect(&socket).unwrap();
