@@ -5,7 +5,9 @@
 //! them to the paths and contacts ([`Track`]) and wakes the publisher: the tick never waits
 //! for a viewer. The publisher, a thread of its own, draws the latest tick and logs it to the
 //! server at the pace of [`super::pace`]: every tick of a real-time run, the latest at a
-//! display's rate in a fast one, with the paths whole. The server queues at most [`BACKLOG`]
+//! display's rate in a fast one, with the paths whole. The recorder may hand several ticks at
+//! once (it trails the run): in real time each one's errors are published, the robots drawn at
+//! the latest. The server queues at most [`BACKLOG`]
 //! messages per viewer and drops the oldest of a viewer that does not keep up, never blocking.
 //!
 //! A viewer that connects late is sent, on subscribing, the errors and log lines published
@@ -44,6 +46,10 @@ const CLOSE_GRACE: Duration = Duration::from_secs(1);
 pub const BACKLOG: usize = 1 << 16;
 /// A robot's errors kept for late viewers, at most (thinned to every other beyond).
 const MAX_HISTORY: usize = 1 << 14;
+/// Ticks handed over and not yet published that are kept for their errors, at most (the oldest
+/// are dropped first): the recorder may hand several at once, and in real time each tick's
+/// errors are published, not only the latest's.
+const MAX_BETWEEN: usize = 1 << 10;
 
 /// What the recorder's sink and the publisher share.
 struct Shared {
@@ -57,6 +63,8 @@ struct State {
     latest: Option<Seen>,
     /// `latest` is not published yet.
     fresh: bool,
+    /// The ticks before `latest` handed over since the publisher last looked, oldest first.
+    between: std::collections::VecDeque<Seen>,
     notes: Vec<Note>,
     /// Viewers that subscribed since the last look, and to what.
     late: Vec<(SinkId, String)>,
@@ -66,6 +74,19 @@ struct State {
 }
 
 impl State {
+    /// A new tick to publish: the latest, with the one before kept for its errors if it was
+    /// not published yet.
+    fn hand(&mut self, seen: Seen) {
+        if let Some(before) = self.latest.take().filter(|_| self.fresh) {
+            if self.between.len() == MAX_BETWEEN {
+                self.between.pop_front();
+            }
+            self.between.push_back(before);
+        }
+        self.latest = Some(seen);
+        self.fresh = true;
+    }
+
     /// Nothing for the publisher to do.
     fn idle(&self) -> bool {
         !self.fresh && !self.over && self.notes.is_empty() && self.late.is_empty()
@@ -126,8 +147,7 @@ impl FrameSink for LiveSink {
             let notes = track.add(&seen);
             st.notes.extend(notes);
         }
-        st.latest = Some(seen);
-        st.fresh = true;
+        st.hand(seen);
         drop(st);
         self.0.mailbox.wake();
         Ok(())
@@ -305,6 +325,8 @@ struct Take {
     /// The latest tick, and whether it is not published yet.
     seen: Option<Seen>,
     fresh: bool,
+    /// The ticks before it not published yet, oldest first.
+    between: Vec<Seen>,
     notes: Vec<Note>,
     paths: Option<Track>,
     late: Vec<(SinkId, String)>,
@@ -353,7 +375,7 @@ impl Publisher {
             let take = self.take(shared);
             let over = take.over;
             let tick = take.seen.as_ref().filter(|_| take.fresh).map(|s| s.tick);
-            self.publish(take);
+            self.publish(take, pace.fast());
             if over {
                 return;
             }
@@ -369,6 +391,7 @@ impl Publisher {
         Take {
             fresh: std::mem::take(&mut st.fresh),
             seen: st.latest.clone(),
+            between: st.between.drain(..).collect(),
             notes: std::mem::take(&mut st.notes),
             paths: if paths_due && st.latest.is_some() {
                 st.track.clone()
@@ -381,7 +404,9 @@ impl Publisher {
         }
     }
 
-    fn publish(&mut self, take: Take) {
+    /// Publishes what `take` holds: of the ticks since the last look, the latest drawn whole,
+    /// and each one's errors, unless the run is `fast` (then only the latest's).
+    fn publish(&mut self, take: Take, fast: bool) {
         let dt = self.drawing.dt;
         // what came before, to those who just subscribed
         for (sink, topic) in &take.late {
@@ -406,7 +431,22 @@ impl Publisher {
         if !take.fresh {
             return;
         }
-        for e in self.drawing.errors(&seen) {
+        let skipped = if fast { &[][..] } else { &take.between[..] };
+        for s in skipped.iter().chain([&seen]) {
+            self.publish_errors(s);
+        }
+        if self.server.client_count() > 0 {
+            self.transforms
+                .log_with_meta(&self.drawing.transforms(&seen), time);
+            self.scene.log_with_meta(&self.drawing.scene(&seen), time);
+        }
+        self.server.broadcast_time(sim_ns(seen.tick, dt));
+    }
+
+    /// Each robot's errors at the tick of `seen`, kept for viewers to come.
+    fn publish_errors(&mut self, seen: &Seen) {
+        let time = at(sim_ns(seen.tick, self.drawing.dt));
+        for e in self.drawing.errors(seen) {
             let topic = RobotErrors::topic(&e.robot);
             let ctx = &self.ctx;
             let channel = self
@@ -416,12 +456,6 @@ impl Publisher {
             channel.log_with_meta(&e, time);
             self.history.keep(&e);
         }
-        if self.server.client_count() > 0 {
-            self.transforms
-                .log_with_meta(&self.drawing.transforms(&seen), time);
-            self.scene.log_with_meta(&self.drawing.scene(&seen), time);
-        }
-        self.server.broadcast_time(sim_ns(seen.tick, dt));
     }
 
     /// The errors and log lines so far, to the viewer of `sink` that subscribed to `topic`.
@@ -492,6 +526,37 @@ mod tests {
             let e = parse_address(bad).unwrap_err().to_string();
             assert!(e.contains("HOST:PORT"), "{bad}: {e}");
         }
+    }
+
+    /// Two ticks handed before the publisher looks: the first is kept for its errors (a
+    /// real-time run publishes every tick's), the second is the latest; a tick already
+    /// published is not kept again, and at most [`MAX_BETWEEN`] are.
+    #[test]
+    fn ticks_handed_at_once_are_each_kept_until_the_publisher_looks() {
+        let seen = |tick| Seen {
+            tick,
+            robots: Vec::new(),
+        };
+        let ticks =
+            |v: &std::collections::VecDeque<Seen>| v.iter().map(|s| s.tick).collect::<Vec<_>>();
+        let mut st = State::default();
+        st.hand(seen(0));
+        st.hand(seen(1));
+        assert_eq!(ticks(&st.between), [0]);
+        assert_eq!(st.latest.as_ref().map(|s| s.tick), Some(1));
+        // the publisher looks: it takes them, and tick 1 is published
+        st.between.clear();
+        st.fresh = false;
+        st.hand(seen(2));
+        assert!(st.between.is_empty(), "{:?}", ticks(&st.between));
+        for k in 3..3 + MAX_BETWEEN as u64 + 5 {
+            st.hand(seen(k));
+        }
+        assert_eq!(st.between.len(), MAX_BETWEEN);
+        assert_eq!(
+            st.between.back().map(|s| s.tick),
+            Some(MAX_BETWEEN as u64 + 6)
+        );
     }
 
     #[test]
