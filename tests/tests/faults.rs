@@ -164,7 +164,8 @@ fn connections_left_unsized_by_a_killed_participant_hold_up_nothing() {
     let mut made = Vec::new();
     for port in &ports {
         for name in [format!("{hash}_{port}_1"), format!("{hash}_1_{port}")] {
-            let path = std::path::Path::new("/dev/shm").join(format!("{prefix}{name}.connection"));
+            let path = std::path::Path::new(formation_runtime::run_dir::SHM_DIR)
+                .join(format!("{prefix}{name}.connection"));
             std::fs::File::create(&path).unwrap();
             made.push(path);
         }

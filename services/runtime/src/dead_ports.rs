@@ -18,8 +18,7 @@ use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// Where POSIX shared memory lives (Linux).
-pub const SHM_DIR: &str = "/dev/shm";
+use super::run_dir::SHM_DIR;
 
 /// What a clearing removed.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -41,9 +40,9 @@ impl std::fmt::Display for Cleared {
 }
 
 /// Clears every dead node of `node`'s run (its configuration says where the run's files are):
-/// for each, first the connection segments of size zero at its ports, then its ports. The nodes
-/// are listed once, so that a process that dies meanwhile is cleared at the next call, never by
-/// iceoryx2 without the look at its segments.
+/// first the connection segments of size zero at their ports, then, node by node, their ports.
+/// The nodes are listed once, so that a process that dies meanwhile is cleared at the next
+/// call, never by iceoryx2 without the look at its segments.
 pub fn clear(node: &Node<ipc::Service>) -> Cleared {
     let layout = Layout::of(node.config());
     let mut dead = Vec::new();
@@ -55,15 +54,17 @@ pub fn clear(node: &Node<ipc::Service>) -> Cleared {
         CallbackProgression::Continue
     });
     let mut cleared = Cleared::default();
-    for view in dead {
-        let folder = layout.nodes.join(view.id().value().to_string());
-        let ports: HashSet<u128> = ports_of(&folder, &layout).into_iter().collect();
-        for path in unsized_connections_of(Path::new(SHM_DIR), &layout, &ports) {
-            // a segment gone meanwhile (its other end cleared it) is as good as removed
-            if std::fs::remove_file(&path).is_ok() {
-                cleared.unsized_connections += 1;
-            }
+    let ports: HashSet<u128> = dead
+        .iter()
+        .flat_map(|view| ports_of(&layout.nodes.join(view.id().value().to_string()), &layout))
+        .collect();
+    for path in unsized_connections_of(Path::new(SHM_DIR), &layout, &ports) {
+        // a segment gone meanwhile (its other end cleared it) is as good as removed
+        if std::fs::remove_file(&path).is_ok() {
+            cleared.unsized_connections += 1;
         }
+    }
+    for view in dead {
         // as `Node::try_cleanup_dead_nodes` does, node by node
         if view.blocking_remove_stale_resources(Duration::ZERO).is_ok() {
             cleared.nodes += 1;

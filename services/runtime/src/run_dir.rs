@@ -27,7 +27,7 @@ pub fn runtime_dir() -> PathBuf {
         return Path::new(&x).join("formation");
     }
     let own = format!("formation-{}", nix::unistd::geteuid());
-    let shm = Path::new("/dev/shm");
+    let shm = Path::new(SHM_DIR);
     let tmpdir = std::env::var_os("TMPDIR").filter(|t| Path::new(t).is_absolute());
     match tmpdir {
         Some(t) => Path::new(&t).join(own),
@@ -313,8 +313,11 @@ impl RunDir {
     }
 }
 
+/// Where POSIX shared memory lives (Linux): iceoryx2 keeps a run's segments there.
+pub const SHM_DIR: &str = "/dev/shm";
+
 fn shm_files(prefix: &str) -> Vec<PathBuf> {
-    std::fs::read_dir("/dev/shm")
+    std::fs::read_dir(SHM_DIR)
         .map(|d| {
             d.filter_map(|e| e.ok())
                 .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
