@@ -22,7 +22,7 @@ pub const ANSWER_WITHIN: Duration = Duration::from_secs(10);
 /// the participants send each other (`ipc-types`, the bundles of `crossing.rs`). An agent
 /// refuses a request of another, and an orchestrator asks each agent which it speaks
 /// ([`Body::Hello`]) before it hands it a run; raise it with any change to them.
-pub const PROTOCOL: u32 = 2;
+pub const PROTOCOL: u32 = 3;
 
 /// What an agent answers to a request it cannot read (an agent from before [`PROTOCOL`] says
 /// the same).

@@ -1,10 +1,14 @@
 //! What crosses to another host in a run spread over hosts, besides the stream keys of
-//! [`super::split`]: the *bundles*. What a participant sends in one step to one participant on
-//! another host goes as one Zenoh message, every message of that step the other consumes (its
-//! inputs, the recorder's records, the clock's ack) in the order sent. A message per stream
-//! cost a put and a delivery each, each a wake-up of a router's and a session's thread; a
-//! bundle costs one of each per pair a step. A message sent outside a step (a replay, a stand-in,
-//! the run's first READY) goes on its stream's own key, as before.
+//! [`super::split`]: the *bundles*. What a participant sends in one step to the participants of
+//! another host goes as one Zenoh message, every message of that step any of them consumes
+//! (their inputs, the recorder's records, the clock's ack) in the order sent, each once however
+//! many of them read it. A message per stream cost a put and a delivery each, each a wake-up of
+//! a router's and a session's thread; a bundle per consumer still cost a put and a crossing per
+//! consumer (a follower sent three to the orchestrator's host: to the world, the recorder and the
+//! clock); a bundle costs one put and one crossing per host a step, and one delivery per
+//! consumer there, which reads the entries of its streams and passes over the rest. A message sent
+//! outside a step (a replay, a stand-in, the run's first READY) goes on its stream's own key, as
+//! before.
 //!
 //! A bundle is a sequence of entries: the stream's short name (`command/RF1`, as a `u16` length
 //! and its bytes), then the message (a `u32` length and the bytes of `docs/ipc.md`), all little
@@ -21,9 +25,10 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
-/// The key of the bundles participant `from` sends to participant `to` in run `run`.
-pub fn key(run: &str, from: &str, to: &str) -> String {
-    format!("formation/{run}/bundle/{from}/{to}")
+/// The key of the bundles participant `from` sends to the participants on host `host` in run
+/// `run`.
+pub fn key(run: &str, from: &str, host: &str) -> String {
+    format!("formation/{run}/bundle/{from}/to/{host}")
 }
 
 /// Appends the entry of `message` on stream `stream` to `out`.
@@ -114,9 +119,12 @@ const FIRST_MATCH: Duration = Duration::from_secs(10);
 /// knows of a subscriber on another host: a Zenoh client sends a message only where it knows
 /// one, and a consumer's subscription can reach the publisher's session after the consumer's
 /// READY has reached the clock (by another way through the routers), so the run's first
-/// messages would be lost. Every consumer subscribes before it says READY; one that never comes
-/// (gone under hold/brake/drop, or on a host the run has lost: `gone`) is waited for
-/// `FIRST_MATCH` once.
+/// messages would be lost. Every consumer subscribes before it says READY, and its subscription
+/// passes the routers between it and the clock before its READY does (the same links, in
+/// order): once the session knows of one subscriber to a key, the routers route the key to
+/// every consumer of it that is ready, so one match is enough for a host's bundles. One that
+/// never comes (gone under hold/brake/drop, or on a host the run has lost: `gone`) is waited
+/// for `FIRST_MATCH` once.
 pub fn first_match(
     p: &zenoh::pubsub::Publisher<'static>,
     matched: &Cell<bool>,
@@ -151,19 +159,18 @@ pub fn first_match(
     Ok(())
 }
 
-/// The bundles of one participant's step, one for each participant on another host it sends to.
+/// The bundles of one participant's step, one for each other host it sends to.
 #[derive(Default)]
 pub struct Outgoing {
     /// Whether a step is under way ([`super::transport::Transport::batch`]).
     open: Cell<bool>,
+    /// The publisher of the bundles to each host.
     to: RefCell<BTreeMap<String, Pending>>,
     filling: RefCell<Filling>,
 }
 
 struct Pending {
     publisher: zenoh::pubsub::Publisher<'static>,
-    /// The host the consumer runs on.
-    host: String,
     matched: Cell<bool>,
 }
 
@@ -171,54 +178,80 @@ struct Pending {
 /// message more, a snapshot at most) stays below [`super::zenoh_link::MAX_MESSAGE`].
 const PART: usize = 16 * 1024;
 
-/// The bundles a step is filling, by consumer: each in parts of about [`PART`] bytes (the last
-/// one being filled), and when its last entry came.
+/// The bundles a step is filling, by host: each in parts of about [`PART`] bytes (the last one
+/// being filled), when its last entry came, and whether an entry is for the clock.
 #[derive(Default)]
 struct Filling {
-    bundles: BTreeMap<String, (Vec<Vec<u8>>, u64)>,
+    bundles: BTreeMap<String, Bundle>,
     entries: u64,
 }
 
+#[derive(Default)]
+struct Bundle {
+    parts: Vec<Vec<u8>>,
+    last: u64,
+    to_clock: bool,
+}
+
 impl Filling {
-    fn add(&mut self, consumer: &str, stream: &str, message: &Message) {
+    /// Adds the entry of `message` on `stream` to the bundle for `host` (`to_clock`: the clock,
+    /// there, reads it).
+    fn add(&mut self, host: &str, to_clock: bool, stream: &str, message: &Message) {
         self.entries += 1;
-        let (parts, last) = self.bundles.entry(consumer.to_string()).or_default();
-        *last = self.entries;
-        if parts.last().is_none_or(|b| b.len() >= PART) {
-            parts.push(Vec::new());
+        let bundle = self.bundles.entry(host.to_string()).or_default();
+        bundle.last = self.entries;
+        bundle.to_clock |= to_clock;
+        if bundle.parts.last().is_none_or(|b| b.len() >= PART) {
+            bundle.parts.push(Vec::new());
         }
-        if let Some(b) = parts.last_mut() {
+        if let Some(b) = bundle.parts.last_mut() {
             append(b, stream, message);
         }
     }
 
-    /// Every bundle filled, by consumer, in the order of its last entry, the clock's last of
+    /// Every bundle filled, by host, in the order of its last entry, the clock's host's last of
     /// all: an ack never reaches the clock before the messages of its step reach their
     /// consumers (the recorder's too, which the same ack reaches). The clock would otherwise
-    /// start the next tick while a consumer still waits for them, and, when a link is down,
-    /// blame that consumer for the stall rather than the participant behind the link.
+    /// start the next tick while a consumer on another host still waits for them, and, when a
+    /// link is down, blame that consumer for the stall rather than the participant behind the
+    /// link. On the clock's host one bundle carries the ack and the messages beside it.
     fn take(&mut self) -> Vec<(String, Vec<Vec<u8>>)> {
-        let clock = formation_tasks::Role::Clock.name();
         let mut all: Vec<_> = std::mem::take(&mut self.bundles).into_iter().collect();
-        all.sort_by_key(|(c, (_, last))| (*c == clock, *last));
-        all.into_iter().map(|(c, (parts, _))| (c, parts)).collect()
+        all.sort_by_key(|(_, b)| (b.to_clock, b.last));
+        all.into_iter().map(|(h, b)| (h, b.parts)).collect()
     }
 }
 
+/// A consumer on another host: its host, and whether it is the clock.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Away {
+    pub host: String,
+    pub clock: bool,
+}
+
+/// The hosts of `consumers`, each once, in the order of its first consumer, and whether the
+/// clock is among its consumers.
+fn hosts(consumers: &[Away]) -> impl Iterator<Item = (&str, bool)> {
+    consumers.iter().enumerate().filter_map(|(i, c)| {
+        let first = consumers[..i].iter().all(|o| o.host != c.host);
+        let clock = consumers.iter().any(|o| o.host == c.host && o.clock);
+        first.then_some((c.host.as_str(), clock))
+    })
+}
+
 impl Outgoing {
-    /// Declares the publisher of the bundles from `me` to `consumer` (on `host`), once.
+    /// Declares the publisher of the bundles from `me` to the participants on `host`, once.
     pub fn declare(
         &self,
         session: &zenoh::Session,
         run: &str,
         me: &str,
-        consumer: &str,
         host: &str,
     ) -> Result<(), RuntimeError> {
-        if self.to.borrow().contains_key(consumer) {
+        if self.to.borrow().contains_key(host) {
             return Ok(());
         }
-        let key = key(run, me, consumer);
+        let key = key(run, me, host);
         let publisher = session
             .declare_publisher(key.clone())
             .congestion_control(zenoh::qos::CongestionControl::Block)
@@ -226,10 +259,9 @@ impl Outgoing {
             .wait()
             .map_err(|e| RuntimeError::Zenoh(format!("publishing on {key}: {e}")))?;
         self.to.borrow_mut().insert(
-            consumer.to_string(),
+            host.to_string(),
             Pending {
                 publisher,
-                host: host.to_string(),
                 matched: Cell::new(false),
             },
         );
@@ -241,12 +273,15 @@ impl Outgoing {
         self.open.get()
     }
 
-    /// Adds `message` on stream `stream` to the bundle for each of `consumers`.
-    pub fn add(&self, consumers: &[String], stream: &str, message: &Message) {
+    /// Adds `message` on stream `stream` to the bundle for the host of each of `consumers`,
+    /// once a host.
+    pub fn add(&self, consumers: &[Away], stream: &str, message: &Message) {
         let to = self.to.borrow();
         let mut filling = self.filling.borrow_mut();
-        for c in consumers.iter().filter(|c| to.contains_key(*c)) {
-            filling.add(c, stream, message);
+        for (host, clock) in hosts(consumers) {
+            if to.contains_key(host) {
+                filling.add(host, clock, stream, message);
+            }
         }
     }
 
@@ -264,12 +299,12 @@ impl Outgoing {
         self.open.set(false);
         let bundles = self.filling.borrow_mut().take();
         let to = self.to.borrow();
-        for (consumer, parts) in bundles {
-            let Some(p) = to.get(&consumer) else { continue };
-            if result.is_err() || lost(&p.host) {
+        for (host, parts) in bundles {
+            let Some(p) = to.get(&host) else { continue };
+            if result.is_err() || lost(&host) {
                 continue;
             }
-            first_match(&p.publisher, &p.matched, &|| lost(&p.host))?;
+            first_match(&p.publisher, &p.matched, &|| lost(&host))?;
             for bytes in parts {
                 p.publisher.put(bytes).wait().map_err(|e| {
                     RuntimeError::Zenoh(format!("sending on {}: {e}", p.publisher.key_expr()))
@@ -291,15 +326,15 @@ pub struct Incoming {
 type Routes = HashMap<String, (Payload, Arc<Inbox>)>;
 
 impl Incoming {
-    /// Puts the entries of stream `stream` (its short name) in the bundles from `from` to `me`
-    /// into `inbox`, subscribing to those bundles the first time; each bundle wakes `waker`
-    /// once.
+    /// Puts the entries of stream `stream` (its short name) in the bundles from `from` to this
+    /// host (`here`) into `inbox`, subscribing to those bundles the first time; each bundle
+    /// wakes `waker` once.
     #[allow(clippy::too_many_arguments)]
     pub fn route(
         &self,
         session: &zenoh::Session,
         run: &str,
-        (from, me): (&str, &str),
+        (from, here): (&str, &str),
         stream: &str,
         payload: Payload,
         inbox: Arc<Inbox>,
@@ -316,7 +351,7 @@ impl Incoming {
             (payload, inbox),
         )])));
         let sink = Arc::clone(&routes);
-        let subscriber = subscribe(session, &key(run, from, me), waker, move |bytes| {
+        let subscriber = subscribe(session, &key(run, from, here), waker, move |bytes| {
             deliver(bytes, &sink)
         })?;
         self.subscribers.borrow_mut().push(subscriber);
@@ -391,20 +426,64 @@ mod tests {
     }
 
     #[test]
-    fn bundles_leave_in_the_order_of_their_last_entry_the_clocks_last() {
+    fn bundles_leave_in_the_order_of_their_last_entry_the_clocks_host_last() {
         let mut filling = Filling::default();
-        // a follower's step: its command to the world and the recorder, then its ack
-        for c in ["world", "recorder"] {
-            filling.add(c, "command/RF2", &tick(1));
-        }
-        filling.add("recorder", "scan/RF2", &tick(1));
-        // its ack goes to the clock, then to the recorder
-        for c in ["clock", "recorder"] {
-            filling.add(c, "ack", &tick(1));
-        }
-        let order: Vec<String> = filling.take().into_iter().map(|(c, _)| c).collect();
-        assert_eq!(order, ["world", "recorder", "clock"]);
+        // a follower's step on host b, with the world and the clock on host a and the recorder
+        // on host r: its command to the world and the recorder, its scan to the recorder
+        filling.add("a", false, "command/RF2", &tick(1));
+        filling.add("r", false, "command/RF2", &tick(1));
+        filling.add("r", false, "scan/RF2", &tick(1));
+        // its ack goes to the clock (on a), then to the recorder
+        filling.add("a", true, "ack", &tick(1));
+        filling.add("r", false, "ack", &tick(1));
+        let order: Vec<String> = filling.take().into_iter().map(|(h, _)| h).collect();
+        assert_eq!(
+            order,
+            ["r", "a"],
+            "the recorder's host's bundle came last, yet a has the ack"
+        );
         assert!(filling.take().is_empty(), "a step's bundles are taken once");
+    }
+
+    #[test]
+    fn a_host_gets_each_message_of_a_step_once() {
+        let away = |host: &str, clock| Away {
+            host: host.to_string(),
+            clock,
+        };
+        // the world's state of RL, read by RV1 and RV2 on b and by RL and the clock on a
+        let readers = [
+            away("b", false),
+            away("a", false),
+            away("b", false),
+            away("a", true),
+        ];
+        let to: Vec<(&str, bool)> = hosts(&readers).collect();
+        assert_eq!(to, [("b", false), ("a", true)]);
+        let mut filling = Filling::default();
+        for (host, clock) in hosts(&readers) {
+            filling.add(host, clock, "state/RL", &tick(4));
+        }
+        for (host, clock) in hosts(&[away("b", false)]) {
+            filling.add(host, clock, "scan/RF1", &tick(4));
+        }
+        let bundles = filling.take();
+        let names = |parts: &[Vec<u8>]| -> Vec<String> {
+            let entries = parts.iter().flat_map(|p| entries(p).flatten());
+            entries.map(|(n, _)| n.to_string()).collect()
+        };
+        let got: Vec<(&str, Vec<String>)> = bundles
+            .iter()
+            .map(|(h, parts)| (h.as_str(), names(parts)))
+            .collect();
+        assert_eq!(
+            got,
+            [
+                ("b", vec!["state/RL".to_string(), "scan/RF1".to_string()]),
+                ("a", vec!["state/RL".to_string()]),
+            ],
+            "one bundle a host, each message in it once, the clock's host's last"
+        );
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! The transport of a run spread over hosts: iceoryx2 between participants that share a host,
 //! Zenoh for what crosses to another. Every sink publishes on iceoryx2 as on one host; what a
-//! step sends to a consumer elsewhere goes in that consumer's bundle ([`super::crossing`]), and
+//! step sends to consumers elsewhere goes in the bundle to their host ([`super::crossing`]), and
 //! what is sent outside a step under the stream's Zenoh key for its host
 //! ([`Placement::leaves`]). Every source reads iceoryx2, the bundles of its publishers
 //! elsewhere, and the keys of the other hosts its messages may come from
@@ -8,13 +8,14 @@
 //! comes over Zenoh wakes its consumer the way a local publisher would: the Zenoh thread that
 //! received it notifies the consumer's own wake-up event, and the tick loop is unchanged.
 
-use super::crossing::{first_match, subscribe, Inbox, Incoming, Outgoing};
+use super::crossing::{first_match, subscribe, Away, Inbox, Incoming, Outgoing};
 use super::iceoryx::{wake_notifier, Iceoryx, WakeNotifier};
 pub use super::remote::Remote;
 use super::transport::{Block, Endpoint, Sink, Source, Transport};
 use super::zenoh_link::data_key;
 use super::RuntimeError;
 use formation_tasks::graph::Stream;
+use formation_tasks::Role;
 use ipc_types::Message;
 use std::cell::{Cell, RefCell};
 use std::rc::Rc;
@@ -79,7 +80,7 @@ impl Transport for Split {
                 self.incoming.route(
                     &self.remote.session,
                     &self.run,
-                    (&p.name(), &self.me),
+                    (&p.name(), &self.remote.here),
                     &short,
                     stream.payload,
                     Arc::clone(&inbox),
@@ -124,17 +125,18 @@ impl Transport for Split {
         } else {
             None
         };
-        // what this participant's steps send goes in bundles to each consumer elsewhere
-        let mut bundled_to: Vec<String> = Vec::new();
+        // what this participant's steps send goes in bundles to each other host it reaches
+        let mut bundled_to: Vec<Away> = Vec::new();
         if stream.publishers.iter().any(|r| r.name() == self.me) {
             for c in &stream.consumers {
                 let host = self.remote.placement.host(c.role);
-                let name = c.role.name();
-                if host != self.remote.here && !bundled_to.contains(&name) {
+                if host != self.remote.here {
                     let session = &self.remote.session;
-                    self.outgoing
-                        .declare(session, &self.run, &self.me, &name, host)?;
-                    bundled_to.push(name);
+                    self.outgoing.declare(session, &self.run, &self.me, host)?;
+                    bundled_to.push(Away {
+                        host: host.to_string(),
+                        clock: c.role == Role::Clock,
+                    });
                 }
             }
         }
@@ -207,11 +209,11 @@ struct SplitSink {
     gone: Box<dyn Fn() -> bool>,
 }
 
-/// Where a sink's messages sent during a step go: the bundles to the stream's consumers on
-/// other hosts.
+/// Where a sink's messages sent during a step go: the bundles to the hosts of the stream's
+/// consumers on other hosts.
 struct Bundled {
     outgoing: Rc<Outgoing>,
-    consumers: Vec<String>,
+    consumers: Vec<Away>,
     /// The stream's short name, as in the bundles.
     stream: String,
 }
