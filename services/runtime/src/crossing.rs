@@ -229,14 +229,18 @@ pub struct Away {
     pub clock: bool,
 }
 
-/// The hosts of `consumers`, each once, in the order of its first consumer, and whether the
-/// clock is among its consumers.
-fn hosts(consumers: &[Away]) -> impl Iterator<Item = (&str, bool)> {
-    consumers.iter().enumerate().filter_map(|(i, c)| {
-        let first = consumers[..i].iter().all(|o| o.host != c.host);
-        let clock = consumers.iter().any(|o| o.host == c.host && o.clock);
-        first.then_some((c.host.as_str(), clock))
-    })
+/// The hosts of `consumers`, each once, in the order of its first consumer, with `clock` set
+/// where the clock is among its consumers: what a sink's messages are added to, worked out once
+/// when the sink is opened.
+pub fn hosts(consumers: &[Away]) -> Vec<Away> {
+    let mut hosts: Vec<Away> = Vec::new();
+    for c in consumers {
+        match hosts.iter_mut().find(|h| h.host == c.host) {
+            Some(h) => h.clock |= c.clock,
+            None => hosts.push(c.clone()),
+        }
+    }
+    hosts
 }
 
 impl Outgoing {
@@ -273,15 +277,13 @@ impl Outgoing {
         self.open.get()
     }
 
-    /// Adds `message` on stream `stream` to the bundle for the host of each of `consumers`,
-    /// once a host.
-    pub fn add(&self, consumers: &[Away], stream: &str, message: &Message) {
+    /// Adds `message` on stream `stream` to the bundle for each of `hosts` (each once, as
+    /// [`hosts`] gives them).
+    pub fn add(&self, hosts: &[Away], stream: &str, message: &Message) {
         let to = self.to.borrow();
         let mut filling = self.filling.borrow_mut();
-        for (host, clock) in hosts(consumers) {
-            if to.contains_key(host) {
-                filling.add(host, clock, stream, message);
-            }
+        for h in hosts.iter().filter(|h| to.contains_key(&h.host)) {
+            filling.add(&h.host, h.clock, stream, message);
         }
     }
 
@@ -458,14 +460,14 @@ mod tests {
             away("b", false),
             away("a", true),
         ];
-        let to: Vec<(&str, bool)> = hosts(&readers).collect();
-        assert_eq!(to, [("b", false), ("a", true)]);
+        let to = hosts(&readers);
+        assert_eq!(to, [away("b", false), away("a", true)]);
         let mut filling = Filling::default();
-        for (host, clock) in hosts(&readers) {
-            filling.add(host, clock, "state/RL", &tick(4));
+        for h in &to {
+            filling.add(&h.host, h.clock, "state/RL", &tick(4));
         }
-        for (host, clock) in hosts(&[away("b", false)]) {
-            filling.add(host, clock, "scan/RF1", &tick(4));
+        for h in hosts(&[away("b", false)]) {
+            filling.add(&h.host, h.clock, "scan/RF1", &tick(4));
         }
         let bundles = filling.take();
         let names = |parts: &[Vec<u8>]| -> Vec<String> {

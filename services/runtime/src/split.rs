@@ -8,7 +8,7 @@
 //! comes over Zenoh wakes its consumer the way a local publisher would: the Zenoh thread that
 //! received it notifies the consumer's own wake-up event, and the tick loop is unchanged.
 
-use super::crossing::{first_match, subscribe, Away, Inbox, Incoming, Outgoing};
+use super::crossing::{first_match, hosts, subscribe, Away, Inbox, Incoming, Outgoing};
 use super::iceoryx::{wake_notifier, Iceoryx, WakeNotifier};
 pub use super::remote::Remote;
 use super::transport::{Block, Endpoint, Sink, Source, Transport};
@@ -145,7 +145,7 @@ impl Transport for Split {
             remote,
             bundle: (!bundled_to.is_empty()).then(|| Bundled {
                 outgoing: Rc::clone(&self.outgoing),
-                consumers: bundled_to,
+                hosts: hosts(&bundled_to),
                 stream: stream.short_name(),
             }),
             bytes: RefCell::new(Vec::new()),
@@ -210,10 +210,10 @@ struct SplitSink {
 }
 
 /// Where a sink's messages sent during a step go: the bundles to the hosts of the stream's
-/// consumers on other hosts.
+/// consumers on other hosts, each host once.
 struct Bundled {
     outgoing: Rc<Outgoing>,
-    consumers: Vec<Away>,
+    hosts: Vec<Away>,
     /// The stream's short name, as in the bundles.
     stream: String,
 }
@@ -222,7 +222,7 @@ impl Sink for SplitSink {
     fn send(&self, message: &Message) -> Result<(), RuntimeError> {
         self.local.send(message)?;
         if let Some(b) = self.bundle.as_ref().filter(|b| b.outgoing.is_open()) {
-            b.outgoing.add(&b.consumers, &b.stream, message);
+            b.outgoing.add(&b.hosts, &b.stream, message);
             return Ok(());
         }
         if let Some(p) = &self.remote {
